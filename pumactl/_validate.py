@@ -1,0 +1,60 @@
+"""Argument checks shared by the public API: each error names the argument and the value."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+
+def _short(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 120 else text[:117] + "..."
+
+
+def finite_float(name: str, value: Any, *, positive: bool = False,
+                 nonnegative: bool = False) -> float:
+    """Return ``value`` as a float, or raise ``ValueError`` naming ``name``."""
+    try:
+        x = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a real number, got {_short(value)}") from None
+    if not math.isfinite(x):
+        raise ValueError(f"{name} must be finite, got {x}")
+    if positive and x <= 0.0:
+        raise ValueError(f"{name} must be > 0, got {x}")
+    if nonnegative and x < 0.0:
+        raise ValueError(f"{name} must be >= 0, got {x}")
+    return x
+
+
+def vector(name: str, value: ArrayLike, n: int = 6, *, positive: bool = False,
+           nonnegative: bool = False, scalar_ok: bool = True) -> NDArray[np.float64]:
+    """Return ``value`` as a finite float array of shape ``(n,)``.
+
+    A scalar is broadcast to all ``n`` entries when ``scalar_ok``. Raises ``ValueError``
+    that names ``name``, shows the offending value and says what was expected.
+    """
+    try:
+        arr = np.array(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(
+            f"{name} must be a number or a sequence of {n} numbers, got {_short(value)}"
+        ) from None
+    if arr.ndim == 0 and scalar_ok:
+        arr = np.full(n, float(arr))
+    if arr.shape != (n,):
+        raise ValueError(
+            f"{name} must be {'a scalar or ' if scalar_ok else ''}of shape ({n},), "
+            f"got shape {arr.shape}: "
+            f"{_short(value)}"
+        )
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be finite, got {arr.tolist()}")
+    if positive and np.any(arr <= 0.0):
+        raise ValueError(f"{name} must be > 0 on every joint, got {arr.tolist()}")
+    if nonnegative and np.any(arr < 0.0):
+        raise ValueError(f"{name} must be >= 0 on every joint, got {arr.tolist()}")
+    return arr

@@ -1,0 +1,165 @@
+"""Load the PUMA 560 plant and nominal models from the packaged MJCF.
+
+Two models take part in every closed-loop run:
+
+* the **plant**: the MuJoCo model as it really is in the scenario (it may carry a payload,
+  have friction switched on, or be disturbed);
+* the **nominal** model: what the controller's designer believes (no payload, no
+  disturbance). The controller forms its computed torque on the nominal model only.
+
+Both come from :func:`load_model`. Each call compiles a fresh ``MjModel``, so editing one model
+(payload, friction, parameter errors) never touches another.
+
+Friction: the robot file carries the viscous ``damping = G²·B`` and Coulomb
+``frictionloss = |G|·(Tc⁺ − Tc⁻)/2`` borrowed from Corke's ``mdl_puma560``. The paper's robot,
+``p560m``, has none, so ``friction=False`` (zeroing both) is the default everywhere.
+
+Payload semantics (``combine``): the payload is a point mass welded to link 6 at a position in
+the link-6 frame; it adds to link 6's own mass. This is what the toolbox's Python port does
+(``__payload_combine`` in the reference data). The MATLAB toolbox's ``payload(m, p)`` instead
+*replaces* link 6's mass and centre of mass (``overwrite``); :mod:`pumactl.dynamics` can
+compute both, the MuJoCo model only the physical one.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from importlib import resources
+from pathlib import Path
+
+import mujoco
+import numpy as np
+from numpy.typing import NDArray
+
+from pumactl import params
+from pumactl._validate import vector
+from pumactl.dynamics import Payload
+
+ROBOT_XML = "puma560.xml"
+SCENE_XML = "scene.xml"
+
+POSES: dict[str, NDArray[np.float64]] = {
+    "qz": params.Q_ZERO_RAD,
+    "qr": params.Q_READY_RAD,
+    "qf": params.Q_GOAL_RAD,
+}
+"""Named poses [rad]: ``qz`` zero pose, ``qr`` ready (upright), ``qf`` the paper's goal."""
+
+LINK_BODIES: tuple[str, ...] = ("link1", "link2", "link3", "link4", "link5", "link6")
+PAYLOAD_BODY = "payload"
+
+
+def asset_path(name: str = SCENE_XML) -> Path:
+    """Path of a packaged asset (``"scene.xml"`` or ``"puma560.xml"``).
+
+    Raises:
+        ValueError: if ``name`` is not a packaged asset.
+    """
+    root = resources.files("pumactl") / "assets"
+    path = Path(str(root / name))
+    if not path.is_file():
+        valid = sorted(p.name for p in Path(str(root)).glob("*.xml"))
+        raise ValueError(f"asset {name!r} is not packaged with pumactl; valid: {valid}")
+    return path
+
+
+def load_model(*, scene: bool = True, friction: bool = False,
+               payload: Payload | None = None) -> mujoco.MjModel:
+    """Compile a fresh PUMA 560 model from the packaged MJCF.
+
+    Args:
+        scene: include floor, lights and cameras (``scene.xml``); ``False`` loads the robot
+            alone. The dynamics are the same either way.
+        friction: keep the borrowed viscous and Coulomb friction. ``False`` (default) zeroes
+            ``dof_damping`` and ``dof_frictionloss``: the paper's ``p560m`` has none.
+        payload: a :class:`Payload` welded to link 6 (combine semantics), or ``None``.
+
+    Returns:
+        A new ``MjModel`` that shares nothing with any other.
+    """
+    if not isinstance(friction, (bool, np.bool_)):
+        raise ValueError(f"friction must be True or False, got {friction!r}")
+    if payload is not None and not isinstance(payload, Payload):
+        raise ValueError(
+            f"payload must be a pumactl.model.Payload or None, got {type(payload).__name__}"
+        )
+    spec = mujoco.MjSpec.from_file(str(asset_path(SCENE_XML if scene else ROBOT_XML)))
+    if payload is not None and payload.mass_kg > 0.0:
+        _add_payload_body(spec, payload)
+    model = spec.compile()
+    set_friction(model, bool(friction))
+    return model
+
+
+def _add_payload_body(spec: mujoco.MjSpec, payload: Payload) -> None:
+    body = spec.body("link6").add_body(name=PAYLOAD_BODY, pos=list(payload.pos_m))
+    body.explicitinertial = True
+    body.mass = payload.mass_kg
+    body.ipos = [0.0, 0.0, 0.0]
+    body.inertia = [0.0, 0.0, 0.0]  # a point mass, as in the toolbox
+    # A visual block whose size grows with the mass (steel, 7850 kg/m^3); no mass of its own.
+    side = float(np.cbrt(payload.mass_kg / 7850.0))
+    body.add_geom(
+        type=mujoco.mjtGeom.mjGEOM_BOX, size=[side / 2] * 3, contype=0, conaffinity=0,
+        group=2, mass=0.0, rgba=[0.25, 0.45, 0.85, 1.0],
+    )
+
+
+def set_friction(model: mujoco.MjModel, enabled: bool) -> None:
+    """Switch the borrowed joint friction on (values from :mod:`pumactl.params`) or off.
+
+    Edits ``model`` in place: ``dof_damping = G²·B`` [N·m·s/rad] and
+    ``dof_frictionloss = |G|·(Tc⁺ − Tc⁻)/2`` [N·m], or zero for both.
+    """
+    ids = joint_dof_ids(model)
+    if enabled:
+        model.dof_damping[ids] = params.viscous_nms_per_rad()
+        model.dof_frictionloss[ids] = params.coulomb_symmetric_nm()
+    else:
+        model.dof_damping[ids] = 0.0
+        model.dof_frictionloss[ids] = 0.0
+
+
+def joint_dof_ids(model: mujoco.MjModel) -> NDArray[np.intp]:
+    """DOF addresses of joints ``j1..j6`` in order."""
+    return np.array([model.jnt_dofadr[model.joint(n).id] for n in params.JOINT_NAMES])
+
+
+def has_friction(model: mujoco.MjModel) -> bool:
+    """Whether any joint of ``model`` has damping or friction loss."""
+    return bool(np.any(model.dof_damping) or np.any(model.dof_frictionloss))
+
+
+def payload_of(model: mujoco.MjModel) -> Payload | None:
+    """The payload welded to link 6 of ``model``, or ``None``."""
+    bid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, PAYLOAD_BODY)
+    if bid < 0:
+        return None
+    return Payload(float(model.body_mass[bid]), model.body_pos[bid].copy())
+
+
+def pose(name: str | Sequence[float]) -> NDArray[np.float64]:
+    """A joint configuration [rad] by name (``qz``, ``qr``, ``qf``) or as 6 numbers."""
+    if isinstance(name, str):
+        if name not in POSES:
+            raise ValueError(f"unknown pose {name!r}; valid: {sorted(POSES)}")
+        return POSES[name].copy()
+    return vector("pose", name)
+
+
+def summary(model: mujoco.MjModel) -> str:
+    """A short human-readable description of ``model``: masses, armature, friction, payload."""
+    ids = joint_dof_ids(model)
+    lines = [f"PUMA 560 (AKB) — MuJoCo {mujoco.__version__}, timestep {model.opt.timestep} s, "
+             f"integrator {mujoco.mjtIntegrator(model.opt.integrator).name}"]
+    lines.append("joint  mass[kg]  armature[kg·m²]  damping[N·m·s/rad]  frictionloss[N·m]")
+    for i, name in enumerate(params.JOINT_NAMES):
+        bid = model.body(LINK_BODIES[i]).id
+        lines.append(
+            f"{name:5s}  {model.body_mass[bid]:8.3f}  {model.dof_armature[ids[i]]:15.5f}  "
+            f"{model.dof_damping[ids[i]]:18.5f}  {model.dof_frictionloss[ids[i]]:17.5f}"
+        )
+    pl = payload_of(model)
+    lines.append("payload: none" if pl is None else
+                 f"payload: {pl.mass_kg:g} kg at {pl.pos_m.tolist()} m (link-6 frame)")
+    return "\n".join(lines)
