@@ -1,0 +1,102 @@
+"""PD and PID outer-loop laws for computed-torque control.
+
+Conventions (as everywhere in pumactl): ``e = q_d − q`` [rad], ``ė = qd_d − qd`` [rad/s],
+``u`` [rad/s²]. With an exact model the closed loop of every joint is
+``ë + Kv·ė + Kp·e = 0`` (PD) or ``e⃛ + Kv·ë + Kp·ė + Ki·e = 0`` (PID).
+
+Default gains (the paper gives none):
+
+* ``Kp = 100 s⁻²``, ``Kv = 20 s⁻¹``: natural frequency ωn = 10 rad/s, damping ratio 1
+  (critically damped, no overshoot), fast against the 5 s move and slow against the 1 kHz
+  control rate (ωn·dt = 0.01).
+* ``Ki = 200 s⁻³`` with the same Kp, Kv: the closed-loop poles are −13.8 and
+  −3.10 ± 2.21j rad/s (damping ratio 0.81 on the slow pair), so a constant disturbance's
+  error decays with a time constant of about 0.32 s and the loop keeps the PD's stiffness.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from pumactl._validate import vector
+from pumactl.controllers.base import OuterLoopLaw
+
+DEFAULT_KP: float = 100.0
+"""Default proportional gain [s⁻²] (ωn = 10 rad/s)."""
+DEFAULT_KV: float = 20.0
+"""Default derivative gain [s⁻¹] (damping ratio 1 with DEFAULT_KP)."""
+DEFAULT_KI: float = 200.0
+"""Default integral gain [s⁻³]."""
+
+
+class PDLaw(OuterLoopLaw):
+    """``u = Kp·e + Kv·ė``.
+
+    Args:
+        kp: proportional gain [s⁻²], a scalar or one per joint, ≥ 0.
+        kv: derivative gain [s⁻¹], a scalar or one per joint, ≥ 0.
+    """
+
+    name = "pd"
+
+    def __init__(self, kp: ArrayLike = DEFAULT_KP, kv: ArrayLike = DEFAULT_KV) -> None:
+        self.kp = vector("kp", kp, nonnegative=True)
+        self.kv = vector("kv", kv, nonnegative=True)
+        self._tmp = np.zeros(6)
+
+    def compute(self, e: NDArray[np.float64], de: NDArray[np.float64], dt: float,
+                out: NDArray[np.float64]) -> NDArray[np.float64]:
+        np.multiply(self.kp, e, out=out)
+        np.multiply(self.kv, de, out=self._tmp)
+        out += self._tmp
+        return out
+
+    def params(self) -> dict[str, list[float]]:
+        return {"Kp": self.kp.tolist(), "Kv": self.kv.tolist()}
+
+
+class PIDLaw(PDLaw):
+    """``u = Kp·e + Kv·ė + Ki·∫e dt``, the integral reset at the start of every run.
+
+    Args:
+        kp: proportional gain [s⁻²], ≥ 0.
+        kv: derivative gain [s⁻¹], ≥ 0.
+        ki: integral gain [s⁻³], ≥ 0.
+        integral_limit: optional anti-windup clamp on ``|∫e dt|`` per joint [rad·s]
+            (``None``: no clamp). The integral is clamped after each update.
+    """
+
+    name = "pid"
+
+    def __init__(self, kp: ArrayLike = DEFAULT_KP, kv: ArrayLike = DEFAULT_KV,
+                 ki: ArrayLike = DEFAULT_KI, integral_limit: ArrayLike | None = None) -> None:
+        super().__init__(kp, kv)
+        self.ki = vector("ki", ki, nonnegative=True)
+        self.integral_limit = (None if integral_limit is None else
+                               vector("integral_limit", integral_limit, positive=True))
+        self.integral = np.zeros(6)
+        """Running ``∫e dt`` [rad·s]."""
+
+    def reset(self) -> None:
+        self.integral[:] = 0.0
+
+    def compute(self, e: NDArray[np.float64], de: NDArray[np.float64], dt: float,
+                out: NDArray[np.float64]) -> NDArray[np.float64]:
+        np.multiply(e, dt, out=self._tmp)
+        self.integral += self._tmp
+        if self.integral_limit is not None:
+            np.clip(self.integral, -self.integral_limit, self.integral_limit,
+                    out=self.integral)
+        super().compute(e, de, dt, out)
+        np.multiply(self.ki, self.integral, out=self._tmp)
+        out += self._tmp
+        return out
+
+    def params(self) -> dict[str, list[float]]:
+        p = super().params()
+        p["Ki"] = self.ki.tolist()
+        if self.integral_limit is not None:
+            p["integral_limit"] = self.integral_limit.tolist()
+        return p
+

@@ -1,0 +1,315 @@
+"""The MuJoCo step loop: a scenario's plant under a computed-torque controller.
+
+Timing conventions:
+
+* physics at ``dt_s`` (default 1 ms, the model's timestep), ``implicitfast``;
+* the reference is ``jtraj(q0, qf)`` over ``duration_s`` (a quintic with zero boundary
+  velocity and acceleration), then ``qf`` held for ``hold_s``;
+* the controller runs every ``control_every`` physics steps and its torque is held in between
+  (zero-order hold); its period is ``control_every · dt_s``;
+* sample ``k`` of the log is the state at ``t_k = k·dt_s`` (``k = 0..N``,
+  ``N = (duration_s + hold_s)/dt_s``) and the torque applied over ``[t_k, t_k+1)``; the
+  disturbance row ``k`` acts over the same interval.
+
+Errors are ``e = q_d − q`` [rad] and ``ė = qd_d − qd`` [rad/s].
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import mujoco
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from pumactl import params
+from pumactl._validate import finite_float, vector
+from pumactl.controllers import make_law
+from pumactl.controllers.base import OuterLoopLaw
+from pumactl.controllers.ctc import ComputedTorque
+from pumactl.scenarios import Scenario, get_scenario
+from pumactl.trajectory import jtraj
+
+DEFAULT_DURATION_S = 5.0
+DEFAULT_HOLD_S = 1.0
+DEFAULT_DT_S = 0.001
+CHECK_EVERY = 100
+"""Steps between divergence checks (non-finite state or MuJoCo warnings)."""
+
+
+class SimulationDiverged(RuntimeError):
+    """The plant's state became non-finite or MuJoCo raised a warning during the run."""
+
+
+@dataclass
+class SimResult:
+    """Logs and settings of one run. Arrays have one row per physics step (plus t = 0).
+
+    Attributes:
+        time_s: (n,) time [s].
+        q, qd: (n, 6) plant joint positions [rad] and velocities [rad/s].
+        q_d, qd_d, qdd_d: (n, 6) reference position [rad], velocity [rad/s],
+            acceleration [rad/s²].
+        tau: (n, 6) commanded joint torque [N·m] applied over [t_k, t_k+1).
+        disturbance: (n, 6) disturbance torque on the plant [N·m].
+        controller: controller name (``pd``, ``pid``, ``flc``).
+        scenario: the scenario's description (see :meth:`Scenario.describe`).
+        params: every gain and scaling the controller used.
+        duration_s, hold_s, dt_s, control_every: the run's timing.
+    """
+
+    time_s: NDArray[np.float64]
+    q: NDArray[np.float64]
+    qd: NDArray[np.float64]
+    q_d: NDArray[np.float64]
+    qd_d: NDArray[np.float64]
+    qdd_d: NDArray[np.float64]
+    tau: NDArray[np.float64]
+    disturbance: NDArray[np.float64]
+    controller: str
+    scenario: dict[str, Any]
+    params: dict[str, Any]
+    duration_s: float
+    hold_s: float
+    dt_s: float
+    control_every: int = 1
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    ARRAYS = ("time_s", "q", "qd", "q_d", "qd_d", "qdd_d", "tau", "disturbance")
+
+    @property
+    def e(self) -> NDArray[np.float64]:
+        """Position error ``q_d − q`` [rad], (n, 6)."""
+        return self.q_d - self.q
+
+    @property
+    def de(self) -> NDArray[np.float64]:
+        """Velocity error ``qd_d − qd`` [rad/s], (n, 6)."""
+        return self.qd_d - self.qd
+
+    @property
+    def scenario_name(self) -> str:
+        return str(self.scenario.get("name", "?"))
+
+    def meta(self) -> dict[str, Any]:
+        """Settings as plain data (JSON-ready)."""
+        return {
+            "controller": self.controller, "scenario": self.scenario, "params": self.params,
+            "duration_s": self.duration_s, "hold_s": self.hold_s, "dt_s": self.dt_s,
+            "control_every": self.control_every, "joints": list(params.JOINT_NAMES),
+            **self.extra,
+        }
+
+    def metrics(self) -> dict[str, Any]:
+        """Per-joint and overall metrics (see :mod:`pumactl.metrics`)."""
+        from pumactl.metrics import compute_metrics
+
+        return compute_metrics(self)
+
+    def save_npz(self, path: str | Path) -> Path:
+        """Write every array and the settings (as JSON) to a ``.npz`` file."""
+        from pumactl.io import atomic_write_bytes
+
+        buf = io.BytesIO()
+        np.savez_compressed(buf, **{k: getattr(self, k) for k in self.ARRAYS},
+                            meta=np.array(json.dumps(self.meta())))
+        return atomic_write_bytes(path, buf.getvalue())
+
+    @classmethod
+    def load_npz(cls, path: str | Path) -> SimResult:
+        """Read a result written by :meth:`save_npz`."""
+        with np.load(path, allow_pickle=False) as z:
+            meta = json.loads(str(z["meta"]))
+            arrays = {k: z[k] for k in cls.ARRAYS}
+        extra = {k: v for k, v in meta.items() if k not in {
+            "controller", "scenario", "params", "duration_s", "hold_s", "dt_s",
+            "control_every", "joints"}}
+        return cls(**arrays, controller=meta["controller"], scenario=meta["scenario"],
+                   params=meta["params"], duration_s=meta["duration_s"],
+                   hold_s=meta["hold_s"], dt_s=meta["dt_s"],
+                   control_every=meta["control_every"], extra=extra)
+
+    def save_csv(self, path: str | Path) -> Path:
+        """Write the log as CSV: one row per sample; radians, rad/s, N·m in the headers."""
+        from pumactl.io import atomic_write_bytes
+
+        names = params.JOINT_NAMES
+        columns: list[tuple[str, NDArray[np.float64]]] = [("time_s", self.time_s)]
+        for label, arr in (("q_rad", self.q), ("qd_rad_s", self.qd), ("q_d_rad", self.q_d),
+                           ("qd_d_rad_s", self.qd_d), ("e_rad", self.e),
+                           ("tau_nm", self.tau), ("tau_dist_nm", self.disturbance)):
+            columns += [(f"{label}_{j}", arr[:, i]) for i, j in enumerate(names)]
+        text = io.StringIO()
+        writer = csv.writer(text, lineterminator="\n")
+        writer.writerow([c for c, _ in columns])
+        data = np.column_stack([a for _, a in columns])
+        writer.writerows([[repr(float(x)) for x in row] for row in data])
+        return atomic_write_bytes(path, text.getvalue().encode())
+
+
+def reference(q0: NDArray[np.float64], qf: NDArray[np.float64], duration_s: float,
+              time_s: NDArray[np.float64]) -> tuple[NDArray, NDArray, NDArray]:
+    """``jtraj(q0, qf)`` over ``[0, duration_s]`` sampled at ``time_s``, then ``qf`` held."""
+    n = len(time_s)
+    q_d = np.empty((n, 6))
+    qd_d = np.zeros((n, 6))
+    qdd_d = np.zeros((n, 6))
+    moving = time_s <= duration_s + 1e-12
+    t_move = np.minimum(time_s[moving], duration_s)
+    t_move[-1] = duration_s  # jtraj scales time by max(t): make it exactly the duration
+    qm, qdm, qddm = jtraj(q0, qf, t_move)
+    q_d[moving], qd_d[moving], qdd_d[moving] = qm, qdm, qddm
+    q_d[~moving] = qf
+    return q_d, qd_d, qdd_d
+
+
+def _steps(name: str, total_s: float, dt_s: float) -> int:
+    n = total_s / dt_s
+    n_int = int(round(n))
+    if abs(n - n_int) > 1e-6 * max(1.0, n):
+        raise ValueError(f"{name} = {total_s} s is not a whole number of steps of dt {dt_s} s")
+    return n_int
+
+
+def simulate(
+    controller: str | OuterLoopLaw = "pd",
+    scenario: str | Scenario = "nominal",
+    *,
+    duration_s: float = DEFAULT_DURATION_S,
+    hold_s: float = DEFAULT_HOLD_S,
+    dt_s: float = DEFAULT_DT_S,
+    control_every: int = 1,
+    q0: ArrayLike = params.Q_ZERO_RAD,
+    qf: ArrayLike = params.Q_GOAL_RAD,
+    gains: dict[str, Any] | None = None,
+    nominal: mujoco.MjModel | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> SimResult:
+    """Run one closed-loop simulation.
+
+    Args:
+        controller: ``"pd"``, ``"pid"``, ``"flc"`` or an :class:`OuterLoopLaw` instance.
+        scenario: a registered scenario name (see :data:`pumactl.scenarios.SCENARIOS`) or a
+            :class:`Scenario`.
+        duration_s: length of the move [s], > 0.
+        hold_s: time ``qf`` is held after the move [s], ≥ 0.
+        dt_s: physics time step [s], > 0 (the plant's ``opt.timestep`` is set to it).
+        control_every: control period in physics steps (zero-order hold), ≥ 1.
+        q0, qf: start and goal [rad]; defaults: zero pose and the paper's goal.
+        gains: keyword overrides for the named controller's gains (e.g. ``{"kp": 50}``).
+        nominal: the controller's model; default the scenario's nominal model. Never the
+            plant.
+        progress: called as ``progress(steps_done, steps_total)`` every 500 steps.
+
+    Returns:
+        A :class:`SimResult`.
+
+    Raises:
+        ValueError: for bad arguments (the message names the argument).
+        SimulationDiverged: the state became non-finite or MuJoCo warned; says when, which
+            joint and what the state was.
+    """
+    duration_s = finite_float("duration_s", duration_s, positive=True)
+    hold_s = finite_float("hold_s", hold_s, nonnegative=True)
+    dt_s = finite_float("dt_s", dt_s, positive=True)
+    if isinstance(control_every, bool) or not isinstance(control_every, (int, np.integer)) \
+            or control_every < 1:
+        raise ValueError(f"control_every must be an integer >= 1, got {control_every!r}")
+    control_every = int(control_every)
+    q0 = vector("q0", q0)
+    qf = vector("qf", qf)
+    _steps("duration_s", duration_s, dt_s)
+    n_steps = _steps("duration_s + hold_s", duration_s + hold_s, dt_s)
+    if isinstance(controller, OuterLoopLaw):
+        if gains:
+            raise ValueError("gains can only be given with a controller name, not a law")
+        law = controller
+    else:
+        law = make_law(controller, **(gains or {}))
+    scen = get_scenario(scenario)
+
+    plant = scen.plant_model(scene=False)
+    plant.opt.timestep = dt_s
+    plant.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_AUTORESET
+    if nominal is None:
+        nominal = scen.nominal_model()
+    ctc = ComputedTorque(nominal, law)
+    ctc.reset()
+
+    time_s = np.arange(n_steps + 1) * dt_s
+    q_d, qd_d, qdd_d = reference(q0, qf, duration_s, time_s)
+    dist = np.ascontiguousarray(scen.disturbance.torques(time_s), dtype=np.float64)
+    has_dist = bool(np.any(dist))
+    log_q = np.empty((n_steps + 1, 6))
+    log_qd = np.empty((n_steps + 1, 6))
+    log_tau = np.empty((n_steps + 1, 6))
+
+    data = mujoco.MjData(plant)
+    data.qpos[:] = q0
+    mujoco.mj_forward(plant, data)
+    ctrl_dt = control_every * dt_s
+    qpos, qvel, ctrl, applied = data.qpos, data.qvel, data.ctrl, data.qfrc_applied
+    step = mujoco.mj_step
+    torque = ctc.torque
+    for k in range(n_steps + 1):
+        log_q[k] = qpos
+        log_qd[k] = qvel
+        if k % control_every == 0:
+            ctrl[:] = torque(qpos, qvel, q_d[k], qd_d[k], qdd_d[k], ctrl_dt)
+        log_tau[k] = ctrl
+        if k == n_steps:
+            break
+        if has_dist:
+            applied[:] = dist[k]
+        step(plant, data)
+        if k % CHECK_EVERY == CHECK_EVERY - 1:
+            _check(data, log_q, log_qd, k - CHECK_EVERY + 1, k + 1, time_s)
+            if progress is not None and (k + 1) % 500 == 0:
+                progress(k + 1, n_steps)
+    _check(data, log_q, log_qd, max(0, n_steps - CHECK_EVERY), n_steps + 1, time_s)
+    if progress is not None:
+        progress(n_steps, n_steps)
+    return SimResult(
+        time_s=time_s, q=log_q, qd=log_qd, q_d=q_d, qd_d=qd_d, qdd_d=qdd_d, tau=log_tau,
+        disturbance=dist, controller=law.name, scenario=scen.describe(), params=ctc.params(),
+        duration_s=duration_s, hold_s=hold_s, dt_s=dt_s, control_every=control_every,
+    )
+
+
+def _check(data: mujoco.MjData, log_q: NDArray, log_qd: NDArray, lo: int, hi: int,
+           time_s: NDArray) -> None:
+    """Raise :class:`SimulationDiverged` if rows lo..hi are not finite or MuJoCo warned."""
+    block = np.concatenate([log_q[lo:hi], log_qd[lo:hi]], axis=1)
+    state_ok = np.isfinite(block).all() and math.isfinite(float(np.sum(data.qacc)))
+    warned = np.flatnonzero(data.warning.number)
+    if state_ok and warned.size == 0:
+        return
+    if not state_ok:
+        bad_rows = np.flatnonzero(~np.isfinite(block).all(axis=1))
+        k = lo + int(bad_rows[0]) if bad_rows.size else hi - 1
+        cols = np.flatnonzero(~np.isfinite(block[k - lo])) if bad_rows.size else \
+            np.flatnonzero(~np.isfinite(data.qacc))
+        joint = params.JOINT_NAMES[int(cols[0]) % 6] if cols.size else "?"
+        k_ok = max(k - 1, 0)
+        raise SimulationDiverged(
+            f"simulation diverged at t = {time_s[k]:.4f} s: joint {joint} became non-finite; "
+            f"last finite state at t = {time_s[k_ok]:.4f} s: "
+            f"q = {np.round(log_q[k_ok], 4).tolist()} rad, "
+            f"qd = {np.round(log_qd[k_ok], 4).tolist()} rad/s"
+        )
+    names = [mujoco.mjtWarning(int(i)).name for i in warned]
+    k = hi - 1
+    worst = int(np.argmax(np.abs(log_qd[k])))
+    raise SimulationDiverged(
+        f"MuJoCo warned ({', '.join(names)}) between t = {time_s[lo]:.4f} and "
+        f"{time_s[k]:.4f} s; largest velocity on joint {params.JOINT_NAMES[worst]}; "
+        f"state at t = {time_s[k]:.4f} s: q = {np.round(log_q[k], 4).tolist()} rad, "
+        f"qd = {np.round(log_qd[k], 4).tolist()} rad/s"
+    )
