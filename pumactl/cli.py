@@ -1,0 +1,297 @@
+"""The ``pumactl`` command.
+
+Exit codes: 0 success, 2 bad usage (one line on stderr), 1 a failed run (one line on stderr).
+Angles on the command line are in degrees only where an option says so; everything else is SI
+(seconds, radians, N·m, kg).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any, NoReturn
+
+from pumactl import __version__
+
+EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
+
+
+class UsageError(Exception):
+    """Bad usage: reported as one line on stderr with exit status 2."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse that reports usage errors as one line and exit status 2."""
+
+    def error(self, message: str) -> NoReturn:
+        raise UsageError(f"{self.prog}: {message}")
+
+
+def _floats(text: str) -> float | list[float]:
+    """``"100"`` -> 100.0; ``"1,2,3,4,5,6"`` -> a list of 6 floats (per-joint values)."""
+    parts = [p.strip() for p in text.split(",")]
+    try:
+        values = [float(p) for p in parts]
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected a number or 6 comma-separated numbers, got {text!r}"
+        ) from None
+    if len(values) not in (1, 6):
+        raise argparse.ArgumentTypeError(
+            f"expected 1 or 6 comma-separated numbers, got {len(values)} in {text!r}"
+        )
+    return values[0] if len(values) == 1 else values
+
+
+def _add_timing(p: argparse.ArgumentParser) -> None:
+    from pumactl.simulate import DEFAULT_DT_S, DEFAULT_DURATION_S, DEFAULT_HOLD_S
+
+    p.add_argument("--duration", type=float, default=DEFAULT_DURATION_S, metavar="S",
+                   help=f"length of the move q0 -> qf along jtraj [s] (default "
+                        f"{DEFAULT_DURATION_S:g})")
+    p.add_argument("--hold", type=float, default=DEFAULT_HOLD_S, metavar="S",
+                   help=f"time qf is held after the move [s] (default {DEFAULT_HOLD_S:g})")
+    p.add_argument("--dt", type=float, default=DEFAULT_DT_S, metavar="S",
+                   help=f"physics time step [s] (default {DEFAULT_DT_S:g})")
+    p.add_argument("--control-every", type=int, default=1, metavar="N",
+                   help="control period in physics steps, zero-order hold (default 1)")
+
+
+def _add_gains(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group(
+        "gains", "a number for all joints or 6 comma-separated values; defaults in the README"
+    )
+    g.add_argument("--kp", type=_floats, metavar="X", help="proportional gain Kp [1/s^2]")
+    g.add_argument("--kv", type=_floats, metavar="X", help="derivative gain Kv [1/s]")
+    g.add_argument("--ki", type=_floats, metavar="X", help="integral gain Ki [1/s^3] (pid)")
+    g.add_argument("--e-scale", type=_floats, metavar="RAD",
+                   help="FLC error universe half-width [rad] (flc)")
+
+
+def _check_timing(args: argparse.Namespace) -> None:
+    import math
+
+    for opt, value, lo in (("--duration", args.duration, "> 0"), ("--hold", args.hold, ">= 0"),
+                           ("--dt", args.dt, "> 0")):
+        bad = not math.isfinite(value) or (value <= 0 if lo == "> 0" else value < 0)
+        if bad:
+            raise UsageError(f"pumactl {args.command}: {opt} must be a finite number {lo} s, "
+                             f"got {value}")
+    if args.control_every < 1:
+        raise UsageError(f"pumactl {args.command}: --control-every must be >= 1, "
+                         f"got {args.control_every}")
+
+
+def _gains(args: argparse.Namespace) -> dict[str, Any]:
+    gains: dict[str, Any] = {}
+    for name in ("kp", "kv", "ki", "e_scale"):
+        value = getattr(args, name, None)
+        if value is None:
+            continue
+        if name == "ki" and args.controller != "pid":
+            raise UsageError(f"pumactl {args.command}: --ki applies to --controller pid, "
+                             f"not {args.controller}")
+        if name == "e_scale" and args.controller != "flc":
+            raise UsageError(f"pumactl {args.command}: --e-scale applies to --controller flc, "
+                             f"not {args.controller}")
+        gains[name] = value
+    return gains
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from pumactl.controllers import CONTROLLERS
+    from pumactl.scenarios import SCENARIOS
+
+    parser = _Parser(
+        prog="pumactl",
+        description="PUMA 560 (AKB) in MuJoCo: computed-torque and fuzzy-logic control.",
+    )
+    parser.add_argument("--version", action="version", version=f"pumactl {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+
+    ctrl_help = "; ".join(f"{k}: {v}" for k, v in CONTROLLERS.items())
+    p = sub.add_parser(
+        "simulate", help="run one controller in one scenario",
+        description="Run one closed-loop simulation and report its metrics. "
+                    "Errors are e = q_d - q [rad].",
+    )
+    p.add_argument("--controller", choices=list(CONTROLLERS), default="pd",
+                   help=f"outer-loop law (default pd). {ctrl_help}")
+    p.add_argument("--scenario", choices=list(SCENARIOS), default="nominal", metavar="NAME",
+                   help="what the plant carries and what disturbs it (default nominal); one "
+                        f"of: {', '.join(SCENARIOS)}")
+    _add_timing(p)
+    _add_gains(p)
+    p.add_argument("--out", type=Path, metavar="DIR",
+                   help="write the log (run.npz, run.csv) and a tracking/error figure here")
+    p.add_argument("--video", action="store_true",
+                   help="also write an MP4 of the run (with a ghost arm at the reference) "
+                        "to --out")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace existing files in --out (default: refuse)")
+    p.add_argument("--json", action="store_true",
+                   help="print exactly one JSON object (settings, params, metrics) on stdout")
+    p.set_defaults(func=cmd_simulate)
+    return parser
+
+
+def cmd_simulate(args: argparse.Namespace) -> int:
+    from pumactl.io import prepare_output_dir
+    from pumactl.simulate import simulate
+
+    _check_timing(args)
+    gains = _gains(args)
+    if args.video and args.out is None:
+        raise UsageError("pumactl simulate: --video needs --out DIR")
+    outputs = ["run.npz", "run.csv", "tracking.png"] + (["run.mp4"] if args.video else [])
+    if args.out is not None:
+        prepare_output_dir(args.out, outputs, overwrite=args.overwrite)
+    progress = None if args.json else _progress_bar("simulate")
+    try:
+        result = simulate(
+            args.controller, args.scenario, duration_s=args.duration, hold_s=args.hold,
+            dt_s=args.dt, control_every=args.control_every, gains=gains,
+            progress=progress,
+        )
+    finally:
+        if progress is not None:
+            progress.close()
+    files: dict[str, str] = {}
+    if args.out is not None:
+        files["npz"] = str(result.save_npz(args.out / "run.npz"))
+        files["csv"] = str(result.save_csv(args.out / "run.csv"))
+        files.update(_simulate_extras(result, args))
+    report = result_json(result)
+    if files:
+        report["files"] = files
+    if args.json:
+        print(json.dumps(report))
+    else:
+        print(metrics_table(report))
+        for kind, path in files.items():
+            print(f"wrote {kind}: {path}")
+    return EXIT_OK
+
+
+def _simulate_extras(result: Any, args: argparse.Namespace) -> dict[str, str]:
+    """Figure (and video) for ``simulate --out``; filled in by the plotting/rendering code."""
+    files: dict[str, str] = {}
+    try:
+        from pumactl import plots
+    except ImportError:  # pragma: no cover - plots ships with the package
+        return files
+    files["figure"] = str(plots.plot_tracking_and_error_overview(
+        result, args.out / "tracking.png", overwrite=args.overwrite))
+    if args.video:
+        from pumactl.render import render_run_video
+
+        files["video"] = str(render_run_video(
+            args.out / "run.mp4", result.time_s, result.q, result.q_d,
+            controller=result.controller, scenario=result.scenario_name,
+            overwrite=args.overwrite))
+    return files
+
+
+def result_json(result: Any) -> dict[str, Any]:
+    """The ``--json`` object of a run (keys documented in the README; none renamed)."""
+    m = result.metrics()
+    return {
+        "controller": result.controller,
+        "scenario": result.scenario_name,
+        "duration_s": result.duration_s,
+        "hold_s": result.hold_s,
+        "dt_s": result.dt_s,
+        "control_every": result.control_every,
+        "params": result.params,
+        "joints": m["joints"],
+        "metrics": m["metrics"],
+        "overall": m["overall"],
+    }
+
+
+def metrics_table(report: dict[str, Any]) -> str:
+    """A short human-readable table of a run's metrics (errors in degrees, torque in N·m)."""
+    import math
+
+    deg = 180.0 / math.pi
+    rows = [
+        ("RMS error [deg]", "rms_error_rad", deg),
+        ("max |e| [deg]", "max_abs_error_rad", deg),
+        ("IAE [deg·s]", "iae_rad_s", deg),
+        ("steady-state e [deg]", "steady_state_error_rad", deg),
+        ("final e [deg]", "final_error_rad", deg),
+        ("RMS torque [N·m]", "rms_torque_nm", 1.0),
+        ("peak torque [N·m]", "peak_torque_nm", 1.0),
+    ]
+    head = (f"{report['controller']} in scenario {report['scenario']!r}: "
+            f"{report['duration_s']:g} s move + {report['hold_s']:g} s hold, "
+            f"dt {report['dt_s']:g} s")
+    lines = [head, f"{'':22s}" + "".join(f"{j:>11s}" for j in report["joints"])
+             + f"{'overall':>11s}"]
+    for label, key, scale in rows:
+        vals = report["metrics"][key]
+        lines.append(f"{label:22s}" + "".join(f"{v * scale:11.4g}" for v in vals)
+                     + f"{report['overall'][key] * scale:11.4g}")
+    return "\n".join(lines)
+
+
+class _Bar:
+    """A tqdm progress bar on stderr driven by ``(done, total)`` callbacks."""
+
+    def __init__(self, desc: str) -> None:
+        self.desc = desc
+        self.bar = None
+
+    def __call__(self, done: int, total: int) -> None:
+        if self.bar is None:
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=total, desc=self.desc, unit="step", unit_scale=True,
+                            leave=False, file=sys.stderr, disable=None)
+        self.bar.update(done - self.bar.n)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+def _progress_bar(desc: str) -> _Bar:
+    return _Bar(desc)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``pumactl`` console script."""
+    from pumactl.io import OutputExistsError
+
+    try:
+        parser = build_parser()
+        args = parser.parse_args(argv)
+        if args.command is None:
+            parser.print_help(sys.stderr)
+            return EXIT_USAGE
+        return int(args.func(args))
+    except UsageError as exc:
+        print(str(exc), file=sys.stderr)
+        return EXIT_USAGE
+    except (ValueError, OutputExistsError) as exc:
+        print(f"pumactl: error: {_one_line(exc)}", file=sys.stderr)
+        return EXIT_USAGE
+    except BrokenPipeError:  # e.g. piped into `head`
+        return EXIT_OK
+    except KeyboardInterrupt:
+        print("pumactl: interrupted", file=sys.stderr)
+        return 130
+    except Exception as exc:  # a failed run: one line, no traceback
+        print(f"pumactl: failed: {type(exc).__name__}: {_one_line(exc)}", file=sys.stderr)
+        return EXIT_FAILED
+
+
+def _one_line(exc: BaseException) -> str:
+    return " ".join(str(exc).split())
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

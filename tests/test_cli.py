@@ -1,0 +1,117 @@
+"""The ``pumactl`` command: JSON output, files, exit codes and one-line errors."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from pumactl.cli import main
+from pumactl.metrics import METRIC_KEYS
+
+SHORT = ["--duration", "0.5", "--hold", "0.1"]
+
+
+def run(capsys, *argv: str) -> tuple[int, str, str]:
+    code = main(list(argv))
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def test_simulate_json_prints_exactly_one_object_with_the_documented_keys(capsys):
+    code, out, err = run(capsys, "simulate", "--controller", "pid", "--scenario",
+                         "disturbance", "--json", *SHORT)
+    assert code == 0
+    report = json.loads(out)  # the whole of stdout is one JSON object
+    for key in ("controller", "scenario", "duration_s", "hold_s", "dt_s", "params", "joints",
+                "metrics", "overall"):
+        assert key in report
+    assert report["controller"] == "pid" and report["scenario"] == "disturbance"
+    assert report["duration_s"] == 0.5 and report["hold_s"] == 0.1 and report["dt_s"] == 0.001
+    assert report["joints"] == ["j1", "j2", "j3", "j4", "j5", "j6"]
+    assert set(report["params"]) >= {"Kp", "Kv", "Ki"}
+    for key in METRIC_KEYS:
+        assert len(report["metrics"][key]) == 6
+        assert isinstance(report["overall"][key], float)
+    assert report["overall"]["max_abs_error_rad"] > 0
+
+
+def test_python_dash_m_pumactl_runs_the_command():
+    proc = subprocess.run(
+        [sys.executable, "-m", "pumactl", "simulate", "--json", *SHORT],
+        capture_output=True, text=True, check=False, timeout=120,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert json.loads(proc.stdout)["controller"] == "pd"
+
+
+def test_simulate_prints_a_metrics_table_without_json(capsys):
+    code, out, _ = run(capsys, "simulate", *SHORT)
+    assert code == 0
+    assert "RMS error [deg]" in out and "overall" in out
+
+
+def test_simulate_gains_reach_the_controller(capsys):
+    code, out, _ = run(capsys, "simulate", "--json", "--kp", "50", "--kv",
+                       "1,2,3,4,5,6", *SHORT)
+    assert code == 0
+    params = json.loads(out)["params"]
+    assert params["Kp"] == [50.0] * 6 and params["Kv"] == [1.0, 2.0, 3.0, 4.0, 5.0, 6.0]
+
+
+def test_simulate_writes_log_files_and_refuses_to_overwrite(tmp_path, capsys):
+    out_dir = tmp_path / "run"
+    code, _, _ = run(capsys, "simulate", "--out", str(out_dir), *SHORT)
+    assert code == 0
+    for name in ("run.npz", "run.csv"):
+        assert (out_dir / name).stat().st_size > 0
+    before = (out_dir / "run.csv").read_bytes()
+    code, _, err = run(capsys, "simulate", "--out", str(out_dir), "--scenario", "payload",
+                       *SHORT)
+    assert code == 2 and "--overwrite" in err and len(err.strip().splitlines()) == 1
+    assert (out_dir / "run.csv").read_bytes() == before
+    code, _, _ = run(capsys, "simulate", "--out", str(out_dir), "--overwrite", *SHORT)
+    assert code == 0
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["simulate", "--controller", "lqr"],
+        ["simulate", "--scenario", "windy"],
+        ["simulate", "--duration", "0"],
+        ["simulate", "--duration", "nan"],
+        ["simulate", "--hold", "-1"],
+        ["simulate", "--dt", "-0.001"],
+        ["simulate", "--dt", "0.0007"],
+        ["simulate", "--control-every", "0"],
+        ["simulate", "--kp", "1,2"],
+        ["simulate", "--kp", "fast"],
+        ["simulate", "--kv", "-3"],
+        ["simulate", "--ki", "5"],
+        ["simulate", "--video"],
+        ["simulate", "--no-such-option"],
+        ["no-such-command"],
+        [],
+    ],
+)
+def test_usage_errors_exit_2_with_one_line(capsys, argv):
+    code, out, err = run(capsys, *argv)
+    assert code == 2
+    assert out == ""
+    if argv:
+        assert len(err.strip().splitlines()) == 1, err
+        assert "Traceback" not in err
+
+
+def test_a_diverging_run_exits_1_with_one_line(capsys, monkeypatch):
+    from pumactl import simulate as sim
+
+    def boom(*args, **kwargs):
+        raise sim.SimulationDiverged("simulation diverged at t = 0.1 s: joint j3")
+
+    monkeypatch.setattr(sim, "simulate", boom)
+    code, _, err = run(capsys, "simulate", *SHORT)
+    assert code == 1 and "diverged" in err and len(err.strip().splitlines()) == 1
