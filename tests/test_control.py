@@ -234,7 +234,8 @@ def test_raises_if_disturbance_settings_are_invalid():
         NoiseDisturbance(1.0, bandwidth_hz=600.0).torques(np.arange(0, 1, 0.001))
 
 
-def test_divergence_stops_the_run_and_says_when_and_which_joint():
+def test_divergence_stops_the_run_and_says_when_and_which_joint(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # MuJoCo logs its instability warning to ./MUJOCO_LOG.TXT
     wild = Scenario("wild", "a huge torque on joint 3",
                     disturbance=ConstantDisturbance([0, 0, 1e12, 0, 0, 0]))
     with pytest.raises(SimulationDiverged, match=r"t = .* s.*j\d|j\d.*t = "):
