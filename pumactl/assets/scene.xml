@@ -27,11 +27,14 @@
       diffuse="0.25 0.25 0.28" castshadow="false"/>
     <geom name="floor" size="0 0 0.05" type="plane" material="groundplane" contype="0"
       conaffinity="0"/>
-    <!-- wide: the whole arm from the front right; wrist: close on the spherical wrist at qf. -->
-    <camera name="wide" pos="2.3 -1.9 1.7" xyaxes="0.6369 0.7710 0 -0.1880 0.1553 0.9698"
+    <!-- Cameras look at fixed points (videos: pumactl.render):
+         wide: the whole arm and its workspace from the front right, 2.2 m from (0, 0.05, 0.82);
+         side: from -y, 2.2 m from (0, 0, 0.8);
+         wrist: 1 m from the spherical wrist at qf, (-0.15, -0.02, 1.50). -->
+    <camera name="wide" pos="1.6 -1.3 1.5" xyaxes="0.6449 0.7643 0 -0.2361 0.1992 0.9511"
       fovy="45"/>
-    <camera name="side" pos="0.1 -2.6 1.0" xyaxes="1 0 0 0 0.0192 0.9998" fovy="45"/>
-    <camera name="wrist" pos="0.45 -0.75 1.8" xyaxes="0.7882 0.6154 0 -0.1896 0.2429 0.9513"
+    <camera name="side" pos="0 -2.2 1.0" xyaxes="1 0 0 0 0.0905 0.9959" fovy="45"/>
+    <camera name="wrist" pos="0.46 -0.69 1.92" xyaxes="0.7394 0.6732 0 -0.2831 0.3110 0.9073"
       fovy="40"/>
   </worldbody>
 </mujoco>
