@@ -110,23 +110,23 @@ DIAGONAL_RULE_TABLE: RuleTable = tuple(
 )
 """The usual PD-like table: output index ``clip((i − 3) + (j − 3), −3, 3) + 3``."""
 
-DEFAULT_E_SCALE_RAD: float = 0.1
+DEFAULT_E_SCALE_RAD: float = 1.0
 """Default error scaling S_e [rad]: the error that maps to the edge (PB) of the universe.
 
-Why 0.1 rad (5.7°): with the nominal model exact, computed torque leaves only the
-disturbance, and the paper's ``tau_d = [3.95, -9.87, 0.56, -0.095, -0.122, 0.031]`` N·m
-divided by the joint inertia (at least the reflected rotor inertia ``G²·Jm`` ≈ [1.14, 4.75,
-0.86, 0.20, 0.18, 0.21] kg·m², more with the links) is at most ≈ [3.5, 2.1, 0.65, 0.47, 0.67,
-0.15] rad/s². Against Kp = 100 s⁻², Kv = 20 s⁻¹ (critically damped, so the step response
-does not overshoot) that is a steady error of at most ≈ 0.035 rad (2°). The matched fuzzy
-law is softer than the PD away from the origin (with the paper's table the secant gain
-``f(x, 0)/x`` falls from f_x = 1.505 at x = 0 to 1.12 at x = 0.1 and ≈ 1 for
-0.2 ≤ x ≤ 2/3), so its error is up to ~1.5 times larger, ≈ 0.05 rad, i.e. |e|/S_e ≤ 0.5:
-well inside the universe, where the surface is close to linear. The output saturates at
-``u_max = S_u·max|f| = Kp·S_e·(8/9)/f_x`` ≈ 5.9 rad/s² (f_x: the surface slope at the
-origin, :func:`surface_slopes`), above the paper's disturbance. The 6 kg payload of the
-paper's load test needs tens of rad/s² on the wrist joints and will saturate this default;
-raise ``e_scale`` (and so ``u_max``) for that case.
+How it was chosen. The scalings are tied together by matching the PD defaults at the origin
+(``S_u = Kp·S_e/f_x``, ``S_de = S_u·f_y/Kv``), so S_e alone sets where the fuzzy law departs
+from the PD law and where it saturates: ``u_max = S_u·max|f| = Kp·S_e·0.889/f_x``
+(f_x = 1.505 for the paper's table, so u_max ≈ 59·S_e rad/s²). The universe must cover the
+errors and the corrective accelerations the paper's scenarios demand, or the FLC saturates
+and the arm sags under the load: the 6 kg payload needs about 32 rad/s² on joint 5 (the
+matched PD settles at e5 = 0.32 rad = 18.5°), the constant disturbance at most ~3.5 rad/s².
+S_e = 1 rad gives u_max ≈ 59 rad/s², a margin of about 1.8 on the largest demand, and keeps
+the largest PD error of those scenarios at a third of the universe.
+
+Measured (``pumactl simulate --controller flc --scenario payload --e-scale X``, RMS error over
+all joints, 5 s move + 1 s hold): S_e = 0.1 rad saturates (70° RMS, joint 5 falls by 270°);
+0.25 → 34°; 0.5 → 18°; 1.0 → 9.4°; 2.0 → 10°. Under the constant disturbance the RMS error
+is 0.82°, 0.67°, 0.60°, 0.57° and 0.55° for the same values. See the README's FLC section.
 """
 
 DEFAULT_SLOPE_STEP: float = 1e-6
