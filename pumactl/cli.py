@@ -135,6 +135,94 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true",
                    help="print exactly one JSON object (settings, params, metrics) on stdout")
     p.set_defaults(func=cmd_simulate)
+
+    def _list(valid: Sequence[str], kind: str):
+        def parse(text: str) -> list[str]:
+            names = [n.strip() for n in text.split(",") if n.strip()]
+            bad = [n for n in names if n not in valid]
+            if not names or bad:
+                raise argparse.ArgumentTypeError(
+                    f"unknown {kind} {(bad or [text])[0]!r}; valid: {', '.join(valid)}")
+            return names
+        return parse
+
+    p = sub.add_parser(
+        "bench", help="the controller x scenario matrix: tables and a bar chart",
+        description="Run every controller in every scenario; write results.csv, "
+                    "results.json, results.md and rms_error_bars.png to --out.",
+    )
+    p.add_argument("--controllers", type=_list(list(CONTROLLERS), "controller"),
+                   default=list(CONTROLLERS), metavar="A,B",
+                   help=f"comma-separated controllers (default {','.join(CONTROLLERS)})")
+    from pumactl.scenarios import PAPER_SCENARIOS
+
+    p.add_argument("--scenarios", type=_list(list(SCENARIOS), "scenario"),
+                   default=list(PAPER_SCENARIOS), metavar="A,B",
+                   help="comma-separated scenarios (default the paper's four: "
+                        f"{','.join(PAPER_SCENARIOS)}; all: {','.join(SCENARIOS)})")
+    _add_timing(p)
+    p.add_argument("--out", type=Path, default=Path("out/bench"), metavar="DIR",
+                   help="output directory (default out/bench)")
+    p.add_argument("--overwrite", action="store_true", help="replace existing files in --out")
+    p.add_argument("--json", action="store_true",
+                   help="print one JSON object {\"rows\": [...], \"files\": {...}} on stdout")
+    p.set_defaults(func=cmd_bench)
+
+    p = sub.add_parser(
+        "reproduce", help="regenerate everything the paper shows (figures, tables, video)",
+        description="Run PD-CTC, PID-CTC and FLC in the paper's four scenarios and write "
+                    "every figure, the rule table, the disturbance computation, the metrics "
+                    "table, a verdict and a comparison video, linked from DIR/index.md.",
+    )
+    p.add_argument("--out", type=Path, default=Path("out/paper"), metavar="DIR",
+                   help="output directory (default out/paper)")
+    p.add_argument("--duration", type=float, default=5.0, metavar="S",
+                   help="length of the move [s] (default 5, as in the paper)")
+    p.add_argument("--hold", type=float, default=1.0, metavar="S",
+                   help="hold after the move [s] (default 1)")
+    p.add_argument("--no-video", action="store_true",
+                   help="skip the comparison video (the slowest part, ~1 min)")
+    p.add_argument("--overwrite", action="store_true", help="replace existing files in --out")
+    p.set_defaults(func=cmd_reproduce, dt=0.001, control_every=1)
+
+    p = sub.add_parser(
+        "video", help="an MP4 of a run (or of all three controllers side by side)",
+        description="Simulate and render an MP4 with a translucent ghost arm at the "
+                    "reference pose and an overlay (time, controller, scenario, error).",
+    )
+    p.add_argument("--controller", choices=list(CONTROLLERS), default="pd",
+                   help="controller to show (default pd); ignored with --compare")
+    p.add_argument("--compare", action="store_true",
+                   help="render PD-CTC, PID-CTC and FLC side by side")
+    p.add_argument("--scenario", choices=list(SCENARIOS), default="disturbance+payload",
+                   metavar="NAME", help="scenario (default disturbance+payload)")
+    _add_timing(p)
+    p.add_argument("--camera", default="wide",
+                   help="camera: wide, side, wrist or free (default wide)")
+    p.add_argument("--width", type=int, default=640, metavar="PX",
+                   help="frame (panel) width [px], even (default 640)")
+    p.add_argument("--height", type=int, default=480, metavar="PX",
+                   help="frame (panel) height [px], even (default 480)")
+    p.add_argument("--fps", type=float, default=30.0, help="frames per second (default 30)")
+    p.add_argument("--no-shadows", action="store_true",
+                   help="turn shadows off (about twice as fast in software rendering)")
+    p.add_argument("--out", type=Path, default=Path("out/run.mp4"), metavar="FILE",
+                   help="output MP4 (default out/run.mp4)")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing file")
+    p.set_defaults(func=cmd_video)
+
+    p = sub.add_parser(
+        "surface", help="the FLC control surface and its membership functions",
+        description="Draw the fuzzy controller's control surface (3-D and heat map) and "
+                    "membership functions on the normalised universes.",
+    )
+    p.add_argument("--rules", choices=["paper", "diagonal"], default="paper",
+                   help="rule table: the paper's Table 1 or the PD-like diagonal table "
+                        "(default paper)")
+    p.add_argument("--out", type=Path, default=Path("out/surface"), metavar="DIR",
+                   help="output directory (default out/surface)")
+    p.add_argument("--overwrite", action="store_true", help="replace existing files in --out")
+    p.set_defaults(func=cmd_surface)
     return parser
 
 
@@ -176,6 +264,111 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_bench(args: argparse.Namespace) -> int:
+    from pumactl.io import prepare_output_dir
+    from pumactl.matrix import MATRIX_FILES, rows_to_markdown, run_matrix, write_matrix
+
+    _check_timing(args)
+    prepare_output_dir(args.out, list(MATRIX_FILES), overwrite=args.overwrite)
+    total = len(args.controllers) * len(args.scenarios)
+    bar = _run_bar("bench", total, disable=args.json)
+    try:
+        rows = run_matrix(args.controllers, args.scenarios, duration_s=args.duration,
+                          hold_s=args.hold, dt_s=args.dt,
+                          progress=lambda done, n, label: bar.update_to(done, label))
+    finally:
+        bar.close()
+    files = {k: str(v) for k, v in write_matrix(rows, args.out, overwrite=True).items()}
+    if args.json:
+        print(json.dumps({"rows": rows, "files": files}))
+    else:
+        print(rows_to_markdown(rows), end="")
+        for kind, path in files.items():
+            print(f"wrote {kind}: {path}")
+    return EXIT_OK
+
+
+def cmd_reproduce(args: argparse.Namespace) -> int:
+    from pumactl.reproduce import reproduce
+
+    _check_timing(args)
+    info = reproduce(args.out, duration_s=args.duration, hold_s=args.hold,
+                     video=not args.no_video, overwrite=args.overwrite,
+                     progress=lambda msg: print(f"pumactl reproduce: {msg}", file=sys.stderr))
+    print(info["verdict"])
+    print(f"wrote {len(info['files'])} files; open {info['out'] / 'index.md'}")
+    return EXIT_OK
+
+
+def cmd_video(args: argparse.Namespace) -> int:
+    from pumactl.simulate import simulate
+
+    _check_timing(args)
+    if args.out.suffix.lower() not in (".mp4", ".mov", ".mkv"):
+        raise UsageError(f"pumactl video: --out must end in .mp4, .mov or .mkv, got {args.out}")
+    for opt, value in (("--width", args.width), ("--height", args.height)):
+        if value <= 0 or value % 2:
+            raise UsageError(f"pumactl video: {opt} must be a positive even number of "
+                             f"pixels, got {value}")
+    if not (args.fps > 0 and args.fps <= 240):
+        raise UsageError(f"pumactl video: --fps must be in (0, 240], got {args.fps}")
+    if args.out.exists() and not args.overwrite:
+        from pumactl.io import OutputExistsError
+
+        raise OutputExistsError(f"{args.out} already exists; pass --overwrite or choose "
+                                "another --out")
+    from pumactl import render
+
+    controllers = ["pd", "pid", "flc"] if args.compare else [args.controller]
+    runs = [simulate(c, args.scenario, duration_s=args.duration, hold_s=args.hold,
+                     dt_s=args.dt, control_every=args.control_every) for c in controllers]
+    common = {"fps": args.fps, "width": args.width, "height": args.height,
+              "camera": args.camera, "shadows": not args.no_shadows,
+              "overwrite": args.overwrite, "progress": True}
+    if args.compare:
+        path = render.render_comparison_video(args.out, runs, **common)
+    else:
+        r = runs[0]
+        from pumactl.controllers import LABELS
+
+        path = render.render_run_video(args.out, r.time_s, r.q, r.q_d,
+                                       controller=LABELS[r.controller],
+                                       scenario=r.scenario_name,
+                                       **common)
+    print(f"wrote video: {path}")
+    return EXIT_OK
+
+
+def cmd_surface(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from pumactl import plots
+    from pumactl.controllers import fuzzy
+    from pumactl.io import prepare_output_dir
+
+    names = ["flc_surface.png", "membership_functions.png", "rule_table.png"]
+    out = prepare_output_dir(args.out, names, overwrite=args.overwrite)
+    table = fuzzy.PAPER_RULE_TABLE if args.rules == "paper" else fuzzy.DIAGONAL_RULE_TABLE
+    grid = np.linspace(-1.0, 1.0, 81)
+    law = fuzzy.FuzzyLaw.matching_pd(rule_table=table)
+    fx, fy = law.surface_slopes
+    written = [
+        plots.plot_control_surface(
+            grid, grid, fuzzy.control_surface(grid, grid, table), out / names[0],
+            f"FLC control surface ({args.rules} rule table; slopes at 0: "
+            f"f_x = {fx:.4f}, f_y = {fy:.4f})", units=("", "", ""), overwrite=True),
+        plots.plot_membership_functions(
+            *fuzzy.membership_functions(), out / names[1],
+            "Membership functions of e, Δe and u (normalised)", "normalised value",
+            overwrite=True),
+        plots.plot_rule_table(table, out / names[2], title=f"FLC rule base ({args.rules})",
+                              overwrite=True),
+    ]
+    for path in written:
+        print(f"wrote {path}")
+    return EXIT_OK
+
+
 def _simulate_extras(result: Any, args: argparse.Namespace) -> dict[str, str]:
     """Figure (and video) for ``simulate --out``; filled in by the plotting/rendering code."""
     files: dict[str, str] = {}
@@ -186,11 +379,12 @@ def _simulate_extras(result: Any, args: argparse.Namespace) -> dict[str, str]:
     files["figure"] = str(plots.plot_tracking_and_error_overview(
         result, args.out / "tracking.png", overwrite=args.overwrite))
     if args.video:
+        from pumactl.controllers import LABELS
         from pumactl.render import render_run_video
 
         files["video"] = str(render_run_video(
             args.out / "run.mp4", result.time_s, result.q, result.q_d,
-            controller=result.controller, scenario=result.scenario_name,
+            controller=LABELS[result.controller], scenario=result.scenario_name,
             overwrite=args.overwrite))
     return files
 
@@ -256,6 +450,27 @@ class _Bar:
     def close(self) -> None:
         if self.bar is not None:
             self.bar.close()
+
+
+class _RunBar:
+    """A tqdm bar over runs (stderr); ``disable`` for --json."""
+
+    def __init__(self, desc: str, total: int, disable: bool) -> None:
+        from tqdm import tqdm
+
+        self.bar = tqdm(total=total, desc=desc, unit="run", file=sys.stderr,
+                        disable=True if disable else None)
+
+    def update_to(self, done: int, label: str = "") -> None:
+        self.bar.set_postfix_str(label, refresh=False)
+        self.bar.update(done - self.bar.n)
+
+    def close(self) -> None:
+        self.bar.close()
+
+
+def _run_bar(desc: str, total: int, disable: bool = False) -> _RunBar:
+    return _RunBar(desc, total, disable)
 
 
 def _progress_bar(desc: str) -> _Bar:

@@ -287,8 +287,8 @@ def _progress(progress: ProgressArg, total: int | None, desc: str
         return (lambda done: None), (lambda: None)
     if progress is True:
         from tqdm import tqdm
-
-        bar = tqdm(total=total, unit="frame", desc=desc, leave=False)
+        # disable=None: no bar when stderr is not a terminal (logs, CI)
+        bar = tqdm(total=total, unit="frame", desc=desc, leave=False, disable=None)
         return (lambda done: bar.update(done - bar.n)), bar.close
     if callable(progress):
         return (lambda done: progress(done, total or 0)), (lambda: None)
@@ -781,7 +781,10 @@ def _run_field(run: Any, key: str) -> Any:
     if key == "q_ref" and not hasattr(run, "q_ref"):
         return getattr(run, "q_d", None)
     if key == "label" and not hasattr(run, "label"):
-        return getattr(run, "controller", None)
+        from pumactl.controllers import LABELS
+
+        name = getattr(run, "controller", None)
+        return LABELS.get(name, name) if isinstance(name, str) else name
     if key == "scenario" and hasattr(run, "scenario_name"):
         return run.scenario_name
     if key == "payload" and not hasattr(run, "payload"):

@@ -28,10 +28,11 @@
     <geom name="floor" size="0 0 0.05" type="plane" material="groundplane" contype="0"
       conaffinity="0"/>
     <!-- Cameras look at fixed points (videos: pumactl.render):
-         wide: the whole arm and its workspace from the front right, 2.2 m from (0, 0.05, 0.82);
+         wide: the whole arm (up to the payload at qf, 1.75 m) from the front right, 2.5 m from
+               (0, 0, 0.9);
          side: from -y, 2.2 m from (0, 0, 0.8);
          wrist: 1 m from the spherical wrist at qf, (-0.15, -0.02, 1.50). -->
-    <camera name="wide" pos="1.6 -1.3 1.5" xyaxes="0.6449 0.7643 0 -0.2361 0.1992 0.9511"
+    <camera name="wide" pos="1.572 -1.873 1.420" xyaxes="0.7660 0.6428 0 -0.1336 0.1593 0.9781"
       fovy="45"/>
     <camera name="side" pos="0 -2.2 1.0" xyaxes="1 0 0 0 0.0905 0.9959" fovy="45"/>
     <camera name="wrist" pos="0.46 -0.69 1.92" xyaxes="0.7394 0.6732 0 -0.2831 0.3110 0.9073"

@@ -1,0 +1,125 @@
+"""The controller × scenario matrix: one run per pair, tidy rows, CSV / JSON / Markdown.
+
+Each row is ``{"controller", "scenario", "duration_s", "hold_s", "dt_s", "params",
+"joints", "metrics": {key: [6]}, "overall": {key: x}}`` — the same keys as
+``pumactl simulate --json`` — plus ``"wall_s"``, the run's wall-clock time.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+from pumactl.controllers import CONTROLLERS, LABELS
+from pumactl.io import atomic_write_text, prepare_output_dir
+from pumactl.metrics import METRIC_KEYS
+from pumactl.scenarios import PAPER_SCENARIOS, SCENARIOS
+
+MATRIX_FILES = ("results.csv", "results.json", "results.md", "rms_error_bars.png")
+DEG = 180.0 / math.pi
+
+
+def _names(kind: str, names: Sequence[str], valid: Sequence[str]) -> list[str]:
+    names = list(names)
+    if not names:
+        raise ValueError(f"{kind} must name at least one of: {', '.join(valid)}")
+    bad = [n for n in names if n not in valid]
+    if bad:
+        raise ValueError(f"unknown {kind[:-1]} {bad[0]!r} in {kind}; valid: {', '.join(valid)}")
+    return names
+
+
+def run_matrix(
+    controllers: Sequence[str] = tuple(CONTROLLERS),
+    scenarios: Sequence[str] = PAPER_SCENARIOS,
+    *,
+    duration_s: float = 5.0,
+    hold_s: float = 1.0,
+    dt_s: float = 0.001,
+    progress: Callable[[int, int, str], None] | None = None,
+) -> list[dict[str, Any]]:
+    """Run every (controller, scenario) pair and return one row per run.
+
+    Args:
+        controllers: controller names (``pd``, ``pid``, ``flc``).
+        scenarios: scenario names (default: the paper's four).
+        duration_s, hold_s, dt_s: timing of each run [s].
+        progress: called as ``progress(done, total, label)`` after each run.
+
+    Raises:
+        ValueError: an unknown name (the valid ones are listed) or bad timing.
+    """
+    from pumactl.cli import result_json
+    from pumactl.simulate import simulate
+
+    controllers = _names("controllers", controllers, list(CONTROLLERS))
+    scenarios = _names("scenarios", scenarios, list(SCENARIOS))
+    pairs = [(c, s) for s in scenarios for c in controllers]
+    rows = []
+    for i, (c, s) in enumerate(pairs):
+        t0 = time.perf_counter()
+        result = simulate(c, s, duration_s=duration_s, hold_s=hold_s, dt_s=dt_s)
+        row = result_json(result)
+        row["wall_s"] = time.perf_counter() - t0
+        rows.append(row)
+        if progress is not None:
+            progress(i + 1, len(pairs), f"{c}/{s}")
+    return rows
+
+
+def rows_to_csv(rows: Sequence[dict[str, Any]]) -> str:
+    """One line per run: controller, scenario, timing, overall and per-joint metrics."""
+    joints = rows[0]["joints"] if rows else []
+    header = ["controller", "scenario", "duration_s", "hold_s", "dt_s"]
+    header += [f"overall_{k}" for k in METRIC_KEYS]
+    header += [f"{k}_{j}" for k in METRIC_KEYS for j in joints]
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(header)
+    for r in rows:
+        line = [r["controller"], r["scenario"], r["duration_s"], r["hold_s"], r["dt_s"]]
+        line += [repr(r["overall"][k]) for k in METRIC_KEYS]
+        line += [repr(v) for k in METRIC_KEYS for v in r["metrics"][k]]
+        w.writerow(line)
+    return buf.getvalue()
+
+
+def rows_to_markdown(rows: Sequence[dict[str, Any]]) -> str:
+    """A Markdown table: RMS and max error [deg] overall and on joint 5, steady-state
+    error [deg], peak torque [N·m], one line per (scenario, controller)."""
+    head = ("| scenario | controller | RMS e [deg] | max abs e [deg] | RMS e5 [deg] | "
+            "max abs e5 [deg] | steady-state abs e [deg] | peak torque [N·m] |")
+    lines = [head, "|" + "---|" * 8]
+    for r in rows:
+        o, m = r["overall"], r["metrics"]
+        lines.append(
+            f"| {r['scenario']} | {LABELS.get(r['controller'], r['controller'])} | "
+            f"{o['rms_error_rad'] * DEG:.4g} | {o['max_abs_error_rad'] * DEG:.4g} | "
+            f"{m['rms_error_rad'][4] * DEG:.4g} | {m['max_abs_error_rad'][4] * DEG:.4g} | "
+            f"{o['steady_state_error_rad'] * DEG:.3g} | {o['peak_torque_nm']:.4g} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def write_matrix(rows: Sequence[dict[str, Any]], out_dir: str | Path, *,
+                 overwrite: bool = False, bars: bool = True) -> dict[str, Path]:
+    """Write ``results.csv``, ``results.json``, ``results.md`` and the RMS bar chart."""
+    names = list(MATRIX_FILES if bars else MATRIX_FILES[:3])
+    out = prepare_output_dir(out_dir, names, overwrite=overwrite)
+    files = {
+        "csv": atomic_write_text(out / "results.csv", rows_to_csv(rows)),
+        "json": atomic_write_text(out / "results.json", json.dumps(list(rows), indent=1)),
+        "md": atomic_write_text(out / "results.md", rows_to_markdown(rows)),
+    }
+    if bars:
+        from pumactl.plots import plot_metric_bars
+
+        files["bars"] = plot_metric_bars(rows, out / "rms_error_bars.png",
+                                         "rms_error_rad", overwrite=True)
+    return files

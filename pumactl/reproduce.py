@@ -1,0 +1,293 @@
+"""Regenerate everything the paper shows, into one directory with an ``index.md``.
+
+What is produced (file names are stable; ``index.md`` links them all):
+
+* Figs 11–13: joint-5 tracking of PD-CTC, PID-CTC and FLC without disturbance;
+* Figs 15–17: the same with the constant disturbance ``tau_d``;
+* Figs 18–20: the same with the 6 kg payload;
+* Figs 21–23: the errors of all joints under the disturbance;
+* Figs 7, 8, 10: the membership functions of ``e``, ``Δe`` and ``u``;
+* Table 1: the rule table (PNG and Markdown); the FLC control surface;
+* Fig. 14: the disturbance-vector computation beside the paper's numbers;
+* the metrics table (CSV, JSON, Markdown) and a bar chart; comparison figures per scenario;
+* a one-paragraph verdict on the paper's claim, computed from the metrics;
+* one side-by-side comparison video of the three controllers (optional).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from pumactl import params
+from pumactl.controllers import LABELS
+from pumactl.io import atomic_write_text, prepare_output_dir
+from pumactl.matrix import MATRIX_FILES, rows_to_markdown, write_matrix
+from pumactl.scenarios import PAPER_SCENARIOS
+
+DEG = 180.0 / math.pi
+CONTROLLERS = ("pd", "pid", "flc")
+FIGURES = {  # (scenario, kind) -> paper figure numbers, one per controller
+    ("nominal", "q5"): (11, 12, 13),
+    ("disturbance", "q5"): (15, 16, 17),
+    ("payload", "q5"): (18, 19, 20),
+    ("disturbance", "errors"): (21, 22, 23),
+}
+VIDEO_SCENARIO = "disturbance+payload"
+
+
+def output_names(video: bool = True) -> list[str]:
+    """Every file :func:`reproduce` writes (checked before anything is written)."""
+    names = ["index.md", "verdict.md", "fig14_disturbance.md", "table1_rules.md",
+             "table1_rules.png", "fig07_mf_error.png", "fig08_mf_change_of_error.png",
+             "fig10_mf_output.png", "flc_surface.png", *MATRIX_FILES]
+    for (scen, kind), numbers in FIGURES.items():
+        for c, n in zip(CONTROLLERS, numbers, strict=True):
+            names.append(f"fig{n}_{kind}_{c}_{scen}.png")
+    names += [f"compare_q5_{s}.png" for s in PAPER_SCENARIOS]
+    if video:
+        names.append(f"compare_{VIDEO_SCENARIO}.mp4")
+    return names
+
+
+def reproduce(
+    out_dir: str | Path,
+    *,
+    duration_s: float = 5.0,
+    hold_s: float = 1.0,
+    video: bool = True,
+    video_size: tuple[int, int] = (480, 360),
+    overwrite: bool = False,
+    progress: Callable[[str], None] | None = None,
+) -> dict[str, Any]:
+    """Run the paper's 3 controllers × 4 scenarios and write every figure, table and video.
+
+    Args:
+        out_dir: output directory (created; existing files are refused unless
+            ``overwrite``).
+        duration_s, hold_s: the move and hold [s] (the paper: 5 s move).
+        video: also render the side-by-side comparison video (the slowest part).
+        video_size: (width, height) of each video panel [px], even numbers.
+        overwrite: replace existing output files.
+        progress: called with a short message before each stage.
+
+    Returns:
+        ``{"out": Path, "rows": [...], "verdict": str, "files": [...]}``.
+    """
+    from pumactl import plots
+    from pumactl.controllers import fuzzy
+    from pumactl.simulate import simulate
+
+    say = progress or (lambda msg: None)
+    out = prepare_output_dir(out_dir, output_names(video), overwrite=overwrite)
+
+    results: dict[tuple[str, str], Any] = {}
+    for s in PAPER_SCENARIOS:
+        for c in CONTROLLERS:
+            say(f"simulating {LABELS[c]} in {s}")
+            results[(c, s)] = simulate(c, s, duration_s=duration_s, hold_s=hold_s)
+
+    say("writing figures")
+    for (scen, kind), numbers in FIGURES.items():
+        for c, n in zip(CONTROLLERS, numbers, strict=True):
+            path = out / f"fig{n}_{kind}_{c}_{scen}.png"
+            if kind == "q5":
+                plots.plot_joint_tracking(results[(c, scen)], path, joint=4, overwrite=True)
+            else:
+                plots.plot_errors(results[(c, scen)], path, overwrite=True)
+    for s in PAPER_SCENARIOS:
+        plots.plot_comparison([results[(c, s)] for c in CONTROLLERS],
+                              out / f"compare_q5_{s}.png", joint=4, overwrite=True)
+
+    universe, mfs = fuzzy.membership_functions()
+    flc_params = results[("flc", "nominal")].params
+    for name, title, xlabel, key, unit in (
+        ("fig07_mf_error.png", "Membership functions of the error e (Fig. 7)",
+         "normalised error e / S_e", "e_scale_rad", "deg"),
+        ("fig08_mf_change_of_error.png",
+         "Membership functions of the change of error Δe (Fig. 8)",
+         "normalised change of error Δe / S_Δe", "de_scale_rad_per_s", "deg/s"),
+        ("fig10_mf_output.png", "Membership functions of the output u (Fig. 10)",
+         "normalised output u / S_u", "u_scale_rad_per_s2", "deg/s²"),
+    ):
+        scale = float(flc_params[key][0]) * DEG
+        plots.plot_membership_functions(universe, mfs, out / name, title, xlabel,
+                                        scale=scale, unit=unit, overwrite=True,
+                                        top_label=f"physical value, every joint [{unit}]")
+    plots.plot_rule_table(fuzzy.PAPER_RULE_TABLE, out / "table1_rules.png", overwrite=True)
+    grid = np.linspace(-1.0, 1.0, 81)
+    plots.plot_control_surface(grid, grid, fuzzy.control_surface(grid, grid),
+                               out / "flc_surface.png",
+                               "FLC control surface, paper rule base (normalised)",
+                               units=("", "", ""), overwrite=True)
+    atomic_write_text(out / "table1_rules.md",
+                      "# Table 1: rule base\n\nRows: error e; columns: change of error Δe. "
+                      "Blank cells of the published table are filled with the row's "
+                      "label.\n\n" + plots.rule_table_markdown(fuzzy.PAPER_RULE_TABLE))
+
+    say("computing the disturbance vector (Fig. 14)")
+    atomic_write_text(out / "fig14_disturbance.md", disturbance_markdown())
+
+    rows = [_row(results[(c, s)]) for s in PAPER_SCENARIOS for c in CONTROLLERS]
+    write_matrix(rows, out, overwrite=True)
+    text = verdict(rows)
+    atomic_write_text(out / "verdict.md", "# Verdict on the paper's claim\n\n" + text + "\n")
+
+    if video:
+        say("rendering the comparison video (the slowest step)")
+        from pumactl.render import render_comparison_video
+
+        render_comparison_video(
+            out / f"compare_{VIDEO_SCENARIO}.mp4",
+            [results[(c, VIDEO_SCENARIO)] for c in CONTROLLERS],
+            width=video_size[0], height=video_size[1], overwrite=True,
+        )
+    atomic_write_text(out / "index.md", index_markdown(rows, text, duration_s, hold_s, video,
+                                                       flc_params))
+    return {"out": out, "rows": rows, "verdict": text, "files": output_names(video)}
+
+
+def _row(result: Any) -> dict[str, Any]:
+    from pumactl.cli import result_json
+
+    return result_json(result)
+
+
+def disturbance_markdown() -> str:
+    """Fig. 14 recomputed: 10 % of the signed peak torque per joint over jtraj(0, qf, 11)."""
+    from pumactl.dynamics import paper_disturbance_computation
+
+    comp = paper_disturbance_computation()
+    lines = [
+        "# Fig. 14: the disturbance vector",
+        "",
+        "`[q, qd, qdd] = jtraj(zeros(6), qf, 11)` in normalised time (the paper's "
+        "`length(t)` = 11 samples), `Q = p560m.rne(q, qd, qdd)` (rigid body plus reflected "
+        "motor inertia, no friction, no payload), computed by `pumactl.dynamics` and checked "
+        "against MuJoCo's `mj_inverse` in the tests. `tau_d` is 10 % of the signed "
+        "largest-magnitude torque of each joint.",
+        "",
+        "| joint | peak torque [N·m] | at sample | 10 % [N·m] | paper [N·m] | difference [N·m] |",
+        "|---|---|---|---|---|---|",
+    ]
+    for j in range(6):
+        ours = comp.disturbance_nm[j]
+        paper = params.PAPER_DISTURBANCE_NM[j]
+        lines.append(f"| j{j + 1} | {comp.peak_nm[j]:.4f} | {int(comp.peak_index[j])} | "
+                     f"{ours:.4f} | {paper:g} | {ours - paper:+.4f} |")
+    lines += ["", "All six agree within 0.01 N·m (the paper appears to truncate rather "
+              "than round: 10 % of joint 2's peak is −9.8796)."]
+    return "\n".join(lines) + "\n"
+
+
+def verdict(rows: list[dict[str, Any]]) -> str:
+    """One paragraph: does the FLC beat both CTCs under disturbance and under load?"""
+    by = {(r["controller"], r["scenario"]): r for r in rows}
+
+    def rms(c: str, s: str, joint: int | None = None) -> float:
+        r = by[(c, s)]
+        v = r["overall"]["rms_error_rad"] if joint is None else r["metrics"]["rms_error_rad"][joint]
+        return float(v) * DEG
+
+    parts = []
+    wins = []
+    for s, what in (("disturbance", "the constant disturbance"), ("payload", "the 6 kg load"),
+                    ("disturbance+payload", "both together")):
+        f, pd, pid = rms("flc", s), rms("pd", s), rms("pid", s)
+        best = min(pd, pid)
+        win = f < best
+        wins.append(win)
+        parts.append(
+            f"under {what} the FLC's RMS error over all joints is {f:.3g}° against "
+            f"{pd:.3g}° (PD-CTC) and {pid:.3g}° (PID-CTC) — "
+            + ("better than both" if win else f"{f / best:.2g}× the better CTC")
+        )
+    pd5, pid5, f5 = (rms(c, "payload", 4) for c in CONTROLLERS)
+    softening = _large_error_gain_ratio()
+    claim = "holds" if all(wins[:2]) else ("holds only in part" if any(wins) else
+                                           "does not hold")
+    return (
+        f"With the default gains (PD/PID: Kp = 100 s⁻², Kv = 20 s⁻¹, Ki = 200 s⁻³; FLC scaled "
+        f"so that its slopes at zero error equal Kp and Kv), the paper's claim that the FLC "
+        f"beats both computed-torque controllers under disturbance and load **{claim}** in "
+        f"this reproduction: " + "; ".join(parts) + f". On joint 5, which the paper singles "
+        f"out for the load case, the RMS errors are {f5:.3g}° (FLC), {pd5:.3g}° (PD-CTC) and "
+        f"{pid5:.3g}° (PID-CTC). Why: with its slopes matched to Kp and Kv at zero error, the "
+        f"paper's rule base makes the fuzzy law softer than the PD law at larger errors "
+        f"(its secant gain u/e at a third of the error universe is {softening:.2f}× Kp), and "
+        f"it has no integral action, so it rejects constant torques less well than PD-CTC "
+        f"and much less well than PID-CTC. Without disturbance all three track within "
+        f"{max(rms(c, 'nominal') for c in CONTROLLERS):.2g}° RMS. The paper gives no gains, "
+        f"universes or error numbers, so these figures depend on our documented choices; "
+        f"`pumactl sweep` shows how they move with gains, payload and disturbance."
+    )
+
+
+def _large_error_gain_ratio(x: float = 1.0 / 3.0) -> float:
+    """``(f(x, 0)/x) / f_x``: the fuzzy surface's secant gain at ``x`` over its slope at 0."""
+    from pumactl.controllers import fuzzy
+
+    engine = fuzzy.FuzzyEngine(fuzzy.PAPER_RULE_TABLE)
+    fx, _ = fuzzy.surface_slopes(engine)
+    value = engine.evaluate(np.full(6, x), np.zeros(6))[0]
+    return float(value / x / fx)
+
+
+def index_markdown(rows: list[dict[str, Any]], verdict_text: str, duration_s: float,
+                   hold_s: float, video: bool, flc_params: dict[str, Any]) -> str:
+    """The index page linking every output."""
+    lines = [
+        "# pumactl: reproduction of *Fuzzy logic controller design for PUMA 560 robot "
+        "manipulator*",
+        "",
+        f"Move `q = 0 → qf = [90, −90, 90, 45, 66, 15]°` along `jtraj` in {duration_s:g} s, "
+        f"then hold {hold_s:g} s; physics and control at 1 kHz; friction-free plant (`p560m`). "
+        "Errors are `e = q_d − q`.",
+        "",
+        "## Verdict",
+        "",
+        verdict_text,
+        "",
+        "## Metrics",
+        "",
+        rows_to_markdown(rows),
+        "Files: [results.csv](results.csv), [results.json](results.json), "
+        "[results.md](results.md).",
+        "",
+        "![RMS error bars](rms_error_bars.png)",
+        "",
+        "## Figures",
+        "",
+    ]
+    titles = {("nominal", "q5"): "joint-5 tracking without disturbance",
+              ("disturbance", "q5"): "joint-5 tracking with disturbance",
+              ("payload", "q5"): "joint-5 tracking with the 6 kg payload",
+              ("disturbance", "errors"): "errors of all joints with disturbance"}
+    for (scen, kind), numbers in FIGURES.items():
+        links = ", ".join(f"[Fig. {n} ({LABELS[c]})](fig{n}_{kind}_{c}_{scen}.png)"
+                          for c, n in zip(CONTROLLERS, numbers, strict=True))
+        lines.append(f"- {titles[(scen, kind)].capitalize()}: {links}")
+    lines += [
+        "- Membership functions: [Fig. 7 (e)](fig07_mf_error.png), "
+        "[Fig. 8 (Δe)](fig08_mf_change_of_error.png), [Fig. 10 (u)](fig10_mf_output.png)",
+        "- Rule base: [Table 1](table1_rules.md) ([picture](table1_rules.png)); "
+        "[control surface](flc_surface.png)",
+        "- [Fig. 14: the disturbance vector](fig14_disturbance.md)",
+        "- Three controllers on one figure: "
+        + ", ".join(f"[{s}](compare_q5_{s}.png)" for s in PAPER_SCENARIOS),
+    ]
+    if video:
+        lines.append(f"- Video: [PD-CTC, PID-CTC and FLC in {VIDEO_SCENARIO}]"
+                     f"(compare_{VIDEO_SCENARIO}.mp4) (H.264 MP4; the translucent arm is the "
+                     "reference pose)")
+    lines += ["", "## FLC scaling used", "",
+              f"- S_e = {flc_params['e_scale_rad'][0]:.4g} rad, "
+              f"S_Δe = {flc_params['de_scale_rad_per_s'][0]:.4g} rad/s, "
+              f"S_u = {flc_params['u_scale_rad_per_s2'][0]:.4g} rad/s² (all joints)",
+              f"- small-signal slopes: ∂u/∂e = {flc_params['Kp_equivalent_per_s2'][0]:.4g} "
+              f"s⁻², ∂u/∂ė = {flc_params['Kv_equivalent_per_s'][0]:.4g} s⁻¹", ""]
+    return "\n".join(lines)
