@@ -115,3 +115,101 @@ def test_a_diverging_run_exits_1_with_one_line(capsys, monkeypatch):
     monkeypatch.setattr(sim, "simulate", boom)
     code, _, err = run(capsys, "simulate", *SHORT)
     assert code == 1 and "diverged" in err and len(err.strip().splitlines()) == 1
+
+
+def test_bench_writes_three_result_files_with_one_row_per_pair(tmp_path, capsys):
+    out_dir = tmp_path / "bench"
+    code, out, _ = run(capsys, "bench", "--controllers", "pd,flc", "--scenarios",
+                       "nominal,payload,friction", "--out", str(out_dir), "--json", *SHORT)
+    assert code == 0
+    report = json.loads(out)
+    pairs = {(r["controller"], r["scenario"]) for r in report["rows"]}
+    assert pairs == {(c, s) for c in ("pd", "flc") for s in ("nominal", "payload", "friction")}
+    lines = (out_dir / "results.csv").read_text().strip().splitlines()
+    assert len(lines) == 1 + 6 and lines[0].startswith("controller,scenario")
+    assert len(json.loads((out_dir / "results.json").read_text())) == 6
+    md = (out_dir / "results.md").read_text().strip().splitlines()
+    assert len(md) == 2 + 6
+    assert (out_dir / "rms_error_bars.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    code, _, err = run(capsys, "bench", "--out", str(out_dir), *SHORT)
+    assert code == 2 and "--overwrite" in err
+
+
+def test_reproduce_on_a_short_run_writes_every_figure_and_the_index(tmp_path, capsys):
+    from pumactl.reproduce import output_names
+
+    out_dir = tmp_path / "paper"
+    code, out, err = run(capsys, "reproduce", "--out", str(out_dir), "--duration", "0.3",
+                         "--hold", "0.1")
+    assert code == 0, err
+    names = output_names(video=True)
+    for name in names:
+        path = out_dir / name
+        assert path.is_file() and path.stat().st_size > 0, name
+    index = (out_dir / "index.md").read_text()
+    for name in names:
+        if name != "index.md":
+            assert f"({name})" in index or name in ("verdict.md", "table1_rules.png",
+                                                    "results.csv", "results.json",
+                                                    "results.md"), name
+    assert "claim" in (out_dir / "verdict.md").read_text()
+    assert "Fig. 14" in (out_dir / "fig14_disturbance.md").read_text()
+    assert not list(out_dir.glob("*.partial*"))
+    before = (out_dir / "index.md").read_bytes()
+    code, _, err = run(capsys, "reproduce", "--out", str(out_dir), "--duration", "0.3")
+    assert code == 2 and "already exists" in err
+    assert (out_dir / "index.md").read_bytes() == before
+
+
+def test_video_command_writes_a_decodable_mp4(tmp_path, capsys):
+    import imageio_ffmpeg
+    import numpy as np
+
+    path = tmp_path / "run.mp4"
+    code, _, err = run(capsys, "video", "--controller", "flc", "--scenario", "payload",
+                       "--duration", "0.3", "--hold", "0.1", "--width", "160", "--height",
+                       "120", "--out", str(path), "--no-shadows")
+    assert code == 0, err
+    frames = imageio_ffmpeg.read_frames(str(path))
+    meta = next(frames)
+    assert tuple(meta["size"]) == (160, 120)
+    pixels = [np.frombuffer(f, np.uint8) for f in frames]
+    assert len(pixels) == 13  # floor(0.4 s * 30 fps) + 1
+    assert pixels[-1].std() > 10
+
+
+def test_surface_command_writes_its_figures(tmp_path, capsys):
+    code, out, _ = run(capsys, "surface", "--rules", "diagonal", "--out", str(tmp_path))
+    assert code == 0
+    for name in ("flc_surface.png", "membership_functions.png", "rule_table.png"):
+        assert (tmp_path / name).is_file()
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["bench", "--controllers", "pd,lqr"],
+        ["bench", "--scenarios", ""],
+        ["bench", "--duration", "-2"],
+        ["reproduce", "--duration", "0"],
+        ["reproduce", "--hold", "-1"],
+        ["video", "--width", "161"],
+        ["video", "--height", "0"],
+        ["video", "--fps", "0"],
+        ["video", "--out", "clip.gif"],
+        ["video", "--scenario", "windy"],
+        ["surface", "--rules", "random"],
+    ],
+)
+def test_usage_errors_of_every_command_exit_2_with_one_line(capsys, argv):
+    code, out, err = run(capsys, *argv)
+    assert code == 2 and out == ""
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err, err
+
+
+def test_video_refuses_to_overwrite(tmp_path, capsys):
+    path = tmp_path / "clip.mp4"
+    path.write_bytes(b"keep")
+    code, _, err = run(capsys, "video", "--out", str(path), *SHORT)
+    assert code == 2 and "already exists" in err
+    assert path.read_bytes() == b"keep"
