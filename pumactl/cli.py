@@ -71,6 +71,18 @@ def _add_gains(p: argparse.ArgumentParser) -> None:
                    help="FLC error universe half-width [rad] (flc)")
 
 
+def _values(text: str) -> list[float]:
+    """``"0,2.5,5"`` -> [0.0, 2.5, 5.0]."""
+    try:
+        values = [float(p) for p in text.split(",") if p.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected comma-separated numbers, got {text!r}") from None
+    if not values:
+        raise argparse.ArgumentTypeError(f"expected at least one number, got {text!r}")
+    return values
+
+
 def _check_timing(args: argparse.Namespace) -> None:
     import math
 
@@ -223,6 +235,60 @@ def build_parser() -> argparse.ArgumentParser:
                    help="output directory (default out/surface)")
     p.add_argument("--overwrite", action="store_true", help="replace existing files in --out")
     p.set_defaults(func=cmd_surface)
+
+    from pumactl.sweep import BACKENDS, RANGES, SAMPLE_FIELDS
+
+    p = sub.add_parser(
+        "sweep", help="many runs over payload, disturbance, model error and gains",
+        description="Run a grid (or a seeded random sample) of scenarios for each "
+                    "controller; append one row per run to DIR/sweep.csv (an interrupted "
+                    "sweep resumes where it stopped: finished runs are never redone or "
+                    "lost) and draw heat maps of a metric over two axes per controller.",
+    )
+    p.add_argument("--controllers", type=_list(list(CONTROLLERS), "controller"),
+                   default=list(CONTROLLERS), metavar="A,B",
+                   help=f"comma-separated controllers (default {','.join(CONTROLLERS)})")
+    axes = p.add_argument_group(
+        "grid axes", "comma-separated values; the grid is their cartesian product")
+    axes.add_argument("--payload-kg", type=_values, default=[0, 2, 4, 6, 8, 10], metavar="LIST",
+                      help="payload mass on link 6 at [0,0,0.1] m [kg], 0..10 "
+                           "(default 0,2,4,6,8,10)")
+    axes.add_argument("--disturbance-scale", type=_values, default=[0, 0.1, 0.2, 0.3, 0.4, 0.5],
+                      metavar="LIST",
+                      help="constant joint torque as a fraction of the move's peak torque, "
+                           "0..0.5; 0.1 is the paper's tau_d (default 0,0.1,...,0.5)")
+    axes.add_argument("--mass-error", type=_values, default=[0.0], metavar="LIST",
+                      help="nominal-model mass/inertia error, -0.2..0.2 (0.2: the controller "
+                           "believes the links 20%% heavier) (default 0)")
+    axes.add_argument("--gain-scale", type=_values, default=[1.0], metavar="LIST",
+                      help="factor on every default gain, 0.1..10 (default 1)")
+    axes.add_argument("--noise-scale", type=_values, default=[0.0], metavar="LIST",
+                      help="seeded 5 Hz band-limited torque noise, RMS as a fraction of peak "
+                           "torque, 0..0.5 (default 0)")
+    p.add_argument("--random", type=int, metavar="N",
+                   help="instead of the grid, N seeded random samples with every axis drawn "
+                        "uniformly in the range of its LIST (min..max)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the random sample (default 0)")
+    _add_timing(p)
+    p.add_argument("--backend", choices=list(BACKENDS), default="process",
+                   help="process: a local pool on every core (default); serial; ray: a Ray "
+                        "cluster (pip install 'pumactl[ray]')")
+    p.add_argument("--workers", type=int, metavar="N",
+                   help="processes for the pool (default: every core)")
+    p.add_argument("--address", metavar="ADDR",
+                   help="Ray cluster address (default: start a local Ray)")
+    p.add_argument("--x", default="payload_kg", choices=list(SAMPLE_FIELDS),
+                   help="heat-map x axis (default payload_kg)")
+    p.add_argument("--y", default="disturbance_scale", choices=list(SAMPLE_FIELDS),
+                   help="heat-map y axis (default disturbance_scale)")
+    p.add_argument("--metric", default="rms_error_rad",
+                   help="heat-map metric, a column of sweep.csv (default rms_error_rad)")
+    p.add_argument("--out", type=Path, default=Path("out/sweep"), metavar="DIR",
+                   help="output directory (default out/sweep); sweep.csv there is resumed, "
+                        "the heat maps are redrawn from it")
+    p.add_argument("--json", action="store_true",
+                   help="print one JSON object {\"csv\", \"rows\", \"heatmaps\"} on stdout")
+    p.set_defaults(func=cmd_sweep, ranges=RANGES)
     return parser
 
 
@@ -366,6 +432,48 @@ def cmd_surface(args: argparse.Namespace) -> int:
     ]
     for path in written:
         print(f"wrote {path}")
+    return EXIT_OK
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    from pumactl import sweep
+
+    _check_timing(args)
+    if args.dt != sweep.DT_S or args.control_every != 1:
+        raise UsageError("pumactl sweep: every sweep run uses dt = 0.001 s and control every "
+                         "step; --dt and --control-every are not sweep options")
+    if args.workers is not None and args.workers < 1:
+        raise UsageError(f"pumactl sweep: --workers must be >= 1, got {args.workers}")
+    if args.x == args.y:
+        raise UsageError(f"pumactl sweep: --x and --y must differ, both are {args.x}")
+    if args.metric not in sweep.COLUMNS:
+        metrics = [c for c in sweep.COLUMNS if c.endswith(("_rad", "_nm", "_rad_s"))]
+        raise UsageError(f"pumactl sweep: unknown --metric {args.metric!r}; valid: "
+                         f"{', '.join(metrics[:7])}, ... (any metric column of sweep.csv)")
+    axes = {"payload_kg": args.payload_kg, "disturbance_scale": args.disturbance_scale,
+            "mass_error": args.mass_error, "gain_scale": args.gain_scale,
+            "noise_scale": args.noise_scale}
+    if args.random is not None:
+        if args.random < 1:
+            raise UsageError(f"pumactl sweep: --random must be >= 1, got {args.random}")
+        ranges = {k: (min(v), max(v)) for k, v in axes.items()}
+        specs = sweep.random_sample(args.random, args.controllers, ranges, seed=args.seed,
+                                    duration_s=args.duration, hold_s=args.hold)
+    else:
+        specs = sweep.grid(args.controllers, **axes, seed=args.seed,
+                           duration_s=args.duration, hold_s=args.hold)
+    args.out.mkdir(parents=True, exist_ok=True)
+    csv_path = args.out / "sweep.csv"
+    rows = sweep.run_sweep(specs, csv_path, backend=args.backend, workers=args.workers,
+                           address=args.address, progress=not args.json)
+    heatmaps = [str(p) for p in sweep.write_heatmaps(
+        csv_path, args.out, x=args.x, y=args.y, metric=args.metric, overwrite=True)]
+    if args.json:
+        print(json.dumps({"csv": str(csv_path), "rows": len(rows), "heatmaps": heatmaps}))
+    else:
+        print(f"{len(specs)} runs in {csv_path} ({len(rows)} rows)")
+        for path in heatmaps:
+            print(f"wrote heat map: {path}")
     return EXIT_OK
 
 

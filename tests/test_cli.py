@@ -213,3 +213,36 @@ def test_video_refuses_to_overwrite(tmp_path, capsys):
     code, _, err = run(capsys, "video", "--out", str(path), *SHORT)
     assert code == 2 and "already exists" in err
     assert path.read_bytes() == b"keep"
+
+
+def test_sweep_command_writes_rows_and_heatmaps_and_resumes(tmp_path, capsys):
+    argv = ["sweep", "--controllers", "pd,pid", "--payload-kg", "0,6", "--disturbance-scale",
+            "0,0.3", "--duration", "0.3", "--hold", "0.1", "--backend", "serial",
+            "--out", str(tmp_path), "--json"]
+    code, out, err = run(capsys, *argv)
+    assert code == 0, err
+    report = json.loads(out)
+    assert report["rows"] == 8 and len(report["heatmaps"]) == 2
+    lines = (tmp_path / "sweep.csv").read_text().splitlines()
+    assert len(lines) == 9
+    code, out, _ = run(capsys, *argv)  # resumed: nothing redone, nothing duplicated
+    assert code == 0 and (tmp_path / "sweep.csv").read_text().splitlines() == lines
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["sweep", "--payload-kg", "20"],
+        ["sweep", "--payload-kg", "heavy"],
+        ["sweep", "--x", "payload_kg", "--y", "payload_kg"],
+        ["sweep", "--metric", "happiness"],
+        ["sweep", "--backend", "slurm"],
+        ["sweep", "--workers", "0"],
+        ["sweep", "--random", "0"],
+        ["sweep", "--dt", "0.002"],
+    ],
+)
+def test_sweep_usage_errors_exit_2_with_one_line(tmp_path, capsys, argv):
+    code, out, err = run(capsys, *argv, "--out", str(tmp_path))
+    assert code == 2 and out == ""
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err, err
