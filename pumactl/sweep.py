@@ -891,6 +891,24 @@ _LABELS = {
 }
 
 
+_PRETTY = {
+    "rms_error_rad": "RMS error, all joints", "max_abs_error_rad": "max |e|, all joints",
+    "iae_rad_s": "IAE, sum over joints", "steady_state_error_rad": "max |steady-state e|",
+    "final_error_rad": "max |final e|", "rms_torque_nm": "RMS torque, all joints",
+    "peak_torque_nm": "peak torque",
+}
+
+
+def _display(metric: str) -> tuple[float, str]:
+    """(factor, label) to show ``metric``: radians are drawn in degrees."""
+    name = _PRETTY.get(metric, metric)
+    if metric.endswith("_rad") or "_rad_j" in metric:
+        return 180.0 / np.pi, f"{name} [deg]"
+    if metric.endswith("_rad_s") or "_rad_s_j" in metric:
+        return 180.0 / np.pi, f"{name} [deg·s]"
+    return 1.0, _metric_label(metric)
+
+
 def _metric_label(metric: str) -> str:
     for unit in ("rad_s", "rad", "nm", "s"):
         if metric.endswith(f"_{unit}") or f"_{unit}_j" in metric:
@@ -929,8 +947,10 @@ def write_heatmaps(csv_path: str | Path, out_dir: str | Path, x: str = "payload_
                           "or is missing); no heat map written", RuntimeWarning, stacklevel=2)
             continue
         path = out / f"heatmap_{metric}_{x}_{y}_{ctrl}.png"
-        plot_heatmap(xs, ys, z, path, xlabel=_LABELS[x], ylabel=_LABELS[y],
-                     title=f"{LABELS.get(ctrl, ctrl)}: {metric} (mean over other axes)",
-                     cbar_label=_metric_label(metric), overwrite=overwrite, **plot_kwargs)
+        factor, label = _display(metric)
+        plot_heatmap(xs, ys, z * factor, path, xlabel=_LABELS[x], ylabel=_LABELS[y],
+                     title=f"{LABELS.get(ctrl, ctrl)}: {label.split(' [')[0]} "
+                           "(mean over other axes)",
+                     cbar_label=label, overwrite=overwrite, **plot_kwargs)
         paths.append(path)
     return paths
