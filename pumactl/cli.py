@@ -289,6 +289,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true",
                    help="print one JSON object {\"csv\", \"rows\", \"heatmaps\"} on stdout")
     p.set_defaults(func=cmd_sweep, ranges=RANGES)
+
+    p = sub.add_parser(
+        "perf", help="speed benchmark: the loop against MuJoCo's own cost",
+        description="Measure µs per control step of a bare mj_step loop, mj_step + "
+                    "mj_inverse, the library's loop with each controller, the fuzzy engine "
+                    "against scikit-fuzzy, and offscreen rendering; print the table with the "
+                    "machine and whether each target is met (same as scripts/bench.py).",
+    )
+    p.add_argument("--quick", action="store_true",
+                   help="fewer repeats (a rough look in a few seconds)")
+    p.add_argument("--json", action="store_true", help="print the report as one JSON object")
+    p.add_argument("--out", type=Path, metavar="FILE",
+                   help="also write the JSON report to FILE (refused if it exists unless "
+                        "--overwrite)")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
+    p.set_defaults(func=cmd_perf)
     return parser
 
 
@@ -474,6 +490,21 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         print(f"{len(specs)} runs in {csv_path} ({len(rows)} rows)")
         for path in heatmaps:
             print(f"wrote heat map: {path}")
+    return EXIT_OK
+
+
+def cmd_perf(args: argparse.Namespace) -> int:
+    from pumactl import perf
+    from pumactl.io import OutputExistsError, atomic_write_text
+
+    if args.out is not None and args.out.exists() and not args.overwrite:
+        raise OutputExistsError(f"{args.out} already exists; pass --overwrite or choose "
+                                "another --out")
+    report = perf.run_perf(quick=args.quick,
+                           progress=None if args.json else perf.show_progress)
+    if args.out is not None:
+        atomic_write_text(args.out, json.dumps(report, indent=1))
+    print(json.dumps(report) if args.json else perf.format_table(report))
     return EXIT_OK
 
 

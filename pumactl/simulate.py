@@ -34,6 +34,8 @@ from pumactl._validate import finite_float, vector
 from pumactl.controllers import make_law
 from pumactl.controllers.base import OuterLoopLaw
 from pumactl.controllers.ctc import ComputedTorque
+from pumactl.controllers.fuzzy import FuzzyLaw
+from pumactl.controllers.linear import PDLaw, PIDLaw
 from pumactl.scenarios import Scenario, get_scenario
 from pumactl.trajectory import jtraj
 
@@ -247,33 +249,17 @@ def simulate(
     q_d, qd_d, qdd_d = reference(q0, qf, duration_s, time_s)
     dist = np.ascontiguousarray(scen.disturbance.torques(time_s), dtype=np.float64)
     has_dist = bool(np.any(dist))
-    log_q = np.empty((n_steps + 1, 6))
-    log_qd = np.empty((n_steps + 1, 6))
+    state = np.empty((n_steps + 1, 2, 6))  # row k: (q, qd) at t_k
     log_tau = np.empty((n_steps + 1, 6))
 
     data = mujoco.MjData(plant)
     data.qpos[:] = q0
     mujoco.mj_forward(plant, data)
-    ctrl_dt = control_every * dt_s
-    qpos, qvel, ctrl, applied = data.qpos, data.qvel, data.ctrl, data.qfrc_applied
-    step = mujoco.mj_step
-    torque = ctc.torque
-    for k in range(n_steps + 1):
-        log_q[k] = qpos
-        log_qd[k] = qvel
-        if k % control_every == 0:
-            ctrl[:] = torque(qpos, qvel, q_d[k], qd_d[k], qdd_d[k], ctrl_dt)
-        log_tau[k] = ctrl
-        if k == n_steps:
-            break
-        if has_dist:
-            applied[:] = dist[k]
-        step(plant, data)
-        if k % CHECK_EVERY == CHECK_EVERY - 1:
-            _check(data, log_q, log_qd, k - CHECK_EVERY + 1, k + 1, time_s)
-            if progress is not None and (k + 1) % 500 == 0:
-                progress(k + 1, n_steps)
-    _check(data, log_q, log_qd, max(0, n_steps - CHECK_EVERY), n_steps + 1, time_s)
+    _run_loop(plant, data, ctc, state, log_tau, np.stack([q_d, qd_d], axis=1), qdd_d,
+              dist if has_dist else None, n_steps, control_every, control_every * dt_s,
+              time_s, progress)
+    log_q = np.ascontiguousarray(state[:, 0])
+    log_qd = np.ascontiguousarray(state[:, 1])
     if progress is not None:
         progress(n_steps, n_steps)
     return SimResult(
@@ -283,9 +269,188 @@ def simulate(
     )
 
 
-def _check(data: mujoco.MjData, log_q: NDArray, log_qd: NDArray, lo: int, hi: int,
-           time_s: NDArray) -> None:
-    """Raise :class:`SimulationDiverged` if rows lo..hi are not finite or MuJoCo warned."""
+def _state_view(data: mujoco.MjData) -> NDArray[np.float64]:
+    """A writable (2, nv) view of ``data`` whose rows are ``qpos`` and ``qvel`` themselves.
+
+    MuJoCo allocates ``qvel`` right after ``qpos`` in its arena (64-byte aligned), so one
+    strided view covers both and a state copy is one NumPy call instead of two. The view is
+    checked to alias exactly ``data.qpos`` and ``data.qvel``; if the layout ever differs, a
+    ``ValueError`` says so (the caller falls back to two copies).
+    """
+    qpos, qvel = data.qpos, data.qvel
+    delta = qvel.ctypes.data - qpos.ctypes.data
+    itemsize = qpos.itemsize
+    if qpos.shape != qvel.shape or delta < qpos.nbytes or delta % itemsize \
+            or qpos.strides != (itemsize,) or qvel.strides != (itemsize,):
+        raise ValueError("qpos and qvel do not form one strided block")
+    view = np.lib.stride_tricks.as_strided(qpos, shape=(2, qpos.size),
+                                           strides=(delta, itemsize))
+    if view[0].ctypes.data != qpos.ctypes.data or view[1].ctypes.data != qvel.ctypes.data:
+        raise ValueError("qpos and qvel do not form one strided block")
+    return view
+
+
+class _TwoArrays:
+    """Fallback for :func:`_state_view`: ``x[...] = y`` copies into/out of qpos and qvel."""
+
+    def __init__(self, data: mujoco.MjData) -> None:
+        self.qpos, self.qvel = data.qpos, data.qvel
+
+    def __getitem__(self, row: int) -> NDArray[np.float64]:
+        return (self.qpos, self.qvel)[row]
+
+    def __setitem__(self, key: Any, value: Any) -> None:
+        self.qpos[...] = value[0]
+        self.qvel[...] = value[1]
+
+    def __array__(self, dtype: Any = None, copy: Any = None) -> NDArray[np.float64]:
+        return np.stack([self.qpos, self.qvel]).astype(dtype or np.float64)
+
+
+def _state_of(data: mujoco.MjData) -> Any:
+    try:
+        return _state_view(data)
+    except ValueError:  # pragma: no cover - MuJoCo's arena layout changed
+        return _TwoArrays(data)
+
+
+def _run_loop(plant: mujoco.MjModel, data: mujoco.MjData, ctc: ComputedTorque,
+              state: NDArray[np.float64], log_tau: NDArray[np.float64],
+              ref: NDArray[np.float64], qdd_d: NDArray[np.float64],
+              dist: NDArray[np.float64] | None, n_steps: int, control_every: int,
+              ctrl_dt: float, time_s: NDArray[np.float64],
+              progress: Callable[[int, int], None] | None) -> None:
+    """The step loop: fill ``state`` (n+1, 2, 6) and ``log_tau`` (n+1, 6) in place.
+
+    Computes exactly what ``ctc.torque`` computes, operation for operation and in the same
+    order (so the results are bit-identical), with the per-step Python overhead stripped:
+    ``ComputedTorque.torque`` and the PD, PID and fuzzy laws' ``compute`` are inlined on a
+    stacked ``(e, ė)`` buffer (one subtraction for both halves; one multiplication by
+    ``(Kp, Kv)``, or one division by ``(S_e, S_de)``), ``(qpos, qvel)`` of the plant and of
+    the nominal data are copied as one strided block (:func:`_state_view`), every array is
+    bound to a local once, ufuncs take ``out`` positionally, copies go through
+    ``a[...] = b`` (the cheapest NumPy copy), the log rows come from iterating the log
+    arrays, and the divergence check runs once per block of :data:`CHECK_EVERY` steps
+    instead of a modulo test per step. Any other law (a subclass, or an instance whose
+    ``compute`` was replaced) is called through ``law.compute`` as
+    :meth:`ComputedTorque.torque` does. A PID law's integral is its own ``law.integral``,
+    updated in place as ``PIDLaw.compute`` does.
+
+    Args:
+        plant, data: the plant model and its data (state at t_0 already set).
+        ctc: the computed-torque controller (nominal model, data and law).
+        state: (n+1, 2, 6) output: row ``k`` is ``(q, qd)`` at ``t_k`` [rad, rad/s].
+        log_tau: (n+1, 6) output: torque applied over ``[t_k, t_k+1)`` [N·m].
+        ref: (n+1, 2, 6) reference ``(q_d, qd_d)`` [rad, rad/s].
+        qdd_d: (n+1, 6) reference acceleration [rad/s²].
+        dist: (n+1, 6) disturbance torques [N·m], or ``None`` for none.
+        n_steps: number of physics steps ``N``.
+        control_every: control period in physics steps.
+        ctrl_dt: control period [s].
+        time_s: (n+1,) sample times [s] (for error messages).
+        progress: ``progress(done, total)`` every 500 steps, or ``None``.
+
+    Raises:
+        SimulationDiverged: see :func:`_check`.
+    """
+    law = ctc.law
+    own = "compute" not in vars(law)  # no per-instance override of compute
+    is_pd = own and type(law) is PDLaw
+    is_pid = own and type(law) is PIDLaw
+    is_flc = own and type(law) is FuzzyLaw
+    gains = np.empty((2, 6))  # (Kp, Kv): gains·(e, ė) = (Kp·e, Kv·ė)
+    integral = ki = limit = neg_limit = None
+    if is_pd or is_pid:
+        gains[0] = law.kp
+        gains[1] = law.kv
+    if is_pid:
+        integral, ki, limit = law.integral, law.ki, law.integral_limit
+        neg_limit = None if limit is None else -limit
+    has_limit = limit is not None
+    scales = np.empty((2, 6))  # (S_e, S_de): (e, ė)/scales = (e/S_e, ė/S_de)
+    u_scale = evaluate = None
+    if is_flc:
+        scales[0] = law.e_scale
+        scales[1] = law.de_scale
+        u_scale, evaluate = law.u_scale, law.engine.evaluate
+    compute = law.compute
+    err = np.zeros((2, 6))
+    e, de = err[0], err[1]
+    g = np.empty((2, 6))
+    g_e, g_de = g[0], g[1]
+    x = np.empty((2, 6))
+    x_e, x_de = x[0], x[1]
+    u = np.zeros(6)
+    tmp = np.empty(6)
+    nominal, nd = ctc.nominal, ctc.data
+    n_state, n_qacc, n_qfrc = _state_of(nd), nd.qacc, nd.qfrc_inverse
+    p_state, ctrl, applied = _state_of(data), data.ctrl, data.qfrc_applied
+    step, inverse = mujoco.mj_step, mujoco.mj_inverse
+    add, sub, mul, div, clip = np.add, np.subtract, np.multiply, np.divide, np.clip
+    has_dist = dist is not None
+    every_step = control_every == 1
+    for lo in range(0, n_steps, CHECK_EVERY):
+        hi = min(lo + CHECK_EVERY, n_steps)
+        rows = zip(range(lo, hi), state[lo:hi], log_tau[lo:hi], ref[lo:hi], qdd_d[lo:hi],
+                   strict=True)
+        for k, s_row, tau_row, ref_row, qdd_row in rows:
+            s_row[...] = p_state
+            if every_step or k % control_every == 0:
+                sub(ref_row, s_row, err)
+                if is_pd:  # PDLaw.compute
+                    mul(gains, err, g)
+                    add(g_e, g_de, u)
+                elif is_flc:  # FuzzyLaw.compute
+                    div(err, scales, x)
+                    evaluate(x_e, x_de, u)
+                    mul(u, u_scale, u)
+                elif is_pid:  # PIDLaw.compute
+                    mul(e, ctrl_dt, tmp)
+                    add(integral, tmp, integral)
+                    if has_limit:
+                        clip(integral, neg_limit, limit, out=integral)
+                    mul(gains, err, g)
+                    add(g_e, g_de, u)
+                    mul(ki, integral, tmp)
+                    add(u, tmp, u)
+                else:
+                    compute(e, de, ctrl_dt, u)
+                add(qdd_row, u, n_qacc)
+                n_state[...] = s_row
+                inverse(nominal, nd)
+                ctrl[...] = n_qfrc
+            tau_row[...] = ctrl
+            if has_dist:
+                applied[...] = dist[k]
+            step(plant, data)
+        if hi - lo == CHECK_EVERY:
+            _check(data, state, lo, hi, time_s)
+            if progress is not None and hi % 500 == 0:
+                progress(hi, n_steps)
+    # the last sample (t_N): logged, its torque computed if due, never applied
+    k = n_steps
+    state[k] = p_state
+    if k % control_every == 0:
+        ctrl[...] = ctc.torque(data.qpos, data.qvel, ref[k, 0], ref[k, 1], qdd_d[k], ctrl_dt)
+    log_tau[k] = ctrl
+    _check(data, state, max(0, n_steps - CHECK_EVERY), n_steps + 1, time_s)
+
+
+def _check(data: mujoco.MjData, state: NDArray, lo: int, hi: int, time_s: NDArray) -> None:
+    """Raise :class:`SimulationDiverged` if rows lo..hi are not finite or MuJoCo warned.
+
+    Args:
+        data: the plant's data (its ``qacc`` and warning counters are checked).
+        state: (n+1, 2, 6) log of ``(q, qd)``; rows ``lo..hi-1`` are checked.
+        lo, hi: the row range.
+        time_s: sample times [s] (for the message).
+    """
+    # Cheap test first: a finite sum means every term is finite (an overflow to inf only
+    # sends a healthy block to the exact test below).
+    if math.isfinite(float(state[lo:hi].sum()) + float(data.qacc.sum())) \
+            and not np.count_nonzero(data.warning.number):
+        return
+    log_q, log_qd = state[:, 0], state[:, 1]
     block = np.concatenate([log_q[lo:hi], log_qd[lo:hi]], axis=1)
     state_ok = np.isfinite(block).all() and math.isfinite(float(np.sum(data.qacc)))
     warned = np.flatnonzero(data.warning.number)

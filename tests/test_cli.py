@@ -246,3 +246,11 @@ def test_sweep_usage_errors_exit_2_with_one_line(tmp_path, capsys, argv):
     code, out, err = run(capsys, *argv, "--out", str(tmp_path))
     assert code == 2 and out == ""
     assert len(err.strip().splitlines()) == 1 and "Traceback" not in err, err
+
+
+def test_perf_refuses_to_overwrite_its_json_report(tmp_path, capsys):
+    path = tmp_path / "perf.json"
+    path.write_text("{}")
+    code, out, err = run(capsys, "perf", "--quick", "--out", str(path))
+    assert code == 2 and out == "" and "already exists" in err
+    assert path.read_text() == "{}"

@@ -246,3 +246,16 @@ def test_every_registered_scenario_runs():
     for name in SCENARIOS:
         r = simulate("pd", name, duration_s=0.2, hold_s=0.0)
         assert np.all(np.isfinite(r.q)), name
+
+
+@pytest.mark.parametrize("name", ["pd", "pid", "flc"])
+def test_inlined_loop_laws_equal_their_compute_methods_bit_for_bit(name):
+    """The step loop inlines PD/PID/FLC for speed; a subclass goes through ``compute``."""
+    law = make_law(name)
+    generic = type("Generic", (type(law),), {})
+    slow = make_law(name)
+    slow.__class__ = generic
+    fast_r = simulate(law, "disturbance+payload", duration_s=1.0, hold_s=0.3, control_every=3)
+    slow_r = simulate(slow, "disturbance+payload", duration_s=1.0, hold_s=0.3, control_every=3)
+    for key in SimResult.ARRAYS:
+        np.testing.assert_array_equal(getattr(fast_r, key), getattr(slow_r, key))

@@ -25,7 +25,7 @@ Engines (same interface, ``evaluate(e_norm, de_norm, out=None)`` for all joints 
 
 * :class:`SkfuzzyEngine` runs ``skfuzzy.control.ControlSystemSimulation.compute()``: the
   reference, slow (tens to hundreds of ms per six-joint call).
-* :class:`FuzzyEngine` computes the same number in closed form (about 15 µs per
+* :class:`FuzzyEngine` computes the same number in closed form (about 12 µs per
   six-joint call, pure NumPy). It reproduces what ``compute()`` does, including the part
   that is not the textbook centroid: scikit-fuzzy samples the aggregated output set on the
   universe grid plus the points where each output set crosses its own clip level, and takes
@@ -343,8 +343,6 @@ _floor = np.floor
 _fmod = np.fmod
 _sign = np.sign
 _abs = np.absolute
-_take = np.take
-_matmul = np.matmul
 
 
 def _c(x: float) -> NDArray[np.float64]:
@@ -446,27 +444,39 @@ class FuzzyEngine:
         self._coef = coef
 
         # Preallocated buffers; every array the hot path touches is contiguous (a ufunc on
-        # a strided 2-D view costs 3-5 times more than on a contiguous block).
+        # a strided or broadcast view costs 3-5 times more than on a contiguous block, so
+        # the memberships that meet in rule r = 2·di + dj, mu[di, e] and mu[dj, de], are
+        # gathered (one take) into blocks laid out like the one-hot table, repeated over
+        # the 7 labels, instead of being broadcast).
         u = np.empty((2, n))
-        fl = np.empty((2, n))
+        fl_1 = np.ones((3, n))                   # rows 0, 1: floor(3x); row 2 stays 1
+        fl = fl_1[:2]
         p = np.empty((2, n))
         k = np.empty(n)
         cell = np.zeros(n, dtype=np.intp)
         mu = np.empty((2, 2, n))                 # [set offset, variable, joint]
-        wgt = np.empty((2, 2, n))                # [e set offset, de set offset, joint]
+        wgt = np.empty((4, 7, n))                # [rule 2·di + dj, label (repeated), joint]
+        mu_pair = np.empty((2, 4, 7, n))         # [variable, rule, label (repeated), joint]
+        lanes = np.arange(n)
+        mu_index = np.empty((2, 4, 7, n), dtype=np.intp)  # into mu.ravel(): (2·o + v)·n + j
+        for r, (di, dj) in enumerate(((0, 0), (0, 1), (1, 0), (1, 1))):
+            mu_index[0, r] = (2 * di + 0) * n + lanes
+            mu_index[1, r] = (2 * dj + 1) * n + lanes
+        self._mu_index = mu_index
         g = np.empty((4, 7, n))
+        g2 = np.empty((2, 7, n))
         f = np.zeros((51, n))
         scratch = np.empty((6, 6, n))
         am = np.empty((2, n))
         self._views = (
-            u, u[0], u[1], fl, fl[0], fl[1], p, k, cell,
-            mu[0], mu[1], mu[:, 0, None, :], mu[None, :, 1, :], wgt, wgt.reshape(4, 1, n), g,
-            *g,
+            u, u[0], u[1], fl, fl_1, p, k, cell,
+            mu[0], mu[1], mu.reshape(-1), mu_pair, mu_pair[0], mu_pair[1],
+            wgt, g, g[0:2], g[2:4], g2, g2[0], g2[1],
             f[0:7], f[0:13], f[13:26], f[13:20], f[26:33], f[0:6], f[1:7], f[7:13],
             f[33:39], f[39:45], f[45:51], *scratch, f, am, am[0], am[1],
         )
-        self._consts = (_c(3.0), _c(-3.0), _c(7.0), _c(24.0), _c(float(m)), _c(m / 2.0),
-                        _c(1.0), _c(-2.0))
+        self._cell_weights = np.array([7.0, 1.0, 24.0])  # cell = 7·fl_e + fl_de + 24
+        self._consts = (_c(3.0), _c(-3.0), _c(float(m)), _c(m / 2.0), _c(1.0), _c(-2.0))
 
     def evaluate(self, e_norm: ArrayLike, de_norm: ArrayLike,
                  out: NDArray[np.float64] | None = None) -> NDArray[np.float64]:
@@ -483,61 +493,69 @@ class FuzzyEngine:
             ``out`` (or the new array): outputs in [-8/9, 8/9] (the centroids of NB/PB
             alone). NaN where an input is NaN.
         """
-        (u, u0, u1, fl, fl0, fl1, p, k, cell, mu0, mu1, mue, mud, wgt, wgt4, g, g0, g1, g2,
-         g3, c, ch, ch2, c2, c3, ca, cb, h, q, sqx, sqd,
+        (u, u0, u1, fl, fl_1, p, k, cell, mu0, mu1, mu_flat, mu_pair, mue, mud, wgt, g, g_lo,
+         g_hi, g2, g2a, g2b, c, ch, ch2, c2, c3, ca, cb, h, q, sqx, sqd,
          dl, d, s, x, dr, r3, f, am, area, moment) = self._views
-        three, mthree, seven, off, m, half_m, one, mtwo = self._consts
+        three, mthree, m, half_m, one, mtwo = self._consts
         if out is None:
             out = np.empty(self.n_joints)
+        # Hot path (~35 NumPy calls on 6-wide arrays, so call overhead is most of the cost):
+        # ufuncs take ``out`` positionally (np.minimum/np.maximum as a 1-tuple: NumPy 2.4
+        # deprecates their positional out), gathers and products are ndarray methods (the
+        # np.take / np.matmul entry points cost about as much again as the work), and no
+        # operand is broadcast.
         # Fuzzification: 3x clipped to [-3, 3] is (i − 3) + p with i the lower set, degrees
         # (1 − p, p) of sets i, i+1; everything from here on is in grid units (× M).
-        _mul(e_norm, three, out=u0)
-        _mul(de_norm, three, out=u1)
-        _max(u, mthree, out=u)
-        _min(u, three, out=u)
-        _floor(u, out=fl)
-        _sub(u, fl, out=p)
-        _mul(fl0, seven, out=k)
-        _add(k, fl1, out=k)
-        _add(k, off, out=k)
-        cell[...] = k                   # 7·i + j, 0..48
-        _mul(p, m, out=mu1)
-        _sub(m, mu1, out=mu0)
-        # Strengths (min) of the 4 rules that can fire, max-accumulated per output label.
-        _min(mue, mud, out=wgt)
-        _take(self._onehot, cell, axis=2, out=g, mode="clip")
-        _mul(g, wgt4, out=g)
-        _max(g0, g1, out=c)
-        _max(c, g2, out=c)
-        _max(c, g3, out=c)
+        _mul(e_norm, three, u0)
+        _mul(de_norm, three, u1)
+        uo = (u,)
+        _max(u, mthree, out=uo)
+        _min(u, three, out=uo)
+        _floor(u, fl)
+        _sub(u, fl, p)
+        self._cell_weights.dot(fl_1, k)  # 7·i + j, 0..48 (small integers: exact)
+        cell[...] = k
+        _mul(p, m, mu1)
+        _sub(m, mu1, mu0)
+        # Strengths (min) of the 4 rules that can fire (repeated over the 7 labels),
+        # max-accumulated per output label (max is exact, so the pairing order is free).
+        mu_flat.take(self._mu_index, 0, mu_pair, "clip")
+        _min(mue, mud, out=(wgt,))
+        self._onehot.take(cell, 2, g, "clip")
+        _mul(g, wgt, g)
+        _max(g_lo, g_hi, out=(g2,))
+        _max(g2a, g2b, out=(c,))
         # Pair overlap levels H = min(C_k, C_k+1, M/2), then C², H², C³.
-        _min(ca, cb, out=h)
-        _min(h, half_m, out=h)
-        _mul(ch, ch, out=ch2)
-        _mul(c2, c, out=c3)
+        ho = (h,)
+        _min(ca, cb, out=ho)
+        _min(h, half_m, out=ho)
+        _mul(ch, ch, ch2)
+        _mul(c2, c, c3)
         # Chord correction where the clipped sets k, k+1 cross (between grid points). In the
         # orientation where the lower clip level L = H < M/2 is on the left, the crossing is
         # at L (grid units from vertex k): DL back to the grid point below, DR forward to
         # the nearest of the next grid point, the higher set's clip point and the lower
         # set's far clip point (M − L); Q = DL·DR is twice the chord-triangle area and
         # S = sign(C_k+1 − C_k) undoes the orientation for the moment.
-        _fmod(h, one, out=dl)
-        _sub(cb, ca, out=d)
-        _sign(d, out=s)
-        _abs(d, out=d)
-        _sub(h, half_m, out=x)
-        _sub(one, dl, out=dr)
-        _min(dr, d, out=dr)
-        _mul(x, mtwo, out=r3)
-        _min(dr, r3, out=dr)            # 0 when L >= M/2: the crossing is a grid point
-        _mul(dl, dr, out=q)
-        _mul(s, q, out=s)
-        _mul(s, x, out=sqx)
-        _sub(dr, dl, out=dr)
-        _mul(s, dr, out=sqd)
-        # (area, moment) and the centroid.
-        _matmul(self._coef, f, out=am)
-        _div(moment, area, out=out)
+        _fmod(h, one, dl)
+        _sub(cb, ca, d)
+        _sign(d, s)
+        _abs(d, d)
+        _sub(h, half_m, x)
+        _sub(one, dl, dr)
+        dro = (dr,)
+        _min(dr, d, out=dro)
+        _mul(x, mtwo, r3)
+        _min(dr, r3, out=dro)           # 0 when L >= M/2: the crossing is a grid point
+        _mul(dl, dr, q)
+        _mul(s, q, s)
+        _mul(s, x, sqx)
+        _sub(dr, dl, dr)
+        _mul(s, dr, sqd)
+        # (area, moment) and the centroid; ndarray.dot makes the same BLAS dgemm call as
+        # np.matmul (bit-identical), with less overhead.
+        self._coef.dot(f, am)
+        _div(moment, area, out)
         return out
 
 
@@ -819,10 +837,11 @@ class FuzzyLaw(OuterLoopLaw):
         Returns:
             ``out``.
         """
-        np.divide(e, self.e_scale, out=self._en)
-        np.divide(de, self.de_scale, out=self._den)
-        self.engine.evaluate(self._en, self._den, out=out)
-        np.multiply(out, self.u_scale, out=out)
+        en, den = self._en, self._den
+        _div(e, self.e_scale, en)  # positional out: cheaper than out= on 6-wide arrays
+        _div(de, self.de_scale, den)
+        self.engine.evaluate(en, den, out)
+        _mul(out, self.u_scale, out)
         return out
 
     def small_signal_gains(self, h: float = DEFAULT_SLOPE_STEP,

@@ -1,0 +1,642 @@
+"""Benchmarks of the step loop, the fuzzy engines and rendering, measured side by side.
+
+:func:`run_perf` times, in one process,
+
+* ``floor_step``: a bare ``mj_step`` loop on the plant with a constant ``ctrl`` [µs/step];
+* ``floor_ctc``: ``mj_step`` on the plant plus ``mj_inverse`` on a separate nominal model
+  every step (plant ``qpos``/``qvel`` copied into the nominal data, ``qacc`` set from the
+  reference, ``qfrc_inverse`` copied into ``ctrl``), written with the cheapest NumPy calls
+  known (the same strided ``(qpos, qvel)`` copy the library uses): the least any
+  computed-torque loop in Python can cost [µs/step];
+* ``pd_ctc``, ``pid_ctc``, ``flc``: :func:`pumactl.simulate.simulate` with each controller on
+  the nominal scenario (default: the 5 s move + 1 s hold at 1 kHz = 6000 steps). The
+  headline figure is wall time / steps [µs/step] and *includes* the setup (two model
+  compilations, the reference, the controller) and the result's assembly; the steady-state
+  loop cost (from the times ``simulate`` reports progress at, 500 steps in to the last
+  500-step mark) and the overhead outside it [ms] are reported separately;
+* ``flc_engine``: :meth:`FuzzyEngine.evaluate` alone [µs per six-joint call];
+* ``flc_skfuzzy``: :meth:`SkfuzzyEngine.evaluate` (scikit-fuzzy's
+  ``ControlSystemSimulation.compute()`` as shipped, no memoisation) for the same six joints,
+  a short run whose call count is reported (``flc_skfuzzy_calls``) [µs per six-joint call,
+  i.e. per control step];
+* ``render``: 640×480 off-screen frames of the scene (shadows on) through
+  :func:`pumactl.render.render_frames` on a short log [frames/s, steady state: the first
+  frame, which carries the OpenGL context set-up, is left out]; ``None`` with the reason
+  when rendering is unavailable;
+* real-time factors: simulated seconds / wall seconds of each controller run.
+
+Each figure is the median over ``repeats`` rounds; in every round each variant runs once,
+round-robin (the starting variant rotates from round to round), so machine noise hits all
+of them alike. Ratios are ratios of those medians. The machine (CPU, cores, versions, load
+average at start and end) is recorded with the numbers.
+
+``mujoco.rollout`` (MuJoCo's batched C rollout) is not used: it rolls out *open-loop*
+control sequences, so no feedback controller fits in its loop.
+"""
+
+from __future__ import annotations
+
+import gc
+import math
+import os
+import platform
+import statistics
+import sys
+import time
+import warnings
+from collections.abc import Callable
+from typing import Any
+
+import mujoco
+import numpy as np
+
+from pumactl import params
+from pumactl._validate import _short
+
+DEFAULT_REPEATS = 9
+"""Round-robin rounds of the full run."""
+QUICK_REPEATS = 3
+"""Round-robin rounds with ``quick=True``."""
+DEFAULT_STEPS = 6000
+"""Physics steps per timed run: the 5 s move + 1 s hold at 1 kHz."""
+MIN_STEPS = 1000
+"""Fewest steps per run (the steady-state cost needs two 500-step progress marks)."""
+DT_S = 0.001
+"""Physics time step [s]."""
+ENGINE_CALLS = 2000
+"""``FuzzyEngine.evaluate`` calls per round (500 with ``quick=True``)."""
+SKFUZZY_CALLS = 20
+"""Timed ``SkfuzzyEngine.evaluate`` calls in all (5 with ``quick=True``), spread over rounds."""
+RENDER_LOG_S = 0.5
+"""Length of the rendered log [s] per round (0.2 s with ``quick=True``); 30 frames/s."""
+RENDER_WIDTH, RENDER_HEIGHT = 640, 480
+
+CONTROLLERS: tuple[tuple[str, str], ...] = (("pd_ctc", "pd"), ("pid_ctc", "pid"),
+                                            ("flc", "flc"))
+"""Report name and :func:`simulate` controller name of each timed controller."""
+
+US_PER_STEP_KEYS: tuple[str, ...] = ("floor_step", "floor_ctc", "pd_ctc", "pid_ctc", "flc",
+                                     "flc_engine", "flc_skfuzzy")
+"""The keys of ``report["us_per_step"]``, in table order."""
+
+TARGETS: tuple[tuple[str, str, str, float], ...] = (
+    ("pd_ctc/floor_ctc", "ratio", "<=", 1.5),
+    ("flc/pd_ctc", "ratio", "<=", 2.5),
+    ("flc_engine_us", "us", "<=", 20.0),
+    ("flc_skfuzzy/flc_engine", "ratio", ">=", 1000.0),
+    ("realtime_pd_ctc", "rtf", ">=", 50.0),
+    ("realtime_pid_ctc", "rtf", ">=", 50.0),
+    ("realtime_flc", "rtf", ">=", 25.0),
+)
+"""``(name, kind, comparison, limit)`` of every target."""
+
+_DESCRIPTIONS = {
+    "floor_step": "bare mj_step, constant ctrl",
+    "floor_ctc": "mj_step + mj_inverse on a nominal model",
+    "pd_ctc": 'simulate("pd"): PD-CTC',
+    "pid_ctc": 'simulate("pid"): PID-CTC',
+    "flc": 'simulate("flc"): FLC',
+    "flc_engine": "FuzzyEngine.evaluate, 6 joints",
+    "flc_skfuzzy": "SkfuzzyEngine.evaluate, 6 joints (as shipped)",
+}
+
+Progress = Callable[[int, int], None]
+
+
+# --------------------------------------------------------------------------- machine
+
+def machine_info() -> dict[str, Any]:
+    """The machine and software the numbers were measured on.
+
+    Returns:
+        ``cpu`` (model name from ``/proc/cpuinfo``, else :func:`platform.processor`),
+        ``logical_cores`` (:func:`os.cpu_count`), ``usable_cores`` (the process's CPU
+        affinity), ``python``, ``mujoco``, ``numpy``, ``os`` and ``loadavg`` (1, 5, 15 min;
+        ``None`` where the OS has none).
+    """
+    return {
+        "cpu": _cpu_model(),
+        "logical_cores": os.cpu_count(),
+        "usable_cores": len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity")
+        else os.cpu_count(),
+        "python": f"{platform.python_implementation()} {platform.python_version()}",
+        "mujoco": mujoco.__version__,
+        "numpy": np.__version__,
+        "os": platform.platform(),
+        "loadavg": _loadavg(),
+    }
+
+
+def _cpu_model() -> str:
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8", errors="replace") as f:
+            for line in f:
+                key, _, value = line.partition(":")
+                if key.strip() in ("model name", "Hardware", "Processor") and value.strip():
+                    return value.strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine() or "unknown"
+
+
+def _loadavg() -> list[float] | None:
+    try:
+        return [round(x, 2) for x in os.getloadavg()]
+    except (AttributeError, OSError):
+        return None
+
+
+# --------------------------------------------------------------------------- measurements
+
+class _Bench:
+    """Everything the timed variants need, built once before the rounds."""
+
+    def __init__(self, steps: int, engine_calls: int, render_log_s: float) -> None:
+        from pumactl.controllers.fuzzy import PAPER_RULE_TABLE, FuzzyEngine, SkfuzzyEngine
+        from pumactl.model import load_model
+        from pumactl.simulate import reference
+
+        self.steps = steps
+        self.hold_s = (steps // 6) * DT_S
+        self.duration_s = (steps - steps // 6) * DT_S
+        self.engine_calls = engine_calls
+        self.render_log_s = render_log_s
+        self.plant = load_model(scene=False)
+        self.plant.opt.timestep = DT_S
+        self.nominal = load_model(scene=False)
+        time_s = np.arange(steps + 1) * DT_S
+        _, _, qdd = reference(params.Q_ZERO_RAD, params.Q_GOAL_RAD, self.duration_s, time_s)
+        self.qdd_d = np.ascontiguousarray(qdd[:steps])
+        # constant ctrl for floor_step: the holding torque at the start pose
+        data = mujoco.MjData(self.plant)
+        data.qpos[:] = params.Q_ZERO_RAD
+        mujoco.mj_forward(self.plant, data)
+        self.hold_ctrl = data.qfrc_bias.copy()
+        rng = np.random.default_rng(0)
+        self.e_in = rng.uniform(-1.2, 1.2, (256, 6))
+        self.de_in = rng.uniform(-1.2, 1.2, (256, 6))
+        self.engine = FuzzyEngine(PAPER_RULE_TABLE)
+        self._skfuzzy_engine_cls = SkfuzzyEngine
+        self._skfuzzy: Any = None
+        self._skfuzzy_k = 0
+        self._render: Any = None
+        self.render_error: str | None = None
+
+    # -- the floors
+
+    def floor_step(self) -> float:
+        """µs per bare ``mj_step`` with a constant ``ctrl``."""
+        plant, data = self.plant, mujoco.MjData(self.plant)
+        data.qpos[:] = params.Q_ZERO_RAD
+        data.ctrl[:] = self.hold_ctrl
+        step = mujoco.mj_step
+        steps = range(self.steps)
+        t0 = time.perf_counter()
+        for _ in steps:
+            step(plant, data)
+        return (time.perf_counter() - t0) / self.steps * 1e6
+
+    def floor_ctc(self) -> float:
+        """µs per ``mj_step`` + ``mj_inverse`` step with the minimal copies between them."""
+        from pumactl.simulate import _state_of
+
+        plant, nominal = self.plant, self.nominal
+        data, nd = mujoco.MjData(plant), mujoco.MjData(nominal)
+        data.qpos[:] = params.Q_ZERO_RAD
+        p_state, n_state = _state_of(data), _state_of(nd)
+        ctrl, n_qacc, n_qfrc = data.ctrl, nd.qacc, nd.qfrc_inverse
+        step, inverse = mujoco.mj_step, mujoco.mj_inverse
+        t0 = time.perf_counter()
+        for qdd_row in self.qdd_d:
+            n_state[...] = p_state
+            n_qacc[...] = qdd_row
+            inverse(nominal, nd)
+            ctrl[...] = n_qfrc
+            step(plant, data)
+        return (time.perf_counter() - t0) / self.steps * 1e6
+
+    # -- the library's loop
+
+    def controller(self, name: str) -> dict[str, float]:
+        """One ``simulate(name, "nominal")`` run: wall, steady-state and overhead costs."""
+        from pumactl.simulate import simulate
+
+        marks: dict[int, float] = {}
+
+        def mark(done: int, total: int) -> None:
+            marks.setdefault(done, time.perf_counter())
+
+        t0 = time.perf_counter()
+        simulate(name, "nominal", duration_s=self.duration_s, hold_s=self.hold_s, dt_s=DT_S,
+                 progress=mark)
+        wall = time.perf_counter() - t0
+        last = max(m for m in marks if m % 500 == 0)
+        steady = (marks[last] - marks[500]) / (last - 500)
+        return {"wall_us": wall / self.steps * 1e6, "steady_us": steady * 1e6,
+                "overhead_ms": (wall - steady * self.steps) * 1e3, "wall_s": wall}
+
+    # -- the fuzzy engines
+
+    def flc_engine(self) -> float:
+        """µs per six-joint ``FuzzyEngine.evaluate`` (random inputs, some out of range)."""
+        evaluate, e_in, de_in = self.engine.evaluate, self.e_in, self.de_in
+        out = np.empty(6)
+        n = len(e_in)
+        t0 = time.perf_counter()
+        for k in range(self.engine_calls):
+            evaluate(e_in[k % n], de_in[k % n], out)
+        return (time.perf_counter() - t0) / self.engine_calls * 1e6
+
+    def flc_skfuzzy(self, calls: int) -> list[float]:
+        """µs of each of ``calls`` six-joint ``SkfuzzyEngine.evaluate`` calls."""
+        if self._skfuzzy is None:
+            self._skfuzzy = self._skfuzzy_engine_cls()
+            self._skfuzzy_call()  # warm-up, not timed: lazy state inside scikit-fuzzy
+        times = []
+        for _ in range(calls):
+            t0 = time.perf_counter()
+            self._skfuzzy_call()
+            times.append((time.perf_counter() - t0) * 1e6)
+        return times
+
+    def _skfuzzy_call(self) -> None:
+        k = self._skfuzzy_k % len(self.e_in)
+        self._skfuzzy_k += 1
+        with warnings.catch_warnings():
+            # scikit-fuzzy 0.5 calls np.maximum with a positional out (deprecated, NumPy 2.4)
+            warnings.filterwarnings("ignore", "Passing more than 2 positional",
+                                    DeprecationWarning)
+            self._skfuzzy.evaluate(self.e_in[k], self.de_in[k], np.empty(6))
+
+    # -- rendering
+
+    def render(self) -> dict[str, float] | None:
+        """Frames/s of 640×480 off-screen rendering; ``None`` (reason kept) if unavailable."""
+        if self.render_error is not None:
+            return None
+        try:
+            if self._render is None:
+                from pumactl.model import load_model
+                from pumactl.render import render_frames
+                from pumactl.simulate import simulate
+
+                log = simulate("pd", "nominal", duration_s=self.render_log_s, hold_s=0.0)
+                self._render = (render_frames, load_model(scene=True), log)
+            render_frames, model, log = self._render
+            marks: list[float] = []
+            t0 = time.perf_counter()
+            frames = render_frames(model, log.time_s, log.q, q_ref=log.q_d,
+                                   width=RENDER_WIDTH, height=RENDER_HEIGHT,
+                                   progress=lambda done, total: marks.append(
+                                       time.perf_counter()))
+            wall = time.perf_counter() - t0
+        except Exception as exc:  # no OpenGL here is a result to report, not a crash
+            self.render_error = f"{type(exc).__name__}: {exc}".splitlines()[0][:300]
+            return None
+        n = len(frames)
+        steady = (n - 1) / (marks[-1] - marks[0]) if n >= 2 and marks[-1] > marks[0] \
+            else n / wall
+        return {"fps": steady, "fps_with_setup": n / wall, "frames": float(n)}
+
+
+def _median(values: list[float]) -> float:
+    return float(statistics.median(values))
+
+
+# --------------------------------------------------------------------------- run
+
+def _check_args(quick: Any, repeats: Any, steps: Any, progress: Any) -> tuple[int, int]:
+    if not isinstance(quick, (bool, np.bool_)):
+        raise ValueError(f"quick must be True or False, got {_short(quick)}")
+    checked = []
+    for name, value, default, low in (
+            ("repeats", repeats, QUICK_REPEATS if quick else DEFAULT_REPEATS, 1),
+            ("steps", steps, DEFAULT_STEPS, MIN_STEPS)):
+        if value is None:
+            value = default
+        if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) \
+                or value < low:
+            raise ValueError(f"{name} must be an integer >= {low} (or None for {default}), "
+                             f"got {_short(value)}")
+        checked.append(int(value))
+    if checked[1] > 10_000_000:
+        raise ValueError(f"steps must be <= 10000000, got {checked[1]}")
+    if progress is not None and not callable(progress):
+        raise ValueError(f"progress must be callable as progress(done, total) or None, got "
+                         f"{_short(progress)}")
+    return checked[0], checked[1]
+
+
+def run_perf(*, quick: bool = False, repeats: int | None = None, steps: int | None = None,
+             progress: Progress | None = None) -> dict[str, Any]:
+    """Measure the loop, the engines and rendering side by side (see the module docstring).
+
+    Args:
+        quick: fewer rounds (:data:`QUICK_REPEATS`), 500 engine calls per round, 5
+            scikit-fuzzy calls, a 0.2 s render log: a smoke run of a few seconds.
+        repeats: round-robin rounds, ≥ 1 (default :data:`DEFAULT_REPEATS`, or
+            :data:`QUICK_REPEATS` when quick). Each figure is the median over the rounds.
+        steps: physics steps per timed run (floors and controllers), ≥ :data:`MIN_STEPS`
+            (default 6000). The controller runs move for ``steps − steps // 6`` steps and
+            hold for ``steps // 6`` (6000: the 5 s move and 1 s hold) at ``dt = 1 ms``.
+        progress: called as ``progress(done, total)`` after each timed item.
+
+    Returns:
+        A JSON-ready dict::
+
+            {"machine": {... "loadavg": [1, 5, 15 min], "loadavg_end": [...]},
+             "settings": {...},
+             "us_per_step": {"floor_step", "floor_ctc", "pd_ctc", "pid_ctc", "flc",
+                             "flc_engine", "flc_skfuzzy": µs},
+             "steady_us_per_step": {"pd_ctc", "pid_ctc", "flc": µs},
+             "overhead_ms": {"pd_ctc", "pid_ctc", "flc": ms outside the steady loop},
+             "flc_skfuzzy_calls": n,
+             "render_fps": frames/s or None, "render": {..., "error": reason or None},
+             "realtime_factor": {"pd_ctc", "pid_ctc", "flc": simulated s / wall s},
+             "ratios": {"pd_ctc/floor_ctc", ...}: ratios of the medians,
+             "ratios_per_round": {...}: medians of the per-round ratios,
+             "targets": {name: {"value", "limit", "op", "met"}},
+             "samples": {name: [per-round values]},
+             "wall_s": total time of the benchmark}
+
+        ``us_per_step`` of the controllers is wall time / steps including setup; the
+        engines' entries are per six-joint call (one control step).
+
+    Raises:
+        ValueError: a bad argument (the message names it).
+    """
+    n_rounds, n_steps = _check_args(quick, repeats, steps, progress)
+    t_start = time.perf_counter()
+    machine = machine_info()
+    engine_calls = 500 if quick else ENGINE_CALLS
+    skfuzzy_calls = 5 if quick else SKFUZZY_CALLS
+    bench = _Bench(n_steps, engine_calls, 0.2 if quick else RENDER_LOG_S)
+    sk_share = [skfuzzy_calls // n_rounds + (r < skfuzzy_calls % n_rounds)
+                for r in range(n_rounds)]
+
+    variants: list[tuple[str, Callable[[int], Any]]] = [
+        ("floor_step", lambda r: bench.floor_step()),
+        ("floor_ctc", lambda r: bench.floor_ctc()),
+        *[(key, lambda r, c=name: bench.controller(c)) for key, name in CONTROLLERS],
+        ("flc_engine", lambda r: bench.flc_engine()),
+        ("flc_skfuzzy", lambda r: bench.flc_skfuzzy(sk_share[r])),
+        ("render", lambda r: bench.render()),
+    ]
+    total = len(variants) * (n_rounds + 1)
+    done = 0
+
+    def tick() -> None:
+        nonlocal done
+        done += 1
+        if progress is not None:
+            progress(done, total)
+
+    # warm-up: imports, first-call caches, scikit-fuzzy's and OpenGL's lazy set-up
+    for name, run in variants:
+        gc.collect()
+        if name == "flc_skfuzzy":
+            bench.flc_skfuzzy(0)
+        else:
+            run(0)
+        tick()
+    samples: dict[str, list[Any]] = {name: [] for name, _ in variants}
+    for r in range(n_rounds):
+        order = variants[r % len(variants):] + variants[:r % len(variants)]
+        for name, run in order:
+            gc.collect()
+            result = run(r)
+            if name == "flc_skfuzzy":
+                samples[name].extend(result)
+            elif result is not None:
+                samples[name].append(result)
+            tick()
+
+    us: dict[str, float] = {
+        "floor_step": _median(samples["floor_step"]),
+        "floor_ctc": _median(samples["floor_ctc"]),
+    }
+    steady: dict[str, float] = {}
+    overhead: dict[str, float] = {}
+    rtf: dict[str, float] = {}
+    for key, _ in CONTROLLERS:
+        runs = samples[key]
+        us[key] = _median([s["wall_us"] for s in runs])
+        steady[key] = _median([s["steady_us"] for s in runs])
+        overhead[key] = _median([s["overhead_ms"] for s in runs])
+        rtf[key] = n_steps * DT_S / _median([s["wall_s"] for s in runs])
+    us["flc_engine"] = _median(samples["flc_engine"])
+    samples_us = {"floor_step": samples["floor_step"], "floor_ctc": samples["floor_ctc"],
+                  **{k: [s["wall_us"] for s in samples[k]] for k, _ in CONTROLLERS}}
+    us["flc_skfuzzy"] = _median(samples["flc_skfuzzy"])
+
+    renders = samples["render"]
+    render = {
+        "fps": _median([s["fps"] for s in renders]) if renders else None,
+        "fps_with_setup": _median([s["fps_with_setup"] for s in renders]) if renders
+        else None,
+        "frames_per_round": int(renders[0]["frames"]) if renders else None,
+        "width": RENDER_WIDTH, "height": RENDER_HEIGHT, "shadows": True,
+        "rounds": len(renders), "error": bench.render_error,
+    }
+    ratios = {
+        "pd_ctc/floor_ctc": us["pd_ctc"] / us["floor_ctc"],
+        "pid_ctc/floor_ctc": us["pid_ctc"] / us["floor_ctc"],
+        "flc/floor_ctc": us["flc"] / us["floor_ctc"],
+        "flc/pd_ctc": us["flc"] / us["pd_ctc"],
+        "floor_ctc/floor_step": us["floor_ctc"] / us["floor_step"],
+        "flc_skfuzzy/flc_engine": us["flc_skfuzzy"] / us["flc_engine"],
+        "steady pd_ctc/floor_ctc": steady["pd_ctc"] / us["floor_ctc"],
+        "steady flc/pd_ctc": steady["flc"] / steady["pd_ctc"],
+    }
+    values = {
+        "pd_ctc/floor_ctc": ratios["pd_ctc/floor_ctc"],
+        "flc/pd_ctc": ratios["flc/pd_ctc"],
+        "flc_engine_us": us["flc_engine"],
+        "flc_skfuzzy/flc_engine": ratios["flc_skfuzzy/flc_engine"],
+        "realtime_pd_ctc": rtf["pd_ctc"],
+        "realtime_pid_ctc": rtf["pid_ctc"],
+        "realtime_flc": rtf["flc"],
+    }
+    per_round = {  # the same ratios from variants run within one round (paired samples)
+        f"{a}/{b}": _median([x / y for x, y in zip(samples_us[a], samples_us[b], strict=True)])
+        for a, b in (("pd_ctc", "floor_ctc"), ("pid_ctc", "floor_ctc"), ("flc", "floor_ctc"),
+                     ("flc", "pd_ctc"), ("floor_ctc", "floor_step"))
+    }
+    targets = {}
+    for name, _, op, limit in TARGETS:
+        value = values[name]
+        met = value <= limit if op == "<=" else value >= limit
+        targets[name] = {"value": value, "limit": limit, "op": op,
+                         "met": bool(met and math.isfinite(value))}
+    machine["loadavg_end"] = _loadavg()
+    return {
+        "machine": machine,
+        "settings": {
+            "quick": bool(quick), "repeats": n_rounds, "steps": n_steps, "dt_s": DT_S,
+            "controller_run_s": [bench.duration_s, bench.hold_s], "scenario": "nominal",
+            "engine_calls_per_round": engine_calls, "render_log_s": bench.render_log_s,
+            "statistic": "median over round-robin rounds; ratios of medians",
+        },
+        "us_per_step": us,
+        "steady_us_per_step": steady,
+        "overhead_ms": overhead,
+        "flc_skfuzzy_calls": len(samples["flc_skfuzzy"]),
+        "render_fps": render["fps"],
+        "render": render,
+        "realtime_factor": rtf,
+        "ratios": ratios,
+        "ratios_per_round": per_round,
+        "targets": targets,
+        "samples": {
+            **samples_us,
+            **{f"{k} steady": [s["steady_us"] for s in samples[k]] for k, _ in CONTROLLERS},
+            "flc_engine": samples["flc_engine"], "flc_skfuzzy": samples["flc_skfuzzy"],
+            "render_fps": [s["fps"] for s in renders],
+        },
+        "wall_s": time.perf_counter() - t_start,
+    }
+
+
+# --------------------------------------------------------------------------- table
+
+def _num(x: float | None, digits: int = 2) -> str:
+    if x is None:
+        return "n/a"
+    if abs(x) >= 1e5:
+        return f"{x:,.0f}"
+    return f"{x:.{digits}f}"
+
+
+def format_table(report: dict[str, Any]) -> str:
+    """A readable table of a :func:`run_perf` report: every number, ratio and target.
+
+    Args:
+        report: the dict :func:`run_perf` returned (or the same read back from JSON).
+
+    Returns:
+        Multi-line text: machine line, settings, µs per step (median, min, max over the
+        rounds), steady-state costs, render rate, real-time factors, ratios, and each
+        target marked ``met`` or ``NOT met``.
+
+    Raises:
+        ValueError: ``report`` is not such a dict.
+    """
+    need = ("machine", "us_per_step", "realtime_factor", "ratios", "targets")
+    if not isinstance(report, dict) or any(k not in report for k in need):
+        raise ValueError(f"report must be the dict run_perf returned (keys {need}), got "
+                         f"{_short(report)}")
+    m = report["machine"]
+    s = report.get("settings", {})
+    us = report["us_per_step"]
+    samples = report.get("samples", {})
+    load0, load1 = m.get("loadavg"), m.get("loadavg_end")
+    lines = [
+        f"machine: {m.get('cpu')} | {m.get('logical_cores')} logical cores "
+        f"({m.get('usable_cores')} usable) | {m.get('os')} | {m.get('python')} | "
+        f"MuJoCo {m.get('mujoco')} | NumPy {m.get('numpy')} | load average "
+        f"{'/'.join(map(str, load0)) if load0 else 'n/a'} at start, "
+        f"{'/'.join(map(str, load1)) if load1 else 'n/a'} at end",
+    ]
+    if s:
+        lines.append(
+            f"settings: {s.get('repeats')} round-robin rounds, median; {s.get('steps')} "
+            f"physics steps per run at {s.get('dt_s', DT_S) * 1e3:g} ms "
+            f"({s['controller_run_s'][0]:g} s move + {s['controller_run_s'][1]:g} s hold, "
+            f"{s.get('scenario')} scenario); {s.get('engine_calls_per_round')} engine "
+            f"calls per round; {report.get('flc_skfuzzy_calls')} scikit-fuzzy calls"
+            + ("; quick" if s.get("quick") else ""))
+    lines += ["", f"{'µs per step':<13} {'what':<46} {'median':>11} {'min':>11} "
+                  f"{'max':>11}"]
+    for key in US_PER_STEP_KEYS:
+        vals = samples.get(key) or [us[key]]
+        note = _DESCRIPTIONS[key]
+        if key == "flc_skfuzzy":
+            note += f", {report.get('flc_skfuzzy_calls')} calls"
+        lines.append(f"{key:<13} {note:<46} {_num(us[key]):>11} {_num(min(vals)):>11} "
+                     f"{_num(max(vals)):>11}")
+    lines.append("  (pd_ctc, pid_ctc, flc: wall time / steps, setup included; "
+                 "engines: per six-joint call = one control step)")
+    steady = report.get("steady_us_per_step", {})
+    overhead = report.get("overhead_ms", {})
+    if steady:
+        lines += ["", "steady state (500 steps in to the last 500-step mark) and overhead "
+                      "outside that loop (setup + result):"]
+        for key in steady:
+            lines.append(f"  {key:<9} {_num(steady[key]):>7} µs/step   overhead "
+                         f"{_num(overhead.get(key)):>6} ms")
+    render = report.get("render", {})
+    fps = report.get("render_fps")
+    lines.append("")
+    if fps is None:
+        lines.append(f"render: n/a ({render.get('error') or 'not measured'})")
+    else:
+        lines.append(
+            f"render: {_num(fps, 1)} frames/s at {render.get('width')}x{render.get('height')}"
+            f" (shadows, steady state; {_num(render.get('fps_with_setup'), 1)} with the "
+            f"OpenGL set-up; {render.get('frames_per_round')} frames x "
+            f"{render.get('rounds')} rounds)")
+    rtf = report["realtime_factor"]
+    lines.append("real-time factor (simulated s / wall s): " + ", ".join(
+        f"{k} {_num(v, 1)}x" for k, v in rtf.items()))
+    per_round = report.get("ratios_per_round", {})
+    lines += ["", f"ratios {'':<20} {'of medians':>12} {'per round':>12}  (median of the ratios of "
+                  "samples taken in the same round)"]
+    for key, value in report["ratios"].items():
+        paired = _num(per_round[key]) if key in per_round else ""
+        lines.append(f"  {key:<26} {_num(value):>12} {paired:>12}")
+    lines += ["", "targets:"]
+    for key, t in report["targets"].items():
+        mark = "met" if t["met"] else "NOT met"
+        lines.append(f"  {key:<26} {_num(t['value']):>12} {t.get('op', ''):>2} "
+                     f"{_num(t['limit']):<8} {mark}")
+    if "wall_s" in report:
+        lines.append(f"\n(benchmark wall time {report['wall_s']:.1f} s)")
+    return "\n".join(lines)
+
+
+def show_progress(done: int, total: int) -> None:
+    """A one-line ``bench: done/total`` counter on stderr, only when it is a terminal."""
+    if sys.stderr.isatty():
+        print(f"\rbench: {done}/{total}", end="" if done < total else "\n",
+              file=sys.stderr, flush=True)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m pumactl.perf [--json] [--quick] [--out FILE]`` (see ``scripts/bench.py``).
+
+    Args:
+        argv: command-line arguments (default ``sys.argv[1:]``).
+
+    Returns:
+        The exit code: 0, or 2 for a bad argument.
+    """
+    import argparse
+    import json
+
+    parser = argparse.ArgumentParser(
+        prog="bench", description="Time the PUMA 560 step loop, the fuzzy engines and "
+        "rendering side by side (medians of round-robin rounds).")
+    parser.add_argument("--json", action="store_true", help="print the report as JSON")
+    parser.add_argument("--quick", action="store_true", help="a few-second smoke run")
+    parser.add_argument("--out", metavar="FILE", help="also write the JSON report to FILE")
+    parser.add_argument("--repeats", type=int, default=None, help="round-robin rounds")
+    parser.add_argument("--steps", type=int, default=None, help="physics steps per run")
+    args = parser.parse_args(argv)
+
+    try:
+        report = run_perf(quick=args.quick, repeats=args.repeats, steps=args.steps,
+                          progress=show_progress)
+    except ValueError as exc:
+        print(f"bench: {exc}", file=sys.stderr)
+        return 2
+    text = json.dumps(report, indent=2)
+    if args.out:
+        from pumactl.io import atomic_write_bytes
+
+        atomic_write_bytes(args.out, (text + "\n").encode())
+    print(text if args.json else format_table(report))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

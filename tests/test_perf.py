@@ -1,0 +1,124 @@
+"""The benchmark library's report structure (nothing here is timed or compared to a limit).
+
+One ``run_perf(quick=True)`` run (a few seconds) is shared by the structure checks; the
+argument checks fail before any measurement starts.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+import pytest
+
+from pumactl import perf
+
+pytestmark = pytest.mark.filterwarnings(
+    # scikit-fuzzy 0.5 calls np.maximum(a, b, out) positionally, deprecated in NumPy 2.4
+    "ignore:Passing more than 2 positional arguments:DeprecationWarning"
+)
+
+
+@pytest.fixture(scope="module")
+def quick_run() -> tuple[dict, list[tuple[int, int]]]:
+    calls: list[tuple[int, int]] = []
+    report = perf.run_perf(quick=True, progress=lambda done, total: calls.append((done, total)))
+    return report, calls
+
+
+def _positive_finite(x: object) -> bool:
+    return isinstance(x, float) and math.isfinite(x) and x > 0.0
+
+
+def test_quick_run_reports_every_documented_number(quick_run):
+    report, _ = quick_run
+    us = report["us_per_step"]
+    assert set(us) == set(perf.US_PER_STEP_KEYS)
+    for name, value in us.items():
+        assert _positive_finite(value), (name, value)
+    for section in ("steady_us_per_step", "realtime_factor"):
+        assert set(report[section]) == {"pd_ctc", "pid_ctc", "flc"}
+        assert all(_positive_finite(v) for v in report[section].values()), section
+    assert report["flc_skfuzzy_calls"] == 5
+    assert len(report["samples"]["flc_skfuzzy"]) == 5
+    assert all(_positive_finite(v) for v in report["ratios"].values())
+    assert set(report["ratios_per_round"]) <= set(report["ratios"])
+    assert all(_positive_finite(v) for v in report["ratios_per_round"].values())
+    assert report["ratios"]["pd_ctc/floor_ctc"] == pytest.approx(us["pd_ctc"] / us["floor_ctc"])
+    fps = report["render_fps"]
+    if fps is None:  # no OpenGL here: the reason is recorded instead
+        assert isinstance(report["render"]["error"], str) and report["render"]["error"]
+    else:
+        assert _positive_finite(fps)
+        assert report["render"]["error"] is None
+    assert report["settings"]["quick"] is True
+    assert report["settings"]["steps"] == perf.DEFAULT_STEPS
+    json.dumps(report)  # JSON-ready
+
+
+def test_machine_records_cpu_cores_versions_and_load(quick_run):
+    machine = quick_run[0]["machine"]
+    for key in ("cpu", "python", "mujoco", "numpy", "os"):
+        assert isinstance(machine[key], str) and machine[key], key
+    assert isinstance(machine["logical_cores"], int) and machine["logical_cores"] >= 1
+    for key in ("loadavg", "loadavg_end"):
+        assert machine[key] is None or len(machine[key]) == 3
+
+
+def test_targets_have_value_limit_and_met_consistent_with_the_comparison(quick_run):
+    targets = quick_run[0]["targets"]
+    assert set(targets) == {name for name, _, _, _ in perf.TARGETS}
+    for name, t in targets.items():
+        assert _positive_finite(t["value"]), name
+        assert _positive_finite(float(t["limit"])), name
+        assert isinstance(t["met"], bool), name
+        want = t["value"] <= t["limit"] if t["op"] == "<=" else t["value"] >= t["limit"]
+        assert t["met"] == want, name
+
+
+def test_table_names_every_number_ratio_and_target(quick_run):
+    report, _ = quick_run
+    table = perf.format_table(report)
+    names = [*report["us_per_step"], *report["ratios"], *report["targets"],
+             *report["realtime_factor"], report["machine"]["cpu"], "render"]
+    for name in names:
+        assert name in table, name
+    for name, t in report["targets"].items():
+        line = next(ln for ln in table.splitlines() if ln.strip().startswith(name)
+                    and ("met" in ln))
+        assert line.rstrip().endswith("NOT met" if not t["met"] else "met"), line
+        assert ("NOT met" in line) == (not t["met"]), line
+    assert perf.format_table(json.loads(json.dumps(report))) == table
+
+
+def test_progress_counts_up_to_the_total(quick_run):
+    _, calls = quick_run
+    assert calls and all(total == calls[0][1] for _, total in calls)
+    assert [done for done, _ in calls] == list(range(1, calls[0][1] + 1))
+
+
+@pytest.mark.parametrize("kwargs, fragment", [
+    ({"quick": "yes"}, "quick"),
+    ({"repeats": 0}, "repeats"),
+    ({"repeats": 2.5}, "repeats"),
+    ({"repeats": True}, "repeats"),
+    ({"steps": 10}, "steps"),
+    ({"steps": "6000"}, "steps"),
+    ({"steps": 10**9}, "steps"),
+    ({"progress": 3}, "progress"),
+])
+def test_bad_arguments_raise_value_error_naming_them(kwargs, fragment):
+    with pytest.raises(ValueError, match=fragment):
+        perf.run_perf(**kwargs)
+
+
+def test_format_table_rejects_what_is_not_a_report():
+    with pytest.raises(ValueError, match="report"):
+        perf.format_table({"machine": {}})
+    with pytest.raises(ValueError, match="report"):
+        perf.format_table([])  # type: ignore[arg-type]
+
+
+def test_command_line_bad_argument_exits_2(capsys):
+    assert perf.main(["--repeats", "0"]) == 2
+    assert "repeats" in capsys.readouterr().err
