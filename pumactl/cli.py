@@ -236,7 +236,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--overwrite", action="store_true", help="replace existing files in --out")
     p.set_defaults(func=cmd_surface)
 
-    from pumactl.sweep import BACKENDS, RANGES, SAMPLE_FIELDS
+    from pumactl.sweep import BACKENDS, SAMPLE_FIELDS
 
     p = sub.add_parser(
         "sweep", help="many runs over payload, disturbance, model error and gains",
@@ -288,7 +288,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "the heat maps are redrawn from it")
     p.add_argument("--json", action="store_true",
                    help="print one JSON object {\"csv\", \"rows\", \"heatmaps\"} on stdout")
-    p.set_defaults(func=cmd_sweep, ranges=RANGES)
+    p.set_defaults(func=cmd_sweep)
 
     p = sub.add_parser(
         "perf", help="speed benchmark: the loop against MuJoCo's own cost",
@@ -334,7 +334,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         files["npz"] = str(result.save_npz(args.out / "run.npz"))
         files["csv"] = str(result.save_csv(args.out / "run.csv"))
         files.update(_simulate_extras(result, args))
-    report = result_json(result)
+    report = result.report()
     if files:
         report["files"] = files
     if args.json:
@@ -526,23 +526,6 @@ def _simulate_extras(result: Any, args: argparse.Namespace) -> dict[str, str]:
             controller=LABELS[result.controller], scenario=result.scenario_name,
             overwrite=args.overwrite))
     return files
-
-
-def result_json(result: Any) -> dict[str, Any]:
-    """The ``--json`` object of a run (keys documented in the README; none renamed)."""
-    m = result.metrics()
-    return {
-        "controller": result.controller,
-        "scenario": result.scenario_name,
-        "duration_s": result.duration_s,
-        "hold_s": result.hold_s,
-        "dt_s": result.dt_s,
-        "control_every": result.control_every,
-        "params": result.params,
-        "joints": m["joints"],
-        "metrics": m["metrics"],
-        "overall": m["overall"],
-    }
 
 
 def metrics_table(report: dict[str, Any]) -> str:

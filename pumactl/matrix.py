@@ -55,7 +55,6 @@ def run_matrix(
     Raises:
         ValueError: an unknown name (the valid ones are listed) or bad timing.
     """
-    from pumactl.cli import result_json
     from pumactl.simulate import simulate
 
     controllers = _names("controllers", controllers, list(CONTROLLERS))
@@ -65,7 +64,7 @@ def run_matrix(
     for i, (c, s) in enumerate(pairs):
         t0 = time.perf_counter()
         result = simulate(c, s, duration_s=duration_s, hold_s=hold_s, dt_s=dt_s)
-        row = result_json(result)
+        row = result.report()
         row["wall_s"] = time.perf_counter() - t0
         rows.append(row)
         if progress is not None:

@@ -132,7 +132,7 @@ def reproduce(
     say("computing the disturbance vector (Fig. 14)")
     atomic_write_text(out / "fig14_disturbance.md", disturbance_markdown())
 
-    rows = [_row(results[(c, s)]) for s in PAPER_SCENARIOS for c in CONTROLLERS]
+    rows = [results[(c, s)].report() for s in PAPER_SCENARIOS for c in CONTROLLERS]
     write_matrix(rows, out, overwrite=True)
     text = verdict(rows)
     atomic_write_text(out / "verdict.md", "# Verdict on the paper's claim\n\n" + text + "\n")
@@ -149,12 +149,6 @@ def reproduce(
     atomic_write_text(out / "index.md", index_markdown(rows, text, duration_s, hold_s, video,
                                                        flc_params))
     return {"out": out, "rows": rows, "verdict": text, "files": output_names(video)}
-
-
-def _row(result: Any) -> dict[str, Any]:
-    from pumactl.cli import result_json
-
-    return result_json(result)
 
 
 def disturbance_markdown() -> str:

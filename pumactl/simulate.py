@@ -109,6 +109,21 @@ class SimResult:
             **self.extra,
         }
 
+    def report(self) -> dict[str, Any]:
+        """Settings and metrics as ``pumactl simulate --json`` prints them.
+
+        Keys (documented in the README; none may be renamed): ``controller``, ``scenario``,
+        ``duration_s``, ``hold_s``, ``dt_s``, ``control_every``, ``params``, ``joints``,
+        ``metrics`` and ``overall``.
+        """
+        m = self.metrics()
+        return {
+            "controller": self.controller, "scenario": self.scenario_name,
+            "duration_s": self.duration_s, "hold_s": self.hold_s, "dt_s": self.dt_s,
+            "control_every": self.control_every, "params": self.params,
+            "joints": m["joints"], "metrics": m["metrics"], "overall": m["overall"],
+        }
+
     def metrics(self) -> dict[str, Any]:
         """Per-joint and overall metrics (see :mod:`pumactl.metrics`)."""
         from pumactl.metrics import compute_metrics
