@@ -225,6 +225,14 @@ def validate_n_points(n_points: Any) -> int:
     return n
 
 
+def validate_n_joints(n_joints: Any) -> int:
+    """Return ``n_joints`` (lanes per engine call) as an int, or raise ``ValueError``."""
+    if isinstance(n_joints, bool) or not isinstance(n_joints, (int, np.integer)) \
+            or n_joints < 1:
+        raise ValueError(f"n_joints must be a positive integer, got {_short(n_joints)}")
+    return int(n_joints)
+
+
 # --------------------------------------------------------------------------- definition
 
 def membership_functions(
@@ -392,10 +400,7 @@ class FuzzyEngine:
                  n_joints: int = 6) -> None:
         self.rule_table: RuleTable = validate_rule_table(rule_table)
         self.n_points: int = validate_n_points(n_points)
-        if isinstance(n_joints, bool) or not isinstance(n_joints, (int, np.integer)) \
-                or n_joints < 1:
-            raise ValueError(f"n_joints must be a positive integer, got {_short(n_joints)}")
-        self.n_joints: int = int(n_joints)
+        self.n_joints: int = validate_n_joints(n_joints)
         n = self.n_joints
         m = (self.n_points - 1) // 6  # grid cells between neighbouring vertices (even)
         self._m = m
@@ -589,10 +594,7 @@ class SkfuzzyEngine:
 
         self.rule_table: RuleTable = validate_rule_table(rule_table)
         self.n_points: int = validate_n_points(n_points)
-        if isinstance(n_joints, bool) or not isinstance(n_joints, (int, np.integer)) \
-                or n_joints < 1:
-            raise ValueError(f"n_joints must be a positive integer, got {_short(n_joints)}")
-        self.n_joints: int = int(n_joints)
+        self.n_joints: int = validate_n_joints(n_joints)
         self.control_system = build_control_system(self.rule_table, self.n_points,
                                                    memoize_rule_order=memoize_rule_order)
         self.simulations = [ctrl.ControlSystemSimulation(self.control_system, cache=False)
