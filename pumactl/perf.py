@@ -142,8 +142,9 @@ def machine_info() -> dict[str, Any]:
     Returns:
         ``cpu`` (model name from ``/proc/cpuinfo``, else :func:`platform.processor`),
         ``logical_cores`` (:func:`os.cpu_count`), ``usable_cores`` (the process's CPU
-        affinity), ``python``, ``mujoco``, ``numpy``, ``os`` and ``loadavg`` (1, 5, 15 min;
-        ``None`` where the OS has none).
+        affinity), ``python``, ``mujoco``, ``numpy``, ``fuzzy_backend`` (``"c"``: the
+        compiled feature kernel, or ``"numpy"``; what every fuzzy law here uses), ``os`` and
+        ``loadavg`` (1, 5, 15 min; ``None`` where the OS has none).
     """
     return {
         "cpu": _cpu_model(),
@@ -153,9 +154,16 @@ def machine_info() -> dict[str, Any]:
         "python": f"{platform.python_implementation()} {platform.python_version()}",
         "mujoco": mujoco.__version__,
         "numpy": np.__version__,
+        "fuzzy_backend": _fuzzy_backend(),
         "os": platform.platform(),
         "loadavg": _loadavg(),
     }
+
+
+def _fuzzy_backend() -> str:
+    from pumactl.controllers.fuzzy import FuzzyEngine
+
+    return FuzzyEngine().backend
 
 
 def _cpu_model() -> str:
@@ -662,7 +670,8 @@ def format_table(report: dict[str, Any]) -> str:
     lines = [
         f"machine: {m.get('cpu')} | {m.get('logical_cores')} logical cores "
         f"({m.get('usable_cores')} usable) | {m.get('os')} | {m.get('python')} | "
-        f"MuJoCo {m.get('mujoco')} | NumPy {m.get('numpy')} | load average "
+        f"MuJoCo {m.get('mujoco')} | NumPy {m.get('numpy')} | fuzzy engine "
+        f"{m.get('fuzzy_backend', 'n/a')} | load average "
         f"{'/'.join(map(str, load0)) if load0 else 'n/a'} at start, "
         f"{'/'.join(map(str, load1)) if load1 else 'n/a'} at end",
     ]

@@ -50,6 +50,9 @@ def test_wheel_contains_the_model_files_and_every_module(wheel: Path) -> None:
     assert not missing, f"not in the wheel (see setup.py): {missing}"
     for name in ("assets/scene.xml", "assets/puma560.xml"):
         assert zipfile.ZipFile(wheel).read(f"pumactl/{name}") == (ROOT / name).read_bytes()
+    # the compiled fuzzy feature kernel (setup.py builds it; its C source stays out)
+    assert any(n.startswith("pumactl/controllers/fuzzy/_features.") and
+               n.endswith((".so", ".pyd")) for n in names), sorted(names)
 
 
 def test_fresh_venv_with_only_the_wheel_loads_the_model(wheel: Path, tmp_path: Path) -> None:
@@ -73,6 +76,9 @@ def test_fresh_venv_with_only_the_wheel_loads_the_model(wheel: Path, tmp_path: P
         "p = m.asset_path()\n"
         "assert str(p).startswith(" + repr(site) + "), p\n"
         "model = m.load_model(scene=True)\n"
+        "from pumactl.controllers.fuzzy import _features, FuzzyEngine\n"
+        "assert _features.__file__.startswith(" + repr(site) + "), _features.__file__\n"
+        "assert FuzzyEngine().backend == 'c'\n"
         "print(p, model.nq, model.ncam)\n"
     )
     env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH",)}

@@ -30,6 +30,7 @@ from numpy.typing import ArrayLike, NDArray
 from pumactl._validate import vector
 from pumactl.controllers.base import BatchedKernel, Kernel, OuterLoopLaw
 from pumactl.controllers.fuzzy import FuzzyLaw
+from pumactl.controllers.fuzzy.law import engine_runner
 from pumactl.controllers.linear import DEFAULT_KI
 
 __all__ = ["FuzzyPIDLaw"]
@@ -106,8 +107,8 @@ class FuzzyPIDLaw(FuzzyLaw):
             return OuterLoopLaw.kernel(self, dt)
         scales = np.stack([self.e_scale, self.de_scale])
         x = np.empty((2, 6))
-        x_e, x_de = x[0], x[1]
-        u_scale, evaluate = self.u_scale, self.engine.evaluate
+        f = np.empty(6)
+        u_scale, run = self.u_scale, engine_runner(self.engine, x[0], x[1], f)
         integral, ki, limit = self.integral, self.ki, self.integral_limit
         neg_limit = None if limit is None else -limit
         tmp = np.empty(6)
@@ -119,8 +120,8 @@ class FuzzyPIDLaw(FuzzyLaw):
             if limit is not None:
                 clip(integral, neg_limit, limit, out=integral)
             div(err, scales, x)
-            evaluate(x_e, x_de, u)
-            mul(u, u_scale, u)
+            run()
+            mul(f, u_scale, u)
             mul(ki, integral, tmp)
             add(u, tmp, u)
 

@@ -1,7 +1,10 @@
 """The fast engine: the fuzzy system in closed form, and the helpers built on any engine.
 
-:class:`FuzzyEngine` computes the number scikit-fuzzy's ``compute()`` returns in closed form
-(about 12 µs per six-joint call, pure NumPy). It reproduces what ``compute()`` does, including
+:class:`FuzzyEngine` computes the number scikit-fuzzy's ``compute()`` returns in closed form.
+Everything before its final (2, 51)·(51, n) product runs in one call of a small compiled
+kernel (``_features.c``, built by ``setup.py``; about 2 µs per six-joint call in all) or, where
+no compiler was there at install, as ~35 NumPy calls (about 12 µs); the two give the same
+numbers bit for bit (``backend``, tested). It reproduces what ``compute()`` does, including
 the part that is not the textbook centroid: scikit-fuzzy samples the aggregated output set on
 the universe grid plus the points where each output set crosses its own clip level, and takes
 the centroid of the *piecewise-linear interpolant* of those samples. Where two clipped sets of
@@ -18,6 +21,7 @@ of either at the origin, :func:`control_surface` evaluates the surface on a grid
 
 from __future__ import annotations
 
+import os
 from typing import Any, Protocol
 
 import numpy as np
@@ -66,8 +70,92 @@ class Engine(Protocol):
     n_points: int
     n_joints: int
 
+    def _bind_c(self, x_e: NDArray[np.float64], x_de: NDArray[np.float64]) -> Any:
+        from pumactl.controllers.fuzzy._features import Features
+
+        return Features(x_e, x_de, self._f, self._labels, float(self._m))
+
+    def kernel(self, x_e: NDArray[np.float64], x_de: NDArray[np.float64],
+               out: NDArray[np.float64]) -> Any:
+        """A prebound ``run()`` that writes ``f(x_e, x_de)`` into ``out`` on every call,
+        reading the *current* contents of ``x_e`` and ``x_de`` (what the controllers'
+        step kernels call; :meth:`evaluate` without argument parsing or copies).
+
+        Args:
+            x_e, x_de: C-contiguous float64 arrays of ``n_joints`` normalised inputs (kept
+                and read on each call; rebinding them means a new kernel).
+            out: C-contiguous float64 array of ``n_joints`` that receives the output.
+
+        Raises:
+            ValueError: an array of the wrong shape, type or layout.
+        """
+        n = self.n_joints
+        for name, arr in (("x_e", x_e), ("x_de", x_de), ("out", out)):
+            if not isinstance(arr, np.ndarray) or arr.dtype != np.float64 \
+                    or arr.shape != (n,) or not arr.flags.c_contiguous:
+                raise ValueError(f"{name} must be a C-contiguous float64 array of shape "
+                                 f"({n},), got {_short(arr)}")
+        if not out.flags.writeable:
+            raise ValueError("out must be writable")
+        if self.backend != "c":
+            evaluate = self._evaluate_numpy
+
+            def run_numpy() -> None:
+                evaluate(x_e, x_de, out)
+
+            return run_numpy
+        features, am = self._bind_c(x_e, x_de), self._am
+        area, moment = am[0], am[1]
+        f, coef, exact = self._f, self._coef, self.exact_lanes
+        if exact:
+            def run_exact() -> None:
+                features()
+                _einsum("ij,jk->ik", coef, f, out=am)
+                _div(moment, area, out)
+
+            return run_exact
+        dot = coef.dot
+
+        def run() -> None:
+            features()
+            dot(f, am)
+            _div(moment, area, out)
+
+        return run
+
     def evaluate(self, e_norm: ArrayLike, de_norm: ArrayLike,
-                 out: NDArray[np.float64] | None = None) -> NDArray[np.float64]: ...
+                 out: NDArray[np.float64] | None = None) -> NDArray[np.float64]:
+        """Crisp normalised output ``f(e_norm, de_norm)`` for every joint.
+
+        Args:
+            e_norm: normalised errors ``e / S_e``, shape (n_joints,) (a scalar broadcasts);
+                clipped to [-1, 1].
+            de_norm: normalised error rates ``ė / S_de``, shape (n_joints,); clipped.
+            out: optional float64 array of shape (n_joints,) that receives the result (then
+                nothing is allocated); a new array if ``None``.
+
+        Returns:
+            ``out`` (or the new array): outputs in [-8/9, 8/9] (the centroids of NB/PB
+            alone). NaN where an input is NaN.
+        """
+        if self.backend != "c":
+            return self._evaluate_numpy(e_norm, de_norm, out)
+        if out is None:
+            out = np.empty(self.n_joints)
+        x = self._x_in
+        x[0] = e_norm
+        x[1] = de_norm
+        self._own_kernel()
+        am = self._am
+        if self.exact_lanes:
+            _einsum("ij,jk->ik", self._coef, self._f, out=am)
+        else:
+            self._coef.dot(self._f, am)
+        _div(am[1], am[0], out)
+        return out
+
+    def _evaluate_numpy(self, e_norm: ArrayLike, de_norm: ArrayLike,
+                        out: NDArray[np.float64] | None = None) -> NDArray[np.float64]: ...
 
 
 # ufuncs bound at module level: one global lookup each on the hot path
@@ -110,8 +198,9 @@ class FuzzyEngine:
     neighbouring samples are the grid point on the plateau side and the nearest of the next
     grid point and the two clip points of that interval.
 
-    All of it is ~35 NumPy calls on preallocated, contiguous (≤ 51, n_joints) arrays, with
-    no Python loop over joints or grid points; nothing is allocated when ``out`` is given.
+    The NumPy backend does it in ~35 NumPy calls on preallocated, contiguous (≤ 51,
+    n_joints) arrays, with no Python loop over joints or grid points; the C backend does the
+    same operations per lane in one call; nothing is allocated when ``out`` is given.
     Agreement with scikit-fuzzy: ~1e-14 absolute (≤ 2e-14 over 16 800 random inputs, in and
     out of range, four tables).
 
@@ -126,15 +215,23 @@ class FuzzyEngine:
             differences between widths). The batched controllers (:mod:`pumactl.batch`)
             need it, so that a run's result does not depend on which runs share its batch.
             For ``n_joints < 2`` einsum's order differs again, so it is refused there.
+        backend: ``"auto"`` (default: the compiled feature kernel when it was built, else
+            NumPy), ``"c"`` (the compiled kernel; an error if it is missing) or ``"numpy"``.
+            Both give the same features bit for bit and share the final product, so the
+            results do not depend on it (tested); ``"c"`` costs ~1 µs per six-joint call
+            instead of ~11 µs. ``PUMACTL_FUZZY_BACKEND=numpy`` in the environment makes
+            ``"auto"`` pick NumPy.
 
     Raises:
-        ValueError: bad ``rule_table``, ``n_points`` or ``n_joints``.
+        ValueError: bad ``rule_table``, ``n_points``, ``n_joints`` or ``backend``, or
+            ``backend="c"`` without the compiled kernel.
     """
 
     name = "fast"
 
     def __init__(self, rule_table: Any = PAPER_RULE_TABLE, n_points: int = N_POINTS, *,
-                 n_joints: int = 6, exact_lanes: bool = False) -> None:
+                 n_joints: int = 6, exact_lanes: bool = False,
+                 backend: str = "auto") -> None:
         self.rule_table: RuleTable = validate_rule_table(rule_table)
         self.n_points: int = validate_n_points(n_points)
         self.n_joints: int = validate_n_joints(n_joints)
@@ -237,6 +334,67 @@ class FuzzyEngine:
         )
         self._cell_weights = np.array([7.0, 1.0, 24.0])  # cell = 7·fl_e + fl_de + 24
         self._consts = (_c(3.0), _c(-3.0), _c(float(m)), _c(m / 2.0), _c(1.0), _c(-2.0))
+        self._f, self._am = f, am
+        # The compiled feature kernel (see _features.c): the same f, bit for bit, in one call.
+        self.backend: str = _resolve_backend(backend)
+        """``"c"`` (the compiled feature kernel) or ``"numpy"`` (~35 NumPy calls)."""
+        self._labels = bytes(255 if v == 51 else int(v) for v in lab.T.reshape(-1))
+        if self.backend == "c":
+            self._x_in = np.empty((2, n))
+            self._own_kernel = self._bind_c(self._x_in[0], self._x_in[1])
+
+    def _bind_c(self, x_e: NDArray[np.float64], x_de: NDArray[np.float64]) -> Any:
+        from pumactl.controllers.fuzzy._features import Features
+
+        return Features(x_e, x_de, self._f, self._labels, float(self._m))
+
+    def kernel(self, x_e: NDArray[np.float64], x_de: NDArray[np.float64],
+               out: NDArray[np.float64]) -> Any:
+        """A prebound ``run()`` that writes ``f(x_e, x_de)`` into ``out`` on every call,
+        reading the *current* contents of ``x_e`` and ``x_de`` (what the controllers'
+        step kernels call; :meth:`evaluate` without argument parsing or copies).
+
+        Args:
+            x_e, x_de: C-contiguous float64 arrays of ``n_joints`` normalised inputs (kept
+                and read on each call; rebinding them means a new kernel).
+            out: C-contiguous float64 array of ``n_joints`` that receives the output.
+
+        Raises:
+            ValueError: an array of the wrong shape, type or layout.
+        """
+        n = self.n_joints
+        for name, arr in (("x_e", x_e), ("x_de", x_de), ("out", out)):
+            if not isinstance(arr, np.ndarray) or arr.dtype != np.float64 \
+                    or arr.shape != (n,) or not arr.flags.c_contiguous:
+                raise ValueError(f"{name} must be a C-contiguous float64 array of shape "
+                                 f"({n},), got {_short(arr)}")
+        if not out.flags.writeable:
+            raise ValueError("out must be writable")
+        if self.backend != "c":
+            evaluate = self._evaluate_numpy
+
+            def run_numpy() -> None:
+                evaluate(x_e, x_de, out)
+
+            return run_numpy
+        features, am = self._bind_c(x_e, x_de), self._am
+        area, moment = am[0], am[1]
+        f, coef, exact = self._f, self._coef, self.exact_lanes
+        if exact:
+            def run_exact() -> None:
+                features()
+                _einsum("ij,jk->ik", coef, f, out=am)
+                _div(moment, area, out)
+
+            return run_exact
+        dot = coef.dot
+
+        def run() -> None:
+            features()
+            dot(f, am)
+            _div(moment, area, out)
+
+        return run
 
     def evaluate(self, e_norm: ArrayLike, de_norm: ArrayLike,
                  out: NDArray[np.float64] | None = None) -> NDArray[np.float64]:
@@ -253,6 +411,25 @@ class FuzzyEngine:
             ``out`` (or the new array): outputs in [-8/9, 8/9] (the centroids of NB/PB
             alone). NaN where an input is NaN.
         """
+        if self.backend != "c":
+            return self._evaluate_numpy(e_norm, de_norm, out)
+        if out is None:
+            out = np.empty(self.n_joints)
+        x = self._x_in
+        x[0] = e_norm
+        x[1] = de_norm
+        self._own_kernel()
+        am = self._am
+        if self.exact_lanes:
+            _einsum("ij,jk->ik", self._coef, self._f, out=am)
+        else:
+            self._coef.dot(self._f, am)
+        _div(am[1], am[0], out)
+        return out
+
+    def _evaluate_numpy(self, e_norm: ArrayLike, de_norm: ArrayLike,
+                        out: NDArray[np.float64] | None = None) -> NDArray[np.float64]:
+        """:meth:`evaluate` in NumPy (the ``"numpy"`` backend)."""
         (u, u0, u1, fl, fl_1, p, k, cell, mu0, mu1, mu_flat, mu_pair, mue, mud, wgt, g, g_lo,
          g_hi, g2, g2a, g2b, c, ch, ch2, c2, c3, ca, cb, h, q, sqx, sqd,
          dl, d, s, x, dr, r3, f, am, area, moment) = self._views
@@ -341,6 +518,41 @@ class FuzzyEngine:
         _div(moment, area, out)
         return out
 
+
+
+BACKENDS: tuple[str, ...] = ("auto", "c", "numpy")
+"""Values of :class:`FuzzyEngine`'s ``backend``."""
+
+
+def compiled_kernel_error() -> str | None:
+    """Why the compiled feature kernel cannot be used (``None`` when it can)."""
+    try:
+        from pumactl.controllers.fuzzy import _features  # noqa: F401
+    except ImportError as exc:
+        return (f"the compiled fuzzy feature kernel is not built ({exc}); reinstall pumactl "
+                "with a C compiler present (pip install -e .)")
+    return None
+
+
+def _resolve_backend(backend: Any) -> str:
+    if not isinstance(backend, str) or backend not in BACKENDS:
+        raise ValueError(f"backend must be one of {list(BACKENDS)}, got {_short(backend)}")
+    if backend == "numpy":
+        return "numpy"
+    if backend == "auto":
+        forced = os.environ.get("PUMACTL_FUZZY_BACKEND", "")
+        if forced not in ("", "auto", "c", "numpy"):
+            raise ValueError(f"PUMACTL_FUZZY_BACKEND must be 'auto', 'c' or 'numpy', got "
+                             f"{forced!r}")
+        if forced == "numpy":
+            return "numpy"
+        if forced != "c":
+            return "numpy" if compiled_kernel_error() else "c"
+        backend = "c"
+    error = compiled_kernel_error()
+    if error:
+        raise ValueError(f"backend='c': {error}")
+    return "c"
 
 
 def make_engine(engine: str, rule_table: Any = PAPER_RULE_TABLE, n_points: int = N_POINTS,
@@ -436,6 +648,6 @@ def control_surface(e_norm_grid: ArrayLike, de_norm_grid: ArrayLike,
 
 
 __all__ = [
-    "DEFAULT_SLOPE_STEP", "Engine", "FuzzyEngine", "control_surface", "make_engine",
-    "surface_slopes",
+    "BACKENDS", "DEFAULT_SLOPE_STEP", "Engine", "FuzzyEngine", "compiled_kernel_error",
+    "control_surface", "make_engine", "surface_slopes",
 ]

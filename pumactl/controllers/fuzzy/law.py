@@ -229,13 +229,13 @@ class FuzzyLaw(OuterLoopLaw):
             return super().kernel(dt)
         scales = np.stack([self.e_scale, self.de_scale])
         x = np.empty((2, 6))
-        x_e, x_de = x[0], x[1]
-        u_scale, evaluate = self.u_scale, self.engine.evaluate
+        f = np.empty(6)
+        u_scale, run = self.u_scale, engine_runner(self.engine, x[0], x[1], f)
 
         def flc(err: NDArray[np.float64], u: NDArray[np.float64]) -> None:
             _div(err, scales, x)
-            evaluate(x_e, x_de, u)
-            _mul(u, u_scale, u)
+            run()
+            _mul(f, u_scale, u)
 
         return flc
 
@@ -273,13 +273,13 @@ def _fuzzy_stacked(laws: list, dt: float, *, integral: bool) -> BatchedKernel:
                                             np.stack([lw.de_scale for lw in laws])]))
     u_scale = np.stack([lw.u_scale for lw in laws])
     x = np.empty((2, n, 6))
-    x_e, x_de = x[0].reshape(-1), x[1].reshape(-1)
-    evaluate = engine.evaluate
+    f = np.empty((n, 6))
+    run = engine_runner(engine, x[0].reshape(-1), x[1].reshape(-1), f.reshape(-1))
     if not integral:
         def flc(err: NDArray[np.float64], u: NDArray[np.float64]) -> None:
             _div(err, scales, x)
-            evaluate(x_e, x_de, u.reshape(-1))
-            _mul(u, u_scale, u)
+            run()
+            _mul(f, u_scale, u)
 
         return flc
     ki = np.stack([lw.ki for lw in laws])
@@ -297,12 +297,28 @@ def _fuzzy_stacked(laws: list, dt: float, *, integral: bool) -> BatchedKernel:
         if limited:
             clip(integ, neg_limit, limit, out=integ)
         _div(err, scales, x)
-        evaluate(x_e, x_de, u.reshape(-1))
-        _mul(u, u_scale, u)
+        run()
+        _mul(f, u_scale, u)
         _mul(ki, integ, tmp)
         add(u, tmp, u)
 
     return fpid
+
+
+def engine_runner(engine: Any, x_e: NDArray[np.float64], x_de: NDArray[np.float64],
+                  out: NDArray[np.float64]) -> Any:
+    """``run()`` writing ``engine``'s output for the current ``x_e``, ``x_de`` into ``out``:
+    the engine's prebound :meth:`FuzzyEngine.kernel` where it has one, else its
+    ``evaluate`` (the scikit-fuzzy engine)."""
+    kernel = getattr(engine, "kernel", None)
+    if kernel is not None:
+        return kernel(x_e, x_de, out)
+    evaluate = engine.evaluate
+
+    def run() -> None:
+        evaluate(x_e, x_de, out)
+
+    return run
 
 
 def _positive_slope(name: str, value: float) -> float:
