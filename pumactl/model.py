@@ -23,8 +23,10 @@ compute both, the MuJoCo model only the physical one.
 
 from __future__ import annotations
 
+import contextlib
 import copy
-from collections.abc import Sequence
+import threading
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 
 import mujoco
@@ -107,6 +109,18 @@ def load_model(*, scene: bool = True, friction: bool = False,
     Returns:
         A new ``MjModel`` that shares nothing with any other.
     """
+    return copy.copy(shared_model(scene=scene, friction=friction, payload=payload,
+                                  visual=visual, payload_body=payload_body))
+
+
+def shared_model(*, scene: bool = True, friction: bool = False,
+                 payload: Payload | None = None, visual: bool = True,
+                 payload_body: bool = False) -> mujoco.MjModel:
+    """The compiled model :func:`load_model` copies, itself: **read-only** (stepping and
+    ``mj_inverse`` only read a model; writing to this one would change every later
+    :func:`load_model` with the same arguments). Saves the ~0.3 ms copy where a run only
+    reads its model (:func:`pumactl.simulate.simulate`'s default nominal model).
+    Arguments as for :func:`load_model`."""
     if not isinstance(friction, (bool, np.bool_)):
         raise ValueError(f"friction must be True or False, got {friction!r}")
     if payload is not None and not isinstance(payload, Payload):
@@ -120,13 +134,58 @@ def load_model(*, scene: bool = True, friction: bool = False,
         if len(_COMPILED) >= _COMPILED_MAX:
             _COMPILED.pop(next(iter(_COMPILED)))
         _COMPILED[key] = cached
-    return copy.copy(cached)  # mj_copyModel: a new model that shares nothing
+    return cached
 
 
 _COMPILED: dict[tuple, mujoco.MjModel] = {}
 """Compiled models by ``load_model`` arguments; only copies are handed out (a compile costs
 ~1-2 ms, a copy ~0.1-0.4 ms: most of a short run's set-up)."""
 _COMPILED_MAX = 64
+
+
+@contextlib.contextmanager
+def pooled_data(model: mujoco.MjModel) -> Iterator[mujoco.MjData]:
+    """An ``MjData`` for ``model`` in exactly the state ``mujoco.MjData(model)`` starts in,
+    taken from (and given back to) a small per-thread pool of used ones.
+
+    Making an ``MjData`` costs ~0.6 ms in the Python bindings (its array views), two per
+    closed-loop run; ``mj_resetData`` costs ~4 µs and leaves every field as a fresh one has it
+    (tested field by field). Data are pooled by the model's sizes (every integer ``n*`` field
+    of ``mjModel``, which fix ``mjData``'s layout) and reset with *this* model, so any model
+    of the same layout may take one. Use it only for data that does not outlive the block.
+    """
+    key = _layout(model)
+    pool = _pool().setdefault(key, [])
+    data = pool.pop() if pool else None
+    if data is None:
+        data = mujoco.MjData(model)
+    else:
+        mujoco.mj_resetData(model, data)
+    try:
+        yield data
+    finally:
+        if len(pool) < _POOL_MAX:
+            pool.append(data)
+
+
+_POOL_MAX = 4
+_THREAD = threading.local()
+_SIZE_FIELDS: tuple[str, ...] = ()
+
+
+def _pool() -> dict[tuple, list[mujoco.MjData]]:
+    pool = getattr(_THREAD, "pool", None)
+    if pool is None:
+        pool = _THREAD.pool = {}
+    return pool
+
+
+def _layout(model: mujoco.MjModel) -> tuple:
+    global _SIZE_FIELDS
+    if not _SIZE_FIELDS:
+        _SIZE_FIELDS = tuple(k for k in dir(model) if k.startswith("n")
+                             and isinstance(getattr(model, k), int))
+    return tuple(getattr(model, k) for k in _SIZE_FIELDS)
 
 
 def _compile(scene: bool, friction: bool, payload: Payload | None, visual: bool,

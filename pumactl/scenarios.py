@@ -20,7 +20,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from pumactl import params
 from pumactl._validate import finite_float, vector
-from pumactl.model import Payload, load_model
+from pumactl.model import Payload, load_model, shared_model
 
 
 class Disturbance:
@@ -191,8 +191,12 @@ class Scenario:
         return load_model(scene=scene, friction=self.plant_friction, payload=self.payload,
                           visual=visual, payload_body=payload_body)
 
-    def nominal_model(self):
-        """A fresh nominal ``MjModel``: no payload, friction as ``nominal_friction``."""
+    def nominal_model(self, *, shared: bool = False):
+        """A fresh nominal ``MjModel``: no payload, friction as ``nominal_friction``.
+        ``shared=True``: the cached compiled model itself, read-only (see
+        :func:`~pumactl.model.shared_model`)."""
+        if shared:
+            return shared_model(scene=False, friction=self.nominal_friction)
         return load_model(scene=False, friction=self.nominal_friction)
 
     def describe(self) -> dict:

@@ -39,6 +39,7 @@ from pumactl.controllers.base import Kernel, OuterLoopLaw
 from pumactl.controllers.ctc import ComputedTorque
 from pumactl.controllers.registry import get_controller
 from pumactl.hardware import HardwareProfile, Sensor, TorquePath
+from pumactl.model import pooled_data
 from pumactl.scenarios import Scenario, get_scenario
 from pumactl.trajectory import jtraj
 
@@ -248,11 +249,17 @@ def reference(q0: NDArray[np.float64], qf: NDArray[np.float64], duration_s: floa
     qd_d = np.zeros((n, 6))
     qdd_d = np.zeros((n, 6))
     moving = time_s <= duration_s + 1e-12
+    k = int(np.count_nonzero(moving))
+    if moving[:k].all():  # increasing times (every caller's): slices, not masks
+        moving = slice(0, k)
+        still = slice(k, n)
+    else:
+        still = ~moving
     t_move = np.minimum(time_s[moving], duration_s)
     t_move[-1] = duration_s  # jtraj scales time by max(t): make it exactly the duration
     qm, qdm, qddm = jtraj(q0, qf, t_move)
     q_d[moving], qd_d[moving], qdd_d[moving] = qm, qdm, qddm
-    q_d[~moving] = qf
+    q_d[still] = qf
     return q_d, qd_d, qdd_d
 
 
@@ -323,14 +330,24 @@ def simulate(
         entry = get_controller(controller)
         law, name = entry.make(**(gains or {})), entry.name
     scen = get_scenario(scenario)
+    check_run_memory(cfg.n_steps)
+
+    plant = _shared_plant(scen, cfg)
+    if nominal is None:
+        nominal = scen.nominal_model(shared=type(scen).nominal_model is
+                                     Scenario.nominal_model)
+    ComputedTorque.check(nominal, law)
+    with pooled_data(plant) as data, pooled_data(nominal) as nominal_data:
+        return _simulate(plant, data, ComputedTorque(nominal, law, data=nominal_data), law,
+                         name, scen, cfg, progress)
+
+
+def _simulate(plant: mujoco.MjModel, data: mujoco.MjData, ctc: ComputedTorque,
+              law: OuterLoopLaw, name: str, scen: Scenario, cfg: RunConfig,
+              progress: Callable[[int, int], None] | None) -> SimResult:
+    """:func:`simulate` once the models, their data and the controller are there."""
     hw = cfg.hardware
     n_steps, dt = cfg.n_steps, cfg.dt_s
-    check_run_memory(n_steps)
-
-    plant = plant_model(scen, cfg)
-    if nominal is None:
-        nominal = scen.nominal_model()
-    ctc = ComputedTorque(nominal, law)
     ctc.reset()
 
     time_s = cfg.time_s
@@ -340,7 +357,6 @@ def simulate(
     state = np.empty((n_steps + 1, 2, 6))  # row k: (q, qd) at t_k
     log_tau = np.empty((n_steps + 1, 6))
 
-    data = mujoco.MjData(plant)
     data.qpos[:] = cfg.q0_rad
     with mujoco_warnings_routed():
         mujoco.mj_forward(plant, data)
@@ -388,6 +404,27 @@ def plant_model(scen: Scenario, cfg: RunConfig, *, visual: bool = True,
         plant.actuator_ctrlrange[:] = np.stack([-hw.torque_limit_nm, hw.torque_limit_nm], 1)
         plant.actuator_ctrllimited[:] = 1
     return plant
+
+
+def _shared_plant(scen: Scenario, cfg: RunConfig) -> mujoco.MjModel:
+    """:func:`plant_model` for :func:`simulate`, cached and shared **read-only** (a run only
+    steps its plant; the ~0.3 ms copy per run is saved). Keyed by everything
+    :func:`plant_model` reads."""
+    if type(scen).plant_model is not Scenario.plant_model:  # a subclass builds its own
+        return plant_model(scen, cfg)
+    limit = cfg.hardware.torque_limit_nm
+    key = (scen.plant_friction, scen.payload, cfg.dt_s,
+           None if limit is None else tuple(limit.tolist()))
+    plant = _PLANTS.get(key)
+    if plant is None:
+        plant = plant_model(scen, cfg)
+        if len(_PLANTS) >= 64:
+            _PLANTS.pop(next(iter(_PLANTS)))
+        _PLANTS[key] = plant
+    return plant
+
+
+_PLANTS: dict[tuple, mujoco.MjModel] = {}
 
 
 def _extra(cfg: RunConfig, law: OuterLoopLaw) -> dict[str, Any]:

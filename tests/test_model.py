@@ -341,3 +341,80 @@ def test_papers_disturbance_vector_is_reproduced_from_the_mujoco_model():
     tau = np.array([inverse(model, *s) for s in zip(q, qd, qdd, strict=True)])
     peak = tau[np.argmax(np.abs(tau), axis=0), np.arange(6)]
     np.testing.assert_allclose(0.1 * peak, params.PAPER_DISTURBANCE_NM, rtol=0, atol=0.01)
+
+
+# --------------------------------------------------------------------------- pooled data
+
+
+def _fields(data: mujoco.MjData) -> dict:
+    out = {}
+    for name in dir(data):
+        if name.startswith("_"):
+            continue
+        try:
+            value = getattr(data, name)
+        except Exception:  # noqa: BLE001 - properties that need arguments
+            continue
+        if isinstance(value, np.ndarray) and value.dtype != object:
+            out[name] = value.copy()
+        elif isinstance(value, (int, float)):
+            out[name] = value
+    return out
+
+
+def test_pooled_data_is_as_fresh_as_a_new_mjdata_after_a_used_one_comes_back():
+    from pumactl.model import pooled_data
+
+    model = load_model(scene=False)
+    fresh = _fields(mujoco.MjData(model))
+    with pooled_data(model) as data:
+        data.qpos[:] = 0.3
+        data.ctrl[:] = 5.0
+        data.qfrc_applied[:] = 1.0
+        for _ in range(50):
+            mujoco.mj_step(model, data)
+        mujoco.mj_inverse(model, data)
+        used = data
+    with pooled_data(model) as again:
+        assert again is used  # it came back and was reused
+        got = _fields(again)
+    assert set(got) == set(fresh) and len(fresh) > 150
+    for name, value in fresh.items():
+        assert np.array_equal(np.atleast_1d(got[name]).view(np.uint8),
+                              np.atleast_1d(value).view(np.uint8)), name
+
+
+def test_pooled_data_lends_distinct_data_at_once_and_per_thread():
+    import threading
+
+    from pumactl.model import pooled_data
+
+    model = load_model(scene=False)
+    with pooled_data(model) as a, pooled_data(model) as b:
+        assert a is not b
+    seen = []
+
+    def other():
+        with pooled_data(model) as c:
+            seen.append(c)
+
+    with pooled_data(model) as mine:
+        t = threading.Thread(target=other)
+        t.start()
+        t.join()
+        assert seen and seen[0] is not mine
+    # a model of another layout never gets this layout's data
+    with pooled_data(load_model(scene=False, payload_body=True)) as d:
+        assert d not in (a, b, mine) and d.xpos.shape[0] == model.nbody + 1
+
+
+def test_shared_model_is_the_cached_one_and_load_model_copies_it():
+    from pumactl.model import shared_model
+
+    assert shared_model(scene=False) is shared_model(scene=False)
+    copy = load_model(scene=False)
+    assert copy is not shared_model(scene=False)
+    copy.body_mass[3] = 99.0
+    assert shared_model(scene=False).body_mass[3] != 99.0
+    with pytest.raises(ValueError, match="friction must be True or False"):
+        shared_model(friction="yes")

@@ -100,3 +100,42 @@ def test_the_hardware_loop_measures_every_sample_the_last_one_included():
     ideal = simulate("pd", "disturbance", duration_s=0.3, hold_s=0.1)
     np.testing.assert_allclose(r.q, ideal.q, rtol=0, atol=1e-12)
     np.testing.assert_allclose(r.tau, ideal.tau, rtol=1e-12, atol=1e-9)
+
+
+def test_runs_that_reuse_pooled_data_and_shared_models_equal_a_first_run():
+    from pumactl.model import shared_model
+
+    first = simulate("pid", "disturbance", duration_s=0.4, hold_s=0.1)
+    simulate("flc", "payload", duration_s=0.3, hold_s=0.0, hardware="puma")
+    simulate("pd", "friction", duration_s=0.2, hold_s=0.0, dt_s=0.002)
+    again = simulate("pid", "disturbance", duration_s=0.4, hold_s=0.1)
+    for field in ("q", "qd", "tau"):
+        assert np.array_equal(getattr(first, field), getattr(again, field)), field
+    # the shared nominal model is read, never written, by the runs
+    fresh = mujoco_compiled()
+    nominal = shared_model(scene=False)
+    for name in ("body_mass", "body_inertia", "dof_damping", "dof_frictionloss",
+                 "dof_armature", "actuator_ctrlrange", "actuator_ctrllimited"):
+        assert np.array_equal(getattr(nominal, name), getattr(fresh, name)), name
+    assert nominal.opt.timestep == fresh.opt.timestep
+
+
+def mujoco_compiled():
+    from pumactl.model import _compile
+
+    return _compile(False, False, None, True, False)
+
+
+def test_a_scenario_subclass_that_builds_its_own_plant_is_honoured():
+    class Heavy(Scenario):
+        def plant_model(self, **kw):
+            model = super().plant_model(**kw)
+            model.body_mass[6] *= 3.0
+            return model
+
+    plain = Scenario("plain", "no payload")
+    base = simulate("pd", plain, duration_s=0.3, hold_s=0.0)
+    heavy = simulate("pd", Heavy("heavy", "link 6 three times as heavy"), duration_s=0.3,
+                     hold_s=0.0)
+    assert not np.array_equal(base.q, heavy.q)
+    assert np.array_equal(simulate("pd", plain, duration_s=0.3, hold_s=0.0).q, base.q)

@@ -11,6 +11,8 @@ edits the plant's model.
 
 from __future__ import annotations
 
+from typing import Any
+
 import mujoco
 import numpy as np
 from numpy.typing import NDArray
@@ -23,19 +25,21 @@ class ComputedTorque:
 
     Args:
         nominal: the controller's own model (never the plant's). A private ``MjData`` is
-            made for it.
+            made for it unless ``data`` is given.
         law: the outer-loop law that maps ``(e, ė)`` to ``u`` [rad/s²].
+        data: an ``MjData`` of ``nominal``'s layout for the controller's exclusive use
+            (:func:`pumactl.simulate.simulate` lends one from
+            :func:`pumactl.model.pooled_data`).
     """
 
-    def __init__(self, nominal: mujoco.MjModel, law: OuterLoopLaw) -> None:
-        if not isinstance(nominal, mujoco.MjModel):
-            raise ValueError(f"nominal must be a mujoco.MjModel, got {type(nominal).__name__}")
-        if nominal.nv != 6:
-            raise ValueError(f"nominal model must have 6 dofs, got nv={nominal.nv}")
-        if not isinstance(law, OuterLoopLaw):
-            raise ValueError(f"law must be an OuterLoopLaw, got {type(law).__name__}")
+    def __init__(self, nominal: mujoco.MjModel, law: OuterLoopLaw, *,
+                 data: mujoco.MjData | None = None) -> None:
+        self.check(nominal, law)
+        if data is not None and not isinstance(data, mujoco.MjData):
+            raise ValueError(f"data must be a mujoco.MjData or None, got "
+                             f"{type(data).__name__}")
         self.nominal = nominal
-        self.data = mujoco.MjData(nominal)
+        self.data = mujoco.MjData(nominal) if data is None else data
         self.law = law
         self.e = np.zeros(6)
         """Last error ``q_d − q`` [rad]."""
@@ -43,6 +47,17 @@ class ComputedTorque:
         """Last error rate ``qd_d − qd`` [rad/s]."""
         self.u = np.zeros(6)
         """Last outer-loop output [rad/s²]."""
+
+    @staticmethod
+    def check(nominal: Any, law: Any) -> None:
+        """Raise ``ValueError`` unless ``nominal`` is a 6-dof ``MjModel`` and ``law`` an
+        :class:`OuterLoopLaw`."""
+        if not isinstance(nominal, mujoco.MjModel):
+            raise ValueError(f"nominal must be a mujoco.MjModel, got {type(nominal).__name__}")
+        if nominal.nv != 6:
+            raise ValueError(f"nominal model must have 6 dofs, got nv={nominal.nv}")
+        if not isinstance(law, OuterLoopLaw):
+            raise ValueError(f"law must be an OuterLoopLaw, got {type(law).__name__}")
 
     @property
     def name(self) -> str:
