@@ -397,3 +397,105 @@ def test_runs_that_differ_only_in_their_noise_seed_share_a_batch_and_agree_with_
         for key in ("rms_error_rad", "torque_chatter_nm", "final_error_rad"):
             assert math.isclose(row[key], ref[key], rel_tol=METRIC_RTOL, abs_tol=ERROR_ATOL)
     assert rows[0]["rms_error_rad"] != rows[1]["rms_error_rad"]  # the seeds really differ
+
+
+# --------------------------------------------------------------------------------------------
+# runs whose nominal model is their plant's: M and qfrc_bias from the plant's own step
+
+
+def test_plant_dynamics_path_changes_no_number_and_covers_part_of_the_grid():
+    from pumactl.batch.engine import _Lockstep
+
+    cfg, runs = batch.batch_inputs([s for s in agreement_grid() if s.hardware == "ideal"])
+    own = _Lockstep(runs, cfg, 2, [], True).own_dynamics
+    assert 0 < sum(own) < len(own)  # payload-free, mass-error-free runs only
+    keep = range(len(runs))
+    fast = simulate_batch(runs, cfg, keep=keep)
+    slow = simulate_batch(runs, cfg, keep=keep, plant_dynamics=False)
+    for a, b in zip(fast, slow, strict=True):
+        assert a.status == b.status == "ok" and a.metrics == b.metrics
+        for field in ("q", "qd", "tau"):
+            assert np.array_equal(getattr(a.result, field), getattr(b.result, field)), field
+
+
+def test_same_dynamics_needs_equal_mass_matrix_and_bias_and_no_friction():
+    from pumactl.batch.engine import _same_dynamics
+
+    plant = load_model(scene=False, visual=False, payload_body=True)
+    nominal = load_model(scene=False, visual=False)
+    assert _same_dynamics(plant, nominal, {})
+    heavy = load_model(scene=False, visual=False, payload=Payload(2.0, [0.0, 0.0, 0.1]))
+    assert not _same_dynamics(heavy, nominal, {})
+    off = load_model(scene=False, visual=False)
+    off.body_mass[3] *= 1.0 + 1e-12  # one link, by a part in 10^12
+    assert not _same_dynamics(plant, off, {})
+    assert not _same_dynamics(load_model(scene=False, visual=False, friction=True), nominal,
+                              {})
+    cache: dict = {}
+    assert _same_dynamics(plant, nominal, cache) and cache == {(id(plant), id(nominal)): True}
+
+
+def test_plant_dynamics_must_be_a_bool():
+    cfg, runs = batch.batch_inputs([RunSpec("pd", **TINY)])
+    with pytest.raises(ValueError, match="plant_dynamics must be True or False, got 'yes'"):
+        simulate_batch(runs, cfg, plant_dynamics="yes")
+
+
+# --------------------------------------------------------------------------------------------
+# a batch stepped as concurrent parts
+
+
+def test_a_batch_split_into_concurrent_parts_gives_the_rows_of_one_part(grid_rows,
+                                                                         monkeypatch):
+    from pumactl.batch import engine
+
+    specs, rows, _ = grid_rows
+    assert len(engine._parts(len(specs), 2)) == engine.PARTS >= 2  # the grid is split
+    assert len(engine._parts(len(specs), 1)) == 1
+    assert same_rows(run_batch(specs, nthread=1), rows)  # one part
+    assert same_rows(run_batch(specs, nthread=4), rows)  # two parts of two threads
+    monkeypatch.setattr(engine, "PARTS", 3)
+    assert same_rows(run_batch(specs, nthread=3), rows)
+    cfg, runs = batch_inputs(specs[:20])
+    kept = simulate_batch(runs, cfg, nthread=2, keep=[0, 13, 19])
+    single = simulate_batch(runs, cfg, nthread=1, keep=[0, 13, 19])
+    for i in (0, 13, 19):
+        assert np.array_equal(kept[i].result.q, single[i].result.q)
+    assert all(o.result is None for i, o in enumerate(kept) if i not in (0, 13, 19))
+
+
+def test_an_interrupt_during_a_split_batch_stops_every_part():
+    import threading
+
+    cfg, runs = batch_inputs([RunSpec("pd", duration_s=2.0, hold_s=0.0)] * 32)
+    calls = []
+
+    def progress(done: int, total: int) -> None:
+        calls.append((done, threading.current_thread() is threading.main_thread()))
+        if done >= 200:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        simulate_batch(runs, cfg, nthread=2, progress=progress)
+    assert calls and all(main for _, main in calls)  # reported in the calling thread
+    assert not [t for t in threading.enumerate() if t.name.startswith("pumactl-batch-part")]
+
+
+def test_an_error_in_one_part_is_raised_once_the_other_parts_stopped(monkeypatch):
+    import threading
+
+    from pumactl.batch import engine
+
+    real = engine._Lockstep.run
+
+    def run(self, progress):
+        if self.n <= 16 and self.runs[0].law.name == "pid":
+            raise RuntimeError("part failed")
+        return real(self, progress)
+
+    monkeypatch.setattr(engine._Lockstep, "run", run)
+    specs = [RunSpec("pd", **TINY)] * 16 + [RunSpec("pid", **TINY)] * 16
+    cfg, runs = batch_inputs(specs)
+    with pytest.raises(RuntimeError, match="part failed"):
+        simulate_batch(runs, cfg, nthread=2)
+    assert not [t for t in threading.enumerate() if t.name.startswith("pumactl-batch-part")]

@@ -17,7 +17,13 @@ side by side, one physics step of all of them per Python iteration:
   the computed torque is ``tau = M·(qdd_d + u) + qfrc_bias`` per run — algebraically what
   ``mj_inverse`` returns for a nominal model without damping or friction loss, so a batched
   run equals the serial :func:`~pumactl.simulate.simulate` up to round-off (tested: ≤ 1e-9
-  rad on every sample);
+  rad on every sample). A run whose nominal model has exactly its plant's dynamics (``M``
+  and ``qfrc_bias`` equal bit for bit at probe states, no damping or friction loss: no
+  payload, no mass error) on ideal hardware needs no nominal simulation: its plant batch is
+  persistent and stepped with ``stage=mjSTAGE_VEL``, which leaves ``M`` and ``qfrc_bias``
+  of the new state in the plant's data at no extra cost (the next step continues from
+  them), and the controller takes them from there — the same numbers bit for bit
+  (``plant_dynamics=False`` turns it off; tested), ~40 % less MuJoCo time per step;
 * the **laws** run vectorised over all runs: the built-in laws stack per-run parameters
   (``batch_key``/``stacked_kernel``; the FLC is one fast fuzzy engine over all ``6·N``
   inputs, with ``exact_lanes`` so that a run's torque never depends on its neighbours); a

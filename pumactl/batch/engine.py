@@ -12,6 +12,7 @@ import contextlib
 import copy
 import json
 import os
+import threading
 from collections.abc import Callable, Hashable, Iterator, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -47,6 +48,7 @@ ENGINE_BATCH = "batch"
 ENGINE_PER_RUN_LAW = "batch, per-run law kernel"
 
 _STAGE_VEL = int(mujoco.mjtStage.mjSTAGE_VEL)
+_STAGE_ACC = int(mujoco.mjtStage.mjSTAGE_ACC)
 
 
 @dataclass
@@ -115,8 +117,12 @@ class _Sims:
     """One ``mujoco.batch.Batch`` over the runs ``ix`` of the lockstep arrays."""
 
     def __init__(self, models: list[mujoco.MjModel], ix: NDArray[np.intp],
-                 nthread: int) -> None:
-        self.batch = mjbatch.Batch(models[0], len(models), nthread)
+                 nthread: int, own_dynamics: bool = False) -> None:
+        # own_dynamics: these plants also give their runs' controller M and qfrc_bias (see
+        # _Lockstep): a persistent batch stepped with stage=VEL has them at the new state
+        # for free, and continues its next step from there.
+        self.own_dynamics = own_dynamics
+        self.batch = mjbatch.Batch(models[0], len(models), nthread, persistent=own_dynamics)
         if any(m is not models[0] for m in models):
             self.batch.set_models(models)
         else:
@@ -157,6 +163,69 @@ class _Sims:
         active = np.ones(n, bool) if self.ids is None else np.isin(np.arange(n), self.ids)
         active[local] = False
         self.ids = np.flatnonzero(active).astype(np.int32)
+
+
+def _dense_index(model: mujoco.MjModel) -> NDArray[np.intp]:
+    """Index of each of the 36 dense ``M`` entries in the sparse ``M`` of ``model``."""
+    dense = np.empty(36, dtype=np.intp)
+    for i in range(6):
+        adr, nnz = int(model.M_rowadr[i]), int(model.M_rownnz[i])
+        for a in range(adr, adr + nnz):
+            j = int(model.M_colind[a])
+            dense[6 * i + j] = a
+            dense[6 * j + i] = a
+    return dense
+
+
+def _gather(s: _Sims, mm: NDArray, bb: NDArray, dense_index: NDArray[np.intp],
+            m_dense: NDArray, bias: NDArray) -> None:
+    """Dense ``M`` and ``qfrc_bias`` of the simulations ``s`` into their batch rows."""
+    if isinstance(s.ix, slice):
+        mm.take(dense_index, 1, m_dense[s.ix])
+    else:
+        m_dense[s.ix] = mm.take(dense_index, 1)
+    bias[s.ix] = bb
+
+
+_PROBE_STATES = 3
+
+
+def _same_dynamics(plant: mujoco.MjModel, nominal: mujoco.MjModel,
+                   cache: dict[tuple[int, int], bool]) -> bool:
+    """Whether ``nominal`` gives the controller exactly the plant's ``M`` and ``qfrc_bias``:
+    neither model has damping or friction loss (no constraint whose solver start would
+    differ), ``M`` has the same sparse structure, and ``M`` and ``qfrc_bias`` are equal bit
+    for bit at the zero pose and at :data:`_PROBE_STATES` seeded random states (a
+    parameter that differs shows at a generic state). Cached per model pair."""
+    key = (id(plant), id(nominal))
+    hit = cache.get(key)
+    if hit is not None:
+        return hit
+    from pumactl.model import pooled_data
+
+    same = (plant.nv == nominal.nv == 6 and plant.nM == nominal.nM
+            and not has_friction(plant) and not has_friction(nominal)
+            and not np.any(plant.dof_damping) and not np.any(nominal.dof_damping)
+            and np.array_equal(plant.M_rowadr, nominal.M_rowadr)
+            and np.array_equal(plant.M_colind, nominal.M_colind))
+    if same:
+        rng = np.random.default_rng(0)
+        states = [(np.zeros(6), np.zeros(6))] + [
+            (rng.uniform(-np.pi, np.pi, 6), rng.uniform(-3.0, 3.0, 6))
+            for _ in range(_PROBE_STATES)]
+        with pooled_data(plant) as dp, pooled_data(nominal) as dn:
+            for q, qd in states:
+                for model, data in ((plant, dp), (nominal, dn)):
+                    data.qpos[:] = q
+                    data.qvel[:] = qd
+                    mujoco.mj_forward(model, data)
+                if not (np.array_equal(dp.M.view(np.int64), dn.M.view(np.int64))
+                        and np.array_equal(dp.qfrc_bias.view(np.int64),
+                                           dn.qfrc_bias.view(np.int64))):
+                    same = False
+                    break
+    cache[key] = same
+    return same
 
 
 def _kernel_key(law: OuterLoopLaw) -> Hashable | None:
@@ -292,7 +361,8 @@ def _diverged_message(q: NDArray, qd: NDArray, t: NDArray, qacc: NDArray,
 
 def simulate_batch(runs: Sequence[BatchRun], config: RunConfig | None = None, *,
                    nthread: int | None = None, keep: Sequence[int] = (),
-                   progress: Callable[[int, int], None] | None = None) -> list[BatchOutcome]:
+                   progress: Callable[[int, int], None] | None = None,
+                   plant_dynamics: bool = True) -> list[BatchOutcome]:
     """Run ``runs`` in lockstep with the timing and hardware of ``config``.
 
     Args:
@@ -302,8 +372,13 @@ def simulate_batch(runs: Sequence[BatchRun], config: RunConfig | None = None, *,
         nthread: MuJoCo batch threads (default every usable core); results do not depend
             on it.
         keep: indices of runs whose full logs are returned (``BatchOutcome.result``).
-        progress: called as ``progress(steps_done, steps_total)`` every
-            :data:`~pumactl.simulate.CHECK_EVERY` steps.
+        progress: called as ``progress(steps_done, steps_total)`` in the calling thread as
+            the runs pass each block of :data:`~pumactl.simulate.CHECK_EVERY` steps (the
+            slowest part of a split batch, see :data:`PARTS`).
+        plant_dynamics: let runs whose nominal model has the plant's dynamics (checked
+            bit for bit, ideal hardware only) take ``M`` and ``qfrc_bias`` from the plant's
+            own step instead of a nominal forward pass (default; the same numbers bit for
+            bit, tested). ``False`` runs a nominal simulation for every run.
 
     Returns:
         One :class:`BatchOutcome` per run, in order.
@@ -329,7 +404,101 @@ def simulate_batch(runs: Sequence[BatchRun], config: RunConfig | None = None, *,
         raise ValueError(f"a batch of {len(runs)} runs of {cfg.n_steps} steps needs about "
                          f"{need / 1e9:.3g} GB for its torque log but {have / 1e9:.3g} GB is "
                          "available: run fewer at once (run_batch's max_batch) or shorter runs")
-    return _Lockstep(runs, cfg, n_thr, keep_list).run(progress)
+    if not isinstance(plant_dynamics, (bool, np.bool_)):
+        raise ValueError(f"plant_dynamics must be True or False, got {plant_dynamics!r}")
+    parts = _parts(len(runs), n_thr)
+    # MuJoCo's warnings (a diverging plant) are collected, not printed or appended to
+    # ./MUJOCO_LOG.TXT; the handler is process-global, so it is set once for all parts
+    with _warnings_collected():
+        if len(parts) == 1:
+            return _Lockstep(runs, cfg, n_thr, keep_list, bool(plant_dynamics)).run(progress)
+        return _run_parts(runs, cfg, parts, max(1, n_thr // len(parts)), keep_list,
+                          bool(plant_dynamics), progress)
+
+
+PARTS = 2
+"""A batch of at least :data:`MIN_PART_RUNS` runs per part on two or more threads is split
+into this many parts, stepped concurrently from as many Python threads: ``mujoco.batch``
+releases the GIL while it steps, so one part's physics runs while another part's Python
+(the laws, the torque, the metrics) does, instead of the cores idling through it (measured
+on 2 cores: 3.4 → 2.5 µs per PD robot-step for 256 runs). Each part gets ``nthread //
+PARTS`` MuJoCo threads. A run's numbers never depend on its batch neighbours, so they do not
+depend on the split either (tested)."""
+MIN_PART_RUNS = 8
+
+
+class _Cancelled(Exception):
+    """A part was told to stop (another part failed or the caller was interrupted)."""
+
+
+def _parts(n: int, nthread: int) -> list[NDArray[np.intp]]:
+    if nthread < 2 or n < PARTS * MIN_PART_RUNS:
+        return [np.arange(n)]
+    return [a for a in np.array_split(np.arange(n), PARTS)]
+
+
+def _run_parts(runs: list[BatchRun], cfg: RunConfig, parts: list[NDArray[np.intp]],
+               nthread: int, keep: list[int], plant_dynamics: bool,
+               progress: Callable[[int, int], None] | None) -> list[BatchOutcome]:
+    """The parts' lockstep loops in worker threads; progress is reported, and an interrupt
+    (``KeyboardInterrupt``, the CLI's SIGTERM exception) lands, in the calling thread."""
+    keep_set = set(keep)
+    steps = [
+        _Lockstep([runs[i] for i in idx], cfg, nthread,
+                  [j for j, i in enumerate(idx) if int(i) in keep_set], plant_dynamics)
+        for idx in parts]
+    cancel = threading.Event()
+    done = [0] * len(parts)
+    results: list[list[BatchOutcome] | None] = [None] * len(parts)
+    errors: list[BaseException] = []
+    changed = threading.Condition()
+
+    def work(p: int) -> None:
+        def report(k: int, total: int) -> None:
+            with changed:
+                done[p] = k
+                changed.notify()
+        try:
+            steps[p].cancel = cancel
+            results[p] = steps[p].run(report)
+        except BaseException as exc:  # noqa: BLE001 - handed to the calling thread
+            if not isinstance(exc, _Cancelled):
+                errors.append(exc)
+            cancel.set()
+        finally:
+            with changed:
+                changed.notify()
+
+    threads = [threading.Thread(target=work, args=(p,), daemon=True,
+                                name=f"pumactl-batch-part-{p}") for p in range(len(parts))]
+    for t in threads:
+        t.start()
+    shown = -1
+    try:
+        while True:
+            with changed:
+                changed.wait(0.1)
+                low = min(done)
+                alive = any(t.is_alive() for t in threads)
+            if progress is not None and low > shown and not cancel.is_set():
+                shown = low
+                progress(low, cfg.n_steps)
+            if not alive:
+                break
+    except BaseException:
+        cancel.set()
+        for t in threads:
+            t.join()
+        raise
+    for t in threads:
+        t.join()
+    if errors:
+        raise errors[0]
+    outcomes: list[BatchOutcome] = [None] * len(runs)  # type: ignore[list-item]
+    for idx, res in zip(parts, results, strict=True):
+        for i, outcome in zip(idx, res or [], strict=True):
+            outcomes[int(i)] = outcome
+    return outcomes
 
 
 class _Lockstep:
@@ -337,8 +506,10 @@ class _Lockstep:
     group, so that every group's rows are one contiguous block)."""
 
     def __init__(self, runs: list[BatchRun], cfg: RunConfig, nthread: int,
-                 keep: list[int]) -> None:
+                 keep: list[int], plant_dynamics: bool = True) -> None:
         self.cfg = cfg
+        self.cancel: threading.Event | None = None  # set: stop at the next block
+        self._probe_cache: dict[tuple[int, int], bool] = {}
         n = len(runs)
         self.n = n
         dt_ctrl = cfg.ctrl_dt_s
@@ -378,32 +549,42 @@ class _Lockstep:
                 law = copy.deepcopy(laws[0])
                 law.reset()
                 self.kernels.append((sl, law.batched_kernel(dt_ctrl, len(members))))
-        # --- MuJoCo batches, one per model layout (plants) and one per nominal layout
-        self.plants = self._sims([runs[i].plant for i in self.order], nthread)
-        self.nominals = self._sims([runs[i].nominal for i in self.order], nthread)
-        nom0 = runs[0].nominal
-        dense = np.empty(36, dtype=np.intp)
-        for i in range(6):
-            adr, nnz = int(nom0.M_rowadr[i]), int(nom0.M_rownnz[i])
-            for a in range(adr, adr + nnz):
-                j = int(nom0.M_colind[a])
-                dense[6 * i + j] = a
-                dense[6 * j + i] = a
-        self.dense_index = dense
+        # --- MuJoCo batches, one per model layout (plants) and one per nominal layout.
+        # A run whose nominal model has its plant's dynamics (M and qfrc_bias equal bit for
+        # bit, see _same_dynamics) on ideal hardware (the controller reads the true state)
+        # takes them from its plant's own step: its plant batch is persistent and stepped
+        # with stage=VEL, and no nominal simulation is run for it. The numbers are the same
+        # bit for bit; the nominal forward pass (~40 % of a step's MuJoCo time) is saved.
+        own = [bool(plant_dynamics and cfg.hardware.is_ideal
+                    and _same_dynamics(runs[i].plant, runs[i].nominal, self._probe_cache))
+               for i in self.order]
+        positions = list(range(n))
+        self.plants = self._sims([runs[i].plant for i in self.order], positions, nthread,
+                                 own)
+        nominal_pos = [p for p in positions if not own[p]]
+        self.nominals = self._sims([runs[self.order[p]].nominal for p in nominal_pos],
+                                   nominal_pos, nthread)
+        self.own_dynamics = own
+        self.dense_index = _dense_index(runs[0].nominal)
         self.runs = [runs[i] for i in self.order]
         self.keep = [int(self.position[k]) for k in keep]
 
-    def _sims(self, models: list[mujoco.MjModel], nthread: int) -> list[_Sims]:
+    def _sims(self, models: list[mujoco.MjModel], positions: list[int], nthread: int,
+              own: list[bool] | None = None) -> list[_Sims]:
+        """One :class:`_Sims` per (model layout, ``own`` flag) over batch positions."""
+        if len(positions) != len(models):  # pragma: no cover - internal
+            raise ValueError("positions and models differ in length")
         by_layout: dict[tuple, list[int]] = {}
         cache: dict[int, tuple] = {}
-        for i, m in enumerate(models):
+        for j, m in enumerate(models):
             sig = cache.get(id(m))
             if sig is None:
                 sig = cache[id(m)] = _layout(m)
-            by_layout.setdefault(sig, []).append(i)
-        return [_Sims([models[i] for i in ix], np.array(ix, dtype=np.intp),
-                      min(nthread, len(ix)))
-                for ix in by_layout.values()]
+            by_layout.setdefault((sig, bool(own[j]) if own else False), []).append(j)
+        return [_Sims([models[j] for j in js], np.array([positions[j] for j in js],
+                                                        dtype=np.intp),
+                      min(nthread, len(js)), key[1])
+                for key, js in by_layout.items()]
 
     # ------------------------------------------------------------------ the loop
 
@@ -445,7 +626,11 @@ class _Lockstep:
         # initial state: q0, at rest; forward once as the serial loop does
         for sims in self.plants:
             sims.batch.bind("qpos")[...] = cfg.q0_rad
-            sims.batch.forward()
+            # a persistent batch continues from the stages computed: stop before the
+            # acceleration stage, which depends on the ctrl about to be written
+            sims.batch.forward(None, _STAGE_VEL if sims.own_dynamics else _STAGE_ACC)
+        own_plants = [(s, s.batch.bind("M"), s.batch.bind("qfrc_bias"))
+                      for s in self.plants if s.own_dynamics]
         plant_qacc = [s.batch.bind("qacc") for s in self.plants]
         plant_warn = [s.batch.warning for s in self.plants]
         plant_ctrl = [s.batch.bind("ctrl") for s in self.plants]
@@ -503,12 +688,9 @@ class _Lockstep:
                     s.batch.forward(s.ids, _STAGE_VEL)
                 except mjbatch.SimulationError as exc:
                     self._fail_sims(s, exc, failed, time_s[k], "nominal forward")
-                if isinstance(s.ix, slice):
-                    mm.take(dense_index, 1, m_dense[s.ix])
-                    bias[s.ix] = bb
-                else:
-                    m_dense[s.ix] = mm.take(dense_index, 1)
-                    bias[s.ix] = bb
+                _gather(s, mm, bb, dense_index, m_dense, bias)
+            for s, mm, bb in own_plants:
+                _gather(s, mm, bb, dense_index, m_dense, bias)
             add(qdd[k], u, acc)
             einsum("nij,nj->ni", m3, acc, out=tau_cmd)  # M·(qdd_d + u), per run
             add(tau_cmd, bias, tau_cmd)
@@ -522,8 +704,10 @@ class _Lockstep:
         total_blocks = (n_rows + CHECK_EVERY - 1) // CHECK_EVERY
         # a diverging run's NaNs must not warn per step; MuJoCo's warnings (a diverging
         # plant) are collected, not printed or appended to ./MUJOCO_LOG.TXT
-        with np.errstate(all="ignore"), _warnings_collected():
+        with np.errstate(all="ignore"):
             for b in range(total_blocks):
+                if self.cancel is not None and self.cancel.is_set():
+                    raise _Cancelled
                 lo = b * CHECK_EVERY
                 hi = min(lo + CHECK_EVERY, n_rows)
                 for k in range(lo, hi):
@@ -544,7 +728,10 @@ class _Lockstep:
                         sims.batch.bind("qfrc_applied")[local] = rows_d[k]
                     for s in plants:
                         try:
-                            s.batch.step(s.ids)
+                            if s.own_dynamics:
+                                s.batch.step(s.ids, 1, _STAGE_VEL)
+                            else:
+                                s.batch.step(s.ids)
                         except mjbatch.SimulationError as exc:
                             self._fail_sims(s, exc, failed, time_s[k], "step")
                 # block: metrics and divergence checks
