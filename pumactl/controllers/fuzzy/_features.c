@@ -22,7 +22,8 @@
  *              (51, n); labels: 196 bytes, labels[4*(7*i + j) + r] = output label (0..6) of
  *              rule r = 2*di + dj in input cell (i, j), or 255 when that rule is beyond PB;
  *              m: grid cells between neighbouring set vertices (float).
- * The object keeps the buffers exported for its lifetime.
+ * The object keeps the buffers exported for its lifetime. Calls with n >= 64 lanes release
+ * the GIL while they compute (the buffers are the object's own, held exported).
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
@@ -184,7 +185,13 @@ static PyObject *Features_call(Features *self, PyObject *args, PyObject *kwds) {
         PyErr_SetString(PyExc_RuntimeError, "Features is not initialised");
         return NULL;
     }
-    compute(self);
+    if (self->n >= 64) {  /* wide (batched) calls: let other Python threads run meanwhile */
+        Py_BEGIN_ALLOW_THREADS
+        compute(self);
+        Py_END_ALLOW_THREADS
+    } else {
+        compute(self);
+    }
     Py_RETURN_NONE;
 }
 
