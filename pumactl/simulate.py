@@ -351,7 +351,7 @@ def _simulate(plant: mujoco.MjModel, data: mujoco.MjData, ctc: ComputedTorque,
     ctc.reset()
 
     time_s = cfg.time_s
-    q_d, qd_d, qdd_d = reference(cfg.q0_rad, cfg.qf_rad, cfg.duration_s, time_s)
+    q_d, qd_d, qdd_d, ref = _reference_of(cfg, time_s)
     dist = np.ascontiguousarray(_disturbance_torques(scen, time_s), dtype=np.float64)
     has_dist = bool(np.any(dist))
     state = np.empty((n_steps + 1, 2, 6))  # row k: (q, qd) at t_k
@@ -360,7 +360,6 @@ def _simulate(plant: mujoco.MjModel, data: mujoco.MjData, ctc: ComputedTorque,
     data.qpos[:] = cfg.q0_rad
     with mujoco_warnings_routed():
         mujoco.mj_forward(plant, data)
-        ref = np.stack([q_d, qd_d], axis=1)
         kernel = law.kernel(cfg.ctrl_dt_s)
         extra_logs: dict[str, NDArray[np.float64]] = {}
         if hw.is_ideal:
@@ -385,6 +384,30 @@ def _simulate(plant: mujoco.MjModel, data: mujoco.MjData, ctc: ComputedTorque,
         extra=_extra(cfg, law),
         **extra_logs,
     )
+
+
+def _reference_of(cfg: RunConfig, time_s: NDArray[np.float64]) -> tuple[NDArray, ...]:
+    """``reference(...)`` of ``cfg`` as fresh arrays, plus the loop's stacked ``(q_d, qd_d)``
+    (read-only). The reference depends only on q0, qf and the timing, which whole sweeps
+    and tuning studies share, so the last few are kept (~1 ms of a 6 s run's set-up
+    becomes three copies)."""
+    key = (cfg.q0_rad.tobytes(), cfg.qf_rad.tobytes(), cfg.duration_s, cfg.hold_s, cfg.dt_s)
+    hit = _REFERENCES.get(key)
+    if hit is None:
+        q_d, qd_d, qdd_d = reference(cfg.q0_rad, cfg.qf_rad, cfg.duration_s, time_s)
+        ref = np.stack([q_d, qd_d], axis=1)
+        hit = (q_d, qd_d, qdd_d, ref)
+        for arr in hit:
+            arr.flags.writeable = False
+        if len(_REFERENCES) >= 8:
+            with contextlib.suppress(StopIteration, RuntimeError, KeyError):
+                _REFERENCES.pop(next(iter(_REFERENCES)))  # oldest; another thread may race
+        _REFERENCES[key] = hit
+    q_d, qd_d, qdd_d, ref = hit
+    return q_d.copy(), qd_d.copy(), qdd_d.copy(), ref
+
+
+_REFERENCES: dict[tuple, tuple[NDArray, ...]] = {}
 
 
 def plant_model(scen: Scenario, cfg: RunConfig, *, visual: bool = True,
@@ -419,7 +442,8 @@ def _shared_plant(scen: Scenario, cfg: RunConfig) -> mujoco.MjModel:
     if plant is None:
         plant = plant_model(scen, cfg)
         if len(_PLANTS) >= 64:
-            _PLANTS.pop(next(iter(_PLANTS)))
+            with contextlib.suppress(StopIteration, RuntimeError, KeyError):
+                _PLANTS.pop(next(iter(_PLANTS)))
         _PLANTS[key] = plant
     return plant
 
@@ -465,6 +489,11 @@ reference, their copies in the result and the metrics' temporaries. Measured wit
 ``metrics()`` (and ``save_csv`` adds a constant ~40 MB chunk); 768 leaves a margin."""
 
 
+MEMORY_CHECK_FROM_BYTES = 32 * 2**20
+"""Runs needing less than this (32 MiB: ~43 000 steps) are not checked against the free
+memory (reading ``/proc/meminfo`` costs ~0.2 ms a run)."""
+
+
 def available_memory_bytes() -> int | None:
     """``MemAvailable`` of ``/proc/meminfo`` [bytes], or ``None`` where there is none."""
     try:
@@ -486,6 +515,8 @@ def check_run_memory(n_steps: int, runs: int = 1, what: str = "the run") -> None
         what: how to name it in the message.
     """
     need = (n_steps + 1) * BYTES_PER_STEP * runs
+    if need < MEMORY_CHECK_FROM_BYTES:  # too small to matter: skip reading /proc/meminfo
+        return
     have = available_memory_bytes()
     if have is not None and need > 0.8 * have:
         raise ValueError(
@@ -584,8 +615,26 @@ def _run_loop(plant: mujoco.MjModel, data: mujoco.MjData, ctc: ComputedTorque,
     add, sub = np.add, np.subtract
     has_dist = dist is not None
     every_step = control_every == 1
+    plain = every_step and not has_dist  # the paper's runs: no branch in the step
     for lo in range(0, n_steps, CHECK_EVERY):
         hi = min(lo + CHECK_EVERY, n_steps)
+        if plain:
+            for s_row, tau_row, ref_row, qdd_row in zip(
+                    state[lo:hi], log_tau[lo:hi], ref[lo:hi], qdd_d[lo:hi], strict=True):
+                s_row[...] = p_state
+                sub(ref_row, s_row, err)
+                kernel(err, u)
+                add(qdd_row, u, n_qacc)
+                n_state[...] = s_row
+                inverse(nominal, nd)
+                ctrl[...] = n_qfrc
+                tau_row[...] = ctrl
+                step(plant, data)
+            if hi - lo == CHECK_EVERY:
+                _check(data, state, lo, hi, time_s)
+                if progress is not None and hi % 500 == 0:
+                    progress(hi, n_steps)
+            continue
         rows = zip(range(lo, hi), state[lo:hi], log_tau[lo:hi], ref[lo:hi], qdd_d[lo:hi],
                    strict=True)
         for k, s_row, tau_row, ref_row, qdd_row in rows:
