@@ -53,6 +53,9 @@ def _tuple6(name: str, value: ArrayLike) -> tuple[float, ...]:
     return tuple(float(x) for x in vector(name, value))
 
 
+_SCALAR_FIELDS = frozenset({"duration_s", "hold_s", "dt_s", "control_every"})
+
+
 @dataclass(frozen=True)
 class RunConfig:
     """Timing, start and goal and hardware of a closed-loop run (validated on construction).
@@ -125,11 +128,16 @@ class RunConfig:
         return np.arange(self.n_steps + 1) * self.dt_s
 
     def replace(self, **changes: Any) -> RunConfig:
-        """A copy with some fields changed (validated again)."""
+        """A copy with some fields changed (validated again); ``self`` when every change is a
+        timing field given the value it already has (frozen: nothing can tell them apart)."""
         unknown = [k for k in changes if k not in {f.name for f in dataclasses.fields(self)}]
         if unknown:
             raise ValueError(f"unknown RunConfig field {unknown[0]!r}; valid: "
                              f"{', '.join(f.name for f in dataclasses.fields(self))}")
+        if all(k in _SCALAR_FIELDS and type(v) in (int, float) and not isinstance(v, bool)
+               and v == getattr(self, k) and type(v) is type(getattr(self, k))
+               for k, v in changes.items()):
+            return self
         return dataclasses.replace(self, **changes)
 
     def to_dict(self) -> dict[str, Any]:

@@ -310,7 +310,7 @@ def simulate(
         SimulationDiverged: the state became non-finite or MuJoCo warned; says when, which
             joint and what the state was.
     """
-    cfg = config if config is not None else RunConfig()
+    cfg = config if config is not None else _DEFAULT_CONFIG
     if not isinstance(cfg, RunConfig):
         raise ValueError(f"config must be a RunConfig, got {type(cfg).__name__}")
     overrides = {k: v for k, v in (("duration_s", duration_s), ("hold_s", hold_s),
@@ -340,6 +340,10 @@ def simulate(
     with pooled_data(plant) as data, pooled_data(nominal) as nominal_data:
         return _simulate(plant, data, ComputedTorque(nominal, law, data=nominal_data), law,
                          name, scen, cfg, progress)
+
+
+_DEFAULT_CONFIG = RunConfig()
+"""The paper's run (``RunConfig`` is frozen: one instance serves every call)."""
 
 
 def _simulate(plant: mujoco.MjModel, data: mujoco.MjData, ctc: ComputedTorque,

@@ -179,7 +179,8 @@ class ControllerEntry:
 
     def make(self, **params: Any) -> OuterLoopLaw:
         """Build the law; unknown or bad parameters raise ``ValueError`` naming them."""
-        self.check_params(params)
+        if params:  # (no keywords: nothing to check, and inspect.signature costs ~0.1 ms)
+            self.check_params(params)
         try:
             law = self.factory(**params)
         except TypeError as exc:  # e.g. a missing required argument of a plugin
