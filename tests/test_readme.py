@@ -149,7 +149,11 @@ def test_disturbance_vector_quoted_in_the_model_card():
 
 
 def test_perf_targets_quoted_in_the_readme_are_the_code_s():
-    block = README.split("\ntargets:\n", 1)[1].split("\n\n", 1)[0]
+    # the targets block of the perf table quoted in the README (its heading line starts with
+    # "targets" and ends with ":"; format_table writes it so)
+    head = next(line for line in README.splitlines()
+                if line.startswith("targets") and line.endswith(":"))
+    block = README.split(f"\n{head}\n", 1)[1].split("\n\n", 1)[0]
     quoted = {}
     for line in block.splitlines():
         name, _, op, limit, *_ = line.split()
