@@ -619,26 +619,8 @@ def _run_loop(plant: mujoco.MjModel, data: mujoco.MjData, ctc: ComputedTorque,
     add, sub = np.add, np.subtract
     has_dist = dist is not None
     every_step = control_every == 1
-    plain = every_step and not has_dist  # the paper's runs: no branch in the step
     for lo in range(0, n_steps, CHECK_EVERY):
         hi = min(lo + CHECK_EVERY, n_steps)
-        if plain:
-            for s_row, tau_row, ref_row, qdd_row in zip(
-                    state[lo:hi], log_tau[lo:hi], ref[lo:hi], qdd_d[lo:hi], strict=True):
-                s_row[...] = p_state
-                sub(ref_row, s_row, err)
-                kernel(err, u)
-                add(qdd_row, u, n_qacc)
-                n_state[...] = s_row
-                inverse(nominal, nd)
-                ctrl[...] = n_qfrc
-                tau_row[...] = ctrl
-                step(plant, data)
-            if hi - lo == CHECK_EVERY:
-                _check(data, state, lo, hi, time_s)
-                if progress is not None and hi % 500 == 0:
-                    progress(hi, n_steps)
-            continue
         rows = zip(range(lo, hi), state[lo:hi], log_tau[lo:hi], ref[lo:hi], qdd_d[lo:hi],
                    strict=True)
         for k, s_row, tau_row, ref_row, qdd_row in rows:

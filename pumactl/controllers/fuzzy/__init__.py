@@ -25,9 +25,10 @@ Engines (same interface, ``evaluate(e_norm, de_norm, out=None)`` for all joints 
 
 * :class:`SkfuzzyEngine` runs ``skfuzzy.control.ControlSystemSimulation.compute()``: the
   reference, slow (tens to hundreds of ms per six-joint call).
-* :class:`FuzzyEngine` computes the same number in closed form (about 12 µs per six-joint
-  call, pure NumPy), including scikit-fuzzy's clip-point upsampling and chord centroid; it
-  agrees with scikit-fuzzy to about 1e-14.
+* :class:`FuzzyEngine` computes the same number in closed form (about 2 µs per six-joint
+  call with its compiled feature kernel ``_features.c``, about 12 µs on its NumPy path; the
+  same numbers bit for bit), including scikit-fuzzy's clip-point upsampling and chord
+  centroid; it agrees with scikit-fuzzy to about 1e-14.
 
 One concept per module; the notes on scikit-fuzzy 0.5.0's behaviour stand beside the code
 they concern:

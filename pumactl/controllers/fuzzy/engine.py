@@ -70,92 +70,8 @@ class Engine(Protocol):
     n_points: int
     n_joints: int
 
-    def _bind_c(self, x_e: NDArray[np.float64], x_de: NDArray[np.float64]) -> Any:
-        from pumactl.controllers.fuzzy._features import Features
-
-        return Features(x_e, x_de, self._f, self._labels, float(self._m))
-
-    def kernel(self, x_e: NDArray[np.float64], x_de: NDArray[np.float64],
-               out: NDArray[np.float64]) -> Any:
-        """A prebound ``run()`` that writes ``f(x_e, x_de)`` into ``out`` on every call,
-        reading the *current* contents of ``x_e`` and ``x_de`` (what the controllers'
-        step kernels call; :meth:`evaluate` without argument parsing or copies).
-
-        Args:
-            x_e, x_de: C-contiguous float64 arrays of ``n_joints`` normalised inputs (kept
-                and read on each call; rebinding them means a new kernel).
-            out: C-contiguous float64 array of ``n_joints`` that receives the output.
-
-        Raises:
-            ValueError: an array of the wrong shape, type or layout.
-        """
-        n = self.n_joints
-        for name, arr in (("x_e", x_e), ("x_de", x_de), ("out", out)):
-            if not isinstance(arr, np.ndarray) or arr.dtype != np.float64 \
-                    or arr.shape != (n,) or not arr.flags.c_contiguous:
-                raise ValueError(f"{name} must be a C-contiguous float64 array of shape "
-                                 f"({n},), got {_short(arr)}")
-        if not out.flags.writeable:
-            raise ValueError("out must be writable")
-        if self.backend != "c":
-            evaluate = self._evaluate_numpy
-
-            def run_numpy() -> None:
-                evaluate(x_e, x_de, out)
-
-            return run_numpy
-        features, am = self._bind_c(x_e, x_de), self._am
-        area, moment = am[0], am[1]
-        f, coef, exact = self._f, self._coef, self.exact_lanes
-        if exact:
-            def run_exact() -> None:
-                features()
-                _einsum("ij,jk->ik", coef, f, out=am)
-                _div(moment, area, out)
-
-            return run_exact
-        dot = coef.dot
-
-        def run() -> None:
-            features()
-            dot(f, am)
-            _div(moment, area, out)
-
-        return run
-
     def evaluate(self, e_norm: ArrayLike, de_norm: ArrayLike,
-                 out: NDArray[np.float64] | None = None) -> NDArray[np.float64]:
-        """Crisp normalised output ``f(e_norm, de_norm)`` for every joint.
-
-        Args:
-            e_norm: normalised errors ``e / S_e``, shape (n_joints,) (a scalar broadcasts);
-                clipped to [-1, 1].
-            de_norm: normalised error rates ``ė / S_de``, shape (n_joints,); clipped.
-            out: optional float64 array of shape (n_joints,) that receives the result (then
-                nothing is allocated); a new array if ``None``.
-
-        Returns:
-            ``out`` (or the new array): outputs in [-8/9, 8/9] (the centroids of NB/PB
-            alone). NaN where an input is NaN.
-        """
-        if self.backend != "c":
-            return self._evaluate_numpy(e_norm, de_norm, out)
-        if out is None:
-            out = np.empty(self.n_joints)
-        x = self._x_in
-        x[0] = e_norm
-        x[1] = de_norm
-        self._own_kernel()
-        am = self._am
-        if self.exact_lanes:
-            _einsum("ij,jk->ik", self._coef, self._f, out=am)
-        else:
-            self._coef.dot(self._f, am)
-        _div(am[1], am[0], out)
-        return out
-
-    def _evaluate_numpy(self, e_norm: ArrayLike, de_norm: ArrayLike,
-                        out: NDArray[np.float64] | None = None) -> NDArray[np.float64]: ...
+                 out: NDArray[np.float64] | None = None) -> NDArray[np.float64]: ...
 
 
 # ufuncs bound at module level: one global lookup each on the hot path
@@ -341,7 +257,7 @@ class FuzzyEngine:
         self._labels = bytes(255 if v == 51 else int(v) for v in lab.T.reshape(-1))
         if self.backend == "c":
             self._x_in = np.empty((2, n))
-            self._own_kernel = self._bind_c(self._x_in[0], self._x_in[1])
+            self._features_in = self._bind_c(self._x_in[0], self._x_in[1])
 
     def _bind_c(self, x_e: NDArray[np.float64], x_de: NDArray[np.float64]) -> Any:
         from pumactl.controllers.fuzzy._features import Features
@@ -418,7 +334,7 @@ class FuzzyEngine:
         x = self._x_in
         x[0] = e_norm
         x[1] = de_norm
-        self._own_kernel()
+        self._features_in()
         am = self._am
         if self.exact_lanes:
             _einsum("ij,jk->ik", self._coef, self._f, out=am)
