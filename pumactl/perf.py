@@ -85,8 +85,10 @@ QUICK_BATCH_N = 16
 """Runs per batch with ``quick=True``."""
 BATCH_STEPS = 1000
 """Physics steps per run of the batch and pool figures (a 0.834 s move + 0.166 s hold)."""
-BATCH_REPEATS = 3
-"""Rounds that include the batch and pool figures (1 with ``quick=True``)."""
+BATCH_REPEATS = 5
+"""Rounds that include the batch and pool figures (1 with ``quick=True``). Five, not three:
+a batch of 256 runs varies by ±25 % from round to round on a 2-core machine (two Python
+threads and MuJoCo share the cores), and a median of three still flipped its target."""
 
 CONTROLLERS: tuple[tuple[str, str], ...] = (("pd_ctc", "pd"), ("pid_ctc", "pid"),
                                             ("flc", "flc"))
