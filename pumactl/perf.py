@@ -511,9 +511,15 @@ def _run_rounds(bench: _Bench, quick: bool, n_rounds: int, n_steps: int, batch_r
         gc.collect()
         if name == "flc_skfuzzy":
             bench.flc_skfuzzy(0)
-        elif name in batch_keys:  # imports, the pool's start: a few runs
+        elif name in batch_keys:  # imports, the pool's start: a few runs (for the batch
+            # enough to be split into its concurrent parts, the path the timed rounds take)
+            from pumactl.batch.engine import MIN_PART_RUNS, PARTS
+
             ctrl = dict(BATCH_VARIANTS)[name]
-            (bench.batch if name.startswith("batch") else bench.pool)(ctrl, 4)
+            if name.startswith("batch"):
+                bench.batch(ctrl, min(bench.batch_n, PARTS * MIN_PART_RUNS))
+            else:
+                bench.pool(ctrl, 4)
         else:
             run(0)
         tick()
