@@ -9,8 +9,9 @@
  * the engine's output, which still comes from the same NumPy product -- are the same bit
  * for bit (tests/test_fuzzy_features.py compares both on structured and random inputs).
  *
- * Exactness: every step is one IEEE-754 double operation (*, -, floor, fmod, fabs, min,
- * max), all exact or correctly rounded, none reassociated: the module is compiled with
+ * Exactness: every step is one IEEE-754 double operation (*, -, floor, fabs, min, max),
+ * all exact or correctly rounded, none reassociated (floor is computed inline, exactly;
+ * fmod(h, 1) as h - floor(h), the same number for h >= 0): the module is compiled with
  * -ffp-contract=off (no fused multiply-add) and without -ffast-math (setup.py).  NumPy's
  * minimum/maximum return their second operand when the two compare equal (+0 vs -0), and
  * so do mn()/mx() here.  A lane whose input is NaN gets NaN features (its output is NaN in
@@ -42,63 +43,94 @@ typedef struct {
 
 static inline double mn(double a, double b) { return a < b ? a : b; }
 static inline double mx(double a, double b) { return a > b ? a : b; }
-static inline double sgn(double d) { return d > 0.0 ? 1.0 : (d < 0.0 ? -1.0 : 0.0); }
+/* np.sign for a non-NaN d: -1, +0 or 1 (branch-free: the sign of d is data, not habit) */
+static inline double sgn(double d) { return (double)((d > 0.0) - (d < 0.0)); }
+/* floor(x) exactly, signed zero included, for finite |x| < 2^52 (here x is in [-3, 3] or
+   [0, m/2]): inline, where libm's floor is a call per use. */
+static inline double ffloor(double x) {
+    double t = (double)(long long)x;  /* truncated toward zero: exact in this range */
+    if (t > x) t -= 1.0;               /* negative non-integers */
+    return t == 0.0 ? copysign(0.0, x) : t;
+}
+
+#define TILE 8  /* lanes per tile: features are gathered per tile, then stored row by row */
+
+/* The 51 features of one lane into out[r * TILE] (r = feature row). */
+static inline void lane(double a, double b, double m, double half_m,
+                        const unsigned char *labels, double *out) {
+    if (isnan(a) || isnan(b)) {
+        for (int r = 0; r < NF; ++r) out[r * TILE] = NAN;
+        return;
+    }
+    /* fuzzification: 3x clipped to [-3, 3] = (i - 3) + p */
+    double ue = a * 3.0, ud = b * 3.0;
+    ue = mn(mx(ue, -3.0), 3.0);
+    ud = mn(mx(ud, -3.0), 3.0);
+    double fle = ffloor(ue), fld = ffloor(ud);
+    double pe = ue - fle, pd = ud - fld;
+    int ci = (int)fle + 3, cj = (int)fld + 3;
+    double mu1e = pe * m, mu1d = pd * m;
+    double mu0e = m - mu1e, mu0d = m - mu1d;
+    /* rule strengths r = 2*di + dj, max-accumulated per output label */
+    double w[4] = {mn(mu0e, mu0d), mn(mu0e, mu1d), mn(mu1e, mu0d), mn(mu1e, mu1d)};
+    double c[7] = {0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0};
+    const unsigned char *lab = labels + 4 * (7 * ci + cj);
+    for (int r = 0; r < 4; ++r)
+        if (lab[r] < 7) c[lab[r]] = mx(c[lab[r]], w[r]);
+    double fc[13], h[6];
+    for (int k = 0; k < 7; ++k) fc[k] = c[k];
+    for (int k = 0; k < 6; ++k) h[k] = fc[7 + k] = mn(mn(c[k], c[k + 1]), half_m);
+    /* C, H, C^2, H^2, C^3 */
+    for (int k = 0; k < 13; ++k) out[k * TILE] = fc[k];
+    double c2[7];
+    for (int k = 0; k < 13; ++k) {
+        double sq = fc[k] * fc[k];
+        out[(13 + k) * TILE] = sq;
+        if (k < 7) c2[k] = sq;
+    }
+    for (int k = 0; k < 7; ++k) out[(26 + k) * TILE] = c2[k] * c[k];
+    /* chord correction Q, S*Q*X, S*Q*(DR - DL) */
+    for (int k = 0; k < 6; ++k) {
+        /* fmod(h, 1) as NumPy's narrow path has it; for h >= 0 (always: h is a minimum of
+           clip levels >= 0) h - floor(h) is the same number exactly (the wide path uses it
+           too) and much cheaper than libm's fmod */
+        double dl = h[k] - ffloor(h[k]);
+        double d = c[k + 1] - c[k];
+        double s = sgn(d);
+        d = fabs(d);
+        double x = h[k] - half_m;
+        double dr = 1.0 - dl;
+        dr = mn(dr, d);
+        double r3 = x * -2.0;
+        dr = mn(dr, r3);
+        double q = dl * dr;
+        out[(33 + k) * TILE] = q;
+        s = s * q;
+        out[(39 + k) * TILE] = s * x;
+        dr = dr - dl;
+        out[(45 + k) * TILE] = s * dr;
+    }
+}
 
 static void compute(const Features *o) {
     const double *xe = (const double *)o->xe.buf, *xde = (const double *)o->xde.buf;
     double *f = (double *)o->f.buf;
     const Py_ssize_t n = o->n;
-    const double m = o->m, half_m = o->half_m;
-    for (Py_ssize_t j = 0; j < n; ++j) {
-        double a = xe[j], b = xde[j];
-        if (isnan(a) || isnan(b)) {
-            for (int r = 0; r < NF; ++r) f[r * n + j] = NAN;
-            continue;
-        }
-        /* fuzzification: 3x clipped to [-3, 3] = (i - 3) + p */
-        double ue = a * 3.0, ud = b * 3.0;
-        ue = mn(mx(ue, -3.0), 3.0);
-        ud = mn(mx(ud, -3.0), 3.0);
-        double fle = floor(ue), fld = floor(ud);
-        double pe = ue - fle, pd = ud - fld;
-        int ci = (int)fle + 3, cj = (int)fld + 3;
-        double mu1e = pe * m, mu1d = pd * m;
-        double mu0e = m - mu1e, mu0d = m - mu1d;
-        /* rule strengths r = 2*di + dj, max-accumulated per output label */
-        double w[4] = {mn(mu0e, mu0d), mn(mu0e, mu1d), mn(mu1e, mu0d), mn(mu1e, mu1d)};
-        double c[7] = {0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0};
-        const unsigned char *lab = o->labels + 4 * (7 * ci + cj);
-        for (int r = 0; r < 4; ++r)
-            if (lab[r] < 7) c[lab[r]] = mx(c[lab[r]], w[r]);
-        double fc[13], h[6];
-        for (int k = 0; k < 7; ++k) fc[k] = c[k];
-        for (int k = 0; k < 6; ++k) h[k] = fc[7 + k] = mn(mn(c[k], c[k + 1]), half_m);
-        /* C, H, C^2, H^2, C^3 */
-        for (int k = 0; k < 13; ++k) f[k * n + j] = fc[k];
-        double c2[7];
-        for (int k = 0; k < 13; ++k) {
-            double sq = fc[k] * fc[k];
-            f[(13 + k) * n + j] = sq;
-            if (k < 7) c2[k] = sq;
-        }
-        for (int k = 0; k < 7; ++k) f[(26 + k) * n + j] = c2[k] * c[k];
-        /* chord correction Q, S*Q*X, S*Q*(DR - DL) */
-        for (int k = 0; k < 6; ++k) {
-            double dl = fmod(h[k], 1.0);
-            double d = c[k + 1] - c[k];
-            double s = sgn(d);
-            d = fabs(d);
-            double x = h[k] - half_m;
-            double dr = 1.0 - dl;
-            dr = mn(dr, d);
-            double r3 = x * -2.0;
-            dr = mn(dr, r3);
-            double q = dl * dr;
-            f[(33 + k) * n + j] = q;
-            s = s * q;
-            f[(39 + k) * n + j] = s * x;
-            dr = dr - dl;
-            f[(45 + k) * n + j] = s * dr;
+    double tile[NF * TILE];
+    /* Lanes are computed a tile at a time and each feature row of the tile is stored as
+       one contiguous run: storing lane by lane would write 51 rows n*8 bytes apart for
+       every lane, which for wide calls maps them onto a few cache sets (measured ~140 ns
+       a lane at n = 768). */
+    for (Py_ssize_t j0 = 0; j0 < n; j0 += TILE) {
+        Py_ssize_t cnt = n - j0 < TILE ? n - j0 : TILE;
+        for (Py_ssize_t t = 0; t < cnt; ++t)
+            lane(xe[j0 + t], xde[j0 + t], o->m, o->half_m, o->labels, tile + t);
+        if (cnt == TILE) {
+            for (int r = 0; r < NF; ++r)
+                for (int t = 0; t < TILE; ++t) f[r * n + j0 + t] = tile[r * TILE + t];
+        } else {
+            for (int r = 0; r < NF; ++r)
+                for (Py_ssize_t t = 0; t < cnt; ++t) f[r * n + j0 + t] = tile[r * TILE + t];
         }
     }
 }
