@@ -1,8 +1,7 @@
 """The compiled feature kernel (``_features.c``) against the NumPy path of ``FuzzyEngine``.
 
-The two backends must give the same features (values; a zero's sign may differ where NumPy's
-SIMD and scalar loops differ) and the same outputs bit for bit, for every lane count, with
-and without ``exact_lanes``, on random inputs and on the inputs where the formulas change
+The two backends must give the same features and the same outputs bit for bit (the sign of a
+zero included), for every lane count, with and without ``exact_lanes``, on random inputs and on the inputs where the formulas change
 branch (set vertices, midpoints, grid points and clip-crossings, just off them, out of
 range, ±0, ±inf, NaN). The closed loops built on the engine must not depend on the backend.
 """
@@ -64,7 +63,8 @@ def test_c_backend_equals_numpy_bit_for_bit(name, n, exact):
         f_want = ref._f.copy()
         got = fast.evaluate(e, de)
         assert np.array_equal(got.view(np.int64), want.view(np.int64)), (trial, e, de)
-        assert np.array_equal(fast._f, f_want), (trial, e, de)
+        # every feature bit for bit, the sign of a zero included
+        assert np.array_equal(fast._f.view(np.int64), f_want.view(np.int64)), (trial, e, de)
 
 
 @pytest.mark.parametrize("n_points", [13, 121, 1201])
