@@ -1,9 +1,10 @@
 """The compiled feature kernel (``_features.c``) against the NumPy path of ``FuzzyEngine``.
 
 The two backends must give the same features and the same outputs bit for bit (the sign of a
-zero included), for every lane count, with and without ``exact_lanes``, on random inputs and on the inputs where the formulas change
-branch (set vertices, midpoints, grid points and clip-crossings, just off them, out of
-range, ±0, ±inf, NaN). The closed loops built on the engine must not depend on the backend.
+zero included), for every lane count, with and without ``exact_lanes``, on random inputs and
+on the inputs where the formulas change branch (set vertices, midpoints, grid points and
+clip-crossings, just off them, out of range, ±0, ±inf, NaN). The closed loops built on the
+engine must not depend on the backend.
 """
 
 from __future__ import annotations
