@@ -139,3 +139,16 @@ def test_a_scenario_subclass_that_builds_its_own_plant_is_honoured():
                      hold_s=0.0)
     assert not np.array_equal(base.q, heavy.q)
     assert np.array_equal(simulate("pd", plain, duration_s=0.3, hold_s=0.0).q, base.q)
+
+
+def test_runs_in_parallel_threads_equal_the_same_runs_one_after_the_other():
+    from concurrent.futures import ThreadPoolExecutor
+
+    cases = [("pd", "disturbance"), ("flc", "payload"), ("pid", "nominal"),
+             ("fpid", "disturbance+payload")] * 2
+    kw = {"duration_s": 0.3, "hold_s": 0.1}
+    alone = [simulate(c, s, **kw) for c, s in cases]
+    with ThreadPoolExecutor(4) as pool:  # shared model and reference caches, own data pools
+        together = list(pool.map(lambda cs: simulate(cs[0], cs[1], **kw), cases))
+    for a, b in zip(alone, together, strict=True):
+        assert np.array_equal(a.q, b.q) and np.array_equal(a.tau, b.tau)
