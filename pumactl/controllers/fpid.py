@@ -30,7 +30,7 @@ from numpy.typing import ArrayLike, NDArray
 from pumactl._validate import vector
 from pumactl.controllers.base import BatchedKernel, Kernel, OuterLoopLaw
 from pumactl.controllers.fuzzy import FuzzyLaw
-from pumactl.controllers.fuzzy.law import engine_runner
+from pumactl.controllers.fuzzy.law import engine_runner, fpid_kernel
 from pumactl.controllers.linear import DEFAULT_KI
 
 __all__ = ["FuzzyPIDLaw"]
@@ -105,27 +105,11 @@ class FuzzyPIDLaw(FuzzyLaw):
         """:meth:`compute` on the stacked ``(e, ė)`` buffer (bit-identical)."""
         if not self._own_kernel(FuzzyPIDLaw):
             return OuterLoopLaw.kernel(self, dt)
-        scales = np.stack([self.e_scale, self.de_scale])
         x = np.empty((2, 6))
         f = np.empty(6)
-        u_scale, run = self.u_scale, engine_runner(self.engine, x[0], x[1], f)
-        integral, ki, limit = self.integral, self.ki, self.integral_limit
-        neg_limit = None if limit is None else -limit
-        tmp = np.empty(6)
-        mul, add, div, clip = np.multiply, np.add, np.divide, np.clip
-
-        def fpid(err: NDArray[np.float64], u: NDArray[np.float64]) -> None:
-            mul(err[0], dt, tmp)
-            add(integral, tmp, integral)
-            if limit is not None:
-                clip(integral, neg_limit, limit, out=integral)
-            div(err, scales, x)
-            run()
-            mul(f, u_scale, u)
-            mul(ki, integral, tmp)
-            add(u, tmp, u)
-
-        return fpid
+        return fpid_kernel(np.stack([self.e_scale, self.de_scale]), x,
+                           engine_runner(self.engine, x[0], x[1], f), f, self.u_scale,
+                           self.ki, self.integral, self.integral_limit, dt)
 
     def batch_key(self) -> tuple | None:
         """Fuzzy PIDs with the same rule table and grid stack (any scalings, gains,

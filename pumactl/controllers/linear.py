@@ -145,27 +145,8 @@ class PIDLaw(PDLaw):
         """:meth:`compute` on the stacked buffer, the integral updated in place."""
         if not self._own_kernel(PIDLaw):
             return OuterLoopLaw.kernel(self, dt)
-        gains = np.stack([self.kp, self.kv])
-        g = np.empty((2, 6))
-        g_e, g_de = g[0], g[1]
-        tmp = np.empty(6)
-        integral, ki, limit = self.integral, self.ki, self.integral_limit
-        neg_limit = None if limit is None else -limit
-        mul, add, clip = np.multiply, np.add, np.clip
-
-        clamped = limit is not None
-
-        def pid(err: NDArray[np.float64], u: NDArray[np.float64]) -> None:
-            mul(err[0], dt, tmp)
-            add(integral, tmp, integral)
-            if clamped:
-                clip(integral, neg_limit, limit, out=integral)
-            mul(gains, err, g)
-            add(g_e, g_de, u)
-            mul(ki, integral, tmp)
-            add(u, tmp, u)
-
-        return pid
+        return _pid_kernel(np.stack([self.kp, self.kv]), self.ki, self.integral,
+                           self.integral_limit, dt)
 
     def batch_key(self) -> tuple | None:
         """PID laws stack whatever their gains and clamps."""
@@ -176,29 +157,44 @@ class PIDLaw(PDLaw):
         """One kernel for ``laws``: a fresh (n, 6) integral (as after ``reset``), updated
         and clamped as :meth:`kernel` does per run (a run without a clamp has ±inf, which
         ``clip`` leaves exact)."""
-        n = len(laws)
         gains = np.ascontiguousarray(np.stack([np.stack([lw.kp for lw in laws]),
                                                np.stack([lw.kv for lw in laws])]))
-        g = np.empty_like(gains)
-        g_e, g_de = g[0], g[1]
-        ki = np.stack([lw.ki for lw in laws])
-        integral = np.zeros((n, 6))
-        tmp = np.empty((n, 6))
-        limited = any(lw.integral_limit is not None for lw in laws)
-        limit = np.stack([np.full(6, np.inf) if lw.integral_limit is None
-                          else lw.integral_limit for lw in laws])
-        neg_limit = -limit
-        mul, add, clip = np.multiply, np.add, np.clip
+        return _pid_kernel(gains, np.stack([lw.ki for lw in laws]), np.zeros((len(laws), 6)),
+                           stacked_integral_limit(laws), dt)
 
-        def pid(err: NDArray[np.float64], u: NDArray[np.float64]) -> None:
-            mul(err[0], dt, tmp)
-            add(integral, tmp, integral)
-            if limited:
-                clip(integral, neg_limit, limit, out=integral)
-            mul(gains, err, g)
-            add(g_e, g_de, u)
-            mul(ki, integral, tmp)
-            add(u, tmp, u)
 
-        return pid
 
+def stacked_integral_limit(laws: list) -> NDArray[np.float64] | None:
+    """The (n, 6) clamps on the integrals of ``laws`` (±inf for a law without one, which
+    ``clip`` leaves exact), or ``None`` when no law has one (then nothing is clipped)."""
+    if all(lw.integral_limit is None for lw in laws):
+        return None
+    return np.stack([np.full(6, np.inf) if lw.integral_limit is None else lw.integral_limit
+                     for lw in laws])
+
+
+def _pid_kernel(gains: NDArray[np.float64], ki: NDArray[np.float64],
+                integral: NDArray[np.float64], limit: NDArray[np.float64] | None,
+                dt: float) -> Kernel:
+    """The PID kernel of one run (``gains`` (2, 6), ``integral`` (6,), the law's own) or of
+    stacked runs (``gains`` (2, n, 6), ``integral`` (n, 6)): ``∫e += e·dt``, clamped to
+    ``±limit`` unless it is ``None``, then ``u = Kp·e + Kv·ė + Ki·∫e``, in the order of
+    :meth:`PIDLaw.compute`. ``integral`` is updated in place."""
+    g = np.empty_like(gains)
+    g_e, g_de = g[0], g[1]
+    tmp = np.empty_like(integral)
+    clamped = limit is not None
+    neg_limit = None if limit is None else -limit
+    mul, add, clip = np.multiply, np.add, np.clip
+
+    def pid(err: NDArray[np.float64], u: NDArray[np.float64]) -> None:
+        mul(err[0], dt, tmp)
+        add(integral, tmp, integral)
+        if clamped:
+            clip(integral, neg_limit, limit, out=integral)
+        mul(gains, err, g)
+        add(g_e, g_de, u)
+        mul(ki, integral, tmp)
+        add(u, tmp, u)
+
+    return pid

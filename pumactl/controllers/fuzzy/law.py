@@ -21,7 +21,7 @@ from pumactl.controllers.fuzzy.engine import (
     surface_slopes,
 )
 from pumactl.controllers.fuzzy.rules import N_POINTS, PAPER_RULE_TABLE, RuleTable
-from pumactl.controllers.linear import DEFAULT_KP, DEFAULT_KV
+from pumactl.controllers.linear import DEFAULT_KP, DEFAULT_KV, stacked_integral_limit
 
 DEFAULT_E_SCALE_RAD: float = 1.0
 """Default error scaling S_e [rad]: the error that maps to the edge (PB) of the universe.
@@ -282,24 +282,33 @@ def _fuzzy_stacked(laws: list, dt: float, *, integral: bool) -> BatchedKernel:
             _mul(f, u_scale, u)
 
         return flc
-    ki = np.stack([lw.ki for lw in laws])
-    limited = any(lw.integral_limit is not None for lw in laws)
-    limit = np.stack([np.full(6, np.inf) if lw.integral_limit is None else lw.integral_limit
-                      for lw in laws])
-    neg_limit = -limit
-    integ = np.zeros((n, 6))
-    tmp = np.empty((n, 6))
+    return fpid_kernel(scales, x, run, f, u_scale, np.stack([lw.ki for lw in laws]),
+                       np.zeros((n, 6)), stacked_integral_limit(laws), dt)
+
+
+def fpid_kernel(scales: NDArray[np.float64], x: NDArray[np.float64], run: Any,
+                f: NDArray[np.float64], u_scale: NDArray[np.float64], ki: NDArray[np.float64],
+                integral: NDArray[np.float64], limit: NDArray[np.float64] | None,
+                dt: float) -> Kernel:
+    """The fuzzy PID kernel of one run (``(2, 6)`` error, the law's own ``integral``) or of
+    stacked runs (``(2, n, 6)``, a fresh ``(n, 6)`` integral): ``∫e += e·dt`` (clamped to
+    ``±limit`` unless it is ``None``), ``x = (e, ė)/(S_e, S_de)``, ``run()`` writes
+    ``f(x)`` into ``f``, ``u = S_u·f + Ki·∫e`` — the operations of
+    ``FuzzyPIDLaw.compute``, in its order."""
+    tmp = np.empty_like(integral)
+    clamped = limit is not None
+    neg_limit = None if limit is None else -limit
     add, clip = np.add, np.clip
 
     def fpid(err: NDArray[np.float64], u: NDArray[np.float64]) -> None:
         _mul(err[0], dt, tmp)
-        add(integ, tmp, integ)
-        if limited:
-            clip(integ, neg_limit, limit, out=integ)
+        add(integral, tmp, integral)
+        if clamped:
+            clip(integral, neg_limit, limit, out=integral)
         _div(err, scales, x)
         run()
         _mul(f, u_scale, u)
-        _mul(ki, integ, tmp)
+        _mul(ki, integral, tmp)
         add(u, tmp, u)
 
     return fpid
