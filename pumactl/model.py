@@ -28,6 +28,7 @@ import copy
 import threading
 from collections.abc import Iterator, Sequence
 from pathlib import Path
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -130,11 +131,19 @@ def shared_model(*, scene: bool = True, friction: bool = False,
     key = (bool(scene), bool(friction), payload, bool(visual), bool(payload_body))
     cached = _COMPILED.get(key)
     if cached is None:
-        cached = _compile(*key)
-        if len(_COMPILED) >= _COMPILED_MAX:
-            _COMPILED.pop(next(iter(_COMPILED)))
-        _COMPILED[key] = cached
+        cached = remember(_COMPILED, key, _compile(*key), _COMPILED_MAX)
     return cached
+
+
+def remember(cache: dict, key: Any, value: Any, most: int) -> Any:
+    """``cache[key] = value``, first dropping the oldest entry when ``cache`` holds ``most``
+    (a bounded memo shared by threads: a race can at worst drop one entry too many).
+    Returns ``value``."""
+    if len(cache) >= most:
+        with contextlib.suppress(StopIteration, RuntimeError, KeyError):
+            cache.pop(next(iter(cache)))
+    cache[key] = value
+    return value
 
 
 _COMPILED: dict[tuple, mujoco.MjModel] = {}
@@ -154,7 +163,7 @@ def pooled_data(model: mujoco.MjModel) -> Iterator[mujoco.MjData]:
     of ``mjModel``, which fix ``mjData``'s layout) and reset with *this* model, so any model
     of the same layout may take one. Use it only for data that does not outlive the block.
     """
-    key = _layout(model)
+    key = data_layout(model)
     pool = _pool().setdefault(key, [])
     data = pool.pop() if pool else None
     if data is None:
@@ -180,7 +189,9 @@ def _pool() -> dict[tuple, list[mujoco.MjData]]:
     return pool
 
 
-def _layout(model: mujoco.MjModel) -> tuple:
+def data_layout(model: mujoco.MjModel) -> tuple:
+    """The sizes that fix an ``MjData``'s layout: every integer ``n*`` field of ``model``
+    (what :func:`pooled_data` pools by, and ``mujoco.batch``'s ``set_models`` needs equal)."""
     global _SIZE_FIELDS
     if not _SIZE_FIELDS:
         _SIZE_FIELDS = tuple(k for k in dir(model) if k.startswith("n")

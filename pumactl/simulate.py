@@ -39,7 +39,7 @@ from pumactl.controllers.base import Kernel, OuterLoopLaw
 from pumactl.controllers.ctc import ComputedTorque
 from pumactl.controllers.registry import get_controller
 from pumactl.hardware import HardwareProfile, Sensor, TorquePath
-from pumactl.model import pooled_data
+from pumactl.model import pooled_data, remember
 from pumactl.scenarios import Scenario, get_scenario
 from pumactl.trajectory import jtraj
 
@@ -403,10 +403,7 @@ def _reference_of(cfg: RunConfig, time_s: NDArray[np.float64]) -> tuple[NDArray,
         hit = (q_d, qd_d, qdd_d, ref)
         for arr in hit:
             arr.flags.writeable = False
-        if len(_REFERENCES) >= 8:
-            with contextlib.suppress(StopIteration, RuntimeError, KeyError):
-                _REFERENCES.pop(next(iter(_REFERENCES)))  # oldest; another thread may race
-        _REFERENCES[key] = hit
+        remember(_REFERENCES, key, hit, 8)
     q_d, qd_d, qdd_d, ref = hit
     return q_d.copy(), qd_d.copy(), qdd_d.copy(), ref
 
@@ -444,11 +441,7 @@ def _shared_plant(scen: Scenario, cfg: RunConfig) -> mujoco.MjModel:
            None if limit is None else tuple(limit.tolist()))
     plant = _PLANTS.get(key)
     if plant is None:
-        plant = plant_model(scen, cfg)
-        if len(_PLANTS) >= 64:
-            with contextlib.suppress(StopIteration, RuntimeError, KeyError):
-                _PLANTS.pop(next(iter(_PLANTS)))
-        _PLANTS[key] = plant
+        plant = remember(_PLANTS, key, plant_model(scen, cfg), 64)
     return plant
 
 

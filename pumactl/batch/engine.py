@@ -33,7 +33,7 @@ from pumactl.metrics import (
     summarise,
     torque_chatter,
 )
-from pumactl.model import has_friction
+from pumactl.model import data_layout, has_friction
 from pumactl.simulate import (
     BYTES_PER_STEP,
     CHECK_EVERY,
@@ -98,12 +98,6 @@ class BatchOutcome:
 
 # --------------------------------------------------------------------------------------------
 # helpers
-
-
-def _layout(model: mujoco.MjModel) -> tuple:
-    """The sizes that fix an ``MjData`` layout (what ``set_models`` requires to match)."""
-    return tuple((a, getattr(model, a)) for a in dir(model)
-                 if a.startswith("n") and isinstance(getattr(model, a, None), int))
 
 
 def _index(ix: NDArray[np.intp]) -> slice | NDArray[np.intp]:
@@ -579,7 +573,7 @@ class _Lockstep:
         for j, m in enumerate(models):
             sig = cache.get(id(m))
             if sig is None:
-                sig = cache[id(m)] = _layout(m)
+                sig = cache[id(m)] = data_layout(m)
             by_layout.setdefault((sig, bool(own[j]) if own else False), []).append(j)
         return [_Sims([models[j] for j in js], np.array([positions[j] for j in js],
                                                         dtype=np.intp),
