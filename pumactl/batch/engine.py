@@ -47,6 +47,7 @@ __all__ = ["ENGINE_BATCH", "ENGINE_PER_RUN_LAW", "BatchOutcome", "BatchRun", "si
 ENGINE_BATCH = "batch"
 ENGINE_PER_RUN_LAW = "batch, per-run law kernel"
 
+_STAGE_NONE = int(mujoco.mjtStage.mjSTAGE_NONE)
 _STAGE_VEL = int(mujoco.mjtStage.mjSTAGE_VEL)
 _STAGE_ACC = int(mujoco.mjtStage.mjSTAGE_ACC)
 
@@ -116,6 +117,9 @@ class _Sims:
         # _Lockstep): a persistent batch stepped with stage=VEL has them at the new state
         # for free, and continues its next step from there.
         self.own_dynamics = own_dynamics
+        # the stage computed at the end of each step (and by the first forward): position
+        # and velocity for these, nothing extra (a plain mj_step) for the others
+        self.stage = _STAGE_VEL if own_dynamics else _STAGE_NONE
         self.batch = mjbatch.Batch(models[0], len(models), nthread, persistent=own_dynamics)
         if any(m is not models[0] for m in models):
             self.batch.set_models(models)
@@ -696,8 +700,8 @@ class _Lockstep:
                 c[...] = tau[s.ix]
 
         total_blocks = (n_rows + CHECK_EVERY - 1) // CHECK_EVERY
-        # a diverging run's NaNs must not warn per step; MuJoCo's warnings (a diverging
-        # plant) are collected, not printed or appended to ./MUJOCO_LOG.TXT
+        # a diverging run's NaNs must not warn per step (MuJoCo's own warnings are collected
+        # by simulate_batch around every part)
         with np.errstate(all="ignore"):
             for b in range(total_blocks):
                 if self.cancel is not None and self.cancel.is_set():
@@ -722,10 +726,7 @@ class _Lockstep:
                         sims.batch.bind("qfrc_applied")[local] = rows_d[k]
                     for s in plants:
                         try:
-                            if s.own_dynamics:
-                                s.batch.step(s.ids, 1, _STAGE_VEL)
-                            else:
-                                s.batch.step(s.ids)
+                            s.batch.step(s.ids, 1, s.stage)
                         except mjbatch.SimulationError as exc:
                             self._fail_sims(s, exc, failed, time_s[k], "step")
                 # block: metrics and divergence checks
