@@ -255,9 +255,10 @@ class FuzzyEngine:
         self.backend: str = _resolve_backend(backend)
         """``"c"`` (the compiled feature kernel) or ``"numpy"`` (~35 NumPy calls)."""
         self._labels = bytes(255 if v == 51 else int(v) for v in lab.T.reshape(-1))
-        if self.backend == "c":
+        if self.backend == "c":  # evaluate(): its inputs copied in, then this kernel
             self._x_in = np.empty((2, n))
-            self._features_in = self._bind_c(self._x_in[0], self._x_in[1])
+            self._y_in = np.empty(n)
+            self._run_in = self.kernel(self._x_in[0], self._x_in[1], self._y_in)
 
     def _bind_c(self, x_e: NDArray[np.float64], x_de: NDArray[np.float64]) -> Any:
         from pumactl.controllers.fuzzy._features import Features
@@ -329,18 +330,13 @@ class FuzzyEngine:
         """
         if self.backend != "c":
             return self._evaluate_numpy(e_norm, de_norm, out)
-        if out is None:
-            out = np.empty(self.n_joints)
         x = self._x_in
         x[0] = e_norm
         x[1] = de_norm
-        self._features_in()
-        am = self._am
-        if self.exact_lanes:
-            _einsum("ij,jk->ik", self._coef, self._f, out=am)
-        else:
-            self._coef.dot(self._f, am)
-        _div(am[1], am[0], out)
+        self._run_in()
+        if out is None:
+            return self._y_in.copy()
+        out[...] = self._y_in
         return out
 
     def _evaluate_numpy(self, e_norm: ArrayLike, de_norm: ArrayLike,
@@ -464,8 +460,7 @@ def _resolve_backend(backend: Any) -> str:
             return "numpy"
         if forced != "c":
             return "numpy" if compiled_kernel_error() else "c"
-        backend = "c"
-    error = compiled_kernel_error()
+    error = compiled_kernel_error()  # "c", asked for here or in the environment
     if error:
         raise ValueError(f"backend='c': {error}")
     return "c"
