@@ -9,7 +9,7 @@
   feature matrix in one call instead of ~35 NumPy calls (bit-identical; see the C file). It
   is compiled without fused multiply-add and without fast-math, which exactness needs. If no
   C compiler is there the build goes on without it and the engine uses its NumPy path (same
-  numbers, slower); ``pumactl perf`` and ``FuzzyEngine.kernel`` say which one runs.
+  numbers, slower); ``pumactl perf`` and ``FuzzyEngine.backend`` say which one runs.
 """
 
 from setuptools import Extension, find_packages, setup

@@ -134,9 +134,8 @@ class RunConfig:
         if unknown:
             raise ValueError(f"unknown RunConfig field {unknown[0]!r}; valid: "
                              f"{', '.join(f.name for f in dataclasses.fields(self))}")
-        if all(k in _SCALAR_FIELDS and type(v) in (int, float) and not isinstance(v, bool)
-               and v == getattr(self, k) and type(v) is type(getattr(self, k))
-               for k, v in changes.items()):
+        if all(k in _SCALAR_FIELDS and type(v) is type(getattr(self, k))
+               and v == getattr(self, k) for k, v in changes.items()):
             return self
         return dataclasses.replace(self, **changes)
 

@@ -7,8 +7,9 @@ Two models take part in every closed-loop run:
 * the **nominal** model: what the controller's designer believes (no payload, no
   disturbance). The controller forms its computed torque on the nominal model only.
 
-Both come from :func:`load_model`. Each call compiles a fresh ``MjModel``, so editing one model
-(payload, friction, parameter errors) never touches another.
+Both come from :func:`load_model`. Each call returns a model of its own (a copy of a cached
+compile), so editing one model (payload, friction, parameter errors) never touches another;
+:func:`shared_model` is the cached model itself, for code that only reads it.
 
 Friction: the robot file carries the viscous ``damping = G²·B`` and Coulomb
 ``frictionloss = |G|·(Tc⁺ − Tc⁻)/2`` borrowed from Corke's ``mdl_puma560``. The paper's robot,

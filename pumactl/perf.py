@@ -163,9 +163,9 @@ def machine_info() -> dict[str, Any]:
 
 
 def _fuzzy_backend() -> str:
-    from pumactl.controllers.fuzzy import FuzzyEngine
+    from pumactl.controllers.fuzzy.engine import resolve_backend
 
-    return FuzzyEngine().backend
+    return resolve_backend()
 
 
 def _cpu_model() -> str:

@@ -252,7 +252,7 @@ class FuzzyEngine:
         self._consts = (_c(3.0), _c(-3.0), _c(float(m)), _c(m / 2.0), _c(1.0), _c(-2.0))
         self._f, self._am = f, am
         # The compiled feature kernel (see _features.c): the same f, bit for bit, in one call.
-        self.backend: str = _resolve_backend(backend)
+        self.backend: str = resolve_backend(backend)
         """``"c"`` (the compiled feature kernel) or ``"numpy"`` (~35 NumPy calls)."""
         self._labels = bytes(255 if v == 51 else int(v) for v in lab.T.reshape(-1))
         if self.backend == "c":  # evaluate(): its inputs copied in, then this kernel
@@ -446,7 +446,14 @@ def compiled_kernel_error() -> str | None:
     return None
 
 
-def _resolve_backend(backend: Any) -> str:
+def resolve_backend(backend: Any = "auto") -> str:
+    """The backend a :class:`FuzzyEngine` made with ``backend`` uses: ``"c"`` or ``"numpy"``
+    (``"auto"`` honours ``PUMACTL_FUZZY_BACKEND``).
+
+    Raises:
+        ValueError: an unknown ``backend`` or environment value, or ``"c"`` without the
+            compiled kernel.
+    """
     if not isinstance(backend, str) or backend not in BACKENDS:
         raise ValueError(f"backend must be one of {list(BACKENDS)}, got {_short(backend)}")
     if backend == "numpy":
@@ -560,5 +567,5 @@ def control_surface(e_norm_grid: ArrayLike, de_norm_grid: ArrayLike,
 
 __all__ = [
     "BACKENDS", "DEFAULT_SLOPE_STEP", "Engine", "FuzzyEngine", "compiled_kernel_error",
-    "control_surface", "make_engine", "surface_slopes",
+    "control_surface", "make_engine", "resolve_backend", "surface_slopes",
 ]
