@@ -10,8 +10,8 @@
  * for bit (tests/test_fuzzy_features.py compares both on structured and random inputs).
  *
  * Exactness: every step is one IEEE-754 double operation (*, -, floor, fabs, min, max),
- * all exact or correctly rounded, none reassociated (floor is computed inline, exactly;
- * fmod(h, 1) as h - floor(h), the same number for h >= 0): the module is compiled with
+ * all exact or correctly rounded, none reassociated (fmod(h, 1) as h - floor(h), the same
+ * number for h >= 0): the module is compiled with
  * -ffp-contract=off (no fused multiply-add) and without -ffast-math (setup.py).  NumPy's
  * minimum/maximum return their second operand when the two compare equal (+0 vs -0), and
  * so do mn()/mx() here.  A lane whose input is NaN gets NaN features (its output is NaN in
@@ -45,13 +45,6 @@ static inline double mn(double a, double b) { return a < b ? a : b; }
 static inline double mx(double a, double b) { return a > b ? a : b; }
 /* np.sign for a non-NaN d: -1, +0 or 1 (branch-free: the sign of d is data, not habit) */
 static inline double sgn(double d) { return (double)((d > 0.0) - (d < 0.0)); }
-/* floor(x) exactly, signed zero included, for finite |x| < 2^52 (here x is in [-3, 3] or
-   [0, m/2]): inline, where libm's floor is a call per use. */
-static inline double ffloor(double x) {
-    double t = (double)(long long)x;  /* truncated toward zero: exact in this range */
-    if (t > x) t -= 1.0;               /* negative non-integers */
-    return t == 0.0 ? copysign(0.0, x) : t;
-}
 
 #define TILE 8  /* lanes per tile: features are gathered per tile, then stored row by row */
 
@@ -66,7 +59,7 @@ static inline void lane(double a, double b, double m, double half_m,
     double ue = a * 3.0, ud = b * 3.0;
     ue = mn(mx(ue, -3.0), 3.0);
     ud = mn(mx(ud, -3.0), 3.0);
-    double fle = ffloor(ue), fld = ffloor(ud);
+    double fle = floor(ue), fld = floor(ud);
     double pe = ue - fle, pd = ud - fld;
     int ci = (int)fle + 3, cj = (int)fld + 3;
     double mu1e = pe * m, mu1d = pd * m;
@@ -94,7 +87,7 @@ static inline void lane(double a, double b, double m, double half_m,
         /* fmod(h, 1) as NumPy's narrow path has it; for h >= 0 (always: h is a minimum of
            clip levels >= 0) h - floor(h) is the same number exactly (the wide path uses it
            too) and much cheaper than libm's fmod */
-        double dl = h[k] - ffloor(h[k]);
+        double dl = h[k] - floor(h[k]);
         double d = c[k + 1] - c[k];
         double s = sgn(d);
         d = fabs(d);
