@@ -720,7 +720,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def cmd_simulate(args: argparse.Namespace) -> int:
     from pumactl.io import prepare_output_dir
-    from pumactl.simulate import simulate
+    from pumactl.sim.serial import simulate
 
     args.controller = _controller(args, args.controller)
     config = _config(args)
@@ -764,7 +764,13 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
 def cmd_bench(args: argparse.Namespace) -> int:
     from pumactl.io import prepare_output_dir
-    from pumactl.matrix import MATRIX_FILES, rows_to_markdown, run_matrix, write_matrix
+    from pumactl.matrix import (
+        MATRIX_FILES,
+        bench_report,
+        rows_to_markdown,
+        run_matrix,
+        write_matrix,
+    )
 
     args.controllers = [_controller(args, c, "--controllers") for c in args.controllers]
     config = _config(args)
@@ -779,8 +785,6 @@ def cmd_bench(args: argparse.Namespace) -> int:
     finally:
         bar.close()
     files = {k: str(v) for k, v in write_matrix(rows, args.out, overwrite=True).items()}
-    from pumactl.report_html import bench_report
-
     files["html"] = str(bench_report(args.out, rows, command=args.argv))
     if args.json:
         print(json.dumps({"rows": rows, "files": files}))
@@ -810,7 +814,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 
 def cmd_video(args: argparse.Namespace) -> int:
     from pumactl.controllers.registry import PAPER_CONTROLLERS, label
-    from pumactl.simulate import simulate
+    from pumactl.sim.serial import simulate
 
     config = _config(args)
     controllers = list(PAPER_CONTROLLERS) if args.compare else \
@@ -864,7 +868,7 @@ def cmd_view(args: argparse.Namespace) -> int:
         raise _usage(args, f"--rate must be in (0, {viewer.MAX_RATE:g}] simulated seconds per "
                            f"wall second, got {args.rate}")
     if args.replay is not None:
-        from pumactl.simulate import SimResult
+        from pumactl.sim.result import SimResult
 
         if not args.replay.is_file():
             raise _usage(args, f"--replay {args.replay}: no such file")

@@ -19,6 +19,15 @@ from typing import Any
 from pumactl.controllers.registry import PAPER_CONTROLLERS, get_controller, label
 from pumactl.io import atomic_write_text, prepare_output_dir
 from pumactl.metrics import METRIC_KEYS
+from pumactl.report_html import (
+    Section,
+    figure,
+    file_links,
+    markdown_table,
+    paragraph,
+    provenance,
+    write_report,
+)
 from pumactl.scenarios import PAPER_SCENARIOS, SCENARIOS
 
 MATRIX_FILES = ("results.csv", "results.json", "results.md", "rms_error_bars.png")
@@ -68,7 +77,7 @@ def run_matrix(
     Raises:
         ValueError: an unknown name (the valid ones are listed) or bad timing.
     """
-    from pumactl.simulate import simulate
+    from pumactl.sim.serial import simulate
 
     controllers = _controllers(controllers)
     from pumactl.scenarios import Scenario
@@ -142,3 +151,22 @@ def write_matrix(rows: Sequence[dict[str, Any]], out_dir: str | Path, *,
         files["bars"] = plot_metric_bars(rows, out / "rms_error_bars.png",
                                          "rms_error_rad", overwrite=True)
     return files
+
+
+def bench_report(out: Path, rows: list[dict[str, Any]], *,
+                 info: dict[str, str] | None = None,
+                 command: Sequence[str] | None = None) -> Path:
+    """``index.html`` of ``pumactl bench``: the metrics table and the bar chart."""
+    r0 = rows[0] if rows else {}
+    lead = (f"{len(rows)} runs: every controller in every scenario, "
+            f"{r0.get('duration_s', 0):g} s move + {r0.get('hold_s', 0):g} s hold at "
+            f"dt = {r0.get('dt_s', 0):g} s. Errors are `e = q_d − q`.")
+    sections = [Section("Metrics", markdown_table(rows_to_markdown(rows))
+                        + paragraph("Degrees in this table; the CSV and JSON files carry "
+                                    "radians.")
+                        + file_links(["results.csv", "results.json", "results.md"])),
+                Section("RMS error", figure("rms_error_bars.png",
+                                            "RMS error per controller and scenario",
+                                            wide=True))]
+    return write_report(out, "pumactl bench: controllers × scenarios", sections, lead=lead,
+                        info=provenance(command) if info is None else info)

@@ -24,7 +24,7 @@
   frame, which carries the OpenGL context set-up, is left out]; ``None`` with the reason
   when rendering is unavailable;
 * real-time factors: simulated seconds / wall seconds of each controller run;
-* ``batch_pd``, ``batch_pid``, ``batch_flc``: :func:`pumactl.batch.run_batch` on
+* ``batch_pd``, ``batch_pid``, ``batch_flc``: :func:`pumactl.sweep.batched.run_batch` on
   :data:`BATCH_N` sweep specs of the nominal scenario (:data:`BATCH_STEPS` steps each), every
   core, rows with metrics included [µs per robot-step: wall time / (N · steps)];
 * ``pool_pd``, ``pool_flc``: the same specs through :func:`pumactl.sweep.run_one` on a
@@ -196,7 +196,7 @@ class _Bench:
                  batch_n: int = BATCH_N, batch_steps: int = BATCH_STEPS) -> None:
         from pumactl.controllers.fuzzy import PAPER_RULE_TABLE, FuzzyEngine, SkfuzzyEngine
         from pumactl.model import load_model
-        from pumactl.simulate import reference
+        from pumactl.sim.setup import reference
 
         self.steps = steps
         self.hold_s = (steps // 6) * DT_S
@@ -239,7 +239,7 @@ class _Bench:
 
     def batch(self, controller: str, n: int | None = None) -> float:
         """µs per robot-step of ``run_batch`` on ``n`` (default ``batch_n``) runs."""
-        from pumactl.batch import run_batch
+        from pumactl.sweep.batched import run_batch
 
         n = self.batch_n if n is None else n
         specs = self._specs(controller, n)
@@ -296,12 +296,12 @@ class _Bench:
 
     def floor_ctc(self) -> float:
         """µs per ``mj_step`` + ``mj_inverse`` step with the minimal copies between them."""
-        from pumactl.simulate import _state_of
+        from pumactl.sim.serial import state_of
 
         plant, nominal = self.plant, self.nominal
         data, nd = mujoco.MjData(plant), mujoco.MjData(nominal)
         data.qpos[:] = params.Q_ZERO_RAD
-        p_state, n_state = _state_of(data), _state_of(nd)
+        p_state, n_state = state_of(data), state_of(nd)
         ctrl, n_qacc, n_qfrc = data.ctrl, nd.qacc, nd.qfrc_inverse
         step, inverse = mujoco.mj_step, mujoco.mj_inverse
         t0 = time.perf_counter()
@@ -317,7 +317,7 @@ class _Bench:
 
     def controller(self, name: str) -> dict[str, float]:
         """One ``simulate(name, "nominal")`` run: wall, steady-state and overhead costs."""
-        from pumactl.simulate import simulate
+        from pumactl.sim.serial import simulate
 
         marks: dict[int, float] = {}
 
@@ -376,7 +376,7 @@ class _Bench:
             if self._render is None:
                 from pumactl.model import load_model
                 from pumactl.render import render_frames
-                from pumactl.simulate import simulate
+                from pumactl.sim.serial import simulate
 
                 log = simulate("pd", "nominal", duration_s=self.render_log_s, hold_s=0.0)
                 self._render = (render_frames, load_model(scene=True), log)
@@ -513,7 +513,7 @@ def _run_rounds(bench: _Bench, quick: bool, n_rounds: int, n_steps: int, batch_r
             bench.flc_skfuzzy(0)
         elif name in batch_keys:  # imports, the pool's start: a few runs (for the batch
             # enough to be split into its concurrent parts, the path the timed rounds take)
-            from pumactl.batch.engine import MIN_PART_RUNS, PARTS
+            from pumactl.sim.lockstep import MIN_PART_RUNS, PARTS
 
             ctrl = dict(BATCH_VARIANTS)[name]
             if name.startswith("batch"):

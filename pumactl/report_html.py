@@ -17,9 +17,9 @@ Building blocks (each returns an HTML fragment):
   images);
 * :func:`figure`, :func:`figure_grid`, :func:`video`, :func:`file_links`.
 
-``reproduce`` and ``bench`` build their pages with :func:`reproduce_report` and
-:func:`bench_report`; another command builds its own sections from the same blocks and calls
-:func:`write_report`, or turns its ``index.md`` into a page with :func:`markdown_report`.
+A command builds its page next to itself (``reproduce.reproduce_report``,
+``matrix.bench_report``, ``study``) from these blocks and calls :func:`write_report`, or turns
+its ``index.md`` into a page with :func:`markdown_report`.
 """
 
 from __future__ import annotations
@@ -33,14 +33,12 @@ import sys
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 from pumactl.io import atomic_write_text
 
 __all__ = [
     "REPORT_FILE",
     "Section",
-    "bench_report",
     "check_self_contained",
     "figure",
     "figure_grid",
@@ -50,7 +48,6 @@ __all__ = [
     "markdown_table",
     "paragraph",
     "provenance",
-    "reproduce_report",
     "video",
     "write_report",
 ]
@@ -402,89 +399,3 @@ def write_report(out_dir: str | Path, title: str, sections: Sequence[Section], *
     )
     check_self_contained(page, folder)
     return atomic_write_text(folder / filename, page)
-
-
-# --------------------------------------------------------------------------- the reports
-
-
-def reproduce_report(out: Path, rows: list[dict[str, Any]], verdict_text: str, *,
-                     duration_s: float, hold_s: float, video_file: str | None,
-                     flc_params: dict[str, Any], info: dict[str, str] | None = None,
-                     command: Sequence[str] | None = None) -> Path:
-    """``index.html`` of :func:`pumactl.reproduce.reproduce` (same content as ``index.md``)."""
-    from pumactl.controllers.registry import label
-    from pumactl.matrix import rows_to_markdown
-    from pumactl.reproduce import CONTROLLERS, FIGURES, VIDEO_SCENARIO
-    from pumactl.scenarios import PAPER_SCENARIOS
-
-    titles = {("nominal", "q5"): "joint 5 without disturbance",
-              ("disturbance", "q5"): "joint 5 with the disturbance",
-              ("payload", "q5"): "joint 5 with the 6 kg payload",
-              ("disturbance", "errors"): "errors of all joints with the disturbance"}
-    sections = [
-        Section("Verdict", paragraph(verdict_text, "verdict")),
-        Section("Metrics", markdown_table(rows_to_markdown(rows))
-                + paragraph("Errors are `e = q_d − q`, in degrees in this table; the CSV and "
-                            "JSON files carry radians.")
-                + file_links(["results.csv", "results.json", "results.md"])
-                + figure("rms_error_bars.png", "RMS error per controller and scenario",
-                         wide=True)),
-    ]
-    if video_file:
-        sections.append(Section("Video", video(
-            video_file, f"PD-CTC, PID-CTC and FLC side by side in {VIDEO_SCENARIO}: the "
-            "solid arm is the plant, the translucent cyan arm the reference pose, the gold "
-            "box the payload")))
-    sections.append(Section("Three controllers on one figure", figure_grid(
-        [(f"compare_q5_{s}.png", f"joint 5, {s}") for s in PAPER_SCENARIOS])))
-    figs = []
-    for (scen, kind), numbers in FIGURES.items():
-        for c, n in zip(CONTROLLERS, numbers, strict=True):
-            figs.append((f"fig{n}_{kind}_{c}_{scen}.png",
-                         f"Fig. {n}: {label(c)}, {titles[(scen, kind)]}"))
-    sections.append(Section("The paper's figures", figure_grid(figs)))
-    sections.append(Section("The fuzzy controller", figure_grid([
-        ("fig07_mf_error.png", "Fig. 7: membership functions of e"),
-        ("fig08_mf_change_of_error.png", "Fig. 8: membership functions of Δe"),
-        ("fig10_mf_output.png", "Fig. 10: membership functions of u"),
-        ("table1_rules.png", "Table 1: the rule base"),
-        ("flc_surface.png", "the control surface (normalised)"),
-        ("flc_surface_slices.png", "the surface along slices, against PD with the same "
-                                   "slopes at zero error"),
-    ]) + markdown_document((out / "table1_rules.md").read_text())
-        + paragraph(
-            f"Scaling used: S_e = {flc_params['e_scale'][0]:.4g} rad, "
-            f"S_Δe = {flc_params['de_scale'][0]:.4g} rad/s, "
-            f"S_u = {flc_params['u_scale'][0]:.4g} rad/s² (all joints); "
-            f"small-signal slopes ∂u/∂e = {flc_params['Kp_equivalent_per_s2'][0]:.4g} s⁻², "
-            f"∂u/∂ė = {flc_params['Kv_equivalent_per_s'][0]:.4g} s⁻¹.")))
-    sections.append(Section("Fig. 14: the disturbance vector",
-                            markdown_document((out / "fig14_disturbance.md").read_text())))
-    lead = (f"Move `q = 0 → qf = [90, −90, 90, 45, 66, 15]°` along `jtraj` in {duration_s:g} "
-            f"s, then hold {hold_s:g} s; physics and control at 1 kHz; friction-free plant "
-            "(`p560m`). The same content as [index.md](index.md).")
-    return write_report(out, "pumactl: reproduction of “Fuzzy logic controller design for "
-                        "PUMA 560 robot manipulator”", sections, lead=lead,
-                        info=provenance(command) if info is None else info)
-
-
-def bench_report(out: Path, rows: list[dict[str, Any]], *,
-                 info: dict[str, str] | None = None,
-                 command: Sequence[str] | None = None) -> Path:
-    """``index.html`` of ``pumactl bench``: the metrics table and the bar chart."""
-    from pumactl.matrix import rows_to_markdown
-
-    r0 = rows[0] if rows else {}
-    lead = (f"{len(rows)} runs: every controller in every scenario, "
-            f"{r0.get('duration_s', 0):g} s move + {r0.get('hold_s', 0):g} s hold at "
-            f"dt = {r0.get('dt_s', 0):g} s. Errors are `e = q_d − q`.")
-    sections = [Section("Metrics", markdown_table(rows_to_markdown(rows))
-                        + paragraph("Degrees in this table; the CSV and JSON files carry "
-                                    "radians.")
-                        + file_links(["results.csv", "results.json", "results.md"])),
-                Section("RMS error", figure("rms_error_bars.png",
-                                            "RMS error per controller and scenario",
-                                            wide=True))]
-    return write_report(out, "pumactl bench: controllers × scenarios", sections, lead=lead,
-                        info=provenance(command) if info is None else info)
-

@@ -28,6 +28,18 @@ from pumactl.controllers.registry import PAPER_CONTROLLERS
 from pumactl.controllers.registry import label as _label
 from pumactl.io import atomic_write_text, prepare_output_dir
 from pumactl.matrix import MATRIX_FILES, rows_to_markdown, write_matrix
+from pumactl.report_html import (
+    Section,
+    figure,
+    figure_grid,
+    file_links,
+    markdown_document,
+    markdown_table,
+    paragraph,
+    provenance,
+    write_report,
+)
+from pumactl.report_html import video as video_block
 from pumactl.scenarios import PAPER_SCENARIOS
 
 DEG = 180.0 / math.pi
@@ -94,7 +106,7 @@ def reproduce(
     """
     from pumactl import plots
     from pumactl.controllers import fuzzy
-    from pumactl.simulate import simulate
+    from pumactl.sim.serial import simulate
 
     say = progress or (lambda msg: None)
     out = prepare_output_dir(out_dir, output_names(video), overwrite=overwrite)
@@ -177,8 +189,6 @@ def reproduce(
         job.wait()
     atomic_write_text(out / "index.md", index_markdown(rows, text, duration_s, hold_s, video,
                                                        flc_params))
-    from pumactl.report_html import reproduce_report
-
     reproduce_report(out, rows, text, duration_s=duration_s, hold_s=hold_s,
                      video_file=f"compare_{VIDEO_SCENARIO}.mp4" if video else None,
                      flc_params=flc_params, command=command)
@@ -390,3 +400,59 @@ def index_markdown(rows: list[dict[str, Any]], verdict_text: str, duration_s: fl
               f"- small-signal slopes: ∂u/∂e = {flc_params['Kp_equivalent_per_s2'][0]:.4g} "
               f"s⁻², ∂u/∂ė = {flc_params['Kv_equivalent_per_s'][0]:.4g} s⁻¹", ""]
     return "\n".join(lines)
+
+
+def reproduce_report(out: Path, rows: list[dict[str, Any]], verdict_text: str, *,
+                     duration_s: float, hold_s: float, video_file: str | None,
+                     flc_params: dict[str, Any], info: dict[str, str] | None = None,
+                     command: Sequence[str] | None = None) -> Path:
+    """``index.html`` of :func:`reproduce` (same content as ``index.md``)."""
+    titles = {("nominal", "q5"): "joint 5 without disturbance",
+              ("disturbance", "q5"): "joint 5 with the disturbance",
+              ("payload", "q5"): "joint 5 with the 6 kg payload",
+              ("disturbance", "errors"): "errors of all joints with the disturbance"}
+    sections = [
+        Section("Verdict", paragraph(verdict_text, "verdict")),
+        Section("Metrics", markdown_table(rows_to_markdown(rows))
+                + paragraph("Errors are `e = q_d − q`, in degrees in this table; the CSV and "
+                            "JSON files carry radians.")
+                + file_links(["results.csv", "results.json", "results.md"])
+                + figure("rms_error_bars.png", "RMS error per controller and scenario",
+                         wide=True)),
+    ]
+    if video_file:
+        sections.append(Section("Video", video_block(
+            video_file, f"PD-CTC, PID-CTC and FLC side by side in {VIDEO_SCENARIO}: the "
+            "solid arm is the plant, the translucent cyan arm the reference pose, the gold "
+            "box the payload")))
+    sections.append(Section("Three controllers on one figure", figure_grid(
+        [(f"compare_q5_{s}.png", f"joint 5, {s}") for s in PAPER_SCENARIOS])))
+    figs = []
+    for (scen, kind), numbers in FIGURES.items():
+        for c, n in zip(CONTROLLERS, numbers, strict=True):
+            figs.append((f"fig{n}_{kind}_{c}_{scen}.png",
+                         f"Fig. {n}: {_label(c)}, {titles[(scen, kind)]}"))
+    sections.append(Section("The paper's figures", figure_grid(figs)))
+    sections.append(Section("The fuzzy controller", figure_grid([
+        ("fig07_mf_error.png", "Fig. 7: membership functions of e"),
+        ("fig08_mf_change_of_error.png", "Fig. 8: membership functions of Δe"),
+        ("fig10_mf_output.png", "Fig. 10: membership functions of u"),
+        ("table1_rules.png", "Table 1: the rule base"),
+        ("flc_surface.png", "the control surface (normalised)"),
+        ("flc_surface_slices.png", "the surface along slices, against PD with the same "
+                                   "slopes at zero error"),
+    ]) + markdown_document((out / "table1_rules.md").read_text())
+        + paragraph(
+            f"Scaling used: S_e = {flc_params['e_scale'][0]:.4g} rad, "
+            f"S_Δe = {flc_params['de_scale'][0]:.4g} rad/s, "
+            f"S_u = {flc_params['u_scale'][0]:.4g} rad/s² (all joints); "
+            f"small-signal slopes ∂u/∂e = {flc_params['Kp_equivalent_per_s2'][0]:.4g} s⁻², "
+            f"∂u/∂ė = {flc_params['Kv_equivalent_per_s'][0]:.4g} s⁻¹.")))
+    sections.append(Section("Fig. 14: the disturbance vector",
+                            markdown_document((out / "fig14_disturbance.md").read_text())))
+    lead = (f"Move `q = 0 → qf = [90, −90, 90, 45, 66, 15]°` along `jtraj` in {duration_s:g} "
+            f"s, then hold {hold_s:g} s; physics and control at 1 kHz; friction-free plant "
+            "(`p560m`). The same content as [index.md](index.md).")
+    return write_report(out, "pumactl: reproduction of “Fuzzy logic controller design for "
+                        "PUMA 560 robot manipulator”", sections, lead=lead,
+                        info=provenance(command) if info is None else info)

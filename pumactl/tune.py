@@ -380,7 +380,8 @@ def _diff(old: Any, new: dict[str, Any]) -> str:
 def recompute_objective(controller: str, params: Mapping[str, Any], scenarios: Sequence[str],
                         *, hardware: str, duration_s: float, hold_s: float) -> list[float]:
     """Each training scenario's overall RMS error [rad] from the serial ``simulate()``."""
-    from pumactl.simulate import SimulationDiverged, simulate
+    from pumactl.sim.guards import SimulationDiverged
+    from pumactl.sim.serial import simulate
     from pumactl.sweep import spec_hardware
 
     out = []

@@ -155,7 +155,7 @@ class LiveLoop:
         n = int(round((self.duration_s + self.hold_s) / self.dt_s))
         self.n_steps = n
         self.time_s = np.arange(n + 1) * self.dt_s
-        from pumactl.simulate import reference
+        from pumactl.sim.setup import reference
 
         self.q0 = np.array(params.Q_ZERO_RAD if self.q0 is None else self.q0, dtype=float)
         self.qf = np.array(params.Q_GOAL_RAD if self.qf is None else self.qf, dtype=float)

@@ -67,9 +67,13 @@ TARGETS: dict[str, tuple[tuple[str, ...] | None, tuple[str, ...], int | None]] =
     "pumactl/controllers/fuzzy/rules.py": (None, _FUZ, 5),
     "pumactl/controllers/fuzzy/engine.py": (None, _FUZ, 6),
     "pumactl/controllers/fuzzy/law.py": (None, _FUZ, 5),
-    "pumactl/simulate.py": (None, ("tests/test_simulate.py", "tests/test_control.py",
-                                   "tests/test_scenarios.py",
-                                   "tests/test_readme.py"), None),
+    "pumactl/sim/setup.py": (None, ("tests/test_simulate.py", "tests/test_control.py",
+                                    "tests/test_scenarios.py",
+                                    "tests/test_readme.py"), None),
+    "pumactl/sim/serial.py": (None, ("tests/test_simulate.py", "tests/test_control.py",
+                                     "tests/test_scenarios.py",
+                                     "tests/test_readme.py"), None),
+    "pumactl/sim/guards.py": (None, ("tests/test_simulate.py", "tests/test_hardening.py"), None),
     "pumactl/model.py": (None, ("tests/test_model_payload.py", "tests/test_model.py",
                                 "tests/test_dynamics.py"), None),
     "pumactl/io.py": (None, ("tests/test_io.py", "tests/test_cli.py"), None),
@@ -129,15 +133,15 @@ EQUIVALENT: dict[str, str] = {
         "the inner np.where only keeps ki = 0 out of the division; with it mutated the "
         "division gives inf (warning silenced by errstate) and the outer np.where, unchanged, "
         "picks inf for ki = 0 anyway",
-    "pumactl/simulate.py:reference: compare: time_s <= duration_s + 1e-12 -> "
+    "pumactl/sim/setup.py:reference: compare: time_s <= duration_s + 1e-12 -> "
     "(time_s < duration_s + 1e-12) #1":
         "differs only for a sample exactly 1e-12 s after the end of the move; the time grid "
         "is a multiple of dt ≥ 1 µs",
-    "pumactl/simulate.py:_run_loop: arith: n_steps + 1 -> (n_steps - 1) #1":
+    "pumactl/sim/serial.py:_run_loop: arith: n_steps + 1 -> (n_steps - 1) #1":
         "untestable: the last check then skips the plant states after the last two steps, "
         "but a state gone non-finite there leaves data.qacc non-finite or MuJoCo's warning "
         "counters set, which the check reads whatever the row range (it still raises)",
-    "pumactl/simulate.py:_run_loop_hardware: arith: n_steps - CHECK_EVERY -> "
+    "pumactl/sim/serial.py:_run_loop_hardware: arith: n_steps - CHECK_EVERY -> "
     "(n_steps + CHECK_EVERY) #1":
         "untestable: the last check then reads no state rows, but a divergence in the last "
         "partial block also leaves data.qacc non-finite or MuJoCo's warning counters set, "

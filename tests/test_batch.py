@@ -12,7 +12,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from pumactl import batch, sweep
+from pumactl import sweep
 from pumactl.batch import (
     ENGINE_BATCH,
     ENGINE_PER_RUN_LAW,
@@ -27,8 +27,9 @@ from pumactl.controllers import make_law
 from pumactl.controllers.base import OuterLoopLaw
 from pumactl.dynamics import Payload
 from pumactl.model import load_model
+from pumactl.sim import lockstep
 from pumactl.simulate import simulate
-from pumactl.sweep import COLUMNS, RunSpec, run_one
+from pumactl.sweep import COLUMNS, RunSpec, batched, run_one
 
 TINY = {"duration_s": 0.3, "hold_s": 0.1}
 RAD_TOL = 1e-9
@@ -236,7 +237,8 @@ def test_a_law_without_batched_kernel_runs_per_run_and_says_so():
 
 
 def test_per_run_law_rows_carry_the_note(monkeypatch):
-    monkeypatch.setattr(batch.engine, "_kernel_key", lambda law: None)
+    monkeypatch.setattr(lockstep, "kernel_key", lambda law: None)  # the grouping
+    monkeypatch.setattr(batched, "kernel_key", lambda law: None)  # the shared laws
     spec = RunSpec("pid", **TINY)
     row = run_batch([spec])[0]
     assert row["status"] == "ok" and row["message"] == PER_RUN_LAW_NOTE
@@ -248,7 +250,7 @@ def test_a_nominal_model_with_friction_runs_on_the_serial_engine(monkeypatch):
     def friction_nominal(spec, visual=True):
         return load_model(scene=False, friction=True, visual=visual)
 
-    monkeypatch.setattr(sweep, "spec_nominal", friction_nominal)  # what the batch reads
+    monkeypatch.setattr(batched, "spec_nominal", friction_nominal)  # what the batch reads
     monkeypatch.setattr(sweep.runs, "spec_nominal", friction_nominal)  # and run_one
     spec = RunSpec("pd", payload_kg=1.0, **TINY)
     row = run_batch([spec])[0]
@@ -271,7 +273,7 @@ def test_the_batchs_plant_steps_bit_for_bit_like_the_full_one(payload, friction)
     """No geoms, a massless payload body where there is no payload, no constraint stage
     where no constraint can exist: the same physics."""
     full = load_model(scene=False, payload=payload, friction=friction)
-    lean = batch.specs._lean(load_model(scene=False, payload=payload, friction=friction,
+    lean = batched._lean(load_model(scene=False, payload=payload, friction=friction,
                                   visual=False, payload_body=True))
     assert lean.ngeom == 0 and full.ngeom > 0
     constraints_off = bool(lean.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_CONSTRAINT)
@@ -292,7 +294,7 @@ def test_the_batchs_plant_steps_bit_for_bit_like_the_full_one(payload, friction)
 def test_the_lean_nominal_has_the_same_mass_matrix_and_bias_bit_for_bit():
     spec = RunSpec("pd", mass_error=0.1, **TINY)
     full = sweep.spec_nominal(spec)
-    lean = batch.specs._lean(sweep.spec_nominal(spec, visual=False))
+    lean = batched._lean(sweep.spec_nominal(spec, visual=False))
     rng = np.random.default_rng(2)
     for _ in range(20):
         q, qd = rng.uniform(-3, 3, 6), rng.uniform(-5, 5, 6)
@@ -404,9 +406,9 @@ def test_runs_that_differ_only_in_their_noise_seed_share_a_batch_and_agree_with_
 
 
 def test_plant_dynamics_path_changes_no_number_and_covers_part_of_the_grid():
-    from pumactl.batch.engine import _Lockstep
+    from pumactl.sim.lockstep import _Lockstep
 
-    cfg, runs = batch.batch_inputs([s for s in agreement_grid() if s.hardware == "ideal"])
+    cfg, runs = batch_inputs([s for s in agreement_grid() if s.hardware == "ideal"])
     own = _Lockstep(runs, cfg, 2, [], True).own_dynamics
     assert 0 < sum(own) < len(own)  # payload-free, mass-error-free runs only
     keep = range(len(runs))
@@ -419,7 +421,7 @@ def test_plant_dynamics_path_changes_no_number_and_covers_part_of_the_grid():
 
 
 def test_same_dynamics_needs_equal_mass_matrix_and_bias_and_no_friction():
-    from pumactl.batch.engine import _same_dynamics
+    from pumactl.sim.lockstep import _same_dynamics
 
     plant = load_model(scene=False, visual=False, payload_body=True)
     nominal = load_model(scene=False, visual=False)
@@ -436,7 +438,7 @@ def test_same_dynamics_needs_equal_mass_matrix_and_bias_and_no_friction():
 
 
 def test_plant_dynamics_must_be_a_bool():
-    cfg, runs = batch.batch_inputs([RunSpec("pd", **TINY)])
+    cfg, runs = batch_inputs([RunSpec("pd", **TINY)])
     with pytest.raises(ValueError, match="plant_dynamics must be True or False, got 'yes'"):
         simulate_batch(runs, cfg, plant_dynamics="yes")
 
@@ -447,14 +449,13 @@ def test_plant_dynamics_must_be_a_bool():
 
 def test_a_batch_split_into_concurrent_parts_gives_the_rows_of_one_part(grid_rows,
                                                                          monkeypatch):
-    from pumactl.batch import engine
 
     specs, rows, _ = grid_rows
-    assert len(engine._parts(len(specs), 2)) == engine.PARTS >= 2  # the grid is split
-    assert len(engine._parts(len(specs), 1)) == 1
+    assert len(lockstep._parts(len(specs), 2)) == lockstep.PARTS >= 2  # the grid is split
+    assert len(lockstep._parts(len(specs), 1)) == 1
     assert same_rows(run_batch(specs, nthread=1), rows)  # one part
     assert same_rows(run_batch(specs, nthread=4), rows)  # two parts of two threads
-    monkeypatch.setattr(engine, "PARTS", 3)
+    monkeypatch.setattr(lockstep, "PARTS", 3)
     assert same_rows(run_batch(specs, nthread=3), rows)
     cfg, runs = batch_inputs(specs[:20])
     kept = simulate_batch(runs, cfg, nthread=2, keep=[0, 13, 19])
@@ -484,16 +485,15 @@ def test_an_interrupt_during_a_split_batch_stops_every_part():
 def test_an_error_in_one_part_is_raised_once_the_other_parts_stopped(monkeypatch):
     import threading
 
-    from pumactl.batch import engine
 
-    real = engine._Lockstep.run
+    real = lockstep._Lockstep.run
 
     def run(self, progress):
         if self.n <= 16 and self.runs[0].law.name == "pid":
             raise RuntimeError("part failed")
         return real(self, progress)
 
-    monkeypatch.setattr(engine._Lockstep, "run", run)
+    monkeypatch.setattr(lockstep._Lockstep, "run", run)
     specs = [RunSpec("pd", **TINY)] * 16 + [RunSpec("pid", **TINY)] * 16
     cfg, runs = batch_inputs(specs)
     with pytest.raises(RuntimeError, match="part failed"):

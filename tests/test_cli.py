@@ -121,7 +121,7 @@ def test_a_really_diverging_run_exits_1_and_ends_stderr_with_the_divergence(tmp_
 @pytest.mark.parametrize("command", ["simulate", "reproduce"])
 def test_an_interrupted_run_exits_130_with_one_line(capsys, monkeypatch, tmp_path, command):
     from pumactl import reproduce as rp
-    from pumactl import simulate as sim
+    from pumactl.sim import serial as sim
 
     def interrupted(*args, **kwargs):
         raise KeyboardInterrupt

@@ -228,7 +228,7 @@ def test_a_run_too_big_for_memory_is_refused_before_it_starts(capsys, argv):
 
 
 def test_a_sweep_whose_runs_do_not_fit_is_refused(tmp_path, monkeypatch):
-    monkeypatch.setattr("pumactl.simulate.available_memory_bytes", lambda: 100_000_000)
+    monkeypatch.setattr("pumactl.sim.guards.available_memory_bytes", lambda: 100_000_000)
     specs = [RunSpec("pd", duration_s=600.0, hold_s=600.0)]
     with pytest.raises(ValueError, match="longest run"):
         run_sweep(specs, tmp_path / "s.csv", backend="serial", progress=False)
@@ -243,7 +243,7 @@ def test_a_huge_random_sample_is_refused_at_once_with_a_hint(capsys, tmp_path):
 
 def test_save_csv_writes_in_chunks_the_same_text(tmp_path, monkeypatch):
     r = simulate("pd", duration_s=0.05, hold_s=0.01)
-    monkeypatch.setattr("pumactl.simulate.CSV_CHUNK_ROWS", 7)
+    monkeypatch.setattr("pumactl.sim.result.CSV_CHUNK_ROWS", 7)
     r.save_csv(tmp_path / "a.csv")
     rows = list(csv.reader(open(tmp_path / "a.csv", newline="")))
     assert len(rows) == len(r.time_s) + 1
@@ -497,7 +497,7 @@ def test_video_creates_the_folders_of_its_out_before_the_run(tmp_path, capsys, m
     def stop(*args, **kwargs):
         raise ValueError("stopped before the run")
 
-    monkeypatch.setattr("pumactl.simulate.simulate", stop)
+    monkeypatch.setattr("pumactl.sim.serial.simulate", stop)
     out = tmp_path / "nodir" / "x" / "v.mp4"
     code, _, err = cli(capsys, "video", "--out", str(out), "--duration", "0.05", "--hold", "0")
     assert code == 2 and "stopped before the run" in err

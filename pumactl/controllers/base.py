@@ -24,7 +24,7 @@ Kernel = Callable[[NDArray[np.float64], NDArray[np.float64]], Any]
 writes ``u`` [rad/s²] into ``u`` (6,). What the step loop calls once per control period."""
 
 BatchedKernel = Callable[[NDArray[np.float64], NDArray[np.float64]], Any]
-"""``kernel(err, u)`` for ``n`` runs in lockstep (:mod:`pumactl.batch`): ``err`` is the
+"""``kernel(err, u)`` for ``n`` runs in lockstep (:mod:`pumactl.sim.lockstep`): ``err`` is the
 stacked ``(e, ė)`` of every run, shape (2, n, 6) [rad, rad/s]; writes ``u`` [rad/s²] into
 ``u`` (n, 6), row ``i`` exactly what run ``i``'s own law computes from row ``i`` (the law's
 state, e.g. an integral, is kept per run inside the kernel). A law offers it as

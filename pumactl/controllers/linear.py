@@ -70,7 +70,7 @@ class PDLaw(OuterLoopLaw):
 
         return pd
 
-    # batched form (pumactl.batch): same operations on (2, n, 6) / (n, 6) arrays
+    # batched form (pumactl.sim.lockstep): same operations on (2, n, 6) / (n, 6) arrays
 
     def batch_key(self) -> tuple | None:
         """PD laws stack whatever their gains; ``None`` if ``compute`` was replaced."""

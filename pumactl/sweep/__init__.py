@@ -3,19 +3,19 @@
 A sweep is a list of :class:`RunSpec` (from :func:`grid`, :func:`random_sample` or by hand)
 run by :func:`run_sweep` on one of four backends:
 
-* ``"batch"`` (default): the lockstep engine of :mod:`pumactl.batch` in this process, many
+* ``"batch"`` (default): the lockstep engine of :mod:`pumactl.sim.lockstep` in this process, many
   runs per ``mujoco.batch`` call on every core (rows equal the serial ones to round-off:
   ≤ 1e-9 rad on every sample, metrics ≤ 1e-9 relative); rows are written as each batch of
-  up to :data:`pumactl.batch.DEFAULT_MAX_BATCH` runs finishes;
+  up to :data:`pumactl.sweep.batched.DEFAULT_MAX_BATCH` runs finishes;
 * ``"serial"``: in this process, one run after the other;
 * ``"process"``: a local :class:`concurrent.futures.ProcessPoolExecutor`, every core by
   default (``forkserver`` start method where the platform has it, with
-  :mod:`pumactl.simulate` preloaded in the server, so a worker starts by a cheap fork);
+  :mod:`pumactl.sim.serial` preloaded in the server, so a worker starts by a cheap fork);
 * ``"ray"``: `Ray <https://www.ray.io>`_, a local one (``address=None``) or a cluster
   (``address="auto"`` or ``"ray://host:10001"``); Ray is optional and imported only then
   (``pip install ray``). On a cluster every node needs pumactl installed (or pass a
   ``runtime_env`` through ``ray_init``). Each Ray task is a chunk of specs run as one
-  batch (:func:`pumactl.batch.ray_chunks`), so its rows equal the ``"batch"`` backend's.
+  batch (:func:`pumactl.sweep.batched.ray_chunks`), so its rows equal the ``"batch"`` backend's.
 
 A run is deterministic: its result depends only on its :class:`RunSpec` (the ``seed`` drives
 the optional band-limited noise disturbance), never on the backend, the worker or the order.
@@ -72,7 +72,6 @@ from pumactl.sweep.heatmaps import (
     write_scatters,
 )
 from pumactl.sweep.runs import (  # noqa: F401
-    _gains,
     run_one,
     simulation_inputs,
     spec_hardware,

@@ -48,7 +48,7 @@ def _pool_context(start_method: str | None) -> Any:
         from multiprocessing import forkserver
 
         current = list(getattr(forkserver._forkserver, "_preload_modules", ["__main__"]))
-        wanted = ["pumactl.simulate", "pumactl.sweep"]
+        wanted = ["pumactl.sim.serial", "pumactl.sweep"]
         if any(m not in current for m in wanted):
             ctx.set_forkserver_preload([*current, *(m for m in wanted if m not in current)])
     return ctx
@@ -96,7 +96,7 @@ def _worker_init(parent_pid: int | None = None) -> None:
     """
     import threading
 
-    import pumactl.simulate  # noqa: F401  (import once per worker, not in the first run)
+    import pumactl.sim.serial  # noqa: F401  (import once per worker, not in the first run)
 
     if parent_pid is not None:
         _set_pdeathsig()
@@ -126,7 +126,7 @@ def _run_serial(todo: list[RunSpec], emit: Callable[[dict], None]) -> None:
 
 def _run_process(todo: list[RunSpec], emit: Callable[[dict], None], workers: int,
                  start_method: str | None) -> None:
-    import pumactl.simulate  # noqa: F401  (so that forked workers inherit it)
+    import pumactl.sim.serial  # noqa: F401  (so that forked workers inherit it)
 
     ctx = _pool_context(start_method)
     window = 4 * workers  # bounded in-flight work: quick to interrupt, little memory
@@ -237,7 +237,7 @@ def _run_ray(todo: list[RunSpec], emit: Callable[[dict], None], workers: int | N
         # A run is deterministic, so redoing one whose worker or node died is safe; an
         # exception raised by the run itself is not retried. Each task is a chunk of specs
         # run as one batch on one core.
-        from pumactl.batch import ray_chunks, run_batch_chunk
+        from pumactl.sweep.batched import ray_chunks, run_batch_chunk
 
         remote = ray.remote(num_cpus=1, max_retries=2)(run_batch_chunk)
         cpus = int(ray.cluster_resources().get("CPU", 1)) or 1
@@ -322,7 +322,7 @@ def run_sweep(specs: Iterable[RunSpec], out_csv: str | Path, *, backend: str = "
         if not isinstance(s, RunSpec):
             raise ValueError(f"specs[{i}] must be a RunSpec, got {type(s).__name__}")
     if specs:
-        from pumactl.simulate import check_run_memory
+        from pumactl.sim.guards import check_run_memory
         from pumactl.sweep.spec import DT_S
 
         longest = max(round((s.duration_s + s.hold_s) / DT_S) for s in specs)
@@ -426,7 +426,7 @@ def _run_backend(todo: list[RunSpec], emit: Callable[[dict], None], backend: str
     if backend == "serial":
         _run_serial(todo, emit)
     elif backend == "batch":
-        from pumactl.batch import sweep_backend
+        from pumactl.sweep.batched import sweep_backend
 
         sweep_backend(todo, emit, n_workers, bar)
     elif backend == "process":

@@ -46,7 +46,7 @@ def _sum_disturbance(parts: list[Any]) -> Any:
     return SumDisturbance()
 
 
-def _gains(spec: RunSpec) -> dict[str, Any]:
+def spec_gains(spec: RunSpec) -> dict[str, Any]:
     """The controller's parameters for ``spec``: its base ``params`` (default: none, i.e.
     the registry's defaults) with the gains scaled by ``gain_scale``."""
     from pumactl.controllers.registry import get_controller
@@ -66,7 +66,7 @@ def simulation_inputs(spec: RunSpec) -> tuple[Any, Any, dict[str, Any]]:
         mass error applied (:func:`spec_nominal`) and the gain keywords for
         :func:`~pumactl.controllers.make_law` (empty: the defaults).
     """
-    return spec_scenario(spec), spec_nominal(spec), _gains(spec)
+    return spec_scenario(spec), spec_nominal(spec), spec_gains(spec)
 
 
 def spec_nominal(spec: RunSpec, *, visual: bool = True) -> Any:
@@ -140,7 +140,8 @@ def run_one(spec: RunSpec) -> dict[str, Any]:
     A run that diverges (:class:`~pumactl.simulate.SimulationDiverged`) gives a row with
     ``status = "diverged"``, the message and NaN metrics; any other error propagates.
     """
-    from pumactl.simulate import SimulationDiverged, simulate
+    from pumactl.sim.guards import SimulationDiverged
+    from pumactl.sim.serial import simulate
 
     if not isinstance(spec, RunSpec):
         raise ValueError(f"spec must be a RunSpec, got {type(spec).__name__}")

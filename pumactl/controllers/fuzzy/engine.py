@@ -128,7 +128,7 @@ class FuzzyEngine:
         exact_lanes: make every lane's result independent of ``n_joints`` (bit for bit):
             the final (2, 51)·(51, n) product runs through ``np.einsum`` instead of BLAS
             ``dgemm``, whose summation order depends on the matrix width (measured: last-bit
-            differences between widths). The batched controllers (:mod:`pumactl.batch`)
+            differences between widths). The batched controllers (:mod:`pumactl.sim.lockstep`)
             need it, so that a run's result does not depend on which runs share its batch.
             For ``n_joints < 2`` einsum's order differs again, so it is refused there.
         backend: ``"auto"`` (default: the compiled feature kernel when it was built, else

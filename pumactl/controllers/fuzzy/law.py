@@ -239,7 +239,7 @@ class FuzzyLaw(OuterLoopLaw):
 
         return flc
 
-    # batched form (pumactl.batch)
+    # batched form (pumactl.sim.lockstep)
 
     def batch_key(self) -> tuple | None:
         """Fuzzy laws with the same rule table and grid stack (any scalings); ``None`` for

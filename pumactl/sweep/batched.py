@@ -4,6 +4,13 @@ Specs that share a timing and a hardware profile share batches of at most
 :data:`DEFAULT_MAX_BATCH` runs; models and laws are built once per distinct payload, mass error
 and controller parameters; rows have the columns and meaning of
 :func:`pumactl.sweep.run_one`'s.
+
+:func:`run_batch` is the sweep's entry point: :class:`~pumactl.sweep.RunSpec` in, rows with
+the columns of :func:`pumactl.sweep.run_one` out, in the order given. Specs that cannot share
+a batch (different duration, hold or hardware profile) are split into separate batches
+automatically (never mixed); a batch holds at most ``max_batch`` runs. A spec whose nominal
+model has friction runs on the serial engine (``mj_inverse``'s friction loss is a soft
+constraint that ``qfrc_bias`` lacks) and its row's ``message`` says so.
 """
 
 from __future__ import annotations
@@ -17,11 +24,21 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from pumactl.batch import engine as _engine
-from pumactl.batch.engine import ENGINE_PER_RUN_LAW, BatchRun, _nthread, simulate_batch
 from pumactl.config import RunConfig
 from pumactl.controllers.base import OuterLoopLaw
+from pumactl.controllers.registry import get_controller
+from pumactl.hardware import HARDWARE
 from pumactl.model import has_friction
+from pumactl.sim.lockstep import (
+    ENGINE_PER_RUN_LAW,
+    BatchRun,
+    kernel_key,
+    resolve_nthread,
+    simulate_batch,
+)
+from pumactl.sim.setup import disturbance_torques, plant_model
+from pumactl.sweep.runs import run_one, spec_gains, spec_hardware, spec_nominal, spec_scenario
+from pumactl.sweep.spec import COLUMNS, DT_S, RunSpec
 
 __all__ = [
     "DEFAULT_MAX_BATCH", "PER_RUN_LAW_NOTE", "SERIAL_FRICTION_NOTE", "batch_inputs",
@@ -53,28 +70,22 @@ def _hardware_sans_seed(hardware: str) -> str:
 
 
 def _puma_json() -> str:
-    from pumactl.hardware import HARDWARE
-
     data = HARDWARE["puma"].to_dict()
     data.pop("resolution_rad", None)
     return json.dumps(data, sort_keys=True, separators=(",", ":"))
 
 
 def _noise_seed(spec: Any) -> int:
-    from pumactl import sweep
-
-    return sweep.spec_hardware(spec).noise_seed
+    return spec_hardware(spec).noise_seed
 
 
 def _checked(specs: Sequence[Any]) -> list[Any]:
     """``specs`` as a list of at least one :class:`~pumactl.sweep.RunSpec`, or ValueError."""
-    from pumactl import sweep
-
     specs = list(specs)
     if not specs:
         raise ValueError("specs must hold at least one RunSpec, got 0 (N must be >= 1)")
     for i, s in enumerate(specs):
-        if not isinstance(s, sweep.RunSpec):
+        if not isinstance(s, RunSpec):
             raise ValueError(f"specs[{i}] must be a RunSpec, got {type(s).__name__}")
     return specs
 
@@ -111,7 +122,7 @@ def run_batch(specs: Sequence[Any], *, nthread: int | None = None,
     if isinstance(max_batch, bool) or not isinstance(max_batch, (int, np.integer)) \
             or max_batch < 1:
         raise ValueError(f"max_batch must be an integer >= 1, got {max_batch!r}")
-    _nthread(nthread)
+    resolve_nthread(nthread)
     groups: dict[tuple, list[int]] = {}
     for i, s in enumerate(specs):
         groups.setdefault(_group_key(s), []).append(i)
@@ -148,11 +159,7 @@ class _InputCache:
         self.laws: dict[tuple, OuterLoopLaw] = {}
 
     def inputs(self, spec: Any, cfg: RunConfig) -> tuple[BatchRun, Any]:
-        from pumactl import sweep
-        from pumactl.controllers.registry import get_controller
-        from pumactl.simulate import _disturbance_torques, plant_model
-
-        scen = sweep.spec_scenario(spec)
+        scen = spec_scenario(spec)
         pkey = (spec.payload_kg, spec.payload_x_m, spec.payload_y_m, spec.payload_z_m,
                 _hardware_sans_seed(spec.hardware))
         plant = self.plants.get(pkey)
@@ -163,18 +170,18 @@ class _InputCache:
             self.plants[pkey] = plant
         nominal = self.nominals.get(spec.mass_error)
         if nominal is None:
-            nominal = _lean(sweep.spec_nominal(spec, visual=False))
+            nominal = _lean(spec_nominal(spec, visual=False))
             self.nominals[spec.mass_error] = nominal
         lkey = (spec.controller, spec.params, spec.gain_scale)
         law = self.laws.get(lkey)
         if law is None:
             entry = get_controller(spec.controller)
-            law = entry.make(**sweep._gains(spec))
-            if _engine._kernel_key(law) is None:  # per-run kernels carry state: never share
-                return BatchRun(plant, nominal, law, _disturbance_torques(scen, cfg.time_s),
+            law = entry.make(**spec_gains(spec))
+            if kernel_key(law) is None:  # per-run kernels carry state: never share
+                return BatchRun(plant, nominal, law, disturbance_torques(scen, cfg.time_s),
                                 spec.controller, scen.describe(), _noise_seed(spec)), scen
             self.laws[lkey] = law
-        return BatchRun(plant, nominal, law, _disturbance_torques(scen, cfg.time_s),
+        return BatchRun(plant, nominal, law, disturbance_torques(scen, cfg.time_s),
                         spec.controller, scen.describe(), _noise_seed(spec)), scen
 
 
@@ -210,16 +217,12 @@ def batch_inputs(specs: Sequence[Any]) -> tuple[RunConfig, list[BatchRun]]:
 
 
 def _spec_config(spec: Any) -> RunConfig:
-    from pumactl import sweep
-
-    return RunConfig(duration_s=spec.duration_s, hold_s=spec.hold_s, dt_s=sweep.DT_S,
-                     hardware=sweep.spec_hardware(spec))
+    return RunConfig(duration_s=spec.duration_s, hold_s=spec.hold_s, dt_s=DT_S,
+                     hardware=spec_hardware(spec))
 
 
 def _row(spec: Any, status: str, message: str, metrics: dict | None,
          wall_s: float) -> dict[str, Any]:
-    from pumactl import sweep
-
     row: dict[str, Any] = {**spec.to_dict(), "key": spec.key(), "status": status,
                            "message": message, "wall_s": wall_s}
     if metrics is not None:
@@ -227,13 +230,11 @@ def _row(spec: Any, status: str, message: str, metrics: dict | None,
         for k, per in metrics["metrics"].items():
             row.update({f"{k}_{j}": float(v)
                         for j, v in zip(metrics["joints"], per, strict=True)})
-    return {c: row.get(c, math.nan) for c in sweep.COLUMNS}
+    return {c: row.get(c, math.nan) for c in COLUMNS}
 
 
 def _run_chunk(specs: list[Any], nthread: int | None, cache: _InputCache,
                progress: Callable[[int, int], None]) -> list[dict[str, Any]]:
-    from pumactl import sweep
-
     t0 = time.perf_counter()
     cfg = _spec_config(specs[0])
     runs, batched, serial = [], [], []
@@ -254,7 +255,7 @@ def _run_chunk(specs: list[Any], nthread: int | None, cache: _InputCache,
                 msg = PER_RUN_LAW_NOTE if not msg else f"{PER_RUN_LAW_NOTE}; {msg}"
             rows[i] = _row(specs[i], out.status, msg, out.metrics, wall)
     for i in serial:
-        row = sweep.run_one(specs[i])
+        row = run_one(specs[i])
         row["message"] = (SERIAL_FRICTION_NOTE if not row["message"]
                           else f"{SERIAL_FRICTION_NOTE}; {row['message']}")
         rows[i] = row

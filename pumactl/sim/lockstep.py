@@ -2,18 +2,55 @@
 
 :func:`simulate_batch` takes :class:`BatchRun` (plant and nominal models, a law, a
 disturbance) and a :class:`~pumactl.config.RunConfig`, and returns a :class:`BatchOutcome`
-per run (status, message, metrics, optionally the full logs). See :mod:`pumactl.batch` for
-what it computes and how it agrees with the serial loop.
+per run (status, message, metrics, optionally the full logs).
+
+:func:`simulate_batch` runs many closed loops of one timing (:class:`~pumactl.config.RunConfig`)
+side by side, one physics step of all of them per Python iteration:
+
+* the **plants** are :class:`mujoco.batch.Batch` simulations, each on its own model
+  (``set_models``: payload, friction), one batch per model layout (a payload adds a body);
+  their state is stepped on MuJoCo's thread pool, bit-identical to one ``MjData`` per run;
+* the **nominal** models (the controllers', e.g. with a mass error) are a second batch that
+  only ever sees the plants' ``qpos``/``qvel`` (or their measured versions): after
+  ``forward(stage=mjSTAGE_VEL)`` it holds ``M(q)`` (sparse lower triangle: ``M_rownnz``,
+  ``M_rowadr``, ``M_colind``, made dense as ``mj_fullM`` does) and ``qfrc_bias(q, qd)``, and
+  the computed torque is ``tau = M·(qdd_d + u) + qfrc_bias`` per run — algebraically what
+  ``mj_inverse`` returns for a nominal model without damping or friction loss, so a batched
+  run equals the serial :func:`~pumactl.sim.serial.simulate` up to round-off (tested: ≤ 1e-9
+  rad on every sample). A run whose nominal model has exactly its plant's dynamics (``M``
+  and ``qfrc_bias`` equal bit for bit at probe states, no damping or friction loss: no
+  payload, no mass error) on ideal hardware needs no nominal simulation: its plant batch is
+  persistent and stepped with ``stage=mjSTAGE_VEL``, which leaves ``M`` and ``qfrc_bias``
+  of the new state in the plant's data at no extra cost (the next step continues from
+  them), and the controller takes them from there — the same numbers bit for bit
+  (``plant_dynamics=False`` turns it off; tested), ~40 % less MuJoCo time per step;
+* the **laws** run vectorised over all runs: the built-in laws stack per-run parameters
+  (``batch_key``/``stacked_kernel``; the FLC is one fast fuzzy engine over all ``6·N``
+  inputs, with ``exact_lanes`` so that a run's torque never depends on its neighbours); a
+  user law with ``batched_kernel(dt, n)`` runs on it for runs with equal parameters; any
+  other law runs per run through its ``kernel`` (slower; its outcome says so);
+* the **hardware** profile (shared by the batch) goes through the same
+  :class:`~pumactl.hardware.Sensor` and :class:`~pumactl.hardware.TorquePath` as the serial
+  loop, on ``(N, 6)`` arrays (the profile's noise seed for every run, as serially);
+* the **metrics** stream: error sums, maxima and the trapezoidal IAE are accumulated per
+  block of :data:`~pumactl.sim.guards.CHECK_EVERY` steps, so no ``(steps, N, 6)`` state log is
+  kept; only the applied torque log is (the torque chatter is a zero-phase filter over the
+  whole signal), ``8·(steps+1)·6`` bytes per run (288 kB for 6 s at 1 kHz). The keys and
+  definitions are those of :mod:`pumactl.metrics` (agreement ≤ 1e-9 relative, tested).
+  Full logs (a :class:`~pumactl.sim.result.SimResult`) only for the runs asked for (``keep``).
+
+A run that diverges (non-finite state or a MuJoCo warning, checked every
+:data:`~pumactl.sim.guards.CHECK_EVERY` steps as serially) is marked ``"diverged"`` with the
+time, joint and state in its message and stops being stepped; the others go on unchanged.
 """
 
 from __future__ import annotations
 
-import contextlib
 import copy
 import json
 import os
 import threading
-from collections.abc import Callable, Hashable, Iterator, Sequence
+from collections.abc import Callable, Hashable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -22,7 +59,6 @@ import numpy as np
 from mujoco import batch as mjbatch
 from numpy.typing import NDArray
 
-from pumactl import params
 from pumactl.config import RunConfig
 from pumactl.controllers.base import OuterLoopLaw
 from pumactl.hardware import Sensor, TorquePath
@@ -34,13 +70,15 @@ from pumactl.metrics import (
     torque_chatter,
 )
 from pumactl.model import data_layout, has_friction
-from pumactl.simulate import (
+from pumactl.sim.guards import (
     BYTES_PER_STEP,
     CHECK_EVERY,
-    SimResult,
     available_memory_bytes,
-    reference,
+    diverged_message,
+    mujoco_warnings_collected,
 )
+from pumactl.sim.result import SimResult
+from pumactl.sim.setup import reference
 
 __all__ = ["ENGINE_BATCH", "ENGINE_PER_RUN_LAW", "BatchOutcome", "BatchRun", "simulate_batch"]
 
@@ -57,12 +95,12 @@ class BatchRun:
     """One closed-loop run of a lockstep batch.
 
     Attributes:
-        plant: the plant ``MjModel``, as :func:`pumactl.simulate.plant_model` makes it
+        plant: the plant ``MjModel``, as :func:`pumactl.sim.setup.plant_model` makes it
             (timestep = the config's ``dt_s``; torque limits in ``ctrlrange``).
         nominal: the controller's model (no damping, no friction loss).
         law: the outer-loop law (``reset`` is called; a law run per run is copied first).
         disturbance: (steps+1, 6) disturbance torque on the plant [N·m], or ``None``.
-        controller: the name reported in a kept :class:`~pumactl.simulate.SimResult`.
+        controller: the name reported in a kept :class:`~pumactl.sim.result.SimResult`.
         scenario: the scenario description reported there.
         noise_seed: this run's sensor-noise seed (``None``: the config's profile's), so runs
             that differ only in their noise seed share one batch.
@@ -226,7 +264,7 @@ def _same_dynamics(plant: mujoco.MjModel, nominal: mujoco.MjModel,
     return same
 
 
-def _kernel_key(law: OuterLoopLaw) -> Hashable | None:
+def kernel_key(law: OuterLoopLaw) -> Hashable | None:
     """How runs share a batched law kernel: the built-in ``batch_key``, a user law's
     ``batched_kernel`` for equal parameters, or ``None`` (per-run kernel)."""
     key = getattr(law, "batch_key", None)
@@ -289,7 +327,8 @@ def _check_run_inputs(runs: Sequence[BatchRun], cfg: RunConfig) -> None:
                                  f"({n_rows}, 6), got {d.shape}")
 
 
-def _nthread(nthread: int | None) -> int:
+def resolve_nthread(nthread: int | None) -> int:
+    """``nthread`` checked (an integer ≥ 1), or every usable core for ``None``."""
     if nthread is None:
         try:
             return len(os.sched_getaffinity(0))
@@ -299,58 +338,6 @@ def _nthread(nthread: int | None) -> int:
         raise ValueError(f"nthread must be an integer >= 1 or None (every usable core), got "
                          f"{nthread!r}")
     return int(nthread)
-
-
-@contextlib.contextmanager
-def _warnings_collected() -> Iterator[list[str]]:
-    """Collect MuJoCo's warnings during a batch, from every thread (the batch's worker
-    threads warn for the simulations they step): a diverging run's "Nan, Inf or huge value"
-    is expected, and it is reported through the run's status and message, not printed, not
-    appended to ./MUJOCO_LOG.TXT and not raised as a Python warning. MuJoCo's handler is
-    process-global: the previous one is restored afterwards."""
-    messages: list[str] = []
-
-    def collect(message: str) -> None:
-        if len(messages) < 100:
-            messages.append(str(message))
-
-    previous = mujoco.get_mju_user_warning()
-    mujoco.set_mju_user_warning(collect)
-    try:
-        yield messages
-    finally:
-        mujoco.set_mju_user_warning(previous)
-
-
-def _diverged_message(q: NDArray, qd: NDArray, t: NDArray, qacc: NDArray,
-                      warned: list[str], prev: tuple[NDArray, NDArray, float] | None) -> str:
-    """The serial loop's divergence message for one run's block (rows of q, qd at t)."""
-    block = np.concatenate([q, qd], axis=1)
-    finite_rows = np.isfinite(block).all(axis=1)
-    if not finite_rows.all() or not np.all(np.isfinite(qacc)):
-        if not finite_rows.all():
-            k = int(np.flatnonzero(~finite_rows)[0])
-            cols = np.flatnonzero(~np.isfinite(block[k]))
-        else:
-            k = len(t) - 1
-            cols = np.flatnonzero(~np.isfinite(qacc))
-        joint = params.JOINT_NAMES[int(cols[0]) % 6] if cols.size else "?"
-        if k > 0:
-            q_ok, qd_ok, t_ok = q[k - 1], qd[k - 1], t[k - 1]
-        elif prev is not None:
-            q_ok, qd_ok, t_ok = prev
-        else:
-            q_ok, qd_ok, t_ok = q[0], qd[0], t[0]
-        return (f"simulation diverged at t = {t[k]:.4f} s: joint {joint} became non-finite; "
-                f"last finite state at t = {t_ok:.4f} s: "
-                f"q = {np.round(q_ok, 4).tolist()} rad, "
-                f"qd = {np.round(qd_ok, 4).tolist()} rad/s")
-    k = len(t) - 1
-    worst = int(np.argmax(np.abs(qd[k])))
-    return (f"MuJoCo warned ({', '.join(warned)}) between t = {t[0]:.4f} and "
-            f"{t[k]:.4f} s; largest velocity on joint {params.JOINT_NAMES[worst]}; "
-            f"state at t = {t[k]:.4f} s: q = {np.round(q[k], 4).tolist()} rad, "
-            f"qd = {np.round(qd[k], 4).tolist()} rad/s")
 
 
 # --------------------------------------------------------------------------------------------
@@ -371,7 +358,7 @@ def simulate_batch(runs: Sequence[BatchRun], config: RunConfig | None = None, *,
             on it.
         keep: indices of runs whose full logs are returned (``BatchOutcome.result``).
         progress: called as ``progress(steps_done, steps_total)`` in the calling thread as
-            the runs pass each block of :data:`~pumactl.simulate.CHECK_EVERY` steps (the
+            the runs pass each block of :data:`~pumactl.sim.guards.CHECK_EVERY` steps (the
             slowest part of a split batch, see :data:`PARTS`).
         plant_dynamics: let runs whose nominal model has the plant's dynamics (checked
             bit for bit, ideal hardware only) take ``M`` and ``qfrc_bias`` from the plant's
@@ -392,7 +379,7 @@ def simulate_batch(runs: Sequence[BatchRun], config: RunConfig | None = None, *,
     if not runs:
         raise ValueError("runs must hold at least one BatchRun, got 0 (N must be >= 1)")
     _check_run_inputs(runs, cfg)
-    n_thr = _nthread(nthread)
+    n_thr = resolve_nthread(nthread)
     keep_list = sorted({int(k) for k in keep})
     if keep_list and not (0 <= keep_list[0] and keep_list[-1] < len(runs)):
         raise ValueError(f"keep must hold run indices in [0, {len(runs)}), got {list(keep)}")
@@ -407,7 +394,7 @@ def simulate_batch(runs: Sequence[BatchRun], config: RunConfig | None = None, *,
     parts = _parts(len(runs), n_thr)
     # MuJoCo's warnings (a diverging plant) are collected, not printed or appended to
     # ./MUJOCO_LOG.TXT; the handler is process-global, so it is set once for all parts
-    with _warnings_collected():
+    with mujoco_warnings_collected():
         if len(parts) == 1:
             return _Lockstep(runs, cfg, n_thr, keep_list, bool(plant_dynamics)).run(progress)
         return _run_parts(runs, cfg, parts, max(1, n_thr // len(parts)), keep_list,
@@ -512,7 +499,7 @@ class _Lockstep:
         self.n = n
         dt_ctrl = cfg.ctrl_dt_s
         # --- law kernel groups, contiguous in batch order
-        keys = [_kernel_key(r.law) for r in runs]
+        keys = [kernel_key(r.law) for r in runs]
         order_keys: dict[Hashable, int] = {}
         group_of = []
         for i, k in enumerate(keys):
@@ -828,7 +815,7 @@ class _Lockstep:
                 prev = None
                 if prev_state is not None:
                     prev = (prev_state[0, p], prev_state[1, p], float(time_s[lo - 1]))
-                failed[p] = _diverged_message(rows[:, 0, p], rows[:, 1, p], time_s[lo:hi],
+                failed[p] = diverged_message(rows[:, 0, p], rows[:, 1, p], time_s[lo:hi],
                                               qacc[local], warned, prev)
                 newly.append(p)
         if newly:

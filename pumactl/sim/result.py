@@ -1,0 +1,205 @@
+"""The log of one closed-loop run: :class:`SimResult`, its metrics and its files (NPZ, CSV,
+a ``pandas.DataFrame``)."""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from pumactl import params
+from pumactl.hardware import HardwareProfile
+
+CSV_CHUNK_ROWS = 10_000
+"""Rows formatted at a time by :meth:`SimResult.save_csv`."""
+
+
+@dataclass
+class SimResult:
+    """Logs and settings of one run. Arrays have one row per physics step (plus t = 0).
+
+    Attributes:
+        time_s: (n,) time [s].
+        q, qd: (n, 6) plant joint positions [rad] and velocities [rad/s].
+        q_d, qd_d, qdd_d: (n, 6) reference position [rad], velocity [rad/s],
+            acceleration [rad/s²].
+        tau: (n, 6) commanded joint torque [N·m] applied over [t_k, t_k+1).
+        disturbance: (n, 6) disturbance torque on the plant [N·m].
+        controller: controller registry name (``pd``, ``pid``, ``flc``, ``fpid`` or a user
+            law's ``package.module:ClassName``).
+        scenario: the scenario's description (see :meth:`Scenario.describe`).
+        params: every gain and scaling the controller used, by its registry names.
+        duration_s, hold_s, dt_s, control_every: the run's timing.
+        hardware: the hardware profile as plain data (``HardwareProfile.to_dict``).
+        tau_cmd: (n, 6) torque the controller commanded [N·m] before delay and saturation,
+            or ``None`` on ideal hardware (where it equals ``tau``).
+        q_meas, qd_meas: (n, 6) what the controller measured [rad, rad/s] (quantised, noisy
+            ``q``; estimated ``qd``), or ``None`` on ideal hardware (where they are ``q``,
+            ``qd``).
+    """
+
+    time_s: NDArray[np.float64]
+    q: NDArray[np.float64]
+    qd: NDArray[np.float64]
+    q_d: NDArray[np.float64]
+    qd_d: NDArray[np.float64]
+    qdd_d: NDArray[np.float64]
+    tau: NDArray[np.float64]
+    disturbance: NDArray[np.float64]
+    controller: str
+    scenario: dict[str, Any]
+    params: dict[str, Any]
+    duration_s: float
+    hold_s: float
+    dt_s: float
+    control_every: int = 1
+    extra: dict[str, Any] = field(default_factory=dict)
+    hardware: dict[str, Any] = field(default_factory=lambda: HardwareProfile().to_dict())
+    tau_cmd: NDArray[np.float64] | None = None
+    q_meas: NDArray[np.float64] | None = None
+    qd_meas: NDArray[np.float64] | None = None
+
+    ARRAYS = ("time_s", "q", "qd", "q_d", "qd_d", "qdd_d", "tau", "disturbance")
+    OPTIONAL_ARRAYS = ("tau_cmd", "q_meas", "qd_meas")
+
+    @property
+    def commanded_torque(self) -> NDArray[np.float64]:
+        """Torque the controller commanded [N·m] (``tau`` on ideal hardware), (n, 6)."""
+        return self.tau if self.tau_cmd is None else self.tau_cmd
+
+    @property
+    def e(self) -> NDArray[np.float64]:
+        """Position error ``q_d − q`` [rad], (n, 6)."""
+        return self.q_d - self.q
+
+    @property
+    def de(self) -> NDArray[np.float64]:
+        """Velocity error ``qd_d − qd`` [rad/s], (n, 6)."""
+        return self.qd_d - self.qd
+
+    @property
+    def scenario_name(self) -> str:
+        return str(self.scenario.get("name", "?"))
+
+    def meta(self) -> dict[str, Any]:
+        """Settings as plain data (JSON-ready)."""
+        return {
+            "controller": self.controller, "scenario": self.scenario, "params": self.params,
+            "duration_s": self.duration_s, "hold_s": self.hold_s, "dt_s": self.dt_s,
+            "control_every": self.control_every, "joints": list(params.JOINT_NAMES),
+            "hardware": self.hardware, **self.extra,
+        }
+
+    def report(self) -> dict[str, Any]:
+        """Settings and metrics as ``pumactl simulate --json`` prints them.
+
+        Keys (documented in the README; none may be renamed): ``controller``, ``scenario``,
+        ``duration_s``, ``hold_s``, ``dt_s``, ``control_every``, ``params``, ``hardware``,
+        ``joints``, ``metrics`` and ``overall`` (and ``q0_rad``/``qf_rad`` when they are not
+        the paper's).
+        """
+        m = self.metrics()
+        return {
+            "controller": self.controller, "scenario": self.scenario_name,
+            "duration_s": self.duration_s, "hold_s": self.hold_s, "dt_s": self.dt_s,
+            "control_every": self.control_every, "params": self.params,
+            "hardware": self.hardware, **self.extra,
+            "joints": m["joints"], "metrics": m["metrics"], "overall": m["overall"],
+        }
+
+    def decimate(self, k: int) -> SimResult:
+        """A copy with every ``k``-th sample (``t_0, t_k, ...``; the last sample kept), for
+        smaller logs. Metrics of the copy are those of the thinned samples.
+
+        Raises:
+            ValueError: ``k`` not an integer ≥ 1.
+        """
+        import dataclasses
+
+        if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 1:
+            raise ValueError(f"k must be an integer >= 1, got {k!r}")
+        if k == 1:
+            return self
+        n = len(self.time_s)
+        idx = np.unique(np.r_[np.arange(0, n, int(k)), n - 1])
+        arrays = {name: getattr(self, name)[idx] for name in self.ARRAYS}
+        arrays.update({name: getattr(self, name)[idx] for name in self.OPTIONAL_ARRAYS
+                       if getattr(self, name) is not None})
+        return dataclasses.replace(self, **arrays,
+                                   extra={**self.extra, "decimated_every": int(k)})
+
+    def to_dataframe(self) -> Any:
+        """The log as a ``pandas.DataFrame`` (the columns of :meth:`save_csv`, indexed by
+        ``time_s``). Needs pandas: ``pip install 'pumactl[pandas]'``."""
+        try:
+            import pandas as pd
+        except ImportError:
+            raise ImportError("SimResult.to_dataframe needs pandas: pip install "
+                              "'pumactl[pandas]' (or pip install pandas)") from None
+        return pd.DataFrame(dict(self._columns())).set_index("time_s")
+
+    def _columns(self) -> list[tuple[str, NDArray[np.float64]]]:
+        names = params.JOINT_NAMES
+        columns: list[tuple[str, NDArray[np.float64]]] = [("time_s", self.time_s)]
+        for label, arr in (("q_rad", self.q), ("qd_rad_s", self.qd), ("q_d_rad", self.q_d),
+                           ("qd_d_rad_s", self.qd_d), ("e_rad", self.e),
+                           ("tau_nm", self.tau), ("tau_dist_nm", self.disturbance)):
+            columns += [(f"{label}_{j}", arr[:, i]) for i, j in enumerate(names)]
+        return columns
+
+    def metrics(self) -> dict[str, Any]:
+        """Per-joint and overall metrics (see :mod:`pumactl.metrics`)."""
+        from pumactl.metrics import compute_metrics
+
+        return compute_metrics(self)
+
+    def save_npz(self, path: str | Path) -> Path:
+        """Write every array and the settings (as JSON) to a ``.npz`` file."""
+        from pumactl.io import atomic_write_bytes
+
+        buf = io.BytesIO()
+        arrays = {k: getattr(self, k) for k in self.ARRAYS}
+        arrays.update({k: getattr(self, k) for k in self.OPTIONAL_ARRAYS
+                       if getattr(self, k) is not None})
+        np.savez_compressed(buf, **arrays, meta=np.array(json.dumps(self.meta())))
+        return atomic_write_bytes(path, buf.getvalue())
+
+    @classmethod
+    def load_npz(cls, path: str | Path) -> SimResult:
+        """Read a result written by :meth:`save_npz`."""
+        with np.load(path, allow_pickle=False) as z:
+            meta = json.loads(str(z["meta"]))
+            arrays = {k: z[k] for k in cls.ARRAYS}
+            arrays.update({k: z[k] for k in cls.OPTIONAL_ARRAYS if k in z.files})
+        extra = {k: v for k, v in meta.items() if k not in {
+            "controller", "scenario", "params", "duration_s", "hold_s", "dt_s",
+            "control_every", "joints", "hardware"}}
+        hw = meta.get("hardware") or HardwareProfile().to_dict()
+        return cls(**arrays, controller=meta["controller"], scenario=meta["scenario"],
+                   params=meta["params"], duration_s=meta["duration_s"],
+                   hold_s=meta["hold_s"], dt_s=meta["dt_s"],
+                   control_every=meta["control_every"], extra=extra, hardware=hw)
+
+    def save_csv(self, path: str | Path) -> Path:
+        """Write the log as CSV: one row per sample; radians, rad/s, N·m in the headers."""
+        from pumactl.io import atomic_path
+
+        columns = self._columns()
+        with atomic_path(path) as tmp, open(tmp, "w", encoding="utf-8", newline="") as fh:
+            writer = csv.writer(fh, lineterminator="\n")
+            writer.writerow([c for c, _ in columns])
+            # In chunks of rows: a cell as a Python string costs ~60 bytes, so formatting
+            # the whole log at once needed ~6x its size in memory.
+            for lo in range(0, len(self.time_s), CSV_CHUNK_ROWS):
+                data = np.column_stack([a[lo:lo + CSV_CHUNK_ROWS] for _, a in columns])
+                writer.writerows([[repr(x) for x in row] for row in data.tolist()])
+            fh.flush()
+            os.fsync(fh.fileno())
+        return Path(path)
