@@ -20,7 +20,8 @@ Time sampling (the frame-count rule): a log with times ``time_s[0] … time_s[-1
 
 frames, frame ``k`` showing ``t_k = time_s[0] + k / fps`` with ``q`` (and ``q_ref``) linearly
 interpolated in the log. A 6 s log at 30 fps gives 181 frames (t = 0, 1/30, …, 6 s); the
-``1e-6`` absorbs round-off in a log built as ``k · dt``. See :func:`frame_times`.
+``1e-6`` absorbs round-off in a log built as ``k · dt``. See :func:`frame_times` (in
+:mod:`pumactl.frames`, with the colours, for code that draws without OpenGL).
 
 Files are written by ffmpeg (the one on ``PATH``, else ``imageio-ffmpeg``'s) as H.264,
 ``yuv420p``, into a hidden temporary file beside the target that is moved into place only when
@@ -58,7 +59,17 @@ from numpy.typing import ArrayLike, NDArray
 
 from pumactl import params
 from pumactl._gl import RenderError
-from pumactl._validate import _short, finite_float
+from pumactl._validate import _short
+from pumactl.frames import (
+    DEFAULT_FPS,
+    GHOST_RGBA,
+    GHOST_SCALE,
+    PAYLOAD_RGBA,
+    check_fps,
+    frame_times,
+    payload_geoms,
+    resample,
+)
 from pumactl.model import PAYLOAD_BODY, Payload, load_model
 
 __all__ = [
@@ -83,19 +94,8 @@ __all__ = [
     "write_video",
 ]
 
-DEFAULT_FPS = 30
-MAX_FPS = 240.0
-GHOST_RGBA: tuple[float, float, float, float] = (0.3, 0.8, 1.0, 0.35)
-"""Colour of the reference ("ghost") arm: translucent cyan."""
-PAYLOAD_RGBA: tuple[float, float, float, float] = (0.98, 0.72, 0.08, 1.0)
-"""Colour the payload is drawn in: gold, unlike the cyan ghost and the arm's cream and grey."""
-GHOST_SCALE = 0.97
-"""The ghost's geoms are drawn this much smaller than the arm's, so where the two coincide
-the ghost hides inside the arm (no z-fighting, the arm keeps its colours) and it shows only
-where the reference pose leaves the real one."""
 VIDEO_SUFFIXES = (".mp4", ".mov", ".mkv")
 FREE_CAMERA = "free"
-_TIME_TOL = 1e-6  # in frame periods
 
 ProgressArg = bool | Callable[[int, int], None] | None
 
@@ -129,15 +129,6 @@ def _size(name: str, value: Any, limit: int) -> int:
             f"visual/global off{name} in scene.xml)"
         )
     return value
-
-
-def _fps(value: Any) -> float:
-    if isinstance(value, (bool, np.bool_)):
-        raise ValueError(f"fps must be a number of frames/s, got {value!r}")
-    fps = finite_float("fps", value, positive=True)
-    if fps > MAX_FPS:
-        raise ValueError(f"fps must be at most {MAX_FPS:g} frames/s, got {fps:g}")
-    return fps
 
 
 def _angles(name: str, value: ArrayLike, n: int) -> NDArray[np.float64]:
@@ -174,32 +165,6 @@ def _log(time_s: ArrayLike, q: ArrayLike, q_ref: ArrayLike | None
     qa = _angles("q", q, t.size)
     qr = None if q_ref is None else _angles("q_ref", q_ref, t.size)
     return t, qa, qr
-
-
-def frame_times(time_s: ArrayLike, fps: float = DEFAULT_FPS) -> NDArray[np.float64]:
-    """Times [s] of the video frames for a log: ``time_s[0] + k / fps``.
-
-    ``k = 0 … floor((time_s[-1] − time_s[0]) · fps + 1e-6)``, so a 6 s log at 30 fps gives
-    181 frames and the last frame never lies after the log's end (it is clipped to it).
-
-    Args:
-        time_s: (n,) strictly increasing log times [s].
-        fps: frame rate [frames/s], 0 < fps ≤ 240.
-
-    Returns:
-        (n_frames,) frame times [s].
-    """
-    t = np.asarray(time_s, dtype=np.float64)
-    if t.ndim != 1 or t.size == 0:
-        raise ValueError(f"time_s must be a non-empty 1-D array of times [s], got shape {t.shape}")
-    fps = _fps(fps)
-    count = math.floor((t[-1] - t[0]) * fps + _TIME_TOL) + 1
-    return np.minimum(t[0] + np.arange(count) / fps, t[-1])
-
-
-def _resample(t: NDArray[np.float64], values: NDArray[np.float64],
-              at: NDArray[np.float64]) -> NDArray[np.float64]:
-    return np.stack([np.interp(at, t, values[:, j]) for j in range(values.shape[1])], axis=1)
 
 
 def _camera_id(model: mujoco.MjModel, camera: Any) -> int:
@@ -464,7 +429,7 @@ def write_video(path: str | os.PathLike[str], frames: NDArray[np.uint8] | Iterab
             untouched).
         KeyboardInterrupt: passed on after ffmpeg is stopped and the partial file removed.
     """
-    fps = _fps(fps)
+    fps = check_fps(fps)
     target = _target(path, overwrite)
     if isinstance(frames, np.ndarray):
         if frames.ndim != 4 or frames.shape[-1] != 3 or frames.shape[0] == 0:
@@ -569,7 +534,7 @@ class _Offscreen:
             self.camera.type = mujoco.mjtCamera.mjCAMERA_FIXED
             self.camera.fixedcamid = camera_id
         self.shadows = bool(shadows)
-        self.payload_geoms = _payload_geoms(model)
+        self.payload_geoms = payload_geoms(model)
         self._rgb = np.empty((height, width, 3), dtype=np.uint8)
 
     def aim(self, lookat: NDArray[np.float64], distance: float, azimuth: float,
@@ -628,13 +593,6 @@ class _Offscreen:
         if self._gl is not None:
             self._gl.free()
             self._gl = None
-
-
-def _payload_geoms(model: mujoco.MjModel) -> frozenset[int]:
-    bid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, PAYLOAD_BODY)
-    if bid < 0:
-        return frozenset()
-    return frozenset(int(i) for i in np.flatnonzero(model.geom_bodyid == bid))
 
 
 # --------------------------------------------------------------------------- framing
@@ -995,10 +953,10 @@ class _Panel:
         self.model = model
         self.qadr = np.array([model.jnt_qposadr[model.joint(n).id] for n in params.JOINT_NAMES])
         self.times = times
-        self.q = _resample(time_s, q, times)
-        self.q_ref = None if q_ref is None else _resample(time_s, q_ref, times)
+        self.q = resample(time_s, q, times)
+        self.q_ref = None if q_ref is None else resample(time_s, q_ref, times)
         self.layout = _layout(width, height, overlay is not None, inset)
-        self.has_payload = bool(_payload_geoms(model))
+        self.has_payload = bool(payload_geoms(model))
         self.ghost_on = bool(ghost and q_ref is not None)
         if fits is None:
             fits = self.fit(camera, framing, width, height)
@@ -1080,7 +1038,7 @@ def _model_for(model: mujoco.MjModel | None, payload: Payload | None) -> mujoco.
 
 def _common(model: mujoco.MjModel, fps: Any, width: Any, height: Any, camera: Any,
             overlay: Any, ghost_rgba: Any) -> tuple[float, int, int, tuple[float, ...]]:
-    fps = _fps(fps)
+    fps = check_fps(fps)
     width = _size("width", width, int(model.vis.global_.offwidth))
     height = _size("height", height, int(model.vis.global_.offheight))
     _camera_id(model, camera)
@@ -1458,15 +1416,15 @@ def _shared_fits(spec: dict[str, Any], framing: bool
     fields, times = spec["fields"], spec["times"]
     width, height = spec["width"], spec["height"]
     layout = _layout(width, height, spec["overlay"], spec["inset"])
-    qs = [_resample(f["time_s"], f["q"], times) for f in fields]
+    qs = [resample(f["time_s"], f["q"], times) for f in fields]
     refs = [None if (f["q_ref"] is None or not spec["ghost"])
-            else _resample(f["time_s"], f["q_ref"], times) for f in fields]
+            else resample(f["time_s"], f["q_ref"], times) for f in fields]
     main: Framing | None = None
     if framing:
         # fit the motion of every run (and reference) at once, on the first run's model
         # (payloads differ only at the flange; each model's payload geom is included by
         # fitting the model that has one, when any does)
-        model = next((f["model"] for f in fields if _payload_geoms(f["model"])),
+        model = next((f["model"] for f in fields if payload_geoms(f["model"])),
                      fields[0]["model"])
         q_all = np.concatenate(qs)
         r_all = np.concatenate([r if r is not None else q for r, q in zip(refs, qs,

@@ -427,7 +427,7 @@ def run_live(loop: LiveLoop, *, rate: float = 1.0, once: bool = False,
             while loop.t >= next_report:
                 e = loop.error_deg()
                 _say(out, f"view: t = {next_report:.3f} s  {label(loop.controller)}  "
-                          f"{loop.scenario}  max|e| {np.max(np.abs(e)):.3f} deg")
+                          f"{loop.scen.name}  max|e| {np.max(np.abs(e)):.3f} deg")
                 next_report += 1.0
             with viewer.lock():
                 _ghost_into(viewer, loop.model, ghost, loop.reference_at(loop.k)[0],

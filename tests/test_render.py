@@ -143,8 +143,8 @@ def _projected(model, q, framing: render.Framing, width: int, height: int, k=Non
 def test_framing_keeps_arm_and_ghost_inside_the_free_rectangle_all_run_long(
         model, log, camera) -> None:
     times = render.frame_times(log["time_s"], 10)
-    q = render._resample(log["time_s"], log["q"], times)
-    qr = render._resample(log["time_s"], log["q_ref"], times)
+    q = render.resample(log["time_s"], log["q"], times)
+    qr = render.resample(log["time_s"], log["q_ref"], times)
     rect = (10, 60, 600, 470)
     f = render.frame_run(model, q, qr, camera=camera, width=640, height=480, rect=rect)
     heights = []
@@ -169,7 +169,7 @@ def test_wrist_close_up_follows_the_wrist_and_keeps_the_payload_in_view(log) -> 
 
     m = load_model(scene=True, payload=Payload.paper())
     times = render.frame_times(log["time_s"], 10)
-    q = render._resample(log["time_s"], log["q"], times)
+    q = render.resample(log["time_s"], log["q"], times)
     f = render.frame_run(m, q, None, camera="wrist", width=200, height=200)
     assert f.anchors_m is not None and f.anchors_m.shape == (times.size, 3)
     data = mujoco.MjData(m)
