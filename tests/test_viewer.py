@@ -162,7 +162,7 @@ def test_live_view_opens_a_window_that_draws_the_arm_and_time_advances(display,
         line = proc.stdout.readline()  # "view: t = 1.000 s ..." once a simulated second passed
         assert line.startswith("view: t = 1.000 s"), (line, proc.stderr.read()
                                                        if proc.poll() is not None else "")
-        assert "  PD  nominal  max|e| " in line, line  # the scenario's name, not its repr
+        assert "  PD-CTC  disturbance+payload  max|e| " in line, line  # its name, not its repr
         shot = _screenshot(display)
         out, err = proc.communicate(timeout=60)
     finally:
