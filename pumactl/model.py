@@ -45,9 +45,13 @@ SCENE_XML = "scene.xml"
 POSES: dict[str, NDArray[np.float64]] = {
     "qz": params.Q_ZERO_RAD,
     "qr": params.Q_READY_RAD,
+    "qs": params.Q_STRETCH_RAD,
+    "qn": params.Q_NOMINAL_RAD,
     "qf": params.Q_GOAL_RAD,
 }
-"""Named poses [rad]: ``qz`` zero pose, ``qr`` ready (upright), ``qf`` the paper's goal."""
+"""Named poses [rad], the Robotics Toolbox's for the AKB PUMA: ``qz`` zero pose, ``qr``
+ready (upright), ``qs`` stretched along x, ``qn`` nominal table-top picking pose; and ``qf``
+the paper's goal (see :mod:`pumactl.params`)."""
 
 LINK_BODIES: tuple[str, ...] = ("link1", "link2", "link3", "link4", "link5", "link6")
 PAYLOAD_BODY = "payload"

@@ -88,10 +88,29 @@ DEG = np.pi / 180.0
 Q_ZERO_RAD = np.zeros(6)
 Q_READY_RAD = np.array([0.0, -90.0, 90.0, 0.0, 0.0, 0.0]) * DEG
 """``qr`` of the toolbox: arm upright."""
+Q_STRETCH_RAD = np.array([0.0, 0.0, 90.0, 0.0, 0.0, 0.0]) * DEG
+"""``qs`` (``qstretch`` in ``mdl_puma560akb.m``): arm stretched out horizontally along x."""
+Q_NOMINAL_RAD = np.array([0.0, -45.0, 180.0, 0.0, 45.0, 0.0]) * DEG
+"""``qn``, the toolbox's nominal table-top picking pose (flange pointing down, wrist centre
+in front of the robot at shoulder height, away from every singularity). ``mdl_puma560akb.m``
+has none: this is ``mdl_puma560.m``'s ``[0, 45, 180, 0, 45, 0]°`` with j2 and j3 negated, as
+the toolbox's two files relate their ``qr`` and ``qs`` (j3 = 180° ≡ −180°)."""
 Q_GOAL_RAD = np.array([90.0, -90.0, 90.0, 45.0, 66.0, 15.0]) * DEG
 """The paper's goal ``qf = [90, −90, 90, 45, 66, 15]°``."""
 Q_GOAL_PAPER_RAD = np.array([1.5709, -1.5709, 1.5709, 0.7854, 1.1519, 0.2618])
 """``qf`` as typed in the paper's Fig. 14 (radians rounded to 4 decimals)."""
+
+JOINT_LIMITS_RAD = np.array([[-160.0, 160.0], [-225.0, 45.0], [-45.0, 225.0],
+                             [-110.0, 170.0], [-100.0, 100.0], [-266.0, 266.0]]) * DEG
+"""Joint ranges ``[min, max]`` [rad], (6, 2): Wang & Chen (1991) as ``mdl_puma560.m``'s
+``qlim``, with j2 and j3 negated (and so swapped) for this model's joint directions, as the
+toolbox's AKB and standard files relate their ``qr``. Every named pose lies inside. The
+MuJoCo model does not enforce them (the paper's runs have no limits); inverse kinematics and
+the references respect them."""
+
+JOINT_SPEED_LIMIT_RAD_S = np.array([1.92, 1.51, 2.40, 5.34, 5.09, 5.74])
+"""Joint speed limits [rad/s] (Corke 1996, *Visual Control of Robots*, ch. 2): the default
+per-axis limits of a multi-segment reference."""
 
 PAPER_DISTURBANCE_NM = np.array([3.95, -9.87, 0.56, -0.095, -0.122, 0.031])
 """The paper's constant joint disturbance ``tau_d`` [N·m] (10 % of the move's peak torque)."""
