@@ -23,9 +23,9 @@ the origins of frames 4, 5 and 6 coincide (a spherical wrist), so the flange pos
   ``q1 = atan2(py, px) − atan2(D, X)``;
 * in the arm plane ``(X, −pz) = Rot(q2)·(vx, vy)`` with ``vx = a2 + a3·c3 + d4·s3``,
   ``vy = a3·s3 − d4·c3``, so ``a3·c3 + d4·s3 = (X² + pz² − a2² − a3² − d4²)/(2·a2)``
-  (two elbow solutions) and ``q2 = atan2(−pz, X) − atan2(vy, vx)``;
+  (two elbow solutions, **up**/**down**) and ``q2 = atan2(−pz, X) − atan2(vy, vx)``;
 * the wrist: ``Rx(π/2)ᵀ·R03ᵀ·R = Rz(q4)·Ry(q5)·Rz(q6)``, ZYZ Euler angles (two solutions,
-  ``q5`` of either sign: wrist **noflip**/**flip**).
+  ``q5`` of either sign: the Toolbox's wrist **noflip** has ``q5 < 0`` in this model).
 
 The eight branches are named as the Robotics Toolbox's ``Puma560.ikine_a`` names them
 (``l``/``r`` arm, ``u``/``d`` elbow, ``n``/``f`` wrist; ``"lun"`` or ``"left-up-noflip"``);
@@ -38,7 +38,7 @@ with MuJoCo's Jacobians of the nominal model, inside the joint limits.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+import warnings
 from dataclasses import dataclass
 
 import mujoco
@@ -137,8 +137,6 @@ def xyz_rpy(pose: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Position [m] and roll, pitch, yaw [rad] of a pose (inverse of
     :func:`pose_from_xyz_rpy`; pitch in [−π/2, π/2])."""
     t = np.asarray(pose, dtype=np.float64)
-    import warnings
-
     with warnings.catch_warnings():  # gimbal lock: scipy warns and sets roll = 0
         warnings.simplefilter("ignore", UserWarning)
         ypr = Rotation.from_matrix(t[:3, :3]).as_euler("ZYX")

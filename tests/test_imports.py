@@ -18,7 +18,8 @@ LAYERS: list[tuple[str, tuple[str, ...]]] = [
     ("foundations", ("pumactl", "pumactl._gl", "pumactl._validate", "pumactl.params",
                      "pumactl.io", "pumactl.provenance", "pumactl.stats",
                      "pumactl.trajectory", "pumactl.metrics")),
-    ("model", ("pumactl.dynamics", "pumactl.model", "pumactl.hardware", "pumactl.config")),
+    ("model", ("pumactl.dynamics", "pumactl.model", "pumactl.hardware", "pumactl.config",
+               "pumactl.kinematics", "pumactl.references")),
     ("controllers", ("pumactl.controllers",)),
     ("scenarios", ("pumactl.scenarios", "pumactl.params_file")),
     # drawing knows nothing of the closed loop: it draws the arrays and results it is given
