@@ -111,6 +111,10 @@ def _add_gains(p: argparse.ArgumentParser) -> None:
     g.add_argument("--ki", type=_floats, metavar="X", help="integral gain Ki [1/s^3] (pid, fpid)")
     g.add_argument("--e-scale", type=_floats, metavar="RAD",
                    help="FLC error universe half-width S_e [rad] (flc, fpid)")
+    g.add_argument("--fis", metavar="FILE.fis",
+                   help="the fuzzy system from a MATLAB Fuzzy Logic Toolbox .fis file (flc, "
+                        "fpid): inputs e, de, output u; its range half-widths are the "
+                        "default scalings")
 
 
 def _values(text: str) -> list[float]:
@@ -245,7 +249,8 @@ def _scenario(args: argparse.Namespace, name: str) -> Any:
                                " Changed on the command line: " + "; ".join(notes) + ".")
 
 
-_GAIN_FLAGS = (("kp", "--kp"), ("kv", "--kv"), ("ki", "--ki"), ("e_scale", "--e-scale"))
+_GAIN_FLAGS = (("kp", "--kp"), ("kv", "--kv"), ("ki", "--ki"), ("e_scale", "--e-scale"),
+               ("fis", "--fis"))
 
 
 def _usage(args: argparse.Namespace, message: str) -> UsageError:

@@ -209,18 +209,28 @@ def _pid(kp: Any = DEFAULT_KP, kv: Any = DEFAULT_KV, ki: Any = DEFAULT_KI,
 
 def _flc(e_scale: Any = None, de_scale: Any = None, u_scale: Any = None, kp: Any = None,
          kv: Any = None, rule_table: Any = None, n_points: Any = None,
-         engine: str = "fast") -> OuterLoopLaw:
+         engine: str = "fast", fis: Any = None) -> OuterLoopLaw:
     """The FLC either from its scalings (``e_scale``, ``de_scale``, ``u_scale``) or matched to
-    PD slopes (``kp``, ``kv`` [and ``e_scale``]); not both."""
+    PD slopes (``kp``, ``kv`` [and ``e_scale``]); not both. With ``fis`` (a MATLAB ``.fis``
+    file instead of ``rule_table``) and none of those, the scalings are the half-widths of
+    the file's ranges (the system as its author wrote it)."""
     from pumactl.controllers.fuzzy import (
         DEFAULT_E_SCALE_RAD,
         N_POINTS,
         PAPER_RULE_TABLE,
         FuzzyLaw,
     )
+    from pumactl.controllers.fuzzy.law import _fis_system
 
-    rt = PAPER_RULE_TABLE if rule_table is None else rule_table
     n = N_POINTS if n_points is None else n_points
+    if fis is not None:
+        if rule_table is not None:
+            raise ValueError("give either rule_table or fis (whose rules are the table), "
+                             "not both")
+        fis = _fis_system(fis)
+        if all(v is None for v in (e_scale, de_scale, u_scale, kp, kv)):
+            return FuzzyLaw(*fis.scales, n_points=n, engine=engine, fis=fis)
+    rt = PAPER_RULE_TABLE if rule_table is None else rule_table
     e = DEFAULT_E_SCALE_RAD if e_scale is None else e_scale
     if kp is not None or kv is not None or (de_scale is None and u_scale is None):
         if de_scale is not None or u_scale is not None:
@@ -229,16 +239,17 @@ def _flc(e_scale: Any = None, de_scale: Any = None, u_scale: Any = None, kp: Any
 
         return FuzzyLaw.matching_pd(DEFAULT_KP if kp is None else kp,
                                     DEFAULT_KV if kv is None else kv, e,
-                                    rule_table=rt, n_points=n, engine=engine)
-    return FuzzyLaw(e, de_scale, u_scale, rule_table=rt, n_points=n, engine=engine)
+                                    rule_table=rt, n_points=n, engine=engine, fis=fis)
+    return FuzzyLaw(e, de_scale, u_scale, rule_table=rt, n_points=n, engine=engine, fis=fis)
 
 
 def _fpid(e_scale: Any = None, de_scale: Any = None, u_scale: Any = None, kp: Any = None,
           kv: Any = None, ki: Any = None, integral_limit: Any = "auto",
-          rule_table: Any = None, n_points: Any = None, engine: str = "fast") -> OuterLoopLaw:
+          rule_table: Any = None, n_points: Any = None, engine: str = "fast",
+          fis: Any = None) -> OuterLoopLaw:
     from pumactl.controllers.fpid import FuzzyPIDLaw
 
-    flc = _flc(e_scale, de_scale, u_scale, kp, kv, rule_table, n_points, engine)
+    flc = _flc(e_scale, de_scale, u_scale, kp, kv, rule_table, n_points, engine, fis)
     return FuzzyPIDLaw.from_fuzzy(flc, ki=ki, integral_limit=integral_limit)
 
 

@@ -7,6 +7,7 @@ whose slopes at the origin equal given PD gains.
 
 from __future__ import annotations
 
+import os
 from typing import Any, Literal
 
 import numpy as np
@@ -73,10 +74,16 @@ class FuzzyLaw(OuterLoopLaw):
         n_points: universe grid size (default :data:`N_POINTS`).
         engine: ``"fast"`` (:class:`FuzzyEngine`, default) or ``"skfuzzy"``
             (:class:`SkfuzzyEngine`, the slow reference).
+        fis: a MATLAB Fuzzy Logic Toolbox ``.fis`` file (path or
+            :class:`~pumactl.controllers.fuzzy.fis.FisSystem`) whose system ``f`` is, on
+            its ranges normalised to [-1, 1], instead of ``rule_table`` (see
+            :mod:`pumactl.controllers.fuzzy.fis`; the registry's ``flc`` takes the file's
+            range half-widths as the default scalings).
 
     Raises:
         ValueError: a scale that is not positive and finite or has the wrong length, a bad
-            rule table, ``n_points`` or engine name.
+            rule table, ``n_points`` or engine name, a ``.fis`` file that does not load (the
+            message names its line) or that the chosen engine cannot evaluate.
     """
 
     name = "flc"
@@ -84,12 +91,18 @@ class FuzzyLaw(OuterLoopLaw):
     def __init__(self, e_scale: ArrayLike = DEFAULT_E_SCALE_RAD,
                  de_scale: ArrayLike | None = None, u_scale: ArrayLike | None = None, *,
                  rule_table: Any = PAPER_RULE_TABLE, n_points: int = N_POINTS,
-                 engine: Literal["fast", "skfuzzy"] | str = "fast") -> None:
+                 engine: Literal["fast", "skfuzzy"] | str = "fast", fis: Any = None) -> None:
         self.e_scale = vector("e_scale", e_scale, positive=True)
         de = None if de_scale is None else vector("de_scale", de_scale, positive=True)
         us = None if u_scale is None else vector("u_scale", u_scale, positive=True)
-        self.engine = make_engine(engine, rule_table, n_points)
-        self.rule_table: RuleTable = self.engine.rule_table
+        self.fis = None if fis is None else _fis_system(fis)
+        """The :class:`~pumactl.controllers.fuzzy.fis.FisSystem` of a ``.fis`` law, else
+        ``None``."""
+        if self.fis is None:
+            self.engine = make_engine(engine, rule_table, n_points)
+        else:
+            self.engine = self.fis.engine(engine, n_points)
+        self.rule_table: RuleTable | None = self.engine.rule_table
         self.n_points: int = self.engine.n_points
         self.surface_slopes: tuple[float, float] = surface_slopes(self.engine)
         """``(f_x, f_y)``: the normalised surface slopes at the origin (measured)."""
@@ -107,7 +120,8 @@ class FuzzyLaw(OuterLoopLaw):
     def matching_pd(cls, kp: ArrayLike = DEFAULT_KP, kv: ArrayLike = DEFAULT_KV,
                     e_scale: ArrayLike = DEFAULT_E_SCALE_RAD, *,
                     rule_table: Any = PAPER_RULE_TABLE, n_points: int = N_POINTS,
-                    engine: Literal["fast", "skfuzzy"] | str = "fast") -> FuzzyLaw:
+                    engine: Literal["fast", "skfuzzy"] | str = "fast",
+                    fis: Any = None) -> FuzzyLaw:
         """A fuzzy law whose small-signal slopes at the origin equal the PD gains.
 
         With ``u = S_u·f(e/S_e, ė/S_de)``: ``∂u/∂e = S_u/S_e·f_x`` and
@@ -123,6 +137,7 @@ class FuzzyLaw(OuterLoopLaw):
             rule_table: 7×7 output labels.
             n_points: universe grid size.
             engine: ``"fast"`` or ``"skfuzzy"``.
+            fis: a ``.fis`` file instead of ``rule_table`` (see :class:`FuzzyLaw`).
 
         Returns:
             The law; :meth:`small_signal_gains` reports the slopes it achieves. They hold
@@ -139,7 +154,8 @@ class FuzzyLaw(OuterLoopLaw):
         kp_v = vector("kp", kp, positive=True)
         kv_v = vector("kv", kv, positive=True)
         e_v = vector("e_scale", e_scale, positive=True)
-        law = cls(e_v, 1.0, 1.0, rule_table=rule_table, n_points=n_points, engine=engine)
+        law = cls(e_v, 1.0, 1.0, rule_table=rule_table, n_points=n_points, engine=engine,
+                  fis=fis)
         de_v, u_v = _matching_scales(kp_v, kv_v, e_v, law.surface_slopes)
         law.de_scale = de_v
         law.u_scale = u_v
@@ -204,14 +220,18 @@ class FuzzyLaw(OuterLoopLaw):
         The keys are those of the registry's ``flc`` factory: ``make_law("flc",
         **law.params())`` rebuilds this law. Derived figures are in :meth:`info`.
         """
-        return {
+        out: dict[str, Any] = {
             "e_scale": self.e_scale.tolist(),
             "de_scale": self.de_scale.tolist(),
             "u_scale": self.u_scale.tolist(),
-            "rule_table": [list(row) for row in self.rule_table],
-            "n_points": self.n_points,
-            "engine": self.engine.name,
         }
+        if self.fis is None:
+            out["rule_table"] = [list(row) for row in self.rule_table]
+        else:
+            out["fis"] = self.fis.path
+        out["n_points"] = self.n_points
+        out["engine"] = self.engine.name
+        return out
 
     def info(self) -> dict[str, Any]:
         """Derived figures: equivalent PD gains at zero error and the surface slopes."""
@@ -328,6 +348,18 @@ def engine_runner(engine: Any, x_e: NDArray[np.float64], x_de: NDArray[np.float6
         evaluate(x_e, x_de, out)
 
     return run
+
+
+def _fis_system(fis: Any) -> Any:
+    """``fis`` as a :class:`~pumactl.controllers.fuzzy.fis.FisSystem` (a path is loaded)."""
+    from pumactl.controllers.fuzzy.fis import FisSystem, load_fis
+
+    if isinstance(fis, FisSystem):
+        return fis
+    if not isinstance(fis, (str, os.PathLike)):
+        raise ValueError(f"fis must be the path of a .fis file or a FisSystem, got "
+                         f"{type(fis).__name__}")
+    return load_fis(fis)
 
 
 def _positive_slope(name: str, value: float) -> float:

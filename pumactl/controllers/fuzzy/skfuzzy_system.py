@@ -126,6 +126,10 @@ class SkfuzzyEngine:
         n_points: grid size of the universes (see :func:`validate_n_points`).
         n_joints: number of (e, de) pairs per :meth:`evaluate` call.
         memoize_rule_order: resolve the rule order once (bit-identical results).
+        fis: a :class:`~pumactl.controllers.fuzzy.fis.FisSystem` (a MATLAB ``.fis`` file)
+            whose :meth:`~pumactl.controllers.fuzzy.fis.FisSystem.control_system` to run
+            instead of the 7×7 table (``rule_table`` is then its table, or ``None`` when it
+            has none; the rule order is memoized).
 
     Raises:
         ValueError: bad ``rule_table``, ``n_points`` or ``n_joints``.
@@ -134,14 +138,21 @@ class SkfuzzyEngine:
     name = "skfuzzy"
 
     def __init__(self, rule_table: Any = PAPER_RULE_TABLE, n_points: int = N_POINTS, *,
-                 n_joints: int = 6, memoize_rule_order: bool = False) -> None:
+                 n_joints: int = 6, memoize_rule_order: bool = False,
+                 fis: Any = None) -> None:
         from skfuzzy import control as ctrl
 
-        self.rule_table: RuleTable = validate_rule_table(rule_table)
         self.n_points: int = validate_n_points(n_points)
         self.n_joints: int = validate_n_joints(n_joints)
-        self.control_system = build_control_system(self.rule_table, self.n_points,
-                                                   memoize_rule_order=memoize_rule_order)
+        self._names = ("e", "de", "u")
+        if fis is None:
+            self.rule_table: RuleTable | None = validate_rule_table(rule_table)
+            self.control_system = build_control_system(self.rule_table, self.n_points,
+                                                       memoize_rule_order=memoize_rule_order)
+        else:
+            self.rule_table = fis.rule_table()
+            self.control_system = fis.control_system(self.n_points)
+            self._names = (fis.inputs[0].name, fis.inputs[1].name, fis.output.name)
         self.simulations = [ctrl.ControlSystemSimulation(self.control_system, cache=False)
                             for _ in range(self.n_joints)]
 
@@ -162,16 +173,17 @@ class SkfuzzyEngine:
             RuntimeError: no rule fired (impossible with a complete table and finite input).
         """
         n = self.n_joints
+        name_e, name_de, name_u = self._names
         e = np.broadcast_to(np.asarray(e_norm, dtype=np.float64), (n,))
         de = np.broadcast_to(np.asarray(de_norm, dtype=np.float64), (n,))
         if out is None:
             out = np.empty(n)
         for j, sim in enumerate(self.simulations):
-            sim.input["e"] = float(e[j])
-            sim.input["de"] = float(de[j])
+            sim.input[name_e] = float(e[j])
+            sim.input[name_de] = float(de[j])
             sim.compute()
             try:
-                out[j] = sim.output["u"]
+                out[j] = sim.output[name_u]
             except KeyError:
                 raise RuntimeError(
                     f"no rule fired for e_norm={e[j]!r}, de_norm={de[j]!r} (joint {j}); "
