@@ -19,7 +19,7 @@ LAYERS: list[tuple[str, tuple[str, ...]]] = [
                      "pumactl.io", "pumactl.provenance", "pumactl.stats",
                      "pumactl.trajectory", "pumactl.metrics")),
     ("model", ("pumactl.dynamics", "pumactl.model", "pumactl.hardware", "pumactl.config",
-               "pumactl.kinematics", "pumactl.references")),
+               "pumactl.kinematics", "pumactl.references", "pumactl.regressor")),
     ("controllers", ("pumactl.controllers",)),
     ("scenarios", ("pumactl.scenarios", "pumactl.params_file")),
     # drawing knows nothing of the closed loop: it draws the arrays and results it is given
@@ -29,7 +29,7 @@ LAYERS: list[tuple[str, tuple[str, ...]]] = [
     ("experiments", ("pumactl.sweep", "pumactl.tune", "pumactl.study", "pumactl.reproduce",
                      "pumactl.matrix", "pumactl.perf", "pumactl.viewer")),
     # the public import paths users know; nothing inside pumactl but the CLI imports them
-    ("api", ("pumactl.simulate", "pumactl.batch")),
+    ("api", ("pumactl.simulate", "pumactl.batch", "pumactl.fuzzy")),
     ("cli", ("pumactl.cli", "pumactl.__main__")),
 ]
 
