@@ -51,7 +51,8 @@ from pumactl._validate import _short, finite_float, vector
 from pumactl.dynamics import fkine as _fkine_flange
 
 __all__ = [
-    "BRANCHES", "IKError", "branch_of", "fkine", "ik_branches", "ikine_a", "ikine_lm",
+    "BRANCHES", "IKError", "branch_of", "fkine", "ik_branches", "ik_solve", "ikine_a",
+    "ikine_lm",
     "parse_branch", "pose_error", "pose_from_xyz_rpy", "tool_errors", "xyz_rpy",
 ]
 
@@ -241,71 +242,101 @@ def ik_branches(target: ArrayLike, tool_m: ArrayLike | None = None
     """All eight closed-form solutions of a pose, by branch name (angles in (−π, π]).
 
     Joint limits are not applied here (see :func:`ikine_a`). At a wrist singularity
-    (``sin q5 = 0``) only ``q4 + q6`` is determined: ``q4`` is set to 0 (noflip) or π (flip).
+    (``sin q5 = 0``) only ``q4 ± q6`` is determined: ``q4`` is set to 0 (noflip) or π (flip).
 
     Raises:
         IKError: the pose is out of reach (naming it and the distance that fails), or the
-            wrist centre lies on the joint-1 axis (shoulder singularity).
+            wrist centre lies on the shoulder-singular cylinder.
     """
     t = _homogeneous("target", target)
+    return {name: ik_solve(t[None], name, tool_m)[0] for name in BRANCHES}
+
+
+def ik_solve(targets: ArrayLike, branch: str = DEFAULT_BRANCH,
+             tool_m: ArrayLike | None = None) -> NDArray[np.float64]:
+    """The closed form on one branch for many poses at once (no joint limits, angles in
+    (−π, π]); see the module docstring for the derivation.
+
+    Args:
+        targets: (n, 4, 4) poses of the flange (or of the tool point) [m] (not re-checked
+            for rigidity: :func:`ikine_a` checks a single pose).
+        branch: a branch name (:func:`parse_branch`).
+        tool_m: tool point in the flange frame [m].
+
+    Returns:
+        (n, 6) joint angles [rad].
+
+    Raises:
+        IKError: naming the first pose out of reach or shoulder-singular, and its index.
+    """
+    name = parse_branch(branch)
+    arm, elbow, wrist = name
+    t = np.asarray(targets, dtype=np.float64)
+    if t.ndim != 3 or t.shape[1:] != (4, 4):
+        raise ValueError(f"targets must have shape (n, 4, 4), got {t.shape}")
     off = tool_offset(tool_m)
-    r = t[:3, :3]
-    p = t[:3, 3] - r @ off  # flange origin = wrist centre
-    px, py, pz = (float(v) for v in p)
+    r = t[:, :3, :3]
+    p = t[:, :3, 3] - r @ off  # flange origin = wrist centre
+    px, py, pz = p[:, 0], p[:, 1], p[:, 2]
     r2 = px * px + py * py
-    out: dict[str, NDArray[np.float64]] = {}
+    with np.errstate(invalid="ignore"):
+        xr = np.sqrt(r2 - _D * _D)
+        k = (xr * xr + pz * pz - _A2 * _A2 - _RHO * _RHO) / (2.0 * _A2)
+    bad = ~(r2 >= _D * _D) | (xr < SINGULAR_TOL) | ~(np.abs(k) <= _RHO)
+    if bad.any():
+        i = int(np.argmax(bad))
+        _unreachable(t[i], float(r2[i]), float(xr[i]) if r2[i] >= _D * _D else 0.0,
+                     float(pz[i]), i if len(t) > 1 else None)
+    gamma = np.arccos(np.clip(k / _RHO, -1.0, 1.0))
+    x = xr if arm == "l" else -xr
+    q1 = np.arctan2(py, px) - np.arctan2(_D, x)
+    # which sign is "up" flips with the arm (x < 0 mirrors the arm plane), as in the
+    # Toolbox's ikine_a
+    q3 = _PHI + (1.0 if (elbow == "u") == (arm == "l") else -1.0) * gamma
+    c3, s3 = np.cos(q3), np.sin(q3)
+    q2 = np.arctan2(-pz, x) - np.arctan2(_A3 * s3 - _D4 * c3, _A2 + _A3 * c3 + _D4 * s3)
+    c1, s1 = np.cos(q1), np.sin(q1)
+    c23, s23 = np.cos(q2 + q3), np.sin(q2 + q3)
+    r03 = np.zeros((len(t), 3, 3))  # Rz(q1)·Rx(−π/2)·Rz(q2 + q3)
+    r03[:, 0, 0], r03[:, 0, 1], r03[:, 0, 2] = c1 * c23, -c1 * s23, -s1
+    r03[:, 1, 0], r03[:, 1, 1], r03[:, 1, 2] = s1 * c23, -s1 * s23, c1
+    r03[:, 2, 0], r03[:, 2, 1] = -s23, -c23
+    w = _RX90T @ np.swapaxes(r03, 1, 2) @ r  # = Rz(q4)·Ry(q5)·Rz(q6)
+    s5 = np.hypot(w[:, 0, 2], w[:, 1, 2])
+    # the Toolbox's "noflip" is the solution with q5 < 0 in this model
+    sg = -1.0 if wrist == "n" else 1.0
+    q5 = np.arctan2(sg * s5, w[:, 2, 2])
+    q4 = np.arctan2(sg * w[:, 1, 2], sg * w[:, 0, 2])
+    q6 = np.arctan2(sg * w[:, 2, 1], -sg * w[:, 2, 0])
+    sing = s5 < SINGULAR_TOL
+    if sing.any():  # only q4 ± q6 is determined: q4 = 0 (noflip) or π (flip)
+        up = w[sing, 2, 2] > 0.0
+        q4s = 0.0 if wrist == "n" else math.pi
+        q46 = np.where(up, np.arctan2(w[sing, 1, 0], w[sing, 1, 1]),
+                       np.arctan2(w[sing, 1, 0], -w[sing, 1, 1]))
+        q4[sing] = q4s
+        q5[sing] = np.where(up, 0.0, math.pi)
+        q6[sing] = np.where(up, q46 - q4s, q4s - q46)
+    return _wrap(np.stack([q1, q2, q3, q4, q5, q6], axis=1))
+
+
+def _unreachable(t: NDArray[np.float64], r2: float, xr: float, pz: float,
+                 index: int | None) -> None:
+    """Raise the :class:`IKError` that says why pose ``t`` has no closed-form solution."""
+    what = f"pose {describe_pose(t)}" if index is None else (
+        f"pose {index} ({describe_pose(t)})")
     if r2 < _D * _D:
-        raise IKError(f"pose {describe_pose(t)} is out of reach: its wrist centre is "
-                      f"{math.sqrt(r2) * 1e3:.1f} mm from the joint-1 axis, less than the "
-                      f"shoulder offset d2 + d3 = {_D * 1e3:.1f} mm")
-    xr = math.sqrt(r2 - _D * _D)
+        raise IKError(f"{what} is out of reach: its wrist centre is {math.sqrt(r2) * 1e3:.1f} "
+                      f"mm from the joint-1 axis, less than the shoulder offset d2 + d3 = "
+                      f"{_D * 1e3:.1f} mm")
     if xr < SINGULAR_TOL:
-        raise IKError(f"pose {describe_pose(t)} is singular: its wrist centre lies on the "
-                      f"cylinder of radius d2 + d3 = {_D * 1e3:.1f} mm about the joint-1 axis "
-                      f"(shoulder singularity: the left and right arms coincide)")
-    k = (xr * xr + pz * pz - _A2 * _A2 - _RHO * _RHO) / (2.0 * _A2)
-    if abs(k) > _RHO:
-        dist = math.sqrt(xr * xr + pz * pz)
-        raise IKError(f"pose {describe_pose(t)} is out of reach: its wrist centre is "
-                      f"{dist * 1e3:.1f} mm from the shoulder in the arm plane, outside "
-                      f"[{abs(_A2 - _RHO) * 1e3:.1f}, {(_A2 + _RHO) * 1e3:.1f}] mm")
-    gamma = math.acos(max(-1.0, min(1.0, k / _RHO)))
-    for arm in "lr":
-        x = xr if arm == "l" else -xr
-        q1 = math.atan2(py, px) - math.atan2(_D, x)
-        for elbow in "ud":
-            # which sign is "up" flips with the arm (x < 0 mirrors the arm plane), as in
-            # the Toolbox's ikine_a
-            sign = 1.0 if (elbow == "u") == (arm == "l") else -1.0
-            q3 = _PHI + sign * gamma
-            c3, s3 = math.cos(q3), math.sin(q3)
-            vx, vy = _A2 + _A3 * c3 + _D4 * s3, _A3 * s3 - _D4 * c3
-            q2 = math.atan2(-pz, x) - math.atan2(vy, vx)
-            c1, s1 = math.cos(q1), math.sin(q1)
-            c23, s23 = math.cos(q2 + q3), math.sin(q2 + q3)
-            # R03 = Rz(q1)·Rx(−π/2)·Rz(q2 + q3)
-            r03 = np.array([[c1 * c23, -c1 * s23, -s1],
-                            [s1 * c23, -s1 * s23, c1],
-                            [-s23, -c23, 0.0]])
-            w = _RX90T @ r03.T @ r
-            s5 = math.hypot(w[0, 2], w[1, 2])
-            for wrist in "nf":
-                if s5 < SINGULAR_TOL:
-                    q4 = 0.0 if wrist == "n" else math.pi
-                    q5 = 0.0 if w[2, 2] > 0.0 else math.pi
-                    # Rz(q4)·Ry(q5)·Rz(q6): with c5 = ±1, w[1,0] = ±sin(q4 ± q6)...
-                    q46 = math.atan2(w[1, 0], w[1, 1]) if w[2, 2] > 0.0 else (
-                        math.atan2(w[1, 0], -w[1, 1]))
-                    q6 = q46 - q4 if w[2, 2] > 0.0 else q4 - q46
-                else:
-                    # the Toolbox's "noflip" is the solution with q5 < 0 in this model
-                    neg = wrist == "n"
-                    q5 = math.atan2(-s5 if neg else s5, w[2, 2])
-                    sg = -1.0 if neg else 1.0
-                    q4 = math.atan2(sg * w[1, 2], sg * w[0, 2])
-                    q6 = math.atan2(sg * w[2, 1], -sg * w[2, 0])
-                out[arm + elbow + wrist] = _wrap(np.array([q1, q2, q3, q4, q5, q6]))
-    return out
+        raise IKError(f"{what} is singular: its wrist centre lies on the cylinder of radius "
+                      f"d2 + d3 = {_D * 1e3:.1f} mm about the joint-1 axis (shoulder "
+                      f"singularity: the left and right arms coincide)")
+    dist = math.hypot(xr, pz)
+    raise IKError(f"{what} is out of reach: its wrist centre is {dist * 1e3:.1f} mm from the "
+                  f"shoulder in the arm plane, outside [{abs(_A2 - _RHO) * 1e3:.1f}, "
+                  f"{(_A2 + _RHO) * 1e3:.1f}] mm")
 
 
 def joint_limits_rad() -> NDArray[np.float64]:

@@ -1,0 +1,661 @@
+"""References as objects: what the arm is asked to follow, sampled by the closed loop.
+
+A :class:`Reference` gives the desired joint state ``(q, q̇, q̈)`` [rad, rad/s, rad/s²] at any
+times ``t ≥ 0`` [s] (:meth:`Reference.sample`, arrays of shape (n, 6)); after its
+``duration_s`` it holds its last configuration at rest. Kinds (:data:`KINDS`):
+
+* ``joint`` (:class:`JointMove`): the paper's quintic ``jtraj(q0, qf)`` — bit for bit what
+  the loop ran before references were objects (the default run).
+* ``multi`` (:class:`MultiSegment`, like the Toolbox's ``mstraj``): through joint-space via
+  points, each segment at the speed of its slowest axis under per-axis speed limits (default
+  the PUMA's, :data:`pumactl.params.JOINT_SPEED_LIMIT_RAD_S`), with quintic blends of
+  ``blend_s`` at the via points (passed near, not through, as ``mstraj``'s).
+* ``cartesian`` (:class:`CartesianPolyline`, like ``ctraj``): straight lines between tool
+  poses, position along a rest-to-rest quintic, orientation by quaternion slerp; a closed
+  polyline is a square or any polygon; a pick-and-place is a polyline too.
+* ``circle`` (:class:`CartesianCircle`): a circle in a plane at a fixed tool orientation,
+  the angle along a rest-to-rest quintic (``laps`` turns).
+
+The Cartesian kinds are turned into joint references by closed-form inverse kinematics on
+one branch (:func:`pumactl.kinematics.ik_solve`), ``q̇ = J⁻¹·[v; ω]`` and
+``q̈ = J⁻¹·([a; α] − J̇·q̇)`` with MuJoCo's Jacobians (``mj_jac``, ``mj_jacDot``) at the tool
+point. On construction the whole path is checked at :data:`CHECK_DT_S`: continuous (no branch
+flip, no turn of a joint wrapped), inside the joint ranges and under the joint speed limits,
+else :class:`~pumactl.kinematics.IKError` names the time, the pose and the reason (the nearest
+singularity when the speed is what fails).
+
+Poses are in the base frame [m] (see :mod:`pumactl.kinematics`).
+"""
+
+from __future__ import annotations
+
+import math
+from abc import ABC, abstractmethod
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any, ClassVar
+
+import mujoco
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.spatial.transform import Rotation
+
+from pumactl import kinematics as kin
+from pumactl import params
+from pumactl._validate import _short, finite_float, vector
+from pumactl.trajectory import QuinticTrajectory, jtraj
+
+__all__ = [
+    "CHECK_DT_S", "DEFAULT_BLEND_S", "KINDS", "CartesianCircle", "CartesianPolyline",
+    "CartesianReference", "JointMove", "MultiSegment", "Reference", "from_dict",
+    "joint_move_samples",
+]
+
+DEFAULT_BLEND_S: float = 0.5
+"""Blend time at the via points of a multi-segment reference [s]."""
+CHECK_DT_S: float = 1e-3
+"""Spacing of the grid on which a Cartesian reference is checked (and its turns of the
+wrapped joint angles fixed) [s]: the default control period."""
+PLANES: dict[str, tuple[tuple[float, ...], tuple[float, ...]]] = {
+    "xy": ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0)),
+    "yz": ((0.0, 1.0, 0.0), (0.0, 0.0, 1.0)),
+    "xz": ((1.0, 0.0, 0.0), (0.0, 0.0, 1.0)),
+}
+"""Planes of a circle by name: two orthonormal axes ``(u, w)`` in the base frame; the circle
+is ``c + r·(cos θ·u + sin θ·w)``."""
+
+
+def _times(time_s: ArrayLike) -> NDArray[np.float64]:
+    t = np.array(time_s, dtype=np.float64).reshape(-1)
+    if t.size == 0 or not np.all(np.isfinite(t)) or np.any(t < 0.0):
+        raise ValueError(f"time_s must be finite times >= 0 [s], got {_short(t.tolist())}")
+    return t
+
+
+def _quintic(s: NDArray[np.float64]) -> tuple[NDArray, NDArray, NDArray]:
+    """``p = 10s³ − 15s⁴ + 6s⁵`` and its first two derivatives in ``s`` (s clipped to
+    [0, 1]: rest before and after)."""
+    s = np.clip(s, 0.0, 1.0)
+    s2 = s * s
+    return (s2 * s * (10.0 + s * (-15.0 + 6.0 * s)), s2 * (30.0 + s * (-60.0 + 30.0 * s)),
+            s * (60.0 + s * (-180.0 + 120.0 * s)))
+
+
+class Reference(ABC):
+    """A desired joint motion the loop samples (see the module docstring)."""
+
+    kind: ClassVar[str]
+
+    @property
+    @abstractmethod
+    def duration_s(self) -> float:
+        """Length of the motion [s]; afterwards the last configuration is held at rest."""
+
+    @abstractmethod
+    def sample(self, time_s: ArrayLike) -> tuple[NDArray, NDArray, NDArray]:
+        """``(q, q̇, q̈)`` [rad, rad/s, rad/s²] at the times ``time_s`` [s] (finite, ≥ 0),
+        each (n, 6)."""
+
+    @abstractmethod
+    def to_dict(self) -> dict[str, Any]:
+        """Plain data (JSON-ready) with ``kind``; :func:`from_dict` reads it back."""
+
+    @property
+    def q_start(self) -> NDArray[np.float64]:
+        """The configuration at ``t = 0`` [rad]."""
+        return self.sample([0.0])[0][0]
+
+    @property
+    def q_end(self) -> NDArray[np.float64]:
+        """The configuration held after ``duration_s`` [rad]."""
+        return self.sample([self.duration_s])[0][0]
+
+    def describe(self) -> str:
+        """One line for humans."""
+        return f"{self.kind} reference, {self.duration_s:g} s"
+
+
+# --------------------------------------------------------------------------------------------
+# joint space
+
+
+def joint_move_samples(q0: NDArray[np.float64], qf: NDArray[np.float64], duration_s: float,
+                       time_s: NDArray[np.float64]) -> tuple[NDArray, NDArray, NDArray]:
+    """``jtraj(q0, qf)`` over ``[0, duration_s]`` sampled at ``time_s``, then ``qf`` held:
+    the paper's reference on the loop's grid (``time_s`` reaching ``duration_s``; the last
+    sample at or before it is taken as the duration, since ``jtraj`` scales by ``max(t)``)."""
+    n = len(time_s)
+    q_d = np.empty((n, 6))
+    qd_d = np.zeros((n, 6))
+    qdd_d = np.zeros((n, 6))
+    moving = time_s <= duration_s + 1e-12
+    k = int(np.count_nonzero(moving))
+    if moving[:k].all():  # increasing times (every caller's): slices, not masks
+        moving = slice(0, k)
+        still = slice(k, n)
+    else:
+        still = ~moving
+    t_move = np.minimum(time_s[moving], duration_s)
+    t_move[-1] = duration_s  # jtraj scales time by max(t): make it exactly the duration
+    qm, qdm, qddm = jtraj(q0, qf, t_move)
+    q_d[moving], qd_d[moving], qdd_d[moving] = qm, qdm, qddm
+    q_d[still] = qf
+    return q_d, qd_d, qdd_d
+
+
+def _on_grid(t: NDArray[np.float64], duration_s: float) -> bool:
+    """Do increasing times ``t`` contain ``duration_s`` (to 1e-9 s), as the loop's grid does?"""
+    if t.size < 2 or np.any(np.diff(t) <= 0.0):
+        return False
+    k = int(np.searchsorted(t, duration_s + 1e-12, side="right")) - 1
+    return k >= 1 and abs(t[k] - duration_s) <= 1e-9
+
+
+@dataclass(frozen=True, eq=False)
+class JointMove(Reference):
+    """The quintic ``jtraj(q0, qf)`` over ``duration_s`` [s] (zero boundary velocity and
+    acceleration), then ``qf`` held.
+
+    Attributes:
+        q0, qf: start and goal [rad], 6 values each.
+        move_s: length of the move [s], > 0 (the :attr:`duration_s`).
+    """
+
+    q0: tuple[float, ...]
+    qf: tuple[float, ...]
+    move_s: float
+    kind: ClassVar[str] = "joint"
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "q0", tuple(vector("q0", self.q0, scalar_ok=False).tolist()))
+        object.__setattr__(self, "qf", tuple(vector("qf", self.qf, scalar_ok=False).tolist()))
+        object.__setattr__(self, "move_s", finite_float("move_s", self.move_s,
+                                                        positive=True))
+
+    @property
+    def duration_s(self) -> float:
+        return self.move_s
+
+    def sample(self, time_s: ArrayLike) -> tuple[NDArray, NDArray, NDArray]:
+        """On a grid through ``duration_s`` (the loop's), exactly :func:`jtraj` as the paper's
+        run has it; at other times the same quintic (:class:`QuinticTrajectory`)."""
+        t = _times(time_s)
+        if _on_grid(t, self.move_s):
+            return joint_move_samples(np.array(self.q0), np.array(self.qf), self.move_s, t)
+        return QuinticTrajectory(self.q0, self.qf, self.move_s).sample_many(t)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"kind": self.kind, "q0_rad": list(self.q0), "qf_rad": list(self.qf),
+                "duration_s": self.move_s}
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, JointMove) and self.to_dict() == other.to_dict()
+
+    def __hash__(self) -> int:
+        return hash((self.kind, self.q0, self.qf, self.move_s))
+
+
+def _waypoints(name: str, value: ArrayLike) -> NDArray[np.float64]:
+    try:
+        arr = np.array(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be rows of 6 joint angles [rad], got "
+                         f"{_short(value)}") from None
+    if arr.ndim == 1 and arr.size == 6:
+        arr = arr[None]
+    if arr.ndim != 2 or arr.shape[1] != 6 or arr.shape[0] < 1:
+        raise ValueError(f"{name} must have shape (m, 6) with m >= 1, got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be finite, got {_short(arr.tolist())}")
+    return arr
+
+
+@dataclass(frozen=True, eq=False)
+class MultiSegment(Reference):
+    """Through joint-space via points at per-axis speed limits with blends (``mstraj``-like).
+
+    Segment ``i`` (from ``P[i−1]`` to ``P[i]``, ``P[0] = q0``) lasts
+    ``T_i = max(max_j |ΔP_ij| / qd_max_j, blend_s)``: its slowest axis moves at its limit, the
+    others slower, all at the constant velocity ``v_i = ΔP_i / T_i``. The nominal arrival at
+    ``P[i]`` is ``t_i = blend_s/2 + T_1 + … + T_i``. Around each ``t_i`` (and the start
+    ``t_0 = blend_s/2`` and the end) a quintic over ``[t_i − blend_s/2, t_i + blend_s/2]``
+    takes the velocity from ``v_i`` to ``v_{i+1}`` with zero acceleration at both ends
+    (``q̇ = v_i + (v_{i+1} − v_i)·(3u² − 2u³)``: monotone, so no axis exceeds its limit;
+    peak acceleration ``1.5·|Δv|/blend_s``). The motion starts and ends at rest at ``q0`` and
+    ``P[−1]``; it passes within ``|Δv|·blend_s/8`` of the via points, not through them, as
+    Corke's ``mstraj``. Unlike ``mstraj`` it is continuous in time (no ``dt`` rounding) and its
+    first and last blends are full ``blend_s`` long.
+
+    Attributes:
+        q0: start [rad], 6 values.
+        waypoints: via points and goal [rad], (m, 6), m ≥ 1.
+        qd_max: per-axis speed limits [rad/s], 6 values > 0; default the PUMA's.
+        blend_s: blend time [s], > 0.
+    """
+
+    q0: tuple[float, ...]
+    waypoints: tuple[tuple[float, ...], ...]
+    qd_max: tuple[float, ...] = tuple(params.JOINT_SPEED_LIMIT_RAD_S.tolist())
+    blend_s: float = DEFAULT_BLEND_S
+    kind: ClassVar[str] = "multi"
+    _plan: dict = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        q0 = vector("q0", self.q0, scalar_ok=False)
+        wp = _waypoints("waypoints", self.waypoints)
+        vmax = vector("qd_max", self.qd_max, positive=True)
+        tau = finite_float("blend_s", self.blend_s, positive=True)
+        object.__setattr__(self, "q0", tuple(q0.tolist()))
+        object.__setattr__(self, "waypoints", tuple(tuple(r) for r in wp.tolist()))
+        object.__setattr__(self, "qd_max", tuple(vmax.tolist()))
+        object.__setattr__(self, "blend_s", tau)
+        pts = np.vstack([q0, wp])
+        dq = np.diff(pts, axis=0)
+        seg = np.maximum(np.max(np.abs(dq) / vmax, axis=1), tau)
+        vel = dq / seg[:, None]
+        centres = tau / 2 + np.r_[0.0, np.cumsum(seg)]  # t_0 .. t_m
+        # velocities v_0 = 0, v_1..v_m, v_{m+1} = 0 and the linear pieces L_i(t) =
+        # P[i−1] + v_i (t − t_{i−1}) (L_0 = P[0], L_{m+1} = P[m], both at rest)
+        v_all = np.vstack([np.zeros(6), vel, np.zeros(6)])
+        object.__setattr__(self, "_plan", {"pts": pts, "seg": seg, "v": v_all,
+                                           "centres": centres,
+                                           "duration": float(centres[-1] + tau / 2)})
+
+    @property
+    def duration_s(self) -> float:
+        return self._plan["duration"]
+
+    @property
+    def segment_s(self) -> NDArray[np.float64]:
+        """Durations ``T_i`` of the segments [s]."""
+        return self._plan["seg"].copy()
+
+    def sample(self, time_s: ArrayLike) -> tuple[NDArray, NDArray, NDArray]:
+        t = _times(time_s)
+        pl = self._plan
+        pts, v, c, tau = pl["pts"], pl["v"], pl["centres"], self.blend_s
+        m = len(pts) - 1
+        # the linear piece i (1..m) holds for c[i-1] < t < c[i]; 0 before, m+1 after
+        i = np.clip(np.searchsorted(c, t, side="right"), 0, m + 1)
+        start = np.where(i[:, None] >= 1, pts[np.clip(i - 1, 0, m)], pts[0])
+        t_from = c[np.clip(i - 1, 0, m)]
+        q = start + v[i] * (t - t_from)[:, None]
+        q[i == m + 1] = pts[m]
+        qd = v[i].copy()
+        qdd = np.zeros_like(q)
+        # blends: nearest centre k within tau/2
+        k = np.clip(np.searchsorted(c, t), 0, m)
+        k = np.where((k > 0) & (np.abs(t - c[np.maximum(k - 1, 0)]) < np.abs(t - c[k])), k - 1,
+                     k)
+        u = (t - (c[k] - tau / 2)) / tau
+        blend = (u >= 0.0) & (u <= 1.0)
+        if blend.any():
+            kb, ub = k[blend], u[blend][:, None]
+            v0, v1 = v[kb], v[kb + 1]
+            a = pts[kb] - v0 * (tau / 2)  # L_k(t_k − τ/2) (= P[0] for k = 0)
+            q[blend] = a + v0 * tau * ub + tau * (v1 - v0) * (ub**3 - ub**4 / 2)
+            qd[blend] = v0 + (v1 - v0) * (3 * ub**2 - 2 * ub**3)
+            qdd[blend] = (v1 - v0) / tau * (6 * ub - 6 * ub**2)
+        late = t >= self.duration_s
+        q[late], qd[late], qdd[late] = pts[m], 0.0, 0.0
+        return q, qd, qdd
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"kind": self.kind, "q0_rad": list(self.q0),
+                "waypoints_rad": [list(r) for r in self.waypoints],
+                "qd_max_rad_s": list(self.qd_max), "blend_s": self.blend_s}
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, MultiSegment) and self.to_dict() == other.to_dict()
+
+    def __hash__(self) -> int:
+        return hash((self.kind, self.q0, self.waypoints, self.qd_max, self.blend_s))
+
+
+# --------------------------------------------------------------------------------------------
+# task space
+
+
+class CartesianReference(Reference):
+    """A tool path in the base frame, followed through closed-form IK on one branch.
+
+    Subclasses give :meth:`task`; this class turns it into joint references and checks the
+    path once, on construction (:meth:`_check`)."""
+
+    tool_m: tuple[float, ...]
+    branch: str
+
+    @abstractmethod
+    def task(self, time_s: ArrayLike) -> tuple[NDArray, NDArray, NDArray]:
+        """The tool's pose (n, 4, 4) [m], twist ``[v; ω]`` (n, 6) [m/s, rad/s] and its
+        derivative ``[a; α]`` (n, 6) [m/s², rad/s²] at ``time_s``, base frame."""
+
+    @property
+    def start_pose(self) -> NDArray[np.float64]:
+        """The tool pose at ``t = 0`` (4, 4) [m]."""
+        return self.task([0.0])[0][0]
+
+    def _setup(self) -> None:
+        """Validate the tool and branch, then check the path on a grid of :data:`CHECK_DT_S`."""
+        object.__setattr__(self, "tool_m", tuple(kin.tool_offset(self.tool_m).tolist()))
+        object.__setattr__(self, "branch", kin.parse_branch(self.branch))
+        n = max(2, int(math.ceil(self.duration_s / CHECK_DT_S)) + 1)
+        grid = np.linspace(0.0, self.duration_s, n)
+        object.__setattr__(self, "_grid", (grid, None))
+        q = self._joint_angles(grid, self.task(grid)[0])
+        object.__setattr__(self, "_grid", (grid, q))
+        self._check(grid)
+
+    def _joint_angles(self, t: NDArray[np.float64], poses: NDArray[np.float64]
+                      ) -> NDArray[np.float64]:
+        """IK on the branch, each joint on the turn that keeps it continuous along the path
+        (fixed on the check grid; the first sample moved into the joint ranges)."""
+        try:
+            q = kin.ik_solve(poses, self.branch, self.tool_m)
+        except kin.IKError as exc:
+            raise kin.IKError(f"{self.kind} reference: {exc}".replace(
+                "pose ", "the path's pose at sample ", 1)) from None
+        grid, q_grid = self._grid
+        if q_grid is None:  # the grid itself: unwrap along it
+            q[0] = kin._into_limits(q[0], params.JOINT_LIMITS_RAD)
+            q = np.unwrap(q, axis=0)
+            return q
+        guess = np.stack([np.interp(t, grid, q_grid[:, j]) for j in range(6)], axis=1)
+        return q + 2.0 * np.pi * np.round((guess - q) / (2.0 * np.pi))
+
+    def _rates(self, q: NDArray[np.float64], twist: NDArray[np.float64],
+               dtwist: NDArray[np.float64]) -> tuple[NDArray, NDArray]:
+        """``q̇ = J⁻¹·[v; ω]`` and ``q̈ = J⁻¹·([a; α] − J̇·q̇)`` with MuJoCo's point Jacobians
+        of the tool point (nominal robot model)."""
+        from pumactl.model import pooled_data, shared_model
+
+        mdl = shared_model(scene=False)
+        site = mujoco.mj_name2id(mdl, mujoco.mjtObj.mjOBJ_SITE, "flange")
+        body = int(mdl.site_bodyid[site])
+        off = np.array(self.tool_m)
+        jac = np.zeros((6, mdl.nv))
+        jdot = np.zeros((6, mdl.nv))
+        qd = np.empty_like(q)
+        qdd = np.empty_like(q)
+        with pooled_data(mdl) as data:
+            data.qvel[:] = 0.0
+            for k in range(len(q)):
+                data.qpos[:6] = q[k]
+                mujoco.mj_kinematics(mdl, data)
+                mujoco.mj_comPos(mdl, data)
+                point = data.site_xpos[site] + data.site_xmat[site].reshape(3, 3) @ off
+                mujoco.mj_jac(mdl, data, jac[:3], jac[3:], point, body)
+                qd[k] = np.linalg.solve(jac[:, :6], twist[k])
+                data.qvel[:6] = qd[k]
+                mujoco.mj_comVel(mdl, data)
+                mujoco.mj_jacDot(mdl, data, jdot[:3], jdot[3:], point, body)
+                qdd[k] = np.linalg.solve(jac[:, :6], dtwist[k] - jdot[:, :6] @ qd[k])
+        return qd, qdd
+
+    def sample(self, time_s: ArrayLike) -> tuple[NDArray, NDArray, NDArray]:
+        t = _times(time_s)
+        poses, twist, dtwist = self.task(t)
+        q = self._joint_angles(t, poses)
+        qd, qdd = self._rates(q, twist, dtwist)
+        return q, qd, qdd
+
+    def _check(self, grid: NDArray[np.float64]) -> None:
+        """The path on the check grid: continuous, inside the ranges, under the speed limits."""
+        q, qd, _ = self.sample(grid)
+        poses = self.task(grid)[0]
+        vmax = params.JOINT_SPEED_LIMIT_RAD_S
+        fast = np.abs(qd) > vmax
+        if fast.any():
+            k, j = np.argwhere(fast)[0]
+            raise kin.IKError(
+                f"{self.kind} reference on branch {self.branch!r}: at t = {grid[k]:.3f} s "
+                f"(pose {kin.describe_pose(poses[k])}) {params.JOINT_NAMES[j]} would turn at "
+                f"{abs(qd[k, j]):.2f} rad/s, over its limit {vmax[j]:.2f} rad/s"
+                f"{_near_singularity(q[k])}; slow the path down or move it")
+        # continuity: each step of q agrees with the trapezoid of q̇ (a branch flip or a
+        # wrapped turn would not)
+        if len(grid) > 1:
+            dt = np.diff(grid)[:, None]
+            jump = np.abs(np.diff(q, axis=0) - 0.5 * (qd[1:] + qd[:-1]) * dt)
+            tol = 1e-3 + 0.05 * np.abs(np.diff(q, axis=0))
+            bad = jump > tol
+            if bad.any():
+                k, j = np.argwhere(bad)[0]
+                raise kin.IKError(
+                    f"{self.kind} reference on branch {self.branch!r}: the joint path jumps "
+                    f"at t = {grid[k + 1]:.3f} s (pose {kin.describe_pose(poses[k + 1])}): "
+                    f"{params.JOINT_NAMES[j]} moves {math.degrees(np.diff(q, axis=0)[k, j]):.2f}"
+                    f" deg in one step{_near_singularity(q[k + 1])}")
+        lim = params.JOINT_LIMITS_RAD
+        outside = (q < lim[:, 0]) | (q > lim[:, 1])
+        if outside.any():
+            k, j = np.argwhere(outside)[0]
+            raise kin.IKError(
+                f"{self.kind} reference on branch {self.branch!r}: at t = {grid[k]:.3f} s "
+                f"(pose {kin.describe_pose(poses[k])}) {params.JOINT_NAMES[j]} = "
+                f"{math.degrees(q[k, j]):.1f} deg leaves its range "
+                f"[{math.degrees(lim[j, 0]):.0f}, {math.degrees(lim[j, 1]):.0f}] deg"
+                f"{_near_singularity(q[k])}")
+
+
+def _near_singularity(q: NDArray[np.float64]) -> str:
+    """``", near the wrist singularity (q5 = 0.4 deg)"`` etc. for messages, or ``""``."""
+    s5 = abs(math.sin(q[4]))
+    t = kin.fkine(q)
+    reach = math.sqrt(max(t[0, 3] ** 2 + t[1, 3] ** 2 - kin._D**2, 0.0))
+    elbow = abs(math.sin(q[2] - kin._PHI))
+    worst = min((s5, f"the wrist singularity (q5 = {math.degrees(q[4]):.1f} deg)"),
+                (reach / 0.1, f"the shoulder singularity (wrist centre {reach * 1e3:.0f} mm "
+                              f"from the shoulder-singular cylinder)"),
+                (elbow, f"the elbow singularity (arm stretched, q3 = "
+                        f"{math.degrees(q[2]):.1f} deg)"))
+    return f", near {worst[1]}" if worst[0] < 0.2 else ""
+
+
+def _pose(name: str, value: ArrayLike) -> NDArray[np.float64]:
+    return kin._homogeneous(name, value)
+
+
+def _slerp_terms(r0: NDArray[np.float64], r1: NDArray[np.float64]) -> NDArray[np.float64]:
+    """The rotation vector ``ω`` of ``R1·R0ᵀ`` (base frame): ``R(s) = exp(s·ω)·R0`` is the
+    slerp from ``R0`` to ``R1``."""
+    return Rotation.from_matrix(r1 @ r0.T).as_rotvec()
+
+
+@dataclass(frozen=True, eq=False)
+class CartesianPolyline(CartesianReference):
+    """Straight lines between tool poses (``ctraj``-like), each segment at rest at both ends:
+    position ``p_i + s·(p_{i+1} − p_i)`` and orientation ``slerp(R_i, R_{i+1}, s)`` with
+    ``s`` a rest-to-rest quintic over the segment's duration. Two poses make one line; a
+    closed polyline (last pose = first) a square or any polygon.
+
+    Attributes:
+        poses: (k+1, 4, 4) tool poses [m] in the base frame, k ≥ 1.
+        durations_s: (k,) segment durations [s], > 0 (a zero-length segment is a dwell).
+        tool_m: tool point in the flange frame [m] whose pose is given; default the flange.
+        branch: the IK branch (:func:`pumactl.kinematics.parse_branch`); default ``qn``'s.
+        label: a name for tables (``"line"``, ``"square"``, ``"pick-and-place"``).
+    """
+
+    poses: tuple
+    durations_s: tuple[float, ...]
+    tool_m: tuple[float, ...] = (0.0, 0.0, 0.0)
+    branch: str = "luf"
+    label: str = "line"
+    kind: ClassVar[str] = "cartesian"
+
+    def __post_init__(self) -> None:
+        arr = np.array(self.poses, dtype=np.float64)
+        if arr.ndim != 3 or arr.shape[0] < 2 or arr.shape[1:] != (4, 4):
+            raise ValueError(f"poses must have shape (k+1, 4, 4) with k >= 1, got shape "
+                             f"{arr.shape}")
+        arr = np.stack([_pose(f"poses[{i}]", p) for i, p in enumerate(arr)])
+        dur = np.array(self.durations_s, dtype=np.float64).reshape(-1)
+        if dur.shape != (len(arr) - 1,) or not np.all(np.isfinite(dur)) or np.any(dur <= 0):
+            raise ValueError(f"durations_s must be {len(arr) - 1} finite durations > 0 [s], "
+                             f"got {_short(self.durations_s)}")
+        object.__setattr__(self, "poses", tuple(tuple(map(tuple, p)) for p in arr.tolist()))
+        object.__setattr__(self, "durations_s", tuple(dur.tolist()))
+        object.__setattr__(self, "_arr", (arr, np.r_[0.0, np.cumsum(dur)],
+                                          [_slerp_terms(arr[i, :3, :3], arr[i + 1, :3, :3])
+                                           for i in range(len(arr) - 1)]))
+        self._setup()
+
+    @property
+    def duration_s(self) -> float:
+        return float(sum(self.durations_s))
+
+    def task(self, time_s: ArrayLike) -> tuple[NDArray, NDArray, NDArray]:
+        t = _times(time_s)
+        arr, starts, omegas = self._arr
+        k = np.clip(np.searchsorted(starts, t, side="right") - 1, 0, len(arr) - 2)
+        dur = np.array(self.durations_s)[k]
+        s, ds, dds = _quintic((t - starts[k]) / dur)
+        ds, dds = ds / dur, dds / dur**2
+        done = t >= starts[-1]
+        ds[done], dds[done] = 0.0, 0.0
+        p0, p1 = arr[k, :3, 3], arr[k + 1, :3, 3]
+        om = np.array(omegas)[k]
+        out = np.zeros((len(t), 4, 4))
+        out[:, 3, 3] = 1.0
+        out[:, :3, 3] = p0 + s[:, None] * (p1 - p0)
+        out[:, :3, :3] = Rotation.from_rotvec(s[:, None] * om).as_matrix() @ arr[k, :3, :3]
+        twist = np.hstack([ds[:, None] * (p1 - p0), ds[:, None] * om])
+        dtwist = np.hstack([dds[:, None] * (p1 - p0), dds[:, None] * om])
+        return out, twist, dtwist
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"kind": self.kind, "label": self.label,
+                "poses": [[list(r) for r in p] for p in self.poses],
+                "durations_s": list(self.durations_s), "tool_m": list(self.tool_m),
+                "branch": self.branch}
+
+    def describe(self) -> str:
+        return (f"{self.label}: {len(self.poses) - 1} straight segments, {self.duration_s:g} s, "
+                f"branch {self.branch}")
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, CartesianPolyline) and self.to_dict() == other.to_dict()
+
+    def __hash__(self) -> int:
+        return hash((self.kind, self.poses, self.durations_s, self.tool_m, self.branch))
+
+
+@dataclass(frozen=True, eq=False)
+class CartesianCircle(CartesianReference):
+    """A circle of the tool point at a fixed orientation: ``p = c + r·(cos θ·u + sin θ·w)``
+    with ``θ = θ0 + 2π·laps·s(t)``, ``s`` a rest-to-rest quintic over ``duration_s`` (peak
+    speed ``1.875·2π·r·laps/duration_s``), then held at the start point.
+
+    Attributes:
+        centre_m: centre [m], base frame.
+        radius_m: radius [m], > 0.
+        plane: ``"xy"``, ``"yz"`` or ``"xz"`` (:data:`PLANES`).
+        rotation: (3, 3) tool orientation held along the circle; default flange down
+            (``Rx(π)``).
+        move_s: duration [s], > 0 (the :attr:`duration_s`).
+        laps: number of turns, > 0.
+        start_deg: ``θ0`` [deg], where on the circle it starts.
+        tool_m, branch: as :class:`CartesianPolyline`.
+    """
+
+    centre_m: tuple[float, ...]
+    radius_m: float
+    plane: str = "xy"
+    rotation: tuple = ((1.0, 0.0, 0.0), (0.0, -1.0, 0.0), (0.0, 0.0, -1.0))
+    move_s: float = 4.0
+    laps: float = 1.0
+    start_deg: float = 0.0
+    tool_m: tuple[float, ...] = (0.0, 0.0, 0.0)
+    branch: str = "luf"
+    kind: ClassVar[str] = "circle"
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "centre_m", tuple(vector("centre_m", self.centre_m, 3,
+                                                          scalar_ok=False).tolist()))
+        for name, kw in (("radius_m", {"positive": True}), ("move_s", {"positive": True}),
+                         ("laps", {"positive": True}), ("start_deg", {})):
+            object.__setattr__(self, name, finite_float(name, getattr(self, name), **kw))
+        if self.plane not in PLANES:
+            raise ValueError(f"plane must be one of {sorted(PLANES)}, got {self.plane!r}")
+        rot = np.eye(4)
+        rot[:3, :3] = np.array(self.rotation, dtype=np.float64)
+        rot = _pose("rotation", rot)[:3, :3]
+        object.__setattr__(self, "rotation", tuple(map(tuple, rot.tolist())))
+        self._setup()
+
+    @property
+    def duration_s(self) -> float:
+        return self.move_s
+
+    def task(self, time_s: ArrayLike) -> tuple[NDArray, NDArray, NDArray]:
+        t = _times(time_s)
+        u, w = (np.array(a) for a in PLANES[self.plane])
+        s, ds, dds = _quintic(t / self.move_s)
+        ds, dds = ds / self.move_s, dds / self.move_s**2
+        done = t >= self.move_s
+        ds[done], dds[done] = 0.0, 0.0
+        turn = 2.0 * np.pi * self.laps
+        th = math.radians(self.start_deg) + turn * s
+        dth, ddth = turn * ds, turn * dds
+        c, sn = np.cos(th)[:, None], np.sin(th)[:, None]
+        r = self.radius_m
+        out = np.zeros((len(t), 4, 4))
+        out[:, 3, 3] = 1.0
+        out[:, :3, :3] = np.array(self.rotation)
+        out[:, :3, 3] = np.array(self.centre_m) + r * (c * u + sn * w)
+        tangent = -sn * u + c * w
+        twist = np.hstack([r * dth[:, None] * tangent, np.zeros((len(t), 3))])
+        dtwist = np.hstack([r * ddth[:, None] * tangent - r * (dth**2)[:, None] * (c * u + sn * w),
+                            np.zeros((len(t), 3))])
+        return out, twist, dtwist
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"kind": self.kind, "centre_m": list(self.centre_m), "radius_m": self.radius_m,
+                "plane": self.plane, "rotation": [list(r) for r in self.rotation],
+                "duration_s": self.move_s, "laps": self.laps, "start_deg": self.start_deg,
+                "tool_m": list(self.tool_m), "branch": self.branch}
+
+    def describe(self) -> str:
+        return (f"circle r = {self.radius_m * 1e3:g} mm in {self.plane} at "
+                f"{', '.join(f'{x * 1e3:g}' for x in self.centre_m)} mm, {self.laps:g} "
+                f"lap(s) in {self.move_s:g} s, branch {self.branch}")
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, CartesianCircle) and self.to_dict() == other.to_dict()
+
+    def __hash__(self) -> int:
+        return hash((self.kind, self.centre_m, self.radius_m, self.plane, self.rotation,
+                     self.move_s, self.laps, self.start_deg, self.tool_m, self.branch))
+
+
+KINDS: dict[str, type[Reference]] = {
+    "joint": JointMove, "multi": MultiSegment, "cartesian": CartesianPolyline,
+    "circle": CartesianCircle,
+}
+"""Reference kinds by name (the ``kind`` of :meth:`Reference.to_dict`)."""
+
+
+def from_dict(data: Mapping[str, Any]) -> Reference:
+    """A reference from :meth:`Reference.to_dict`'s plain data.
+
+    Raises:
+        ValueError: not a mapping, an unknown kind (naming the valid ones) or bad fields.
+    """
+    if not isinstance(data, Mapping):
+        raise ValueError(f"a reference must be a mapping, got {type(data).__name__}")
+    d = dict(data)
+    kind = d.pop("kind", None)
+    if kind not in KINDS:
+        raise ValueError(f"reference kind must be one of {sorted(KINDS)}, got {kind!r}")
+    rename = {"q0_rad": "q0", "qf_rad": "qf", "waypoints_rad": "waypoints",
+              "qd_max_rad_s": "qd_max"}
+    if kind in ("joint", "circle"):
+        rename["duration_s"] = "move_s"
+    d = {rename.get(k, k): v for k, v in d.items()}
+    try:
+        return KINDS[kind](**d)
+    except TypeError as exc:
+        raise ValueError(f"{kind} reference: {exc}") from None
+
+
