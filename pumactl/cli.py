@@ -68,14 +68,21 @@ def _floats(text: str) -> float | list[float]:
     return values[0] if len(values) == 1 else values
 
 
-def _add_timing(p: argparse.ArgumentParser, hardware: bool = True) -> None:
-    from pumactl.config import DEFAULT_DT_S, DEFAULT_DURATION_S, DEFAULT_HOLD_S
+def _add_move(p: argparse.ArgumentParser, paper: str = "") -> None:
+    """``--duration`` and ``--hold``, defaults from :class:`~pumactl.config.RunConfig`."""
+    from pumactl.config import DEFAULT_DURATION_S, DEFAULT_HOLD_S
 
     p.add_argument("--duration", type=float, default=DEFAULT_DURATION_S, metavar="S",
                    help=f"length of the move q0 -> qf along jtraj [s] (default "
-                        f"{DEFAULT_DURATION_S:g})")
+                        f"{DEFAULT_DURATION_S:g}{paper})")
     p.add_argument("--hold", type=float, default=DEFAULT_HOLD_S, metavar="S",
                    help=f"time qf is held after the move [s] (default {DEFAULT_HOLD_S:g})")
+
+
+def _add_timing(p: argparse.ArgumentParser, hardware: bool = True) -> None:
+    from pumactl.config import DEFAULT_DT_S
+
+    _add_move(p)
     p.add_argument("--dt", type=float, default=DEFAULT_DT_S, metavar="S",
                    help=f"physics time step [s] (default {DEFAULT_DT_S:g})")
     p.add_argument("--control-every", type=int, default=1, metavar="N",
@@ -455,10 +462,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--out", type=Path, default=Path("out/paper"), metavar="DIR",
                    help="output directory (default out/paper)")
-    p.add_argument("--duration", type=float, default=5.0, metavar="S",
-                   help="length of the move [s] (default 5, as in the paper)")
-    p.add_argument("--hold", type=float, default=1.0, metavar="S",
-                   help="hold after the move [s] (default 1)")
+    _add_move(p, ", as in the paper")
     p.add_argument("--no-video", action="store_true",
                    help="skip the comparison video (the slowest part; rendered by one "
                         "process per core while the figures are drawn)")
@@ -643,10 +647,7 @@ def build_parser() -> argparse.ArgumentParser:
                    default=list(PAPER_SCENARIOS), metavar="A,B",
                    help="training scenarios (default the paper's four: "
                         f"{','.join(PAPER_SCENARIOS)}; also step, sine)")
-    p.add_argument("--duration", type=float, default=5.0, metavar="S",
-                   help="length of the move [s] (default 5)")
-    p.add_argument("--hold", type=float, default=1.0, metavar="S",
-                   help="hold after the move [s] (default 1)")
+    _add_move(p)
     from pumactl.hardware import HARDWARE
 
     p.add_argument("--hardware", default="puma", metavar="NAME|FILE.json",
@@ -694,10 +695,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--trials", type=int, metavar="N", help="trials per controller")
     p.add_argument("--test-size", type=int, metavar="N", help="held-out test scenarios")
     p.add_argument("--seed", type=int, default=0, help="seed of tunes and test set (default 0)")
-    p.add_argument("--duration", type=float, default=5.0, metavar="S",
-                   help="length of the move [s] (default 5)")
-    p.add_argument("--hold", type=float, default=1.0, metavar="S",
-                   help="hold after the move [s] (default 1)")
+    _add_move(p)
     p.add_argument("--backend", choices=list(BACKENDS), default="batch",
                    help="how the runs execute (default batch; see sweep --help)")
     p.add_argument("--workers", type=int, metavar="N",

@@ -61,16 +61,17 @@ import numpy as np
 
 from pumactl import params
 from pumactl._validate import _short
+from pumactl.config import DEFAULT_DT_S, DEFAULT_DURATION_S, DEFAULT_HOLD_S
 
 DEFAULT_REPEATS = 9
 """Round-robin rounds of the full run."""
 QUICK_REPEATS = 3
 """Round-robin rounds with ``quick=True``."""
-DEFAULT_STEPS = 6000
+DEFAULT_STEPS = round((DEFAULT_DURATION_S + DEFAULT_HOLD_S) / DEFAULT_DT_S)
 """Physics steps per timed run: the 5 s move + 1 s hold at 1 kHz."""
 MIN_STEPS = 1000
 """Fewest steps per run (the steady-state cost needs two 500-step progress marks)."""
-DT_S = 0.001
+DT_S = DEFAULT_DT_S
 """Physics time step [s]."""
 ENGINE_CALLS = 2000
 """``FuzzyEngine.evaluate`` calls per round (500 with ``quick=True``)."""

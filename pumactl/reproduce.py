@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from pumactl import params
+from pumactl.config import DEFAULT_DURATION_S, DEFAULT_HOLD_S
 from pumactl.controllers.registry import PAPER_CONTROLLERS
 from pumactl.controllers.registry import label as _label
 from pumactl.io import atomic_write_text, prepare_output_dir
@@ -71,8 +72,8 @@ def output_names(video: bool = True) -> list[str]:
 def reproduce(
     out_dir: str | Path,
     *,
-    duration_s: float = 5.0,
-    hold_s: float = 1.0,
+    duration_s: float = DEFAULT_DURATION_S,
+    hold_s: float = DEFAULT_HOLD_S,
     hardware: Any = None,
     controller_params: Mapping[str, Mapping[str, Any]] | None = None,
     extra: Sequence[str] = (),

@@ -41,6 +41,7 @@ from typing import Any
 import numpy as np
 
 from pumactl import stats
+from pumactl.config import DEFAULT_DURATION_S, DEFAULT_HOLD_S
 from pumactl.controllers.registry import BUILTIN, get_controller, label
 from pumactl.io import atomic_write_text
 from pumactl.tune import (
@@ -149,8 +150,8 @@ def _tight_params(result: Any, bound: float) -> tuple[dict[str, Any], dict[str, 
 
 
 def study(out_dir: str | Path, *, quick: bool = False, trials: int | None = None,
-          test_size: int | None = None, seed: int = 0, duration_s: float = 5.0,
-          hold_s: float = 1.0, backend: str = "batch", workers: int | None = None,
+          test_size: int | None = None, seed: int = 0, duration_s: float = DEFAULT_DURATION_S,
+          hold_s: float = DEFAULT_HOLD_S, backend: str = "batch", workers: int | None = None,
           progress: Callable[[str], None] | None = None) -> dict[str, Any]:
     """Run (or resume) the study; write its files to ``out_dir``; return ``study.json``'s data.
 

@@ -64,6 +64,7 @@ from typing import Any
 
 import numpy as np
 
+from pumactl.config import DEFAULT_DURATION_S, DEFAULT_HOLD_S
 from pumactl.controllers.registry import ControllerEntry, get_controller
 from pumactl.io import atomic_write_text
 from pumactl.scenarios import PAPER_SCENARIOS
@@ -99,8 +100,8 @@ move, 2.5 s, as the named ``step`` scenario does)."""
 
 
 def scenario_spec(name: str, controller: str, *, hardware: str = "puma",
-                  params: Mapping[str, Any] | None = None, duration_s: float = 5.0,
-                  hold_s: float = 1.0) -> Any:
+                  params: Mapping[str, Any] | None = None, duration_s: float = DEFAULT_DURATION_S,
+                  hold_s: float = DEFAULT_HOLD_S) -> Any:
     """The :class:`~pumactl.sweep.RunSpec` of a named training scenario.
 
     Raises:
@@ -236,7 +237,8 @@ def _settings(entry: ControllerEntry, seed: int, hardware: str, scenarios: Seque
 
 def tune(controller: str, *, trials: int, seed: int = 0, out_dir: str | Path,
          hardware: Any = "puma", scenarios: Sequence[str] = TRAINING_SCENARIOS,
-         duration_s: float = 5.0, hold_s: float = 1.0,
+         duration_s: float = DEFAULT_DURATION_S,
+         hold_s: float = DEFAULT_HOLD_S,
          chatter_bound_nm: float = CHATTER_BOUND_NM, saturation_bound: float = SATURATION_BOUND,
          backend: str = "batch", workers: int | None = None, batch: int = DEFAULT_BATCH,
          progress: Callable[[int, int, float], None] | None = None,

@@ -39,6 +39,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from pumactl import params
+from pumactl.config import DEFAULT_DT_S, DEFAULT_DURATION_S, DEFAULT_HOLD_S
 from pumactl.controllers.ctc import ComputedTorque
 from pumactl.controllers.registry import BUILTIN, get_controller, label, make_law
 from pumactl.model import PAYLOAD_BODY, Payload, load_model
@@ -112,9 +113,9 @@ class LiveLoop:
 
     controller: str = "pd"
     scenario: Any = "nominal"
-    duration_s: float = 5.0
-    hold_s: float = 1.0
-    dt_s: float = 0.001
+    duration_s: float = DEFAULT_DURATION_S
+    hold_s: float = DEFAULT_HOLD_S
+    dt_s: float = DEFAULT_DT_S
     control_every: int = 1
     gains: dict[str, dict[str, Any]] = field(default_factory=dict)
     q0: Any = None

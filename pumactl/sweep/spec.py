@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from pumactl import params
+from pumactl.config import DEFAULT_DT_S, DEFAULT_DURATION_S, DEFAULT_HOLD_S
 from pumactl.metrics import METRIC_KEYS
 
 PAPER_DISTURBANCE_SCALE: float = 0.1
@@ -27,7 +28,7 @@ NOISE_BANDWIDTH_HZ: float = 5.0
 SINE_FREQUENCY_HZ: float = 1.0
 """Frequency of a ``sine`` disturbance [Hz] (as the named ``sine`` scenario)."""
 
-DT_S: float = 0.001
+DT_S: float = DEFAULT_DT_S
 """Physics and control step of every sweep run [s] (the model's timestep)."""
 
 RANGES: dict[str, tuple[float, float]] = {
@@ -114,8 +115,8 @@ class RunSpec:
     gain_scale: float = 1.0
     noise_scale: float = 0.0
     seed: int = 0
-    duration_s: float = 5.0
-    hold_s: float = 1.0
+    duration_s: float = DEFAULT_DURATION_S
+    hold_s: float = DEFAULT_HOLD_S
     hardware: str = "ideal"
     params: str = ""
     disturbance_kind: str = "constant"
@@ -254,8 +255,8 @@ def grid(controllers: str | Sequence[str], *,
          gain_scale: float | Sequence[float] = 1.0,
          noise_scale: float | Sequence[float] = 0.0,
          seed: int | Sequence[int] = 0,
-         duration_s: float | Sequence[float] = 5.0,
-         hold_s: float | Sequence[float] = 1.0) -> list[RunSpec]:
+         duration_s: float | Sequence[float] = DEFAULT_DURATION_S,
+         hold_s: float | Sequence[float] = DEFAULT_HOLD_S) -> list[RunSpec]:
     """The cartesian product of the given axes (a scalar is a one-value axis).
 
     The order is that of :func:`itertools.product` over ``controllers`` then the keywords
