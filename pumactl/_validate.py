@@ -9,9 +9,17 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 
-def _short(value: Any) -> str:
+def short_repr(value: Any) -> str:
+    """``repr(value)``, cut to 120 characters, for error messages."""
     text = repr(value)
     return text if len(text) <= 120 else text[:117] + "..."
+
+
+def one_line(text: Any, limit: int | None = None) -> str:
+    """``str(text)`` (a message, an exception) on one line: runs of whitespace, newlines
+    included, become one space; cut to ``limit`` characters (ending in ``...``) if given."""
+    out = " ".join(str(text).split())
+    return out if limit is None or len(out) <= limit else out[:limit - 3] + "..."
 
 
 def finite_float(name: str, value: Any, *, positive: bool = False,
@@ -21,11 +29,11 @@ def finite_float(name: str, value: Any, *, positive: bool = False,
     A real number only: strings (``"5"``) and booleans are refused, not converted.
     """
     if isinstance(value, (str, bytes, bool, np.bool_)):
-        raise ValueError(f"{name} must be a real number, got {_short(value)}")
+        raise ValueError(f"{name} must be a real number, got {short_repr(value)}")
     try:
         x = float(value)
     except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a real number, got {_short(value)}") from None
+        raise ValueError(f"{name} must be a real number, got {short_repr(value)}") from None
     if not math.isfinite(x):
         raise ValueError(f"{name} must be finite, got {x}")
     if positive and x <= 0.0:
@@ -46,7 +54,7 @@ def vector(name: str, value: ArrayLike, n: int = 6, *, positive: bool = False,
         arr = np.array(value, dtype=np.float64)
     except (TypeError, ValueError):
         raise ValueError(
-            f"{name} must be a number or a sequence of {n} numbers, got {_short(value)}"
+            f"{name} must be a number or a sequence of {n} numbers, got {short_repr(value)}"
         ) from None
     if arr.ndim == 0 and scalar_ok:
         arr = np.full(n, float(arr))
@@ -54,7 +62,7 @@ def vector(name: str, value: ArrayLike, n: int = 6, *, positive: bool = False,
         raise ValueError(
             f"{name} must be {'a scalar or ' if scalar_ok else ''}of shape ({n},), "
             f"got shape {arr.shape}: "
-            f"{_short(value)}"
+            f"{short_repr(value)}"
         )
     if not np.all(np.isfinite(arr)):
         raise ValueError(f"{name} must be finite, got {arr.tolist()}")

@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any, NoReturn
 
 from pumactl import __version__
+from pumactl._validate import one_line
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 EXIT_TERMINATED = 143  # 128 + SIGTERM
@@ -271,7 +272,7 @@ def _controller(args: argparse.Namespace, name: str, option: str = "--controller
     try:
         return get_controller(name).name
     except ValueError as exc:
-        raise _usage(args, f"{option}: {_one_line(exc)}") from None
+        raise _usage(args, f"{option}: {one_line(exc)}") from None
 
 
 def _params_files(args: argparse.Namespace, controllers: Sequence[str]
@@ -284,7 +285,7 @@ def _params_files(args: argparse.Namespace, controllers: Sequence[str]
         try:
             target, values = load_params(path, controllers)
         except ValueError as exc:
-            raise _usage(args, f"--params: {_one_line(exc)}") from None
+            raise _usage(args, f"--params: {one_line(exc)}") from None
         out.setdefault(target, {}).update(values)
     return out
 
@@ -319,7 +320,7 @@ def _gains(args: argparse.Namespace, controllers: Sequence[str] | None = None
         try:
             get_controller(c).check_params(values, source="parameters")
         except ValueError as exc:
-            raise _usage(args, _one_line(exc)) from None
+            raise _usage(args, one_line(exc)) from None
     return per
 
 
@@ -332,7 +333,7 @@ def _config(args: argparse.Namespace) -> Any:
     try:
         hw = get_hardware(getattr(args, "hardware", None) or "ideal")
     except ValueError as exc:
-        raise _usage(args, f"--hardware: {_one_line(exc)}") from None
+        raise _usage(args, f"--hardware: {one_line(exc)}") from None
     kw: dict[str, Any] = {"duration_s": args.duration, "hold_s": args.hold, "hardware": hw}
     if hasattr(args, "dt"):
         kw["dt_s"] = args.dt
@@ -345,7 +346,7 @@ def _config(args: argparse.Namespace) -> Any:
     try:
         return RunConfig(**kw)
     except ValueError as exc:
-        msg = _one_line(exc)
+        msg = one_line(exc)
         for field, flag in (("duration_s", "--duration"), ("hold_s", "--hold"),
                             ("dt_s", "--dt"), ("control_every", "--control-every"),
                             ("q0", "--q0"), ("qf", "--qf")):
@@ -1010,7 +1011,7 @@ def cmd_tune(args: argparse.Namespace) -> int:
     try:
         hardware = get_hardware(args.hardware)
     except ValueError as exc:
-        raise _usage(args, f"--hardware: {_one_line(exc)}") from None
+        raise _usage(args, f"--hardware: {one_line(exc)}") from None
     bar = _run_bar("tune", args.trials, disable=args.json)
     try:
         result = tune(args.controller, trials=args.trials, seed=args.seed, out_dir=args.out,
@@ -1070,7 +1071,7 @@ def _with_hardware_and_params(args: argparse.Namespace, specs: list[Any]) -> lis
     try:
         hw = get_hardware(args.hardware)
     except ValueError as exc:
-        raise _usage(args, f"--hardware: {_one_line(exc)}") from None
+        raise _usage(args, f"--hardware: {one_line(exc)}") from None
     per = _gains(args, args.controllers)
     if hw == get_hardware("ideal") and not per:
         return specs
@@ -1231,7 +1232,7 @@ def _on_sigterm(signum: int, frame: Any) -> None:
 def _warning_line(message: Any, category: type, filename: str, lineno: int,
                   file: Any = None, line: str | None = None) -> None:
     """Show a warning as one line on stderr (not Python's two-line format)."""
-    print(f"pumactl: warning: {_one_line(message)}", file=file or sys.stderr)
+    print(f"pumactl: warning: {one_line(message)}", file=file or sys.stderr)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -1284,10 +1285,10 @@ def _main(argv: Sequence[str] | None) -> int:
             return EXIT_USAGE
         return int(args.func(args))
     except UsageError as exc:
-        print(f"{exc.prog or _prog(argv)}: error: {_one_line(exc)}", file=sys.stderr)
+        print(f"{exc.prog or _prog(argv)}: error: {one_line(exc)}", file=sys.stderr)
         return EXIT_USAGE
     except (ValueError, OutputExistsError) as exc:
-        print(f"{_prog(argv)}: error: {_one_line(exc)}", file=sys.stderr)
+        print(f"{_prog(argv)}: error: {one_line(exc)}", file=sys.stderr)
         return EXIT_USAGE
     except BrokenPipeError:  # e.g. piped into `head`
         return EXIT_OK
@@ -1298,10 +1299,10 @@ def _main(argv: Sequence[str] | None) -> int:
         print(f"{_prog(argv)}: terminated", file=sys.stderr)
         return EXIT_TERMINATED
     except ImportError as exc:  # an optional dependency missing: says what to install
-        print(f"{_prog(argv)}: error: {_one_line(exc)}", file=sys.stderr)
+        print(f"{_prog(argv)}: error: {one_line(exc)}", file=sys.stderr)
         return EXIT_USAGE
     except Exception as exc:  # a failed run: one line, no traceback
-        print(f"{_prog(argv)}: failed: {type(exc).__name__}: {_one_line(exc)}",
+        print(f"{_prog(argv)}: failed: {type(exc).__name__}: {one_line(exc)}",
               file=sys.stderr)
         return EXIT_FAILED
 
@@ -1311,10 +1312,6 @@ def _prog(argv: Sequence[str] | None) -> str:
     words = list(sys.argv[1:] if argv is None else argv)
     command = next((w for w in words if not w.startswith("-")), None)
     return f"pumactl {command}" if command and re.fullmatch(r"[a-z-]+", command) else "pumactl"
-
-
-def _one_line(exc: BaseException) -> str:
-    return " ".join(str(exc).split())
 
 
 if __name__ == "__main__":  # pragma: no cover

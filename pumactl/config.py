@@ -25,7 +25,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from pumactl import params
-from pumactl._validate import _short, finite_float, vector
+from pumactl._validate import finite_float, short_repr, vector
 from pumactl.hardware import HardwareProfile, get_hardware
 
 __all__ = ["DEFAULT_DT_S", "DEFAULT_DURATION_S", "DEFAULT_HOLD_S", "RunConfig"]
@@ -84,11 +84,11 @@ class RunConfig:
                                 ("hold_s", self.hold_s, {"nonnegative": True}),
                                 ("dt_s", self.dt_s, {"positive": True})):
             if isinstance(value, (str, bytes, bool)):
-                raise ValueError(f"{name} must be a real number, got {_short(value)}")
+                raise ValueError(f"{name} must be a real number, got {short_repr(value)}")
             object.__setattr__(self, name, finite_float(name, value, **kw))
         ce = self.control_every
         if isinstance(ce, bool) or not isinstance(ce, (int, np.integer)) or ce < 1:
-            raise ValueError(f"control_every must be an integer >= 1, got {_short(ce)}")
+            raise ValueError(f"control_every must be an integer >= 1, got {short_repr(ce)}")
         object.__setattr__(self, "control_every", int(ce))
         object.__setattr__(self, "q0", _tuple6("q0", self.q0))
         object.__setattr__(self, "qf", _tuple6("qf", self.qf))

@@ -40,7 +40,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from pumactl import params
-from pumactl._validate import _short, finite_float
+from pumactl._validate import finite_float, short_repr
 from pumactl.trajectory import jtraj
 
 __all__ = [
@@ -87,11 +87,11 @@ class Payload:
             pos = np.array(self.pos_m, dtype=np.float64)
         except (TypeError, ValueError):
             raise ValueError(
-                f"pos_m must be a sequence of 3 numbers, got {_short(self.pos_m)}"
+                f"pos_m must be a sequence of 3 numbers, got {short_repr(self.pos_m)}"
             ) from None
         if pos.shape != (3,):
             raise ValueError(
-                f"pos_m must have shape (3,), got shape {pos.shape}: {_short(self.pos_m)}"
+                f"pos_m must have shape (3,), got shape {pos.shape}: {short_repr(self.pos_m)}"
             )
         if not np.all(np.isfinite(pos)):
             raise ValueError(f"pos_m must be finite, got {pos.tolist()}")
@@ -123,14 +123,14 @@ def _states(name: str, value: ArrayLike) -> NDArray[np.float64]:
         arr = np.array(value, dtype=np.float64)
     except (TypeError, ValueError):
         raise ValueError(
-            f"{name} must be an array of shape (6,) or (n, 6), got {_short(value)}"
+            f"{name} must be an array of shape (6,) or (n, 6), got {short_repr(value)}"
         ) from None
     if not (arr.ndim in (1, 2) and arr.shape[-1] == NJ and arr.shape[0] > 0):
         raise ValueError(
-            f"{name} must have shape (6,) or (n, 6), got shape {arr.shape}: {_short(value)}"
+            f"{name} must have shape (6,) or (n, 6), got shape {arr.shape}: {short_repr(value)}"
         )
     if not np.all(np.isfinite(arr)):
-        raise ValueError(f"{name} must be finite, got {_short(arr.tolist())}")
+        raise ValueError(f"{name} must be finite, got {short_repr(arr.tolist())}")
     return arr
 
 
@@ -255,7 +255,7 @@ def inertial_parameters(
     """
     _choice("payload_mode", payload_mode, PAYLOAD_MODES)
     if payload is not None and not isinstance(payload, Payload):
-        raise ValueError(f"payload must be a Payload or None, got {_short(payload)}")
+        raise ValueError(f"payload must be a Payload or None, got {short_repr(payload)}")
     mass = params.MASS_KG.astype(np.float64).copy()
     com = params.COM_M.astype(np.float64).copy()
     inertia = np.array([np.diag(d) for d in params.INERTIA_DIAG_KGM2], dtype=np.float64)
@@ -543,7 +543,7 @@ def paper_disturbance_computation(
     """
     frac = finite_float("fraction", fraction, nonnegative=True)
     if isinstance(n, bool) or not isinstance(n, (int, np.integer)):
-        raise ValueError(f"n must be an integer >= 2, got {_short(n)}")
+        raise ValueError(f"n must be an integer >= 2, got {short_repr(n)}")
     q, qd, qdd = jtraj(q0, qf, int(n))
     tau = rne(q, qd, qdd, motor_inertia=motor_inertia, friction=friction, payload=payload,
               payload_mode=payload_mode)

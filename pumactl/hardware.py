@@ -61,7 +61,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from pumactl import params
-from pumactl._validate import _short, finite_float, vector
+from pumactl._validate import finite_float, short_repr, vector
 
 __all__ = [
     "FIELDS", "HARDWARE", "HardwareProfile", "PUMA_TORQUE_LIMITS_NM", "Sensor", "TorquePath",
@@ -104,7 +104,7 @@ def _whole(name: str, value: Any) -> int:
         if isinstance(value, float) and math.isfinite(value) and value == int(value):
             value = int(value)
         else:
-            raise ValueError(f"{name} must be a whole number >= 0, got {_short(value)}")
+            raise ValueError(f"{name} must be a whole number >= 0, got {short_repr(value)}")
     if value < 0:
         raise ValueError(f"{name} must be a whole number >= 0, got {value}")
     return int(value)
@@ -139,9 +139,9 @@ class HardwareProfile:
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name.strip():
-            raise ValueError(f"name must be a non-empty string, got {_short(self.name)}")
+            raise ValueError(f"name must be a non-empty string, got {short_repr(self.name)}")
         if not isinstance(self.description, str):
-            raise ValueError(f"description must be a string, got {_short(self.description)}")
+            raise ValueError(f"description must be a string, got {short_repr(self.description)}")
         set_ = object.__setattr__
         set_(self, "torque_limit_nm", _optional_vector("torque_limit_nm", self.torque_limit_nm))
         set_(self, "encoder_counts_per_rev",
@@ -150,7 +150,7 @@ class HardwareProfile:
         set_(self, "noise_seed", _whole("noise_seed", self.noise_seed))
         if self.velocity not in VELOCITY_MODES:
             raise ValueError(f"velocity must be one of {', '.join(VELOCITY_MODES)}, got "
-                             f"{_short(self.velocity)}")
+                             f"{short_repr(self.velocity)}")
         set_(self, "velocity_filter_hz",
              finite_float("velocity_filter_hz", self.velocity_filter_hz, positive=True))
         set_(self, "delay_periods", _whole("delay_periods", self.delay_periods))
@@ -297,7 +297,7 @@ def get_hardware(spec: str | Path | HardwareProfile | Mapping[str, Any] | None
         return HardwareProfile.from_json(spec)
     if isinstance(spec, str) and spec in HARDWARE:
         return HARDWARE[spec]
-    raise ValueError(f"unknown hardware profile {_short(spec)}; valid: "
+    raise ValueError(f"unknown hardware profile {short_repr(spec)}; valid: "
                      f"{', '.join(HARDWARE)}, or a FILE.json with the fields "
                      f"{', '.join(FIELDS)}")
 

@@ -60,8 +60,9 @@ import mujoco
 import numpy as np
 
 from pumactl import params
-from pumactl._validate import _short
+from pumactl._validate import short_repr
 from pumactl.config import DEFAULT_DT_S, DEFAULT_DURATION_S, DEFAULT_HOLD_S
+from pumactl.provenance import cpu_name, usable_cores
 
 DEFAULT_REPEATS = 9
 """Round-robin rounds of the full run."""
@@ -150,10 +151,9 @@ def machine_info() -> dict[str, Any]:
         ``loadavg`` (1, 5, 15 min; ``None`` where the OS has none).
     """
     return {
-        "cpu": _cpu_model(),
+        "cpu": cpu_name(),
         "logical_cores": os.cpu_count(),
-        "usable_cores": len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity")
-        else os.cpu_count(),
+        "usable_cores": usable_cores(),
         "python": f"{platform.python_implementation()} {platform.python_version()}",
         "mujoco": mujoco.__version__,
         "numpy": np.__version__,
@@ -167,18 +167,6 @@ def _fuzzy_backend() -> str:
     from pumactl.controllers.fuzzy.engine import resolve_backend
 
     return resolve_backend()
-
-
-def _cpu_model() -> str:
-    try:
-        with open("/proc/cpuinfo", encoding="utf-8", errors="replace") as f:
-            for line in f:
-                key, _, value = line.partition(":")
-                if key.strip() in ("model name", "Hardware", "Processor") and value.strip():
-                    return value.strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine() or "unknown"
 
 
 def _loadavg() -> list[float] | None:
@@ -406,7 +394,7 @@ def _median(values: list[float]) -> float:
 
 def _check_args(quick: Any, repeats: Any, steps: Any, progress: Any) -> tuple[int, int]:
     if not isinstance(quick, (bool, np.bool_)):
-        raise ValueError(f"quick must be True or False, got {_short(quick)}")
+        raise ValueError(f"quick must be True or False, got {short_repr(quick)}")
     checked = []
     for name, value, default, low in (
             ("repeats", repeats, QUICK_REPEATS if quick else DEFAULT_REPEATS, 1),
@@ -416,13 +404,13 @@ def _check_args(quick: Any, repeats: Any, steps: Any, progress: Any) -> tuple[in
         if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) \
                 or value < low:
             raise ValueError(f"{name} must be an integer >= {low} (or None for {default}), "
-                             f"got {_short(value)}")
+                             f"got {short_repr(value)}")
         checked.append(int(value))
     if checked[1] > 10_000_000:
         raise ValueError(f"steps must be <= 10000000, got {checked[1]}")
     if progress is not None and not callable(progress):
         raise ValueError(f"progress must be callable as progress(done, total) or None, got "
-                         f"{_short(progress)}")
+                         f"{short_repr(progress)}")
     return checked[0], checked[1]
 
 
@@ -670,7 +658,7 @@ def format_table(report: dict[str, Any]) -> str:
     need = ("machine", "us_per_step", "realtime_factor", "ratios", "targets")
     if not isinstance(report, dict) or any(k not in report for k in need):
         raise ValueError(f"report must be the dict run_perf returned (keys {need}), got "
-                         f"{_short(report)}")
+                         f"{short_repr(report)}")
     m = report["machine"]
     s = report.get("settings", {})
     us = report["us_per_step"]

@@ -15,7 +15,7 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
-__all__ = ["git_commit", "package_versions", "provenance"]
+__all__ = ["cpu_name", "git_commit", "package_versions", "provenance", "usable_cores"]
 
 PACKAGES = ("pumactl", "mujoco", "numpy", "scipy", "scikit-fuzzy", "matplotlib", "mediapy",
             "optuna")
@@ -30,6 +30,29 @@ def package_versions() -> dict[str, str | None]:
         except metadata.PackageNotFoundError:
             out[name] = None
     return out
+
+
+def usable_cores() -> int:
+    """CPU cores this process may run on (its affinity; every logical core where the OS has
+    no affinity), at least 1."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not Linux
+        return os.cpu_count() or 1
+
+
+def cpu_name() -> str:
+    """The CPU's model name (``/proc/cpuinfo``; :func:`platform.processor` elsewhere), or
+    ``"unknown"``."""
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8", errors="replace") as f:
+            for line in f:
+                key, _, value = line.partition(":")
+                if key.strip() in ("model name", "Hardware", "Processor") and value.strip():
+                    return value.strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine() or "unknown"
 
 
 def git_commit(path: str | Path | None = None) -> str | None:

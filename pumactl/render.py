@@ -59,7 +59,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from pumactl import params
 from pumactl._gl import RenderError
-from pumactl._validate import _short
+from pumactl._validate import one_line, short_repr
 from pumactl.frames import (
     DEFAULT_FPS,
     GHOST_RGBA,
@@ -71,6 +71,7 @@ from pumactl.frames import (
     resample,
 )
 from pumactl.model import PAYLOAD_BODY, Payload, load_model
+from pumactl.provenance import usable_cores
 
 __all__ = [
     "DEFAULT_FPS",
@@ -117,7 +118,7 @@ def ensure_gl_backend() -> str:
 
 def _size(name: str, value: Any, limit: int) -> int:
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-        raise ValueError(f"{name} must be a positive even integer [px], got {_short(value)}")
+        raise ValueError(f"{name} must be a positive even integer [px], got {short_repr(value)}")
     value = int(value)
     if value <= 0 or value % 2:
         raise ValueError(
@@ -136,7 +137,7 @@ def _angles(name: str, value: ArrayLike, n: int) -> NDArray[np.float64]:
         arr = np.asarray(value, dtype=np.float64)
     except (TypeError, ValueError):
         raise ValueError(f"{name} must be an (n, 6) array of joint angles [rad], "
-                         f"got {_short(value)}") from None
+                         f"got {short_repr(value)}") from None
     if arr.shape != (n, 6):
         raise ValueError(f"{name} must have shape ({n}, 6) (one row of 6 joint angles [rad] "
                          f"per time sample), got shape {arr.shape}")
@@ -151,7 +152,7 @@ def _log(time_s: ArrayLike, q: ArrayLike, q_ref: ArrayLike | None
     try:
         t = np.asarray(time_s, dtype=np.float64)
     except (TypeError, ValueError):
-        raise ValueError(f"time_s must be a 1-D array of times [s], got {_short(time_s)}") \
+        raise ValueError(f"time_s must be a 1-D array of times [s], got {short_repr(time_s)}") \
             from None
     if t.ndim != 1 or t.size == 0:
         raise ValueError(f"time_s must be a non-empty 1-D array of times [s], got shape {t.shape}")
@@ -174,7 +175,7 @@ def _camera_id(model: mujoco.MjModel, camera: Any) -> int:
             return -1
         if camera in names:
             return names.index(camera)
-    raise ValueError(f"camera must be one of {names + [FREE_CAMERA]}, got {_short(camera)}")
+    raise ValueError(f"camera must be one of {names + [FREE_CAMERA]}, got {short_repr(camera)}")
 
 
 # --------------------------------------------------------------------------- ffmpeg & files
@@ -224,7 +225,7 @@ def _target(path: str | os.PathLike[str], overwrite: bool) -> Path:
     try:
         target = Path(path)
     except TypeError:
-        raise ValueError(f"path must be a file path, got {_short(path)}") from None
+        raise ValueError(f"path must be a file path, got {short_repr(path)}") from None
     if target.suffix.lower() not in VIDEO_SUFFIXES:
         raise ValueError(f"path must end in one of {list(VIDEO_SUFFIXES)}, got {str(target)!r}")
     if not target.parent.is_dir():
@@ -342,7 +343,7 @@ def _progress(progress: ProgressArg, total: int | None, desc: str
     if callable(progress):
         return (lambda done: progress(done, total or 0)), (lambda: None)
     raise ValueError(f"progress must be None, a bool or a callable(done, total), "
-                     f"got {_short(progress)}")
+                     f"got {short_repr(progress)}")
 
 
 class _FfmpegWriter:
@@ -488,14 +489,9 @@ def _context_class() -> type:
         else:
             from mujoco.glfw import GLContext
     except Exception as exc:  # PyOpenGL raises ImportError, AttributeError, OSError, ...
-        raise RenderError(f"cannot load the {name!r} OpenGL backend ({_one_line(exc)}); "
-                          f"{_gl.install_hint(name)}") from None
+        raise RenderError(f"cannot load the {name!r} OpenGL backend ({type(exc).__name__}: "
+                          f"{one_line(exc, 200)}); {_gl.install_hint(name)}") from None
     return GLContext
-
-
-def _one_line(exc: BaseException) -> str:
-    text = str(exc).strip().splitlines()
-    return f"{type(exc).__name__}: {text[0][:200]}" if text else type(exc).__name__
 
 
 class _Offscreen:
@@ -517,7 +513,7 @@ class _Offscreen:
             self.close()
             raise RenderError(
                 f"cannot create an OpenGL context with MUJOCO_GL={_gl.backend()} "
-                f"({_one_line(exc)}); {_gl.install_hint(_gl.backend())}"
+                f"({type(exc).__name__}: {one_line(exc, 200)}); {_gl.install_hint(_gl.backend())}"
             ) from None
         finally:
             model.vis.quality.offsamples = samples
@@ -1050,14 +1046,14 @@ def _common(model: mujoco.MjModel, fps: Any, width: Any, height: Any, camera: An
     except (TypeError, ValueError):
         rgba = ()
     if len(rgba) != 4 or not all(0.0 <= c <= 1.0 for c in rgba):
-        raise ValueError(f"ghost_rgba must be 4 numbers in [0, 1], got {_short(ghost_rgba)}")
+        raise ValueError(f"ghost_rgba must be 4 numbers in [0, 1], got {short_repr(ghost_rgba)}")
     return fps, width, height, rgba
 
 
 def _inset(value: Any) -> str | None:
     if value is None or value in INSETS:
         return value
-    raise ValueError(f"inset must be None or one of {list(INSETS)}, got {_short(value)}")
+    raise ValueError(f"inset must be None or one of {list(INSETS)}, got {short_repr(value)}")
 
 
 def _tile(tiles: Sequence[NDArray[np.uint8]], columns: int, width: int, height: int
@@ -1249,11 +1245,7 @@ def default_workers(n_frames: int, n_panels: int) -> int:
     """Processes :func:`render_comparison_video` uses by default: every usable core (at most
     4) once there are at least 120 panel-frames to render (below that, starting the processes
     costs more than it saves), else 1."""
-    try:
-        cores = len(os.sched_getaffinity(0))
-    except AttributeError:  # not Linux
-        cores = os.cpu_count() or 1
-    return max(1, min(4, cores)) if n_frames * n_panels >= 120 else 1
+    return max(1, min(4, usable_cores())) if n_frames * n_panels >= 120 else 1
 
 
 def render_comparison_video(
@@ -1342,16 +1334,16 @@ def start_comparison_video(
     """
     target = _target(path, overwrite)
     if isinstance(runs, (str, bytes, Mapping)) or not isinstance(runs, Sequence) or not runs:
-        raise ValueError(f"runs must be a non-empty list of runs, got {_short(runs)}")
+        raise ValueError(f"runs must be a non-empty list of runs, got {short_repr(runs)}")
     if columns is None:
         columns = len(runs)
     if isinstance(columns, bool) or not isinstance(columns, (int, np.integer)) or columns < 1:
-        raise ValueError(f"columns must be an integer >= 1, got {_short(columns)}")
+        raise ValueError(f"columns must be an integer >= 1, got {short_repr(columns)}")
     columns = min(int(columns), len(runs))
     inset = _inset(inset)
     if workers is not None and (isinstance(workers, bool) or
                                 not isinstance(workers, (int, np.integer)) or workers < 1):
-        raise ValueError(f"workers must be None or an integer >= 1, got {_short(workers)}")
+        raise ValueError(f"workers must be None or an integer >= 1, got {short_repr(workers)}")
     fields = []
     for i, run in enumerate(runs):
         f = {key: _run_field(run, key) for key in _RUN_KEYS}
@@ -1476,7 +1468,7 @@ def _segment_worker(spec: dict[str, Any], frames: range, path: str, fps: float,
     except SystemExit:
         raise
     except BaseException as exc:  # reported to the parent as one line
-        errors.put((slot, f"{type(exc).__name__}: {_one_line(exc)}"))
+        errors.put((slot, f"{type(exc).__name__}: {one_line(exc, 200)}"))
         raise SystemExit(1) from None
 
 

@@ -34,6 +34,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+from pumactl import provenance as prov
 from pumactl.io import atomic_write_text
 
 __all__ = [
@@ -282,16 +283,6 @@ def file_links(names: Sequence[str], lead: str = "Files:") -> str:
 # --------------------------------------------------------------------------- provenance
 
 
-def _cpu_name() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
-
-
 def provenance(command: Sequence[str] | None = None) -> dict[str, str]:
     """What produced a report, as lines for the page: :func:`pumactl.provenance.provenance`
     (versions, git commit, command line, machine, date) plus the CPU and working directory.
@@ -299,8 +290,6 @@ def provenance(command: Sequence[str] | None = None) -> dict[str, str]:
     Args:
         command: the command line; default ``sys.argv`` (``pumactl …`` for the CLI).
     """
-    from pumactl import provenance as prov
-
     info = prov.provenance()
     argv = list(sys.argv if command is None else command)
     prefix: list[str] = []
@@ -312,18 +301,14 @@ def provenance(command: Sequence[str] | None = None) -> dict[str, str]:
         elif first.name == "__main__.py":  # python -m package ...
             prefix, argv = ["python", "-m", first.parent.name], argv[1:]
     versions = ", ".join(f"{k} {v}" for k, v in info["versions"].items() if v)
-    try:
-        cores = len(os.sched_getaffinity(0))
-    except AttributeError:
-        cores = os.cpu_count() or 0
     machine = info["machine"]
     return {
         "command": shlex.join(prefix + argv) if prefix or argv else "(library call)",
         "date (UTC)": str(info["time_utc"]),
         "packages": versions,
         "python": f"{platform.python_implementation()} {info['python']}",
-        "machine": f"{_cpu_name()} | {cores} usable of {machine.get('cpus')} cores | "
-                   f"{machine.get('platform')}",
+        "machine": f"{prov.cpu_name()} | {prov.usable_cores()} usable of "
+                   f"{machine.get('cpus')} cores | {machine.get('platform')}",
         "working directory": os.getcwd(),
         "git commit": info["git_commit"] or "none (not a git checkout)",
     }

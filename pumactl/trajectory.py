@@ -26,7 +26,7 @@ import numbers
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from pumactl._validate import _short, finite_float
+from pumactl._validate import finite_float, short_repr
 
 __all__ = ["QuinticTrajectory", "jtraj"]
 
@@ -36,10 +36,11 @@ def _joint_vector(name: str, value: ArrayLike, m: int | None = None) -> NDArray[
     try:
         arr = np.array(value, dtype=np.float64)
     except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a 1-D sequence of numbers, got {_short(value)}") from None
+        raise ValueError(f"{name} must be a 1-D sequence of numbers, "
+                         f"got {short_repr(value)}") from None
     expected = f"have shape ({m},)" if m is not None else "be a non-empty 1-D array"
     if arr.ndim != 1 or arr.size == 0 or (m is not None and arr.shape != (m,)):
-        raise ValueError(f"{name} must {expected}, got shape {arr.shape}: {_short(value)}")
+        raise ValueError(f"{name} must {expected}, got shape {arr.shape}: {short_repr(value)}")
     if not np.all(np.isfinite(arr)):
         raise ValueError(f"{name} must be finite, got {arr.tolist()}")
     return arr
@@ -52,15 +53,15 @@ def _times(name: str, value: ArrayLike) -> NDArray[np.float64]:
     except (TypeError, ValueError):
         raise ValueError(
             f"{name} must be an integer sample count or a 1-D array of times, got "
-            f"{_short(value)}"
+            f"{short_repr(value)}"
         ) from None
     if arr.ndim != 1 or arr.size < 2:
         raise ValueError(
             f"{name} as an array of times must be 1-D with at least 2 entries, got shape "
-            f"{arr.shape}: {_short(value)}"
+            f"{arr.shape}: {short_repr(value)}"
         )
     if not np.all(np.isfinite(arr)):
-        raise ValueError(f"{name} must be finite, got {_short(arr.tolist())}")
+        raise ValueError(f"{name} must be finite, got {short_repr(arr.tolist())}")
     if arr[0] < 0.0:
         raise ValueError(f"{name} must start at a time >= 0, got {name}[0] = {arr[0]}")
     if np.any(np.diff(arr) <= 0.0):
@@ -120,7 +121,7 @@ def jtraj(
         if np.ndim(t) == 0:
             raise ValueError(
                 f"t must be an integer sample count >= 2 or a 1-D array of times [s], got the "
-                f"scalar {_short(t)} (for a duration T use np.linspace(0, T, n))"
+                f"scalar {short_repr(t)} (for a duration T use np.linspace(0, T, n))"
             )
         tv = _times("t", t)
         tscal = float(tv[-1])
@@ -253,13 +254,14 @@ class QuinticTrajectory:
         try:
             tv = np.array(times, dtype=np.float64)
         except (TypeError, ValueError):
-            raise ValueError(f"times must be a 1-D array of numbers, got {_short(times)}") from None
+            raise ValueError(f"times must be a 1-D array of numbers, "
+                             f"got {short_repr(times)}") from None
         if tv.ndim == 0:
             tv = tv.reshape(1)
         if tv.ndim != 1:
             raise ValueError(f"times must be a scalar or 1-D, got shape {tv.shape}")
         if not np.all(np.isfinite(tv)):
-            raise ValueError(f"times must be finite, got {_short(tv.tolist())}")
+            raise ValueError(f"times must be finite, got {short_repr(tv.tolist())}")
         if np.any(tv < 0.0):
             raise ValueError(f"times must be >= 0 [s], got min(times) = {tv.min()}")
         s = np.minimum(tv * self._inv_t, 1.0)

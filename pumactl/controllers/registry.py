@@ -41,7 +41,7 @@ from typing import Any
 
 import numpy as np
 
-from pumactl._validate import _short
+from pumactl._validate import short_repr
 from pumactl.controllers.base import OuterLoopLaw
 from pumactl.controllers.linear import DEFAULT_KI, DEFAULT_KP, DEFAULT_KV, PDLaw, PIDLaw
 
@@ -76,12 +76,12 @@ class Tunable:
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name.isidentifier():
-            raise ValueError(f"tunable name must be an identifier, got {_short(self.name)}")
+            raise ValueError(f"tunable name must be an identifier, got {short_repr(self.name)}")
         for bound in ("low", "high"):
             v = getattr(self, bound)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
                 raise ValueError(f"tunable {self.name}: {bound} must be a finite number, "
-                                 f"got {_short(v)}")
+                                 f"got {short_repr(v)}")
         if not self.low < self.high:
             raise ValueError(f"tunable {self.name}: low must be < high, got "
                              f"[{self.low}, {self.high}]")
@@ -406,7 +406,7 @@ def get_controller(name: Any) -> ControllerEntry:
         entry = _load_plugin(name)
         REGISTRY[name] = entry
         return entry
-    raise ValueError(f"unknown controller {_short(name)}; valid: {', '.join(BUILTIN)}, or "
+    raise ValueError(f"unknown controller {short_repr(name)}; valid: {', '.join(BUILTIN)}, or "
                      "package.module:ClassName for your own law")
 
 

@@ -48,7 +48,6 @@ from __future__ import annotations
 
 import copy
 import json
-import os
 import threading
 from collections.abc import Callable, Hashable, Sequence
 from dataclasses import dataclass, field
@@ -70,6 +69,7 @@ from pumactl.metrics import (
     torque_chatter,
 )
 from pumactl.model import data_layout, has_friction
+from pumactl.provenance import usable_cores
 from pumactl.sim.guards import (
     BYTES_PER_STEP,
     CHECK_EVERY,
@@ -330,10 +330,7 @@ def _check_run_inputs(runs: Sequence[BatchRun], cfg: RunConfig) -> None:
 def resolve_nthread(nthread: int | None) -> int:
     """``nthread`` checked (an integer ≥ 1), or every usable core for ``None``."""
     if nthread is None:
-        try:
-            return len(os.sched_getaffinity(0))
-        except AttributeError:  # pragma: no cover - not Linux
-            return os.cpu_count() or 1
+        return usable_cores()
     if isinstance(nthread, bool) or not isinstance(nthread, (int, np.integer)) or nthread < 1:
         raise ValueError(f"nthread must be an integer >= 1 or None (every usable core), got "
                          f"{nthread!r}")

@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from pumactl.provenance import usable_cores
 from pumactl.sweep.runs import run_one
 from pumactl.sweep.spec import RunSpec
 from pumactl.sweep.store import _Writer, read_results
@@ -327,7 +328,7 @@ def run_sweep(specs: Iterable[RunSpec], out_csv: str | Path, *, backend: str = "
 
         longest = max(round((s.duration_s + s.hold_s) / DT_S) for s in specs)
         at_once = 1 if backend != "process" else min(
-            len(specs), int(workers) if workers is not None else (os.cpu_count() or 1))
+            len(specs), int(workers) if workers is not None else usable_cores())
         check_run_memory(longest, at_once, "the longest run of the sweep")
     if backend == "ray":
         ray = _import_ray()
@@ -343,7 +344,7 @@ def run_sweep(specs: Iterable[RunSpec], out_csv: str | Path, *, backend: str = "
             if k not in done and k not in queued:
                 queued.add(k)
                 todo.append(s)
-        n_workers = int(workers) if workers is not None else (os.cpu_count() or 1)
+        n_workers = int(workers) if workers is not None else usable_cores()
         if todo:
             _dispatch(todo, writer, backend, n_workers, workers, address, start_method,
                       ray_init, progress, skipped=len(set(keys)) - len(todo))

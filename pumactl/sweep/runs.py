@@ -13,6 +13,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from pumactl import params
+from pumactl._validate import one_line
 from pumactl.sweep.spec import (
     COLUMNS,
     DT_S,
@@ -129,9 +130,8 @@ def spec_hardware(spec: RunSpec) -> Any:
     return get_hardware(json.loads(hw) if hw.startswith("{") else hw)
 
 
-def _one_line(text: str, limit: int = 500) -> str:
-    text = " ".join(str(text).split())
-    return text if len(text) <= limit else text[: limit - 3] + "..."
+MESSAGE_CHARS = 500
+"""Longest ``message`` of a sweep row [characters] (on one line)."""
 
 
 def run_one(spec: RunSpec) -> dict[str, Any]:
@@ -154,7 +154,7 @@ def run_one(spec: RunSpec) -> dict[str, Any]:
                           hardware=spec_hardware(spec))
         m = result.metrics()
     except SimulationDiverged as exc:
-        row.update(status="diverged", message=_one_line(str(exc)))  # metrics stay NaN
+        row.update(status="diverged", message=one_line(exc, MESSAGE_CHARS))  # metrics stay NaN
     else:
         row.update(status="ok", message="")
         row.update({k: float(v) for k, v in m["overall"].items()})

@@ -13,7 +13,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from pumactl.sweep.runs import _one_line
+from pumactl._validate import one_line
+from pumactl.sweep.runs import MESSAGE_CHARS
 from pumactl.sweep.spec import _INT_FIELDS, _STR_FIELDS, COLUMNS
 
 # --------------------------------------------------------------------------------------------
@@ -22,7 +23,7 @@ from pumactl.sweep.spec import _INT_FIELDS, _STR_FIELDS, COLUMNS
 
 def _format(col: str, value: Any) -> str:
     if col in _STR_FIELDS:
-        return _one_line(value) if col == "message" else str(value)
+        return one_line(value, MESSAGE_CHARS) if col == "message" else str(value)
     if col in _INT_FIELDS:
         return str(int(value))
     x = float(value)
@@ -172,7 +173,7 @@ def _scan(path: Path, data: bytes) -> _Scan:
             out.bad.append((lineno, raw, f"not one CSV record ({exc})"))
             continue
         except ValueError as exc:
-            out.bad.append((lineno, raw, _one_line(exc, 160)))
+            out.bad.append((lineno, raw, one_line(exc, 160)))
             continue
         if row["key"] in seen:
             out.bad.append((lineno, raw, f"a second row for key {row['key']} (first on line "

@@ -27,7 +27,7 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from pumactl._validate import _short, finite_float
+from pumactl._validate import finite_float, short_repr
 from pumactl.controllers.fuzzy.rules import (
     LABELS,
     N_POINTS,
@@ -284,7 +284,7 @@ class FuzzyEngine:
             if not isinstance(arr, np.ndarray) or arr.dtype != np.float64 \
                     or arr.shape != (n,) or not arr.flags.c_contiguous:
                 raise ValueError(f"{name} must be a C-contiguous float64 array of shape "
-                                 f"({n},), got {_short(arr)}")
+                                 f"({n},), got {short_repr(arr)}")
         if not out.flags.writeable:
             raise ValueError("out must be writable")
         if self.backend != "c":
@@ -455,7 +455,7 @@ def resolve_backend(backend: Any = "auto") -> str:
             compiled kernel.
     """
     if not isinstance(backend, str) or backend not in BACKENDS:
-        raise ValueError(f"backend must be one of {list(BACKENDS)}, got {_short(backend)}")
+        raise ValueError(f"backend must be one of {list(BACKENDS)}, got {short_repr(backend)}")
     if backend == "numpy":
         return "numpy"
     if backend == "auto":
@@ -490,7 +490,7 @@ def make_engine(engine: str, rule_table: Any = PAPER_RULE_TABLE, n_points: int =
         return FuzzyEngine(rule_table, n_points, n_joints=n_joints)
     if engine == "skfuzzy":
         return SkfuzzyEngine(rule_table, n_points, n_joints=n_joints)
-    raise ValueError(f"engine must be 'fast' or 'skfuzzy', got {_short(engine)}")
+    raise ValueError(f"engine must be 'fast' or 'skfuzzy', got {short_repr(engine)}")
 
 
 def surface_slopes(engine: Engine, h: float = DEFAULT_SLOPE_STEP) -> tuple[float, float]:
@@ -554,11 +554,11 @@ def control_surface(e_norm_grid: ArrayLike, de_norm_grid: ArrayLike,
         try:
             arr = np.asarray(grid, dtype=np.float64)
         except (TypeError, ValueError):
-            raise ValueError(f"{name} must be a 1-D array of numbers, got {_short(grid)}") \
+            raise ValueError(f"{name} must be a 1-D array of numbers, got {short_repr(grid)}") \
                 from None
         if arr.ndim != 1 or arr.size == 0 or not np.all(np.isfinite(arr)):
             raise ValueError(f"{name} must be a non-empty 1-D array of finite numbers, got "
-                             f"{_short(grid)}")
+                             f"{short_repr(grid)}")
         grids.append(arr)
     e, de = np.meshgrid(grids[0], grids[1], indexing="ij")
     engine = FuzzyEngine(rule_table, n_points, n_joints=e.size)

@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from pumactl._validate import _short
+from pumactl._validate import short_repr
 
 RuleTable = tuple[tuple[str, ...], ...]
 """A 7×7 rule table: ``table[i][j]`` is the output label for e = LABELS[i], de = LABELS[j]."""
@@ -80,24 +80,24 @@ def validate_rule_table(rule_table: Any) -> RuleTable:
     expected = (f"a 7x7 table (rows: error NB..PB, columns: change of error NB..PB) of "
                 f"labels from {LABELS}")
     if isinstance(rule_table, (str, bytes)) or not _is_sized_iterable(rule_table):
-        raise ValueError(f"rule_table must be {expected}, got {_short(rule_table)}")
+        raise ValueError(f"rule_table must be {expected}, got {short_repr(rule_table)}")
     rows = list(rule_table)
     if len(rows) != 7:
         raise ValueError(f"rule_table must be {expected}, got {len(rows)} rows: "
-                         f"{_short(rule_table)}")
+                         f"{short_repr(rule_table)}")
     out: list[tuple[str, ...]] = []
     for i, row in enumerate(rows):
         if isinstance(row, (str, bytes)) or not _is_sized_iterable(row):
             raise ValueError(f"rule_table must be {expected}; row {i} ({LABELS[i]}) is "
-                             f"{_short(row)}")
+                             f"{short_repr(row)}")
         cells = list(row)
         if len(cells) != 7:
             raise ValueError(f"rule_table must be {expected}; row {i} ({LABELS[i]}) has "
-                             f"{len(cells)} entries: {_short(row)}")
+                             f"{len(cells)} entries: {short_repr(row)}")
         for j, cell in enumerate(cells):
             if not isinstance(cell, str):
                 raise ValueError(f"rule_table must be {expected}; entry [{i}][{j}] is not a "
-                                 f"string: {_short(cell)}")
+                                 f"string: {short_repr(cell)}")
             if cell not in LABELS:
                 raise ValueError(f"rule_table entry [{i}][{j}] = {cell!r} is not a known "
                                  f"label; valid labels: {', '.join(LABELS)}")
@@ -129,7 +129,7 @@ def validate_n_points(n_points: Any) -> int:
             neighbouring vertices on the grid; e.g. 13, 121, 601, 1201).
     """
     if isinstance(n_points, bool) or not isinstance(n_points, (int, np.integer)):
-        raise ValueError(f"n_points must be an integer, got {_short(n_points)}")
+        raise ValueError(f"n_points must be an integer, got {short_repr(n_points)}")
     n = int(n_points)
     if n < 13 or (n - 1) % 12 != 0:
         raise ValueError(
@@ -144,7 +144,7 @@ def validate_n_joints(n_joints: Any) -> int:
     """Return ``n_joints`` (lanes per engine call) as an int, or raise ``ValueError``."""
     if isinstance(n_joints, bool) or not isinstance(n_joints, (int, np.integer)) \
             or n_joints < 1:
-        raise ValueError(f"n_joints must be a positive integer, got {_short(n_joints)}")
+        raise ValueError(f"n_joints must be a positive integer, got {short_repr(n_joints)}")
     return int(n_joints)
 
 
