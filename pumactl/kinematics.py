@@ -47,7 +47,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.spatial.transform import Rotation
 
 from pumactl import params
-from pumactl._validate import _short, finite_float, vector
+from pumactl._validate import finite_float, short_repr, vector
 from pumactl.dynamics import fkine as _fkine_flange
 
 __all__ = [
@@ -102,16 +102,16 @@ def _homogeneous(name: str, value: ArrayLike) -> NDArray[np.float64]:
         arr = np.array(value, dtype=np.float64)
     except (TypeError, ValueError):
         raise ValueError(f"{name} must be a 4x4 homogeneous transform, got "
-                         f"{_short(value)}") from None
+                         f"{short_repr(value)}") from None
     if arr.shape != (4, 4):
         raise ValueError(f"{name} must be a 4x4 homogeneous transform, got shape {arr.shape}")
     if not np.all(np.isfinite(arr)):
-        raise ValueError(f"{name} must be finite, got {_short(arr.tolist())}")
+        raise ValueError(f"{name} must be finite, got {short_repr(arr.tolist())}")
     r = arr[:3, :3]
     if (np.abs(r.T @ r - np.eye(3)).max() > 1e-9 or np.linalg.det(r) < 0.0
             or np.abs(arr[3] - [0.0, 0.0, 0.0, 1.0]).max() > 0.0):
         raise ValueError(f"{name} must be a rigid transform (orthonormal rotation with det +1, "
-                         f"last row 0 0 0 1), got {_short(arr.tolist())}")
+                         f"last row 0 0 0 1), got {short_repr(arr.tolist())}")
     return arr
 
 
@@ -212,7 +212,7 @@ def parse_branch(name: str) -> str:
     """
     if not isinstance(name, str):
         raise ValueError(f"branch must be a string such as 'lun' or 'left-up-noflip', got "
-                         f"{_short(name)}")
+                         f"{short_repr(name)}")
     text = name.strip().lower()
     parts = [p for p in text.replace(",", "-").replace(" ", "-").split("-") if p]
     letters = "".join(_WORDS.get(p, p) for p in parts) if len(parts) > 1 else (

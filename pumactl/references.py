@@ -42,7 +42,7 @@ from scipy.spatial.transform import Rotation
 
 from pumactl import kinematics as kin
 from pumactl import params
-from pumactl._validate import _short, finite_float, vector
+from pumactl._validate import finite_float, short_repr, vector
 from pumactl.trajectory import QuinticTrajectory, jtraj
 
 __all__ = [
@@ -68,7 +68,7 @@ is ``c + r·(cos θ·u + sin θ·w)``."""
 def _times(time_s: ArrayLike) -> NDArray[np.float64]:
     t = np.array(time_s, dtype=np.float64).reshape(-1)
     if t.size == 0 or not np.all(np.isfinite(t)) or np.any(t < 0.0):
-        raise ValueError(f"time_s must be finite times >= 0 [s], got {_short(t.tolist())}")
+        raise ValueError(f"time_s must be finite times >= 0 [s], got {short_repr(t.tolist())}")
     return t
 
 
@@ -200,13 +200,13 @@ def _waypoints(name: str, value: ArrayLike) -> NDArray[np.float64]:
         arr = np.array(value, dtype=np.float64)
     except (TypeError, ValueError):
         raise ValueError(f"{name} must be rows of 6 joint angles [rad], got "
-                         f"{_short(value)}") from None
+                         f"{short_repr(value)}") from None
     if arr.ndim == 1 and arr.size == 6:
         arr = arr[None]
     if arr.ndim != 2 or arr.shape[1] != 6 or arr.shape[0] < 1:
         raise ValueError(f"{name} must have shape (m, 6) with m >= 1, got shape {arr.shape}")
     if not np.all(np.isfinite(arr)):
-        raise ValueError(f"{name} must be finite, got {_short(arr.tolist())}")
+        raise ValueError(f"{name} must be finite, got {short_repr(arr.tolist())}")
     return arr
 
 
@@ -493,7 +493,7 @@ class CartesianPolyline(CartesianReference):
         dur = np.array(self.durations_s, dtype=np.float64).reshape(-1)
         if dur.shape != (len(arr) - 1,) or not np.all(np.isfinite(dur)) or np.any(dur <= 0):
             raise ValueError(f"durations_s must be {len(arr) - 1} finite durations > 0 [s], "
-                             f"got {_short(self.durations_s)}")
+                             f"got {short_repr(self.durations_s)}")
         object.__setattr__(self, "poses", tuple(tuple(map(tuple, p)) for p in arr.tolist()))
         object.__setattr__(self, "durations_s", tuple(dur.tolist()))
         object.__setattr__(self, "_arr", (arr, np.r_[0.0, np.cumsum(dur)],
