@@ -74,9 +74,12 @@ _WORDS = {"left": "l", "right": "r", "up": "u", "down": "d", "noflip": "n", "fli
 # The kinematic constants, from the one table.
 _A2, _A3 = float(params.A_PREV_M[2]), float(params.A_PREV_M[3])
 _D2, _D3, _D4 = float(params.D_M[1]), float(params.D_M[2]), float(params.D_M[3])
-_D = _D2 + _D3                       # lateral offset of the wrist centre from the arm plane [m]
+WRIST_OFFSET_M: float = _D2 + _D3
+"""Lateral offset of the wrist centre from the arm plane [m]."""
+ELBOW_WRIST_ANGLE_RAD: float = math.atan2(_D4, _A3)
+"""Angle of the elbow-to-wrist line against link 3's x axis [rad]."""
+_D, _PHI = WRIST_OFFSET_M, ELBOW_WRIST_ANGLE_RAD  # the short names of the formulas below
 _RHO = math.hypot(_A3, _D4)          # elbow-to-wrist distance [m]
-_PHI = math.atan2(_D4, _A3)
 _RX90T = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])  # Rx(π/2)ᵀ
 REACH_M: float = math.sqrt(_D**2 + (_A2 + _RHO) ** 2)
 """Largest distance of the wrist centre from the base origin [m] (arm stretched)."""
@@ -96,7 +99,7 @@ class IKError(ValueError):
 # poses
 
 
-def _homogeneous(name: str, value: ArrayLike) -> NDArray[np.float64]:
+def homogeneous(name: str, value: ArrayLike) -> NDArray[np.float64]:
     """A finite (4, 4) rigid transform, or ``ValueError`` naming ``name``."""
     try:
         arr = np.array(value, dtype=np.float64)
@@ -248,7 +251,7 @@ def ik_branches(target: ArrayLike, tool_m: ArrayLike | None = None
         IKError: the pose is out of reach (naming it and the distance that fails), or the
             wrist centre lies on the shoulder-singular cylinder.
     """
-    t = _homogeneous("target", target)
+    t = homogeneous("target", target)
     return {name: ik_solve(t[None], name, tool_m)[0] for name in BRANCHES}
 
 
@@ -351,7 +354,7 @@ def within_limits(q: ArrayLike, limits: ArrayLike | None = None) -> NDArray[np.b
     return (qa >= lim[:, 0]) & (qa <= lim[:, 1])
 
 
-def _into_limits(q: NDArray[np.float64], lim: NDArray[np.float64]) -> NDArray[np.float64]:
+def into_limits(q: NDArray[np.float64], lim: NDArray[np.float64]) -> NDArray[np.float64]:
     """``q`` with each angle moved by whole turns into its range where that is possible."""
     out = q.copy()
     for j in range(6):
@@ -385,13 +388,13 @@ def ikine_a(target: ArrayLike, branch: str = DEFAULT_BRANCH, *,
         ValueError: a malformed target or branch name.
     """
     name = parse_branch(branch)
-    t = _homogeneous("target", target)
+    t = homogeneous("target", target)
     q = ik_branches(t, tool_m)[name]
     if limits is False:
         return q
     lim = params.JOINT_LIMITS_RAD if limits is None or limits is True else np.asarray(
         limits, dtype=np.float64)
-    q = _into_limits(q, lim)
+    q = into_limits(q, lim)
     bad = ~within_limits(q, lim)
     if bad.any():
         j = int(np.argmax(bad))
@@ -463,7 +466,7 @@ def ikine_lm(target: ArrayLike, q_init: ArrayLike | None = None, *,
     """
     from pumactl.model import pooled_data, shared_model
 
-    t = _homogeneous("target", target)
+    t = homogeneous("target", target)
     off = tool_offset(tool_m)
     tol = finite_float("tol", tol, positive=True)
     lam0 = finite_float("damping", damping, positive=True)

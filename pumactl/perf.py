@@ -245,15 +245,15 @@ class _Bench:
         from concurrent.futures import ProcessPoolExecutor
 
         from pumactl.sweep import run_one
-        from pumactl.sweep.backends import _pool_context, _worker_init
+        from pumactl.sweep.backends import pool_context, worker_init
 
         n = self.batch_n if n is None else n
         workers = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") \
             else (os.cpu_count() or 1)
         if self._pool is None:
             self._pool = ProcessPoolExecutor(max_workers=workers,
-                                             mp_context=_pool_context(None),
-                                             initializer=_worker_init,
+                                             mp_context=pool_context(None),
+                                             initializer=worker_init,
                                              initargs=(os.getpid(),))
             list(self._pool.map(run_one, self._specs(controller, workers)))
         specs = self._specs(controller, n)

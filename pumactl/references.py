@@ -357,7 +357,7 @@ class CartesianReference(Reference):
                 "pose ", "the path's pose at sample ", 1)) from None
         grid, q_grid = self._grid
         if q_grid is None:  # the grid itself: unwrap along it
-            q[0] = kin._into_limits(q[0], params.JOINT_LIMITS_RAD)
+            q[0] = kin.into_limits(q[0], params.JOINT_LIMITS_RAD)
             q = np.unwrap(q, axis=0)
             return q
         guess = np.stack([np.interp(t, grid, q_grid[:, j]) for j in range(6)], axis=1)
@@ -442,8 +442,8 @@ def _near_singularity(q: NDArray[np.float64]) -> str:
     """``", near the wrist singularity (q5 = 0.4 deg)"`` etc. for messages, or ``""``."""
     s5 = abs(math.sin(q[4]))
     t = kin.fkine(q)
-    reach = math.sqrt(max(t[0, 3] ** 2 + t[1, 3] ** 2 - kin._D**2, 0.0))
-    elbow = abs(math.sin(q[2] - kin._PHI))
+    reach = math.sqrt(max(t[0, 3] ** 2 + t[1, 3] ** 2 - kin.WRIST_OFFSET_M**2, 0.0))
+    elbow = abs(math.sin(q[2] - kin.ELBOW_WRIST_ANGLE_RAD))
     worst = min((s5, f"the wrist singularity (q5 = {math.degrees(q[4]):.1f} deg)"),
                 (reach / 0.1, f"the shoulder singularity (wrist centre {reach * 1e3:.0f} mm "
                               f"from the shoulder-singular cylinder)"),
@@ -453,7 +453,7 @@ def _near_singularity(q: NDArray[np.float64]) -> str:
 
 
 def _pose(name: str, value: ArrayLike) -> NDArray[np.float64]:
-    return kin._homogeneous(name, value)
+    return kin.homogeneous(name, value)
 
 
 def _slerp_terms(r0: NDArray[np.float64], r1: NDArray[np.float64]) -> NDArray[np.float64]:

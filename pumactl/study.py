@@ -109,11 +109,11 @@ def held_out_set(n: int, seed: int = 0) -> list[dict[str, Any]]:
 
 def _hardware_for(noise_seed: int) -> str:
     from pumactl.hardware import HARDWARE, HardwareProfile
-    from pumactl.sweep import _hardware_field
+    from pumactl.sweep import hardware_field
 
     base = HARDWARE["puma"].to_dict()
     base.pop("resolution_rad")
-    return _hardware_field(HardwareProfile.from_dict({**base, "noise_seed": noise_seed}))
+    return hardware_field(HardwareProfile.from_dict({**base, "noise_seed": noise_seed}))
 
 
 def _spec(controller: str, scenario: Mapping[str, Any], params: Mapping[str, Any],

@@ -154,9 +154,9 @@ def _check_bound(name: str, value: Any) -> float:
 
 
 def _hardware_name(hardware: Any) -> str:
-    from pumactl.sweep import _hardware_field
+    from pumactl.sweep import hardware_field
 
-    return _hardware_field(hardware)
+    return hardware_field(hardware)
 
 
 def evaluate(rows: Sequence[Mapping[str, Any]], *, chatter_bound_nm: float,

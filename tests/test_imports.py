@@ -95,7 +95,8 @@ def layer_of(mod: str) -> int:
 
 
 def where(mods: dict[str, Path], mod: str, line: int) -> str:
-    return f"{mods[mod].relative_to(PACKAGE.parent)}:{line}"
+    path = mods[mod]
+    return f"{path.relative_to(PACKAGE.parent) if path.is_relative_to(PACKAGE) else path}:{line}"
 
 
 MODS = modules()
@@ -219,3 +220,57 @@ def test_imports_inside_functions_and_from_packages_are_read(tmp_path, source, e
         if not path.exists():
             path.write_text("")
     assert imports(mods)["pumactl.probe"] == expected
+
+
+def private_uses(mods: dict[str, Path]) -> list[str]:
+    """Uses of another module's ``_name`` (``from m import _x`` or ``m._x``): a leading
+    underscore means "this file only". A private *module* (``_validate``, ``_gl``,
+    ``fuzzy._features``) may be imported anywhere inside its parent package."""
+    bad = []
+    for mod, path in mods.items():
+        if path.suffix != ".py":
+            continue
+        tree = ast.parse(path.read_text(encoding="utf-8"), str(path))
+        aliases: dict[str, str] = {}  # local name -> the package module it names
+        for node in ast.walk(tree):
+            if isinstance(node, ast.ImportFrom) and (node.module or "").startswith("pumactl"):
+                for a in node.names:
+                    full = f"{node.module}.{a.name}"
+                    if full in mods:
+                        aliases[a.asname or a.name] = full
+                        inside = mod == node.module or mod.startswith(node.module + ".")
+                        if a.name.startswith("_") and not a.name.startswith("__") and not inside:
+                            bad.append(f"{where(mods, mod, node.lineno)}: {mod} imports the "
+                                       f"private module {full} from outside its package")
+                    elif a.name.startswith("_") and not a.name.startswith("__"):
+                        bad.append(f"{where(mods, mod, node.lineno)}: {mod} imports "
+                                   f"{node.module}.{a.name}, private to its file")
+            elif isinstance(node, ast.Import):
+                for a in node.names:
+                    if a.asname and a.name in mods:
+                        aliases[a.asname] = a.name
+        for node in ast.walk(tree):
+            if (isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name)
+                    and node.value.id in aliases and node.attr.startswith("_")
+                    and not node.attr.startswith("__")):
+                bad.append(f"{where(mods, mod, node.lineno)}: {mod} uses "
+                           f"{aliases[node.value.id]}.{node.attr}, private to its file")
+    return bad
+
+
+def test_no_module_uses_another_modules_private_names():
+    bad = private_uses(MODS)
+    assert not bad, ("a leading underscore means \"this file only\": make the name public "
+                     "or keep its use at home\n" + "\n".join(bad))
+
+
+def test_the_private_check_sees_both_spellings(tmp_path):
+    (tmp_path / "a.py").write_text("_X = 1\n")
+    (tmp_path / "b.py").write_text("from pumactl.a import _X\nfrom pumactl import a as m\n"
+                                   "y = m._X\nfrom pumactl import _p\n")
+    (tmp_path / "_p.py").write_text("")
+    mods = {"pumactl.a": tmp_path / "a.py", "pumactl.b": tmp_path / "b.py",
+            "pumactl._p": tmp_path / "_p.py"}
+    found = private_uses(mods)
+    assert len(found) == 2
+    assert "imports pumactl.a._X" in found[0] and "uses pumactl.a._X" in found[1]

@@ -231,7 +231,7 @@ def test_duplicate_specs_run_once(tmp_path, monkeypatch):
 
 def test_a_second_sweep_on_the_same_csv_is_refused(tmp_path):
     path = tmp_path / "runs.csv"
-    holder = sweep._Writer(path)
+    holder = sweep.ResultsWriter(path)
     try:
         with pytest.raises(RuntimeError, match="another sweep is writing"):
             run_sweep(tiny_grid()[:1], path, backend="serial", progress=False)

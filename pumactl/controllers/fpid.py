@@ -123,9 +123,9 @@ class FuzzyPIDLaw(FuzzyLaw):
     def stacked_kernel(cls, laws: list, dt: float) -> BatchedKernel:
         """One kernel for ``laws``: :meth:`kernel`'s operations on (n, 6) arrays, the
         integral fresh (as after ``reset``) and kept per run."""
-        from pumactl.controllers.fuzzy.law import _fuzzy_stacked
+        from pumactl.controllers.fuzzy.law import fuzzy_stacked
 
-        return _fuzzy_stacked(laws, dt, integral=True)
+        return fuzzy_stacked(laws, dt, integral=True)
 
     def params(self) -> dict[str, Any]:  # type: ignore[override]
         p = super().params()

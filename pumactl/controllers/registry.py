@@ -220,14 +220,14 @@ def _flc(e_scale: Any = None, de_scale: Any = None, u_scale: Any = None, kp: Any
         PAPER_RULE_TABLE,
         FuzzyLaw,
     )
-    from pumactl.controllers.fuzzy.law import _fis_system
+    from pumactl.controllers.fuzzy.law import fis_system
 
     n = N_POINTS if n_points is None else n_points
     if fis is not None:
         if rule_table is not None:
             raise ValueError("give either rule_table or fis (whose rules are the table), "
                              "not both")
-        fis = _fis_system(fis)
+        fis = fis_system(fis)
         if all(v is None for v in (e_scale, de_scale, u_scale, kp, kv)):
             return FuzzyLaw(*fis.scales, n_points=n, engine=engine, fis=fis)
     rt = PAPER_RULE_TABLE if rule_table is None else rule_table

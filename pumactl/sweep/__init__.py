@@ -91,12 +91,12 @@ from pumactl.sweep.spec import (  # noqa: F401
     SINE_FREQUENCY_HZ,
     SPEC_FIELDS,
     RunSpec,
-    _hardware_field,
-    _params_field,
     grid,
+    hardware_field,
+    params_field,
     random_sample,
 )
-from pumactl.sweep.store import _Writer, read_results  # noqa: F401
+from pumactl.sweep.store import ResultsWriter, read_results  # noqa: F401
 
 __all__ = [
     "BACKENDS", "COLUMNS", "RANGES", "SAMPLE_FIELDS", "RunSpec", "grid", "heatmap",

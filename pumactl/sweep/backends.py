@@ -18,7 +18,7 @@ import numpy as np
 from pumactl.provenance import usable_cores
 from pumactl.sweep.runs import run_one
 from pumactl.sweep.spec import RunSpec
-from pumactl.sweep.store import _Writer, read_results
+from pumactl.sweep.store import ResultsWriter, read_results
 
 BACKENDS: tuple[str, ...] = ("batch", "process", "serial", "ray")
 """Valid ``backend`` names of :func:`run_sweep` (the first is the default)."""
@@ -28,7 +28,7 @@ BACKENDS: tuple[str, ...] = ("batch", "process", "serial", "ray")
 # backends
 
 
-def _pool_context(start_method: str | None) -> Any:
+def pool_context(start_method: str | None) -> Any:
     import multiprocessing as mp
 
     methods = mp.get_all_start_methods()
@@ -85,7 +85,7 @@ def _watch_parent(pid: int, poll_s: float) -> None:
     os._exit(3)  # the sweep is gone (SIGKILL, a crash): nobody will read our results
 
 
-def _worker_init(parent_pid: int | None = None) -> None:
+def worker_init(parent_pid: int | None = None) -> None:
     """Start a pool worker: exit as soon as ``parent_pid`` (the sweep) is gone.
 
     A worker whose sweep was killed (SIGKILL, or SIGTERM before the sweep could shut its
@@ -129,10 +129,10 @@ def _run_process(todo: list[RunSpec], emit: Callable[[dict], None], workers: int
                  start_method: str | None) -> None:
     import pumactl.sim.serial  # noqa: F401  (so that forked workers inherit it)
 
-    ctx = _pool_context(start_method)
+    ctx = pool_context(start_method)
     window = 4 * workers  # bounded in-flight work: quick to interrupt, little memory
     specs = iter(todo)
-    ex = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init,
+    ex = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=worker_init,
                              initargs=(os.getpid(),))
     clean = False
     try:
@@ -336,7 +336,7 @@ def run_sweep(specs: Iterable[RunSpec], out_csv: str | Path, *, backend: str = "
             _check_ray_address(address)  # before touching the file
     path = Path(out_csv)
     keys = [s.key() for s in specs]
-    writer = _Writer(path)
+    writer = ResultsWriter(path)
     try:
         done = writer.keys
         todo, queued = [], set()
@@ -354,7 +354,7 @@ def run_sweep(specs: Iterable[RunSpec], out_csv: str | Path, *, backend: str = "
     return [by_key[k] for k in dict.fromkeys(keys) if k in by_key]
 
 
-def _dispatch(todo: list[RunSpec], writer: _Writer, backend: str, n_workers: int,
+def _dispatch(todo: list[RunSpec], writer: ResultsWriter, backend: str, n_workers: int,
               workers: int | None, address: str | None, start_method: str | None,
               ray_init: Mapping[str, Any] | None, progress: bool, skipped: int) -> None:
     from tqdm import tqdm

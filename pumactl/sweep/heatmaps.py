@@ -12,13 +12,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from pumactl.metrics import METRIC_KEYS
-from pumactl.sweep.spec import _STR_FIELDS, COLUMNS, SAMPLE_FIELDS, SPEC_FIELDS
+from pumactl.sweep.spec import COLUMNS, SAMPLE_FIELDS, SPEC_FIELDS, STR_FIELDS
 from pumactl.sweep.store import read_results
 
 # --------------------------------------------------------------------------------------------
 # heat maps
 
-_NUMERIC_SPEC = tuple(f for f in SPEC_FIELDS if f not in _STR_FIELDS)
+_NUMERIC_SPEC = tuple(f for f in SPEC_FIELDS if f not in STR_FIELDS)
 _METRIC_COLUMNS = tuple(c for c in COLUMNS if c not in SPEC_FIELDS
                         and c not in ("key", "status", "message"))
 

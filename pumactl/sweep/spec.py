@@ -132,8 +132,8 @@ class RunSpec:
             object.__setattr__(self, "controller", _controller_name(self.controller))
         except ValueError as exc:
             raise ValueError(f"controller: {exc}") from None
-        object.__setattr__(self, "hardware", _hardware_field(self.hardware))
-        object.__setattr__(self, "params", _params_field(self.controller, self.params))
+        object.__setattr__(self, "hardware", hardware_field(self.hardware))
+        object.__setattr__(self, "params", params_field(self.controller, self.params))
         for name in RANGES:
             object.__setattr__(self, name, _check_range(name, getattr(self, name)))
         seed = self.seed
@@ -186,7 +186,7 @@ _LATER_DEFAULTS: dict[str, Any] = {
 """Fields added after the first sweep tables: left out of the key at these values."""
 
 
-def _hardware_field(value: Any) -> str:
+def hardware_field(value: Any) -> str:
     """A built-in profile name, or a custom profile as canonical JSON."""
     from pumactl.hardware import HARDWARE, HardwareProfile, get_hardware
 
@@ -203,7 +203,7 @@ def _hardware_field(value: Any) -> str:
     return json.dumps(data, sort_keys=True, separators=(",", ":"))
 
 
-def _params_field(controller: str, value: Any) -> str:
+def params_field(controller: str, value: Any) -> str:
     """The controller's base parameters as canonical JSON (``""`` for the defaults)."""
     from pumactl.params_file import check_params
 
@@ -225,8 +225,8 @@ def _params_field(controller: str, value: Any) -> str:
 
 
 SPEC_FIELDS: tuple[str, ...] = tuple(f.name for f in fields(RunSpec))
-_INT_FIELDS = frozenset({"seed"})
-_STR_FIELDS = frozenset({"controller", "key", "status", "message", "hardware", "params",
+INT_FIELDS = frozenset({"seed"})
+STR_FIELDS = frozenset({"controller", "key", "status", "message", "hardware", "params",
                          "disturbance_kind"})
 
 COLUMNS: tuple[str, ...] = (

@@ -15,25 +15,25 @@ from typing import Any
 
 from pumactl._validate import one_line
 from pumactl.sweep.runs import MESSAGE_CHARS
-from pumactl.sweep.spec import _INT_FIELDS, _STR_FIELDS, COLUMNS
+from pumactl.sweep.spec import COLUMNS, INT_FIELDS, STR_FIELDS
 
 # --------------------------------------------------------------------------------------------
 # the results file
 
 
 def _format(col: str, value: Any) -> str:
-    if col in _STR_FIELDS:
+    if col in STR_FIELDS:
         return one_line(value, MESSAGE_CHARS) if col == "message" else str(value)
-    if col in _INT_FIELDS:
+    if col in INT_FIELDS:
         return str(int(value))
     x = float(value)
     return "" if math.isnan(x) else repr(x)
 
 
 def _parse(col: str, text: str) -> Any:
-    if col in _STR_FIELDS or col not in COLUMNS:
+    if col in STR_FIELDS or col not in COLUMNS:
         return text
-    if col in _INT_FIELDS:
+    if col in INT_FIELDS:
         return int(text)
     return math.nan if text == "" else float(text)
 
@@ -213,7 +213,7 @@ def read_results(path: str | Path) -> list[dict[str, Any]]:
     return list(_iter_rows(path))
 
 
-class _Writer:
+class ResultsWriter:
     """Append rows to the results CSV, one line per write, flushed; holds a file lock.
 
     On opening, under the lock, the file is checked line by line (:func:`_scan`): an

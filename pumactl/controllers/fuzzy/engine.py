@@ -510,7 +510,7 @@ def surface_slopes(engine: Engine, h: float = DEFAULT_SLOPE_STEP) -> tuple[float
     Raises:
         ValueError: bad ``h`` or an engine with fewer than 4 lanes.
     """
-    h = _check_step(h)
+    h = check_step(h)
     n = int(engine.n_joints)
     if n < 4:
         raise ValueError(f"engine must evaluate at least 4 lanes per call, has {n}")
@@ -524,7 +524,7 @@ def surface_slopes(engine: Engine, h: float = DEFAULT_SLOPE_STEP) -> tuple[float
     return float(2.0 * d[0][0] - d[1][0]), float(2.0 * d[0][1] - d[1][1])
 
 
-def _check_step(h: Any) -> float:
+def check_step(h: Any) -> float:
     h = finite_float("h", h, positive=True)
     if h > 0.01:
         raise ValueError(f"h must be <= 0.01 (normalised units), got {h}")

@@ -221,7 +221,7 @@ class FisSystem:
         """
         from skfuzzy import control as ctrl
 
-        from pumactl.controllers.fuzzy.skfuzzy_system import _memoized_control_system_class
+        from pumactl.controllers.fuzzy.skfuzzy_system import memoized_control_system_class
 
         universe = np.linspace(-1.0, 1.0, validate_n_points(n_points))
         variables = []
@@ -251,7 +251,7 @@ class FisSystem:
                 consequent = consequent % r.weight
             rules.append(ctrl.Rule(antecedent, consequent, label=f"line {r.line}",
                                    and_func=and_func, or_func=or_func))
-        cls = _memoized_control_system_class() if memoize_rule_order else ctrl.ControlSystem
+        cls = memoized_control_system_class() if memoize_rule_order else ctrl.ControlSystem
         return cls(rules)
 
     def engine(self, kind: str = "fast", n_points: int = N_POINTS, *,

@@ -17,7 +17,7 @@ from pumactl._validate import vector
 from pumactl.controllers.base import BatchedKernel, Kernel, OuterLoopLaw
 from pumactl.controllers.fuzzy.engine import (
     DEFAULT_SLOPE_STEP,
-    _check_step,
+    check_step,
     make_engine,
     surface_slopes,
 )
@@ -95,7 +95,7 @@ class FuzzyLaw(OuterLoopLaw):
         self.e_scale = vector("e_scale", e_scale, positive=True)
         de = None if de_scale is None else vector("de_scale", de_scale, positive=True)
         us = None if u_scale is None else vector("u_scale", u_scale, positive=True)
-        self.fis = None if fis is None else _fis_system(fis)
+        self.fis = None if fis is None else fis_system(fis)
         """The :class:`~pumactl.controllers.fuzzy.fis.FisSystem` of a ``.fis`` law, else
         ``None``."""
         if self.fis is None:
@@ -200,7 +200,7 @@ class FuzzyLaw(OuterLoopLaw):
         Raises:
             ValueError: bad ``h``.
         """
-        h = _check_step(h)
+        h = check_step(h)
         zero = np.zeros(6)
         up, dn = np.empty(6), np.empty(6)
         slopes = []
@@ -278,10 +278,10 @@ class FuzzyLaw(OuterLoopLaw):
         """One kernel for ``laws``: the fast engine on all ``6·n`` inputs at once (with
         ``exact_lanes``, so a run's ``u`` does not depend on its batch), the scalings per
         run."""
-        return _fuzzy_stacked(laws, dt, integral=False)
+        return fuzzy_stacked(laws, dt, integral=False)
 
 
-def _fuzzy_stacked(laws: list, dt: float, *, integral: bool) -> BatchedKernel:
+def fuzzy_stacked(laws: list, dt: float, *, integral: bool) -> BatchedKernel:
     """The batched FLC (``integral=False``) or fuzzy PID kernel of ``laws``."""
     from pumactl.controllers.fuzzy.engine import FuzzyEngine
 
@@ -350,7 +350,7 @@ def engine_runner(engine: Any, x_e: NDArray[np.float64], x_de: NDArray[np.float6
     return run
 
 
-def _fis_system(fis: Any) -> Any:
+def fis_system(fis: Any) -> Any:
     """``fis`` as a :class:`~pumactl.controllers.fuzzy.fis.FisSystem` (a path is loaded)."""
     from pumactl.controllers.fuzzy.fis import FisSystem, load_fis
 

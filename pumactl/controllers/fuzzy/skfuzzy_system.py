@@ -50,7 +50,7 @@ from pumactl.controllers.fuzzy.rules import (
 # --------------------------------------------------------------------------- the system
 
 @functools.cache
-def _memoized_control_system_class() -> type:
+def memoized_control_system_class() -> type:
     from skfuzzy import control as ctrl
 
     class RuleOrderMemoizedControlSystem(ctrl.ControlSystem):
@@ -103,7 +103,7 @@ def build_control_system(rule_table: Any = PAPER_RULE_TABLE, n_points: int = N_P
                   label=f"e={LABELS[i]},de={LABELS[j]}")
         for i in range(7) for j in range(7)
     ]
-    cls = _memoized_control_system_class() if memoize_rule_order else ctrl.ControlSystem
+    cls = memoized_control_system_class() if memoize_rule_order else ctrl.ControlSystem
     return cls(rules)
 
 
