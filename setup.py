@@ -3,8 +3,9 @@
 * The model files live at the top of the repository (``assets/puma560.xml``,
   ``assets/scene.xml``) and a wheel carries them as the data-only package ``pumactl.assets``,
   where :func:`pumactl.model.asset_path` finds them (in a checkout or an editable install it
-  finds ``assets/`` itself). Every ``pumactl`` sub-package is discovered;
-  ``tests/test_packaging.py`` builds the wheel and checks both.
+  finds ``assets/`` itself). Every ``pumactl`` sub-package is discovered; the replay page's
+  scripts (``pumactl/web/``: vendored three.js and its licence, ``replay.js``) are package
+  data of ``pumactl``. ``tests/test_packaging.py`` builds the wheel and checks all three.
 * One optional C extension, ``pumactl.controllers.fuzzy._features``: the fuzzy engine's
   feature matrix in one call instead of ~35 NumPy calls (bit-identical; see the C file). It
   is compiled without fused multiply-add and without fast-math, which exactness needs. If no
@@ -31,7 +32,9 @@ class BuildExt(build_ext):
 setup(
     packages=[*find_packages(include=["pumactl", "pumactl.*"]), "pumactl.assets"],
     package_dir={"pumactl.assets": "assets"},
-    package_data={"pumactl.assets": ["*.xml"]},
+    package_data={"pumactl.assets": ["*.xml"],
+                  # the replay page's scripts: vendored three.js, its licence, the viewer
+                  "pumactl": ["web/*.js", "web/*.txt"]},
     ext_modules=[Extension("pumactl.controllers.fuzzy._features",
                            ["pumactl/controllers/fuzzy/_features.c"], optional=True)],
     cmdclass={"build_ext": BuildExt},

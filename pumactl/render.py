@@ -888,6 +888,25 @@ class _Painter:
         frame[:band] = np.clip(region * (1.0 - alpha) + over[..., :3] * alpha + 0.5,
                                0, 255).astype(np.uint8)
 
+    def tag(self, frame: NDArray[np.uint8], x: int, y: int, text: str) -> None:
+        """A small label on a dark box with its bottom-left corner at pixel (x, y)."""
+        from PIL import Image, ImageDraw
+
+        w = int(self.mono.getlength(text)) + 2 * self.pad
+        h = self.line + self.pad
+        x0, y0 = max(0, x), max(0, y - h)
+        x1, y1 = min(self.width, x0 + w), min(self.height, y0 + h)
+        if x1 <= x0 or y1 <= y0:
+            return
+        layer = Image.new("RGBA", (x1 - x0, y1 - y0), self.BOX_RGBA)
+        ImageDraw.Draw(layer).text((self.pad, self.pad // 2), text, font=self.mono,
+                                   fill=(*self.TEXT_RGB, 255))
+        over = np.asarray(layer, dtype=np.float32)
+        region = frame[y0:y1, x0:x1].astype(np.float32)
+        alpha = over[..., 3:4] / 255.0
+        frame[y0:y1, x0:x1] = np.clip(region * (1.0 - alpha) + over[..., :3] * alpha + 0.5,
+                                      0, 255).astype(np.uint8)
+
 
 def _overlay_rows(overlay: Overlay, t: float, q: NDArray[np.float64],
                   q_ref: NDArray[np.float64] | None, ghost: bool, payload: bool
@@ -916,6 +935,8 @@ def _overlay_rows(overlay: Overlay, t: float, q: NDArray[np.float64],
 
 INSETS = ("wrist",)
 """Close-up insets a panel can carry (``inset=``)."""
+INSET_LABELS = {"wrist": "wrist close-up (joints 4-6)"}
+"""What each inset's label says."""
 
 
 @dataclass(frozen=True)
@@ -952,6 +973,7 @@ class _Panel:
         self.q = resample(time_s, q, times)
         self.q_ref = None if q_ref is None else resample(time_s, q_ref, times)
         self.layout = _layout(width, height, overlay is not None, inset)
+        self.inset_name = inset
         self.has_payload = bool(payload_geoms(model))
         self.ghost_on = bool(ghost and q_ref is not None)
         if fits is None:
@@ -961,7 +983,7 @@ class _Panel:
         self.ghost = mujoco.MjData(model) if self.ghost_on else None
         self.ghost_rgba = tuple(float(c) for c in ghost_rgba)
         self.overlay = overlay
-        self.painter = _Painter(width, height) if overlay is not None else None
+        self.painter = _Painter(width, height) if overlay is not None or inset else None
         self.view = _Offscreen(model, width, height, _camera_id(model, camera), shadows,
                                antialias)
         self.inset_view = None
@@ -1008,6 +1030,8 @@ class _Panel:
             x0, y0, x1, y1 = self.layout.inset  # type: ignore[misc]
             close[:2], close[-2:], close[:, :2], close[:, -2:] = 235, 235, 235, 235
             img[y0:y1, x0:x1] = close
+            if self.painter is not None:
+                self.painter.tag(img, x0 + 2, y1 - 2, INSET_LABELS[self.inset_name])
         if self.painter is not None and self.overlay is not None:
             q_ref = None if self.q_ref is None else self.q_ref[k]
             self.painter.draw(img, _overlay_rows(self.overlay, float(self.times[k]),

@@ -4,8 +4,9 @@ A report is a title, an optional lead paragraph, a list of :class:`Section` s an
 provenance block (package versions, git commit, command line, machine, date). Everything it
 references — figures, videos, tables, data files — is linked by a *relative* path inside the
 output folder, so the folder can be zipped, copied or served as it is; the page loads nothing
-from the network (inline CSS, no scripts, no fonts, no CDN). :func:`check_self_contained`
-enforces that before the page is written.
+from the network (inline CSS, no fonts, no CDN; scripts only as files inside the folder, as
+the 3D replay of :mod:`pumactl.replay` ships them). :func:`check_self_contained` enforces
+that before the page is written.
 
 Building blocks (each returns an HTML fragment):
 
@@ -96,6 +97,19 @@ dl.prov { display: grid; grid-template-columns: max-content 1fr; gap: .15rem 1re
 dl.prov dt { color: var(--dim); }
 dl.prov dd { margin: 0; font-family: ui-monospace, "DejaVu Sans Mono", monospace;
              word-break: break-all; }
+.replay-view { position: relative; max-width: 118rem; }
+.replay-view canvas { display: block; width: 100%; border: 1px solid var(--rule);
+                      cursor: grab; }
+.replay-labels { position: absolute; inset: 0; pointer-events: none; overflow: hidden; }
+.replay-label { position: absolute; background: rgba(20, 26, 33, .78); color: #f2f4f6;
+                padding: .05rem .45rem; border-left: 4px solid; font-size: .85rem;
+                white-space: nowrap; }
+.replay-controls { display: flex; flex-wrap: wrap; align-items: center; gap: .4rem .9rem;
+                   margin: .45rem 0; font-size: .9rem; }
+.replay-controls input[type=range] { flex: 1 1 20rem; }
+#replay-time { font-family: ui-monospace, "DejaVu Sans Mono", monospace; min-width: 8rem; }
+.replay-swatch { display: inline-block; width: .8rem; height: .8rem; margin-right: .35rem;
+                 vertical-align: -.05rem; }
 """
 
 
@@ -347,8 +361,12 @@ def check_self_contained(page: str, folder: Path | None = None) -> None:
             raise ValueError(f"report reference {ref!r} leaves the report folder")
         if folder is not None and not (folder / ref.split("#", 1)[0]).is_file():
             raise ValueError(f"report reference {ref!r} names no file in {str(folder)!r}")
-    if re.search(r"<script|@import|url\(", page, re.I):
-        raise ValueError("report pages carry no scripts and load no external styles")
+    for tag in re.findall(r"<script\b[^>]*>", page, re.I):
+        if not re.search(r"\bsrc\s*=", tag, re.I):
+            raise ValueError("report pages carry scripts only as files in the report folder "
+                             f"(<script src=...>), not inline: {tag!r}")
+    if re.search(r"@import|url\(", page, re.I):
+        raise ValueError("report pages load no external styles")
 
 
 def write_report(out_dir: str | Path, title: str, sections: Sequence[Section], *,

@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from pumactl import params
+from pumactl import params, replay
 from pumactl.config import DEFAULT_DURATION_S, DEFAULT_HOLD_S
 from pumactl.controllers.registry import PAPER_CONTROLLERS
 from pumactl.controllers.registry import label as _label
@@ -66,6 +66,7 @@ def output_names(video: bool = True) -> list[str]:
     names += [f"compare_q5_{s}.png" for s in PAPER_SCENARIOS]
     if video:
         names.append(f"compare_{VIDEO_SCENARIO}.mp4")
+    names += replay.OUTPUT_NAMES
     return names
 
 
@@ -134,6 +135,7 @@ def reproduce(
                 [results[(c, VIDEO_SCENARIO)] for c in CONTROLLERS],
                 width=video_size[0], height=video_size[1], overwrite=True, progress=True,
                 antialias=False,  # half the software-GL cost: reproduce near 25 s on 2 cores
+                inset="wrist",  # joint 5's sag (the FLC's large error) shows in the close-up
             )  # a failure before job.wait() cancels it at exit (workers stopped, files gone)
 
     say("writing figures")
@@ -179,6 +181,9 @@ def reproduce(
     say("computing the disturbance vector (Fig. 14)")
     atomic_write_text(out / "fig14_disturbance.md", disturbance_markdown())
 
+    say("recording the 3D replay")
+    replay.write_replay(out, [results[(c, s)] for s in PAPER_SCENARIOS for c in everyone],
+                        scenario=VIDEO_SCENARIO)
     rows = [results[(c, s)].report() for s in PAPER_SCENARIOS for c in everyone]
     write_matrix(rows, out, overwrite=True)
     note = _settings_note(hardware, controller_params)
@@ -393,7 +398,8 @@ def index_markdown(rows: list[dict[str, Any]], verdict_text: str, duration_s: fl
     if video:
         lines.append(f"- Video: [PD-CTC, PID-CTC and FLC in {VIDEO_SCENARIO}]"
                      f"(compare_{VIDEO_SCENARIO}.mp4) (H.264 MP4; the translucent arm is the "
-                     "reference pose)")
+                     "reference pose; the close-up follows the wrist)")
+    lines.append("- 3D replay of every run (turn, zoom, scrub in time): [index.html](index.html)")
     lines += ["", "## FLC scaling used", "",
               f"- S_e = {flc_params['e_scale'][0]:.4g} rad, "
               f"S_Δe = {flc_params['de_scale'][0]:.4g} rad/s, "
@@ -421,11 +427,17 @@ def reproduce_report(out: Path, rows: list[dict[str, Any]], verdict_text: str, *
                 + figure("rms_error_bars.png", "RMS error per controller and scenario",
                          wide=True)),
     ]
+    sections.append(Section("Replay in 3D", replay.replay_html(
+        "Every run of this report, one scenario at a time: drag to turn the view, scroll to "
+        "zoom, play or move the time slider. The solid arm is the plant, the translucent "
+        "cyan arm the reference pose, the gold box the payload; the table gives "
+        "e = q_d − q per joint at the slider's time.")))
     if video_file:
         sections.append(Section("Video", video_block(
             video_file, f"PD-CTC, PID-CTC and FLC side by side in {VIDEO_SCENARIO}: the "
             "solid arm is the plant, the translucent cyan arm the reference pose, the gold "
-            "box the payload")))
+            "box the payload; the close-up at the top right follows the wrist, where "
+            "joint 5's error shows")))
     sections.append(Section("Three controllers on one figure", figure_grid(
         [(f"compare_q5_{s}.png", f"joint 5, {s}") for s in PAPER_SCENARIOS])))
     figs = []

@@ -74,6 +74,57 @@ def missing_tool(what: str, install: str) -> None:
     pytest.skip(message)
 
 
+# --------------------------------------------------------------------------- the browser
+
+CHROMIUM = ("/usr/bin/chromium", "/usr/bin/chromium-browser")
+CHROMEDRIVER = ("/usr/bin/chromedriver", "/usr/lib/chromium/chromedriver")
+BROWSER_INSTALL = "apt-get install -y chromium chromium-driver && pip install selenium"
+
+
+@pytest.fixture(scope="module")
+def browser():
+    """Debian's headless Chromium driven by selenium (nothing is downloaded); WebGL stays on
+    (software rendering: no ``--use-gl=swiftshader``, which turns it off). Console messages
+    are kept for ``get_log("browser")``."""
+    import shutil
+
+    chromium = next((p for p in CHROMIUM if Path(p).is_file()), None)
+    driver_exe = next((p for p in CHROMEDRIVER if Path(p).is_file()),
+                      shutil.which("chromedriver"))
+    try:
+        from selenium import webdriver
+        from selenium.webdriver.chrome.service import Service
+    except ImportError:
+        missing_tool("selenium", BROWSER_INSTALL)
+    if chromium is None or driver_exe is None:
+        missing_tool("Debian's chromium / chromium-driver", BROWSER_INSTALL)
+    opts = webdriver.ChromeOptions()
+    opts.binary_location = chromium
+    for arg in ("--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage",
+                "--allow-file-access-from-files", "--autoplay-policy=no-user-gesture-required",
+                "--enable-unsafe-swiftshader", "--window-size=1400,1000", "--mute-audio"):
+        opts.add_argument(arg)
+    opts.set_capability("goog:loggingPrefs", {"browser": "ALL"})
+    driver = webdriver.Chrome(service=Service(executable_path=driver_exe), options=opts)
+    try:
+        yield driver
+    finally:
+        driver.quit()
+
+
+def wait_for(driver, script: str, timeout: float = 30.0):
+    """The value of ``script`` in the page once it is truthy (or the last one after
+    ``timeout`` [s])."""
+    import time
+
+    deadline = time.monotonic() + timeout
+    value = driver.execute_script(script)
+    while not value and time.monotonic() < deadline:
+        time.sleep(0.2)
+        value = driver.execute_script(script)
+    return value
+
+
 # --------------------------------------------------------------------------- processes
 
 

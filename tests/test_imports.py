@@ -24,7 +24,8 @@ LAYERS: list[tuple[str, tuple[str, ...]]] = [
     ("scenarios", ("pumactl.scenarios", "pumactl.params_file")),
     # drawing knows nothing of the closed loop: it draws the arrays and results it is given
     # (so a result may hand itself to plots)
-    ("drawing", ("pumactl.frames", "pumactl.plots", "pumactl.render", "pumactl.report_html")),
+    ("drawing", ("pumactl.frames", "pumactl.plots", "pumactl.render", "pumactl.replay",
+                 "pumactl.report_html")),
     ("sim", ("pumactl.sim",)),
     ("experiments", ("pumactl.sweep", "pumactl.tune", "pumactl.study", "pumactl.reproduce",
                      "pumactl.matrix", "pumactl.perf", "pumactl.viewer")),

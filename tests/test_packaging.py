@@ -50,6 +50,10 @@ def test_wheel_contains_the_model_files_and_every_module(wheel: Path) -> None:
     assert not missing, f"not in the wheel (see setup.py): {missing}"
     for name in ("assets/scene.xml", "assets/puma560.xml"):
         assert zipfile.ZipFile(wheel).read(f"pumactl/{name}") == (ROOT / name).read_bytes()
+    # the replay page's scripts: vendored three.js with its licence, and the viewer
+    for name in ("three.min.js", "three-LICENSE.txt", "replay.js"):
+        path = ROOT / "pumactl" / "web" / name
+        assert zipfile.ZipFile(wheel).read(f"pumactl/web/{name}") == path.read_bytes(), name
     # the compiled fuzzy feature kernel (setup.py builds it; its C source stays out)
     assert any(n.startswith("pumactl/controllers/fuzzy/_features.") and
                n.endswith((".so", ".pyd")) for n in names), sorted(names)
@@ -79,6 +83,11 @@ def test_fresh_venv_with_only_the_wheel_loads_the_model(wheel: Path, tmp_path: P
         "from pumactl.controllers.fuzzy import _features, FuzzyEngine\n"
         "assert _features.__file__.startswith(" + repr(site) + "), _features.__file__\n"
         "assert FuzzyEngine().backend == 'c'\n"
+        "import pathlib, tempfile\n"
+        "from pumactl import replay\n"  # the installed replay writes its scripts from the wheel
+        "d = pathlib.Path(tempfile.mkdtemp())\n"
+        "replay.write_replay(d, [{'time_s': [0.0, 0.1], 'q': [[0.0] * 6] * 2, 'q_d': None}])\n"
+        "assert (d / 'replay' / 'three.min.js').stat().st_size > 500_000\n"
         "print(p, model.nq, model.ncam)\n"
     )
     env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH",)}

@@ -207,6 +207,11 @@ def test_wrist_inset_puts_a_framed_close_up_in_the_top_right_corner(model, log) 
     assert x1 - x0 >= 0.3 * 320 and y0 >= render._Painter(320, 240).band_px
     assert (inset[:, y0, x0:x1] == 235).all()  # its light border
     assert np.abs(inset[:, y0:y1, x0:x1].astype(int) - plain[:, y0:y1, x0:x1]).mean() > 5
+    # its label: a dark box with light text at the close-up's bottom left
+    painter = render._Painter(320, 240)
+    h = painter.line + painter.pad
+    tag = inset[:, y1 - 2 - h:y1 - 2, x0 + 2:x0 + 2 + 3 * painter.px].astype(int)
+    assert (tag.mean(axis=3) < 80).mean() > 0.5 and (tag.min(axis=3) > 200).any()
     with pytest.raises(ValueError, match="inset"):
         render.render_frames(model, log["time_s"], log["q"], inset="elbow", **kw)
 

@@ -10,26 +10,15 @@ the test; elsewhere it skips, saying what to install.
 from __future__ import annotations
 
 import os
-import shutil
-import time
 from pathlib import Path
 
 import pytest
-from conftest import missing_tool
+from conftest import wait_for as _wait
 
 from pumactl import report_html
 
 ROOT = Path(__file__).resolve().parents[1]
 ARTIFACTS = Path(os.environ.get("PUMACTL_TEST_ARTIFACTS", ROOT / "test-artifacts"))
-CHROMIUM = ("/usr/bin/chromium", "/usr/bin/chromium-browser")
-CHROMEDRIVER = ("/usr/bin/chromedriver", "/usr/lib/chromium/chromedriver")
-INSTALL = "apt-get install -y chromium chromium-driver && pip install selenium"
-
-
-def _missing(what: str) -> None:
-    missing_tool(what, INSTALL)
-
-
 # ------------------------------------------------------------------ building blocks
 
 
@@ -102,6 +91,7 @@ def test_reproduce_writes_a_page_that_references_only_its_own_files(report) -> N
     page = report.read_text()
     refs = set(re.findall(r'(?:src|href)="([^"#][^"]*)"', page))
     assert "compare_disturbance+payload.mp4" in refs and "rms_error_bars.png" in refs
+    assert {"replay/three.min.js", "replay/replay-data.js", "replay/replay.js"} <= refs
     for ref in refs:
         assert (report.parent / ref).is_file(), ref
     assert "<video" in page and "does not hold" in page and "Provenance" in page
@@ -125,41 +115,6 @@ def test_bench_writes_a_page_with_the_table_the_chart_and_provenance(bench_page)
     assert "bench --controllers pd,flc" in page  # the command line, in the provenance
 
 
-@pytest.fixture(scope="module")
-def browser():
-    chromium = next((p for p in CHROMIUM if Path(p).is_file()), None)
-    driver_exe = next((p for p in CHROMEDRIVER if Path(p).is_file()),
-                      shutil.which("chromedriver"))
-    try:
-        from selenium import webdriver
-        from selenium.webdriver.chrome.service import Service
-    except ImportError:
-        _missing("selenium")
-    if chromium is None or driver_exe is None:
-        _missing("Debian's chromium / chromium-driver")
-    opts = webdriver.ChromeOptions()
-    opts.binary_location = chromium
-    for arg in ("--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage",
-                "--allow-file-access-from-files", "--autoplay-policy=no-user-gesture-required",
-                "--window-size=1400,1000", "--mute-audio"):
-        opts.add_argument(arg)
-    opts.set_capability("goog:loggingPrefs", {"browser": "ALL"})
-    driver = webdriver.Chrome(service=Service(executable_path=driver_exe), options=opts)
-    try:
-        yield driver
-    finally:
-        driver.quit()
-
-
-def _wait(driver, script: str, timeout: float = 30.0):
-    deadline = time.monotonic() + timeout
-    value = driver.execute_script(script)
-    while not value and time.monotonic() < deadline:
-        time.sleep(0.2)
-        value = driver.execute_script(script)
-    return value
-
-
 def test_report_in_headless_chromium_loads_every_image_and_plays_the_video(report,
                                                                         browser) -> None:
     browser.get(report.as_uri())
@@ -177,6 +132,11 @@ def test_report_in_headless_chromium_loads_every_image_and_plays_the_video(repor
     size = browser.execute_script("const v = document.querySelector('video'); "
                                   "return [v.videoWidth, v.videoHeight, v.duration]")
     assert size[0] == 3 * 640 and size[1] == 480 and size[2] > 0.5
+    # the 3D replay holds every run (3 controllers x 4 scenarios), the video's scenario first
+    assert _wait(browser, "return window.pumactlReplay && window.pumactlReplay.ready")
+    assert browser.execute_script("return window.pumactlReplay.scenario()") == \
+        "disturbance+payload"
+    assert browser.execute_script("return window.PUMACTL_REPLAY.runs.length") == 12
     errors = [e for e in browser.get_log("browser") if e.get("level") == "SEVERE"]
     assert not errors, errors
     # the whole page as the browser shows it, kept as a test artefact
