@@ -736,8 +736,10 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     if args.decimate > 1 and args.out is None:
         raise _usage(args, "--decimate needs --out DIR (it thins the saved log)")
     scenario = _scenario(args, args.scenario)
-    outputs = ["run.npz", "run.csv", "run.json", "tracking.png"] + \
-        (["run.mp4"] if args.video else [])
+    from pumactl.replay import OUTPUT_NAMES as REPLAY_FILES
+
+    outputs = ["run.npz", "run.csv", "run.json", "tracking.png", "index.html",
+               *REPLAY_FILES] + (["run.mp4"] if args.video else [])
     if args.out is not None:
         prepare_output_dir(args.out, outputs, overwrite=args.overwrite)
     progress = None if args.json else _progress_bar("simulate")
@@ -779,17 +781,22 @@ def cmd_bench(args: argparse.Namespace) -> int:
     args.controllers = [_controller(args, c, "--controllers") for c in args.controllers]
     config = _config(args)
     params = _gains(args, args.controllers)
-    prepare_output_dir(args.out, [*MATRIX_FILES, "index.html"], overwrite=args.overwrite)
+    from pumactl.replay import OUTPUT_NAMES as REPLAY_FILES
+
+    prepare_output_dir(args.out, [*MATRIX_FILES, "index.html", *REPLAY_FILES],
+                       overwrite=args.overwrite)
     total = len(args.controllers) * len(args.scenarios)
     bar = _run_bar("bench", total, disable=args.json)
+    runs: list[Any] = []  # for the 3D replay
     try:
         rows = run_matrix(args.controllers, [_scenario(args, s) for s in args.scenarios],
                           config, params=params,
-                          progress=lambda done, n, label: bar.update_to(done, label))
+                          progress=lambda done, n, label: bar.update_to(done, label),
+                          on_result=runs.append)
     finally:
         bar.close()
     files = {k: str(v) for k, v in write_matrix(rows, args.out, overwrite=True).items()}
-    files["html"] = str(bench_report(args.out, rows, command=args.argv))
+    files["html"] = str(bench_report(args.out, rows, runs=runs, command=args.argv))
     if args.json:
         print(json.dumps({"rows": rows, "files": files}))
     else:
@@ -1130,7 +1137,37 @@ def _simulate_extras(result: Any, args: argparse.Namespace) -> dict[str, str]:
             args.out / "run.mp4", result.time_s, result.q, result.q_d,
             controller=label(result.controller), scenario=result.scenario_name,
             overwrite=args.overwrite))
+    files["html"] = str(_simulate_page(result, args))
     return files
+
+
+def _simulate_page(result: Any, args: argparse.Namespace) -> Path:
+    """``index.html`` of ``simulate --out``: the metrics, the 3D replay, the figure, the
+    video (with ``--video``) and the files, from the report blocks."""
+    import html
+
+    from pumactl import replay
+    from pumactl.controllers.registry import label
+    from pumactl.report_html import Section, figure, file_links, provenance, write_report
+    from pumactl.report_html import video as video_block
+
+    replay.write_replay(args.out, [result])
+    r = result.report()
+    sections = [
+        Section("Metrics", f"<pre>{html.escape(metrics_table(r))}</pre>"),
+        Section("Replay in 3D", replay.replay_html(
+            "Drag to turn the view, scroll to zoom, play or move the time slider; the "
+            "translucent cyan arm is the reference pose, the table e = q_d − q per joint.")),
+        Section("Tracking", figure("tracking.png", "joint angles and errors", wide=True)),
+    ]
+    if args.video:
+        sections.append(Section("Video", video_block("run.mp4")))
+    sections.append(Section("Files", file_links(["run.npz", "run.csv", "run.json"])))
+    lead = (f"{r['duration_s']:g} s move + {r['hold_s']:g} s hold at dt = {r['dt_s']:g} s. "
+            "Errors are `e = q_d − q`.")
+    return write_report(args.out, f"pumactl simulate: {label(result.controller)} in "
+                        f"{result.scenario_name}", sections, lead=lead,
+                        info=provenance(args.argv))
 
 
 def _write_run_meta(path: Path, result: Any, args: argparse.Namespace) -> Path:

@@ -16,6 +16,7 @@ from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from pumactl import replay
 from pumactl.controllers.registry import PAPER_CONTROLLERS, get_controller, label
 from pumactl.io import atomic_write_text, prepare_output_dir
 from pumactl.metrics import METRIC_KEYS
@@ -61,6 +62,7 @@ def run_matrix(
     hold_s: float | None = None,
     dt_s: float | None = None,
     progress: Callable[[int, int, str], None] | None = None,
+    on_result: Callable[[Any], None] | None = None,
 ) -> list[dict[str, Any]]:
     """Run every (controller, scenario) pair and return one row per run.
 
@@ -73,6 +75,8 @@ def run_matrix(
             ``duration_s``, ``hold_s``, ``dt_s`` override its fields.
         params: per controller name, its parameters (default: the registry's defaults).
         progress: called as ``progress(done, total, label)`` after each run.
+        on_result: called with each run's :class:`~pumactl.sim.result.SimResult` (e.g. to
+            keep the logs for the 3D replay); by default they are dropped.
 
     Raises:
         ValueError: an unknown name (the valid ones are listed) or bad timing.
@@ -96,6 +100,8 @@ def run_matrix(
         row = result.report()
         row["wall_s"] = time.perf_counter() - t0
         rows.append(row)
+        if on_result is not None:
+            on_result(result)
         if progress is not None:
             progress(i + 1, len(pairs), f"{c}/{getattr(s, 'name', s)}")
     return rows
@@ -153,10 +159,11 @@ def write_matrix(rows: Sequence[dict[str, Any]], out_dir: str | Path, *,
     return files
 
 
-def bench_report(out: Path, rows: list[dict[str, Any]], *,
+def bench_report(out: Path, rows: list[dict[str, Any]], *, runs: Sequence[Any] = (),
                  info: dict[str, str] | None = None,
                  command: Sequence[str] | None = None) -> Path:
-    """``index.html`` of ``pumactl bench``: the metrics table and the bar chart."""
+    """``index.html`` of ``pumactl bench``: the metrics table, the bar chart and, given the
+    ``runs`` (SimResults), their 3D replay (its files in ``out/replay/``)."""
     r0 = rows[0] if rows else {}
     lead = (f"{len(rows)} runs: every controller in every scenario, "
             f"{r0.get('duration_s', 0):g} s move + {r0.get('hold_s', 0):g} s hold at "
@@ -168,5 +175,10 @@ def bench_report(out: Path, rows: list[dict[str, Any]], *,
                 Section("RMS error", figure("rms_error_bars.png",
                                             "RMS error per controller and scenario",
                                             wide=True))]
+    if runs:
+        replay.write_replay(out, runs)
+        sections.insert(1, Section("Replay in 3D", replay.replay_html(
+            "Every run, one scenario at a time: drag to turn the view, scroll to zoom, play "
+            "or move the time slider; the translucent cyan arm is the reference pose.")))
     return write_report(out, "pumactl bench: controllers × scenarios", sections, lead=lead,
                         info=provenance(command) if info is None else info)

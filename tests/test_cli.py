@@ -60,8 +60,10 @@ def test_simulate_writes_log_files_and_refuses_to_overwrite(tmp_path, capsys):
     out_dir = tmp_path / "run"
     code, _, _ = run(capsys, "simulate", "--out", str(out_dir), *SHORT)
     assert code == 0
-    for name in ("run.npz", "run.csv"):
+    for name in ("run.npz", "run.csv", "index.html", "replay/replay-data.js"):
         assert (out_dir / name).stat().st_size > 0
+    page = (out_dir / "index.html").read_text()  # the run's page with its 3D replay
+    assert 'src="replay/three.min.js"' in page and 'src="tracking.png"' in page
     before = (out_dir / "run.csv").read_bytes()
     code, _, err = run(capsys, "simulate", "--out", str(out_dir), "--scenario", "payload",
                        *SHORT)

@@ -112,6 +112,9 @@ def test_bench_writes_a_page_with_the_table_the_chart_and_provenance(bench_page)
     page = bench_page.read_text()
     assert page.count("<tr>") == 1 + 4  # header + one row per (controller, scenario)
     assert '<img src="rms_error_bars.png"' in page and 'href="results.csv"' in page
+    assert 'src="replay/replay-data.js"' in page  # the 3D replay of the four runs
+    data = (bench_page.parent / "replay" / "replay-data.js").read_text()
+    assert data.count('"controller":') == 4
     assert "bench --controllers pd,flc" in page  # the command line, in the provenance
 
 
@@ -173,6 +176,16 @@ def test_bench_page_in_headless_chromium_loads_its_chart_without_errors(bench_pa
     images = browser.execute_script(
         "return Array.from(document.images).map(i => [i.complete, i.naturalWidth])")
     assert images and all(complete and width > 0 for complete, width in images)
+    # the replay shows one scenario at a time: its two controllers' rows in the readout
+    assert _wait(browser, "return window.pumactlReplay && window.pumactlReplay.ready")
+    options = browser.execute_script("return Array.from(document.querySelectorAll("
+                                     "'#replay-scenario option')).map(o => o.value)")
+    assert options == ["nominal", "payload"]
+    rows = "return Array.from(document.querySelectorAll('#replay-readout tr[id]'))" \
+           ".filter(r => r.style.display !== 'none').map(r => r.cells[0].textContent)"
+    assert browser.execute_script(rows) == ["PD-CTC · nominal", "FLC · nominal"]
+    browser.execute_script("window.pumactlReplay.setScenario('payload')")
+    assert browser.execute_script(rows) == ["PD-CTC · payload", "FLC · payload"]
     assert not [e for e in browser.get_log("browser") if e.get("level") == "SEVERE"]
 
 
