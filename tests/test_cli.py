@@ -168,7 +168,7 @@ def test_reproduce_on_a_short_run_writes_every_figure_and_the_index(tmp_path, ca
         assert path.is_file() and path.stat().st_size > 0, name
     index = (out_dir / "index.md").read_text()
     for name in names:
-        if name != "index.md":
+        if name != "index.md" and not name.startswith("replay/"):  # index.html's scripts
             assert f"({name})" in index or name in ("verdict.md", "table1_rules.png",
                                                     "results.csv", "results.json",
                                                     "results.md"), name
