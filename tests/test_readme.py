@@ -1,9 +1,11 @@
-"""README.md held to the code: the CLI synopsis, the exit statuses and the numbers it quotes.
+"""README.md and the docs/ pages it links, held to the code: the CLI synopsis, the exit
+statuses and the numbers they quote.
 
-Numbers the README quotes from a run are either recomputed here (the results table, the
-verdict's figures, the FLC sensitivity table, gains, poles, the disturbance vector, the perf
-targets) or named with the command that produces them next to them in the README (timings,
-sweep throughput: those depend on the machine and are never checked in a test).
+Numbers the README and the docs pages quote from a run are either recomputed here (the results
+table, the verdict's figures, the model card; in docs/controllers.md the FLC sensitivity table,
+gains and poles; in docs/speed.md the perf targets) or named with the command that produces
+them next to them (timings, sweep throughput: those depend on the machine and are never
+checked in a test). Every docs page the README links exists and links back.
 """
 
 from __future__ import annotations
@@ -24,6 +26,8 @@ from pumactl.simulate import simulate
 
 ROOT = Path(__file__).resolve().parents[1]
 README = (ROOT / "README.md").read_text(encoding="utf-8")
+CONTROLLERS_DOC = (ROOT / "docs" / "controllers.md").read_text(encoding="utf-8")
+SPEED_DOC = (ROOT / "docs" / "speed.md").read_text(encoding="utf-8")
 DEG = 180.0 / math.pi
 
 
@@ -99,7 +103,8 @@ def test_verdict_paragraph_quotes_the_computed_numbers(paper_rows):
 
 
 def test_flc_error_universe_sensitivity_table():
-    section = README.split("**FLC error-universe sensitivity**", 1)[1].split("\n\n", 2)[1]
+    section = CONTROLLERS_DOC.split("**FLC error-universe sensitivity**", 1)[1] \
+        .split("\n\n", 2)[1]
     lines = section.strip().splitlines()
     scales = [float(x.split()[0]) for x in lines[0].split("|")[2:-1]]
     assert scales == [0.1, 0.25, 0.5, 1.0, 2.0]
@@ -117,7 +122,8 @@ def test_flc_error_universe_sensitivity_table():
 def test_flc_scalings_and_slopes_quoted_in_the_controller_table():
     law = fuzzy.FuzzyLaw.matching_pd()
     p = law.params()
-    row = next(line for line in README.splitlines() if line.startswith("| `flc` | FLC:"))
+    row = next(line for line in CONTROLLERS_DOC.splitlines()
+               if line.startswith("| `flc` | FLC:"))
     assert f"S_e = {p['e_scale'][0]:g} rad" in row
     assert f"S_Δe = {p['de_scale'][0]:g} rad/s" in row
     assert f"S_u = {p['u_scale'][0]:.2f} rad/s²" in row
@@ -135,7 +141,8 @@ def test_pid_poles_quoted_in_the_controller_table():
     real = min(poles, key=lambda z: abs(z.imag))
     pair = max(poles, key=lambda z: z.imag)
     zeta = -pair.real / abs(pair)
-    row = next(line for line in README.splitlines() if line.startswith("| `pid` | PID-CTC:"))
+    row = next(line for line in CONTROLLERS_DOC.splitlines()
+               if line.startswith("| `pid` | PID-CTC:"))
     assert (f"closed-loop poles −{-real.real:.1f} and −{-pair.real:.2f} ± {pair.imag:.2f}j "
             f"rad/s (ζ = {zeta:.2f})") in row
 
@@ -151,9 +158,9 @@ def test_disturbance_vector_quoted_in_the_model_card():
 def test_perf_targets_quoted_in_the_readme_are_the_code_s():
     # the targets block of the perf table quoted in the README (its heading line starts with
     # "targets" and ends with ":"; format_table writes it so)
-    head = next(line for line in README.splitlines()
+    head = next(line for line in SPEED_DOC.splitlines()
                 if line.startswith("targets") and line.endswith(":"))
-    block = README.split(f"\n{head}\n", 1)[1].split("\n\n", 1)[0]
+    block = SPEED_DOC.split(f"\n{head}\n", 1)[1].split("\n\n", 1)[0]
     quoted = {}
     for line in block.splitlines():
         name, _, op, limit, *_ = line.split()
@@ -200,3 +207,16 @@ def test_friction_constant_b_in_the_model_card():
     dmax, timeconst = m.dof_solimp[0][1], m.dof_solref[0][0]
     b = 2.0 / (dmax * timeconst)
     assert f"`b = 2/(dmax·timeconst) = {b:.1f} s⁻¹`" in README
+
+
+def test_every_docs_page_the_readme_links_exists_and_links_back():
+    pages = sorted(set(re.findall(r"\]\((docs/[\w.-]+\.md)\)", README)))
+    assert len(pages) >= 7, pages
+    for page in pages:
+        text = (ROOT / page).read_text(encoding="utf-8")
+        assert text.startswith("# "), page
+        if page != "docs/mutation-report.md":  # written by scripts/mutation.py
+            assert "](../README.md)" in text, page
+        for target in re.findall(r"\]\(([^)#\s]+)(?:#[^)]*)?\)", text):  # relative links
+            if "://" not in target:
+                assert (ROOT / "docs" / target).exists(), (page, target)
