@@ -92,6 +92,22 @@ def _add_timing(p: argparse.ArgumentParser, hardware: bool = True) -> None:
         _add_hardware(p)
 
 
+def _add_execution(p: argparse.ArgumentParser, backend_help: str = "see sweep --help",
+                   ray_address: bool = False) -> None:
+    """Where the runs of a many-run command (sweep, tune, study) execute: ``--backend``,
+    ``--workers`` and, for the sweep, Ray's ``--address``."""
+    from pumactl.sweep import BACKENDS
+
+    p.add_argument("--backend", choices=list(BACKENDS), default="batch",
+                   help=f"how the runs execute (default batch; {backend_help})")
+    p.add_argument("--workers", type=int, metavar="N",
+                   help="processes for the pool or threads for the batch (default: every "
+                        "usable core)")
+    if ray_address:
+        p.add_argument("--address", metavar="ADDR",
+                       help="Ray cluster address (default: start a local Ray)")
+
+
 def _add_hardware(p: argparse.ArgumentParser) -> None:
     from pumactl.hardware import HARDWARE
 
@@ -560,7 +576,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--overwrite", action="store_true", help="replace existing files in --out")
     p.set_defaults(func=cmd_surface)
 
-    from pumactl.sweep import BACKENDS, SAMPLE_FIELDS
+    from pumactl.sweep import SAMPLE_FIELDS
 
     p = sub.add_parser(
         "sweep", help="many runs over payload, disturbance, model error and gains",
@@ -597,15 +613,10 @@ def build_parser() -> argparse.ArgumentParser:
                         "uniformly in the range of its LIST (min..max)")
     p.add_argument("--seed", type=int, default=0, help="seed of the random sample (default 0)")
     _add_timing(p)
-    p.add_argument("--backend", choices=list(BACKENDS), default="batch",
-                   help="batch: many runs in lockstep on mujoco.batch, every core (default, "
-                        "the fastest); process: a local pool on every core; serial; ray: a "
-                        "Ray cluster, chunks of runs per task (pip install 'pumactl[ray]')")
-    p.add_argument("--workers", type=int, metavar="N",
-                   help="processes for the pool or threads for the batch (default: every "
-                        "core)")
-    p.add_argument("--address", metavar="ADDR",
-                   help="Ray cluster address (default: start a local Ray)")
+    _add_execution(p, "batch: many runs in lockstep on mujoco.batch, every core, the "
+                      "fastest; process: a local pool on every core; serial; ray: a Ray "
+                      "cluster, chunks of runs per task (pip install 'pumactl[ray]')",
+                   ray_address=True)
     p.add_argument("--x", default="payload_kg", choices=list(SAMPLE_FIELDS),
                    help="heat-map x axis (default payload_kg)")
     p.add_argument("--y", default="disturbance_scale", choices=list(SAMPLE_FIELDS),
@@ -663,11 +674,7 @@ def build_parser() -> argparse.ArgumentParser:
                         f"(default {SATURATION_BOUND:g})")
     p.add_argument("--batch", type=int, default=DEFAULT_BATCH, metavar="K",
                    help=f"trials proposed per round, run together (default {DEFAULT_BATCH})")
-    p.add_argument("--backend", choices=list(BACKENDS), default="batch",
-                   help="how the runs execute (default batch: each round's runs in lockstep; "
-                        "see sweep --help)")
-    p.add_argument("--workers", type=int, metavar="N",
-                   help="processes or batch threads (default: every core)")
+    _add_execution(p, "batch runs each round's runs in lockstep; see sweep --help")
     p.add_argument("--out", type=Path, required=True, metavar="DIR",
                    help="output directory (an existing tune with the same settings resumes)")
     p.add_argument("--overwrite", action="store_true",
@@ -697,10 +704,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--test-size", type=int, metavar="N", help="held-out test scenarios")
     p.add_argument("--seed", type=int, default=0, help="seed of tunes and test set (default 0)")
     _add_move(p)
-    p.add_argument("--backend", choices=list(BACKENDS), default="batch",
-                   help="how the runs execute (default batch; see sweep --help)")
-    p.add_argument("--workers", type=int, metavar="N",
-                   help="processes or batch threads (default: every core)")
+    _add_execution(p)
     p.add_argument("--json", action="store_true", help="print study.json's content")
     p.set_defaults(func=cmd_study)
 
@@ -852,18 +856,18 @@ def cmd_video(args: argparse.Namespace) -> int:
 
     scenario = _scenario(args, args.scenario)
     runs = [simulate(c, scenario, config, gains=params.get(c)) for c in controllers]
-    common = {"fps": args.fps, "width": args.width, "height": args.height,
-              "camera": args.camera, "shadows": not args.no_shadows, "inset": args.inset,
-              "framing": not args.fixed_camera,
-              "overwrite": args.overwrite, "progress": True}
+    options = render.VideoOptions(fps=args.fps, width=args.width, height=args.height,
+                                  camera=args.camera, shadows=not args.no_shadows,
+                                  inset=args.inset, framing=not args.fixed_camera)
     if args.compare:
-        path = render.render_comparison_video(args.out, runs, **common)
+        path = render.render_comparison_video(args.out, runs, options,
+                                              overwrite=args.overwrite, progress=True)
     else:
         r = runs[0]
         path = render.render_run_video(args.out, r.time_s, r.q, r.q_d,
                                        controller=label(r.controller),
-                                       scenario=r.scenario_name,
-                                       **common)
+                                       scenario=r.scenario_name, options=options,
+                                       overwrite=args.overwrite, progress=True)
     print(f"wrote video: {path}")
     return EXIT_OK
 

@@ -39,6 +39,7 @@ from pumactl import _gl
 _gl.ensure_gl_backend()  # raises RenderError (one line) when nothing can render here
 # isort: on
 
+import dataclasses
 import math
 import os
 import re
@@ -81,6 +82,7 @@ __all__ = [
     "Framing",
     "Overlay",
     "RenderError",
+    "VideoOptions",
     "clean_stale_partials",
     "default_workers",
     "ensure_gl_backend",
@@ -1184,6 +1186,55 @@ def render_frames(
     return out
 
 
+@dataclass(frozen=True)
+class VideoOptions:
+    """How :func:`render_run_video`, :func:`render_comparison_video` and
+    :func:`start_comparison_video` draw and encode (one definition of their options; each
+    also takes the fields as keyword arguments, which replace the ones of ``options``).
+
+    Attributes:
+        fps: frame rate [frames/s], 0 < fps ≤ 240.
+        width, height: size of ONE panel [px] (even; a comparison video is
+            ``columns·width`` × ``rows·height``, so it is even too).
+        columns: panels per row; default all in one row.
+        camera, ghost, shadows, framing, inset, antialias: as in :func:`render_frames`.
+            With ``framing``, every panel gets the same camera, fitted to all runs together,
+            so the panels compare like for like.
+        overlay: burn each panel's label, time [s] and errors [deg] into it.
+        workers: processes that render (and encode) consecutive stretches of the video in
+            parallel, joined without re-encoding; ``None``: :func:`default_workers`. 1
+            renders in this process.
+    """
+
+    fps: float = DEFAULT_FPS
+    width: int = 640
+    height: int = 480
+    columns: int | None = None
+    camera: str = "wide"
+    overlay: bool = True
+    ghost: bool = True
+    shadows: bool = True
+    framing: bool = True
+    inset: str | None = None
+    antialias: bool = True
+    workers: int | None = None
+
+
+def _video_options(options: VideoOptions | None, changes: Mapping[str, Any],
+                   caller: str) -> VideoOptions:
+    """``options`` (default :class:`VideoOptions`) with the keyword arguments ``changes``."""
+    if options is None:
+        options = VideoOptions()
+    elif not isinstance(options, VideoOptions):
+        raise ValueError(f"options must be a VideoOptions, got {short_repr(options)}")
+    names = [f.name for f in dataclasses.fields(VideoOptions)]
+    unknown = sorted(set(changes) - set(names))
+    if unknown:
+        raise TypeError(f"{caller}() got an unexpected keyword argument {unknown[0]!r} "
+                        f"(video options: {', '.join(names)})")
+    return dataclasses.replace(options, **changes) if changes else options
+
+
 def render_run_video(
     path: str | os.PathLike[str],
     time_s: ArrayLike,
@@ -1194,19 +1245,10 @@ def render_run_video(
     scenario: str = "",
     model: mujoco.MjModel | None = None,
     payload: Payload | None = None,
-    fps: float = DEFAULT_FPS,
-    width: int = 640,
-    height: int = 480,
-    camera: str = "wide",
-    overlay: bool = True,
-    ghost: bool = True,
-    shadows: bool = True,
-    framing: bool = True,
-    inset: str | None = None,
-    antialias: bool = True,
-    workers: int | None = None,
+    options: VideoOptions | None = None,
     overwrite: bool = False,
     progress: ProgressArg = None,
+    **changes: Any,
 ) -> Path:
     """Render one run straight to a video file (frames are streamed, not kept in memory).
 
@@ -1215,12 +1257,11 @@ def render_run_video(
         time_s, q, q_ref: the log, as in :func:`render_frames` [s], [rad].
         controller, scenario: labels for the overlay (e.g. ``"PD-CTC"``, ``"payload"``).
         model, payload: the scene model, or ``None`` to load one with ``payload``.
-        fps, width, height, camera, ghost, shadows, framing, inset, antialias: as in
-            :func:`render_frames`.
-        overlay: burn the text band (labels, time [s], errors [deg]) into the frames.
-        workers: processes rendering in parallel (see :func:`render_comparison_video`).
+        options: the :class:`VideoOptions` (default ones if ``None``).
         overwrite: replace an existing file.
         progress: ``True`` for a tqdm bar, or ``callback(done, total)``; off by default.
+        changes: :class:`VideoOptions` fields by name (e.g. ``fps=60``), replacing those of
+            ``options``.
 
     Returns:
         The path written.
@@ -1233,10 +1274,8 @@ def render_run_video(
     return render_comparison_video(
         path, [{"label": controller, "scenario": scenario, "time_s": time_s, "q": q,
                 "q_ref": q_ref, "model": model, "payload": payload}],
-        fps=fps, width=width, height=height, camera=camera, overlay=overlay, ghost=ghost,
-        shadows=shadows, framing=framing, inset=inset, antialias=antialias, workers=workers,
-        overwrite=overwrite, progress=progress,
-    )
+        _video_options(options, changes, "render_run_video"), overwrite=overwrite,
+        progress=progress)
 
 
 _RUN_KEYS = ("label", "scenario", "time_s", "q", "q_ref", "model", "payload")
@@ -1275,21 +1314,11 @@ def default_workers(n_frames: int, n_panels: int) -> int:
 def render_comparison_video(
     path: str | os.PathLike[str],
     runs: Sequence[Any],
+    options: VideoOptions | None = None,
     *,
-    fps: float = DEFAULT_FPS,
-    width: int = 640,
-    height: int = 480,
-    columns: int | None = None,
-    camera: str = "wide",
-    overlay: bool = True,
-    ghost: bool = True,
-    shadows: bool = True,
-    framing: bool = True,
-    inset: str | None = None,
-    antialias: bool = True,
-    workers: int | None = None,
     overwrite: bool = False,
     progress: ProgressArg = None,
+    **changes: Any,
 ) -> Path:
     """Render several runs side by side (one panel each, tiled in a grid) into one video.
 
@@ -1301,19 +1330,11 @@ def render_comparison_video(
             :class:`pumactl.simulate.SimResult` works as it is (``controller``, ``q_d``,
             ``scenario_name`` and the scenario's payload are used). All runs must share the
             same time axis.
-        fps: frame rate [frames/s], 0 < fps ≤ 240.
-        width, height: size of ONE panel [px] (even; the video is ``columns·width`` ×
-            ``rows·height``, so it is even too).
-        columns: panels per row; default all in one row.
-        camera, ghost, shadows, framing, inset, antialias: as in :func:`render_frames`.
-            With ``framing``, every panel gets the same camera, fitted to all runs together,
-            so the panels compare like for like.
-        overlay: burn each panel's label, time [s] and errors [deg] into it.
-        workers: processes that render (and encode) consecutive stretches of the video in
-            parallel, joined without re-encoding; ``None``: :func:`default_workers`. 1
-            renders in this process.
+        options: the :class:`VideoOptions` (default ones if ``None``).
         overwrite: replace an existing file.
         progress: ``True`` for a tqdm bar, or ``callback(done, total)``; off by default.
+        changes: :class:`VideoOptions` fields by name (e.g. ``fps=60``), replacing those of
+            ``options``.
 
     Returns:
         The path written.
@@ -1326,36 +1347,31 @@ def render_comparison_video(
             partial file is removed.
     """
     job = start_comparison_video(
-        path, runs, fps=fps, width=width, height=height, columns=columns, camera=camera,
-        overlay=overlay, ghost=ghost, shadows=shadows, framing=framing, inset=inset,
-        antialias=antialias, workers=workers, overwrite=overwrite, progress=progress)
+        path, runs, _video_options(options, changes, "render_comparison_video"),
+        overwrite=overwrite, progress=progress)
     return job.wait()
 
 
 def start_comparison_video(
     path: str | os.PathLike[str],
     runs: Sequence[Any],
+    options: VideoOptions | None = None,
     *,
-    fps: float = DEFAULT_FPS,
-    width: int = 640,
-    height: int = 480,
-    columns: int | None = None,
-    camera: str = "wide",
-    overlay: bool = True,
-    ghost: bool = True,
-    shadows: bool = True,
-    framing: bool = True,
-    inset: str | None = None,
-    antialias: bool = True,
-    workers: int | None = None,
     overwrite: bool = False,
     progress: ProgressArg = None,
+    **changes: Any,
 ) -> VideoJob:
     """Start :func:`render_comparison_video` and return at once: the frames are rendered
     by worker processes while the caller does other work; ``job.wait()`` finishes the file
     (``job.cancel()`` stops the workers and removes every partial file). Arguments as for
     :func:`render_comparison_video`; with one worker the rendering happens in ``wait()``.
     """
+    opts = _video_options(options, changes, "start_comparison_video")
+    fps, width, height, columns, camera = (opts.fps, opts.width, opts.height, opts.columns,
+                                           opts.camera)
+    overlay, ghost, shadows, framing, inset = (opts.overlay, opts.ghost, opts.shadows,
+                                               opts.framing, opts.inset)
+    antialias, workers = opts.antialias, opts.workers
     target = _target(path, overwrite)
     if isinstance(runs, (str, bytes, Mapping)) or not isinstance(runs, Sequence) or not runs:
         raise ValueError(f"runs must be a non-empty list of runs, got {short_repr(runs)}")

@@ -128,14 +128,17 @@ def reproduce(
                                        hardware=hardware, gains=(controller_params or {}).get(c))
         if video and s == VIDEO_SCENARIO:
             say("rendering the comparison video in the background (the slowest step)")
-            from pumactl.render import start_comparison_video
+            from pumactl.render import VideoOptions, start_comparison_video
 
             job = start_comparison_video(
                 out / f"compare_{VIDEO_SCENARIO}.mp4",
                 [results[(c, VIDEO_SCENARIO)] for c in CONTROLLERS],
-                width=video_size[0], height=video_size[1], overwrite=True, progress=True,
-                antialias=False,  # half the software-GL cost: reproduce near 25 s on 2 cores
-                inset="wrist",  # joint 5's sag (the FLC's large error) shows in the close-up
+                VideoOptions(width=video_size[0], height=video_size[1],
+                             # half the software-GL cost: reproduce near 25 s on 2 cores
+                             antialias=False,
+                             # joint 5's sag (the FLC's large error) shows in the close-up
+                             inset="wrist"),
+                overwrite=True, progress=True,
             )  # a failure before job.wait() cancels it at exit (workers stopped, files gone)
 
     say("writing figures")

@@ -255,6 +255,23 @@ def test_comparison_grid_of_three_in_two_columns_is_two_rows_high(log, tmp_path)
     assert frames[:, H + 4:, W + 4:].max() < 30  # the empty fourth cell stays black
 
 
+def test_video_options_object_and_keywords_give_the_same_video(log, tmp_path) -> None:
+    runs = [{"label": name, **log} for name in ("a", "b", "c")]
+    opts = render.VideoOptions(fps=4, width=W, height=H, columns=2, shadows=False)
+    by_object = render.render_comparison_video(tmp_path / "o.mp4", runs, opts)
+    # keywords replace the fields of the options given
+    mixed = render.render_comparison_video(tmp_path / "m.mp4", runs,
+                                           render.VideoOptions(fps=30, width=W, height=H),
+                                           fps=4, columns=2, shadows=False)
+    assert np.array_equal(read_video(by_object)[1], read_video(mixed)[1])
+    with pytest.raises(TypeError, match=r"unexpected keyword argument 'fsp' \(video options: "
+                                        r"fps, width, height"):
+        render.render_comparison_video(tmp_path / "x.mp4", runs, opts, fsp=5)
+    with pytest.raises(ValueError, match="options must be a VideoOptions, got {'fps': 4}"):
+        render.render_run_video(tmp_path / "x.mp4", log["time_s"], log["q"], options={"fps": 4})
+    assert not (tmp_path / "x.mp4").exists()
+
+
 # ------------------------------------------------------------------ argument checks
 
 
