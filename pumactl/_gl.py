@@ -5,7 +5,11 @@ MuJoCo's Python bindings read ``MUJOCO_GL`` once, when ``mujoco`` is first impor
 variable unset they use GLFW, which needs a display. Importing this module (it has no
 dependencies and never imports ``mujoco``) makes the choice:
 
-1. ``MUJOCO_GL`` set by the user: respected, nothing is probed.
+1. ``MUJOCO_GL`` set by the user: respected, nothing is probed. A value MuJoCo does not
+   know (``MUJOCO_GL=bogus`` makes ``import mujoco`` raise) is replaced by ``disable``, so
+   that simulation, which needs no OpenGL, still works; rendering then raises
+   :class:`RenderError` naming the bad value (kept for subprocesses in
+   ``PUMACTL_INVALID_MUJOCO_GL``).
 2. Not Linux, or a display (``DISPLAY`` / ``WAYLAND_DISPLAY``): left unset (GLFW).
 3. Headless Linux: ``egl`` if an EGL display can be initialised on a device (the same probe
    MuJoCo's EGL backend makes, through ``ctypes``: ~1 ms when libEGL is missing, ~40 ms with
@@ -114,6 +118,17 @@ def osmesa_loads() -> bool:
     return _load(_OSMESA_LIBS) is not None
 
 
+_GL_OFF = ("disable", "disabled", "off", "false", "0")
+_GL_ON = ("enable", "enabled", "on", "true", "1", "glfw", "")
+_INVALID_ENV = "PUMACTL_INVALID_MUJOCO_GL"
+
+
+def _valid_values() -> tuple[str, ...]:
+    """The ``MUJOCO_GL`` values ``import mujoco`` accepts on this platform (its own list)."""
+    extra = {"linux": ("glx", "egl", "osmesa"), "win32": ("wgl",), "darwin": ("cgl",)}
+    return _GL_OFF + _GL_ON + extra.get(sys.platform, ())
+
+
 def select_backend() -> str | None:
     """Set ``MUJOCO_GL`` for a headless Linux process if the user has not; never raises.
 
@@ -126,7 +141,15 @@ def select_backend() -> str | None:
         return _state["choice"]
     user = os.environ.get("MUJOCO_GL", "").strip().lower()
     choice: str | None
-    if user:
+    if user in _GL_OFF and os.environ.get(_INVALID_ENV):
+        _state["invalid"] = os.environ[_INVALID_ENV]  # a parent replaced a bad value
+        choice = None
+    elif user and user not in _valid_values():
+        _state["invalid"] = os.environ["MUJOCO_GL"]
+        os.environ[_INVALID_ENV] = os.environ["MUJOCO_GL"]
+        os.environ["MUJOCO_GL"] = "disable"  # else `import mujoco` raises
+        choice = None
+    elif user:
         choice = user
     elif not _headless():
         choice = "glfw"
@@ -169,6 +192,13 @@ def ensure_gl_backend() -> str:
             message says which Debian packages to install.
     """
     choice = select_backend()
+    if "invalid" in _state:
+        raise RenderError(f"MUJOCO_GL={_state['invalid']!r} is not a value MuJoCo knows "
+                          f"(valid here: {', '.join(v for v in _valid_values() if v)}); "
+                          "for off-screen rendering use MUJOCO_GL=egl or osmesa")
+    if choice in _GL_OFF:
+        raise RenderError(f"MUJOCO_GL={choice} turns OpenGL off; unset it, or use "
+                          "MUJOCO_GL=egl or osmesa for off-screen rendering")
     if choice is None:
         raise RenderError(
             "no OpenGL backend for headless rendering: no EGL device could be initialised "

@@ -22,6 +22,18 @@ def one_line(text: Any, limit: int | None = None) -> str:
     return out if limit is None or len(out) <= limit else out[:limit - 3] + "..."
 
 
+def has_non_number(value: Any) -> bool:
+    """True if ``value`` is, or (as a list or array) holds, a boolean or a string."""
+    if isinstance(value, (str, bytes, bool, np.bool_)):
+        return True
+    if isinstance(value, np.ndarray):
+        return value.dtype.kind in "bUSO" and (value.dtype.kind != "O" or any(
+            has_non_number(v) for v in value.ravel().tolist()))
+    if isinstance(value, (list, tuple)):
+        return any(has_non_number(v) for v in value)
+    return False
+
+
 def finite_float(name: str, value: Any, *, positive: bool = False,
                  nonnegative: bool = False) -> float:
     """Return ``value`` as a float, or raise ``ValueError`` naming ``name``.
@@ -48,8 +60,13 @@ def vector(name: str, value: ArrayLike, n: int = 6, *, positive: bool = False,
     """Return ``value`` as a finite float array of shape ``(n,)``.
 
     A scalar is broadcast to all ``n`` entries when ``scalar_ok``. Raises ``ValueError``
-    that names ``name``, shows the offending value and says what was expected.
+    that names ``name``, shows the offending value and says what was expected. Real numbers
+    only: booleans and strings (``true``, ``"100"``) are refused, not converted.
     """
+    if has_non_number(value):
+        raise ValueError(
+            f"{name} must be a number or a sequence of {n} numbers (not booleans or strings), "
+            f"got {short_repr(value)}")
     try:
         arr = np.array(value, dtype=np.float64)
     except (TypeError, ValueError):

@@ -8,7 +8,6 @@ Angles on the command line are in degrees only where an option says so; everythi
 from __future__ import annotations
 
 import argparse
-import json
 import re
 import sys
 from collections.abc import Sequence
@@ -17,6 +16,7 @@ from typing import Any, NoReturn
 
 from pumactl import __version__
 from pumactl._validate import one_line
+from pumactl.io import OutputExistsError  # (standard library only: cheap)
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 EXIT_TERMINATED = 143  # 128 + SIGTERM
@@ -171,9 +171,9 @@ def _check_timing(args: argparse.Namespace) -> None:
         raise UsageError(f"pumactl {args.command}: --control-every must be >= 1, "
                          f"got {args.control_every}")
     steps = (args.duration + args.hold) / args.dt
-    if args.control_every > steps:
+    if args.control_every >= steps:
         raise UsageError(f"pumactl {args.command}: --control-every {args.control_every} is "
-                         f"longer than the run ({steps:.0f} steps of --dt): open loop")
+                         f"not shorter than the run ({steps:.0f} steps of --dt): open loop")
 
 
 def _degrees6(text: str) -> list[float]:
@@ -764,7 +764,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     if files:
         report["files"] = files
     if args.json:
-        print(json.dumps(report))
+        _print_json(args, report)
     else:
         print(metrics_table(report))
         for kind, path in files.items():
@@ -802,7 +802,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
     files = {k: str(v) for k, v in write_matrix(rows, args.out, overwrite=True).items()}
     files["html"] = str(bench_report(args.out, rows, runs=runs, command=args.argv))
     if args.json:
-        print(json.dumps({"rows": rows, "files": files}))
+        _print_json(args, {"rows": rows, "files": files})
     else:
         print(rows_to_markdown(rows), end="")
         for kind, path in files.items():
@@ -941,6 +941,8 @@ def cmd_surface(args: argparse.Namespace) -> int:
 def cmd_sweep(args: argparse.Namespace) -> int:
     from pumactl import sweep
 
+    # load user laws first: the map names below are built from the registry
+    args.controllers = [_controller(args, c, "--controllers") for c in args.controllers]
     _check_timing(args)
     if args.dt != sweep.DT_S or args.control_every != 1:
         raise UsageError("pumactl sweep: every sweep run uses dt = 0.001 s and control every "
@@ -991,7 +993,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     heatmaps = [str(p) for p in draw(csv_path, args.out, x=args.x, y=args.y,
                                      metric=args.metric, overwrite=args.overwrite)]
     if args.json:
-        print(json.dumps({"csv": str(csv_path), "rows": len(rows), "heatmaps": heatmaps}))
+        _print_json(args, {"csv": str(csv_path), "rows": len(rows), "heatmaps": heatmaps})
     else:
         print(f"{len(specs)} runs in {csv_path} ({len(rows)} rows)")
         kind = "scatter plot" if args.random is not None else "heat map"
@@ -1034,7 +1036,7 @@ def cmd_tune(args: argparse.Namespace) -> int:
     finally:
         bar.close()
     if args.json:
-        print(json.dumps(result.summary))
+        _print_json(args, result.summary)
     else:
         ps = ", ".join(f"{k} = {v:.6g}" for k, v in result.params.items())
         print(f"{result.controller}: best of {len(result.trials)} trials: {ps}")
@@ -1064,7 +1066,7 @@ def cmd_study(args: argparse.Namespace) -> int:
                  progress=None if args.json else
                  (lambda msg: print(f"pumactl study: {msg}", file=sys.stderr)))
     if args.json:
-        print(json.dumps(data))
+        _print_json(args, data)
     else:
         print(data["verdict"])
         print(f"wrote {args.out / 'study.json'}; open {args.out / 'index.md'} "
@@ -1092,7 +1094,7 @@ def _with_hardware_and_params(args: argparse.Namespace, specs: list[Any]) -> lis
 
 def cmd_perf(args: argparse.Namespace) -> int:
     from pumactl import perf
-    from pumactl.io import OutputExistsError, atomic_write_text
+    from pumactl.io import OutputExistsError, atomic_write_text, json_text
 
     if args.out is not None and args.out.is_dir():
         raise UsageError(f"pumactl perf: --out must be a file, {str(args.out)!r} is a directory")
@@ -1104,8 +1106,11 @@ def cmd_perf(args: argparse.Namespace) -> int:
     report = perf.run_perf(quick=args.quick,
                            progress=None if args.json else perf.show_progress)
     if args.out is not None:
-        atomic_write_text(args.out, json.dumps(report, indent=1))
-    print(json.dumps(report) if args.json else perf.format_table(report))
+        atomic_write_text(args.out, json_text(report, indent=1))
+    if args.json:
+        _print_json(args, report)
+    else:
+        print(perf.format_table(report))
     return EXIT_OK
 
 
@@ -1176,13 +1181,13 @@ def _simulate_page(result: Any, args: argparse.Namespace) -> Path:
 
 def _write_run_meta(path: Path, result: Any, args: argparse.Namespace) -> Path:
     """``run.json`` beside the log: settings, parameters, hardware, command and versions."""
-    from pumactl.io import atomic_write_text
+    from pumactl.io import atomic_write_text, json_text
     from pumactl.provenance import provenance
 
     meta = {**result.report(), "scenario_detail": result.scenario,
             "decimate": args.decimate, "provenance": provenance()}
     meta.pop("metrics", None)
-    return atomic_write_text(path, json.dumps(meta, indent=1))
+    return atomic_write_text(path, json_text(meta, indent=1))
 
 
 def metrics_table(report: dict[str, Any]) -> str:
@@ -1302,20 +1307,37 @@ def main(argv: Sequence[str] | None = None) -> int:
         sys.unraisablehook = unraisable
     shown = warnings.showwarning
     warnings.showwarning = _warning_line
+    # A terminal or pipe whose encoding cannot show "°" or "·" (PYTHONIOENCODING=ascii, a C
+    # locale): escape such characters instead of failing after the run with the table lost.
+    errors = {s: _set_errors(s, "backslashreplace") for s in (sys.stdout, sys.stderr)}
     try:
         return _main(argv)
     finally:
+        for stream, old in errors.items():
+            _set_errors(stream, old)
         warnings.showwarning = shown
         sys.unraisablehook = hook
         if restore_sigterm is not None:
             signal.signal(signal.SIGTERM, restore_sigterm)
 
 
-def _main(argv: Sequence[str] | None) -> int:
-    from pumactl.io import OutputExistsError
-    from pumactl.sweep.backends import SweepTerminated
-
+def _set_errors(stream: Any, errors: str | None) -> str | None:
+    """Set a text stream's encoding error handler; the old one (``None``: not settable)."""
+    old = getattr(stream, "errors", None)
+    if errors is None or old is None or old == errors or old == "surrogateescape" \
+            or not callable(getattr(stream, "reconfigure", None)):
+        return None
     try:
+        stream.reconfigure(errors=errors)
+    except (ValueError, OSError, AttributeError):
+        return None
+    return old
+
+
+def _main(argv: Sequence[str] | None) -> int:
+    import contextlib
+
+    try:  # every import inside: Ctrl-C at any moment is one line and exit 130
         parser = build_parser()
         args = parser.parse_args(argv)
         # the command line as given (for the provenance of reports), also when called as
@@ -1324,28 +1346,62 @@ def _main(argv: Sequence[str] | None) -> int:
         if args.command is None:
             parser.print_help(sys.stderr)
             return EXIT_USAGE
+        _check_out(args)
+        if getattr(args, "json", False):
+            # stdout holds the one JSON document: anything else printed meanwhile (a user
+            # law's print) goes to stderr
+            args.stdout = sys.stdout
+            with contextlib.redirect_stdout(sys.stderr):
+                return int(args.func(args))
         return int(args.func(args))
     except UsageError as exc:
         print(f"{exc.prog or _prog(argv)}: error: {one_line(exc)}", file=sys.stderr)
-        return EXIT_USAGE
-    except (ValueError, OutputExistsError) as exc:
-        print(f"{_prog(argv)}: error: {one_line(exc)}", file=sys.stderr)
         return EXIT_USAGE
     except BrokenPipeError:  # e.g. piped into `head`
         return EXIT_OK
     except KeyboardInterrupt:
         print(f"{_prog(argv)}: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
-    except (Terminated, SweepTerminated):
+    except SystemExit as exc:  # Terminated, or the sweep's SweepTerminated (both 143)
+        if exc.code != EXIT_TERMINATED:
+            raise
         print(f"{_prog(argv)}: terminated", file=sys.stderr)
         return EXIT_TERMINATED
+    except (ValueError, OutputExistsError) as exc:
+        print(f"{_prog(argv)}: error: {one_line(exc)}", file=sys.stderr)
+        return EXIT_USAGE
     except ImportError as exc:  # an optional dependency missing: says what to install
         print(f"{_prog(argv)}: error: {one_line(exc)}", file=sys.stderr)
         return EXIT_USAGE
     except Exception as exc:  # a failed run: one line, no traceback
-        print(f"{_prog(argv)}: failed: {type(exc).__name__}: {one_line(exc)}",
-              file=sys.stderr)
-        return EXIT_FAILED
+        return _failed(argv, exc)
+
+
+def _failed(argv: Sequence[str] | None, exc: BaseException) -> int:
+    print(f"{_prog(argv)}: failed: {type(exc).__name__}: {one_line(exc)}", file=sys.stderr)
+    return EXIT_FAILED
+
+
+def _print_json(args: argparse.Namespace, obj: Any) -> None:
+    """Print ``obj`` as the one strict JSON document (RFC 8259) of a ``--json`` command on
+    the real stdout (what the command's code printed meanwhile went to stderr)."""
+    from pumactl.io import json_text
+
+    out = getattr(args, "stdout", None) or sys.stdout
+    print(json_text(obj), file=out, flush=True)
+
+
+def _check_out(args: argparse.Namespace) -> None:
+    """``--out`` must not lead through an existing file (``file/sub``): bad usage (2), not a
+    failed run after the work is done."""
+    out = getattr(args, "out", None)
+    if not isinstance(out, Path):
+        return
+    for parent in out.parents:
+        if parent.exists() or parent.is_symlink():
+            if not parent.is_dir():
+                raise _usage(args, f"--out {str(out)!r}: {str(parent)!r} is not a directory")
+            break
 
 
 def _prog(argv: Sequence[str] | None) -> str:

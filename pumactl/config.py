@@ -64,8 +64,9 @@ class RunConfig:
         duration_s: length of the move [s], > 0, a whole number of ``dt_s``.
         hold_s: time ``qf`` is held after the move [s], ≥ 0, a whole number of ``dt_s``.
         dt_s: physics time step [s], > 0.
-        control_every: control period in physics steps (zero-order hold), ≥ 1 and at most
-            the run's number of steps.
+        control_every: control period in physics steps (zero-order hold), ≥ 1 and shorter
+            than the run (and, times the hardware's ``delay_periods``, shorter than the
+            run: otherwise the loop would run open-loop).
         q0, qf: start and goal [rad], 6 values each.
         hardware: the :class:`~pumactl.hardware.HardwareProfile` (a name, a JSON path or a
             dict is converted).
@@ -98,9 +99,14 @@ class RunConfig:
         if n > MAX_STEPS:
             raise ValueError(f"duration_s + hold_s = {self.duration_s + self.hold_s:g} s at dt_s "
                              f"= {self.dt_s:g} s is {n:,} steps; at most {MAX_STEPS:,} allowed")
-        if self.control_every > n:
-            raise ValueError(f"control_every = {self.control_every} is longer than the run "
-                             f"({n} steps): the loop would run open-loop")
+        if self.control_every >= n:
+            raise ValueError(f"control_every = {self.control_every} is not shorter than the "
+                             f"run ({n} steps): the loop would run open-loop")
+        lag = self.hardware.delay_periods * self.control_every
+        if lag >= n:
+            raise ValueError(f"hardware delay_periods = {self.hardware.delay_periods} control "
+                             f"periods ({lag} steps) is not shorter than the run ({n} steps): "
+                             "no computed torque would reach the plant")
 
     # ------------------------------------------------------------------ derived
 

@@ -76,19 +76,25 @@ PUMA_ENCODER_COUNTS_PER_REV = 1000.0
 
 VELOCITY_MODES = ("measured", "estimated")
 
+MAX_DELAY_PERIODS: int = 10_000
+"""Largest ``delay_periods`` accepted (10 s at a 1 ms control period; the ring buffer holds
+one torque per period)."""
+MAX_ENCODER_COUNTS_PER_REV: float = 2.0**32
+"""Largest ``encoder_counts_per_rev`` accepted (a 32-bit count; real encoders have <= 2^24)."""
+
 FIELDS: dict[str, str] = {
     "name": "profile name (string)",
     "description": "one sentence for humans (string)",
     "torque_limit_nm": "joint torque limits [N·m]: null (unlimited), a number or 6 numbers > 0",
     "encoder_counts_per_rev": "encoder counts per motor revolution: null (exact q), a number "
-                              "or 6 numbers > 0",
+                              "or 6 numbers in (0, 2^32]",
     "q_noise_rad": "standard deviation of Gaussian noise on q [rad]: a number or 6 numbers "
                    ">= 0 (0: none)",
     "noise_seed": "seed of the q noise: an integer >= 0",
     "velocity": "'measured' (exact qd) or 'estimated' (backward difference + low-pass)",
     "velocity_filter_hz": "cut-off f_c of the velocity low-pass [Hz], > 0 (used when "
                           "velocity is 'estimated')",
-    "delay_periods": "control delay in whole control periods: an integer >= 0",
+    "delay_periods": f"control delay in whole control periods: an integer 0..{MAX_DELAY_PERIODS}",
 }
 """Fields of a profile (and of a profile JSON file) and what each accepts."""
 
@@ -154,6 +160,14 @@ class HardwareProfile:
         set_(self, "velocity_filter_hz",
              finite_float("velocity_filter_hz", self.velocity_filter_hz, positive=True))
         set_(self, "delay_periods", _whole("delay_periods", self.delay_periods))
+        if self.delay_periods > MAX_DELAY_PERIODS:
+            raise ValueError(f"delay_periods must be at most {MAX_DELAY_PERIODS} control "
+                             f"periods, got {self.delay_periods}")
+        counts = self.encoder_counts_per_rev
+        if counts is not None and np.any(counts > MAX_ENCODER_COUNTS_PER_REV):
+            raise ValueError(f"encoder_counts_per_rev must be at most 2^32 = "
+                             f"{MAX_ENCODER_COUNTS_PER_REV:.0f} counts per revolution, got "
+                             f"{counts.tolist()}")
 
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, HardwareProfile):
@@ -238,24 +252,10 @@ class HardwareProfile:
     @classmethod
     def from_json(cls, path: str | Path) -> HardwareProfile:
         """Read a profile from a JSON file (see :meth:`from_dict`)."""
-        path = Path(path)
-        try:
-            text = path.read_text(encoding="utf-8")
-        except (OSError, UnicodeDecodeError) as exc:
-            raise ValueError(f"cannot read hardware profile {str(path)!r}: "
-                             f"{exc.strerror if isinstance(exc, OSError) else exc}") from None
-        try:
-            data = json.loads(text, parse_constant=_no_constant)
-        except json.JSONDecodeError as exc:
-            raise ValueError(f"hardware profile {str(path)!r} is not valid JSON: "
-                             f"{exc.msg} at line {exc.lineno}") from None
-        except ValueError as exc:
-            raise ValueError(f"hardware profile {str(path)!r}: {exc}") from None
+        from pumactl.io import read_json_file
+
+        data = read_json_file(path, "hardware profile")
         return cls.from_dict(data, source=str(path))
-
-
-def _no_constant(name: str) -> Any:
-    raise ValueError(f"non-finite number {name} is not allowed")
 
 
 HARDWARE: dict[str, HardwareProfile] = {

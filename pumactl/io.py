@@ -1,22 +1,162 @@
-"""Safe output: atomic writes and output directories that never clobber a user's files.
+"""Safe input and output: data files read as data only, atomic writes, output directories
+that never clobber a user's files.
 
 Every file pumactl writes goes through :func:`atomic_write_bytes` (or :func:`atomic_path`):
 the content is written to a temporary file in the destination directory and moved into place
 with ``os.replace``, so an interrupted run leaves either the old file or the new one, never a
 half-written one.
+
+Every JSON file pumactl reads from a user (``--params``, ``--hardware FILE.json``) goes
+through :func:`read_json_file`: a regular file only (a FIFO would block, ``/dev/zero`` would
+fill memory), at most :data:`MAX_INPUT_BYTES`, strict JSON (no ``NaN``/``Infinity``), nesting
+within what the parser can take; anything else is one ``ValueError`` naming the file.
 """
 
 from __future__ import annotations
 
 import contextlib
+import json
 import os
+import stat
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from pathlib import Path
+from typing import Any
+
+MAX_INPUT_BYTES: int = 16 * 2**20
+"""Largest JSON input file read [bytes] (a parameter or hardware file is a few hundred)."""
+
+
+def _refuse_constant(name: str) -> Any:
+    raise ValueError(f"non-finite number {name} is not allowed")
+
+
+def plain_json(obj: Any) -> Any:
+    """``obj`` with every non-finite float as ``None`` and numpy values as Python ones: what
+    strict JSON (RFC 8259, no ``NaN``/``Infinity``) can hold."""
+    import math
+
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, Mapping):
+        return {str(k): plain_json(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [plain_json(v) for v in obj]
+    if isinstance(obj, (str, int, bool)) or obj is None:
+        return obj
+    tolist = getattr(obj, "tolist", None)  # numpy scalars and arrays
+    if callable(tolist):
+        return plain_json(tolist())
+    if isinstance(obj, os.PathLike):
+        return os.fspath(obj)
+    return obj  # json.dumps says what it cannot encode
+
+
+def json_text(obj: Any, *, indent: int | None = None) -> str:
+    """``obj`` as strict JSON (RFC 8259): non-finite numbers become ``null`` (see
+    :func:`plain_json`), never the ``NaN``/``Infinity`` that ``json.dumps`` writes."""
+    return json.dumps(plain_json(obj), indent=indent, allow_nan=False)
+
+
+def read_regular_bytes(path: str | Path, what: str, *, limit: int = MAX_INPUT_BYTES) -> bytes:
+    """The bytes of ``path`` if it is a regular file of at most ``limit`` bytes.
+
+    The file is opened without blocking (a FIFO or a device is refused before anything is
+    read from it) and checked with ``fstat`` on the open descriptor.
+
+    Raises:
+        ValueError: missing, unreadable, not a regular file, or larger than ``limit``; the
+            message names ``what`` and the path.
+    """
+    name = str(path)
+    try:
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))
+    except OSError as exc:
+        raise ValueError(f"cannot read {what} {name!r}: {exc.strerror or exc}") from None
+    try:
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode):
+            kind = ("a directory" if stat.S_ISDIR(st.st_mode) else
+                    "a FIFO" if stat.S_ISFIFO(st.st_mode) else
+                    "a device" if stat.S_ISCHR(st.st_mode) or stat.S_ISBLK(st.st_mode) else
+                    "a socket" if stat.S_ISSOCK(st.st_mode) else "not a file")
+            raise ValueError(f"{what} {name!r} is {kind}, not a regular file")
+        if st.st_size > limit:
+            raise ValueError(f"{what} {name!r} is {st.st_size:,} bytes; at most {limit:,} "
+                             "are read")
+        chunks, size = [], 0
+        while True:
+            try:
+                chunk = os.read(fd, 1 << 20)
+            except OSError as exc:
+                raise ValueError(f"cannot read {what} {name!r}: "
+                                 f"{exc.strerror or exc}") from None
+            if not chunk:
+                break
+            size += len(chunk)
+            if size > limit:  # grew while being read
+                raise ValueError(f"{what} {name!r} is larger than {limit:,} bytes")
+            chunks.append(chunk)
+        return b"".join(chunks)
+    finally:
+        os.close(fd)
+
+
+def read_json_file(path: str | Path, what: str = "file") -> Any:
+    """The parsed JSON of ``path`` (see the module docstring), or ``ValueError``.
+
+    Parsing never runs code or imports anything; ``NaN``/``Infinity`` and nesting deeper
+    than the parser's recursion limit are refused as bad input.
+    """
+    name = str(path)
+    data = read_regular_bytes(path, what)
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ValueError(f"{what} {name!r} is not UTF-8 text ({exc.reason} at byte "
+                         f"{exc.start})") from None
+    try:
+        return json.loads(text, parse_constant=_refuse_constant)
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{what} {name!r} is not valid JSON: {exc.msg} at line "
+                         f"{exc.lineno}") from None
+    except RecursionError:
+        raise ValueError(f"{what} {name!r} is nested too deeply to be read") from None
+    except ValueError as exc:
+        raise ValueError(f"{what} {name!r}: {exc}") from None
 
 
 class OutputExistsError(FileExistsError):
     """An output file or directory exists and overwriting was not allowed."""
+
+
+class OutputBusyError(OutputExistsError):
+    """Another pumactl process is writing to the same output directory."""
+
+
+@contextlib.contextmanager
+def locked_dir(folder: str | Path, what: str) -> Iterator[None]:
+    """Hold an exclusive lock on the directory ``folder`` (``flock`` on the directory itself:
+    no lock file is left behind) while the body runs; released when the process dies.
+
+    Raises:
+        OutputBusyError: another process holds it (says what and where).
+    """
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - Windows: no lock
+        yield
+        return
+    fd = os.open(folder, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            raise OutputBusyError(f"another {what} is running in {str(folder)!r}; wait for it "
+                                  "to finish or choose another --out") from None
+        yield
+    finally:
+        os.close(fd)  # releases the lock
 
 
 def atomic_write_bytes(path: str | Path, data: bytes) -> Path:

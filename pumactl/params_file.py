@@ -15,35 +15,22 @@ the controller's parameters, and every tunable parameter against its declared ra
 
 from __future__ import annotations
 
-import json
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from pumactl._validate import has_non_number, short_repr
 from pumactl.controllers.registry import get_controller
 
 __all__ = ["check_params", "load_params", "read_params_json"]
 
 
-def _no_constant(name: str) -> Any:
-    raise ValueError(f"non-finite number {name} is not allowed")
-
-
 def read_params_json(path: str | Path) -> Any:
-    """The parsed JSON of ``path`` (NaN/Infinity refused), or ``ValueError``."""
-    path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
-        raise ValueError(f"cannot read {str(path)!r}: {reason}") from None
-    try:
-        return json.loads(text, parse_constant=_no_constant)
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"{str(path)!r} is not valid JSON: {exc.msg} at line "
-                         f"{exc.lineno}") from None
-    except ValueError as exc:
-        raise ValueError(f"{str(path)!r}: {exc}") from None
+    """The parsed JSON of ``path``, or ``ValueError`` (see :func:`pumactl.io.read_json_file`:
+    a regular file only, NaN/Infinity refused)."""
+    from pumactl.io import read_json_file
+
+    return read_json_file(path, "parameter file")
 
 
 def check_params(controller: str, params: Mapping[str, Any], *, source: str = "params",
@@ -55,6 +42,11 @@ def check_params(controller: str, params: Mapping[str, Any], *, source: str = "p
     """
     entry = get_controller(controller)
     out = entry.check_params(params, source=source)
+    numeric = {t.name for t in entry.tunable} | set(entry.gain_params)
+    for key, value in out.items():
+        if key in numeric and has_non_number(value):
+            raise ValueError(f"{source}: {key} = {short_repr(value)} must be a number or a list "
+                             "of 6 numbers (not a boolean or a string)")
     if bounds:
         tunable = entry.tunable_by_name()
         for key, value in out.items():
@@ -89,13 +81,11 @@ def load_params(path: str | Path, controllers: Sequence[str]) -> tuple[str, dict
     if "controller" in data and "params" in data:
         target = data["controller"]
         values = data["params"]
-        try:
-            target = get_controller(target).name
-        except ValueError as exc:
-            raise ValueError(f"{src}: {exc}") from None
-        if target not in names:
-            raise ValueError(f"{src} was made for controller {target!r}, but this command runs "
-                             f"{', '.join(names)}")
+        # compared as a string with the names the command runs: a name read from a data
+        # file is never looked up in the registry (a plugin path there would import it)
+        if not isinstance(target, str) or target not in names:
+            raise ValueError(f"{src} was made for controller {short_repr(target)}, but this "
+                             f"command runs {', '.join(names)}")
         if not isinstance(values, Mapping):
             raise ValueError(f"{src}: 'params' must be an object, got "
                              f"{type(values).__name__}")

@@ -66,7 +66,7 @@ import numpy as np
 
 from pumactl.config import DEFAULT_DURATION_S, DEFAULT_HOLD_S
 from pumactl.controllers.registry import ControllerEntry, get_controller
-from pumactl.io import atomic_write_text
+from pumactl.io import atomic_write_text, locked_dir
 from pumactl.scenarios import PAPER_SCENARIOS
 
 __all__ = [
@@ -265,9 +265,8 @@ def tune(controller: str, *, trials: int, seed: int = 0, out_dir: str | Path,
     Raises:
         ValueError: bad arguments, or ``out_dir`` holds a tune with other settings (and not
             ``overwrite``).
+        OutputBusyError: another tune is running in ``out_dir``.
     """
-    from pumactl.sweep import run_sweep
-
     entry = get_controller(controller)
     trials = _check_int("trials", trials, 1)
     seed = _check_int("seed", seed, 0)
@@ -287,7 +286,22 @@ def tune(controller: str, *, trials: int, seed: int = 0, out_dir: str | Path,
     out.mkdir(parents=True, exist_ok=True)
     settings = _settings(entry, seed, hw, scenarios, float(duration_s), float(hold_s),
                          chatter_bound_nm, saturation_bound, batch)
-    _check_settings(out, settings, trials, overwrite)
+    # one tune per folder: a second one (an --overwrite above all) must not delete the
+    # study.db and runs.csv of a tune that is running
+    with locked_dir(out, "tune"):
+        _check_settings(out, settings, trials, overwrite)
+        return _tune(entry, out, settings, trials, seed, batch, scenarios, hw, duration_s,
+                     hold_s, chatter_bound_nm, saturation_bound, backend, workers,
+                     distributions, progress)
+
+
+def _tune(entry: ControllerEntry, out: Path, settings: dict[str, Any], trials: int, seed: int,
+          batch: int, scenarios: list[str], hw: str, duration_s: float, hold_s: float,
+          chatter_bound_nm: float, saturation_bound: float, backend: str,
+          workers: int | None, distributions: dict[str, Any],
+          progress: Callable[[int, int, float], None] | None) -> TuneResult:
+    """The body of :func:`tune`, under its folder lock."""
+    from pumactl.sweep import run_sweep
 
     defaults = entry.default_params()
     first = {n: float(np.mean(defaults[n])) for n in distributions}

@@ -72,7 +72,7 @@ def test_bench_and_video_accept_the_scenario_and_gain_options(capsys, tmp_path):
     (["--decimate", "0", "--out", "x"], "--decimate must be an integer >= 1"),
     (["--decimate", "3"], "--decimate needs --out DIR"),
     (["--kp", "1,2"], "argument --kp: expected 1 or 6 comma-separated numbers"),
-    (["--control-every", "9999"], "longer than the run"),
+    (["--control-every", "9999"], "not shorter than the run"),
 ])
 def test_each_bad_option_is_one_line_exit_2_with_one_prefix_style(capsys, argv, match):
     code, out, err = run_cli(capsys, "simulate", *argv, *SHORT)

@@ -193,7 +193,7 @@ def test_bad_profile_fields_are_refused_naming_the_field(field, value, match):
 def test_run_config_validates_once_and_names_the_argument():
     with pytest.raises(ValueError, match="duration_s must be a real number"):
         RunConfig(duration_s="5")
-    with pytest.raises(ValueError, match="control_every = 7000 is longer than the run"):
+    with pytest.raises(ValueError, match="control_every = 7000 is not shorter than the run"):
         RunConfig(control_every=7000)
     with pytest.raises(ValueError, match="unknown hardware profile 'mars'"):
         RunConfig(hardware="mars")

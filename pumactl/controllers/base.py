@@ -33,6 +33,12 @@ different parameters: ``batch_key()`` (equal keys stack; ``None``: no batched fo
 ``type(law).stacked_kernel(laws, dt)``."""
 
 
+class LawError(RuntimeError):
+    """A user law failed while a run was going (it raised, or wrote a ``u`` of the wrong
+    shape): a failed run (exit status 1), not bad usage, even when the law's own error was a
+    ``ValueError``."""
+
+
 class OuterLoopLaw(ABC):
     """An outer-loop law: maps the tracking error to an acceleration correction."""
 

@@ -29,6 +29,7 @@ arguments its entry's factory accepts (``{"kp": [...], "kv": [...]}`` for PD), s
 
 from __future__ import annotations
 
+import functools
 import importlib
 import inspect
 import math
@@ -42,7 +43,7 @@ from typing import Any
 import numpy as np
 
 from pumactl._validate import short_repr
-from pumactl.controllers.base import OuterLoopLaw
+from pumactl.controllers.base import LawError, OuterLoopLaw
 from pumactl.controllers.linear import DEFAULT_KI, DEFAULT_KP, DEFAULT_KV, PDLaw, PIDLaw
 
 __all__ = [
@@ -377,8 +378,10 @@ def _load_plugin(name: str) -> ControllerEntry:
                 if p.default is not inspect.Parameter.empty
                 and p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY)}
 
+    run_cls = _guarded_class(cls, name)
+
     def factory(**kw: Any) -> OuterLoopLaw:
-        return cls(**kw)
+        return run_cls(**kw)
 
     factory.__signature__ = inspect.signature(cls)  # type: ignore[attr-defined]
     tunable = _tunables_of(cls, name)
@@ -389,6 +392,43 @@ def _load_plugin(name: str) -> ControllerEntry:
         factory=factory, default_params=defaults, tunable=tunable,
         gain_params=tuple(t.name for t in tunable), gain_defaults=defaults,
         batched=callable(getattr(cls, "batched_kernel", None)), plugin=True)
+
+
+def _guarded_class(cls: type, name: str) -> type:
+    """A subclass of the user law ``cls`` whose ``compute``, ``kernel`` and
+    ``batched_kernel`` turn an exception raised during a run into a :class:`LawError` naming
+    the law (a failed run, exit 1), not a ``ValueError`` that reads as bad usage (exit 2).
+    A subclass, not per-instance wrappers, so that a copied law keeps its own state."""
+    def guard(fn: Callable[..., Any], what: str) -> Callable[..., Any]:
+        def call(*args: Any) -> Any:
+            try:
+                return fn(*args)
+            except LawError:
+                raise
+            except Exception as exc:
+                raise LawError(f"controller {name!r}: {what} raised {type(exc).__name__}: "
+                               f"{' '.join(str(exc).split())}") from exc
+        return call
+
+    def method(fn: Callable[..., Any], what: str, makes_kernel: bool) -> Callable[..., Any]:
+        guarded = guard(fn, what)
+
+        def call(self: Any, *args: Any) -> Any:
+            made = guarded(self, *args)
+            if makes_kernel and callable(made):
+                return guard(made, f"the kernel from {what}")
+            return made
+        functools.update_wrapper(call, fn)
+        return call
+
+    ns: dict[str, Any] = {"__module__": cls.__module__, "__qualname__": cls.__qualname__,
+                          "__doc__": cls.__doc__,
+                          "compute": method(cls.compute, "compute()", False)}
+    for meth in ("kernel", "batched_kernel"):
+        own = getattr(cls, meth, None)
+        if callable(own) and own is not getattr(OuterLoopLaw, meth, None):
+            ns[meth] = method(own, f"{meth}()", True)
+    return type(cls)(cls.__name__, (cls,), ns)
 
 
 def get_controller(name: Any) -> ControllerEntry:

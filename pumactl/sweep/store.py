@@ -213,6 +213,40 @@ def read_results(path: str | Path) -> list[dict[str, Any]]:
     return list(_iter_rows(path))
 
 
+def _open_append(path: Path, what: str) -> Any:
+    """``path`` opened to read and append (created if missing), never through a symbolic
+    link (``O_NOFOLLOW``) and only if it is a regular file: a link planted in ``--out`` must
+    not make a sweep append to a file elsewhere, nor a FIFO make it block.
+
+    Raises:
+        ValueError: ``path`` is a symbolic link or not a regular file (names it).
+    """
+    import stat
+
+    flags = os.O_RDWR | os.O_APPEND | os.O_CREAT | getattr(os, "O_NOFOLLOW", 0) \
+        | getattr(os, "O_NONBLOCK", 0)
+    try:
+        fd = os.open(path, flags, 0o666)
+    except OSError as exc:
+        if path.is_symlink():
+            raise ValueError(f"{what} {str(path)!r} is a symbolic link; pumactl does not write "
+                             "through links (remove it or choose another --out)") from None
+        if path.exists() and not path.is_file():
+            raise ValueError(f"{what} {str(path)!r} is not a regular file; move it away or "
+                             "choose another --out") from None
+        raise exc from None
+    try:
+        mode = os.fstat(fd).st_mode
+        if not stat.S_ISREG(mode):
+            raise ValueError(f"{what} {str(path)!r} is not a regular file; move it away or "
+                             "choose another --out")
+        os.set_blocking(fd, True)
+        return os.fdopen(fd, "ab+")
+    except BaseException:
+        os.close(fd)
+        raise
+
+
 class ResultsWriter:
     """Append rows to the results CSV, one line per write, flushed; holds a file lock.
 
@@ -232,7 +266,8 @@ class ResultsWriter:
         self.path = path
         self.fh = self._open()
         try:
-            scan = _scan(path, path.read_bytes())
+            self.fh.seek(0)
+            scan = _scan(path, self.fh.read())
             if scan.bad or (scan.tail and scan.header):
                 self._repair(scan)
             elif scan.tail:  # a cut header: start again
@@ -249,7 +284,7 @@ class ResultsWriter:
         self.keys = {row["key"] for row in scan.rows}
 
     def _open(self) -> Any:
-        fh = open(self.path, "ab+")  # noqa: SIM115  (closed by close())
+        fh = _open_append(self.path, "sweep table")
         try:
             import fcntl
         except ImportError:  # pragma: no cover - Windows: no lock
@@ -270,7 +305,7 @@ class ResultsWriter:
                           "left by an interrupted sweep", RuntimeWarning, stacklevel=4)
         if scan.bad:
             rejected = self.path.with_name(self.path.name + REJECTED_SUFFIX)
-            with open(rejected, "ab") as fh:
+            with _open_append(rejected, "file of rejected lines") as fh:
                 fh.write(b"".join(raw + b"\n" for _, raw, _ in scan.bad))
                 fh.flush()
                 os.fsync(fh.fileno())

@@ -1,0 +1,312 @@
+"""Regression tests for the defects of issue 21 (the third attack, on main at 77ccd54).
+
+Each test reproduces one defect as the attack found it and fails there. Where the defect
+depends on what the process has loaded before (a plugin, an environment variable, the stdout
+encoding), the test runs ``python -m pumactl`` in a fresh process.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import run_cli as cli
+
+ROOT = Path(__file__).resolve().parents[1]
+TINY = ["--duration", "0.02", "--hold", "0"]
+
+LAWS = '''
+import numpy as np
+from pumactl.controllers.base import OuterLoopLaw
+
+
+class Raises(OuterLoopLaw):
+    def compute(self, e, de, dt, out):
+        raise ValueError("the law's own ValueError")
+
+    def params(self):
+        return {}
+
+
+class WrongShape(OuterLoopLaw):
+    def compute(self, e, de, dt, out):
+        out[:] = np.zeros(3)
+        return out
+
+    def params(self):
+        return {}
+
+
+class Chatty(OuterLoopLaw):
+    label = "chatty"
+
+    def __init__(self, kp=100.0, kv=20.0, odd=float("nan")):
+        self.kp, self.kv, self.odd = kp, kv, odd
+        print("a plugin printing to stdout")
+
+    def compute(self, e, de, dt, out):
+        np.multiply(self.kp, e, out=out)
+        out += self.kv * de
+        return out
+
+    def params(self):
+        return {"kp": self.kp, "kv": self.kv, "odd": self.odd}
+'''
+
+
+def fresh(cwd: Path, *argv: str, env: dict | None = None, timeout: float = 120,
+          prefix: list[str] | None = None) -> subprocess.CompletedProcess:
+    """``python -m pumactl ARGV`` in a new process in ``cwd`` (pumactl from this checkout),
+    optionally under a ``prefix`` command (a memory limit)."""
+    import shutil
+
+    e = dict(os.environ)
+    e["PYTHONPATH"] = str(ROOT) + os.pathsep + e.get("PYTHONPATH", "")
+    e.update(env or {})
+    pre = prefix if prefix and shutil.which(prefix[0]) else []
+    return subprocess.run([*pre, sys.executable, "-m", "pumactl", *argv], cwd=cwd, env=e,
+                          capture_output=True, text=True, timeout=timeout)
+
+
+def one_line(proc: subprocess.CompletedProcess) -> str:
+    lines = [ln for ln in proc.stderr.splitlines() if ln.strip()
+             and not ln.startswith("pumactl: warning")]
+    assert "Traceback" not in proc.stderr, proc.stderr
+    assert len(lines) == 1, proc.stderr
+    return lines[0]
+
+
+@pytest.fixture()
+def plugin_dir(tmp_path: Path) -> Path:
+    (tmp_path / "laws.py").write_text(LAWS)
+    return tmp_path
+
+
+# --------------------------------------------------------------------------------------------
+# 1. a --params file never imports the module it names
+
+
+@pytest.mark.parametrize("name", ["evilmod:X", "this:X"])
+def test_a_params_file_naming_a_module_imports_nothing(tmp_path, name):
+    (tmp_path / "evilmod.py").write_text("open('IMPORTED', 'w').write('ran')\n"
+                                         "print('evil code ran')\n")
+    (tmp_path / "best.json").write_text(json.dumps({"controller": name, "params": {}}))
+    proc = fresh(tmp_path, "simulate", "--controller", "pd", "--params", "best.json", *TINY)
+    assert proc.returncode == 2
+    assert "was made for controller" in one_line(proc)
+    assert not (tmp_path / "IMPORTED").exists()
+    assert proc.stdout == ""  # not the Zen of Python, not the module's print
+
+
+# --------------------------------------------------------------------------------------------
+# 3. plugins in sweep, in a fresh process
+
+
+@pytest.mark.parametrize("random", [False, True])
+def test_a_plugin_in_sweep_works_in_a_fresh_process(tmp_path, random):
+    import shutil
+
+    shutil.copytree(ROOT / "examples", tmp_path / "examples")
+    extra = ["--random", "2"] if random else []
+    proc = fresh(tmp_path, "sweep", "--controllers", "pd,examples.my_pd:MyPD", "--payload-kg",
+                 "0,2", "--disturbance-scale", "0.1", *TINY, "--backend", "serial",
+                 "--out", "x", "--json", *extra)
+    assert proc.returncode == 0, proc.stderr
+    doc = json.loads(proc.stdout)
+    assert any("examples.my_pd:MyPD" in p for p in doc["heatmaps"])
+
+
+# --------------------------------------------------------------------------------------------
+# 8. non-regular files and non-finite data
+
+
+@pytest.mark.parametrize("option", ["--params", "--hardware"])
+def test_a_fifo_is_refused_without_blocking(tmp_path, option):
+    """(A fresh process with a time limit: the old code blocks for ever on open.)"""
+    os.mkfifo(tmp_path / "p.json")
+    proc = fresh(tmp_path, "simulate", option, "p.json", *TINY, timeout=60)
+    assert proc.returncode == 2
+    line = one_line(proc)
+    assert "FIFO" in line and "not a regular file" in line
+
+
+@pytest.mark.parametrize("dev", ["/dev/zero", "/dev/null"])
+def test_params_from_a_device_is_refused(tmp_path, dev):
+    """(A fresh process with a time limit: the old code reads /dev/zero until memory ends.)"""
+    proc = fresh(tmp_path, "simulate", "--params", dev, *TINY, timeout=60,
+                 prefix=["prlimit", "--as=4000000000"])
+    assert proc.returncode == 2
+    line = one_line(proc)
+    assert "not a regular file" in line and dev in line
+
+
+def test_json_nested_too_deeply_is_bad_input(tmp_path, capsys):
+    (tmp_path / "deep.json").write_text("[" * 100_000 + "]" * 100_000)
+    code, _, err = cli(capsys, "simulate", "--params", str(tmp_path / "deep.json"), *TINY)
+    assert code == 2 and "nested too deeply" in err
+    code, _, err = cli(capsys, "simulate", "--hardware", str(tmp_path / "deep.json"), *TINY)
+    assert code == 2 and "nested too deeply" in err
+
+
+# --------------------------------------------------------------------------------------------
+# 9. --json is one strict JSON document
+
+
+def strict(text: str):
+    def refuse(name):
+        raise AssertionError(f"{name} in --json output")
+    return json.loads(text, parse_constant=refuse)
+
+
+def test_json_stays_one_document_when_a_plugin_prints_and_reports_nan(plugin_dir):
+    proc = fresh(plugin_dir, "simulate", "--controller", "laws:Chatty", *TINY, "--json")
+    assert proc.returncode == 0, proc.stderr
+    doc = strict(proc.stdout)
+    assert doc["params"]["odd"] is None and doc["params"]["kp"] == 100.0
+    assert "a plugin printing to stdout" in proc.stderr
+
+
+def test_json_has_no_infinity_for_an_unbounded_integral(capsys):
+    code, out, _ = cli(capsys, "simulate", "--controller", "fpid", "--ki", "0", *TINY,
+                       "--json")
+    assert code == 0
+    strict(out)
+
+
+def test_json_text_writes_null_for_non_finite_numbers():
+    from pumactl.io import json_text
+
+    assert json.loads(json_text({"a": float("inf"), "b": [np.nan, np.float64(2.0)],
+                                 "c": np.array([1.0, -np.inf])})) == \
+        {"a": None, "b": [None, 2.0], "c": [1.0, None]}
+
+
+# --------------------------------------------------------------------------------------------
+# 10. exit codes
+
+
+@pytest.mark.parametrize("law", ["laws:Raises", "laws:WrongShape"])
+def test_a_law_that_fails_during_the_run_is_a_failed_run(plugin_dir, law):
+    proc = fresh(plugin_dir, "simulate", "--controller", law, *TINY)
+    assert proc.returncode == 1
+    line = one_line(proc)
+    assert "failed: LawError" in line and law in line
+
+
+def test_a_copied_plugin_law_keeps_its_own_state(plugin_dir, monkeypatch):
+    import copy
+
+    from pumactl.controllers.registry import REGISTRY, make_law
+
+    monkeypatch.chdir(plugin_dir)
+    monkeypatch.syspath_prepend(str(plugin_dir))
+    try:
+        law = make_law("laws:Chatty", kp=2.0)
+        twin = copy.deepcopy(law)
+        twin.kp = 5.0
+        out = np.zeros(6)
+        law.compute(np.ones(6), np.zeros(6), 0.001, out)
+        assert np.all(out == 2.0)  # the wrapper calls the law's own method, not the copy's
+        twin.compute(np.ones(6), np.zeros(6), 0.001, out)
+        assert np.all(out == 5.0)
+    finally:
+        REGISTRY.pop("laws:Chatty", None)
+        sys.modules.pop("laws", None)
+
+
+@pytest.mark.parametrize("command", [
+    ["simulate", *TINY], ["bench", "--controllers", "pd", "--scenarios", "nominal", *TINY],
+    ["sweep", "--payload-kg", "0", "--disturbance-scale", "0", *TINY],
+    ["tune", "--controller", "pd", "--trials", "1", *TINY], ["surface"],
+    ["study", "--quick", *TINY],
+])
+def test_out_through_a_regular_file_is_bad_usage_before_any_run(tmp_path, capsys, command):
+    (tmp_path / "f").write_text("a file")
+    code, _, err = cli(capsys, *command, "--out", str(tmp_path / "f" / "sub"))
+    assert code == 2, err
+    assert "is not a directory" in err and len(err.strip().splitlines()) == 1
+
+
+def test_an_ascii_stdout_keeps_the_table_and_exit_0(tmp_path):
+    proc = fresh(tmp_path, "simulate", *TINY, env={"PYTHONIOENCODING": "ascii"})
+    assert proc.returncode == 0, proc.stderr
+    assert "RMS torque [N\\xb7m]" in proc.stdout
+
+
+def test_a_bogus_mujoco_gl_does_not_stop_a_simulation(tmp_path):
+    proc = fresh(tmp_path, "simulate", *TINY, env={"MUJOCO_GL": "bogus"})
+    assert proc.returncode == 0, proc.stderr
+    video = fresh(tmp_path, "video", *TINY, "--out", "v.mp4", env={"MUJOCO_GL": "bogus"})
+    assert video.returncode in (1, 2) and "MUJOCO_GL='bogus'" in one_line(video)
+
+
+INTERRUPT_ON_IMPORT = """
+import sys
+
+
+class Interrupt:  # Ctrl-C while the command loads its first heavy module
+    def find_spec(self, name, path=None, target=None):
+        if name == "numpy":
+            raise KeyboardInterrupt
+
+
+sys.meta_path.insert(0, Interrupt())
+from pumactl.cli import main
+
+sys.exit(main(["simulate", "--duration", "0.02", "--hold", "0"]))
+"""
+
+
+def test_ctrl_c_while_loading_is_one_line_and_exit_130(tmp_path):
+    """The imports of ``_main`` run inside its ``try`` (a fresh process: numpy unloaded)."""
+    e = dict(os.environ, PYTHONPATH=str(ROOT))
+    proc = subprocess.run([sys.executable, "-c", INTERRUPT_ON_IMPORT], cwd=tmp_path, env=e,
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 130, proc.stderr
+    assert proc.stderr.strip() == "pumactl simulate: interrupted"
+
+
+# --------------------------------------------------------------------------------------------
+# 11. accepted, should be refused
+
+
+@pytest.mark.parametrize("content, match", [
+    ({"kp": True}, "not a boolean or a string"),
+    ({"kp": "100"}, "not a boolean or a string"),
+    ({"kp": [100, 100, 100, 100, 100, True]}, "not a boolean or a string"),
+])
+def test_params_of_the_wrong_type_are_refused(tmp_path, capsys, content, match):
+    (tmp_path / "p.json").write_text(json.dumps(content))
+    code, _, err = cli(capsys, "simulate", "--params", str(tmp_path / "p.json"), *TINY)
+    assert code == 2 and match in err
+
+
+@pytest.mark.parametrize("fields, match", [
+    ({"torque_limit_nm": True}, "not booleans or strings"),
+    ({"q_noise_rad": "0.1"}, "not booleans or strings"),
+    ({"delay_periods": 1e20}, "at most 10000"),
+    ({"delay_periods": 1e12}, "at most 10000"),
+    ({"delay_periods": 100_000}, "at most 10000"),
+    ({"encoder_counts_per_rev": 1e308}, "at most 2^32"),
+])
+def test_hardware_fields_out_of_bounds_are_refused(tmp_path, capsys, fields, match):
+    (tmp_path / "hw.json").write_text(json.dumps(fields))
+    code, _, err = cli(capsys, "simulate", "--hardware", str(tmp_path / "hw.json"), *TINY)
+    assert code == 2 and match in err, err
+
+
+def test_a_delay_as_long_as_the_run_is_refused(tmp_path, capsys):
+    (tmp_path / "hw.json").write_text(json.dumps({"delay_periods": 20}))
+    code, _, err = cli(capsys, "simulate", "--hardware", str(tmp_path / "hw.json"), *TINY)
+    assert code == 2 and "no computed torque would reach the plant" in err
+
+
+def test_control_every_equal_to_the_run_is_refused(capsys):
+    code, _, err = cli(capsys, "simulate", "--duration", "0.6", "--hold", "0",
+                       "--control-every", "600")
+    assert code == 2 and "--control-every 600 is not shorter than the run" in err
