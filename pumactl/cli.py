@@ -15,11 +15,18 @@ from pathlib import Path
 from typing import Any, NoReturn
 
 from pumactl import __version__
-from pumactl._validate import one_line
 from pumactl.io import OutputExistsError  # (standard library only: cheap)
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 EXIT_TERMINATED = 143  # 128 + SIGTERM
+
+
+def one_line(text: Any) -> str:
+    """:func:`pumactl._validate.one_line`, imported when first needed: this module loads
+    no numpy, so that Ctrl-C while the command starts is handled by :func:`main`."""
+    from pumactl._validate import one_line as _impl
+
+    return _impl(text)
 
 
 class UsageError(Exception):
