@@ -720,7 +720,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="Measure µs per control step of a bare mj_step loop, mj_step + "
                     "mj_inverse, the library's loop with each controller, the fuzzy engine "
                     "against scikit-fuzzy, and offscreen rendering; print the table with the "
-                    "machine and whether each target is met (same as scripts/bench.py).",
+                    "machine and whether each target is met (same as scripts/perf.py).",
     )
     p.add_argument("--quick", action="store_true",
                    help="fewer repeats (a rough look in a few seconds)")

@@ -1,7 +1,7 @@
 """One run configuration: timing, start and goal, hardware — validated once.
 
 Every command and API that runs the closed loop (``simulate``, sweeps, ``bench``,
-``reproduce``, ``perf``, the batched engine, the tuner) takes a :class:`RunConfig`; its
+``reproduce``, ``perf``, the lockstep loop, the tuner) takes a :class:`RunConfig`; its
 defaults are the paper's run and stand only here:
 
 * the move ``q0 → qf`` along ``jtraj`` takes ``duration_s`` = 5 s, then ``qf`` is held for

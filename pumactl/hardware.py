@@ -310,7 +310,7 @@ class Sensor:
     Args:
         profile: the hardware profile.
         ctrl_dt: the control period ``T`` [s].
-        n: number of parallel runs (1 for the serial loop; the batched engine uses ``N``).
+        n: number of parallel runs (1 for the serial loop; the lockstep loop uses ``N``).
             Arrays are then ``(n, 6)``; with ``n = 1`` :meth:`measure` takes ``(6,)`` rows.
         seeds: per-run noise seeds (default: the profile's seed for every run).
     """

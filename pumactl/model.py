@@ -105,7 +105,7 @@ def load_model(*, scene: bool = True, friction: bool = False,
         visual: keep the geoms. Every geom is visual (no mass, no collisions: the links
             carry explicit inertials), so ``False`` changes no dynamics — stepping is bit for
             bit the same (tested) — and makes ``mj_step``/``mj_forward`` ~20 % cheaper; the
-            batched engine (:mod:`pumactl.sim.lockstep`) uses it. Nothing to render then.
+            lockstep loop (:mod:`pumactl.sim.lockstep`) uses it. Nothing to render then.
         payload_body: add the payload body even without a payload (a massless body at the
             paper's ``[0, 0, 0.1]`` m, or at ``payload.pos_m`` for a zero-mass payload):
             stepping is bit for bit the same (tested), and models with and without a

@@ -743,7 +743,7 @@ def show_progress(done: int, total: int) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m pumactl.perf [--json] [--quick] [--out FILE]`` (see ``scripts/bench.py``).
+    """``python -m pumactl.perf [--json] [--quick] [--out FILE]`` (see ``scripts/perf.py``).
 
     Args:
         argv: command-line arguments (default ``sys.argv[1:]``).

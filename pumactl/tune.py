@@ -44,7 +44,7 @@ the tuned controller is never worse than its default on the training objective.
 
 Outputs in ``DIR``: ``best_params.json`` (``{"controller", "params", "objective",
 "constraints", "trials", "seed", "hardware", "scenarios", ...}``; the objective is recomputed
-with the serial engine, so ``pumactl simulate --params best_params.json`` on the training
+with the serial loop, so ``pumactl simulate --params best_params.json`` on the training
 scenarios gives it exactly), ``trials.csv`` (one row per completed trial) and
 ``convergence.png`` (best feasible objective against trial).
 """

@@ -3,7 +3,7 @@
 A sweep is a list of :class:`RunSpec` (from :func:`grid`, :func:`random_sample` or by hand)
 run by :func:`run_sweep` on one of four backends:
 
-* ``"batch"`` (default): the lockstep engine of :mod:`pumactl.sim.lockstep` in this process, many
+* ``"batch"`` (default): the lockstep loop of :mod:`pumactl.sim.lockstep` in this process, many
   runs per ``mujoco.batch`` call on every core (rows equal the serial ones to round-off:
   ≤ 1e-9 rad on every sample, metrics ≤ 1e-9 relative); rows are written as each batch of
   up to :data:`pumactl.sweep.batched.DEFAULT_MAX_BATCH` runs finishes;

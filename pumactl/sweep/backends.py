@@ -282,7 +282,7 @@ def run_sweep(specs: Iterable[RunSpec], out_csv: str | Path, *, backend: str = "
         specs: the runs; duplicates (same key) run once.
         out_csv: the results table; created with its header if missing, else resumed (the
             keys in it are skipped; an incomplete last line is truncated first).
-        backend: ``"batch"`` (lockstep engine, every core), ``"process"`` (local process
+        backend: ``"batch"`` (lockstep loop, every core), ``"process"`` (local process
             pool), ``"serial"`` or ``"ray"`` (chunks of specs, each run as a batch).
         workers: processes (``"process"``; default: every core), MuJoCo threads of the
             batch (``"batch"``; default: every core) or CPUs of the local Ray started for

@@ -9,7 +9,7 @@ and controller parameters; rows have the columns and meaning of
 the columns of :func:`pumactl.sweep.run_one` out, in the order given. Specs that cannot share
 a batch (different duration, hold or hardware profile) are split into separate batches
 automatically (never mixed); a batch holds at most ``max_batch`` runs. A spec whose nominal
-model has friction runs on the serial engine (``mj_inverse``'s friction loss is a soft
+model has friction runs on the serial loop (``mj_inverse``'s friction loss is a soft
 constraint that ``qfrc_bias`` lacks) and its row's ``message`` says so.
 """
 
@@ -49,9 +49,9 @@ DEFAULT_MAX_BATCH = 256
 """Largest number of runs :func:`run_batch` puts into one lockstep batch (memory: the
 torque log is 288 kB per 6 s run; throughput no longer improves beyond ~256 on 2 cores)."""
 
-PER_RUN_LAW_NOTE = ("batch engine with a per-run law kernel (the law has no batched_kernel; "
+PER_RUN_LAW_NOTE = ("lockstep loop with a per-run law kernel (the law has no batched_kernel; "
                     "slower)")
-SERIAL_FRICTION_NOTE = ("serial engine: the nominal model has friction (mj_inverse's friction "
+SERIAL_FRICTION_NOTE = ("serial loop: the nominal model has friction (mj_inverse's friction "
                         "loss has no batched form)")
 
 
@@ -94,7 +94,7 @@ def run_batch(specs: Sequence[Any], *, nthread: int | None = None,
               max_batch: int = DEFAULT_MAX_BATCH,
               progress: Callable[[float, int], None] | None = None,
               emit: Callable[[dict[str, Any]], None] | None = None) -> list[dict[str, Any]]:
-    """Run sweep specs on the lockstep engine; rows as :func:`pumactl.sweep.run_one`'s.
+    """Run sweep specs on the lockstep loop; rows as :func:`pumactl.sweep.run_one`'s.
 
     Specs of equal ``(duration_s, hold_s, hardware)`` share batches of at most
     ``max_batch`` runs; others go to separate batches (never mixed). A row's ``wall_s`` is its

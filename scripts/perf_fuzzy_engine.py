@@ -2,7 +2,7 @@
 
 Usage::
 
-    .venv/bin/python scripts/bench_flc_engine.py [--repeats 20] [--calls 2000]
+    .venv/bin/python scripts/perf_fuzzy_engine.py [--repeats 20] [--calls 2000]
         [--skfuzzy-calls 20] [--no-memoized]
 
 Prints the median (and best) µs per six-joint ``FuzzyEngine.evaluate`` call over

@@ -3,10 +3,10 @@ batches (and on Ray).
 
 Usage::
 
-    python scripts/bench_sweep.py                       # 16 runs of 5 s + 1 s, pd
-    python scripts/bench_sweep.py --grid                # the default 108-run sweep grid
-    python scripts/bench_sweep.py --runs 64 --json bench.json
-    python scripts/bench_sweep.py --start-methods forkserver,fork,spawn --ray
+    python scripts/perf_sweep.py                       # 16 runs of 5 s + 1 s, pd
+    python scripts/perf_sweep.py --grid                # the default 108-run sweep grid
+    python scripts/perf_sweep.py --runs 64 --json perf_sweep.json
+    python scripts/perf_sweep.py --start-methods forkserver,fork,spawn --ray
 
 ``--grid`` runs what ``pumactl sweep`` runs by default: pd, pid and flc on payload 0, 2, …,
 10 kg × disturbance 0, 0.1, …, 0.5 (108 runs of 5 s + 1 s). The batch backend's rows equal
@@ -164,7 +164,7 @@ def main(argv: list[str] | None = None) -> int:
                  for m in methods]
     backends.append(("batch", {"backend": "batch", "workers": workers}))
     samples: dict[str, list[dict[str, Any]]] = {label: [] for label, _ in backends}
-    with tempfile.TemporaryDirectory(prefix="bench_sweep.") as tmp:
+    with tempfile.TemporaryDirectory(prefix="perf_sweep.") as tmp:
         out = Path(tmp)
         # The first pool sweep of this process: the forkserver's server starts here.
         pool = [kw for label, kw in backends if label.startswith("process")]

@@ -2,7 +2,7 @@
 
 Usage::
 
-    .venv/bin/python scripts/bench.py [--json] [--quick] [--out FILE]
+    .venv/bin/python scripts/perf.py [--json] [--quick] [--out FILE]
         [--repeats N] [--steps N]
 
 Prints the table of :func:`pumactl.perf.format_table` (or, with ``--json``, the report of
