@@ -192,8 +192,6 @@ def test_a_general_fis_on_scikit_fuzzy_follows_matlab_semantics(tmp_path, defuzz
     fis = load_fis(path)
     assert fis.scales == (2.0, 5.0, 10.0)
     assert "AndMethod='prod'" in fis.fast_engine_error()
-    with pytest.raises(ValueError, match="engine='skfuzzy'"):
-        make_law("flc", fis=str(path))
     law = make_law("flc", fis=str(path), engine="skfuzzy")
     points = [(-1.1, -2.3), (0.15, 0.4), (1.2, 2.0), (0.4, -3.9), (-0.3, 4.4), (1.9, -0.7)]
     e = np.array([p[0] for p in points])
@@ -301,3 +299,72 @@ def test_probor_is_a_plus_b_minus_ab():
     from pumactl.controllers.fuzzy.fis import probor
 
     assert math.isclose(float(probor(0.3, 0.5)), 0.65)
+
+
+GAP_FIS = """\
+[System]
+Name='gap'
+Type='mamdani'
+NumInputs=2
+NumOutputs=1
+NumRules=3
+AndMethod='min'
+OrMethod='max'
+ImpMethod='min'
+AggMethod='max'
+DefuzzMethod='{defuzz}'
+
+[Input1]
+Name='e'
+Range=[-1 1]
+NumMFs=2
+MF1='N':'trapmf',[-1 -1 -0.2 0.4]
+MF2='P':'trimf',[-0.4 1 1]
+
+[Input2]
+Name='de'
+Range=[-1 1]
+NumMFs=2
+MF1='N':'gaussmf',[0.5 -1]
+MF2='P':'gbellmf',[0.6 1.5 1]
+
+[Output1]
+Name='u'
+Range=[-1 1]
+NumMFs=3
+MF1='far_left':'trimf',[-1 -0.8 -0.55]
+MF2='far_right':'trapmf',[0.5 0.7 0.8 1]
+MF3='unused':'trimf',[-0.1 0 0.1]
+
+[Rules]
+1 0, 1 (1) : 1
+2 2, 2 (0.7) : 2
+-1 1, 2 (0.5) : 1
+"""
+
+
+@pytest.mark.parametrize("defuzz", ["centroid", "bisector", "mom", "som", "lom"])
+@pytest.mark.parametrize("system", ["general", "gap"])
+def test_the_fast_engine_of_any_fis_matches_scikit_fuzzy_to_1e_12(tmp_path, system, defuzz):
+    # "gap": two output sets far apart, so the aggregate has a zero-height stretch between
+    # them (scikit-fuzzy's bisector reads its running area there as 0; the engine copies it)
+    path = tmp_path / f"{system}.fis"
+    path.write_text((GENERAL_FIS if system == "general" else GAP_FIS).format(defuzz=defuzz))
+    fis = load_fis(path)
+    e, de = _inputs(60, seed=5)
+    fast = fis.engine("fast", n_joints=60)
+    assert type(fast).__name__ == "FisEngine"
+    got = fast.evaluate(e, de)
+    want = fis.engine("skfuzzy", n_joints=60).evaluate(e, de)
+    assert np.max(np.abs(got - want)) <= 1e-12, np.max(np.abs(got - want))
+    assert np.ptp(want) > 0.1
+
+
+def test_a_general_fis_runs_closed_loop_on_its_fast_engine(tmp_path):
+    path = tmp_path / "general.fis"
+    path.write_text(GENERAL_FIS.format(defuzz="centroid"))
+    law = make_law("flc", fis=str(path))
+    assert law.engine.name == "fast" and law.batch_key() is None
+    r = simulate(law, "disturbance", duration_s=0.2, hold_s=0.0)
+    assert np.all(np.isfinite(r.tau))
+    assert make_law("flc", **law.params()).params() == law.params()

@@ -115,7 +115,7 @@ class FuzzyPIDLaw(FuzzyLaw):
         """Fuzzy PIDs with the same rule table and grid stack (any scalings, gains,
         clamps)."""
         if type(self) is not FuzzyPIDLaw or not self._own_kernel(FuzzyPIDLaw) \
-                or self.engine.name != "fast":
+                or self.engine.name != "fast" or self.rule_table is None:
             return None
         return (FuzzyPIDLaw, tuple(map(tuple, self.rule_table)), self.n_points)
 

@@ -6,12 +6,14 @@
 * the scikit-fuzzy ``ControlSystem`` (:meth:`FisSystem.control_system`) and the reference
   engine on it (:meth:`FisSystem.engine` ``("skfuzzy")``), for every system this module
   accepts;
-* the fast closed-form :class:`~pumactl.controllers.fuzzy.engine.FuzzyEngine`
-  (:meth:`FisSystem.engine` ``("fast")``) when the system has the structure that engine
-  evaluates: on every variable 7 triangular sets at ``-1, -2/3, ..., 1`` of the normalised
-  range with shoulders at the ends, AND = min, implication = min, aggregation = max,
-  centroid, and one rule with weight 1 per (e, Δe) pair — the paper's form, with any rule
-  table. :meth:`FisSystem.fast_engine_error` says why not otherwise.
+* a fast engine (:meth:`FisSystem.engine` ``("fast")``): the closed-form
+  :class:`~pumactl.controllers.fuzzy.engine.FuzzyEngine` when the system has the structure
+  that engine evaluates — on every variable 7 triangular sets at ``-1, -2/3, ..., 1`` of the
+  normalised range with shoulders at the ends, AND = min, implication = min, aggregation =
+  max, centroid, and one rule with weight 1 per (e, Δe) pair: the paper's form, with any rule
+  table (:meth:`FisSystem.fast_engine_error` says why not otherwise) — and for every other
+  accepted file :class:`~pumactl.controllers.fuzzy.fis_engine.FisEngine`, scikit-fuzzy's
+  steps vectorised over the joints.
 
 What is accepted (anything else is refused with an error naming the file, the line and what
 was expected): ``Type='mamdani'``; 2 inputs (the error ``e`` [rad], its rate ``Δe``
@@ -259,26 +261,26 @@ class FisSystem:
         """An engine (``evaluate(e_norm, de_norm, out=None)``) for this system.
 
         Args:
-            kind: ``"fast"`` (the closed-form :class:`FuzzyEngine`; only for the paper's
-                form, see :meth:`fast_engine_error`) or ``"skfuzzy"`` (scikit-fuzzy on
-                :meth:`control_system`, any accepted file; milliseconds per call).
+            kind: ``"fast"``: the closed-form
+                :class:`~pumactl.controllers.fuzzy.engine.FuzzyEngine` when the file has the
+                paper's form (:meth:`fast_engine_error` is ``None``), else the vectorised
+                :class:`~pumactl.controllers.fuzzy.fis_engine.FisEngine` (scikit-fuzzy's
+                steps in NumPy); ``"skfuzzy"``: scikit-fuzzy itself on
+                :meth:`control_system` (the reference; milliseconds per call).
             n_points: universe grid size.
             n_joints: lanes per call.
 
         Raises:
-            ValueError: an unknown ``kind``, or ``"fast"`` for a system outside its form
-                (the message says why and suggests ``engine='skfuzzy'``).
+            ValueError: an unknown ``kind``.
         """
         from pumactl.controllers.fuzzy.engine import FuzzyEngine
+        from pumactl.controllers.fuzzy.fis_engine import FisEngine
         from pumactl.controllers.fuzzy.skfuzzy_system import SkfuzzyEngine
 
         if kind == "fast":
-            why = self.fast_engine_error()
-            if why:
-                raise ValueError(f"{self.path}: the fast fuzzy engine cannot evaluate this "
-                                 f"system: {why}; use engine='skfuzzy' (scikit-fuzzy, "
-                                 f"milliseconds per control step)")
-            return FuzzyEngine(self.rule_table(), n_points, n_joints=n_joints)
+            if self.fast_engine_error() is None:
+                return FuzzyEngine(self.rule_table(), n_points, n_joints=n_joints)
+            return FisEngine(self, n_points, n_joints=n_joints)
         if kind == "skfuzzy":
             return SkfuzzyEngine(n_points=n_points, n_joints=n_joints, fis=self)
         raise ValueError(f"engine must be 'fast' or 'skfuzzy', got {kind!r}")

@@ -265,7 +265,7 @@ class FuzzyLaw(OuterLoopLaw):
         """Fuzzy laws with the same rule table and grid stack (any scalings); ``None`` for
         the scikit-fuzzy engine or a replaced ``compute``."""
         if type(self) is not FuzzyLaw or not self._own_kernel(FuzzyLaw) \
-                or self.engine.name != "fast":
+                or self.engine.name != "fast" or self.rule_table is None:
             return None
         return (FuzzyLaw, tuple(map(tuple, self.rule_table)), self.n_points)
 
