@@ -293,3 +293,50 @@ def summary(model: mujoco.MjModel) -> str:
     lines.append("payload: none" if pl is None else
                  f"payload: {pl.mass_kg:g} kg at {pl.pos_m.tolist()} m (link-6 frame)")
     return "\n".join(lines)
+
+
+def state_view(data: mujoco.MjData) -> NDArray[np.float64]:
+    """A writable (2, nv) view of ``data`` whose rows are ``qpos`` and ``qvel`` themselves.
+
+    MuJoCo allocates ``qvel`` right after ``qpos`` in its arena (64-byte aligned), so one
+    strided view covers both and a state copy is one NumPy call instead of two. The view is
+    checked to alias exactly ``data.qpos`` and ``data.qvel``; if the layout ever differs, a
+    ``ValueError`` says so (the caller falls back to two copies).
+    """
+    qpos, qvel = data.qpos, data.qvel
+    delta = qvel.ctypes.data - qpos.ctypes.data
+    itemsize = qpos.itemsize
+    if qpos.shape != qvel.shape or delta < qpos.nbytes or delta % itemsize \
+            or qpos.strides != (itemsize,) or qvel.strides != (itemsize,):
+        raise ValueError("qpos and qvel do not form one strided block")
+    view = np.lib.stride_tricks.as_strided(qpos, shape=(2, qpos.size),
+                                           strides=(delta, itemsize))
+    if view[0].ctypes.data != qpos.ctypes.data or view[1].ctypes.data != qvel.ctypes.data:
+        raise ValueError("qpos and qvel do not form one strided block")
+    return view
+
+
+class _TwoArrays:
+    """Fallback for :func:`state_view`: ``x[...] = y`` copies into/out of qpos and qvel."""
+
+    def __init__(self, data: mujoco.MjData) -> None:
+        self.qpos, self.qvel = data.qpos, data.qvel
+
+    def __getitem__(self, row: int) -> NDArray[np.float64]:
+        return (self.qpos, self.qvel)[row]
+
+    def __setitem__(self, key: Any, value: Any) -> None:
+        self.qpos[...] = value[0]
+        self.qvel[...] = value[1]
+
+    def __array__(self, dtype: Any = None, copy: Any = None) -> NDArray[np.float64]:
+        return np.stack([self.qpos, self.qvel]).astype(dtype or np.float64)
+
+
+def state_of(data: mujoco.MjData) -> Any:
+    """``(qpos, qvel)`` of ``data`` as one writable (2, 6) block (:func:`state_view`), or an
+    object that copies the two arrays where MuJoCo's layout does not allow one."""
+    try:
+        return state_view(data)
+    except ValueError:  # pragma: no cover - MuJoCo's arena layout changed
+        return _TwoArrays(data)

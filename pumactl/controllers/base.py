@@ -59,7 +59,8 @@ class OuterLoopLaw(ABC):
             e: ``q_d − q`` [rad], shape (6,).
             de: ``qd_d − qd`` [rad/s], shape (6,).
             dt: time since the previous call [s] (the control period).
-            out: preallocated array of shape (6,) that receives ``u``; also returned.
+            out: preallocated array of shape (6,) that receives ``u``; also returned. (A law
+                that returns a fresh (6,) array instead has it used; see :meth:`kernel`.)
         """
 
     @abstractmethod
@@ -78,14 +79,21 @@ class OuterLoopLaw(ABC):
         """A prebound ``kernel(err, u)`` for the step loop, with ``dt`` the control period [s].
 
         It must compute exactly what :meth:`compute` computes (bit for bit). The default
-        calls :meth:`compute` on the two rows of ``err``; built-in laws return a kernel with
-        the per-call overhead stripped. A law whose ``compute`` is replaced (on the instance
-        or in a subclass that does not also provide ``kernel``) gets the default.
+        calls :meth:`compute` on the two rows of ``err`` and, when ``compute`` *returns* its
+        ``u`` instead of writing it into ``out``, copies the returned array into ``u`` (a
+        returned array of another shape raises
+        :class:`~pumactl.controllers.torque.LawOutputError`); built-in laws return a kernel
+        with the per-call overhead stripped. A law whose ``compute`` is replaced (on the
+        instance or in a subclass that does not also provide ``kernel``) gets the default.
         """
+        from pumactl.controllers.torque import take_output
+
         compute = self.compute
 
-        def call(err: NDArray[np.float64], u: NDArray[np.float64]) -> Any:
-            return compute(err[0], err[1], dt, u)
+        def call(err: NDArray[np.float64], u: NDArray[np.float64]) -> None:
+            r = compute(err[0], err[1], dt, u)
+            if r is not None and r is not u:
+                take_output(r, u, self, "u")
 
         return call
 

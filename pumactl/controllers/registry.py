@@ -5,16 +5,24 @@ registry: the CLI, ``bench``, ``sweep``, the plots, ``perf``, the batched engine
 tuner. The built-in entries are the paper's three laws and the fuzzy PID:
 
 ========  ==========  ==========================================================
-name      label       law ``u`` [rad/s²] (``e = q_d − q`` [rad], ``ė`` [rad/s])
+name      label       law (``e = q_d − q`` [rad], ``ė = qd_d − qd`` [rad/s])
 ========  ==========  ==========================================================
-``pd``    PD-CTC      ``Kp·e + Kv·ė``
-``pid``   PID-CTC     ``Kp·e + Kv·ė + Ki·∫e dt``
-``flc``   FLC         ``S_u·f(e/S_e, ė/S_Δe)``, the paper's Mamdani table
-``fpid``  Fuzzy PID   the FLC plus ``Ki·∫e dt`` with a clamped integral
+``pd``    PD-CTC      computed torque, ``u = Kp·e + Kv·ė`` [rad/s²]
+``pid``   PID-CTC     computed torque, ``u = Kp·e + Kv·ė + Ki·∫e dt``
+``flc``   FLC         computed torque, ``u = S_u·f(e/S_e, ė/S_Δe)`` (the paper's table)
+``fpid``  Fuzzy PID   computed torque, the FLC plus ``Ki·∫e dt`` (clamped integral)
+``pdg``   PD+g        ``tau = Kp·e + Kd·ė + g(q)`` [N·m] (a torque law, no CTC)
 ========  ==========  ==========================================================
 
+An entry's ``kind`` says what its factory builds: ``"outer"`` an :class:`OuterLoopLaw` (run
+inside computed torque, :class:`~pumactl.controllers.ctc.ComputedTorque`) or ``"torque"`` a
+:class:`~pumactl.controllers.torque.TorqueLaw` (the general interface: measured state,
+reference, nominal model in; torque out).
+
 **User controllers**: any class that implements the :class:`OuterLoopLaw` interface
-(``compute(e, de, dt, out)``, ``params()``, ``reset()``) is named by its import path
+(``compute(e, de, dt, out)``, ``params()``, ``reset()``) or the
+:class:`~pumactl.controllers.torque.TorqueLaw` interface (``torque(t, q, qd, ref, model,
+out)``, ``params()``, ``reset(model)``) is named by its import path
 ``package.module:ClassName`` (importable from ``sys.path``; the current folder is appended
 to it, as ``python -m`` would) wherever a controller name is accepted. Its keyword
 parameters are its constructor's; optional class attributes refine the entry: ``label``
@@ -45,6 +53,12 @@ import numpy as np
 from pumactl._validate import short_repr
 from pumactl.controllers.base import LawError, OuterLoopLaw
 from pumactl.controllers.linear import DEFAULT_KI, DEFAULT_KP, DEFAULT_KV, PDLaw, PIDLaw
+from pumactl.controllers.pdg import DEFAULT_PDG_KD, DEFAULT_PDG_KP, PDGravityLaw
+from pumactl.controllers.torque import TorqueLaw
+
+Law = OuterLoopLaw | TorqueLaw
+"""What a registry factory builds: an outer-loop law or a torque law."""
+KINDS: tuple[str, ...] = ("outer", "torque")
 
 __all__ = [
     "BUILTIN", "EXTRA_COLOURS", "PAPER_CONTROLLERS", "REGISTRY", "ControllerEntry", "Tunable",
@@ -116,19 +130,27 @@ class ControllerEntry:
         gain_defaults: ``() -> dict`` of the default values of ``gain_params``.
         batched: the batched engine has a vectorised kernel for it.
         plugin: a user controller loaded by import path.
+        kind: ``"outer"`` (the factory builds an :class:`OuterLoopLaw`) or ``"torque"`` (a
+            :class:`~pumactl.controllers.torque.TorqueLaw`).
     """
 
     name: str
     label: str
     colour: str
     description: str
-    factory: Callable[..., OuterLoopLaw]
+    factory: Callable[..., Law]
     default_params: Callable[[], dict[str, Any]]
     tunable: tuple[Tunable, ...] = ()
     gain_params: tuple[str, ...] = ()
     gain_defaults: Callable[[], dict[str, Any]] = field(default=lambda: {})
     batched: bool = False
     plugin: bool = False
+    kind: str = "outer"
+
+    def __post_init__(self) -> None:
+        if self.kind not in KINDS:
+            raise ValueError(f"controller {self.name!r}: kind must be one of "
+                             f"{', '.join(KINDS)}, got {self.kind!r}")
 
     def scale_gains(self, params: Mapping[str, Any], factor: float) -> dict[str, Any]:
         """``params`` with every gain multiplied by ``factor`` (a sweep's ``gain_scale``).
@@ -178,8 +200,10 @@ class ControllerEntry:
                     f"{self.name!r}; valid: {', '.join(valid) or '(none)'}")
         return dict(given)
 
-    def make(self, **params: Any) -> OuterLoopLaw:
-        """Build the law; unknown or bad parameters raise ``ValueError`` naming them."""
+    def make(self, **params: Any) -> Law:
+        """Build the law (an :class:`OuterLoopLaw` or a
+        :class:`~pumactl.controllers.torque.TorqueLaw`, as :attr:`kind` says); unknown or
+        bad parameters raise ``ValueError`` naming them."""
         if params:  # (no keywords: nothing to check, and inspect.signature costs ~0.1 ms)
             self.check_params(params)
         try:
@@ -188,9 +212,10 @@ class ControllerEntry:
             raise ValueError(f"bad parameters for controller {self.name!r}: {exc}") from None
         except ValueError as exc:
             raise ValueError(f"bad parameters for controller {self.name!r}: {exc}") from None
-        if not isinstance(law, OuterLoopLaw):
+        want = TorqueLaw if self.kind == "torque" else OuterLoopLaw
+        if not isinstance(law, want):
             raise ValueError(f"controller {self.name!r}: its factory returned a "
-                             f"{type(law).__name__}, not an OuterLoopLaw")
+                             f"{type(law).__name__}, not an {want.__name__}")
         return law
 
     def tunable_by_name(self) -> dict[str, Tunable]:
@@ -254,6 +279,14 @@ def _fpid(e_scale: Any = None, de_scale: Any = None, u_scale: Any = None, kp: An
     return FuzzyPIDLaw.from_fuzzy(flc, ki=ki, integral_limit=integral_limit)
 
 
+def _pdg(kp: Any = DEFAULT_PDG_KP, kd: Any = DEFAULT_PDG_KD) -> TorqueLaw:
+    return PDGravityLaw(kp, kd)
+
+
+def _defaults_pdg() -> dict[str, Any]:
+    return {"kp": list(DEFAULT_PDG_KP), "kd": list(DEFAULT_PDG_KD)}
+
+
 def _scalings(law: Any) -> dict[str, Any]:
     return {"e_scale": float(law.e_scale[0]), "de_scale": float(law.de_scale[0]),
             "u_scale": float(law.u_scale[0])}
@@ -303,6 +336,13 @@ BUILTIN: dict[str, ControllerEntry] = {
         "Fuzzy PID: the FLC + Ki·∫e dt (integral clamped to |Ki·∫e| <= S_u)", _fpid,
         _defaults_fpid, tunable=(*_FLC_TUNABLE, _KI), gain_params=("kp", "kv", "ki"),
         gain_defaults=_defaults_pid, batched=True),
+    "pdg": ControllerEntry(
+        "pdg", "PD+g", "#999933",
+        "PD + gravity compensation: tau = Kp·e + Kd·ė + g(q) [N·m] (Takegaki-Arimoto)",
+        _pdg, _defaults_pdg,
+        tunable=(Tunable("kp", 1.0, 1e5, unit="N*m/rad", description="proportional gain"),
+                 Tunable("kd", 0.1, 1e4, unit="N*m*s/rad", description="derivative gain")),
+        gain_params=("kp", "kd"), gain_defaults=_defaults_pdg, kind="torque"),
 }
 """The built-in controllers, in display order."""
 
@@ -359,12 +399,7 @@ def _load_plugin(name: str) -> ControllerEntry:
     if not isinstance(cls, type):
         raise ValueError(f"controller {name!r}: {cls_name!r} is a "
                          f"{type(cls).__name__}, not a class")
-    missing = [m for m in ("compute", "params", "reset") if not callable(getattr(cls, m, None))]
-    if missing:
-        raise ValueError(f"controller {name!r}: {cls_name} is not an outer-loop law: it lacks "
-                         f"{', '.join(missing)} (see pumactl.controllers.base.OuterLoopLaw)")
-    if not issubclass(cls, OuterLoopLaw):
-        OuterLoopLaw.register(cls)  # duck-typed: implements the interface
+    kind = _kind_of(cls, name, cls_name)
     defaults_attr = getattr(cls, "defaults", None)
     if defaults_attr is not None and not isinstance(defaults_attr, Mapping):
         raise ValueError(f"controller {name!r}: 'defaults' must be a dict, got "
@@ -378,9 +413,9 @@ def _load_plugin(name: str) -> ControllerEntry:
                 if p.default is not inspect.Parameter.empty
                 and p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY)}
 
-    run_cls = _guarded_class(cls, name)
+    run_cls = _guarded_class(cls, name, kind)
 
-    def factory(**kw: Any) -> OuterLoopLaw:
+    def factory(**kw: Any) -> Law:
         return run_cls(**kw)
 
     factory.__signature__ = inspect.signature(cls)  # type: ignore[attr-defined]
@@ -391,14 +426,40 @@ def _load_plugin(name: str) -> ControllerEntry:
         description=(inspect.getdoc(cls) or cls_name).splitlines()[0],
         factory=factory, default_params=defaults, tunable=tunable,
         gain_params=tuple(t.name for t in tunable), gain_defaults=defaults,
-        batched=callable(getattr(cls, "batched_kernel", None)), plugin=True)
+        batched=kind == "outer" and callable(getattr(cls, "batched_kernel", None)),
+        plugin=True, kind=kind)
 
 
-def _guarded_class(cls: type, name: str) -> type:
+def _kind_of(cls: type, name: str, cls_name: str) -> str:
+    """``"torque"`` or ``"outer"``: which interface the plugin class implements (checked;
+    a duck-typed class is registered as a virtual subclass of its interface)."""
+    if issubclass(cls, TorqueLaw) or (callable(getattr(cls, "torque", None))
+                                      and not issubclass(cls, OuterLoopLaw)):
+        missing = [m for m in ("torque", "params", "reset")
+                   if not callable(getattr(cls, m, None))]
+        if missing:
+            raise ValueError(f"controller {name!r}: {cls_name} is not a torque law: it lacks "
+                             f"{', '.join(missing)} (see pumactl.controllers.torque.TorqueLaw)")
+        if not issubclass(cls, TorqueLaw):
+            TorqueLaw.register(cls)  # duck-typed: implements the interface
+        return "torque"
+    missing = [m for m in ("compute", "params", "reset") if not callable(getattr(cls, m, None))]
+    if missing:
+        raise ValueError(
+            f"controller {name!r}: {cls_name} is neither an outer-loop law (it lacks "
+            f"{', '.join(missing)}; see pumactl.controllers.base.OuterLoopLaw) nor a torque "
+            "law (torque, params, reset; see pumactl.controllers.torque.TorqueLaw)")
+    if not issubclass(cls, OuterLoopLaw):
+        OuterLoopLaw.register(cls)  # duck-typed: implements the interface
+    return "outer"
+
+
+def _guarded_class(cls: type, name: str, kind: str = "outer") -> type:
     """A subclass of the user law ``cls`` whose ``compute``, ``kernel`` and
-    ``batched_kernel`` turn an exception raised during a run into a :class:`LawError` naming
-    the law (a failed run, exit 1), not a ``ValueError`` that reads as bad usage (exit 2).
-    A subclass, not per-instance wrappers, so that a copied law keeps its own state."""
+    ``batched_kernel`` (a torque law: ``torque``) turn an exception raised during a run into a
+    :class:`LawError` naming the law (a failed run, exit 1), not a ``ValueError`` that reads
+    as bad usage (exit 2). A subclass, not per-instance wrappers, so that a copied law keeps
+    its own state."""
     def guard(fn: Callable[..., Any], what: str) -> Callable[..., Any]:
         def call(*args: Any) -> Any:
             try:
@@ -422,8 +483,11 @@ def _guarded_class(cls: type, name: str) -> type:
         return call
 
     ns: dict[str, Any] = {"__module__": cls.__module__, "__qualname__": cls.__qualname__,
-                          "__doc__": cls.__doc__,
-                          "compute": method(cls.compute, "compute()", False)}
+                          "__doc__": cls.__doc__}
+    if kind == "torque":
+        ns["torque"] = method(cls.torque, "torque()", False)
+        return type(cls)(cls.__name__, (cls,), ns)
+    ns["compute"] = method(cls.compute, "compute()", False)
     for meth in ("kernel", "batched_kernel"):
         own = getattr(cls, meth, None)
         if callable(own) and own is not getattr(OuterLoopLaw, meth, None):
@@ -450,7 +514,7 @@ def get_controller(name: Any) -> ControllerEntry:
                      "package.module:ClassName for your own law")
 
 
-def make_law(name: str, **params: Any) -> OuterLoopLaw:
+def make_law(name: str, **params: Any) -> Law:
     """Build a law by registry name with its defaults, overridden by ``params``.
 
     Raises:
