@@ -415,9 +415,9 @@ def build_parser() -> argparse.ArgumentParser:
                     "Errors are e = q_d - q [rad].",
     )
     p.add_argument("--controller", type=_controller_name, default="pd", metavar="NAME",
-                   help=f"outer-loop law (default pd). {ctrl_help}; or "
-                        "package.module:ClassName for your own OuterLoopLaw (its keyword "
-                        "parameters through --params)")
+                   help=f"controller (default pd). {ctrl_help}; or "
+                        "package.module:ClassName for your own OuterLoopLaw or TorqueLaw "
+                        "(its keyword parameters through --params)")
     p.add_argument("--scenario", choices=list(SCENARIOS), default="nominal", metavar="NAME",
                    help="what the plant carries and what disturbs it (default nominal); one "
                         f"of: {', '.join(SCENARIOS)}")
@@ -550,8 +550,10 @@ def build_parser() -> argparse.ArgumentParser:
                     "opens in MuJoCo's own viewer with: python -m mujoco.viewer "
                     "--mjcf=assets/scene.xml",
     )
-    p.add_argument("--controller", choices=list(CONTROLLERS), default="pd",
-                   help=f"outer-loop law to start with (default pd; C switches). {ctrl_help}")
+    p.add_argument("--controller", type=_controller_name, default="pd", metavar="NAME",
+                   help=f"controller to start with (default pd; C switches to the next "
+                        f"built-in). {ctrl_help}; or package.module:ClassName for your own "
+                        "OuterLoopLaw or TorqueLaw")
     p.add_argument("--scenario", choices=list(SCENARIOS), default="disturbance+payload",
                    metavar="NAME",
                    help="what the plant carries and what disturbs it at the start (default "
@@ -902,8 +904,9 @@ def cmd_view(args: argparse.Namespace) -> int:
         viewer.replay(result, rate=args.rate, once=args.once)
         return EXIT_OK
     # the gain flags go to every controller C can switch to that has the parameter
-    gains = _gains(args, list(BUILTIN))
-    loop = viewer.LiveLoop(args.controller, _scenario(args, args.scenario),
+    controller = _controller(args, args.controller)
+    gains = _gains(args, list(BUILTIN) + ([] if controller in BUILTIN else [controller]))
+    loop = viewer.LiveLoop(controller, _scenario(args, args.scenario),
                            duration_s=config.duration_s, hold_s=config.hold_s,
                            dt_s=config.dt_s, control_every=config.control_every, gains=gains,
                            q0=config.q0, qf=config.qf, hardware=config.hardware)

@@ -1,8 +1,9 @@
 """``pumactl view``: the closed loop live in MuJoCo's interactive viewer, or a saved run replayed.
 
 The viewer is ``mujoco.viewer.launch_passive``: this module steps the simulation itself (the
-same computed-torque loop as :func:`pumactl.simulate.simulate`: the controller reads only the
-plant's ``qpos``/``qvel`` and forms its torque on the *nominal* model) and paces it to the wall
+same control step as :func:`pumactl.simulate.simulate`: the controller reads only the
+plant's ``qpos``/``qvel``, through the hardware profile, and forms its torque on the
+*nominal* model) and paces it to the wall
 clock (``rate`` simulated seconds per wall second; 1 = real time). The translucent cyan arm is
 the reference pose ``q_d``; the gold block is the payload. A text panel shows time,
 controller, scenario, disturbance and payload state and the errors ``e = q_d − q`` [deg].
@@ -13,7 +14,7 @@ visualisation flags, which show nothing here: the arm has no contacts):
 ==========  ===========================================================================
 Space       pause / resume
 Backspace   restart the move from ``q0`` (integrators reset)
-C           next controller (PD-CTC → PID-CTC → FLC → Fuzzy PID → …), restarting
+C           next controller (PD-CTC → PID-CTC → FLC → Fuzzy PID → PD+g → …), restarting
 F           force disturbance on/off (the scenario's, else the paper's ``tau_d``)
 P           payload on/off (the scenario's, else the paper's 6 kg at [0, 0, 0.1] m)
 ==========  ===========================================================================
@@ -24,6 +25,7 @@ model opens in MuJoCo's own viewer with ``python -m mujoco.viewer --mjcf=assets/
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import queue
@@ -39,11 +41,15 @@ import numpy as np
 from numpy.typing import NDArray
 
 from pumactl import params
-from pumactl.config import DEFAULT_DT_S, DEFAULT_DURATION_S, DEFAULT_HOLD_S
-from pumactl.controllers.ctc import ComputedTorque
+from pumactl.config import DEFAULT_DT_S, DEFAULT_DURATION_S, DEFAULT_HOLD_S, RunConfig
+from pumactl.controllers.ctc import as_torque_law
 from pumactl.controllers.registry import BUILTIN, get_controller, label, make_law
+from pumactl.controllers.torque import NominalModel, TorqueLaw
 from pumactl.model import PAYLOAD_BODY, Payload, load_model
 from pumactl.scenarios import ConstantDisturbance, get_scenario
+from pumactl.sim.result import SimResult
+from pumactl.sim.setup import configure_plant, prepare
+from pumactl.sim.step import ControlStep, law_kernel
 
 __all__ = ["KEYS", "LiveLoop", "ViewerError", "replay", "run_live"]
 
@@ -98,11 +104,18 @@ def _require_display() -> None:
 class LiveLoop:
     """The closed loop, one physics step at a time, with switches the keys flip.
 
+    It runs the serial loop's control step (:class:`~pumactl.sim.step.ControlStep`: measure
+    → law → torque path) on a set-up from :func:`~pumactl.sim.setup.prepare`; only its plant
+    differs: the scene model (floor, lights, cameras: the same dynamics) carrying a payload
+    body that ``P`` switches on and off.
+
     Attributes:
-        controller: a built-in controller name (``pd``, ``pid``, ``flc``, ``fpid``).
+        controller: a registry name (``pd``, ``pid``, ``flc``, ``fpid``, ``pdg``) or a user
+            law's ``package.module:ClassName`` (an outer-loop or a torque law).
         scenario: scenario name or :class:`~pumactl.scenarios.Scenario` (what the plant
             carries and what disturbs it at the start).
-        duration_s, hold_s, dt_s, control_every: timing, as in :func:`simulate`.
+        duration_s, hold_s, dt_s, control_every: timing, as in :func:`simulate` (defaults:
+            :class:`~pumactl.config.RunConfig`'s).
         gains: parameters per controller name (as the CLI's gain flags and ``--params``
             give them), e.g. ``{"pd": {"kp": 400}}``; a controller without an entry runs
             on its defaults.
@@ -123,24 +136,24 @@ class LiveLoop:
     hardware: Any = None
 
     def __post_init__(self) -> None:
-        from pumactl.hardware import get_hardware
-
-        self.hw = get_hardware(self.hardware)
-        if self.controller not in BUILTIN:
-            raise ValueError(f"controller must be one of {', '.join(BUILTIN)}, got "
-                             f"{self.controller!r}")
+        pose = {k: v for k, v in (("q0", self.q0), ("qf", self.qf)) if v is not None}
+        cfg = RunConfig(duration_s=self.duration_s, hold_s=self.hold_s, dt_s=self.dt_s,
+                        control_every=self.control_every, hardware=self.hardware, **pose)
+        self.config = cfg
+        self.hw = cfg.hardware
+        self.controller = get_controller(self.controller).name
+        self.controllers = list(BUILTIN) + ([] if self.controller in BUILTIN
+                                            else [self.controller])
+        """What ``C`` cycles through: the built-ins, then the controller given if it is a
+        user law."""
         scen = get_scenario(self.scenario)
         self.scen = scen
         self.payload = scen.payload if scen.payload is not None else Payload.paper()
-        self.model = load_model(scene=True, friction=scen.plant_friction, payload=self.payload)
-        self.model.opt.timestep = self.dt_s
-        self.model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_AUTORESET
-        if self.hw.torque_limit_nm is not None:  # the plant saturates, unseen by the law
-            self.model.actuator_ctrlrange[:] = np.stack(
-                [-self.hw.torque_limit_nm, self.hw.torque_limit_nm], 1)
-            self.model.actuator_ctrllimited[:] = 1
+        self.model = configure_plant(load_model(scene=True, friction=scen.plant_friction,
+                                                payload=self.payload), cfg)
         self.data = mujoco.MjData(self.model)
-        self.nominal = scen.nominal_model()
+        self.setup = prepare(scen, cfg, plant=self.model)
+        self.nominal = self.setup.nominal
         self.qadr = np.array([self.model.jnt_qposadr[self.model.joint(n).id]
                               for n in params.JOINT_NAMES])
         self.dofs = np.array([self.model.jnt_dofadr[self.model.joint(n).id]
@@ -149,20 +162,15 @@ class LiveLoop:
         self._payload_body = bid
         self._payload_mass = float(self.model.body_mass[bid])
         self._payload_geoms = np.flatnonzero(self.model.geom_bodyid == bid)
-        from pumactl.render import PAYLOAD_RGBA
+        from pumactl.frames import PAYLOAD_RGBA
 
         self.model.geom_rgba[self._payload_geoms] = PAYLOAD_RGBA
         self.payload_on = scen.payload is not None
-        n = int(round((self.duration_s + self.hold_s) / self.dt_s))
-        self.n_steps = n
-        self.time_s = np.arange(n + 1) * self.dt_s
-        from pumactl.sim.setup import reference
-
-        self.q0 = np.array(params.Q_ZERO_RAD if self.q0 is None else self.q0, dtype=float)
-        self.qf = np.array(params.Q_GOAL_RAD if self.qf is None else self.qf, dtype=float)
-        self.q_d, self.qd_d, self.qdd_d = reference(self.q0, self.qf, self.duration_s,
-                                                    self.time_s)
-        own = np.asarray(scen.disturbance.torques(self.time_s), dtype=np.float64)
+        self.n_steps = cfg.n_steps
+        self.time_s = self.setup.time_s
+        self.q0, self.qf = cfg.q0_rad, cfg.qf_rad
+        self.q_d, self.qd_d, self.qdd_d = self.setup.q_d, self.setup.qd_d, self.setup.qdd_d
+        own = self.setup.disturbance
         self.disturbance_on = bool(np.any(own))
         self.dist = own if self.disturbance_on else ConstantDisturbance(
             params.PAPER_DISTURBANCE_NM).torques(self.time_s)
@@ -173,31 +181,30 @@ class LiveLoop:
 
     # ---------------------------------------------------------------- switches
 
-    def _law(self) -> ComputedTorque:
-        get_controller(self.controller)
-        ctc = ComputedTorque(self.nominal, make_law(self.controller,
-                                                    **self.gains.get(self.controller, {})))
-        ctc.reset()
-        return ctc
-
     def restart(self) -> None:
-        """Back to ``q0`` at rest, time 0, controller state reset."""
+        """Back to ``q0`` at rest, time 0, controller state reset, the logs cleared."""
         mujoco.mj_resetData(self.model, self.data)
         self.data.qpos[self.qadr] = self.q0
         mujoco.mj_forward(self.model, self.data)
         self.k = 0
-        self.ctc = self._law()
+        cfg, setup = self.config, self.setup
+        self.law: TorqueLaw = as_torque_law(make_law(self.controller,
+                                                     **self.gains.get(self.controller, {})))
+        self.view = NominalModel(setup.nominal, mujoco.MjData(setup.nominal),
+                                 control_period_s=cfg.ctrl_dt_s)
+        self.law.reset(self.view)
+        kernel = law_kernel(self.law, self.view, setup.ref, setup.qdd_ref, setup.time_s)
+        self.control = ControlStep(kernel, self.hw, cfg.ctrl_dt_s)
         self.tau = np.zeros(6)
+        self._state = np.zeros((2, 6))
+        n_rows = self.n_steps + 1
+        self._log_state = np.full((n_rows, 2, 6), np.nan)
+        self._log_tau = np.full((n_rows, 6), np.nan)
+        self._log_dist = np.zeros((n_rows, 6))
         self.diverged = ""
-        from pumactl.hardware import Sensor, TorquePath
-
-        ideal = self.hw.is_ideal
-        self.sensor = None if ideal else Sensor(self.hw, self.control_every * self.dt_s)
-        self.path = None if ideal else TorquePath(self.hw)
-        self._meas = np.zeros((2, 6))
 
     def next_controller(self) -> str:
-        names = list(BUILTIN)
+        names = self.controllers
         self.controller = names[(names.index(self.controller) + 1) % len(names)]
         self.restart()
         return self.controller
@@ -248,31 +255,57 @@ class LiveLoop:
         return self.q_d[i], self.qd_d[i], self.qdd_d[i]
 
     def step(self, n: int = 1) -> None:
-        """Advance ``n`` physics steps (stops early if the state diverges)."""
+        """Advance ``n`` physics steps (stops early if the state diverges). Samples ``0..N``
+        of the run are logged (:meth:`result`); after the run the goal is held."""
         m, d = self.model, self.data
+        run, state, tau = self.control.run, self._state, self.tau
+        n_steps, every = self.n_steps, self.control_every
         for _ in range(n):
             if self.diverged:
                 return
             k = self.k
-            q, qd = d.qpos[self.qadr], d.qvel[self.dofs]
-            if k % self.control_every == 0:
-                q_d, qd_d, qdd_d = self.reference_at(k)
-                if self.sensor is not None:  # what the hardware measures and applies
-                    self.sensor.measure(q, qd, self._meas)
-                    cmd = self.ctc.torque(self._meas[0], self._meas[1], q_d, qd_d, qdd_d,
-                                          self.control_every * self.dt_s)
-                    self.path.apply(cmd, self.tau)
-                else:
-                    self.tau = self.ctc.torque(q, qd, q_d, qd_d, qdd_d,
-                                               self.control_every * self.dt_s).copy()
-            d.ctrl[:] = self.tau
-            d.qfrc_applied[self.dofs] = self.dist[min(k, self.n_steps)] \
-                if self.disturbance_on else 0.0
+            state[0] = d.qpos[self.qadr]
+            state[1] = d.qvel[self.dofs]
+            i = min(k, n_steps)  # after the run: the reference holds qf
+            if k % every == 0:
+                run(i, state, tau)
+            d.ctrl[:] = tau
+            dist = self.dist[i] if self.disturbance_on else 0.0
+            d.qfrc_applied[self.dofs] = dist
+            if k <= n_steps:
+                self._log_state[k] = state
+                self._log_tau[k] = tau
+                self._log_dist[k] = dist
             mujoco.mj_step(m, d)
             self.k = k + 1
             if not (np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel))):
                 self.diverged = f"diverged at t = {self.t:.3f} s"
                 self.paused = True
+
+    @property
+    def finished(self) -> bool:
+        """Every sample of the run (``0..N``) is logged: :meth:`result` is ready."""
+        return self.k > self.n_steps
+
+    def result(self) -> SimResult:
+        """The run as a :class:`~pumactl.sim.result.SimResult` (the state, torque and
+        disturbance as they happened since the last restart, with whatever the keys
+        switched), once :attr:`finished`.
+
+        Raises:
+            ValueError: the run has not reached its last sample yet.
+        """
+        if not self.finished:
+            raise ValueError(f"the live run is at sample {self.k} of {self.n_steps + 1}: "
+                             "step past its end (t = duration + hold) first")
+        cfg, setup = self.config, self.setup
+        return SimResult(
+            time_s=setup.time_s, q=np.ascontiguousarray(self._log_state[:, 0]),
+            qd=np.ascontiguousarray(self._log_state[:, 1]), q_d=setup.q_d, qd_d=setup.qd_d,
+            qdd_d=setup.qdd_d, tau=self._log_tau.copy(), disturbance=self._log_dist.copy(),
+            controller=self.controller, scenario=self.scen.describe(),
+            params=self.law.params(), duration_s=cfg.duration_s, hold_s=cfg.hold_s,
+            dt_s=cfg.dt_s, control_every=cfg.control_every, hardware=self.hw.to_dict())
 
     def error_deg(self) -> NDArray[np.float64]:
         """``e = q_d − q`` now [deg]."""
@@ -390,7 +423,9 @@ def run_live(loop: LiveLoop, *, rate: float = 1.0, once: bool = False,
              out: TextIO | None = sys.stdout) -> float:
     """Run ``loop`` in the viewer until the window closes (or, with ``once``, the run ends).
 
-    Prints one status line per simulated second and one per key to ``out``.
+    Prints one status line per simulated second and one per key to ``out``; with ``once``,
+    when the run reached its end, also ``view: run complete: {...}``: the run's overall
+    metrics (:func:`pumactl.metrics.compute_metrics`) as one JSON object.
 
     Returns:
         The simulated time reached [s].
@@ -418,8 +453,8 @@ def run_live(loop: LiveLoop, *, rate: float = 1.0, once: bool = False,
                 target = sim0 + (time.perf_counter() - wall0) * rate
                 n = min(max(int((target - loop.t) / loop.dt_s), 0),
                         int(0.25 * rate / loop.dt_s) + 1)
-                if once:  # stop exactly at the end of the run
-                    n = min(n, loop.n_steps - loop.k)
+                if once:  # stop exactly at the end of the run (its last sample logged)
+                    n = min(n, loop.n_steps + 1 - loop.k)
                 loop.step(n)
                 if loop.t < target - 0.25 * rate:  # cannot keep up: do not accumulate lag
                     wall0, sim0 = time.perf_counter(), loop.t
@@ -435,11 +470,13 @@ def run_live(loop: LiveLoop, *, rate: float = 1.0, once: bool = False,
                             loop.qadr, None if loop.payload_on else loop._payload_geoms)
             _texts(viewer, *loop.status(), footer)
             viewer.sync()
-            if once and loop.k >= loop.n_steps:
+            if once and loop.finished:
                 break
             time.sleep(max(0.0, FRAME_S - (time.perf_counter() - frame_start)))
     finally:
         viewer.close()
+    if once and loop.finished and not loop.diverged:
+        _say(out, f"view: run complete: {json.dumps(loop.result().metrics()['overall'])}")
     _say(out, f"view: closed at t = {loop.t:.3f} s")
     return loop.t
 

@@ -173,10 +173,14 @@ def test_pd_law_per_joint_gains():
 
 def test_computed_torque_cancels_dynamics_on_the_exact_model():
     model = load_model(scene=False)
-    ctc = ComputedTorque(load_model(scene=False), PDLaw(0.0, 0.0))
+    from pumactl.controllers.torque import NominalModel, Reference
+
+    ctc = ComputedTorque(PDLaw(0.0, 0.0))
+    view = NominalModel(load_model(scene=False))
+    ctc.reset(view)
     rng = np.random.default_rng(0)
     q, qd, qdd = rng.normal(size=(3, 6))
-    tau = ctc.torque(q, qd, q, qd, qdd, 0.001).copy()
+    tau = ctc.torque(0.0, q, qd, Reference(q, qd, qdd), view, np.zeros(6))
     data = mujoco.MjData(model)
     data.qpos[:], data.qvel[:], data.ctrl[:] = q, qd, tau
     mujoco.mj_forward(model, data)

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from pumactl.controllers import ComputedTorque, PDLaw, PIDLaw
+from pumactl.controllers.torque import NominalModel, Reference
 from pumactl.model import load_model
 
 RNG = np.random.default_rng(7)
@@ -74,9 +75,11 @@ def _independent_ctc(model, q, qd, qdd_command):
 def test_computed_torque_is_m_times_reference_plus_u_plus_bias():
     model = load_model(scene=False)
     kp, kv = 49.0, 14.0
-    ctc = ComputedTorque(load_model(scene=False), PDLaw(kp, kv))
+    ctc = ComputedTorque(PDLaw(kp, kv))
+    view = NominalModel(load_model(scene=False))
+    ctc.reset(view)
     q, qd, q_d, qd_d, qdd_d = RNG.normal(size=(5, 6))
-    tau = ctc.torque(q, qd, q_d, qd_d, qdd_d, 0.001).copy()
+    tau = ctc.torque(0.0, q, qd, Reference(q_d, qd_d, qdd_d), view, np.zeros(6))
     np.testing.assert_array_equal(ctc.e, q_d - q)
     np.testing.assert_array_equal(ctc.de, qd_d - qd)
     np.testing.assert_allclose(ctc.u, kp * (q_d - q) + kv * (qd_d - qd), rtol=1e-14)
@@ -85,12 +88,14 @@ def test_computed_torque_is_m_times_reference_plus_u_plus_bias():
 
 
 def test_computed_torque_reset_clears_the_law_and_its_buffers():
-    ctc = ComputedTorque(load_model(scene=False), PIDLaw())
+    ctc = ComputedTorque(PIDLaw())
+    view = NominalModel(load_model(scene=False), control_period_s=0.01)
+    ctc.reset(view)
     q, qd, q_d, qd_d, qdd_d = RNG.normal(size=(5, 6))
     for _ in range(3):
-        ctc.torque(q, qd, q_d, qd_d, qdd_d, 0.01)
+        ctc.torque(0.0, q, qd, Reference(q_d, qd_d, qdd_d), view, np.zeros(6))
     assert np.all(ctc.law.integral != 0) and np.all(ctc.e != 0) and np.all(ctc.u != 0)
-    ctc.reset()
+    ctc.reset(view)
     np.testing.assert_array_equal(ctc.law.integral, 0.0)
     for buf in (ctc.e, ctc.de, ctc.u):
         np.testing.assert_array_equal(buf, 0.0)
@@ -98,12 +103,12 @@ def test_computed_torque_reset_clears_the_law_and_its_buffers():
 
 
 def test_computed_torque_rejects_what_is_not_a_six_dof_model_and_a_law():
-    with pytest.raises(ValueError, match="nominal must be a mujoco.MjModel"):
-        ComputedTorque("model", PDLaw())  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="model must be a mujoco.MjModel"):
+        NominalModel("model")  # type: ignore[arg-type]
     two = mujoco.MjModel.from_xml_string(
         "<mujoco><worldbody><body><joint/><geom size='.1' mass='1'/></body></worldbody>"
         "</mujoco>")
-    with pytest.raises(ValueError, match="6 dofs, got nv=1"):
-        ComputedTorque(two, PDLaw())
+    with pytest.raises(ValueError, match="6 joints"):
+        NominalModel(two)
     with pytest.raises(ValueError, match="law must be an OuterLoopLaw"):
-        ComputedTorque(load_model(scene=False), "pd")  # type: ignore[arg-type]
+        ComputedTorque("pd")  # type: ignore[arg-type]

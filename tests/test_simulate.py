@@ -58,14 +58,18 @@ def test_every_logged_torque_is_the_ctc_law_of_the_logged_state(control_every):
     """tau_k = M(q_k)(qdd_d,k + Kp·e_k + Kv·ė_k) + N(q_k, qd_k) at every control sample,
     the last sample included (it is logged, never applied), and held in between."""
     from pumactl.controllers import ComputedTorque, PDLaw
+    from pumactl.controllers.torque import NominalModel, Reference
     from pumactl.model import load_model
 
     r = simulate("pd", "disturbance", duration_s=0.3, hold_s=0.1, control_every=control_every)
     n = len(r.time_s) - 1
-    ctc = ComputedTorque(load_model(scene=False), PDLaw())
+    ctc = ComputedTorque(PDLaw())
+    view = NominalModel(load_model(scene=False), control_period_s=0.001 * control_every)
+    ctc.reset(view)
     last_control = n - n % control_every
     for k in (0, control_every, 150 - 150 % control_every, last_control):
-        want = ctc.torque(r.q[k], r.qd[k], r.q_d[k], r.qd_d[k], r.qdd_d[k], 0.001)
+        want = ctc.torque(r.time_s[k], r.q[k], r.qd[k],
+                          Reference(r.q_d[k], r.qd_d[k], r.qdd_d[k]), view, np.zeros(6))
         np.testing.assert_allclose(r.tau[k], want, rtol=1e-12, atol=1e-12)
     np.testing.assert_array_equal(r.tau[last_control:], np.broadcast_to(
         r.tau[last_control], (n + 1 - last_control, 6)))
@@ -75,15 +79,18 @@ def test_on_a_hardware_profile_each_command_is_the_ctc_law_of_the_measurement():
     """Through a hardware profile the law sees the measurement: tau_cmd_k is the CTC torque
     of (q_meas_k, qd_meas_k) at every control sample, the last sample included."""
     from pumactl.controllers import ComputedTorque, PDLaw
+    from pumactl.controllers.torque import NominalModel, Reference
     from pumactl.model import load_model
 
     r = simulate("pd", "disturbance", duration_s=0.3, hold_s=0.1, hardware="puma")
     n = len(r.time_s) - 1
     step = r.control_every
-    ctc = ComputedTorque(load_model(scene=False), PDLaw())
+    ctc = ComputedTorque(PDLaw())
+    view = NominalModel(load_model(scene=False), control_period_s=0.001 * step)
+    ctc.reset(view)
     for k in sorted({0, step, n - n % step}):
-        want = ctc.torque(r.q_meas[k], r.qd_meas[k], r.q_d[k], r.qd_d[k], r.qdd_d[k],
-                          0.001 * step)
+        want = ctc.torque(r.time_s[k], r.q_meas[k], r.qd_meas[k],
+                          Reference(r.q_d[k], r.qd_d[k], r.qdd_d[k]), view, np.zeros(6))
         np.testing.assert_allclose(r.tau_cmd[k], want, rtol=1e-12, atol=1e-12)
 
 

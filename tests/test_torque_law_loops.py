@@ -248,10 +248,32 @@ def test_cli_bench_runs_both_kinds_of_plugin_in_a_fresh_process(tmp_path) -> Non
     rows = json.loads(p.stdout)["rows"]
     by = {(r["controller"], r["scenario"]): r for r in rows}
     for scen in ("nominal", "disturbance+payload"):
-        a, b = by[(PLUGIN, scen)], by[("pd", scen)]
-        for k in ("rms_error_rad", "max_abs_error_rad"):
-            assert a[k] == pytest.approx(b[k], rel=TOL, abs=TOL)
-        assert ("pdg", scen) in by
+        _close(by[(PLUGIN, scen)]["overall"], by[("pd", scen)]["overall"])
+        assert by[("pdg", scen)]["overall"]["rms_error_rad"] > 0
+
+
+def test_sweep_runs_torque_laws_on_both_engines_with_the_serial_numbers(at_root) -> None:
+    """A sweep's serial engine (run_one) and lockstep engine (run_batch): the torque-law
+    plugin gives pd's metrics; pdg gives the same rows on both (per-run fallback)."""
+    from pumactl.batch import PER_RUN_LAW_NOTE, run_batch
+    from pumactl.sweep import RunSpec, run_one
+
+    specs = [RunSpec(controller=c, payload_kg=kg, disturbance_scale=0.1, mass_error=me,
+                     duration_s=0.5, hold_s=0.2)
+             for c in ("pd", PLUGIN, "pdg") for kg, me in ((0.0, 0.0), (2.0, 0.1))]
+    serial = [run_one(s) for s in specs]
+    batch = run_batch(specs)
+    metrics = [k for k in serial[0] if k.endswith("_rad") or k.endswith("_nm")]
+    for a, b in zip(serial, batch, strict=True):
+        assert a["status"] == b["status"] == "ok"
+        for k in metrics:
+            assert a[k] == pytest.approx(b[k], rel=TOL, abs=TOL), (a["controller"], k)
+    for i in range(2):  # the plugin against pd, on each engine
+        for rows in (serial, batch):
+            for k in metrics:
+                assert rows[2 + i][k] == pytest.approx(rows[i][k], rel=TOL, abs=TOL), k
+    assert batch[2]["message"] == batch[4]["message"] == PER_RUN_LAW_NOTE
+    assert batch[0]["message"] == ""
 
 
 @pytest.mark.parametrize("backend", ["serial", "batch"])
@@ -278,7 +300,7 @@ def test_live_loop_runs_a_torque_law_plugin_like_pd(at_root) -> None:
     out = {}
     for c in ("pd", PLUGIN, "pdg"):
         loop = viewer.LiveLoop(c, "disturbance+payload", duration_s=0.4, hold_s=0.1)
-        loop.step(loop.n_steps)
+        loop.step(loop.n_steps + 1)
         out[c] = loop.result()
     ref = simulate("pd", "disturbance+payload", duration_s=0.4, hold_s=0.1)
     _close(_overall(out["pd"]), _overall(ref))

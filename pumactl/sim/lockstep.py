@@ -28,7 +28,11 @@ side by side, one physics step of all of them per Python iteration:
   (``batch_key``/``stacked_kernel``; the FLC is one fast fuzzy engine over all ``6·N``
   inputs, with ``exact_lanes`` so that a run's torque never depends on its neighbours); a
   user law with ``batched_kernel(dt, n)`` runs on it for runs with equal parameters; any
-  other law runs per run through its ``kernel`` (slower; its outcome says so);
+  other law runs per run through its ``kernel`` (slower; its outcome says so); a torque law
+  that is not computed torque (:class:`~pumactl.controllers.torque.TorqueLaw`, e.g.
+  ``pdg``) runs per run through the serial loop's step kernel
+  (:func:`~pumactl.sim.step.law_kernel`) on a nominal model of its own — the serial
+  numbers, its outcome saying "per-run";
 * the **hardware** profile (shared by the batch) goes through the same
   :class:`~pumactl.hardware.Sensor` and :class:`~pumactl.hardware.TorquePath` as the serial
   loop, on ``(N, 6)`` arrays (the profile's noise seed for every run, as serially);
@@ -60,7 +64,8 @@ from numpy.typing import NDArray
 
 from pumactl.config import RunConfig
 from pumactl.controllers.base import OuterLoopLaw
-from pumactl.hardware import Sensor, TorquePath
+from pumactl.controllers.ctc import ComputedTorque, checked_kernel
+from pumactl.controllers.torque import NominalModel, TorqueLaw, logs_signals, take_output
 from pumactl.metrics import (
     METRIC_KEYS,
     STEADY_WINDOW_S,
@@ -78,7 +83,8 @@ from pumactl.sim.guards import (
     mujoco_warnings_collected,
 )
 from pumactl.sim.result import SimResult
-from pumactl.sim.setup import reference
+from pumactl.sim.setup import reference_of
+from pumactl.sim.step import ControlStep, SignalLog, law_kernel
 
 __all__ = ["ENGINE_BATCH", "ENGINE_PER_RUN_LAW", "BatchOutcome", "BatchRun", "simulate_batch"]
 
@@ -97,8 +103,11 @@ class BatchRun:
     Attributes:
         plant: the plant ``MjModel``, as :func:`pumactl.sim.setup.plant_model` makes it
             (timestep = the config's ``dt_s``; torque limits in ``ctrlrange``).
-        nominal: the controller's model (no damping, no friction loss).
-        law: the outer-loop law (``reset`` is called; a law run per run is copied first).
+        nominal: the controller's model (for computed torque: no damping, no friction
+            loss).
+        law: the outer-loop law (run in computed torque) or a torque law (``reset`` is
+            called; a law run per run is copied first; a
+            :class:`~pumactl.controllers.ctc.ComputedTorque` runs as its outer-loop law).
         disturbance: (steps+1, 6) disturbance torque on the plant [N·m], or ``None``.
         controller: the name reported in a kept :class:`~pumactl.sim.result.SimResult`.
         scenario: the scenario description reported there.
@@ -108,7 +117,7 @@ class BatchRun:
 
     plant: mujoco.MjModel
     nominal: mujoco.MjModel
-    law: OuterLoopLaw
+    law: OuterLoopLaw | TorqueLaw
     disturbance: NDArray[np.float64] | None = None
     controller: str = ""
     scenario: dict[str, Any] = field(default_factory=dict)
@@ -264,9 +273,21 @@ def _same_dynamics(plant: mujoco.MjModel, nominal: mujoco.MjModel,
     return same
 
 
-def kernel_key(law: OuterLoopLaw) -> Hashable | None:
+def outer_law(law: OuterLoopLaw | TorqueLaw) -> OuterLoopLaw | TorqueLaw:
+    """The outer-loop law of plain computed torque (which the engine batches), else
+    ``law``."""
+    if type(law) is ComputedTorque:
+        return law.law
+    return law
+
+
+def kernel_key(law: OuterLoopLaw | TorqueLaw) -> Hashable | None:
     """How runs share a batched law kernel: the built-in ``batch_key``, a user law's
-    ``batched_kernel`` for equal parameters, or ``None`` (per-run kernel)."""
+    ``batched_kernel`` for equal parameters, or ``None`` (per-run kernel; every torque law
+    that is not computed torque)."""
+    law = outer_law(law)
+    if isinstance(law, TorqueLaw):
+        return None
     key = getattr(law, "batch_key", None)
     if callable(key) and callable(getattr(type(law), "stacked_kernel", None)):
         k = key()
@@ -283,7 +304,7 @@ def kernel_key(law: OuterLoopLaw) -> Hashable | None:
 
 def _per_run_kernels(laws: list[OuterLoopLaw], dt: float) -> Callable:
     """A batched-kernel-shaped loop over the laws' own kernels (one per run)."""
-    kernels = [lw.kernel(dt) for lw in laws]
+    kernels = [checked_kernel(lw, dt) for lw in laws]
     e_buf = np.empty((2, 6))
 
     def per_run(err: NDArray[np.float64], u: NDArray[np.float64]) -> None:
@@ -292,6 +313,22 @@ def _per_run_kernels(laws: list[OuterLoopLaw], dt: float) -> Callable:
             kern(e_buf, u[i])
 
     return per_run
+
+
+def _checked_batched(law: Any, kernel: Callable) -> Callable:
+    """A user law's batched kernel, a ``u`` it returns instead of writing used (see
+    :func:`~pumactl.controllers.torque.take_output`); the built-in laws' kernels as they
+    are."""
+    if str(getattr(type(law), "batched_kernel", None).__module__).startswith(
+            "pumactl.controllers."):
+        return kernel
+
+    def checked(err: NDArray[np.float64], u: NDArray[np.float64]) -> None:
+        r = kernel(err, u)
+        if r is not None and r is not u:
+            take_output(r, u, law, "u")
+
+    return checked
 
 
 def _check_run_inputs(runs: Sequence[BatchRun], cfg: RunConfig) -> None:
@@ -313,13 +350,14 @@ def _check_run_inputs(runs: Sequence[BatchRun], cfg: RunConfig) -> None:
                 and np.array_equal(r.nominal.M_colind, m0.M_colind)):
             raise ValueError(f"runs[{i}]: the nominal model's mass-matrix sparsity differs "
                              "from runs[0]'s; a batch needs one kinematic tree")
-        if has_friction(r.nominal):
+        law = outer_law(r.law)
+        if not isinstance(law, (OuterLoopLaw, TorqueLaw)):
+            raise ValueError(f"runs[{i}]: law must be an OuterLoopLaw or a TorqueLaw, got "
+                             f"{type(r.law).__name__}")
+        if isinstance(law, OuterLoopLaw) and has_friction(r.nominal):
             raise ValueError(
                 f"runs[{i}]: the nominal model has friction, which the batched computed "
                 "torque (M·qacc + qfrc_bias) lacks; run it with pumactl.simulate.simulate")
-        if not isinstance(r.law, OuterLoopLaw):
-            raise ValueError(f"runs[{i}]: law must be an OuterLoopLaw, got "
-                             f"{type(r.law).__name__}")
         if r.disturbance is not None:
             d = np.asarray(r.disturbance)
             if d.shape != (n_rows, 6) or not np.all(np.isfinite(d)):
@@ -509,6 +547,9 @@ class _Lockstep:
         self.position[self.order] = np.arange(n)
         self.engine = [ENGINE_BATCH if k is not None else ENGINE_PER_RUN_LAW for k in keys]
         self.kernels: list[tuple[slice, Callable]] = []
+        self.torque_laws: list[tuple[int, TorqueLaw]] = []
+        """(batch position, own copy of the law) of every run of a torque law that is not
+        computed torque: each runs through the serial step kernel (see :meth:`run`)."""
         pos = 0
         groups: dict[int, list[int]] = {}
         for i in self.order:
@@ -518,8 +559,11 @@ class _Lockstep:
             sl = slice(pos, pos + len(members))
             pos += len(members)
             key = keys[members[0]]
-            laws = [runs[i].law for i in members]
-            if key is None:
+            laws = [outer_law(runs[i].law) for i in members]
+            if key is None and isinstance(laws[0], TorqueLaw):
+                # own state, never shared with another run; reset in run() with its model
+                self.torque_laws.append((sl.start, copy.deepcopy(laws[0])))
+            elif key is None:
                 law = copy.deepcopy(laws[0])  # own state, never shared with another run
                 law.reset()
                 self.kernels.append((sl, _per_run_kernels([law], dt_ctrl)))
@@ -530,20 +574,23 @@ class _Lockstep:
             else:
                 law = copy.deepcopy(laws[0])
                 law.reset()
-                self.kernels.append((sl, law.batched_kernel(dt_ctrl, len(members))))
+                self.kernels.append((sl, _checked_batched(
+                    law, law.batched_kernel(dt_ctrl, len(members)))))
         # --- MuJoCo batches, one per model layout (plants) and one per nominal layout.
         # A run whose nominal model has its plant's dynamics (M and qfrc_bias equal bit for
         # bit, see _same_dynamics) on ideal hardware (the controller reads the true state)
         # takes them from its plant's own step: its plant batch is persistent and stepped
         # with stage=VEL, and no nominal simulation is run for it. The numbers are the same
         # bit for bit; the nominal forward pass (~40 % of a step's MuJoCo time) is saved.
-        own = [bool(plant_dynamics and cfg.hardware.is_ideal
+        # A torque law's run needs neither: its law asks its own nominal model.
+        torque_pos = {p for p, _ in self.torque_laws}
+        own = [bool(plant_dynamics and cfg.hardware.is_ideal and p not in torque_pos
                     and _same_dynamics(runs[i].plant, runs[i].nominal, self._probe_cache))
-               for i in self.order]
+               for p, i in enumerate(self.order)]
         positions = list(range(n))
         self.plants = self._sims([runs[i].plant for i in self.order], positions, nthread,
                                  own)
-        nominal_pos = [p for p in positions if not own[p]]
+        nominal_pos = [p for p in positions if not own[p] and p not in torque_pos]
         self.nominals = self._sims([runs[self.order[p]].nominal for p in nominal_pos],
                                    nominal_pos, nthread)
         self.own_dynamics = own
@@ -576,9 +623,9 @@ class _Lockstep:
         n_steps = cfg.n_steps
         n_rows = n_steps + 1
         time_s = cfg.time_s
-        q_d, qd_d, qdd_d = reference(cfg.q0_rad, cfg.qf_rad, cfg.duration_s, time_s)
-        ref = np.stack([q_d, qd_d], axis=1)[:, :, None, :]  # (rows, 2, 1, 6)
-        qdd = qdd_d[:, None, :]
+        q_d, qd_d, qdd_d, ref_rows, qdd_rows = reference_of(cfg, time_s, with_qdd=True)
+        ref = ref_rows[:, :, None, :]  # (rows, 2, 1, 6)
+        qdd = qdd_rows[:, None, :]
         dt_rows = np.diff(time_s)
         window = min(STEADY_WINDOW_S, float(cfg.hold_s))
         if window > 0:
@@ -627,16 +674,26 @@ class _Lockstep:
         m_dense = np.empty((n, 36))
         m3 = m_dense.reshape(n, 6, 6)
         bias = np.empty((n, 6))
-        tau_cmd = np.zeros((n, 6))
         tau = np.zeros((n, 6))  # applied over [t_k, t_k+1)
         tau_log = np.empty((n_rows, n, 6))
         ideal = hw.is_ideal
-        sensor = None if ideal else Sensor(hw, cfg.ctrl_dt_s, n=n, seeds=self.noise_seeds)
-        path = None if ideal else TorquePath(hw, n=n)
-        meas = np.zeros((2, n, 6))
         limit = hw.torque_limit_nm
-        # kept runs' logs
         keep = np.array(self.keep, dtype=np.intp)
+        # torque laws (not computed torque): the serial step kernel, per run
+        every = cfg.control_every
+        torque_kernels: list[tuple[int, Callable]] = []
+        self.signal_logs: dict[int, SignalLog] = {}
+        for p, law in self.torque_laws:
+            nominal = self.runs[p].nominal
+            view = NominalModel(nominal, mujoco.MjData(nominal),
+                                control_period_s=cfg.ctrl_dt_s)
+            law.reset(view)
+            log = None
+            if p in self.keep and logs_signals(law):
+                log = self.signal_logs[p] = SignalLog(law, n_rows, every)
+            torque_kernels.append((p, law_kernel(law, view, ref_rows, qdd_rows, time_s, log)))
+        has_ctc = len(torque_kernels) < n
+        # kept runs' logs
         k_state = np.empty((n_rows, 2, len(keep), 6)) if keep.size else None
         k_meas = np.empty((n_rows, 2, len(keep), 6)) if keep.size and not ideal else None
         k_cmd = np.empty((n_rows, len(keep), 6)) if keep.size and not ideal else None
@@ -649,37 +706,40 @@ class _Lockstep:
         prev_abs = None
         prev_state: NDArray[np.float64] | None = None  # (2, n, 6): the previous block's last
         failed: dict[int, str] = {}
-        every = cfg.control_every
         dense_index = self.dense_index
         kernels = self.kernels
         plants, nominals = self.plants, self.nominals
         sub, add, einsum = np.subtract, np.add, np.einsum
 
+        def law_step(k: int, src: NDArray[np.float64], out: NDArray[np.float64]) -> None:
+            """The batch's step kernel: every run's command for sample ``k`` from the
+            measured ``src`` (2, n, 6) into ``out`` (n, 6)."""
+            if has_ctc:
+                sub(ref[k], src, err)
+                for sl, kern in kernels:
+                    kern(err[:, sl], u[sl])
+                for s, mm, bb in zip(nominals, nom_m, nom_bias, strict=True):
+                    s.write_state(src)
+                    try:
+                        s.batch.forward(s.ids, _STAGE_VEL)
+                    except mjbatch.SimulationError as exc:
+                        self._fail_sims(s, exc, failed, time_s[k], "nominal forward")
+                    _gather(s, mm, bb, dense_index, m_dense, bias)
+                for s, mm, bb in own_plants:
+                    _gather(s, mm, bb, dense_index, m_dense, bias)
+                add(qdd[k], u, acc)
+                einsum("nij,nj->ni", m3, acc, out=out)  # M·(qdd_d + u), per run
+                add(out, bias, out)
+            for p, kern in torque_kernels:
+                if p not in failed:
+                    kern(k, src[:, p], out[p])
+
+        # the control step (measure -> law -> torque path), the serial loop's
+        step_n = ControlStep(law_step, hw, cfg.ctrl_dt_s, n=n, seeds=self.noise_seeds)
+        run_step, meas, tau_cmd = step_n.run, step_n.meas, step_n.cmd
+
         def control(row: NDArray[np.float64], k: int) -> None:
-            if ideal:
-                src = row
-            else:
-                sensor.measure(row[0], row[1], meas)
-                src = meas
-            sub(ref[k], src, err)
-            for sl, kern in kernels:
-                kern(err[:, sl], u[sl])
-            for s, mm, bb in zip(nominals, nom_m, nom_bias, strict=True):
-                s.write_state(src)
-                try:
-                    s.batch.forward(s.ids, _STAGE_VEL)
-                except mjbatch.SimulationError as exc:
-                    self._fail_sims(s, exc, failed, time_s[k], "nominal forward")
-                _gather(s, mm, bb, dense_index, m_dense, bias)
-            for s, mm, bb in own_plants:
-                _gather(s, mm, bb, dense_index, m_dense, bias)
-            add(qdd[k], u, acc)
-            einsum("nij,nj->ni", m3, acc, out=tau_cmd)  # M·(qdd_d + u), per run
-            add(tau_cmd, bias, tau_cmd)
-            if ideal:
-                tau[...] = tau_cmd
-            else:
-                path.apply(tau_cmd, tau)
+            run_step(k, row, tau)
             for s, c in zip(plants, plant_ctrl, strict=True):
                 c[...] = tau[s.ix]
 
@@ -753,7 +813,7 @@ class _Lockstep:
             orig = int(self.order[p])
             outcomes[orig].result = self._result(
                 self.runs[p], j, k_state, k_meas, k_cmd, tau_log[:, p], time_s, q_d, qd_d,
-                qdd_d)
+                qdd_d, self.signal_logs.get(p))
         return outcomes
 
     def _per_joint(self, sum_e2: NDArray, max_abs: NDArray, iae: NDArray, sum_ss: NDArray,
@@ -820,7 +880,7 @@ class _Lockstep:
 
     def _result(self, run: BatchRun, j: int, k_state: NDArray, k_meas: NDArray | None,
                 k_cmd: NDArray | None, tau: NDArray, time_s: NDArray, q_d: NDArray,
-                qd_d: NDArray, qdd_d: NDArray) -> SimResult:
+                qd_d: NDArray, qdd_d: NDArray, signals: SignalLog | None = None) -> SimResult:
         cfg = self.cfg
         dist = (np.zeros((len(time_s), 6)) if run.disturbance is None
                 else np.asarray(run.disturbance, dtype=np.float64))
@@ -835,4 +895,5 @@ class _Lockstep:
             tau=np.ascontiguousarray(tau), disturbance=dist, controller=run.controller,
             scenario=run.scenario, params=run.law.params(), duration_s=cfg.duration_s,
             hold_s=cfg.hold_s, dt_s=cfg.dt_s, control_every=cfg.control_every,
-            hardware=cfg.hardware.to_dict(), **extra)
+            hardware=cfg.hardware.to_dict(),
+            signals={} if signals is None else signals.expanded(), **extra)

@@ -43,6 +43,11 @@ class SimResult:
         q_meas, qd_meas: (n, 6) what the controller measured [rad, rad/s] (quantised, noisy
             ``q``; estimated ``qd``), or ``None`` on ideal hardware (where they are ``q``,
             ``qd``).
+        signals: the torque law's internal signals (its ``signals()``: a parameter
+            estimate, a sliding variable...), each (n, m), sample ``k`` the value after the
+            control step at or before ``t_k``; empty for a law that reports none. In the npz
+            as ``signal_<name>``, in the CSV as ``sig_<name>`` (m = 1) or
+            ``sig_<name>_<i>``.
     """
 
     time_s: NDArray[np.float64]
@@ -65,7 +70,9 @@ class SimResult:
     tau_cmd: NDArray[np.float64] | None = None
     q_meas: NDArray[np.float64] | None = None
     qd_meas: NDArray[np.float64] | None = None
+    signals: dict[str, NDArray[np.float64]] = field(default_factory=dict)
 
+    SIGNAL_PREFIX = "signal_"
     ARRAYS = ("time_s", "q", "qd", "q_d", "qd_d", "qdd_d", "tau", "disturbance")
     OPTIONAL_ARRAYS = ("tau_cmd", "q_meas", "qd_meas")
 
@@ -132,6 +139,7 @@ class SimResult:
         arrays = {name: getattr(self, name)[idx] for name in self.ARRAYS}
         arrays.update({name: getattr(self, name)[idx] for name in self.OPTIONAL_ARRAYS
                        if getattr(self, name) is not None})
+        arrays["signals"] = {name: log[idx] for name, log in self.signals.items()}
         return dataclasses.replace(self, **arrays,
                                    extra={**self.extra, "decimated_every": int(k)})
 
@@ -152,6 +160,11 @@ class SimResult:
                            ("qd_d_rad_s", self.qd_d), ("e_rad", self.e),
                            ("tau_nm", self.tau), ("tau_dist_nm", self.disturbance)):
             columns += [(f"{label}_{j}", arr[:, i]) for i, j in enumerate(names)]
+        for name, log in self.signals.items():
+            if log.shape[1] == 1:
+                columns.append((f"sig_{name}", log[:, 0]))
+            else:
+                columns += [(f"sig_{name}_{i}", log[:, i]) for i in range(log.shape[1])]
         return columns
 
     def metrics(self) -> dict[str, Any]:
@@ -168,6 +181,7 @@ class SimResult:
         arrays = {k: getattr(self, k) for k in self.ARRAYS}
         arrays.update({k: getattr(self, k) for k in self.OPTIONAL_ARRAYS
                        if getattr(self, k) is not None})
+        arrays.update({f"{self.SIGNAL_PREFIX}{k}": v for k, v in self.signals.items()})
         np.savez_compressed(buf, **arrays, meta=np.array(json.dumps(self.meta())))
         return atomic_write_bytes(path, buf.getvalue())
 
@@ -178,6 +192,8 @@ class SimResult:
             meta = json.loads(str(z["meta"]))
             arrays = {k: z[k] for k in cls.ARRAYS}
             arrays.update({k: z[k] for k in cls.OPTIONAL_ARRAYS if k in z.files})
+            signals = {k[len(cls.SIGNAL_PREFIX):]: z[k] for k in z.files
+                       if k.startswith(cls.SIGNAL_PREFIX)}
         extra = {k: v for k, v in meta.items() if k not in {
             "controller", "scenario", "params", "duration_s", "hold_s", "dt_s",
             "control_every", "joints", "hardware"}}
@@ -185,7 +201,8 @@ class SimResult:
         return cls(**arrays, controller=meta["controller"], scenario=meta["scenario"],
                    params=meta["params"], duration_s=meta["duration_s"],
                    hold_s=meta["hold_s"], dt_s=meta["dt_s"],
-                   control_every=meta["control_every"], extra=extra, hardware=hw)
+                   control_every=meta["control_every"], extra=extra, hardware=hw,
+                   signals=signals)
 
     def save_csv(self, path: str | Path) -> Path:
         """Write the log as CSV: one row per sample; radians, rad/s, N·m in the headers."""

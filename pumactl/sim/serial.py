@@ -1,5 +1,5 @@
-"""The serial closed loop: one scenario's plant under a computed-torque controller, one
-MuJoCo ``MjData`` stepped in Python (:func:`simulate`).
+"""The serial closed loop: one scenario's plant under a torque law (computed torque or any
+other), one MuJoCo ``MjData`` stepped in Python (:func:`simulate`).
 
 Timing conventions:
 
@@ -26,11 +26,12 @@ from numpy.typing import ArrayLike, NDArray
 
 from pumactl import params
 from pumactl.config import RunConfig
-from pumactl.controllers.base import Kernel, OuterLoopLaw
-from pumactl.controllers.ctc import ComputedTorque
+from pumactl.controllers.base import OuterLoopLaw
+from pumactl.controllers.ctc import as_torque_law
 from pumactl.controllers.registry import get_controller
-from pumactl.hardware import HardwareProfile, Sensor, TorquePath
-from pumactl.model import pooled_data
+from pumactl.controllers.torque import NominalModel, TorqueLaw, logs_signals
+from pumactl.hardware import HardwareProfile
+from pumactl.model import pooled_data, state_of
 from pumactl.scenarios import Scenario, get_scenario
 from pumactl.sim.guards import (
     CHECK_EVERY,
@@ -39,11 +40,12 @@ from pumactl.sim.guards import (
     mujoco_warnings_routed,
 )
 from pumactl.sim.result import SimResult
-from pumactl.sim.setup import disturbance_torques, reference_of, shared_plant
+from pumactl.sim.setup import Setup, prepare
+from pumactl.sim.step import ControlStep, SignalLog, law_kernel
 
 
 def simulate(
-    controller: str | OuterLoopLaw = "pd",
+    controller: str | OuterLoopLaw | TorqueLaw = "pd",
     scenario: str | Scenario = "nominal",
     config: RunConfig | None = None,
     *,
@@ -61,9 +63,10 @@ def simulate(
     """Run one closed-loop simulation.
 
     Args:
-        controller: a registry name (``"pd"``, ``"pid"``, ``"flc"``, ``"fpid"``), a user
-            law's import path ``"package.module:ClassName"`` or an :class:`OuterLoopLaw`
-            instance.
+        controller: a registry name (``"pd"``, ``"pid"``, ``"flc"``, ``"fpid"``, ``"pdg"``),
+            a user law's import path ``"package.module:ClassName"``, an
+            :class:`OuterLoopLaw` (run in computed torque) or a
+            :class:`~pumactl.controllers.torque.TorqueLaw` instance.
         scenario: a registered scenario name (see :data:`pumactl.scenarios.SCENARIOS`) or a
             :class:`Scenario`.
         config: the run's :class:`~pumactl.config.RunConfig` (timing, q0, qf, hardware);
@@ -88,6 +91,7 @@ def simulate(
         ValueError: for bad arguments (the message names the argument).
         SimulationDiverged: the state became non-finite or MuJoCo warned; says when, which
             joint and what the state was.
+        LawOutputError: the law returned something that is not a torque (names the law).
     """
     cfg = config if config is not None else _DEFAULT_CONFIG
     if not isinstance(cfg, RunConfig):
@@ -101,75 +105,72 @@ def simulate(
     if gains is not None and not isinstance(gains, Mapping):
         raise ValueError(f"gains must be a mapping of parameter names to values, got "
                          f"{type(gains).__name__}")
-    if isinstance(controller, OuterLoopLaw):
+    if isinstance(controller, (OuterLoopLaw, TorqueLaw)):
         if gains:
             raise ValueError("gains can only be given with a controller name, not a law")
-        law, name = controller, (controller.name or type(controller).__name__)
+        law = as_torque_law(controller)
+        name = law.name or type(controller).__name__
     else:
         entry = get_controller(controller)
-        law, name = entry.make(**(gains or {})), entry.name
+        law, name = as_torque_law(entry.make(**(gains or {}))), entry.name
     scen = get_scenario(scenario)
     check_run_memory(cfg.n_steps)
-
-    plant = shared_plant(scen, cfg)
-    if nominal is None:
-        nominal = scen.nominal_model(shared=type(scen).nominal_model is
-                                     Scenario.nominal_model)
-    ComputedTorque.check(nominal, law)
-    with pooled_data(plant) as data, pooled_data(nominal) as nominal_data:
-        return _simulate(plant, data, ComputedTorque(nominal, law, data=nominal_data), law,
-                         name, scen, cfg, progress)
+    setup = prepare(scen, cfg, nominal=nominal)
+    with pooled_data(setup.plant) as data, pooled_data(setup.nominal) as nominal_data:
+        model = NominalModel(setup.nominal, nominal_data, control_period_s=cfg.ctrl_dt_s)
+        return _simulate(setup, data, model, law, name, progress)
 
 
 _DEFAULT_CONFIG = RunConfig()
 """The paper's run (``RunConfig`` is frozen: one instance serves every call)."""
 
 
-def _simulate(plant: mujoco.MjModel, data: mujoco.MjData, ctc: ComputedTorque,
-              law: OuterLoopLaw, name: str, scen: Scenario, cfg: RunConfig,
-              progress: Callable[[int, int], None] | None) -> SimResult:
-    """:func:`simulate` once the models, their data and the controller are there."""
+def _simulate(setup: Setup, data: mujoco.MjData, model: NominalModel, law: TorqueLaw,
+              name: str, progress: Callable[[int, int], None] | None) -> SimResult:
+    """:func:`simulate` once the set-up, the plant's data and the nominal view are there."""
+    cfg = setup.config
     hw = cfg.hardware
-    n_steps, dt = cfg.n_steps, cfg.dt_s
-    ctc.reset()
-
-    time_s = cfg.time_s
-    q_d, qd_d, qdd_d, ref = reference_of(cfg, time_s)
-    dist = np.ascontiguousarray(disturbance_torques(scen, time_s), dtype=np.float64)
-    has_dist = bool(np.any(dist))
+    n_steps = cfg.n_steps
+    law.reset(model)
+    time_s = setup.time_s
     state = np.empty((n_steps + 1, 2, 6))  # row k: (q, qd) at t_k
     log_tau = np.empty((n_steps + 1, 6))
+    signals = SignalLog(law, n_steps + 1, cfg.control_every) if logs_signals(law) else None
 
     data.qpos[:] = cfg.q0_rad
     with mujoco_warnings_routed():
-        mujoco.mj_forward(plant, data)
-        kernel = law.kernel(cfg.ctrl_dt_s)
-        extra_logs: dict[str, NDArray[np.float64]] = {}
-        if hw.is_ideal:
-            _run_loop(plant, data, ctc, kernel, state, log_tau, ref, qdd_d,
-                      dist if has_dist else None, n_steps, cfg.control_every, time_s, progress)
-        else:
+        mujoco.mj_forward(setup.plant, data)
+        kernel = law_kernel(law, model, setup.ref, setup.qdd_ref, time_s, signals)
+        control = ControlStep(kernel, hw, cfg.ctrl_dt_s)
+        extra_logs: dict[str, Any] = {}
+        meas = log_cmd = None
+        if not control.ideal:
             meas = np.empty((n_steps + 1, 2, 6))
             log_cmd = np.empty((n_steps + 1, 6))
-            _run_loop_hardware(plant, data, ctc, kernel, state, log_tau, log_cmd, meas, ref,
-                               qdd_d, dist if has_dist else None, n_steps, cfg, time_s, progress)
+        run_loop(setup.plant, data, control, state, log_tau, log_cmd, meas,
+                 setup.disturbance if setup.has_disturbance else None, n_steps,
+                 cfg.control_every, time_s, progress)
+        if meas is not None:
             extra_logs = {"tau_cmd": log_cmd, "q_meas": np.ascontiguousarray(meas[:, 0]),
                           "qd_meas": np.ascontiguousarray(meas[:, 1])}
+    if signals is not None:
+        extra_logs["signals"] = signals.expanded()
     log_q = np.ascontiguousarray(state[:, 0])
     log_qd = np.ascontiguousarray(state[:, 1])
     if progress is not None:
         progress(n_steps, n_steps)
     return SimResult(
-        time_s=time_s, q=log_q, qd=log_qd, q_d=q_d, qd_d=qd_d, qdd_d=qdd_d, tau=log_tau,
-        disturbance=dist, controller=name, scenario=scen.describe(), params=ctc.params(),
-        duration_s=cfg.duration_s, hold_s=cfg.hold_s, dt_s=dt,
+        time_s=time_s, q=log_q, qd=log_qd, q_d=setup.q_d, qd_d=setup.qd_d,
+        qdd_d=setup.qdd_d, tau=log_tau, disturbance=setup.disturbance, controller=name,
+        scenario=setup.scenario.describe(), params=law.params(),
+        duration_s=cfg.duration_s, hold_s=cfg.hold_s, dt_s=cfg.dt_s,
         control_every=cfg.control_every, hardware=hw.to_dict(),
         extra=_extra(cfg, law),
         **extra_logs,
     )
 
 
-def _extra(cfg: RunConfig, law: OuterLoopLaw) -> dict[str, Any]:
+def _extra(cfg: RunConfig, law: TorqueLaw) -> dict[str, Any]:
     """Settings reported beside the standard keys: derived law figures, a moved pose."""
     out: dict[str, Any] = {}
     info = law.info()
@@ -186,78 +187,30 @@ def _moved_pose(cfg: RunConfig) -> bool:
             or tuple(cfg.qf) != tuple(float(x) for x in params.Q_GOAL_RAD))
 
 
+def run_loop(plant: mujoco.MjModel, data: mujoco.MjData, control: ControlStep,
+             state: NDArray[np.float64], log_tau: NDArray[np.float64],
+             log_cmd: NDArray[np.float64] | None, meas: NDArray[np.float64] | None,
+             dist: NDArray[np.float64] | None, n_steps: int, control_every: int,
+             time_s: NDArray[np.float64],
+             progress: Callable[[int, int], None] | None) -> None:
+    """The serial step loop: fill ``state``, ``log_tau`` (and on hardware ``meas``,
+    ``log_cmd``) in place.
 
-def _state_view(data: mujoco.MjData) -> NDArray[np.float64]:
-    """A writable (2, nv) view of ``data`` whose rows are ``qpos`` and ``qvel`` themselves.
-
-    MuJoCo allocates ``qvel`` right after ``qpos`` in its arena (64-byte aligned), so one
-    strided view covers both and a state copy is one NumPy call instead of two. The view is
-    checked to alias exactly ``data.qpos`` and ``data.qvel``; if the layout ever differs, a
-    ``ValueError`` says so (the caller falls back to two copies).
-    """
-    qpos, qvel = data.qpos, data.qvel
-    delta = qvel.ctypes.data - qpos.ctypes.data
-    itemsize = qpos.itemsize
-    if qpos.shape != qvel.shape or delta < qpos.nbytes or delta % itemsize \
-            or qpos.strides != (itemsize,) or qvel.strides != (itemsize,):
-        raise ValueError("qpos and qvel do not form one strided block")
-    view = np.lib.stride_tricks.as_strided(qpos, shape=(2, qpos.size),
-                                           strides=(delta, itemsize))
-    if view[0].ctypes.data != qpos.ctypes.data or view[1].ctypes.data != qvel.ctypes.data:
-        raise ValueError("qpos and qvel do not form one strided block")
-    return view
-
-
-class _TwoArrays:
-    """Fallback for :func:`_state_view`: ``x[...] = y`` copies into/out of qpos and qvel."""
-
-    def __init__(self, data: mujoco.MjData) -> None:
-        self.qpos, self.qvel = data.qpos, data.qvel
-
-    def __getitem__(self, row: int) -> NDArray[np.float64]:
-        return (self.qpos, self.qvel)[row]
-
-    def __setitem__(self, key: Any, value: Any) -> None:
-        self.qpos[...] = value[0]
-        self.qvel[...] = value[1]
-
-    def __array__(self, dtype: Any = None, copy: Any = None) -> NDArray[np.float64]:
-        return np.stack([self.qpos, self.qvel]).astype(dtype or np.float64)
-
-
-def state_of(data: mujoco.MjData) -> Any:
-    try:
-        return _state_view(data)
-    except ValueError:  # pragma: no cover - MuJoCo's arena layout changed
-        return _TwoArrays(data)
-
-
-def _run_loop(plant: mujoco.MjModel, data: mujoco.MjData, ctc: ComputedTorque,
-              kernel: Kernel, state: NDArray[np.float64], log_tau: NDArray[np.float64],
-              ref: NDArray[np.float64], qdd_d: NDArray[np.float64],
-              dist: NDArray[np.float64] | None, n_steps: int, control_every: int,
-              time_s: NDArray[np.float64],
-              progress: Callable[[int, int], None] | None) -> None:
-    """The step loop on ideal hardware: fill ``state`` and ``log_tau`` in place.
-
-    Computes exactly what ``ctc.torque`` computes, operation for operation and in the same
-    order (so the results are bit-identical), with the per-step Python overhead stripped:
-    the law is called through its prebound ``kernel(err, u)`` on a stacked ``(e, ė)``
-    buffer (one subtraction for both halves), ``(qpos, qvel)`` of the plant and of the
-    nominal data are copied as one strided block (:func:`_state_view`), every array is
-    bound to a local once, ufuncs take ``out`` positionally, copies go through
-    ``a[...] = b`` (the cheapest NumPy copy), the log rows come from iterating the log
-    arrays, and the divergence check runs once per block of :data:`CHECK_EVERY` steps
-    instead of a modulo test per step.
+    Every ``control_every`` physics steps the control step runs (:class:`~pumactl.sim.step.
+    ControlStep`: measure → law → torque path, into ``data.ctrl``); the applied torque is
+    held in between. The per-step Python overhead is stripped: ``(qpos, qvel)`` is copied as
+    one strided block (:func:`~pumactl.model.state_of`), every array is bound to a local
+    once, copies go through ``a[...] = b`` (the cheapest NumPy copy), the log rows come from
+    iterating the log arrays, and the divergence check runs once per block of
+    :data:`CHECK_EVERY` steps instead of a modulo test per step.
 
     Args:
         plant, data: the plant model and its data (state at t_0 already set).
-        ctc: the computed-torque controller (nominal model, data and law).
-        kernel: the law's ``kernel(err, u)`` for the control period.
+        control: the control step (its ``run(k, state, applied)``).
         state: (n+1, 2, 6) output: row ``k`` is ``(q, qd)`` at ``t_k`` [rad, rad/s].
         log_tau: (n+1, 6) output: torque applied over ``[t_k, t_k+1)`` [N·m].
-        ref: (n+1, 2, 6) reference ``(q_d, qd_d)`` [rad, rad/s].
-        qdd_d: (n+1, 6) reference acceleration [rad/s²].
+        log_cmd: (n+1, 6) output on hardware: the command before the torque path [N·m].
+        meas: (n+1, 2, 6) output on hardware: the measured ``(q, qd)``.
         dist: (n+1, 6) disturbance torques [N·m], or ``None`` for none.
         n_steps: number of physics steps ``N``.
         control_every: control period in physics steps.
@@ -267,29 +220,24 @@ def _run_loop(plant: mujoco.MjModel, data: mujoco.MjData, ctc: ComputedTorque,
     Raises:
         SimulationDiverged: see :func:`check_block`.
     """
-    err = np.zeros((2, 6))
-    u = np.zeros(6)
-    nominal, nd = ctc.nominal, ctc.data
-    n_state, n_qacc, n_qfrc = state_of(nd), nd.qacc, nd.qfrc_inverse
+    run = control.run
+    logs_hw = meas is not None
+    m, cmd = control.meas, control.cmd
     p_state, ctrl, applied = state_of(data), data.ctrl, data.qfrc_applied
-    step, inverse = mujoco.mj_step, mujoco.mj_inverse
-    add, sub = np.add, np.subtract
+    step = mujoco.mj_step
     has_dist = dist is not None
     every_step = control_every == 1
     for lo in range(0, n_steps, CHECK_EVERY):
         hi = min(lo + CHECK_EVERY, n_steps)
-        rows = zip(range(lo, hi), state[lo:hi], log_tau[lo:hi], ref[lo:hi], qdd_d[lo:hi],
-                   strict=True)
-        for k, s_row, tau_row, ref_row, qdd_row in rows:
+        for k, s_row, tau_row in zip(range(lo, hi), state[lo:hi], log_tau[lo:hi],
+                                     strict=True):
             s_row[...] = p_state
             if every_step or k % control_every == 0:
-                sub(ref_row, s_row, err)
-                kernel(err, u)
-                add(qdd_row, u, n_qacc)
-                n_state[...] = s_row
-                inverse(nominal, nd)
-                ctrl[...] = n_qfrc
+                run(k, s_row, ctrl)
             tau_row[...] = ctrl
+            if logs_hw:
+                meas[k] = m
+                log_cmd[k] = cmd
             if has_dist:
                 applied[...] = dist[k]
             step(plant, data)
@@ -301,75 +249,9 @@ def _run_loop(plant: mujoco.MjModel, data: mujoco.MjData, ctc: ComputedTorque,
     k = n_steps
     state[k] = p_state
     if k % control_every == 0:
-        sub(ref[k], state[k], err)
-        kernel(err, u)
-        add(qdd_d[k], u, n_qacc)
-        n_state[...] = state[k]
-        inverse(nominal, nd)
-        ctrl[...] = n_qfrc
+        run(k, state[k], ctrl)
     log_tau[k] = ctrl
-    check_block(data, state, max(0, n_steps - CHECK_EVERY), n_steps + 1, time_s)
-
-
-def _run_loop_hardware(plant: mujoco.MjModel, data: mujoco.MjData, ctc: ComputedTorque,
-                       kernel: Kernel, state: NDArray[np.float64],
-                       log_tau: NDArray[np.float64], log_cmd: NDArray[np.float64],
-                       meas: NDArray[np.float64], ref: NDArray[np.float64],
-                       qdd_d: NDArray[np.float64], dist: NDArray[np.float64] | None,
-                       n_steps: int, cfg: RunConfig, time_s: NDArray[np.float64],
-                       progress: Callable[[int, int], None] | None) -> None:
-    """The step loop through a hardware profile (see :mod:`pumactl.hardware`).
-
-    Each control period: the sensor turns the true ``(q, qd)`` into the measurement (logged
-    in ``meas``), the law and the nominal model form the command from it (logged in
-    ``log_cmd``), and the torque path delays and saturates it into the torque applied to the
-    plant (logged in ``log_tau``; the plant's ``ctrlrange`` holds the same limits). Between
-    control periods the applied torque is held. ``state`` logs the *true* plant state.
-    """
-    sensor = Sensor(cfg.hardware, cfg.ctrl_dt_s)
-    path = TorquePath(cfg.hardware)
-    control_every = cfg.control_every
-    err = np.zeros((2, 6))
-    u = np.zeros(6)
-    m = np.zeros((2, 6))
-    cmd = np.zeros(6)
-    nominal, nd = ctc.nominal, ctc.data
-    n_state, n_qacc, n_qfrc = state_of(nd), nd.qacc, nd.qfrc_inverse
-    p_state, ctrl, applied = state_of(data), data.ctrl, data.qfrc_applied
-    step, inverse = mujoco.mj_step, mujoco.mj_inverse
-    add, sub = np.add, np.subtract
-
-    def control(k: int) -> None:
-        sensor.measure(state[k, 0], state[k, 1], m)
-        sub(ref[k], m, err)
-        kernel(err, u)
-        add(qdd_d[k], u, n_qacc)
-        n_state[...] = m
-        inverse(nominal, nd)
-        cmd[...] = n_qfrc
-        path.apply(cmd, ctrl)
-
-    for lo in range(0, n_steps, CHECK_EVERY):
-        hi = min(lo + CHECK_EVERY, n_steps)
-        for k in range(lo, hi):
-            state[k] = p_state
-            if k % control_every == 0:
-                control(k)
-            meas[k] = m
-            log_cmd[k] = cmd
-            log_tau[k] = ctrl
-            if dist is not None:
-                applied[...] = dist[k]
-            step(plant, data)
-        if hi - lo == CHECK_EVERY:
-            check_block(data, state, lo, hi, time_s)
-            if progress is not None and hi % 500 == 0:
-                progress(hi, n_steps)
-    k = n_steps
-    state[k] = p_state
-    if k % control_every == 0:
-        control(k)
-    meas[k] = m
-    log_cmd[k] = cmd
-    log_tau[k] = ctrl
+    if logs_hw:
+        meas[k] = m
+        log_cmd[k] = cmd
     check_block(data, state, max(0, n_steps - CHECK_EVERY), n_steps + 1, time_s)

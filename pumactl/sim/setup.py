@@ -1,11 +1,14 @@
 """What a closed-loop run is set up from: the plant ``MjModel`` (:func:`plant_model`, shared
 read-only by :func:`shared_plant`), the reference (:func:`reference`, cached by
-:func:`reference_of`) and the scenario's disturbance torques (:func:`disturbance_torques`).
+:func:`reference_of`) and the scenario's disturbance torques (:func:`disturbance_torques`);
+:func:`prepare` gathers them (and the nominal model) for every loop.
 
 The reference is ``jtraj(q0, qf)`` over ``duration_s`` (a quintic with zero boundary velocity
 and acceleration), then ``qf`` held for ``hold_s``."""
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import mujoco
 import numpy as np
@@ -39,11 +42,12 @@ def reference(q0: NDArray[np.float64], qf: NDArray[np.float64], duration_s: floa
     return q_d, qd_d, qdd_d
 
 
-def reference_of(cfg: RunConfig, time_s: NDArray[np.float64]) -> tuple[NDArray, ...]:
+def reference_of(cfg: RunConfig, time_s: NDArray[np.float64], *,
+                 with_qdd: bool = False) -> tuple[NDArray, ...]:
     """``reference(...)`` of ``cfg`` as fresh arrays, plus the loop's stacked ``(q_d, qd_d)``
-    (read-only). The reference depends only on q0, qf and the timing, which whole sweeps
-    and tuning studies share, so the last few are kept (~1 ms of a 6 s run's set-up
-    becomes three copies)."""
+    (read-only) and, with ``with_qdd``, a read-only ``qdd_d``. The reference depends only on
+    q0, qf and the timing, which whole sweeps and tuning studies share, so the last few are
+    kept (~1 ms of a 6 s run's set-up becomes three copies)."""
     key = (cfg.q0_rad.tobytes(), cfg.qf_rad.tobytes(), cfg.duration_s, cfg.hold_s, cfg.dt_s)
     hit = _REFERENCES.get(key)
     if hit is None:
@@ -54,6 +58,8 @@ def reference_of(cfg: RunConfig, time_s: NDArray[np.float64]) -> tuple[NDArray, 
             arr.flags.writeable = False
         remember(_REFERENCES, key, hit, 8)
     q_d, qd_d, qdd_d, ref = hit
+    if with_qdd:
+        return q_d.copy(), qd_d.copy(), qdd_d.copy(), ref, qdd_d
     return q_d.copy(), qd_d.copy(), qdd_d.copy(), ref
 
 
@@ -69,7 +75,15 @@ def plant_model(scen: Scenario, cfg: RunConfig, *, visual: bool = True,
     collision-free) geoms: the same dynamics bit for bit, cheaper steps; ``payload_body``
     adds a massless payload body when there is no payload (see
     :func:`~pumactl.model.load_model`)."""
-    plant = scen.plant_model(scene=False, visual=visual, payload_body=payload_body)
+    return configure_plant(scen.plant_model(scene=False, visual=visual,
+                                            payload_body=payload_body), cfg)
+
+
+def configure_plant(plant: mujoco.MjModel, cfg: RunConfig) -> mujoco.MjModel:
+    """Make ``plant`` (edited in place, returned) the plant of a run of ``cfg``:
+    ``opt.timestep = cfg.dt_s``, MuJoCo's auto-reset off and, on hardware with torque
+    limits, ``ctrlrange`` set to them. What :func:`plant_model` and the viewer's scene plant
+    share."""
     plant.opt.timestep = cfg.dt_s
     plant.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_AUTORESET
     hw = cfg.hardware
@@ -109,3 +123,75 @@ def disturbance_torques(scen: Scenario, time_s: NDArray[np.float64]) -> NDArray[
     if not np.all(np.isfinite(tau)):
         raise ValueError(f"scenario {scen.name!r}: disturbance torques must be finite")
     return tau
+
+
+@dataclass(frozen=True)
+class Setup:
+    """Everything a closed-loop run is set up from (:func:`prepare`), for the serial loop,
+    the lockstep engine and the viewer alike.
+
+    Attributes:
+        scenario: the :class:`~pumactl.scenarios.Scenario`.
+        config: the :class:`~pumactl.config.RunConfig`.
+        plant: the plant ``MjModel`` (:func:`shared_plant`: shared, **read-only**; or the one
+            given to :func:`prepare`).
+        nominal: the controller's nominal ``MjModel`` (never the plant; read-only).
+        time_s: (N+1,) sample times [s].
+        q_d, qd_d, qdd_d: (N+1, 6) the reference [rad, rad/s, rad/s²] (fresh arrays, the
+            result's).
+        ref: (N+1, 2, 6) the stacked ``(q_d, qd_d)``, read-only (what the loops index).
+        qdd_ref: (N+1, 6) ``qdd_d``, read-only (what the loops index).
+        disturbance: (N+1, 6) the scenario's disturbance torque [N·m] on the grid.
+    """
+
+    scenario: Scenario
+    config: RunConfig
+    plant: mujoco.MjModel
+    nominal: mujoco.MjModel
+    time_s: NDArray[np.float64]
+    q_d: NDArray[np.float64]
+    qd_d: NDArray[np.float64]
+    qdd_d: NDArray[np.float64]
+    ref: NDArray[np.float64]
+    qdd_ref: NDArray[np.float64]
+    disturbance: NDArray[np.float64]
+
+    @property
+    def has_disturbance(self) -> bool:
+        return bool(np.any(self.disturbance))
+
+
+def prepare(scenario: Scenario, config: RunConfig, *, plant: mujoco.MjModel | None = None,
+            nominal: mujoco.MjModel | None = None) -> Setup:
+    """Plant, nominal model, reference and disturbance of a run of ``scenario`` under
+    ``config``: the one set-up of every loop.
+
+    Args:
+        scenario: the scenario (plant payload and friction, disturbance, nominal friction).
+        config: timing, start and goal, hardware.
+        plant: the plant to step instead of :func:`shared_plant`'s (the viewer's scene
+            model, the lockstep engine's lean one); it must have ``config``'s timestep.
+        nominal: the controller's model instead of the scenario's nominal model (a sweep's
+            mass error).
+
+    Raises:
+        ValueError: a plant of another timestep, a nominal model that is not 6-dof, a bad
+            disturbance (named).
+    """
+    if plant is None:
+        plant = shared_plant(scenario, config)
+    elif plant.opt.timestep != config.dt_s:
+        raise ValueError(f"plant timestep {plant.opt.timestep:g} s differs from the run's "
+                         f"dt_s = {config.dt_s:g} s")
+    if nominal is None:
+        nominal = scenario.nominal_model(shared=type(scenario).nominal_model is
+                                         Scenario.nominal_model)
+    if not isinstance(nominal, mujoco.MjModel):
+        raise ValueError(f"nominal must be a mujoco.MjModel, got {type(nominal).__name__}")
+    if nominal.nv != 6:
+        raise ValueError(f"nominal model must have 6 dofs, got nv={nominal.nv}")
+    time_s = config.time_s
+    q_d, qd_d, qdd_d, ref, qdd_ref = reference_of(config, time_s, with_qdd=True)
+    dist = np.ascontiguousarray(disturbance_torques(scenario, time_s), dtype=np.float64)
+    return Setup(scenario, config, plant, nominal, time_s, q_d, qd_d, qdd_d, ref, qdd_ref,
+                 dist)
