@@ -137,7 +137,8 @@ def _add_gains(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group(
         "gains", "a number for all joints or 6 comma-separated values; defaults in the README"
     )
-    g.add_argument("--kp", type=_floats, metavar="X", help="proportional gain Kp [1/s^2]")
+    g.add_argument("--kp", type=_floats, metavar="X",
+                   help="proportional gain Kp [1/s^2; pdg: N*m/rad]")
     g.add_argument("--kv", type=_floats, metavar="X", help="derivative gain Kv [1/s]")
     g.add_argument("--ki", type=_floats, metavar="X", help="integral gain Ki [1/s^3] (pid, fpid)")
     g.add_argument("--e-scale", type=_floats, metavar="RAD",

@@ -285,7 +285,7 @@ class _Bench:
 
     def floor_ctc(self) -> float:
         """µs per ``mj_step`` + ``mj_inverse`` step with the minimal copies between them."""
-        from pumactl.sim.serial import state_of
+        from pumactl.model import state_of
 
         plant, nominal = self.plant, self.nominal
         data, nd = mujoco.MjData(plant), mujoco.MjData(nominal)

@@ -54,8 +54,9 @@ from pumactl.tune import (
 
 __all__ = ["FULL", "QUICK", "STUDY_CONTROLLERS", "study", "held_out_set"]
 
-STUDY_CONTROLLERS: tuple[str, ...] = tuple(BUILTIN)
-"""The controllers every study tunes and tests: pd, pid, flc, fpid."""
+STUDY_CONTROLLERS: tuple[str, ...] = tuple(k for k, e in BUILTIN.items() if e.kind == "outer")
+"""The controllers every study tunes and tests: the computed-torque family of the paper's
+comparison, pd, pid, flc, fpid (the built-in torque laws such as pdg are not studied)."""
 
 FULL: dict[str, int] = {"trials": 200, "test_size": 400}
 """Budget of the default study: trials per controller, held-out test scenarios."""

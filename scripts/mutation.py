@@ -137,11 +137,11 @@ EQUIVALENT: dict[str, str] = {
     "(time_s < duration_s + 1e-12) #1":
         "differs only for a sample exactly 1e-12 s after the end of the move; the time grid "
         "is a multiple of dt ≥ 1 µs",
-    "pumactl/sim/serial.py:_run_loop: arith: n_steps + 1 -> (n_steps - 1) #1":
+    "pumactl/sim/serial.py:run_loop: arith: n_steps + 1 -> (n_steps - 1) #1":
         "untestable: the last check then skips the plant states after the last two steps, "
         "but a state gone non-finite there leaves data.qacc non-finite or MuJoCo's warning "
         "counters set, which the check reads whatever the row range (it still raises)",
-    "pumactl/sim/serial.py:_run_loop_hardware: arith: n_steps - CHECK_EVERY -> "
+    "pumactl/sim/serial.py:run_loop: arith: n_steps - CHECK_EVERY -> "
     "(n_steps + CHECK_EVERY) #1":
         "untestable: the last check then reads no state rows, but a divergence in the last "
         "partial block also leaves data.qacc non-finite or MuJoCo's warning counters set, "

@@ -46,10 +46,12 @@ def plugin(tmp_path, monkeypatch):
 # ------------------------------------------------------------------------- built-ins
 
 def test_builtins_have_labels_colours_defaults_and_tunables():
-    assert list(BUILTIN) == ["pd", "pid", "flc", "fpid"]
+    assert list(BUILTIN) == ["pd", "pid", "flc", "fpid", "pdg"]
     assert PAPER_CONTROLLERS == ("pd", "pid", "flc")
-    assert len({e.colour for e in BUILTIN.values()}) == 4
-    assert [e.label for e in BUILTIN.values()] == ["PD-CTC", "PID-CTC", "FLC", "Fuzzy PID"]
+    assert len({e.colour for e in BUILTIN.values()}) == 5
+    assert [e.label for e in BUILTIN.values()] == ["PD-CTC", "PID-CTC", "FLC", "Fuzzy PID",
+                                                    "PD+g"]
+    assert [e.kind for e in BUILTIN.values()] == ["outer"] * 4 + ["torque"]
     assert [t.name for t in BUILTIN["flc"].tunable] == ["e_scale", "de_scale", "u_scale"]
     assert [t.name for t in BUILTIN["fpid"].tunable] == ["e_scale", "de_scale", "u_scale", "ki"]
     for entry in BUILTIN.values():
@@ -163,7 +165,7 @@ def test_plugin_sweep_rows_equal_builtin_rows(plugin):
 @pytest.mark.parametrize("target, params, match", [
     ("nosuchmodule_xyz:Law", None, "cannot import module 'nosuchmodule_xyz'"),
     ("{p}:Missing", None, "has no 'Missing'"),
-    ("{p}:NotALaw", None, "is not an outer-loop law"),
+    ("{p}:NotALaw", None, "is neither an outer-loop law"),
     ("{p}:Picky", {"kp": 5000}, "kp must be <= 1000"),
     ("{p}:MyPD", {"gain": 1}, "unknown parameter 'gain'"),
     ("not a path", None, "unknown controller 'not a path'"),
