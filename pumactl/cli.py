@@ -752,7 +752,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     scenario = _scenario(args, args.scenario)
     from pumactl.replay import OUTPUT_NAMES as REPLAY_FILES
 
-    outputs = ["run.npz", "run.csv", "run.json", "tracking.png", "index.html",
+    outputs = ["run.npz", "run.csv", "run.json", "tracking.png", "signals.png", "index.html",
                *REPLAY_FILES] + (["run.mp4"] if args.video else [])
     if args.out is not None:
         prepare_output_dir(args.out, outputs, overwrite=args.overwrite)
@@ -1149,6 +1149,9 @@ def _simulate_extras(result: Any, args: argparse.Namespace) -> dict[str, str]:
         return files
     files["figure"] = str(plots.plot_tracking_and_error_overview(
         result, args.out / "tracking.png", overwrite=args.overwrite))
+    if result.signals:  # a torque law's internal signals (its signals())
+        files["signals"] = str(plots.plot_signals(result, args.out / "signals.png",
+                                                  overwrite=args.overwrite))
     if args.video:
         from pumactl.controllers.registry import label
         from pumactl.render import render_run_video

@@ -384,6 +384,36 @@ def plot_errors(result: Any, path: str | Path, *, overwrite: bool = False,
     return target
 
 
+def plot_signals(result: Any, path: str | Path, *, overwrite: bool = False,
+                 dpi: int = DEFAULT_DPI) -> Path:
+    """A torque law's internal signals (``result.signals``: a parameter estimate, a sliding
+    variable...) vs time, one panel per signal, one line per component.
+
+    Raises:
+        ValueError: bad ``result`` (or one without signals) or ``path``.
+        FileExistsError: ``path`` exists and ``overwrite`` is false.
+    """
+    _check_result(result)
+    signals = dict(getattr(result, "signals", {}) or {})
+    if not signals:
+        raise ValueError("result has no signals: its law's signals() reported none")
+    t = np.asarray(result.time_s, dtype=float)
+    with _figure(path, overwrite, (7.0, 1.0 + 1.8 * len(signals)), dpi) as (fig, target):
+        axes = np.atleast_1d(fig.subplots(len(signals), 1, sharex=True))
+        for ax, (name, log) in zip(axes, signals.items(), strict=True):
+            log = np.asarray(log, dtype=float).reshape(len(t), -1)
+            for i in range(log.shape[1]):
+                ax.plot(t, log[:, i], linewidth=1.0,
+                        label=name if log.shape[1] == 1 else f"{name}[{i}]")
+            ax.set_ylabel(name)
+            if log.shape[1] <= 8:
+                ax.legend(loc="best", fontsize="small")
+        axes[-1].set_xlim(t[0], t[-1])
+        axes[-1].set_xlabel("time t [s]")
+        fig.suptitle(f"Signals of the law — {_heading(result)}")
+    return target
+
+
 def plot_tracking_and_error_overview(result: Any, path: str | Path, *,
                                      overwrite: bool = False, dpi: int = DEFAULT_DPI) -> Path:
     """A compact summary of a run: all joints' ``q`` vs ``q_d`` (top) and all errors (bottom).

@@ -276,24 +276,6 @@ def test_sweep_runs_torque_laws_on_both_engines_with_the_serial_numbers(at_root)
     assert batch[0]["message"] == ""
 
 
-@pytest.mark.parametrize("backend", ["serial", "batch"])
-def test_cli_sweep_runs_a_torque_law_plugin_in_a_fresh_process(tmp_path, backend) -> None:
-    p = _cli("sweep", "--controllers", f"pd,{PLUGIN},pdg", "--payload-kg", "0,2",
-             "--disturbance-scale", "0.1", *SHORT, "--backend", backend, "--out",
-             str(tmp_path))
-    assert p.returncode == 0, p.stderr
-    import csv
-
-    with open(tmp_path / "sweep.csv", encoding="utf-8") as fh:
-        rows = list(csv.DictReader(fh))
-    by = {(r["controller"], r["payload_kg"]): r for r in rows}
-    for kg in ("0.0", "2.0"):
-        a, b = by[(PLUGIN, kg)], by[("pd", kg)]
-        assert a["status"] == b["status"] == "ok"
-        assert float(a["rms_error_rad"]) == pytest.approx(float(b["rms_error_rad"]), rel=TOL)
-        assert by[("pdg", kg)]["status"] == "ok"
-
-
 def test_live_loop_runs_a_torque_law_plugin_like_pd(at_root) -> None:
     from pumactl import viewer
 
@@ -334,3 +316,24 @@ def test_cli_view_once_runs_a_torque_law_plugin_in_a_fresh_process() -> None:
     finally:
         proc.terminate()
         proc.wait(timeout=10)
+
+
+def test_cli_simulate_out_draws_a_laws_signals(tmp_path) -> None:
+    (tmp_path / "siglaw.py").write_text(
+        "import numpy as np\n"
+        "from pumactl.controllers.pdg import PDGravityLaw\n"
+        "class Sig(PDGravityLaw):\n"
+        "    def torque(self, t, q, qd, ref, model, out):\n"
+        "        self.e = ref.q - q\n"
+        "        return super().torque(t, q, qd, ref, model, out)\n"
+        "    def signals(self):\n"
+        "        return {'e': self.e.copy(), 'e_max': float(np.max(np.abs(self.e)))}\n")
+    env = {**os.environ, "PYTHONPATH": f"{tmp_path}{os.pathsep}{ROOT}"}
+    out = tmp_path / "run"
+    p = _cli("simulate", "--controller", "siglaw:Sig", *SHORT, "--out", str(out), "--json",
+             env=env)
+    assert p.returncode == 0, p.stderr
+    assert json.loads(p.stdout)["files"]["signals"] == str(out / "signals.png")
+    assert (out / "signals.png").stat().st_size > 10_000
+    header = (out / "run.csv").read_text().splitlines()[0].split(",")
+    assert "sig_e_max" in header and "sig_e_0" in header

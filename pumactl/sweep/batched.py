@@ -27,6 +27,7 @@ import numpy as np
 from pumactl.config import RunConfig
 from pumactl.controllers.base import OuterLoopLaw
 from pumactl.controllers.registry import get_controller
+from pumactl.controllers.torque import TorqueLaw
 from pumactl.hardware import HARDWARE
 from pumactl.model import has_friction
 from pumactl.sim.lockstep import (
@@ -36,7 +37,7 @@ from pumactl.sim.lockstep import (
     resolve_nthread,
     simulate_batch,
 )
-from pumactl.sim.setup import disturbance_torques, plant_model
+from pumactl.sim.setup import plant_model, prepare
 from pumactl.sweep.runs import run_one, spec_gains, spec_hardware, spec_nominal, spec_scenario
 from pumactl.sweep.spec import COLUMNS, DT_S, RunSpec
 
@@ -156,7 +157,7 @@ class _InputCache:
     def __init__(self) -> None:
         self.plants: dict[tuple, mujoco.MjModel] = {}
         self.nominals: dict[float, mujoco.MjModel] = {}
-        self.laws: dict[tuple, OuterLoopLaw] = {}
+        self.laws: dict[tuple, OuterLoopLaw | TorqueLaw] = {}
 
     def inputs(self, spec: Any, cfg: RunConfig) -> tuple[BatchRun, Any]:
         scen = spec_scenario(spec)
@@ -172,17 +173,18 @@ class _InputCache:
         if nominal is None:
             nominal = _lean(spec_nominal(spec, visual=False))
             self.nominals[spec.mass_error] = nominal
+        setup = prepare(scen, cfg, plant=plant, nominal=nominal)  # the serial loop's set-up
         lkey = (spec.controller, spec.params, spec.gain_scale)
         law = self.laws.get(lkey)
         if law is None:
             entry = get_controller(spec.controller)
             law = entry.make(**spec_gains(spec))
             if kernel_key(law) is None:  # per-run kernels carry state: never share
-                return BatchRun(plant, nominal, law, disturbance_torques(scen, cfg.time_s),
-                                spec.controller, scen.describe(), _noise_seed(spec)), scen
+                return BatchRun(plant, nominal, law, setup.disturbance, spec.controller,
+                                scen.describe(), _noise_seed(spec)), scen
             self.laws[lkey] = law
-        return BatchRun(plant, nominal, law, disturbance_torques(scen, cfg.time_s),
-                        spec.controller, scen.describe(), _noise_seed(spec)), scen
+        return BatchRun(plant, nominal, law, setup.disturbance, spec.controller,
+                        scen.describe(), _noise_seed(spec)), scen
 
 
 def _lean(model: mujoco.MjModel) -> mujoco.MjModel:
