@@ -276,6 +276,24 @@ def test_sweep_runs_torque_laws_on_both_engines_with_the_serial_numbers(at_root)
     assert batch[0]["message"] == ""
 
 
+@pytest.mark.parametrize("backend", ["serial", "batch"])
+def test_cli_sweep_runs_a_torque_law_plugin_in_a_fresh_process(tmp_path, backend) -> None:
+    p = _cli("sweep", "--controllers", f"pd,{PLUGIN},pdg", "--payload-kg", "0,2",
+             "--disturbance-scale", "0.1", *SHORT, "--backend", backend, "--out",
+             str(tmp_path))
+    assert p.returncode == 0, p.stderr
+    import csv
+
+    with open(tmp_path / "sweep.csv", encoding="utf-8") as fh:
+        rows = list(csv.DictReader(fh))
+    by = {(r["controller"], r["payload_kg"]): r for r in rows}
+    for kg in ("0.0", "2.0"):
+        a, b = by[(PLUGIN, kg)], by[("pd", kg)]
+        assert a["status"] == b["status"] == "ok"
+        assert float(a["rms_error_rad"]) == pytest.approx(float(b["rms_error_rad"]), rel=TOL)
+        assert by[("pdg", kg)]["status"] == "ok"
+
+
 def test_live_loop_runs_a_torque_law_plugin_like_pd(at_root) -> None:
     from pumactl import viewer
 

@@ -39,6 +39,41 @@ class LawError(RuntimeError):
     ``ValueError``."""
 
 
+class LawOutputError(LawError):
+    """A law returned something that is neither ``None``, its ``out`` array, nor a (6,)
+    array of numbers (the run fails: CLI exit 1)."""
+
+
+def take_output(value: Any, out: NDArray[np.float64], who: Any, what: str) -> None:
+    """Make ``out`` hold a law's result, whichever way the law gave it.
+
+    A law writes into ``out`` and returns ``None`` or ``out``; a law that *returns* its
+    result instead (a fresh array) has it copied into ``out`` — never silently dropped.
+
+    Args:
+        value: what the law's method returned.
+        out: the (6,) array the law was to write into.
+        who: the law (named in the message).
+        what: ``"u"`` or ``"tau"`` (named in the message).
+
+    Raises:
+        LawOutputError: ``value`` is not ``None``, ``out``, or shape-(6,) real numbers.
+    """
+    if value is None or value is out:
+        return
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        arr = None
+    if arr is None or arr.shape != out.shape:
+        got = type(value).__name__ if arr is None else f"shape {arr.shape}"
+        name = getattr(who, "name", "") or type(who).__name__
+        raise LawOutputError(
+            f"law {name!r} returned {got} for {what}; write {what} into its out argument "
+            f"(shape {out.shape}) or return an array of that shape")
+    out[...] = arr
+
+
 class OuterLoopLaw(ABC):
     """An outer-loop law: maps the tracking error to an acceleration correction."""
 
@@ -82,12 +117,10 @@ class OuterLoopLaw(ABC):
         calls :meth:`compute` on the two rows of ``err`` and, when ``compute`` *returns* its
         ``u`` instead of writing it into ``out``, copies the returned array into ``u`` (a
         returned array of another shape raises
-        :class:`~pumactl.controllers.torque.LawOutputError`); built-in laws return a kernel
+        :class:`LawOutputError`); built-in laws return a kernel
         with the per-call overhead stripped. A law whose ``compute`` is replaced (on the
         instance or in a subclass that does not also provide ``kernel``) gets the default.
         """
-        from pumactl.controllers.torque import take_output
-
         compute = self.compute
 
         def call(err: NDArray[np.float64], u: NDArray[np.float64]) -> None:

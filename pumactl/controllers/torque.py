@@ -29,7 +29,7 @@ import mujoco
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from pumactl.controllers.base import LawError
+from pumactl.controllers.base import LawOutputError, take_output
 
 __all__ = ["FLANGE_SITE", "LawOutputError", "NominalModel", "Reference", "TorqueLaw",
            "logs_signals", "take_output"]
@@ -37,41 +37,6 @@ __all__ = ["FLANGE_SITE", "LawOutputError", "NominalModel", "Reference", "Torque
 FLANGE_SITE = "flange"
 """The site at link 6's origin (the tool flange) that :meth:`NominalModel.jacobian` and
 :meth:`NominalModel.flange_pose` refer to."""
-
-
-class LawOutputError(LawError):
-    """A law returned something that is neither ``None``, its ``out`` array, nor a (6,)
-    array of numbers (the run fails: CLI exit 1)."""
-
-
-def take_output(value: Any, out: NDArray[np.float64], who: Any, what: str) -> None:
-    """Make ``out`` hold a law's result, whichever way the law gave it.
-
-    A law writes into ``out`` and returns ``None`` or ``out``; a law that *returns* its
-    result instead (a fresh array) has it copied into ``out`` — never silently dropped.
-
-    Args:
-        value: what the law's method returned.
-        out: the (6,) array the law was to write into.
-        who: the law (named in the message).
-        what: ``"u"`` or ``"tau"`` (named in the message).
-
-    Raises:
-        LawOutputError: ``value`` is not ``None``, ``out``, or shape-(6,) real numbers.
-    """
-    if value is None or value is out:
-        return
-    try:
-        arr = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError):
-        arr = None
-    if arr is None or arr.shape != out.shape:
-        got = type(value).__name__ if arr is None else f"shape {arr.shape}"
-        name = getattr(who, "name", "") or type(who).__name__
-        raise LawOutputError(
-            f"law {name!r} returned {got} for {what}; write {what} into its out argument "
-            f"(shape {out.shape}) or return an array of that shape")
-    out[...] = arr
 
 
 class Reference:
