@@ -637,10 +637,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="output directory (default out/sweep); sweep.csv there is resumed, "
                         "the heat maps are drawn from it")
     p.add_argument("--overwrite", action="store_true",
-                   help="replace existing heat maps in --out (default: refuse; sweep.csv is "
-                        "always resumed, never replaced)")
+                   help="replace heat maps and index.html in --out drawn by a sweep with "
+                        "other settings (default: refuse; a rerun of the same sweep resumes "
+                        "and redraws them; sweep.csv is always resumed, never replaced)")
     p.add_argument("--json", action="store_true",
-                   help="print one JSON object {\"csv\", \"rows\", \"heatmaps\"} on stdout")
+                   help="print one JSON object {\"csv\", \"rows\", \"heatmaps\", \"html\"} on "
+                        "stdout")
     p.set_defaults(func=cmd_sweep)
 
     from pumactl.tune import CHATTER_BOUND_NM, DEFAULT_BATCH, SATURATION_BOUND
@@ -970,12 +972,11 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         raise UsageError(f"pumactl sweep: --address is for --backend ray, not {args.backend}")
     if args.out.exists() and not args.out.is_dir():
         raise UsageError(f"pumactl sweep: --out must be a directory, {str(args.out)!r} is a file")
-    from pumactl.io import prepare_output_dir
+    from pumactl.sweep import outputs
 
     figure_path = sweep.scatter_path if args.random is not None else sweep.heatmap_path
     maps = [figure_path(args.out, c, x=args.x, y=args.y, metric=args.metric).name
             for c in args.controllers]
-    prepare_output_dir(args.out, maps, overwrite=args.overwrite)
     axes = {"payload_kg": args.payload_kg, "disturbance_scale": args.disturbance_scale,
             "mass_error": args.mass_error, "gain_scale": args.gain_scale,
             "noise_scale": args.noise_scale}
@@ -997,19 +998,30 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         specs = sweep.grid(args.controllers, **axes, seed=args.seed,
                            duration_s=args.duration, hold_s=args.hold)
     specs = _with_hardware_and_params(args, specs)
+    kind = "scatter plot" if args.random is not None else "heat map"
+    # the figures and the page are this sweep's: a rerun of it (a resume) redraws them,
+    # another sweep refuses to replace them without --overwrite
+    settings = outputs.settings_of([s.key() for s in specs], x=args.x, y=args.y,
+                                   metric=args.metric, figure=kind, figures=maps)
+    outputs.check_outputs(args.out, settings, overwrite=args.overwrite)
     csv_path = args.out / "sweep.csv"
     rows = sweep.run_sweep(specs, csv_path, backend=args.backend, workers=args.workers,
                            address=args.address, progress=not args.json)
     draw = sweep.write_scatters if args.random is not None else sweep.write_heatmaps
-    heatmaps = [str(p) for p in draw(csv_path, args.out, x=args.x, y=args.y,
-                                     metric=args.metric, overwrite=args.overwrite)]
+    drawn = draw(rows, args.out, x=args.x, y=args.y, metric=args.metric, overwrite=True,
+                 controllers=args.controllers)
+    outputs.record_drawn(args.out, settings, drawn)
+    page = outputs.sweep_report(args.out, rows, drawn, controllers=args.controllers,
+                                metric=args.metric, kind=kind, command=args.argv)
+    heatmaps = [str(p) for p in drawn]
     if args.json:
-        _print_json(args, {"csv": str(csv_path), "rows": len(rows), "heatmaps": heatmaps})
+        _print_json(args, {"csv": str(csv_path), "rows": len(rows), "heatmaps": heatmaps,
+                           "html": str(page)})
     else:
         print(f"{len(specs)} runs in {csv_path} ({len(rows)} rows)")
-        kind = "scatter plot" if args.random is not None else "heat map"
         for path in heatmaps:
             print(f"wrote {kind}: {path}")
+        print(f"wrote page: {page}")
     return EXIT_OK
 
 

@@ -17,8 +17,8 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import re
 import stat
-import tempfile
 from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
@@ -130,8 +130,9 @@ class OutputExistsError(FileExistsError):
     """An output file or directory exists and overwriting was not allowed."""
 
 
-class OutputBusyError(OutputExistsError):
-    """Another pumactl process is writing to the same output directory."""
+class OutputBusyError(OutputExistsError, RuntimeError):
+    """Another pumactl process is writing to the same output (a refusal before any work:
+    exit status 2 on the command line; also a ``RuntimeError`` for the API)."""
 
 
 @contextlib.contextmanager
@@ -182,10 +183,16 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, name = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=f".partial{path.suffix}",
-                                dir=path.parent)
+    clean_stale_partials(path.parent)
+    while True:
+        tmp = partial_name(path)
+        try:
+            fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_NOFOLLOW", 0),
+                         0o600)
+            break
+        except FileExistsError:  # pragma: no cover - 40 random bits taken
+            continue
     os.close(fd)
-    tmp = Path(name)
     try:
         yield tmp
         # mkstemp makes the file 0600; a finished file gets the mode open() would give it
@@ -200,6 +207,78 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
         with contextlib.suppress(FileNotFoundError):
             tmp.unlink()
         raise
+
+
+_STEM_IN_PARTIAL = 64
+"""Characters of a file's stem kept in its temporary name (a 250-byte name plus the
+temporary suffix would pass the file system's 255-byte limit)."""
+PARTIAL_RE = re.compile(r"^\..+\.(?:(?P<pid>\d+)-)?[0-9a-f]{10}\.partial(?:-[0-9a-z]+)?"
+                        r"(?:\.[0-9A-Za-z]{1,16})?$")
+"""Our own temporary files: ``.NAME.<pid>-<hex>.partial[-k][.suffix]`` (``<pid>-`` absent in
+files of older versions). Only names of this form are ever cleaned up."""
+STALE_PARTIAL_S = 600.0
+"""A partial without a live owner, or (no pid in its name) untouched this long [s], is
+stale."""
+
+
+def partial_name(target: Path, tag: str = "") -> Path:
+    """A fresh temporary name beside ``target``: ``.<stem>.<pid>-<hex>.partial<tag><suffix>``
+    (the stem cut to 64 characters)."""
+    import uuid
+
+    suffix = target.suffix[:17] if not tag.endswith(".txt") else ""
+    return target.with_name(f".{target.stem[:_STEM_IN_PARTIAL]}.{os.getpid()}-"
+                            f"{uuid.uuid4().hex[:10]}.partial{tag}{suffix}")
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # someone else's live process
+        return True
+    return True
+
+
+def clean_stale_partials(folder: str | os.PathLike[str]) -> list[Path]:
+    """Remove our own stale temporary files from ``folder`` (left by a killed run: SIGKILL
+    gives no chance to clean up).
+
+    A file is ours when its name has the form of :data:`PARTIAL_RE`; it is stale when the
+    process named in it is gone, or (older names without a process id) when it has not been
+    modified for :data:`STALE_PARTIAL_S` seconds. Anything else is left alone.
+
+    Returns:
+        The files removed.
+    """
+    import time
+
+    removed: list[Path] = []
+    try:
+        entries = list(os.scandir(folder))
+    except OSError:
+        return removed
+    now = time.time()
+    for entry in entries:
+        match = PARTIAL_RE.match(entry.name)
+        if match is None or not entry.is_file(follow_symlinks=False):
+            continue
+        pid = match.group("pid")
+        try:
+            age = now - entry.stat(follow_symlinks=False).st_mtime
+        except OSError:
+            continue
+        stale = (not _pid_alive(int(pid))) if pid is not None else age > STALE_PARTIAL_S
+        if pid is not None and int(pid) == os.getpid():
+            stale = False
+        if stale:
+            try:
+                os.unlink(entry.path)
+                removed.append(Path(entry.path))
+            except OSError:
+                pass
+    return removed
 
 
 def _umask() -> int:

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import csv
 import io
-import json
 import math
 import time
 from collections.abc import Callable, Mapping, Sequence
@@ -18,7 +17,7 @@ from typing import Any
 
 from pumactl import replay
 from pumactl.controllers.registry import PAPER_CONTROLLERS, get_controller, label
-from pumactl.io import atomic_write_text, prepare_output_dir
+from pumactl.io import atomic_write_text, json_text, prepare_output_dir
 from pumactl.metrics import METRIC_KEYS
 from pumactl.report_html import (
     Section,
@@ -124,6 +123,11 @@ def rows_to_csv(rows: Sequence[dict[str, Any]]) -> str:
     return buf.getvalue()
 
 
+def _cell(text: Any) -> str:
+    """``text`` as one Markdown table cell: one line, ``|`` escaped."""
+    return " ".join(str(text).split()).replace("|", "\\|")
+
+
 def rows_to_markdown(rows: Sequence[dict[str, Any]]) -> str:
     """A Markdown table: RMS and max error [deg] overall and on joint 5, steady-state
     error [deg], peak torque [N·m], one line per (scenario, controller)."""
@@ -133,7 +137,7 @@ def rows_to_markdown(rows: Sequence[dict[str, Any]]) -> str:
     for r in rows:
         o, m = r["overall"], r["metrics"]
         lines.append(
-            f"| {r['scenario']} | {label(r['controller'])} | "
+            f"| {_cell(r['scenario'])} | {_cell(label(r['controller']))} | "
             f"{o['rms_error_rad'] * DEG:.4g} | {o['max_abs_error_rad'] * DEG:.4g} | "
             f"{m['rms_error_rad'][4] * DEG:.4g} | {m['max_abs_error_rad'][4] * DEG:.4g} | "
             f"{o['steady_state_error_rad'] * DEG:.3g} | {o['peak_torque_nm']:.4g} |"
@@ -148,7 +152,7 @@ def write_matrix(rows: Sequence[dict[str, Any]], out_dir: str | Path, *,
     out = prepare_output_dir(out_dir, names, overwrite=overwrite)
     files = {
         "csv": atomic_write_text(out / "results.csv", rows_to_csv(rows)),
-        "json": atomic_write_text(out / "results.json", json.dumps(list(rows), indent=1)),
+        "json": atomic_write_text(out / "results.json", json_text(list(rows), indent=1)),
         "md": atomic_write_text(out / "results.md", rows_to_markdown(rows)),
     }
     if bars:

@@ -1217,11 +1217,28 @@ def _short_number(x: float) -> str:
     return f"{x:.1e}".replace("e-0", "e-").replace("e+0", "e")
 
 
+def _colour_limits(finite: NDArray[np.float64], limits: tuple[float, float] | None, *,
+                   log: bool) -> tuple[float, float]:
+    """``(low, high)`` of a colour scale: ``limits`` if given (checked), else the range of
+    ``finite``; widened when it is one value."""
+    if limits is None:
+        lo, hi = float(finite.min()), float(finite.max())
+    else:
+        lo, hi = (float(v) for v in limits)
+        if not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi) or (log and lo <= 0):
+            raise ValueError(f"limits must be finite (low, high) with low <= high"
+                             f"{' and low > 0 for log=True' if log else ''}, got {limits!r}")
+    if hi == lo:
+        lo, hi = (lo / 2, lo * 2) if log else (lo - 0.5, hi + 0.5)
+    return lo, hi
+
+
 def plot_scatter(x: ArrayLike, y: ArrayLike, z: ArrayLike, path: str | Path, xlabel: str,
                  ylabel: str, title: str, cbar_label: str, *, overwrite: bool = False,
-                 dpi: int = DEFAULT_DPI) -> Path:
+                 dpi: int = DEFAULT_DPI, limits: tuple[float, float] | None = None) -> Path:
     """A random sweep: each run a dot at ``(x, y)`` coloured by ``z`` (viridis); runs with a
-    non-finite ``z`` (diverged) are red crosses.
+    non-finite ``z`` (diverged) are red crosses. ``limits``: the colour scale's ``(low,
+    high)`` (default the finite range of ``z``; give the same to plots drawn side by side).
 
     Raises:
         ValueError: arrays of different lengths, empty, or no finite ``z``.
@@ -1236,8 +1253,9 @@ def plot_scatter(x: ArrayLike, y: ArrayLike, z: ArrayLike, path: str | Path, xla
         raise ValueError("z has no finite value")
     with _figure(path, overwrite, (7.2, 5.4), dpi) as (fig, target):
         ax = fig.subplots()
+        lo, hi = _colour_limits(zs[ok], limits, log=False)
         sc = ax.scatter(xs[ok], ys[ok], c=zs[ok], cmap="viridis", s=36, edgecolors="0.2",
-                        linewidths=0.4)
+                        linewidths=0.4, norm=mcolors.Normalize(lo, hi))
         if (~ok).any():
             ax.scatter(xs[~ok], ys[~ok], marker="x", color="#B2182B", s=40,
                        label=f"diverged ({int((~ok).sum())})")
@@ -1252,7 +1270,8 @@ def plot_scatter(x: ArrayLike, y: ArrayLike, z: ArrayLike, path: str | Path, xla
 def plot_heatmap(x: ArrayLike, y: ArrayLike, z: ArrayLike, path: str | Path, xlabel: str,
                  ylabel: str, title: str, cbar_label: str, *, log: bool = False,
                  annotate: bool | None = None, fmt: str = ".3g", cmap: str = "viridis",
-                 overwrite: bool = False, dpi: int = DEFAULT_DPI) -> Path:
+                 overwrite: bool = False, dpi: int = DEFAULT_DPI,
+                 limits: tuple[float, float] | None = None) -> Path:
     """A heat map of a parameter sweep, e.g. RMS error over payload mass × disturbance scale.
 
     Cells are drawn evenly spaced and labelled with the swept values (so log-spaced or
@@ -1274,6 +1293,8 @@ def plot_heatmap(x: ArrayLike, y: ArrayLike, z: ArrayLike, path: str | Path, xla
             colour-blind safe).
         overwrite: replace an existing file.
         dpi: resolution [dots per inch].
+        limits: ``(low, high)`` of the colour scale (default the finite range of ``z``);
+            maps drawn side by side share one scale so that equal colours are equal values.
 
     Returns:
         The written path.
@@ -1309,9 +1330,7 @@ def plot_heatmap(x: ArrayLike, y: ArrayLike, z: ArrayLike, path: str | Path, xla
         raise ValueError(f"fmt {fmt!r} is not a valid format spec") from None
     if annotate is None:
         annotate = xs.size <= 10 and ys.size <= 10
-    lo, hi = float(finite.min()), float(finite.max())
-    if hi == lo:
-        lo, hi = (lo / 2, lo * 2) if log else (lo - 0.5, hi + 0.5)
+    lo, hi = _colour_limits(finite, limits, log=log)
     norm = mcolors.LogNorm(lo, hi) if log else mcolors.Normalize(lo, hi)
     categorical = xs.size <= 20 and ys.size <= 20
     cw = max(0.55, 0.75 if annotate else 0.3)

@@ -42,11 +42,9 @@ _gl.ensure_gl_backend()  # raises RenderError (one line) when nothing can render
 import dataclasses
 import math
 import os
-import re
 import shutil
 import subprocess
 import time
-import uuid
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -71,6 +69,7 @@ from pumactl.frames import (
     payload_geoms,
     resample,
 )
+from pumactl.io import clean_stale_partials, partial_name
 from pumactl.model import PAYLOAD_BODY, Payload, load_model
 from pumactl.provenance import usable_cores
 
@@ -185,14 +184,6 @@ def _camera_id(model: mujoco.MjModel, camera: Any) -> int:
 _FFMPEG: dict[str, str] = {}
 PRESET = "veryfast"
 """x264 preset: at CRF 20 it gives files the size of ``fast`` here for 60 % of the CPU."""
-_PARTIAL = re.compile(r"^\..+\.(?:(?P<pid>\d+)-)?[0-9a-f]{10}\.partial(?:-[0-9a-z]+)?"
-                      r"\.(?:mp4|mov|mkv|txt)$")
-"""Our own temporary files: ``.NAME.<pid>-<hex>.partial[-k].mp4`` (``<pid>-`` absent in files
-of older versions). Only names of this form are ever cleaned up."""
-STALE_PARTIAL_S = 600.0
-"""A partial without a live owner, or untouched for this long [s], is stale."""
-
-
 def ffmpeg_exe() -> str:
     """The ffmpeg used for writing (``ffmpeg`` on ``PATH``, else imageio-ffmpeg's binary).
 
@@ -242,59 +233,6 @@ def _target(path: str | os.PathLike[str], overwrite: bool) -> Path:
     return Path(os.path.abspath(target))
 
 
-def _pid_alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:  # someone else's live process
-        return True
-    return True
-
-
-def clean_stale_partials(folder: str | os.PathLike[str]) -> list[Path]:
-    """Remove our own stale temporary video files from ``folder`` (after a killed run).
-
-    A file is ours when its name has the form of :data:`_PARTIAL`; it is stale when the
-    process named in it is gone, or (older names without a process id) when it has not been
-    modified for :data:`STALE_PARTIAL_S` seconds. Anything else is left alone.
-
-    Returns:
-        The files removed.
-    """
-    removed = []
-    try:
-        entries = list(os.scandir(folder))
-    except OSError:
-        return removed
-    now = time.time()
-    for entry in entries:
-        match = _PARTIAL.match(entry.name)
-        if match is None or not entry.is_file(follow_symlinks=False):
-            continue
-        pid = match.group("pid")
-        try:
-            age = now - entry.stat(follow_symlinks=False).st_mtime
-        except OSError:
-            continue
-        stale = (not _pid_alive(int(pid))) if pid is not None else age > STALE_PARTIAL_S
-        if pid is not None and int(pid) == os.getpid():
-            stale = False
-        if stale:
-            try:
-                os.unlink(entry.path)
-                removed.append(Path(entry.path))
-            except OSError:
-                pass
-    return removed
-
-
-def _partial_name(target: Path, tag: str = "") -> Path:
-    suffix = target.suffix if not tag.endswith(".txt") else ""
-    return target.with_name(f".{target.stem}.{os.getpid()}-{uuid.uuid4().hex[:10]}.partial"
-                            f"{tag}{suffix}")
-
-
 def _commit(tmp: Path, target: Path, overwrite: bool) -> None:
     """Move a finished temporary file onto ``target`` (never clobbering unless asked)."""
     if overwrite:
@@ -321,7 +259,7 @@ def _atomic_output(target: Path, overwrite: bool) -> Iterator[Path]:
     Stale temporaries of killed runs in the same folder are removed first.
     """
     clean_stale_partials(target.parent)
-    tmp = _partial_name(target)
+    tmp = partial_name(target)
     try:
         yield tmp
         _commit(tmp, target, overwrite)
@@ -1544,9 +1482,9 @@ class VideoJob:
         ctx = multiprocessing.get_context("spawn")  # never fork a process holding GL state
         self.counter = ctx.Array("i", self.workers, lock=False)
         self.errors = ctx.Queue()
-        self.segments = [_partial_name(self.target, f"-{i}") for i in range(self.workers)]
-        self.listing = _partial_name(self.target, "-list.txt")
-        self.tmp = _partial_name(self.target)
+        self.segments = [partial_name(self.target, f"-{i}") for i in range(self.workers)]
+        self.listing = partial_name(self.target, "-list.txt")
+        self.tmp = partial_name(self.target)
         try:
             for i, chunk in enumerate(chunks):
                 proc = ctx.Process(target=_segment_worker, daemon=True,

@@ -310,3 +310,179 @@ def test_control_every_equal_to_the_run_is_refused(capsys):
     code, _, err = cli(capsys, "simulate", "--duration", "0.6", "--hold", "0",
                        "--control-every", "600")
     assert code == 2 and "--control-every 600 is not shorter than the run" in err
+
+
+# --------------------------------------------------------------------------------------------
+# 4, 5 and issue 20 item 5: a sweep draws its own rows, resumes its maps, one colour scale,
+# an index.html, a sane ETA
+
+
+def sweep_argv(out: Path, controllers: str, duration: str, *extra: str) -> list[str]:
+    return ["sweep", "--controllers", controllers, "--payload-kg", "0,6",
+            "--disturbance-scale", "0,0.1", "--duration", duration, "--hold", "0",
+            "--backend", "serial", "--out", str(out), "--json", *extra]
+
+
+def test_heat_maps_draw_the_current_sweeps_rows_only(tmp_path, capsys, monkeypatch):
+    from pumactl.sweep import heatmaps
+
+    drawn: dict[str, np.ndarray] = {}
+
+    def spy(xs, ys, z, path, **kw):
+        drawn[Path(path).name] = np.asarray(z)
+        return real(xs, ys, z, path, **kw)
+
+    import pumactl.plots
+
+    real = pumactl.plots.plot_heatmap
+    monkeypatch.setattr(pumactl.plots, "plot_heatmap", spy)
+    assert cli(capsys, *sweep_argv(tmp_path, "pd,pid", "0.05"))[0] == 0
+    drawn.clear()
+    code, out, err = cli(capsys, *sweep_argv(tmp_path, "pd", "0.1", "--overwrite"))
+    assert code == 0, err
+    assert list(drawn) == ["heatmap_rms_error_rad_payload_kg_disturbance_scale_pd.png"]
+    rows = [r for r in heatmaps.read_results(tmp_path / "sweep.csv")
+            if r["controller"] == "pd" and r["duration_s"] == 0.1]
+    _, _, z = heatmaps.heatmap(rows, "pd")
+    factor, _ = heatmaps.metric_display("rms_error_rad")
+    np.testing.assert_array_equal(next(iter(drawn.values())), z * factor)  # 0.1 s rows only
+
+
+def test_a_sweep_killed_while_drawing_resumes_without_overwrite(tmp_path, capsys,
+                                                                 monkeypatch):
+    import pumactl.plots
+
+    real = pumactl.plots.plot_heatmap
+    calls = []
+
+    def dies_after_one(*a, **kw):
+        if calls:
+            raise KeyboardInterrupt  # the second map: the sweep is stopped while drawing
+        calls.append(1)
+        return real(*a, **kw)
+
+    monkeypatch.setattr(pumactl.plots, "plot_heatmap", dies_after_one)
+    assert cli(capsys, *sweep_argv(tmp_path, "pd,pid", "0.05"))[0] == 130
+    monkeypatch.setattr(pumactl.plots, "plot_heatmap", real)
+    code, out, err = cli(capsys, *sweep_argv(tmp_path, "pd,pid", "0.05"))
+    assert code == 0, err
+    assert len(json.loads(out)["heatmaps"]) == 2
+
+
+def test_a_sweep_of_another_controller_draws_beside_an_earlier_map(tmp_path, capsys):
+    assert cli(capsys, *sweep_argv(tmp_path, "pd", "0.05"))[0] == 0
+    code, out, err = cli(capsys, *sweep_argv(tmp_path, "pid", "0.05"))
+    assert code == 0, err
+    (png,) = json.loads(out)["heatmaps"]
+    assert png.endswith("_pid.png")
+
+
+def test_a_map_changed_since_it_was_drawn_is_not_replaced(tmp_path, capsys):
+    assert cli(capsys, *sweep_argv(tmp_path, "pd", "0.05"))[0] == 0
+    (png,) = tmp_path.glob("heatmap_*.png")
+    png.write_bytes(b"mine")
+    code, _, err = cli(capsys, *sweep_argv(tmp_path, "pd", "0.05"))
+    assert code == 2 and "changed since this sweep drew it" in err
+    assert png.read_bytes() == b"mine"
+
+
+def test_heat_maps_share_one_colour_scale_and_the_sweep_writes_index_html(tmp_path, capsys,
+                                                                          monkeypatch):
+    import pumactl.plots
+
+    real = pumactl.plots.plot_heatmap
+    seen = []
+
+    def spy(xs, ys, z, path, **kw):
+        seen.append((np.nanmin(z), np.nanmax(z), kw["limits"]))
+        return real(xs, ys, z, path, **kw)
+
+    monkeypatch.setattr(pumactl.plots, "plot_heatmap", spy)
+    code, out, err = cli(capsys, *sweep_argv(tmp_path, "pd,flc", "0.3"))
+    assert code == 0, err
+    (lo1, hi1, lim1), (lo2, hi2, lim2) = seen
+    assert lim1 == lim2 == (min(lo1, lo2), max(hi1, hi2))
+    assert (lo1, hi1) != (lo2, hi2)  # two different ranges, one scale
+    page = Path(json.loads(out)["html"])
+    assert page == tmp_path / "index.html"
+    text = page.read_text()
+    for name in ("heatmap_rms_error_rad_payload_kg_disturbance_scale_pd.png",
+                 "heatmap_rms_error_rad_payload_kg_disturbance_scale_flc.png", "sweep.csv"):
+        assert f'href="{name}"' in text
+
+
+def test_the_batch_bar_is_not_drawn_at_a_batchs_first_row(tmp_path, monkeypatch):
+    """The ETA is not the sweep divided by the first row's rate ("1/108 [00:08<16:01]")."""
+    from pumactl.sweep import backends, grid
+
+    drawn = []
+
+    class Bar:
+        def __init__(self, *a, **kw):
+            self.n = 0
+
+        def update(self, k):
+            self.n += k
+            drawn.append(self.n)
+
+        def set_postfix(self, *a, **kw):
+            pass
+
+        def set_postfix_str(self, *a, **kw):
+            drawn.append(("progress", self.n))
+
+        def write(self, *a, **kw):
+            pass
+
+        def close(self):
+            drawn.append(("close", self.n))
+
+    import tqdm
+
+    monkeypatch.setattr(tqdm, "tqdm", Bar)
+    specs = grid(["pd"], payload_kg=[0.0, 2.0, 4.0], duration_s=0.05, hold_s=0.0)
+    backends.run_sweep(specs, tmp_path / "s.csv", backend="batch", progress=True)
+    assert not [d for d in drawn if isinstance(d, int)]  # rows counted, not drawn one by one
+    assert drawn[-1] == ("close", 3)
+
+
+# --------------------------------------------------------------------------------------------
+# 12. smaller
+
+
+def test_a_250_byte_file_name_is_written(tmp_path):
+    from pumactl.io import atomic_write_text
+
+    path = tmp_path / ("n" * 245 + ".json")
+    assert len(path.name) == 250
+    atomic_write_text(path, "{}")
+    assert path.read_text() == "{}" and sorted(tmp_path.iterdir()) == [path]
+
+
+def test_stale_partials_of_a_killed_writer_are_swept_on_the_next_write(tmp_path):
+    from pumactl.io import atomic_write_text
+
+    child = subprocess.Popen([sys.executable, "-c", "pass"])
+    child.wait()  # a pid that is gone
+    stale = tmp_path / f".run.{child.pid}-0123456789.partial.csv"
+    stale.write_text("left by SIGKILL")
+    alive = tmp_path / f".run.{os.getpid()}-abcdefabcd.partial.csv"
+    alive.write_text("ours, still being written")
+    user = tmp_path / ".run.partial.csv"
+    user.write_text("not our name")
+    atomic_write_text(tmp_path / "run.csv", "x")
+    assert not stale.exists() and alive.exists() and user.exists()
+
+
+def test_a_plugin_label_with_a_newline_keeps_the_results_table_whole(plugin_dir):
+    (plugin_dir / "odd.py").write_text(LAWS.replace('label = "chatty"',
+                                                    'label = "two\\nlines | pipe"'))
+    proc = fresh(plugin_dir, "bench", "--controllers", "pd,odd:Chatty", "--scenarios",
+                 "nominal", *TINY, "--out", "b")
+    assert proc.returncode == 0, proc.stderr
+    table = (plugin_dir / "b" / "results.md").read_text().splitlines()
+    import re
+
+    assert len(table) == 4  # header, rule, two rows: no line broken
+    assert all(len(re.split(r"(?<!\\)\|", line)) == 10 for line in table)  # 8 cells each
+    assert "two lines \\| pipe" in table[3]

@@ -422,7 +422,9 @@ def _load_plugin(name: str) -> ControllerEntry:
     tunable = _tunables_of(cls, name)
     colour = getattr(cls, "colour", None) or _fallback_colour(name)
     return ControllerEntry(
-        name=name, label=str(getattr(cls, "label", cls_name)), colour=str(colour),
+        # one line: a label goes into tables, legends and video overlays
+        name=name, label=" ".join(str(getattr(cls, "label", cls_name)).split()) or cls_name,
+        colour=str(colour),
         description=(inspect.getdoc(cls) or cls_name).splitlines()[0],
         factory=factory, default_params=defaults, tunable=tunable,
         gain_params=tuple(t.name for t in tunable), gain_defaults=defaults,

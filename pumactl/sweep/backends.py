@@ -367,6 +367,12 @@ def _dispatch(todo: list[RunSpec], writer: ResultsWriter, backend: str, n_worker
         bar.write(f"{writer.path}: {skipped} run(s) already done, {len(todo)} to go",
                   file=sys.stderr)
     diverged = 0
+    # The batch backend emits a whole batch's rows at once, after the batch's set-up and
+    # steps: a bar drawn at its first row would divide the sweep by one run's rate
+    # ("1/108 [00:08<16:01]"). Its rows are counted without drawing; the bar is drawn by
+    # the batch's step progress and at the end, with the rate of whole batches (runs done /
+    # time), and no ETA before the first batch is done.
+    burst = backend == "batch"
 
     def emit(row: dict) -> None:
         nonlocal diverged
@@ -374,7 +380,10 @@ def _dispatch(todo: list[RunSpec], writer: ResultsWriter, backend: str, n_worker
         diverged += row["status"] != "ok"
         if diverged:
             bar.set_postfix(diverged=diverged, refresh=False)
-        bar.update(1)
+        if burst:
+            bar.n += 1
+        else:
+            bar.update(1)
 
     try:
         with _sigterm_raises():

@@ -271,10 +271,24 @@ def _run_chunk(specs: list[Any], nthread: int | None, cache: _InputCache,
 def sweep_backend(todo: list[Any], emit: Callable[[dict[str, Any]], None], nthread: int,
                   bar: Any = None) -> None:
     """``pumactl.sweep``'s ``"batch"`` backend: :func:`run_batch` on ``todo``, each row
-    emitted as its batch finishes; ``bar`` (a tqdm bar) shows the running batch's steps."""
+    emitted as its batch finishes; ``bar`` (a tqdm bar) shows the running batch's steps and
+    the time left in it, from its own step rate (its set-up excluded)."""
+    import time
+
+    start: dict[str, float] = {"t": 0.0, "done": -1.0, "last": math.inf}
+
     def progress(done: float, total: int) -> None:
-        if bar is not None:
-            bar.set_postfix_str(f"batch {100.0 * done / max(total, 1):.0f}%", refresh=True)
+        if bar is None:
+            return
+        now = time.perf_counter()
+        if done < start["last"]:  # a new batch: its steps start now
+            start["t"], start["done"] = now, done
+        start["last"] = done
+        left = ""
+        if done > start["done"] and now > start["t"]:
+            rate = (done - start["done"]) / (now - start["t"])
+            left = f", ~{(total - done) / rate:.0f} s left"
+        bar.set_postfix_str(f"batch {100.0 * done / max(total, 1):.0f}%{left}", refresh=True)
 
     run_batch(todo, nthread=nthread, progress=progress, emit=emit)
 

@@ -108,7 +108,7 @@ _PRETTY = {
 }
 
 
-def _display(metric: str) -> tuple[float, str]:
+def metric_display(metric: str) -> tuple[float, str]:
     """(factor, label) to show ``metric``: radians are drawn in degrees."""
     name = _PRETTY.get(metric, metric)
     if metric.endswith("_rad") or "_rad_j" in metric:
@@ -126,45 +126,83 @@ def _metric_label(metric: str) -> str:
     return metric
 
 
-def write_heatmaps(csv_path: str | Path, out_dir: str | Path, x: str = "payload_kg",
-                   y: str = "disturbance_scale", metric: str = "rms_error_rad",
-                   *, diverged: str = "nan", overwrite: bool = False,
-                   **plot_kwargs: Any) -> list[Path]:
+def _controllers(rows: Sequence[Mapping[str, Any]], controllers: Sequence[str] | None
+                 ) -> list[str]:
+    from pumactl.controllers.registry import REGISTRY
+
+    seen = list(dict.fromkeys(r["controller"] for r in rows))
+    if controllers is not None:
+        seen = [c for c in dict.fromkeys(controllers) if c in seen]
+    return [c for c in seen if c in REGISTRY]
+
+
+def _shared_limits(values: Sequence[NDArray[np.float64]]) -> tuple[float, float] | None:
+    """One colour scale for maps drawn side by side: the finite range over all of them."""
+    finite = [v[np.isfinite(v)] for v in values]
+    finite = [f for f in finite if f.size]
+    if not finite:
+        return None
+    both = np.concatenate(finite)
+    return float(both.min()), float(both.max())
+
+
+def write_heatmaps(table: str | Path | Sequence[Mapping[str, Any]], out_dir: str | Path,
+                   x: str = "payload_kg", y: str = "disturbance_scale",
+                   metric: str = "rms_error_rad", *, diverged: str = "nan",
+                   overwrite: bool = False, controllers: Sequence[str] | None = None,
+                   shared_scale: bool = True, **plot_kwargs: Any) -> list[Path]:
     """One heat map image per controller of ``metric`` over ``x`` × ``y`` (see :func:`heatmap`).
 
     Uses :func:`pumactl.plots.plot_heatmap` (``plot_kwargs`` go to it, e.g. ``log=True``).
     Files are ``out_dir/heatmap_<metric>_<x>_<y>_<controller>.png``. A controller whose map
     has no finite cell (every cell diverged) is skipped with a warning.
 
+    Args:
+        table: a results CSV path, or the rows to draw (a sweep draws the rows of its own
+            runs, as :func:`~pumactl.sweep.run_sweep` returns them, not every row of the
+            file).
+        controllers: draw these, in this order (default: every controller of ``table``).
+        shared_scale: one colour scale for all the maps (default), so that the same colour
+            is the same value in every controller's map.
+
     Returns:
-        The paths written, in the order the controllers first appear in the table.
+        The paths written, in the order of ``controllers`` (default: the order the
+        controllers first appear in the table).
 
     Raises:
         FileExistsError: an image exists and ``overwrite`` is false.
     """
-    from pumactl.controllers.registry import REGISTRY
     from pumactl.controllers.registry import label as controller_label
     from pumactl.plots import plot_heatmap
 
-    rows = read_results(csv_path)  # only valid rows: controller names from the registry
+    rows = _rows(table)  # only valid rows: controller names from the registry
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    paths = []
-    for ctrl in [c for c in dict.fromkeys(r["controller"] for r in rows) if c in REGISTRY]:
+    factor, label = metric_display(metric)
+    maps = []
+    for ctrl in _controllers(rows, controllers):
         xs, ys, z = heatmap(rows, ctrl, x=x, y=y, metric=metric, diverged=diverged)
         if not np.isfinite(z).any():
             warnings.warn(f"no finite {metric} for controller {ctrl!r} (every cell diverged "
                           "or is missing); no heat map written", RuntimeWarning, stacklevel=2)
             continue
+        maps.append((ctrl, xs, ys, z * factor))
+    limits = _shared_limits([m[3] for m in maps]) if shared_scale else None
+    if limits is not None and plot_kwargs.get("log") and limits[0] <= 0:
+        limits = None  # plot_heatmap says what is wrong with a log scale of values <= 0
+    shared = " (shared scale)" if limits is not None \
+        and len(maps) > 1 else ""
+    paths = []
+    for ctrl, xs, ys, zz in maps:
         path = heatmap_path(out, ctrl, x=x, y=y, metric=metric)
-        factor, label = _display(metric)
         mine = [r for r in rows if r["controller"] == ctrl]
         others = [f for f in SAMPLE_FIELDS if f not in (x, y)
                   and len({r[f] for r in mine}) > 1]
         note = " (mean over other axes)" if others else ""
-        plot_heatmap(xs, ys, z * factor, path, xlabel=_LABELS[x], ylabel=_LABELS[y],
+        plot_heatmap(xs, ys, zz, path, xlabel=_LABELS[x], ylabel=_LABELS[y],
                      title=f"{controller_label(ctrl)}: {label.split(' [')[0]}{note}",
-                     cbar_label=label, overwrite=overwrite, **plot_kwargs)
+                     cbar_label=label + shared, overwrite=overwrite, limits=limits,
+                     **plot_kwargs)
         paths.append(path)
     return paths
 
@@ -177,26 +215,29 @@ def scatter_path(out_dir: str | Path, controller: str, *, x: str = "payload_kg",
     return p.with_name("scatter_" + p.name[len("heatmap_"):])
 
 
-def write_scatters(csv_path: str | Path, out_dir: str | Path, x: str = "payload_kg",
-                   y: str = "disturbance_scale", metric: str = "rms_error_rad", *,
-                   overwrite: bool = False) -> list[Path]:
+def write_scatters(table: str | Path | Sequence[Mapping[str, Any]], out_dir: str | Path,
+                   x: str = "payload_kg", y: str = "disturbance_scale",
+                   metric: str = "rms_error_rad", *, overwrite: bool = False,
+                   controllers: Sequence[str] | None = None,
+                   shared_scale: bool = True) -> list[Path]:
     """One scatter plot per controller of ``metric`` over ``x`` × ``y``: for random samples,
     whose points form no grid (a heat map would be one cell per point). Each run is a dot
-    coloured by the metric; diverged runs are crosses.
+    coloured by the metric; diverged runs are crosses. ``table``, ``controllers`` and
+    ``shared_scale`` as in :func:`write_heatmaps`.
 
     Returns:
-        The paths written, in the order the controllers first appear in the table.
+        The paths written, in the order of ``controllers`` (default: the order the
+        controllers first appear in the table).
     """
-    from pumactl.controllers.registry import REGISTRY
     from pumactl.controllers.registry import label as controller_label
     from pumactl.plots import plot_scatter
 
-    rows = read_results(csv_path)
+    rows = _rows(table)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    paths = []
-    factor, label = _display(metric)
-    for ctrl in [c for c in dict.fromkeys(r["controller"] for r in rows) if c in REGISTRY]:
+    factor, label = metric_display(metric)
+    plots = []
+    for ctrl in _controllers(rows, controllers):
         mine = [r for r in rows if r["controller"] == ctrl]
         xs = np.array([float(r[x]) for r in mine])
         ys = np.array([float(r[y]) for r in mine])
@@ -205,11 +246,17 @@ def write_scatters(csv_path: str | Path, out_dir: str | Path, x: str = "payload_
             warnings.warn(f"no finite {metric} for controller {ctrl!r}; no scatter plot "
                           "written", RuntimeWarning, stacklevel=2)
             continue
+        plots.append((ctrl, len(mine), xs, ys, zs * factor))
+    limits = _shared_limits([p[4] for p in plots]) if shared_scale else None
+    shared = " (shared scale)" if limits is not None \
+        and len(plots) > 1 else ""
+    paths = []
+    for ctrl, n, xs, ys, zs in plots:
         path = scatter_path(out, ctrl, x=x, y=y, metric=metric)
-        plot_scatter(xs, ys, zs * factor, path, xlabel=_LABELS[x], ylabel=_LABELS[y],
+        plot_scatter(xs, ys, zs, path, xlabel=_LABELS[x], ylabel=_LABELS[y],
                      title=f"{controller_label(ctrl)}: {label.split(' [')[0]} "
-                           f"({len(mine)} random runs)", cbar_label=label,
-                     overwrite=overwrite)
+                           f"({n} random runs)", cbar_label=label + shared,
+                     overwrite=overwrite, limits=limits)
         paths.append(path)
     return paths
 

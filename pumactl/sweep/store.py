@@ -258,7 +258,7 @@ class ResultsWriter:
 
     Raises:
         ValueError: the file is not a sweep table of this version (names line 1).
-        RuntimeError: another sweep holds the lock.
+        OutputBusyError: another sweep holds the lock (a ``RuntimeError``).
     """
 
     def __init__(self, path: Path) -> None:
@@ -293,8 +293,10 @@ class ResultsWriter:
             fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError:
             fh.close()
-            raise RuntimeError(f"another sweep is writing to {self.path}; wait for it or "
-                               "choose another out_csv") from None
+            from pumactl.io import OutputBusyError
+
+            raise OutputBusyError(f"another sweep is writing to {self.path}; wait for it or "
+                                  "choose another --out") from None
         return fh
 
     def _repair(self, scan: _Scan) -> None:
