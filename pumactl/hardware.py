@@ -62,6 +62,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from pumactl import params
 from pumactl._validate import finite_float, short_repr, vector
+from pumactl.io import read_json_file
 
 __all__ = [
     "FIELDS", "HARDWARE", "HardwareProfile", "PUMA_TORQUE_LIMITS_NM", "Sensor", "TorquePath",
@@ -252,8 +253,6 @@ class HardwareProfile:
     @classmethod
     def from_json(cls, path: str | Path) -> HardwareProfile:
         """Read a profile from a JSON file (see :meth:`from_dict`)."""
-        from pumactl.io import read_json_file
-
         data = read_json_file(path, "hardware profile")
         return cls.from_dict(data, source=str(path))
 

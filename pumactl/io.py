@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import math
 import os
 import re
 import stat
@@ -34,8 +35,6 @@ def _refuse_constant(name: str) -> Any:
 def plain_json(obj: Any) -> Any:
     """``obj`` with every non-finite float as ``None`` and numpy values as Python ones: what
     strict JSON (RFC 8259, no ``NaN``/``Infinity``) can hold."""
-    import math
-
     if isinstance(obj, float):
         return obj if math.isfinite(obj) else None
     if isinstance(obj, Mapping):

@@ -21,6 +21,7 @@ from typing import Any
 
 from pumactl._validate import has_non_number, short_repr
 from pumactl.controllers.registry import get_controller
+from pumactl.io import read_json_file
 
 __all__ = ["check_params", "load_params", "read_params_json"]
 
@@ -28,8 +29,6 @@ __all__ = ["check_params", "load_params", "read_params_json"]
 def read_params_json(path: str | Path) -> Any:
     """The parsed JSON of ``path``, or ``ValueError`` (see :func:`pumactl.io.read_json_file`:
     a regular file only, NaN/Infinity refused)."""
-    from pumactl.io import read_json_file
-
     return read_json_file(path, "parameter file")
 
 

@@ -45,7 +45,9 @@ control sequences, so no feedback controller fits in its loop.
 
 from __future__ import annotations
 
+import argparse
 import gc
+import json
 import math
 import os
 import platform
@@ -54,6 +56,7 @@ import sys
 import time
 import warnings
 from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
 from typing import Any
 
 import mujoco
@@ -62,7 +65,16 @@ import numpy as np
 from pumactl import params
 from pumactl._validate import short_repr
 from pumactl.config import DEFAULT_DT_S, DEFAULT_DURATION_S, DEFAULT_HOLD_S
+from pumactl.controllers.fuzzy import PAPER_RULE_TABLE, FuzzyEngine, SkfuzzyEngine
+from pumactl.controllers.fuzzy.engine import resolve_backend
+from pumactl.io import atomic_write_bytes
+from pumactl.model import load_model
 from pumactl.provenance import cpu_name, usable_cores
+from pumactl.sim.lockstep import MIN_PART_RUNS, PARTS
+from pumactl.sim.setup import reference
+from pumactl.sweep import RunSpec, run_one
+from pumactl.sweep.backends import pool_context, worker_init
+from pumactl.sweep.batched import run_batch
 
 DEFAULT_REPEATS = 9
 """Round-robin rounds of the full run."""
@@ -164,8 +176,6 @@ def machine_info() -> dict[str, Any]:
 
 
 def _fuzzy_backend() -> str:
-    from pumactl.controllers.fuzzy.engine import resolve_backend
-
     return resolve_backend()
 
 
@@ -183,10 +193,6 @@ class _Bench:
 
     def __init__(self, steps: int, engine_calls: int, render_log_s: float,
                  batch_n: int = BATCH_N, batch_steps: int = BATCH_STEPS) -> None:
-        from pumactl.controllers.fuzzy import PAPER_RULE_TABLE, FuzzyEngine, SkfuzzyEngine
-        from pumactl.model import load_model
-        from pumactl.sim.setup import reference
-
         self.steps = steps
         self.hold_s = (steps // 6) * DT_S
         self.duration_s = (steps - steps // 6) * DT_S
@@ -219,8 +225,6 @@ class _Bench:
     # -- many runs: lockstep batch and process pool
 
     def _specs(self, controller: str, n: int) -> list[Any]:
-        from pumactl.sweep import RunSpec
-
         hold = (self.batch_steps // 6) * DT_S
         spec = RunSpec(controller, duration_s=round(self.batch_steps * DT_S - hold, 9),
                        hold_s=hold)
@@ -228,8 +232,6 @@ class _Bench:
 
     def batch(self, controller: str, n: int | None = None) -> float:
         """µs per robot-step of ``run_batch`` on ``n`` (default ``batch_n``) runs."""
-        from pumactl.sweep.batched import run_batch
-
         n = self.batch_n if n is None else n
         specs = self._specs(controller, n)
         t0 = time.perf_counter()
@@ -242,11 +244,6 @@ class _Bench:
     def pool(self, controller: str, n: int | None = None) -> float:
         """µs per robot-step of ``run_one`` on ``n`` runs over a process pool of every
         core (the pool is started on the first call, outside the timing)."""
-        from concurrent.futures import ProcessPoolExecutor
-
-        from pumactl.sweep import run_one
-        from pumactl.sweep.backends import pool_context, worker_init
-
         n = self.batch_n if n is None else n
         workers = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") \
             else (os.cpu_count() or 1)
@@ -363,8 +360,7 @@ class _Bench:
             return None
         try:
             if self._render is None:
-                from pumactl.model import load_model
-                from pumactl.render import render_frames
+                from pumactl.render import render_frames  # needs OpenGL
                 from pumactl.sim.serial import simulate
 
                 log = simulate("pd", "nominal", duration_s=self.render_log_s, hold_s=0.0)
@@ -502,7 +498,6 @@ def _run_rounds(bench: _Bench, quick: bool, n_rounds: int, n_steps: int, batch_r
             bench.flc_skfuzzy(0)
         elif name in batch_keys:  # imports, the pool's start: a few runs (for the batch
             # enough to be split into its concurrent parts, the path the timed rounds take)
-            from pumactl.sim.lockstep import MIN_PART_RUNS, PARTS
 
             ctrl = dict(BATCH_VARIANTS)[name]
             if name.startswith("batch"):
@@ -751,9 +746,6 @@ def main(argv: list[str] | None = None) -> int:
     Returns:
         The exit code: 0, or 2 for a bad argument.
     """
-    import argparse
-    import json
-
     parser = argparse.ArgumentParser(
         prog="bench", description="Time the PUMA 560 step loop, the fuzzy engines and "
         "rendering side by side (medians of round-robin rounds).")
@@ -772,8 +764,6 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     text = json.dumps(report, indent=2)
     if args.out:
-        from pumactl.io import atomic_write_bytes
-
         atomic_write_bytes(args.out, (text + "\n").encode())
     print(text if args.json else format_table(report))
     return 0

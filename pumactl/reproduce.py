@@ -25,8 +25,11 @@ import numpy as np
 
 from pumactl import params, replay
 from pumactl.config import DEFAULT_DURATION_S, DEFAULT_HOLD_S
-from pumactl.controllers.registry import PAPER_CONTROLLERS
+from pumactl.controllers import fuzzy
+from pumactl.controllers.registry import PAPER_CONTROLLERS, get_controller
 from pumactl.controllers.registry import label as _label
+from pumactl.dynamics import paper_disturbance_computation
+from pumactl.hardware import get_hardware
 from pumactl.io import atomic_write_text, prepare_output_dir
 from pumactl.matrix import MATRIX_FILES, rows_to_markdown, write_matrix
 from pumactl.report_html import (
@@ -42,6 +45,7 @@ from pumactl.report_html import (
 )
 from pumactl.report_html import video as video_block
 from pumactl.scenarios import PAPER_SCENARIOS
+from pumactl.sim.serial import simulate
 
 DEG = 180.0 / math.pi
 CONTROLLERS = PAPER_CONTROLLERS
@@ -106,14 +110,10 @@ def reproduce(
     Returns:
         ``{"out": Path, "rows": [...], "verdict": str, "files": [...]}``.
     """
-    from pumactl import plots
-    from pumactl.controllers import fuzzy
-    from pumactl.sim.serial import simulate
+    from pumactl import plots  # matplotlib: imported when figures are drawn (~0.4 s)
 
     say = progress or (lambda msg: None)
     out = prepare_output_dir(out_dir, output_names(video), overwrite=overwrite)
-
-    from pumactl.controllers.registry import get_controller
 
     extra = [get_controller(c).name for c in extra if get_controller(c).name not in CONTROLLERS]
     everyone = [*CONTROLLERS, *dict.fromkeys(extra)]
@@ -128,7 +128,7 @@ def reproduce(
                                        hardware=hardware, gains=(controller_params or {}).get(c))
         if video and s == VIDEO_SCENARIO:
             say("rendering the comparison video in the background (the slowest step)")
-            from pumactl.render import VideoOptions, start_comparison_video
+            from pumactl.render import VideoOptions, start_comparison_video  # needs OpenGL
 
             job = start_comparison_video(
                 out / f"compare_{VIDEO_SCENARIO}.mp4",
@@ -213,8 +213,6 @@ def surface_slices(n: int = 201, rule_table: Any = None,
         ``(s, {name: (f, linear)})`` with ``s`` in [0, 1]: along e (Δe = 0), along Δe
         (e = 0), along the diagonal ``e = Δe`` (same sign) and along ``e = −Δe``.
     """
-    from pumactl.controllers import fuzzy
-
     table = fuzzy.PAPER_RULE_TABLE if rule_table is None else rule_table
     s = np.linspace(0.0, 1.0, n)
     engine = fuzzy.FuzzyEngine(table, fuzzy.N_POINTS, n_joints=n)
@@ -231,7 +229,7 @@ def surface_slices(n: int = 201, rule_table: Any = None,
 
 def plot_flc_slices(path: Path, rule_table: Any = None, rules_name: str = "paper") -> Path:
     """Figure: :func:`surface_slices` (the paper's FLC is PD-like only along the axes)."""
-    from pumactl import plots
+    from pumactl import plots  # matplotlib: imported when figures are drawn (~0.4 s)
 
     s, slices = surface_slices(rule_table=rule_table)
     return plots.plot_surface_slices(
@@ -241,8 +239,6 @@ def plot_flc_slices(path: Path, rule_table: Any = None, rules_name: str = "paper
 
 def disturbance_markdown() -> str:
     """Fig. 14 recomputed: 10 % of the signed peak torque per joint over jtraj(0, qf, 11)."""
-    from pumactl.dynamics import paper_disturbance_computation
-
     comp = paper_disturbance_computation()
     lines = [
         "# Fig. 14: the disturbance vector",
@@ -268,8 +264,6 @@ def disturbance_markdown() -> str:
 
 def _settings_note(hardware: Any, controller_params: Mapping[str, Any] | None) -> str:
     """What differs from the paper's default run, for the verdict's first sentence."""
-    from pumactl.hardware import get_hardware
-
     bits = []
     hw = get_hardware(hardware)
     if not hw.is_ideal:
@@ -342,8 +336,6 @@ def verdict(rows: list[dict[str, Any]], note: str = "") -> str:
 
 def _large_error_gain_ratio(x: float = 1.0 / 3.0) -> float:
     """``(f(x, 0)/x) / f_x``: the fuzzy surface's secant gain at ``x`` over its slope at 0."""
-    from pumactl.controllers import fuzzy
-
     engine = fuzzy.FuzzyEngine(fuzzy.PAPER_RULE_TABLE)
     fx, _ = fuzzy.surface_slopes(engine)
     value = engine.evaluate(np.full(6, x), np.zeros(6))[0]

@@ -351,7 +351,7 @@ def test_a_diverged_run_is_a_row_not_a_crash(tmp_path, monkeypatch):
     def diverge(*args, **kwargs):
         raise SimulationDiverged("simulation diverged at t = 0.1 s:\njoint j2 non-finite")
 
-    monkeypatch.setattr("pumactl.sim.serial.simulate", diverge)
+    monkeypatch.setattr("pumactl.sweep.runs.simulate", diverge)
     spec = RunSpec("pd", **TINY)
     rows = run_sweep([spec], tmp_path / "d.csv", backend="serial", progress=False)
     row = rows[0]

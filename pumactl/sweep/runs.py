@@ -9,11 +9,26 @@ import math
 import time
 from typing import Any
 
+import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
 from pumactl import params
 from pumactl._validate import one_line
+from pumactl.controllers.registry import get_controller
+from pumactl.dynamics import Payload
+from pumactl.hardware import get_hardware
+from pumactl.model import LINK_BODIES, load_model
+from pumactl.scenarios import (
+    ConstantDisturbance,
+    Disturbance,
+    NoiseDisturbance,
+    Scenario,
+    SineDisturbance,
+    StepDisturbance,
+)
+from pumactl.sim.guards import SimulationDiverged
+from pumactl.sim.serial import simulate
 from pumactl.sweep.spec import (
     COLUMNS,
     DT_S,
@@ -28,8 +43,6 @@ from pumactl.sweep.spec import (
 
 
 def _sum_disturbance(parts: list[Any]) -> Any:
-    from pumactl.scenarios import Disturbance
-
     if not parts:
         return Disturbance()
     if len(parts) == 1:
@@ -50,8 +63,6 @@ def _sum_disturbance(parts: list[Any]) -> Any:
 def spec_gains(spec: RunSpec) -> dict[str, Any]:
     """The controller's parameters for ``spec``: its base ``params`` (default: none, i.e.
     the registry's defaults) with the gains scaled by ``gain_scale``."""
-    from pumactl.controllers.registry import get_controller
-
     base = json.loads(spec.params) if spec.params else {}
     if spec.gain_scale == 1.0:
         return base  # exactly the controller's defaults (or the given parameters)
@@ -74,10 +85,6 @@ def spec_nominal(spec: RunSpec, *, visual: bool = True) -> Any:
     """The controller's nominal ``MjModel`` of ``spec``: no payload, no friction, every
     link's mass and inertia scaled by ``1 + mass_error`` (a fresh model each call;
     ``visual``: see :func:`pumactl.model.load_model`)."""
-    import mujoco
-
-    from pumactl.model import LINK_BODIES, load_model
-
     nominal = load_model(scene=False, visual=visual)
     if spec.mass_error != 0.0:
         ids = [nominal.body(b).id for b in LINK_BODIES]
@@ -91,15 +98,6 @@ def spec_nominal(spec: RunSpec, *, visual: bool = True) -> Any:
 def spec_scenario(spec: RunSpec) -> Any:
     """The :class:`~pumactl.scenarios.Scenario` of ``spec``: the plant's payload and the
     disturbance (its nominal model is friction-free and payload-free)."""
-    from pumactl.dynamics import Payload
-    from pumactl.scenarios import (
-        ConstantDisturbance,
-        NoiseDisturbance,
-        Scenario,
-        SineDisturbance,
-        StepDisturbance,
-    )
-
     tau_d = np.asarray(params.PAPER_DISTURBANCE_NM, dtype=np.float64)
     parts = []
     if spec.disturbance_scale > 0.0:
@@ -124,8 +122,6 @@ def spec_scenario(spec: RunSpec) -> Any:
 
 def spec_hardware(spec: RunSpec) -> Any:
     """The :class:`~pumactl.hardware.HardwareProfile` of ``spec``."""
-    from pumactl.hardware import get_hardware
-
     hw = spec.hardware
     return get_hardware(json.loads(hw) if hw.startswith("{") else hw)
 
@@ -140,9 +136,6 @@ def run_one(spec: RunSpec) -> dict[str, Any]:
     A run that diverges (:class:`~pumactl.simulate.SimulationDiverged`) gives a row with
     ``status = "diverged"``, the message and NaN metrics; any other error propagates.
     """
-    from pumactl.sim.guards import SimulationDiverged
-    from pumactl.sim.serial import simulate
-
     if not isinstance(spec, RunSpec):
         raise ValueError(f"spec must be a RunSpec, got {type(spec).__name__}")
     row: dict[str, Any] = {**spec.to_dict(), "key": spec.key()}

@@ -17,7 +17,10 @@ import numpy as np
 
 from pumactl import params
 from pumactl.config import DEFAULT_DT_S, DEFAULT_DURATION_S, DEFAULT_HOLD_S
+from pumactl.controllers.registry import get_controller
+from pumactl.hardware import HARDWARE, HardwareProfile, get_hardware
 from pumactl.metrics import METRIC_KEYS
+from pumactl.params_file import check_params
 
 PAPER_DISTURBANCE_SCALE: float = 0.1
 """``disturbance_scale`` of the paper's ``tau_d`` (10 % of the move's peak torque)."""
@@ -58,8 +61,6 @@ SAMPLE_FIELDS: tuple[str, ...] = (
 
 
 def _controller_name(value: Any) -> str:
-    from pumactl.controllers.registry import get_controller
-
     return get_controller(value).name
 
 
@@ -188,8 +189,6 @@ _LATER_DEFAULTS: dict[str, Any] = {
 
 def hardware_field(value: Any) -> str:
     """A built-in profile name, or a custom profile as canonical JSON."""
-    from pumactl.hardware import HARDWARE, HardwareProfile, get_hardware
-
     if isinstance(value, str) and value in HARDWARE:
         return value
     if isinstance(value, str) and value.startswith("{"):
@@ -205,8 +204,6 @@ def hardware_field(value: Any) -> str:
 
 def params_field(controller: str, value: Any) -> str:
     """The controller's base parameters as canonical JSON (``""`` for the defaults)."""
-    from pumactl.params_file import check_params
-
     if value in ("", None, {}):
         return ""
     if isinstance(value, str):
