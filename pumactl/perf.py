@@ -68,9 +68,10 @@ from pumactl.config import DEFAULT_DT_S, DEFAULT_DURATION_S, DEFAULT_HOLD_S
 from pumactl.controllers.fuzzy import PAPER_RULE_TABLE, FuzzyEngine, SkfuzzyEngine
 from pumactl.controllers.fuzzy.engine import resolve_backend
 from pumactl.io import atomic_write_bytes
-from pumactl.model import load_model
+from pumactl.model import load_model, state_of
 from pumactl.provenance import cpu_name, usable_cores
 from pumactl.sim.lockstep import MIN_PART_RUNS, PARTS
+from pumactl.sim.serial import simulate
 from pumactl.sim.setup import reference
 from pumactl.sweep import RunSpec, run_one
 from pumactl.sweep.backends import pool_context, worker_init
@@ -282,8 +283,6 @@ class _Bench:
 
     def floor_ctc(self) -> float:
         """µs per ``mj_step`` + ``mj_inverse`` step with the minimal copies between them."""
-        from pumactl.model import state_of
-
         plant, nominal = self.plant, self.nominal
         data, nd = mujoco.MjData(plant), mujoco.MjData(nominal)
         data.qpos[:] = params.Q_ZERO_RAD
@@ -303,8 +302,6 @@ class _Bench:
 
     def controller(self, name: str) -> dict[str, float]:
         """One ``simulate(name, "nominal")`` run: wall, steady-state and overhead costs."""
-        from pumactl.sim.serial import simulate
-
         marks: dict[int, float] = {}
 
         def mark(done: int, total: int) -> None:
@@ -361,7 +358,6 @@ class _Bench:
         try:
             if self._render is None:
                 from pumactl.render import render_frames  # needs OpenGL
-                from pumactl.sim.serial import simulate
 
                 log = simulate("pd", "nominal", duration_s=self.render_log_s, hold_s=0.0)
                 self._render = (render_frames, load_model(scene=True), log)
