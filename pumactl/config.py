@@ -9,7 +9,11 @@ defaults are the paper's run and stand only here:
 * physics at ``dt_s`` = 1 ms (the model's timestep, ``implicitfast``), the controller every
   ``control_every`` = 1 physics step (zero-order hold in between);
 * ``q0`` = the zero pose, ``qf`` = the paper's goal ``[90, −90, 90, 45, 66, 15]°``;
-* ``hardware`` = the ``ideal`` profile (exact ``q``, ``qd``; no delay, no torque limit).
+* ``hardware`` = the ``ideal`` profile (exact ``q``, ``qd``; no delay, no torque limit);
+* ``reference`` = ``None``: the paper's ``jtraj(q0, qf)``. A
+  :class:`~pumactl.references.Reference` (a multi-segment, Cartesian line, path or circle)
+  replaces it: then ``q0``, ``qf`` are its start and end and ``duration_s`` its length
+  rounded up to a whole number of ``dt_s``.
 
 Angles are radians here (the CLI takes degrees where an option says so).
 """
@@ -17,6 +21,7 @@ Angles are radians here (the CLI takes degrees where an option says so).
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
@@ -27,6 +32,8 @@ from numpy.typing import ArrayLike, NDArray
 from pumactl import params
 from pumactl._validate import finite_float, short_repr, vector
 from pumactl.hardware import HardwareProfile, get_hardware
+from pumactl.references import Reference
+from pumactl.references import from_dict as reference_from_dict
 
 __all__ = ["DEFAULT_DT_S", "DEFAULT_DURATION_S", "DEFAULT_HOLD_S", "RunConfig"]
 
@@ -70,6 +77,13 @@ class RunConfig:
         q0, qf: start and goal [rad], 6 values each.
         hardware: the :class:`~pumactl.hardware.HardwareProfile` (a name, a JSON path or a
             dict is converted).
+        reference: what the arm follows: ``None`` (default) the paper's ``jtraj(q0, qf)``
+            over ``duration_s``; or a :class:`~pumactl.references.Reference` (its plain
+            data is converted), which then sets ``q0``, ``qf`` (its start and end) and
+            ``duration_s`` (its length, rounded up to whole steps).
+        tool_m: the tool point in the flange frame [m] whose errors a run reports (position
+            [mm], orientation [deg]); default the flange. A Cartesian reference's tool point
+            is taken when this is left at the flange.
     """
 
     duration_s: float = DEFAULT_DURATION_S
@@ -79,8 +93,25 @@ class RunConfig:
     q0: tuple[float, ...] = tuple(float(x) for x in params.Q_ZERO_RAD)
     qf: tuple[float, ...] = tuple(float(x) for x in params.Q_GOAL_RAD)
     hardware: HardwareProfile = field(default_factory=lambda: get_hardware("ideal"))
+    reference: Reference | None = None
+    tool_m: tuple[float, ...] = (0.0, 0.0, 0.0)
 
     def __post_init__(self) -> None:
+        ref = self.reference
+        if isinstance(ref, Mapping):
+            ref = reference_from_dict(ref)
+        if ref is not None and not isinstance(ref, Reference):
+            raise ValueError(f"reference must be a pumactl.references.Reference, its plain "
+                             f"data or None, got {short_repr(ref)}")
+        object.__setattr__(self, "reference", ref)
+        tool = tuple(vector("tool_m", self.tool_m, 3, scalar_ok=False).tolist())
+        ref_tool = getattr(ref, "tool_m", None)
+        if ref_tool is not None and any(ref_tool):
+            if any(tool) and tool != tuple(ref_tool):
+                raise ValueError(f"tool_m = {list(tool)} m differs from the reference's tool "
+                                 f"point {list(ref_tool)} m")
+            tool = tuple(ref_tool)
+        object.__setattr__(self, "tool_m", tool)
         for name, value, kw in (("duration_s", self.duration_s, {"positive": True}),
                                 ("hold_s", self.hold_s, {"nonnegative": True}),
                                 ("dt_s", self.dt_s, {"positive": True})):
@@ -91,6 +122,11 @@ class RunConfig:
         if isinstance(ce, bool) or not isinstance(ce, (int, np.integer)) or ce < 1:
             raise ValueError(f"control_every must be an integer >= 1, got {short_repr(ce)}")
         object.__setattr__(self, "control_every", int(ce))
+        if ref is not None:
+            steps = math.ceil(ref.duration_s / self.dt_s - 1e-9)
+            object.__setattr__(self, "duration_s", steps * self.dt_s)
+            object.__setattr__(self, "q0", tuple(ref.q_start.tolist()))
+            object.__setattr__(self, "qf", tuple(ref.q_end.tolist()))
         object.__setattr__(self, "q0", _tuple6("q0", self.q0))
         object.__setattr__(self, "qf", _tuple6("qf", self.qf))
         object.__setattr__(self, "hardware", get_hardware(self.hardware))
@@ -143,13 +179,25 @@ class RunConfig:
         if all(k in _SCALAR_FIELDS and type(v) is type(getattr(self, k))
                and v == getattr(self, k) for k, v in changes.items()):
             return self
+        if changes.get("reference", self.reference) is not None:
+            clash = [k for k in ("q0", "qf", "duration_s") if k in changes
+                     and not np.array_equal(np.asarray(changes[k], dtype=float),
+                                            np.asarray(getattr(self, k), dtype=float))]
+            if clash:
+                raise ValueError(f"{clash[0]} comes from the reference (its start, end and "
+                                 f"length): give {clash[0]} or a reference, not both")
         return dataclasses.replace(self, **changes)
 
     def to_dict(self) -> dict[str, Any]:
         """Plain data (JSON-ready); :meth:`from_dict` reads it back."""
-        return {"duration_s": self.duration_s, "hold_s": self.hold_s, "dt_s": self.dt_s,
-                "control_every": self.control_every, "q0_rad": list(self.q0),
-                "qf_rad": list(self.qf), "hardware": self.hardware.to_dict()}
+        out = {"duration_s": self.duration_s, "hold_s": self.hold_s, "dt_s": self.dt_s,
+               "control_every": self.control_every, "q0_rad": list(self.q0),
+               "qf_rad": list(self.qf), "hardware": self.hardware.to_dict()}
+        if self.reference is not None:
+            out["reference"] = self.reference.to_dict()
+        if any(self.tool_m):
+            out["tool_m"] = list(self.tool_m)
+        return out
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> RunConfig:
@@ -174,5 +222,6 @@ class RunConfig:
     def describe(self) -> str:
         """One line for humans."""
         extra = "" if self.control_every == 1 else f", control every {self.control_every} steps"
-        return (f"{self.duration_s:g} s move + {self.hold_s:g} s hold, dt {self.dt_s:g} s"
+        ref = "" if self.reference is None else f" ({self.reference.describe()})"
+        return (f"{self.duration_s:g} s move{ref} + {self.hold_s:g} s hold, dt {self.dt_s:g} s"
                 f"{extra}, hardware {self.hardware.name}")

@@ -45,6 +45,30 @@ METRIC_KEYS: tuple[str, ...] = (
 )
 
 
+TOOL_METRIC_KEYS: tuple[str, ...] = (
+    "rms_position_error_mm", "max_position_error_mm", "final_position_error_mm",
+    "rms_orientation_error_deg", "max_orientation_error_deg", "final_orientation_error_deg",
+)
+"""Keys of :func:`tool_metrics`: the errors at the tool over the whole run."""
+
+
+def tool_metrics(position_error_mm: np.ndarray, orientation_error_deg: np.ndarray
+                 ) -> dict[str, float]:
+    """RMS, largest and final tool errors from per-sample position errors ``|p_d − p|`` [mm]
+    and orientation errors (angle of ``R_d·Rᵀ``) [deg] (see
+    :func:`pumactl.kinematics.tool_errors`)."""
+    p = np.asarray(position_error_mm, dtype=np.float64)
+    o = np.asarray(orientation_error_deg, dtype=np.float64)
+    return {
+        "rms_position_error_mm": float(np.sqrt(np.mean(p**2))),
+        "max_position_error_mm": float(np.max(p)),
+        "final_position_error_mm": float(p[-1]),
+        "rms_orientation_error_deg": float(np.sqrt(np.mean(o**2))),
+        "max_orientation_error_deg": float(np.max(o)),
+        "final_orientation_error_deg": float(o[-1]),
+    }
+
+
 def torque_chatter(tau: np.ndarray, dt_s: float,
                    cutoff_hz: float = CHATTER_CUTOFF_HZ) -> np.ndarray:
     """Per-column RMS of ``tau − LP(tau)`` [same unit as ``tau``] (see the module docstring).

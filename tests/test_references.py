@@ -174,3 +174,63 @@ def test_from_dict_names_the_valid_kinds():
     with pytest.raises(ValueError, match="circle reference"):
         refs.from_dict({"kind": "circle", "centre_m": [0.5, 0.1, 0.1], "radius_m": 0.1,
                         "colour": "red"})
+
+
+# --------------------------------------------------------------------------------------------
+# in the loop
+
+
+def _circle() -> refs.CartesianCircle:
+    return refs.CartesianCircle(centre_m=(0.5, 0.15, 0.1), radius_m=0.08, move_s=2.0,
+                                tool_m=(0.0, 0.0, 0.05))
+
+
+def test_simulate_follows_a_reference_and_reports_errors_at_the_tool():
+    from pumactl.simulate import simulate
+
+    c = _circle()
+    r = simulate("pd", "nominal", reference=c, hold_s=0.5)
+    assert r.duration_s == 2.0 and r.hold_s == 0.5
+    q_d, qd_d, qdd_d = c.sample(r.time_s)
+    assert np.array_equal(r.q_d, q_d) and np.array_equal(r.qd_d, qd_d)
+    assert np.array_equal(r.q[0], c.q_start)
+    tip = kin.fkine(r.q_d, c.tool_m)[:, :3, 3]
+    assert np.allclose(np.linalg.norm(tip - c.centre_m, axis=1), 0.08, atol=1e-9)
+    rep = r.report()
+    assert rep["reference"] == c.to_dict() and rep["tool"]["tool_m"] == [0.0, 0.0, 0.05]
+    pos, ori = kin.tool_errors(r.q, r.q_d, c.tool_m)
+    assert rep["tool"]["max_position_error_mm"] == float(pos.max()) > 0.0
+    assert rep["tool"]["rms_orientation_error_deg"] == pytest.approx(
+        float(np.sqrt(np.mean(ori**2))), rel=1e-15)
+
+
+def test_lockstep_batch_follows_the_same_reference():
+    from pumactl.batch import BatchRun, simulate_batch
+    from pumactl.controllers import make_law
+    from pumactl.scenarios import get_scenario
+    from pumactl.sim.setup import plant_model
+    from pumactl.simulate import simulate
+
+    cfg = RunConfig(reference=_circle(), hold_s=0.2)
+    scen = get_scenario("nominal")
+    run = BatchRun(plant_model(scen, cfg, visual=False), scen.nominal_model(), make_law("pd"))
+    out = simulate_batch([run], cfg, keep=[0])[0]
+    serial = simulate("pd", scen, cfg)
+    assert np.array_equal(out.result.q_d, serial.q_d)
+    assert np.max(np.abs(out.result.q - serial.q)) < 1e-9
+
+
+def test_run_config_takes_the_references_start_length_and_tool():
+    c = _circle()
+    cfg = RunConfig(reference=c, dt_s=0.003, hold_s=0.6)
+    assert cfg.duration_s == pytest.approx(2.001) and cfg.q0 == tuple(c.q_start.tolist())
+    assert cfg.tool_m == (0.0, 0.0, 0.05)
+    back = RunConfig.from_dict(cfg.to_dict())
+    assert back == cfg and back.reference == c
+    assert "reference" not in RunConfig().to_dict() and "tool_m" not in RunConfig().to_dict()
+    with pytest.raises(ValueError, match="q0 comes from the reference"):
+        cfg.replace(q0=pose("qr"))
+    with pytest.raises(ValueError, match="differs from the reference's tool point"):
+        RunConfig(reference=c, tool_m=(0.0, 0.0, 0.1))
+    with pytest.raises(ValueError, match="reference must be a pumactl.references.Reference"):
+        RunConfig(reference="circle")

@@ -16,6 +16,8 @@ from numpy.typing import NDArray
 
 from pumactl import params
 from pumactl.hardware import HardwareProfile
+from pumactl.kinematics import tool_errors
+from pumactl.metrics import tool_metrics
 
 CSV_CHUNK_ROWS = 10_000
 """Rows formatted at a time by :meth:`SimResult.save_csv`."""
@@ -109,8 +111,10 @@ class SimResult:
 
         Keys (documented in the README; none may be renamed): ``controller``, ``scenario``,
         ``duration_s``, ``hold_s``, ``dt_s``, ``control_every``, ``params``, ``hardware``,
-        ``joints``, ``metrics`` and ``overall`` (and ``q0_rad``/``qf_rad`` when they are not
-        the paper's).
+        ``joints``, ``metrics``, ``overall`` and ``tool`` (the errors at the tool:
+        :meth:`tool_metrics` with its ``tool_m``), and ``q0_rad``/``qf_rad`` when they are not
+        the paper's, ``reference`` when the run followed a
+        :class:`~pumactl.references.Reference`.
         """
         m = self.metrics()
         return {
@@ -119,7 +123,24 @@ class SimResult:
             "control_every": self.control_every, "params": self.params,
             "hardware": self.hardware, **self.extra,
             "joints": m["joints"], "metrics": m["metrics"], "overall": m["overall"],
+            "tool": {"tool_m": list(self.tool_m), **self.tool_metrics()},
         }
+
+    @property
+    def tool_m(self) -> NDArray[np.float64]:
+        """The tool point of the run's tool errors, in the flange frame [m] (zeros: the
+        flange)."""
+        return np.array(self.extra.get("tool_m", (0.0, 0.0, 0.0)), dtype=np.float64)
+
+    def tool_errors(self, tool_m: Any = None) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Per sample, the position error [mm] and orientation error [deg] of the tool at
+        ``q`` against the tool at the reference ``q_d`` (:func:`pumactl.kinematics.tool_errors`;
+        ``tool_m`` [m] in the flange frame, default :attr:`tool_m`)."""
+        return tool_errors(self.q, self.q_d, self.tool_m if tool_m is None else tool_m)
+
+    def tool_metrics(self, tool_m: Any = None) -> dict[str, float]:
+        """RMS, largest and final errors at the tool (:func:`pumactl.metrics.tool_metrics`)."""
+        return tool_metrics(*self.tool_errors(tool_m))
 
     def decimate(self, k: int) -> SimResult:
         """A copy with every ``k``-th sample (``t_0, t_k, ...``; the last sample kept), for

@@ -5,7 +5,8 @@ Timing conventions:
 
 * physics at ``dt_s`` (default 1 ms, the model's timestep), ``implicitfast``;
 * the reference is ``jtraj(q0, qf)`` over ``duration_s`` (a quintic with zero boundary
-  velocity and acceleration), then ``qf`` held for ``hold_s``;
+  velocity and acceleration), or the run's :class:`~pumactl.references.Reference`, then
+  ``qf`` held for ``hold_s``;
 * the controller runs every ``control_every`` physics steps and its torque is held in between
   (zero-order hold); its period is ``control_every · dt_s``;
 * sample ``k`` of the log is the state at ``t_k = k·dt_s`` (``k = 0..N``,
@@ -32,6 +33,7 @@ from pumactl.controllers.registry import get_controller
 from pumactl.controllers.torque import NominalModel, TorqueLaw, logs_signals
 from pumactl.hardware import HardwareProfile
 from pumactl.model import pooled_data, state_of
+from pumactl.references import Reference
 from pumactl.scenarios import Scenario, get_scenario
 from pumactl.sim.guards import (
     CHECK_EVERY,
@@ -56,6 +58,7 @@ def simulate(
     q0: ArrayLike | None = None,
     qf: ArrayLike | None = None,
     hardware: str | HardwareProfile | None = None,
+    reference: Reference | None = None,
     gains: Mapping[str, Any] | None = None,
     nominal: mujoco.MjModel | None = None,
     progress: Callable[[int, int], None] | None = None,
@@ -78,6 +81,8 @@ def simulate(
         q0, qf: start and goal [rad]; defaults: zero pose and the paper's goal.
         hardware: a hardware profile (``"ideal"``, ``"puma"``, a JSON path or a
             :class:`~pumactl.hardware.HardwareProfile`).
+        reference: what the arm follows instead of ``jtraj(q0, qf)`` (a
+            :class:`~pumactl.references.Reference`); it sets q0, qf and the move's length.
         gains: the controller's parameters by their registry names (e.g. ``{"kp": 50}``);
             the same names ``SimResult.params`` reports.
         nominal: the controller's model; default the scenario's nominal model. Never the
@@ -98,7 +103,8 @@ def simulate(
         raise ValueError(f"config must be a RunConfig, got {type(cfg).__name__}")
     overrides = {k: v for k, v in (("duration_s", duration_s), ("hold_s", hold_s),
                                    ("dt_s", dt_s), ("control_every", control_every),
-                                   ("q0", q0), ("qf", qf), ("hardware", hardware))
+                                   ("q0", q0), ("qf", qf), ("hardware", hardware),
+                                   ("reference", reference))
                  if v is not None}
     if overrides:
         cfg = cfg.replace(**overrides)
@@ -178,6 +184,10 @@ def _extra(cfg: RunConfig, law: TorqueLaw) -> dict[str, Any]:
         out["law_info"] = info
     if _moved_pose(cfg):
         out["q0_rad"], out["qf_rad"] = list(cfg.q0), list(cfg.qf)
+    if cfg.reference is not None:
+        out["reference"] = cfg.reference.to_dict()
+    if any(cfg.tool_m):
+        out["tool_m"] = list(cfg.tool_m)
     return out
 
 

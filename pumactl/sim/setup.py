@@ -4,7 +4,8 @@ read-only by :func:`shared_plant`), the reference (:func:`reference`, cached by
 :func:`prepare` gathers them (and the nominal model) for every loop.
 
 The reference is ``jtraj(q0, qf)`` over ``duration_s`` (a quintic with zero boundary velocity
-and acceleration), then ``qf`` held for ``hold_s``."""
+and acceleration), or the run's :class:`~pumactl.references.Reference`, then ``qf`` held for
+``hold_s``."""
 
 from __future__ import annotations
 
@@ -16,42 +17,37 @@ from numpy.typing import NDArray
 
 from pumactl.config import RunConfig
 from pumactl.model import remember
+from pumactl.references import joint_move_samples
 from pumactl.scenarios import Scenario
-from pumactl.trajectory import jtraj
 
 
 def reference(q0: NDArray[np.float64], qf: NDArray[np.float64], duration_s: float,
               time_s: NDArray[np.float64]) -> tuple[NDArray, NDArray, NDArray]:
-    """``jtraj(q0, qf)`` over ``[0, duration_s]`` sampled at ``time_s``, then ``qf`` held."""
-    n = len(time_s)
-    q_d = np.empty((n, 6))
-    qd_d = np.zeros((n, 6))
-    qdd_d = np.zeros((n, 6))
-    moving = time_s <= duration_s + 1e-12
-    k = int(np.count_nonzero(moving))
-    if moving[:k].all():  # increasing times (every caller's): slices, not masks
-        moving = slice(0, k)
-        still = slice(k, n)
-    else:
-        still = ~moving
-    t_move = np.minimum(time_s[moving], duration_s)
-    t_move[-1] = duration_s  # jtraj scales time by max(t): make it exactly the duration
-    qm, qdm, qddm = jtraj(q0, qf, t_move)
-    q_d[moving], qd_d[moving], qdd_d[moving] = qm, qdm, qddm
-    q_d[still] = qf
-    return q_d, qd_d, qdd_d
+    """``jtraj(q0, qf)`` over ``[0, duration_s]`` sampled at ``time_s``, then ``qf`` held
+    (:func:`pumactl.references.joint_move_samples`)."""
+    return joint_move_samples(q0, qf, duration_s, time_s)
+
+
+def reference_samples(cfg: RunConfig, time_s: NDArray[np.float64]
+                      ) -> tuple[NDArray, NDArray, NDArray]:
+    """The run's reference ``(q_d, qd_d, qdd_d)`` at ``time_s``: ``cfg.reference`` sampled,
+    or the paper's ``jtraj(q0, qf)`` when it has none."""
+    if cfg.reference is not None:
+        return cfg.reference.sample(time_s)
+    return reference(cfg.q0_rad, cfg.qf_rad, cfg.duration_s, time_s)
 
 
 def reference_of(cfg: RunConfig, time_s: NDArray[np.float64], *,
                  with_qdd: bool = False) -> tuple[NDArray, ...]:
     """``reference(...)`` of ``cfg`` as fresh arrays, plus the loop's stacked ``(q_d, qd_d)``
     (read-only) and, with ``with_qdd``, a read-only ``qdd_d``. The reference depends only on
-    q0, qf and the timing, which whole sweeps and tuning studies share, so the last few are
-    kept (~1 ms of a 6 s run's set-up becomes three copies)."""
-    key = (cfg.q0_rad.tobytes(), cfg.qf_rad.tobytes(), cfg.duration_s, cfg.hold_s, cfg.dt_s)
+    q0, qf, the timing and ``cfg.reference``, which whole sweeps and tuning studies share, so
+    the last few are kept (~1 ms of a 6 s run's set-up becomes three copies)."""
+    key = (cfg.q0_rad.tobytes(), cfg.qf_rad.tobytes(), cfg.duration_s, cfg.hold_s, cfg.dt_s,
+           cfg.reference)
     hit = _REFERENCES.get(key)
     if hit is None:
-        q_d, qd_d, qdd_d = reference(cfg.q0_rad, cfg.qf_rad, cfg.duration_s, time_s)
+        q_d, qd_d, qdd_d = reference_samples(cfg, time_s)
         ref = np.stack([q_d, qd_d], axis=1)
         hit = (q_d, qd_d, qdd_d, ref)
         for arr in hit:
