@@ -659,3 +659,210 @@ def from_dict(data: Mapping[str, Any]) -> Reference:
         raise ValueError(f"{kind} reference: {exc}") from None
 
 
+
+
+# --------------------------------------------------------------------------------------------
+# ready-made paths (the CLI's --to, --path and --waypoints)
+
+DOWN_RPY_DEG: tuple[float, float, float] = (180.0, 0.0, 0.0)
+"""Default tool orientation of a path: roll 180° (the flange's z axis points down)."""
+DEFAULT_CENTRE_MM: tuple[float, float, float] = (500.0, 150.0, 100.0)
+"""Default centre of a circle or square path [mm], base frame: in front of the shoulder,
+reachable with the flange down on the default branch with room around it."""
+DEFAULT_PATH_BRANCH = "luf"
+"""The IK branch of a path by default: that of the nominal pose ``qn``."""
+
+_PATH_KEYS: dict[str, dict[str, float | str]] = {
+    "circle": {"r": 100.0, "x": DEFAULT_CENTRE_MM[0], "y": DEFAULT_CENTRE_MM[1],
+               "z": DEFAULT_CENTRE_MM[2], "plane": "xy", "laps": 1.0, "start": 0.0,
+               "roll": DOWN_RPY_DEG[0], "pitch": DOWN_RPY_DEG[1], "yaw": DOWN_RPY_DEG[2]},
+    "square": {"side": 200.0, "x": DEFAULT_CENTRE_MM[0], "y": DEFAULT_CENTRE_MM[1],
+               "z": DEFAULT_CENTRE_MM[2], "plane": "xy", "roll": DOWN_RPY_DEG[0],
+               "pitch": DOWN_RPY_DEG[1], "yaw": DOWN_RPY_DEG[2]},
+}
+"""The keys of each ``--path`` kind and their defaults (lengths in mm, angles in deg)."""
+PATH_KINDS: tuple[str, ...] = ("circle", "square", "pick-and-place", "circle-at-speed")
+"""What ``--path`` accepts: the two shapes with keys, and the two tasks of the study."""
+
+
+def _rotation_deg(roll: float, pitch: float, yaw: float) -> NDArray[np.float64]:
+    return kin.pose_from_xyz_rpy((0.0, 0.0, 0.0), np.radians([roll, pitch, yaw]))[:3, :3]
+
+
+def parse_path(spec: str, duration_s: float, *, tool_m: ArrayLike | None = None,
+               branch: str | None = None) -> CartesianReference:
+    """A Cartesian path from a ``--path`` spec: ``KIND`` or ``KIND:key=value,...``.
+
+    Kinds and keys (lengths mm, angles deg; defaults in :data:`_PATH_KEYS`):
+
+    * ``circle:r=,x=,y=,z=,plane=,laps=,start=,roll=,pitch=,yaw=`` — a circle of radius
+      ``r`` about ``(x, y, z)`` in ``plane`` (xy, yz, xz), ``laps`` turns starting at angle
+      ``start``, in ``duration_s``;
+    * ``square:side=,x=,y=,z=,plane=,roll=,pitch=,yaw=`` — a closed square centred at
+      ``(x, y, z)``, each side in ``duration_s / 4``, at rest at the corners;
+    * ``pick-and-place``, ``circle-at-speed``: :func:`pick_and_place`, :func:`circle_at_speed`
+      (no keys; ``duration_s`` ignored: they have their own timing).
+
+    Raises:
+        ValueError: an unknown kind or key, or a value that is not a number (naming it).
+        IKError: the path is out of reach, too fast or singular.
+    """
+    if not isinstance(spec, str) or not spec.strip():
+        raise ValueError(f"path must be KIND or KIND:key=value,... with KIND one of "
+                         f"{list(PATH_KINDS)}, got {spec!r}")
+    kind, _, rest = spec.strip().partition(":")
+    kind = kind.strip().lower()
+    if kind not in PATH_KINDS:
+        raise ValueError(f"path kind must be one of {list(PATH_KINDS)}, got {kind!r}")
+    tool = kin.tool_offset(tool_m)
+    br = DEFAULT_PATH_BRANCH if branch is None else branch
+    if kind in ("pick-and-place", "circle-at-speed"):
+        if rest.strip():
+            raise ValueError(f"path {kind} takes no keys, got {rest!r}")
+        return (pick_and_place if kind == "pick-and-place" else circle_at_speed)(
+            tool_m=tool, branch=br)
+    values: dict[str, float | str] = dict(_PATH_KEYS[kind])
+    for item in filter(None, (p.strip() for p in rest.split(","))):
+        key, eq, text = item.partition("=")
+        key = key.strip().lower()
+        if not eq or key not in values:
+            raise ValueError(f"path {kind}: unknown key {key!r} (in {item!r}); valid: "
+                             f"{', '.join(f'{k}=' for k in values)}")
+        if key == "plane":
+            values[key] = text.strip().lower()
+            continue
+        try:
+            values[key] = float(text)
+        except ValueError:
+            raise ValueError(f"path {kind}: {key} must be a number, got {text!r}") from None
+        if not math.isfinite(float(values[key])):
+            raise ValueError(f"path {kind}: {key} must be finite, got {text!r}")
+    if values["plane"] not in PLANES:
+        raise ValueError(f"path {kind}: plane must be one of {sorted(PLANES)}, got "
+                         f"{values['plane']!r}")
+    centre = np.array([values["x"], values["y"], values["z"]], dtype=float) * 1e-3
+    rot = _rotation_deg(float(values["roll"]), float(values["pitch"]), float(values["yaw"]))
+    if kind == "circle":
+        return CartesianCircle(centre_m=tuple(centre), radius_m=float(values["r"]) * 1e-3,
+                               plane=str(values["plane"]), rotation=rot,
+                               move_s=duration_s, laps=float(values["laps"]),
+                               start_deg=float(values["start"]), tool_m=tuple(tool), branch=br)
+    half = float(values["side"]) * 1e-3 / 2
+    if not half > 0:
+        raise ValueError(f"path square: side must be > 0 mm, got {values['side']}")
+    u, w = (np.array(a) for a in PLANES[str(values["plane"])])
+    corners = [centre + half * (a * u + b * w) for a, b in
+               ((-1, -1), (1, -1), (1, 1), (-1, 1), (-1, -1))]
+    return CartesianPolyline(poses=[_pose_at(c, rot) for c in corners],
+                             durations_s=[duration_s / 4] * 4, tool_m=tuple(tool),
+                             branch=br, label="square")
+
+
+def _pose_at(p: ArrayLike, rot: NDArray[np.float64]) -> NDArray[np.float64]:
+    out = np.eye(4)
+    out[:3, :3], out[:3, 3] = rot, p
+    return out
+
+
+def line_to(q0: ArrayLike, target: ArrayLike, duration_s: float, *,
+            tool_m: ArrayLike | None = None, branch: str | None = None) -> CartesianPolyline:
+    """A straight Cartesian line (``ctraj``-like) from the tool at ``q0`` [rad] to the pose
+    ``target`` (4, 4) [m] in ``duration_s``, on ``q0``'s branch unless one is named."""
+    q = vector("q0", q0, scalar_ok=False)
+    tool = kin.tool_offset(tool_m)
+    return CartesianPolyline(poses=[kin.fkine(q, tool), target], durations_s=[duration_s],
+                             tool_m=tuple(tool),
+                             branch=kin.branch_of(q) if branch is None else branch,
+                             label="line")
+
+
+def waypoints_from_csv(path: Any) -> NDArray[np.float64]:
+    """Joint via points from a CSV file: one row of 6 angles in **degrees** per via point; a
+    header row and lines starting with ``#`` are skipped. Returns (m, 6) [rad].
+
+    Raises:
+        ValueError: naming the file and the line that is not 6 numbers, or an empty file.
+    """
+    import csv
+    from pathlib import Path
+
+    p = Path(path)
+    try:
+        text = p.read_text()
+    except OSError as exc:
+        raise ValueError(f"waypoints file {p}: {exc.strerror or exc}") from None
+    rows: list[list[float]] = []
+    for n, cells in enumerate(csv.reader(text.splitlines()), start=1):
+        if not cells or cells[0].lstrip().startswith("#"):
+            continue
+        try:
+            vals = [float(c) for c in cells]
+        except ValueError:
+            if not rows and n == 1:
+                continue  # a header
+            raise ValueError(f"waypoints file {p}, line {n}: expected 6 angles in degrees, "
+                             f"got {','.join(cells)!r}") from None
+        if len(vals) != 6 or not all(math.isfinite(v) for v in vals):
+            raise ValueError(f"waypoints file {p}, line {n}: expected 6 finite angles in "
+                             f"degrees, got {','.join(cells)!r}")
+        rows.append(vals)
+    if not rows:
+        raise ValueError(f"waypoints file {p} has no via points (rows of 6 angles in degrees)")
+    return np.radians(np.array(rows))
+
+
+PICK_MM: tuple[float, float, float] = (550.0, -100.0, -100.0)
+"""Where :func:`pick_and_place` picks [mm], base frame (the grasp point of the tool)."""
+PLACE_MM: tuple[float, float, float] = (450.0, 350.0, -100.0)
+"""Where it places [mm]."""
+APPROACH_MM: float = 150.0
+"""Height of the approach above the pick and place points [mm]."""
+
+
+def pick_and_place(*, tool_m: ArrayLike | None = None, branch: str = DEFAULT_PATH_BRANCH,
+                   move_s: float = 1.5, vertical_s: float = 0.8, dwell_s: float = 0.3
+                   ) -> CartesianPolyline:
+    """The study's pick-and-place task, flange down: approach above :data:`PICK_MM`, descend
+    :data:`APPROACH_MM`, dwell (the grasp at ``t_grasp``: :func:`grasp_time_s`), lift, move
+    above :data:`PLACE_MM` (turning the tool 90° about z on the way), descend, dwell (the
+    release), lift. Segment times [s]: ``move_s`` for the approach and the transfer,
+    ``vertical_s`` for each descent and lift, ``dwell_s`` at the grasp and the release."""
+    rot = _rotation_deg(*DOWN_RPY_DEG)
+    rot_place = _rotation_deg(DOWN_RPY_DEG[0], DOWN_RPY_DEG[1], DOWN_RPY_DEG[2] + 90.0)
+    pick = np.array(PICK_MM) * 1e-3
+    place = np.array(PLACE_MM) * 1e-3
+    up = np.array([0.0, 0.0, APPROACH_MM * 1e-3])
+    start = _pose_at(pick + up + np.array([-0.1, 0.0, 0.1]), rot)
+    poses = [start, _pose_at(pick + up, rot), _pose_at(pick, rot), _pose_at(pick, rot),
+             _pose_at(pick + up, rot), _pose_at(place + up, rot_place),
+             _pose_at(place, rot_place), _pose_at(place, rot_place),
+             _pose_at(place + up, rot_place)]
+    durations = [move_s, vertical_s, dwell_s, vertical_s, move_s, vertical_s, dwell_s,
+                 vertical_s]
+    return CartesianPolyline(poses=poses, durations_s=durations,
+                             tool_m=tuple(kin.tool_offset(tool_m)), branch=branch,
+                             label="pick-and-place")
+
+
+def grasp_time_s(task: CartesianPolyline) -> tuple[float, float]:
+    """``(t_grasp, t_release)`` [s] of :func:`pick_and_place`: the middle of its two
+    dwells."""
+    starts = np.r_[0.0, np.cumsum(task.durations_s)]
+    return (float(starts[2] + task.durations_s[2] / 2),
+            float(starts[6] + task.durations_s[6] / 2))
+
+
+CIRCLE_AT_SPEED_MM_S: float = 500.0
+"""Peak tool speed of :func:`circle_at_speed` [mm/s]."""
+
+
+def circle_at_speed(*, tool_m: ArrayLike | None = None, branch: str = DEFAULT_PATH_BRANCH,
+                    radius_mm: float = 150.0, laps: float = 2.0) -> CartesianCircle:
+    """The study's circle at speed: two laps of a 150 mm circle about
+    :data:`DEFAULT_CENTRE_MM` in the horizontal plane, flange down, timed so the tool peaks
+    at :data:`CIRCLE_AT_SPEED_MM_S` (``1.875·2π·r·laps / duration``)."""
+    duration = 1.875 * 2 * math.pi * radius_mm * laps / CIRCLE_AT_SPEED_MM_S
+    return CartesianCircle(centre_m=tuple(np.array(DEFAULT_CENTRE_MM) * 1e-3),
+                           radius_m=radius_mm * 1e-3, plane="xy",
+                           rotation=_rotation_deg(*DOWN_RPY_DEG), move_s=round(duration, 3),
+                           laps=laps, tool_m=tuple(kin.tool_offset(tool_m)), branch=branch)
