@@ -185,19 +185,47 @@ def _check_timing(args: argparse.Namespace) -> None:
 
 
 def _degrees6(text: str) -> list[float]:
-    """``"90,-90,90,45,66,15"`` (degrees) -> 6 angles in radians."""
+    """``"90,-90,90,45,66,15"`` (degrees) or a named pose (``qz``, ``qr``, ``qs``, ``qn``,
+    ``qf``) -> 6 angles in radians."""
     import math
 
+    from pumactl.model import POSES
+
+    if text.strip() in POSES:
+        return [float(v) for v in POSES[text.strip()]]
     parts = [p.strip() for p in text.split(",")]
     try:
         values = [float(p) for p in parts]
     except ValueError:
         raise argparse.ArgumentTypeError(
-            f"expected 6 comma-separated angles in degrees, got {text!r}") from None
+            f"expected 6 comma-separated angles in degrees or a pose name "
+            f"({', '.join(POSES)}), got {text!r}") from None
     if len(values) != 6 or not all(math.isfinite(v) for v in values):
         raise argparse.ArgumentTypeError(
             f"expected 6 finite comma-separated angles in degrees, got {text!r}")
     return [math.radians(v) for v in values]
+
+
+def _numbers(text: str, counts: tuple[int, ...], what: str) -> list[float]:
+    """Comma-separated finite numbers, as many as one of ``counts``."""
+    import math
+
+    try:
+        values = [float(p) for p in text.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}") from None
+    if len(values) not in counts or not all(math.isfinite(v) for v in values):
+        raise argparse.ArgumentTypeError(f"expected {what} (finite numbers), got {text!r}")
+    return values
+
+
+def _pose_mm_deg(text: str) -> list[float]:
+    """``"X,Y,Z[,R,P,Y]"`` in mm and degrees."""
+    return _numbers(text, (3, 6), "X,Y,Z [mm] or X,Y,Z,ROLL,PITCH,YAW [mm, deg]")
+
+
+def _xyz_mm(text: str) -> list[float]:
+    return _numbers(text, (3,), "X,Y,Z [mm]")
 
 
 def _xyz(text: str) -> list[float]:
@@ -231,9 +259,34 @@ def _add_scenario_options(p: argparse.ArgumentParser) -> None:
                    help="constant joint torque instead of the scenario's disturbance, as a "
                         "fraction of the move's peak torque, 0..5 (0.1 is the paper's tau_d)")
     g.add_argument("--q0", type=_degrees6, metavar="DEG,...",
-                   help="start pose, 6 angles in degrees (default the zero pose)")
+                   help="start pose, 6 angles in degrees or a named pose qz, qr, qs, qn, qf "
+                        "(default the zero pose qz; qn with --to)")
     g.add_argument("--qf", type=_degrees6, metavar="DEG,...",
-                   help="goal pose, 6 angles in degrees (default 90,-90,90,45,66,15)")
+                   help="goal pose, 6 angles in degrees or a named pose (default "
+                        "90,-90,90,45,66,15, the paper's qf)")
+    g = p.add_argument_group(
+        "tool-space reference", "instead of jtraj(q0, qf): a path of the tool (base frame: "
+        "x forward, z up, origin on the joint-1 axis at shoulder height; mm and degrees), "
+        "followed through closed-form IK; or joint via points")
+    g.add_argument("--to", type=_pose_mm_deg, metavar="X,Y,Z[,R,P,Y]",
+                   help="move the tool in a straight line from q0 to this pose [mm, deg "
+                        "roll-pitch-yaw; default the start's orientation] in --duration")
+    g.add_argument("--path", metavar="KIND[:K=V,...]",
+                   help="follow a tool path: circle[:r=,x=,y=,z=,plane=,laps=,start=,roll=,"
+                        "pitch=,yaw=] or square[:side=,x=,y=,z=,plane=,...] (mm, deg; default "
+                        "r=100 or side=200 about 500,150,100 in plane xy, flange down) in "
+                        "--duration; or the study's tasks pick-and-place, circle-at-speed")
+    g.add_argument("--waypoints", type=Path, metavar="FILE.csv",
+                   help="through joint via points (rows of 6 angles in degrees) at the PUMA's "
+                        "joint speed limits with blends (mstraj-like), from q0")
+    g.add_argument("--blend", type=float, metavar="S",
+                   help="blend time at the via points of --waypoints [s] (default 0.5)")
+    g.add_argument("--tool", type=_xyz_mm, metavar="X,Y,Z",
+                   help="tool point in the flange frame [mm] whose path --to/--path give and "
+                        "whose errors (mm, deg) are reported (default the flange)")
+    g.add_argument("--branch", metavar="NAME",
+                   help="IK branch of --to/--path: lun ... rdf or left-up-noflip ... (default "
+                        "q0's for --to, luf for --path)")
 
 
 def _scenario(args: argparse.Namespace, name: str) -> Any:
@@ -367,6 +420,7 @@ def _config(args: argparse.Namespace) -> Any:
         value = getattr(args, name, None)
         if value is not None:
             kw[name] = value
+    kw.update(_reference(args, kw))
     try:
         return RunConfig(**kw)
     except ValueError as exc:
@@ -376,6 +430,61 @@ def _config(args: argparse.Namespace) -> Any:
                             ("q0", "--q0"), ("qf", "--qf")):
             msg = msg.replace(field, flag)
         raise _usage(args, msg) from None
+
+
+def _reference(args: argparse.Namespace, kw: dict[str, Any]) -> dict[str, Any]:
+    """The RunConfig fields of --to/--path/--waypoints/--tool/--branch (and checks that they
+    do not clash with --q0/--qf); pops q0/qf from ``kw`` where the reference sets them."""
+    import numpy as np
+
+    from pumactl import kinematics, references
+    from pumactl.model import POSES
+
+    to, path, wp = (getattr(args, n, None) for n in ("to", "path", "waypoints"))
+    tool_mm, branch, blend = (getattr(args, n, None) for n in ("tool", "branch", "blend"))
+    given = [f for f, v in (("--to", to), ("--path", path), ("--waypoints", wp)) if v is not None]
+    out: dict[str, Any] = {}
+    if tool_mm is not None:
+        out["tool_m"] = tuple(np.array(tool_mm) * 1e-3)
+    if len(given) > 1:
+        raise _usage(args, f"give one of --to, --path and --waypoints, not {' and '.join(given)}")
+    if not given:
+        for flag, v in (("--branch", branch), ("--blend", blend)):
+            if v is not None:
+                raise _usage(args, f"{flag} needs --to, --path or --waypoints")
+        return out
+    for flag, name in (("--qf", "qf"), ("--q0", "q0")):
+        if name in kw and (name == "qf" or given[0] == "--path"):
+            raise _usage(args, f"{flag} and {given[0]} clash: {given[0]} sets the "
+                               f"{'goal' if name == 'qf' else 'start'}")
+    q0 = kw.pop("q0", None)
+    try:
+        if branch is not None:
+            branch = kinematics.parse_branch(branch)
+        tool = out.get("tool_m")
+        if to is not None:
+            start = np.array(POSES["qn"] if q0 is None else q0)
+            rpy = (np.radians(to[3:]) if len(to) == 6
+                   else kinematics.xyz_rpy(kinematics.fkine(start, tool))[1])
+            target = kinematics.pose_from_xyz_rpy(np.array(to[:3]) * 1e-3, rpy)
+            ref = references.line_to(start, target, kw["duration_s"], tool_m=tool,
+                                     branch=branch)
+        elif path is not None:
+            ref = references.parse_path(path, kw["duration_s"], tool_m=tool, branch=branch)
+        else:
+            if branch is not None:
+                raise _usage(args, "--branch applies to --to and --path, not --waypoints")
+            ref = references.MultiSegment(
+                q0=np.array(POSES["qz"] if q0 is None else q0),
+                waypoints=references.waypoints_from_csv(wp),
+                blend_s=references.DEFAULT_BLEND_S if blend is None else blend)
+        if blend is not None and wp is None:
+            raise _usage(args, "--blend applies to --waypoints only")
+    except ValueError as exc:  # IKError is a ValueError
+        raise _usage(args, f"{given[0]}: {_one_line(exc)}") from None
+    out["reference"] = ref
+    out["tool_m"] = ref.tool_m if hasattr(ref, "tool_m") else out.get("tool_m", (0, 0, 0))
+    return out
 
 
 def _controller_name(text: str) -> str:
@@ -1239,6 +1348,18 @@ def metrics_table(report: dict[str, Any]) -> str:
         vals = report["metrics"][key]
         lines.append(f"{label:22s}" + "".join(f"{v * scale:11.4g}" for v in vals)
                      + f"{report['overall'][key] * scale:11.4g}")
+    tool = report.get("tool")
+    if tool:
+        where = ("flange" if not any(tool["tool_m"]) else
+                 "tool point " + ",".join(f"{x * 1e3:g}" for x in tool["tool_m"]) + " mm")
+        lines.append(f"at the {where}:{'RMS':>11s}{'max':>11s}{'final':>11s}")
+        for label, kind in (("position error [mm]", "position_error_mm"),
+                            ("orientation error [deg]", "orientation_error_deg")):
+            lines.append(f"  {label:24s}" + "".join(
+                f"{tool[f'{k}_{kind}']:11.4g}" for k in ("rms", "max", "final")))
+    ref = report.get("reference")
+    if ref:
+        lines.insert(1, f"reference: {ref.get('label', ref['kind'])}")
     return "\n".join(lines)
 
 

@@ -92,7 +92,13 @@ SINGULAR_TOL: float = 1e-10
 class IKError(ValueError):
     """The target pose has no inverse-kinematics solution of the kind asked for (out of
     reach, singular, outside the joint limits, or the solver did not converge); the message
-    names the pose and why."""
+    names the pose and why. ``reason`` is the message without the pose; ``index`` the
+    failing pose's index in a batch (:func:`ik_solve`), else ``None``."""
+
+    def __init__(self, message: str, *, reason: str = "", index: int | None = None) -> None:
+        super().__init__(message)
+        self.reason = reason or message
+        self.index = index
 
 
 # --------------------------------------------------------------------------------------------
@@ -329,17 +335,17 @@ def _unreachable(t: NDArray[np.float64], r2: float, xr: float, pz: float,
     what = f"pose {describe_pose(t)}" if index is None else (
         f"pose {index} ({describe_pose(t)})")
     if r2 < _D * _D:
-        raise IKError(f"{what} is out of reach: its wrist centre is {math.sqrt(r2) * 1e3:.1f} "
-                      f"mm from the joint-1 axis, less than the shoulder offset d2 + d3 = "
-                      f"{_D * 1e3:.1f} mm")
-    if xr < SINGULAR_TOL:
-        raise IKError(f"{what} is singular: its wrist centre lies on the cylinder of radius "
-                      f"d2 + d3 = {_D * 1e3:.1f} mm about the joint-1 axis (shoulder "
-                      f"singularity: the left and right arms coincide)")
-    dist = math.hypot(xr, pz)
-    raise IKError(f"{what} is out of reach: its wrist centre is {dist * 1e3:.1f} mm from the "
-                  f"shoulder in the arm plane, outside [{abs(_A2 - _RHO) * 1e3:.1f}, "
-                  f"{(_A2 + _RHO) * 1e3:.1f}] mm")
+        why = (f"is out of reach: its wrist centre is {math.sqrt(r2) * 1e3:.1f} mm from the "
+               f"joint-1 axis, less than the shoulder offset d2 + d3 = {_D * 1e3:.1f} mm")
+    elif xr < SINGULAR_TOL:
+        why = (f"is singular: its wrist centre lies on the cylinder of radius d2 + d3 = "
+               f"{_D * 1e3:.1f} mm about the joint-1 axis (shoulder singularity: the left "
+               f"and right arms coincide)")
+    else:
+        why = (f"is out of reach: its wrist centre is {math.hypot(xr, pz) * 1e3:.1f} mm from "
+               f"the shoulder in the arm plane, outside [{abs(_A2 - _RHO) * 1e3:.1f}, "
+               f"{(_A2 + _RHO) * 1e3:.1f}] mm")
+    raise IKError(f"{what} {why}", reason=f"{describe_pose(t)} {why}", index=index)
 
 
 def joint_limits_rad() -> NDArray[np.float64]:

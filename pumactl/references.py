@@ -353,8 +353,9 @@ class CartesianReference(Reference):
         try:
             q = kin.ik_solve(poses, self.branch, self.tool_m)
         except kin.IKError as exc:
-            raise kin.IKError(f"{self.kind} reference: {exc}".replace(
-                "pose ", "the path's pose at sample ", 1)) from None
+            at = "" if exc.index is None else f" at t = {t[exc.index]:.3f} s"
+            raise kin.IKError(f"{self.kind} reference: the tool's pose{at} ({exc.reason})",
+                              reason=exc.reason) from None
         grid, q_grid = self._grid
         if q_grid is None:  # the grid itself: unwrap along it
             q[0] = kin.into_limits(q[0], params.JOINT_LIMITS_RAD)
@@ -410,7 +411,7 @@ class CartesianReference(Reference):
             raise kin.IKError(
                 f"{self.kind} reference on branch {self.branch!r}: at t = {grid[k]:.3f} s "
                 f"(pose {kin.describe_pose(poses[k])}) {params.JOINT_NAMES[j]} would turn at "
-                f"{abs(qd[k, j]):.2f} rad/s, over its limit {vmax[j]:.2f} rad/s"
+                f"{abs(qd[k, j]):.3f} rad/s, over its limit {vmax[j]:.2f} rad/s"
                 f"{_near_singularity(q[k])}; slow the path down or move it")
         # continuity: each step of q agrees with the trapezoid of q̇ (a branch flip or a
         # wrapped turn would not)
