@@ -987,7 +987,8 @@ def cmd_video(args: argparse.Namespace) -> int:
         r = runs[0]
         path = render.render_run_video(args.out, r.time_s, r.q, r.q_d,
                                        controller=label(r.controller),
-                                       scenario=r.scenario_name, options=options,
+                                       scenario=r.scenario_name, tool_m=r.tool_m,
+                                       options=options,
                                        overwrite=args.overwrite, progress=True)
     print(f"wrote video: {path}")
     return EXIT_OK
@@ -1000,6 +1001,9 @@ def cmd_view(args: argparse.Namespace) -> int:
     from pumactl.controllers.registry import BUILTIN
 
     config = _config(args)
+    if config.reference is not None:
+        raise _usage(args, "the live viewer follows jtraj(q0, qf) only: --to, --path and "
+                           "--waypoints work with simulate, bench and video")
     if not (math.isfinite(args.rate) and 0.0 < args.rate <= viewer.MAX_RATE):
         raise _usage(args, f"--rate must be in (0, {viewer.MAX_RATE:g}] simulated seconds per "
                            f"wall second, got {args.rate}")
@@ -1280,7 +1284,7 @@ def _simulate_extras(result: Any, args: argparse.Namespace) -> dict[str, str]:
         files["video"] = str(render_run_video(
             args.out / "run.mp4", result.time_s, result.q, result.q_d,
             controller=label(result.controller), scenario=result.scenario_name,
-            overwrite=args.overwrite))
+            tool_m=result.tool_m, overwrite=args.overwrite))
     files["html"] = str(_simulate_page(result, args))
     return files
 

@@ -70,6 +70,7 @@ from pumactl.frames import (
     resample,
 )
 from pumactl.io import clean_stale_partials, partial_name
+from pumactl.kinematics import tool_errors
 from pumactl.model import PAYLOAD_BODY, Payload, load_model
 from pumactl.provenance import usable_cores
 
@@ -748,14 +749,18 @@ class Overlay:
     Attributes:
         controller: controller label, e.g. ``"PD-CTC"`` or ``"FLC"``.
         scenario: scenario label, e.g. ``"payload"``.
-        show_error: show ``max |e|`` over the joints and joint 5's error [deg] (needs q_ref).
+        show_error: show ``max |e|`` over the joints and joint 5's error [deg], and the
+            error at the tool: position [mm] and orientation [deg] of the tool point
+            ``tool_m`` against the reference arm's (needs q_ref).
         legend: say what the ghost (and the payload) is.
+        tool_m: the tool point in the flange frame [m] (default the flange).
     """
 
     controller: str = ""
     scenario: str = ""
     show_error: bool = True
     legend: bool = True
+    tool_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
 
 def _font_file(name: str) -> str | None:
@@ -858,8 +863,10 @@ def _overlay_rows(overlay: Overlay, t: float, q: NDArray[np.float64],
     bottom_left: list[_Span] = []
     if overlay.show_error and q_ref is not None:
         e_deg = np.degrees(q_ref - q)
+        pos_mm, ori_deg = tool_errors(q, q_ref, overlay.tool_m)
         bottom_left += [(f"max|e| {np.max(np.abs(e_deg)):7.3f}°", text, False),
-                        (f"e5 {e_deg[4]:+7.3f}°", text, False)]
+                        (f"e5 {e_deg[4]:+7.3f}°", text, False),
+                        (f"tool {float(pos_mm):6.2f} mm {float(ori_deg):5.2f}°", text, False)]
     bottom_right: list[_Span] = []
     if overlay.legend:
         if ghost:
@@ -1186,6 +1193,7 @@ def render_run_video(
     options: VideoOptions | None = None,
     overwrite: bool = False,
     progress: ProgressArg = None,
+    tool_m: ArrayLike | None = None,
     **changes: Any,
 ) -> Path:
     """Render one run straight to a video file (frames are streamed, not kept in memory).
@@ -1200,6 +1208,8 @@ def render_run_video(
         progress: ``True`` for a tqdm bar, or ``callback(done, total)``; off by default.
         changes: :class:`VideoOptions` fields by name (e.g. ``fps=60``), replacing those of
             ``options``.
+        tool_m: the tool point of the overlay's tool error, in the flange frame [m] (default
+            the flange).
 
     Returns:
         The path written.
@@ -1211,12 +1221,12 @@ def render_run_video(
     """
     return render_comparison_video(
         path, [{"label": controller, "scenario": scenario, "time_s": time_s, "q": q,
-                "q_ref": q_ref, "model": model, "payload": payload}],
+                "q_ref": q_ref, "model": model, "payload": payload, "tool_m": tool_m}],
         _video_options(options, changes, "render_run_video"), overwrite=overwrite,
         progress=progress)
 
 
-_RUN_KEYS = ("label", "scenario", "time_s", "q", "q_ref", "model", "payload")
+_RUN_KEYS = ("label", "scenario", "time_s", "q", "q_ref", "model", "payload", "tool_m")
 
 
 def _run_field(run: Any, key: str) -> Any:
@@ -1364,8 +1374,10 @@ def _build_panels(spec: dict[str, Any]) -> list[_Panel]:
     panels: list[_Panel] = []
     try:
         for f, fits in zip(spec["fields"], spec["fits"], strict=True):
-            ov = Overlay(controller=str(f["label"] or ""), scenario=str(f["scenario"] or "")) \
-                if spec["overlay"] else None
+            tool = (0.0, 0.0, 0.0) if f.get("tool_m") is None else tuple(
+                float(x) for x in f["tool_m"])
+            ov = Overlay(controller=str(f["label"] or ""), scenario=str(f["scenario"] or ""),
+                         tool_m=tool) if spec["overlay"] else None
             panels.append(_Panel(f["model"], f["time_s"], f["q"], f["q_ref"], spec["times"],
                                  width=spec["width"], height=spec["height"],
                                  camera=spec["camera"], overlay=ov, ghost=spec["ghost"],

@@ -1,0 +1,89 @@
+"""The CLI's tool-space options: --to, --path, --waypoints, --tool, --branch, named poses."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+from conftest import run_cli
+
+from pumactl import kinematics as kin
+from pumactl.model import pose
+from pumactl.references import from_dict
+
+
+def test_path_circle_reports_the_reference_and_the_tool_errors(capsys):
+    code, out, err = run_cli(capsys, "simulate", "--path", "circle:r=80,z=150,laps=1",
+                             "--duration", "2", "--hold", "0.2", "--json")
+    assert code == 0, err
+    rep = json.loads(out)
+    ref = from_dict(rep["reference"])
+    assert ref.kind == "circle" and ref.radius_m == pytest.approx(0.08)
+    assert ref.centre_m == pytest.approx((0.5, 0.15, 0.15)) and ref.duration_s == 2.0
+    assert rep["q0_rad"] == pytest.approx(ref.q_start.tolist(), abs=0)
+    assert 0.0 < rep["tool"]["max_position_error_mm"] < 5.0
+
+
+def test_to_moves_the_tool_point_in_a_straight_line_from_qn(capsys):
+    code, out, err = run_cli(capsys, "simulate", "--to", "450,250,150,180,0,30", "--tool",
+                             "0,0,100", "--duration", "1.5", "--hold", "0.2", "--json")
+    assert code == 0, err
+    rep = json.loads(out)
+    ref = from_dict(rep["reference"])
+    start, end = np.array(ref.poses)
+    assert np.allclose(start, kin.fkine(pose("qn"), (0, 0, 0.1)), atol=1e-12)
+    assert np.allclose(end, kin.pose_from_xyz_rpy((0.45, 0.25, 0.15),
+                                                  np.radians([180, 0, 30])), atol=1e-12)
+    assert rep["tool"]["tool_m"] == pytest.approx([0, 0, 0.1])
+    assert np.allclose(kin.fkine(ref.q_end, (0, 0, 0.1)), end, atol=1e-9)
+
+
+def test_waypoints_from_a_csv_in_degrees(capsys, tmp_path):
+    f = tmp_path / "wp.csv"
+    f.write_text("j1,j2,j3,j4,j5,j6\n0,-90,90,0,0,0\n# a comment\n30,-45,180,0,45,0\n")
+    code, out, err = run_cli(capsys, "simulate", "--waypoints", str(f), "--blend", "0.3",
+                             "--q0", "qz", "--hold", "0.1", "--json")
+    assert code == 0, err
+    rep = json.loads(out)
+    ref = from_dict(rep["reference"])
+    assert ref.kind == "multi" and ref.blend_s == 0.3
+    assert np.allclose(ref.waypoints, np.radians([[0, -90, 90, 0, 0, 0], [30, -45, 180, 0, 45,
+                                                                           0]]))
+    assert rep["duration_s"] == pytest.approx(math.ceil(ref.duration_s / 1e-3) * 1e-3)
+
+
+def test_named_poses_in_q0_and_qf(capsys):
+    code, out, err = run_cli(capsys, "simulate", "--q0", "qn", "--qf", "qr", "--duration",
+                             "0.3", "--hold", "0.1", "--json")
+    assert code == 0, err
+    rep = json.loads(out)
+    assert rep["q0_rad"] == pytest.approx(pose("qn").tolist())
+    assert rep["qf_rad"] == pytest.approx(pose("qr").tolist())
+
+
+@pytest.mark.parametrize(("argv", "match"), [
+    (["--to", "2500,100,200"], "--to: cartesian reference: the tool's pose at t = "),
+    (["--path", "circle", "--q0", "qr"], "--q0 and --path clash"),
+    (["--to", "500,100,200", "--qf", "qr"], "--qf and --to clash"),
+    (["--path", "circle:q=3"], "unknown key 'q'"),
+    (["--path", "spiral"], "path kind must be one of"),
+    (["--path", "circle", "--branch", "xyz"], "branch must name the arm"),
+    (["--path", "circle", "--duration", "0.5"], "over its limit"),
+    (["--path", "circle", "--to", "500,100,200"], "give one of --to, --path and --waypoints"),
+    (["--branch", "lun"], "--branch needs --to, --path or --waypoints"),
+    (["--to", "1,2"], "expected X,Y,Z"),
+    (["--tool", "0,0"], "expected X,Y,Z"),
+])
+def test_bad_tool_space_options_are_usage_errors(capsys, argv, match):
+    code, _, err = run_cli(capsys, "simulate", *argv)
+    assert code == 2
+    assert match in err and "Traceback" not in err
+
+
+def test_a_bad_waypoints_file_names_the_line(capsys, tmp_path):
+    f = tmp_path / "wp.csv"
+    f.write_text("0,0,0,0,0,0\n1,2,3\n")
+    code, _, err = run_cli(capsys, "simulate", "--waypoints", str(f))
+    assert code == 2 and f"{f}, line 2: expected 6 finite angles in degrees" in err
