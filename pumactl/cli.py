@@ -863,8 +863,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     scenario = _scenario(args, args.scenario)
     from pumactl.replay import OUTPUT_NAMES as REPLAY_FILES
 
-    outputs = ["run.npz", "run.csv", "run.json", "tracking.png", "signals.png", "index.html",
-               *REPLAY_FILES] + (["run.mp4"] if args.video else [])
+    outputs = ["run.npz", "run.csv", "run.json", "tracking.png", "tool_path.png",
+               "signals.png", "index.html", *REPLAY_FILES] + (["run.mp4"] if args.video else [])
     if args.out is not None:
         prepare_output_dir(args.out, outputs, overwrite=args.overwrite)
     progress = None if args.json else _progress_bar("simulate")
@@ -1274,6 +1274,8 @@ def _simulate_extras(result: Any, args: argparse.Namespace) -> dict[str, str]:
         return files
     files["figure"] = str(plots.plot_tracking_and_error_overview(
         result, args.out / "tracking.png", overwrite=args.overwrite))
+    files["tool_figure"] = str(plots.plot_tool_path(
+        result, args.out / "tool_path.png", overwrite=args.overwrite))
     if result.signals:  # a torque law's internal signals (its signals())
         files["signals"] = str(plots.plot_signals(result, args.out / "signals.png",
                                                   overwrite=args.overwrite))

@@ -465,6 +465,85 @@ def plot_tracking_and_error_overview(result: Any, path: str | Path, *,
     return target
 
 
+def plot_tool_path(result: Any, path: str | Path, *, tool_m: ArrayLike | None = None,
+                   overwrite: bool = False, dpi: int = DEFAULT_DPI) -> Path:
+    """The tool's path and its error: the reference and the arm's tool point in 3-D (left),
+    their projection on the plane the path spans most (top right) and the position [mm] and
+    orientation [deg] errors at the tool along time (bottom right).
+
+    The figure ``pumactl simulate --out`` writes as ``tool_path.png`` (every run: the flange
+    moves in tool space whatever the reference).
+
+    Args:
+        result: a :class:`~pumactl.simulate.SimResult`.
+        path: output file.
+        tool_m: the tool point in the flange frame [m]; default the run's
+            (``result.tool_m``: a ``--tool``, or the Cartesian reference's).
+        overwrite: replace an existing file.
+        dpi: resolution [dots per inch].
+
+    Returns:
+        The written path.
+
+    Raises:
+        ValueError: bad ``result`` or ``path``.
+        FileExistsError: ``path`` exists and ``overwrite`` is false.
+    """
+    from pumactl.kinematics import fkine, tool_errors
+
+    _check_result(result)
+    tool = getattr(result, "tool_m", None) if tool_m is None else tool_m
+    t = np.asarray(result.time_s, dtype=float)
+    tip = fkine(result.q, tool)[:, :3, 3] * 1e3
+    ref = fkine(result.q_d, tool)[:, :3, 3] * 1e3
+    pos_mm, ori_deg = tool_errors(result.q, result.q_d, tool)
+    spread = np.ptp(ref, axis=0)
+    drop = int(np.argmin(spread))  # project along the axis the path spans least
+    a, b = (i for i in range(3) if i != drop)
+    names = "xyz"
+    with _figure(path, overwrite, (10.0, 5.6), dpi) as (fig, target):
+        grid = fig.add_gridspec(2, 2, width_ratios=(1.1, 1.0))
+        ax3 = fig.add_subplot(grid[:, 0], projection="3d")
+        ax3.plot(*ref.T, **REFERENCE_STYLE, label="reference")
+        ax3.plot(*tip.T, color=JOINT_COLORS[0], linewidth=1.6, label="tool")
+        ax3.scatter(*ref[0], color="0.2", s=18, label="start")
+        both = np.vstack([ref, tip])
+        mid = (both.max(axis=0) + both.min(axis=0)) / 2
+        half = max(float(np.max(np.ptp(both, axis=0))) / 2, 1.0)
+        ax3.set_xlim(mid[0] - half, mid[0] + half)  # equal scales: the true shape
+        ax3.set_ylim(mid[1] - half, mid[1] + half)
+        ax3.set_zlim(mid[2] - half, mid[2] + half)
+        ax3.set_box_aspect((1.0, 1.0, 1.0))
+        ax3.set_xlabel("x [mm]")
+        ax3.set_ylabel("y [mm]")
+        ax3.set_zlabel("z [mm]")
+        ax3.legend(loc="upper left")
+        ax_p = fig.add_subplot(grid[0, 1])
+        ax_p.plot(ref[:, a], ref[:, b], **REFERENCE_STYLE)
+        ax_p.plot(tip[:, a], tip[:, b], color=JOINT_COLORS[0], linewidth=1.6)
+        ax_p.set_xlabel(f"{names[a]} [mm]")
+        ax_p.set_ylabel(f"{names[b]} [mm]")
+        ax_p.set_aspect("equal", adjustable="datalim")
+        ax_p.set_title(f"projection on the {names[a]}{names[b]} plane")
+        ax_e = fig.add_subplot(grid[1, 1])
+        ax_e.plot(t, pos_mm, color=JOINT_COLORS[0],
+                  label=f"position (RMS {np.sqrt(np.mean(pos_mm**2)):.3g} mm)")
+        ax_e.set_ylabel("position error [mm]")
+        ax_e.set_xlabel("time t [s]")
+        ax_e.set_xlim(t[0], t[-1])
+        ax_o = ax_e.twinx()
+        ax_o.plot(t, ori_deg, color=JOINT_COLORS[3],
+                  label=f"orientation (RMS {np.sqrt(np.mean(ori_deg**2)):.3g}°)")
+        ax_o.set_ylabel("orientation error [deg]")
+        lines = ax_e.get_legend_handles_labels()
+        more = ax_o.get_legend_handles_labels()
+        ax_e.legend(lines[0] + more[0], lines[1] + more[1], loc="best")
+        where = "flange" if tool is None or not np.any(tool) else (
+            "tool point " + ",".join(f"{x * 1e3:g}" for x in np.asarray(tool)) + " mm")
+        fig.suptitle(f"Path and error at the {where} — {_heading(result)}")
+    return target
+
+
 def plot_comparison(results: Sequence[Any], path: str | Path, joint: int = 4, *,
                     error_scale: str = "linear", overwrite: bool = False,
                     dpi: int = DEFAULT_DPI) -> Path:

@@ -87,3 +87,28 @@ def test_a_bad_waypoints_file_names_the_line(capsys, tmp_path):
     f.write_text("0,0,0,0,0,0\n1,2,3\n")
     code, _, err = run_cli(capsys, "simulate", "--waypoints", str(f))
     assert code == 2 and f"{f}, line 2: expected 6 finite angles in degrees" in err
+
+
+def test_simulate_out_writes_the_tool_path_figure(capsys, tmp_path):
+    code, out, err = run_cli(capsys, "simulate", "--path", "square:side=100", "--duration",
+                             "2", "--hold", "0.1", "--out", str(tmp_path), "--json")
+    assert code == 0, err
+    files = json.loads(out)["files"]
+    png = tmp_path / "tool_path.png"
+    assert files["tool_figure"] == str(png) and png.stat().st_size > 10_000
+
+
+def test_the_video_overlay_states_the_error_at_the_tool():
+    from pumactl import render
+
+    q_d = np.array(pose("qn"))
+    q = q_d.copy()
+    q[0] += 0.001  # j1 off by 1 mrad: the tool moves 2·ρ·sin(0.0005) and turns 0.057°
+    tool = (0.0, 0.0, 0.1)
+    rows = render._overlay_rows(render.Overlay("PD-CTC", "nominal", tool_m=tool), 1.0, q,
+                                q_d, True, False)
+    text = " ".join(span[0] for row in rows for side in row for span in side)
+    pos, ori = kin.tool_errors(q, q_d, tool)
+    assert f"tool {float(pos):6.2f} mm {float(ori):5.2f}°" in text
+    rho = np.hypot(*kin.fkine(q_d, tool)[:2, 3])
+    assert float(pos) == pytest.approx(2e3 * rho * math.sin(0.0005), rel=1e-9)
