@@ -900,6 +900,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
         bench_report,
         rows_to_markdown,
         run_matrix,
+        tool_rows_to_markdown,
         write_matrix,
     )
 
@@ -926,6 +927,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
         _print_json(args, {"rows": rows, "files": files})
     else:
         print(rows_to_markdown(rows), end="")
+        print("\nErrors at the tool:\n" + tool_rows_to_markdown(rows), end="")
         for kind, path in files.items():
             print(f"wrote {kind}: {path}")
     return EXIT_OK

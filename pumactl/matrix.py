@@ -145,6 +145,21 @@ def rows_to_markdown(rows: Sequence[dict[str, Any]]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def tool_rows_to_markdown(rows: Sequence[dict[str, Any]]) -> str:
+    """A Markdown table of the errors at the tool (each row's report ``tool`` block):
+    position [mm] and orientation [deg], RMS and largest, one line per (scenario, controller).
+    """
+    lines = ["| scenario | controller | RMS position [mm] | max position [mm] | "
+             "RMS orientation [deg] | max orientation [deg] |", "|" + "---|" * 6]
+    for r in rows:
+        t = r["tool"]
+        lines.append(f"| {r['scenario']} | {label(r['controller'])} | "
+                     f"{t['rms_position_error_mm']:.4g} | {t['max_position_error_mm']:.4g} | "
+                     f"{t['rms_orientation_error_deg']:.4g} | "
+                     f"{t['max_orientation_error_deg']:.4g} |")
+    return "\n".join(lines) + "\n"
+
+
 def write_matrix(rows: Sequence[dict[str, Any]], out_dir: str | Path, *,
                  overwrite: bool = False, bars: bool = True) -> dict[str, Path]:
     """Write ``results.csv``, ``results.json``, ``results.md`` and the RMS bar chart."""
@@ -176,6 +191,10 @@ def bench_report(out: Path, rows: list[dict[str, Any]], *, runs: Sequence[Any] =
                         + paragraph("Degrees in this table; the CSV and JSON files carry "
                                     "radians.")
                         + file_links(["results.csv", "results.json", "results.md"])),
+                Section("Errors at the tool", markdown_table(tool_rows_to_markdown(rows))
+                        + paragraph("Position of the flange (or the run's tool point) against "
+                                    "the reference arm's, and the angle between their "
+                                    "orientations.")),
                 Section("RMS error", figure("rms_error_bars.png",
                                             "RMS error per controller and scenario",
                                             wide=True))]
