@@ -481,7 +481,7 @@ def _reference(args: argparse.Namespace, kw: dict[str, Any]) -> dict[str, Any]:
         if blend is not None and wp is None:
             raise _usage(args, "--blend applies to --waypoints only")
     except ValueError as exc:  # IKError is a ValueError
-        raise _usage(args, f"{given[0]}: {_one_line(exc)}") from None
+        raise _usage(args, f"{given[0]}: {one_line(exc)}") from None
     out["reference"] = ref
     out["tool_m"] = ref.tool_m if hasattr(ref, "tool_m") else out.get("tool_m", (0, 0, 0))
     return out
