@@ -8,6 +8,7 @@ Angles on the command line are in degrees only where an option says so; everythi
 from __future__ import annotations
 
 import argparse
+import math
 import re
 import sys
 from collections.abc import Sequence
@@ -641,8 +642,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--fps", type=float, default=30.0, help="frames per second (default 30)")
     p.add_argument("--no-shadows", action="store_true",
                    help="turn shadows off (about twice as fast in software rendering)")
-    p.add_argument("--out", type=Path, default=Path("out/run.mp4"), metavar="FILE",
-                   help="output MP4 (default out/run.mp4)")
+    p.add_argument("--out", type=Path, default=None, metavar="FILE",
+                   help="output MP4 (default out/compare_SCENARIO.mp4 with --compare, else "
+                        "out/CONTROLLER_SCENARIO.mp4)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing file")
     p.set_defaults(func=cmd_video)
 
@@ -796,8 +798,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--batch", type=int, default=DEFAULT_BATCH, metavar="K",
                    help=f"trials proposed per round, run together (default {DEFAULT_BATCH})")
     _add_execution(p, "batch runs each round's runs in lockstep; see sweep --help")
-    p.add_argument("--out", type=Path, required=True, metavar="DIR",
-                   help="output directory (an existing tune with the same settings resumes)")
+    p.add_argument("--out", type=Path, default=None, metavar="DIR",
+                   help="output directory (default out/tune_CONTROLLER; an existing tune with "
+                        "the same settings resumes)")
     p.add_argument("--overwrite", action="store_true",
                    help="start afresh when DIR holds a tune with other settings")
     p.add_argument("--json", action="store_true",
@@ -958,6 +961,8 @@ def cmd_video(args: argparse.Namespace) -> int:
     controllers = list(PAPER_CONTROLLERS) if args.compare else \
         [_controller(args, args.controller)]
     params = _gains(args, controllers)
+    if args.out is None:  # a name that says what the video shows
+        args.out = Path("out") / video_name(controllers[0], args.scenario, args.compare)
     if args.out.suffix.lower() not in (".mp4", ".mov", ".mkv"):
         raise UsageError(f"pumactl video: --out must end in .mp4, .mov or .mkv, got {args.out}")
     for opt, value in (("--width", args.width), ("--height", args.height)):
@@ -978,7 +983,14 @@ def cmd_video(args: argparse.Namespace) -> int:
     from pumactl import render
 
     scenario = _scenario(args, args.scenario)
+    def say(msg: str) -> None:  # one line per slow stage; the frames get a bar on a terminal
+        print(f"pumactl video: {msg}", file=sys.stderr, flush=True)
+
+    say(f"simulating {', '.join(label(c) for c in controllers)} in {args.scenario}")
     runs = [simulate(c, scenario, config, gains=params.get(c)) for c in controllers]
+    n_frames = len(render.frame_times(runs[0].time_s, args.fps))
+    say(f"rendering {n_frames} frames of {len(runs)} panel{'s' if len(runs) > 1 else ''} "
+        f"({args.width} × {args.height} px each) into {args.out}")
     options = render.VideoOptions(fps=args.fps, width=args.width, height=args.height,
                                   camera=args.camera, shadows=not args.no_shadows,
                                   inset=args.inset, framing=not args.fixed_camera)
@@ -994,6 +1006,14 @@ def cmd_video(args: argparse.Namespace) -> int:
                                        overwrite=args.overwrite, progress=True)
     print(f"wrote video: {path}")
     return EXIT_OK
+
+
+def video_name(controller: str, scenario: str, compare: bool) -> str:
+    """``pumactl video``'s default file name: ``compare_SCENARIO.mp4`` or
+    ``CONTROLLER_SCENARIO.mp4`` (characters other than letters, digits, ``.+-`` become
+    ``_``, e.g. for ``package.module:ClassName``)."""
+    stem = f"compare_{scenario}" if compare else f"{controller}_{scenario}"
+    return re.sub(r"[^\w.+-]", "_", stem) + ".mp4"
 
 
 def cmd_view(args: argparse.Namespace) -> int:
@@ -1144,6 +1164,8 @@ def cmd_tune(args: argparse.Namespace) -> int:
     from pumactl.tune import tune
 
     args.controller = _controller(args, args.controller)
+    if args.out is None:  # as bench and study have theirs
+        args.out = Path("out") / re.sub(r"[^\w.+-]", "_", f"tune_{args.controller}")
     _check_timing(args)
     if args.trials < 1:
         raise _usage(args, f"--trials must be >= 1, got {args.trials}")
@@ -1170,7 +1192,7 @@ def cmd_tune(args: argparse.Namespace) -> int:
                       hold_s=args.hold, chatter_bound_nm=args.chatter_bound,
                       saturation_bound=args.saturation_bound, backend=args.backend,
                       workers=args.workers, batch=args.batch, overwrite=args.overwrite,
-                      progress=lambda d, n, b: bar.update_to(d, f"best {b:.4g} rad"))
+                      progress=lambda d, n, b: bar.update_to(d, f"best {math.degrees(b):.4g} deg"))
     finally:
         bar.close()
     if args.json:
@@ -1180,8 +1202,14 @@ def cmd_tune(args: argparse.Namespace) -> int:
         print(f"{result.controller}: best of {len(result.trials)} trials: {ps}")
         feasible = "yes" if result.feasible else \
             "NO (no trial met the constraints; the least-violating one is reported)"
-        print(f"objective {result.objective:.6g} rad (default {result.default_objective:.6g}"
-              f" rad); feasible: {feasible}")
+        # degrees, as the convergence plot; best_params.json keeps radians
+        default = f"{math.degrees(result.default_objective):.6g} deg" \
+            if result.summary["default_feasible"] else "infeasible"
+        print(f"objective (mean RMS error) {math.degrees(result.objective):.6g} deg "
+              f"(defaults: {default}); feasible: {feasible}")
+        if result.summary["best_trial"] == 0:
+            print(f"no trial beat the defaults (trial 0): the defaults are reported; more "
+                  f"--trials (here {args.trials}) or other --scenarios may find better")
         for kind, path in result.files.items():
             print(f"wrote {kind}: {path}")
     return EXIT_OK

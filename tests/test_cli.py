@@ -198,6 +198,25 @@ def test_video_command_writes_a_decodable_mp4(tmp_path, capsys):
     assert pixels[-1].std() > 10
 
 
+def test_video_names_its_file_after_what_it_shows_and_says_what_it_does(tmp_path, capsys,
+                                                                       monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    short = ("--duration", "0.2", "--hold", "0.1", "--width", "96", "--height", "72",
+             "--no-shadows")
+    code, out, err = run(capsys, "video", "--compare", "--scenario", "payload", *short)
+    assert code == 0, err
+    assert (tmp_path / "out" / "compare_payload.mp4").stat().st_size > 0
+    assert out.strip() == f"wrote video: {tmp_path / 'out' / 'compare_payload.mp4'}"
+    lines = err.strip().splitlines()  # progress, on stderr, before each slow stage
+    assert lines[0] == "pumactl video: simulating PD-CTC, PID-CTC, FLC in payload"
+    assert lines[1].startswith("pumactl video: rendering 10 frames of 3 panels (96 × 72 px")
+    code, _, _ = run(capsys, "video", "--controller", "flc", *short)
+    assert code == 0 and (tmp_path / "out" / "flc_disturbance+payload.mp4").is_file()
+    # a second video of another kind does not collide with the first
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == [
+        "compare_payload.mp4", "flc_disturbance+payload.mp4"]
+
+
 def test_surface_command_writes_its_figures(tmp_path, capsys):
     code, out, _ = run(capsys, "surface", "--rules", "diagonal", "--out", str(tmp_path))
     assert code == 0

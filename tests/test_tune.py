@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 import os
 import signal
 import subprocess
@@ -199,3 +200,17 @@ def test_bad_params_files_for_simulate_are_one_line_and_exit_2(capsys, tmp_path,
     code, out, err = run_cli(capsys, "simulate", "--controller", "pd", "--params", str(path),
                           "--duration", "0.2", "--hold", "0")
     assert code == 2 and len(err.strip().splitlines()) == 1 and match in err, err
+
+
+def test_tune_has_a_default_folder_reports_degrees_and_says_when_the_defaults_won(
+        capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    code, out, err = run_cli(capsys, "tune", "--controller", "pd", "--trials", "1", *FAST_CLI)
+    assert code == 0, err
+    best = json.loads((tmp_path / "out" / "tune_pd" / "best_params.json").read_text())
+    assert best["best_trial"] == 0  # one trial: the defaults themselves
+    deg = f"{math.degrees(best['objective']):.6g} deg"
+    # on ideal hardware the defaults' chatter breaks the bound: said, not a 700° "objective"
+    assert not best["default_feasible"]
+    assert f"objective (mean RMS error) {deg} (defaults: infeasible); feasible: NO" in out
+    assert "no trial beat the defaults (trial 0): the defaults are reported" in out
