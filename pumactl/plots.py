@@ -1017,7 +1017,7 @@ def plot_convergence(trials: Sequence[int], objective: Sequence[float],
                    edgecolors="black", linewidths=1.5, label="trial 0: the defaults", zorder=5)
         ax.set_xlabel("trial")
         ax.set_ylabel("objective: mean RMS error [deg]")
-        ax.legend(loc="upper right", fontsize=9)
+        fig.legend(loc="outside right upper", fontsize=9)  # beside the axes: hides no trial
         ax.set_title(title, fontsize=11)
     return target
 
@@ -1056,19 +1056,15 @@ def plot_pareto(points: Mapping[str, tuple[ArrayLike, ArrayLike]], path: str | P
                     front_y.append(y[i])
             ax.step(front_x, front_y, where="post", color=colour, linewidth=2.2,
                     label=controller_label(name))
-        for b in bounds:
-            ax.axvline(b, color="0.3", linestyle=":", linewidth=1.2)
-            ax.annotate(f"chatter bound {b:g} N·m", (b, 0.98),
-                        xycoords=("data", "axes fraction"), xytext=(-4, 0),
-                        textcoords="offset points", fontsize=9, rotation=90, ha="right",
-                        va="top", bbox={"facecolor": "white", "alpha": 0.8,
-                                        "edgecolor": "none", "pad": 1.0})
+        for i, b in enumerate(bounds):  # named in the legend, not written over the points
+            ax.axvline(b, color="0.3", linestyle=(":", "--", "-.")[i % 3], linewidth=1.2,
+                       label=f"chatter bound {b:g} N·m")
         ax.set_xscale("log")
         ax.set_yscale("log")
         ax.set_xlabel("torque chatter, worst training run [N·m]")
         ax.set_ylabel("objective: mean RMS error [deg]")
-        if ax.get_legend_handles_labels()[0]:
-            ax.legend(loc="upper right")
+        if any(not lab.startswith("chatter bound") for lab in ax.get_legend_handles_labels()[1]):
+            fig.legend(loc="outside right upper", fontsize=9)  # beside the axes
         else:
             ax.text(0.5, 0.5, "no trial within the saturation bound", ha="center",
                     transform=ax.transAxes)

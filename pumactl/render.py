@@ -882,7 +882,7 @@ def _overlay_rows(overlay: Overlay, t: float, q: NDArray[np.float64],
 
 INSETS = ("wrist",)
 """Close-up insets a panel can carry (``inset=``)."""
-INSET_LABELS = {"wrist": "wrist close-up (joints 4-6)"}
+INSET_LABELS = {"wrist": "wrist close-up"}
 """What each inset's label says."""
 
 

@@ -320,3 +320,44 @@ def test_texts_stay_inside_the_figure_and_legends_clear_the_title(
         box = leg.get_window_extent(renderer)
         assert inside(box), "legend outside the figure"
         assert not box.overlaps(title_box), "legend hits the title"
+
+
+def _figures(monkeypatch) -> list:
+    """Every matplotlib Figure the plotting module makes from now on."""
+    made = []
+
+    class Recorded(plots.Figure):
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, **kwargs)
+            made.append(self)
+
+    monkeypatch.setattr(plots, "Figure", Recorded)
+    return made
+
+
+def _legend_clear_of_the_axes(fig) -> None:
+    renderer = fig.canvas.get_renderer()
+    ax = fig.axes[0]
+    legends = [*fig.legends, *([ax.get_legend()] if ax.get_legend() else [])]
+    assert legends, "no legend"
+    box = ax.get_window_extent(renderer)
+    for legend in legends:
+        assert not legend.get_window_extent(renderer).overlaps(box)
+
+
+def test_convergence_and_pareto_legends_cover_no_data(tmp_path, monkeypatch) -> None:
+    made = _figures(monkeypatch)
+    rng = np.random.default_rng(0)
+    n = 40
+    objective = np.abs(rng.normal(0.02, 0.01, n))
+    plots.plot_convergence(np.arange(n), objective, objective < 0.035,
+                           tmp_path / "convergence.png", title="t")
+    _legend_clear_of_the_axes(made[-1])
+    points = {c: (rng.uniform(0.1, 2.0, 30), rng.uniform(0.001, 0.1, 30))
+              for c in ("pd", "pid", "flc")}
+    plots.plot_pareto(points, tmp_path / "pareto.png", title="t", bounds=(0.5, 1.0))
+    fig = made[-1]
+    _legend_clear_of_the_axes(fig)
+    labels = [t.get_text() for t in fig.legends[0].get_texts()]
+    assert "chatter bound 0.5 N·m" in labels and "chatter bound 1 N·m" in labels
+    assert not fig.axes[0].texts  # no label written over the points
