@@ -355,3 +355,13 @@ def test_cli_simulate_out_draws_a_laws_signals(tmp_path) -> None:
     assert (out / "signals.png").stat().st_size > 10_000
     header = (out / "run.csv").read_text().splitlines()[0].split(",")
     assert "sig_e_max" in header and "sig_e_0" in header
+
+
+@pytest.mark.parametrize("controller", ["pdg", PLUGIN])
+def test_cli_tune_tunes_a_torque_law_in_a_fresh_process(tmp_path, controller) -> None:
+    p = _cli("tune", "--controller", controller, "--trials", "2", "--scenarios", "nominal",
+             "--duration", "0.3", "--hold", "0.1", "--out", str(tmp_path), "--json")
+    assert p.returncode == 0, p.stderr
+    best = json.loads((tmp_path / "best_params.json").read_text())
+    assert best["controller"] == controller and set(best["params"]) == {
+        t for t in (("kp", "kd") if controller == "pdg" else ("kp", "kv"))}
