@@ -130,6 +130,17 @@ class RigidBodyRegressor:
         y += plus
         return y
 
+    def rigid_bias(self, q: ArrayLike, qd: ArrayLike) -> NDArray[np.float64]:
+        """``C(q, q̇)·q̇ + g(q)`` [N·m] (nv,) of the model's own ``θ`` (``nonLinearEffects``)."""
+        return self._pin.nonLinearEffects(
+            self.model, self.data, np.asarray(q, dtype=np.float64),
+            np.asarray(qd, dtype=np.float64)).copy()
+
+    def gravity(self, q: ArrayLike) -> NDArray[np.float64]:
+        """``g(q)`` [N·m] (nv,) of the model's own ``θ`` (``computeGeneralizedGravity``)."""
+        return self._pin.computeGeneralizedGravity(
+            self.model, self.data, np.asarray(q, dtype=np.float64)).copy()
+
     def coriolis(self, q: ArrayLike, qd: ArrayLike) -> NDArray[np.float64]:
         """Pinocchio's Christoffel-consistent ``C(q, q̇)`` (nv, nv) [kg·m²/s]
         (``computeCoriolisMatrix``)."""

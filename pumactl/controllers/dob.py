@@ -1,0 +1,130 @@
+"""Computed torque with a disturbance observer: the generalized-momentum observer.
+
+The observer (A. De Luca and R. Mattone, "Sensorless robot collision detection and hybrid
+force/motion control", ICRA 2005; S. Haddadin, A. De Luca, A. Albu-Schäffer, "Robot
+collisions: a survey on detection, isolation, and identification", IEEE T-RO 33(6), 2017,
+§IV) is a nonlinear disturbance observer in the sense of Chen, Ballance, Gawthrop and
+O'Reilly (IEEE TIE 47(4), 2000) — the estimate follows the true disturbance through a
+first-order low-pass filter — built on the momentum ``p = M(q)q̇``, so it needs neither
+``q̈`` nor ``M⁻¹``. For the plant ``M(q)q̈ + C(q, q̇)q̇ + g(q) + f(q̇) = τ + τ_d`` (``τ_d``
+*added* to the generalised forces) and ``Ṁ = C + Cᵀ`` (Christoffel ``C``),
+``ṗ = τ + τ_d + Cᵀq̇ − g − f``, and the observer
+
+    r(t) = K_O·[ p(t) − p(0) − ∫₀ᵗ (τ + Cᵀ(q, q̇)q̇ − g(q) − f(q̇) + r) dt ]      [N·m]
+
+obeys ``ṙ = K_O·(τ_d − r)``: ``r = d̂`` is ``τ_d`` seen through ``Q(s) = K_O/(s + K_O)`` per
+joint, whatever ``M(q)`` is (exactly so with an exact model; model errors enter ``d̂`` as a
+disturbance, which is what it is for). The control law is computed torque minus the estimate:
+
+    τ = M̂(q)·(q̈_d + K_p·e + K_v·ė) + N̂(q, q̇) − d̂                                   [N·m]
+
+with ``e = q_d − q``, ``ė = qd_d − qd``. Under a constant ``τ_d`` and an exact model, ``d̂ →
+τ_d`` and the loop becomes PD-CTC's, so the steady error goes to zero (tested: estimate
+within 1 % of the paper's ``τ_d``, ``|e| < 1e-6`` rad, ideal hardware).
+
+Discrete form, at the control period ``T``: at sample ``k``, ``r_k = K_O·(p_k − p_0 − I_k)``,
+``τ_k`` as above with ``d̂ = r_k``, then ``I_{k+1} = I_k + T·(τ_k + C_kᵀq̇_k − g_k − f_k +
+r_k)`` (``τ_k`` is the torque held over the next period; stable for ``K_O·T < 2``; at rest
+the fixed point ``r = τ_d`` is exact). ``M``, ``C``, ``g`` come from Pinocchio
+(:mod:`pumactl.regressor`) on the nominal model, ``f`` is the nominal friction
+(``bias − Cq̇ − g``; zero on the paper's friction-free arm).
+
+Defaults: ``K_p = 100 s⁻²``, ``K_v = 20 s⁻¹`` (PD-CTC's) and ``K_O = 50 s⁻¹`` (a 20 ms
+observer time constant, five times faster than the 10 rad/s tracking loop).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from pumactl._validate import vector
+from pumactl.controllers.linear import DEFAULT_KP, DEFAULT_KV
+from pumactl.controllers.torque import NominalModel, Reference, TorqueLaw
+
+__all__ = ["DEFAULT_DOB_KO", "DisturbanceObserverLaw"]
+
+DEFAULT_DOB_KO: float = 50.0
+"""Default observer gain K_O [1/s] (the bandwidth of ``Q(s) = K_O/(s + K_O)``)."""
+
+
+class DisturbanceObserverLaw(TorqueLaw):
+    """Computed torque minus the momentum observer's disturbance estimate (see the module).
+
+    Args:
+        kp: ``K_p`` [1/s²], scalar or 6 values, ≥ 0.
+        kv: ``K_v`` [1/s], scalar or 6 values, ≥ 0.
+        k_o: observer gain ``K_O`` [1/s], scalar or 6 values, ≥ 0 (0: no observer, plain
+            PD-CTC).
+
+    Raises:
+        ValueError: a bad value (names it).
+    """
+
+    name = "dob"
+    label = "CTC + DOB"
+
+    def __init__(self, kp: ArrayLike = DEFAULT_KP, kv: ArrayLike = DEFAULT_KV,
+                 k_o: ArrayLike = DEFAULT_DOB_KO) -> None:
+        self.kp = vector("kp", kp, nonnegative=True)
+        self.kv = vector("kv", kv, nonnegative=True)
+        self.k_o = vector("k_o", k_o, nonnegative=True)
+        self.d_hat = np.zeros(6)
+        """The disturbance estimate ``d̂`` [N·m] of the last sample."""
+        self._reg: Any = None
+        self._reg_of: Any = None
+        self._friction = False
+        self._integral = np.zeros(6)
+        self._p0: NDArray[np.float64] | None = None
+        self._acc = np.zeros(6)
+        self._tmp = np.zeros(6)
+
+    def reset(self, model: NominalModel) -> None:
+        from pumactl.model import has_friction
+        from pumactl.regressor import RigidBodyRegressor
+
+        if self._reg_of is not model.mjmodel:
+            self._reg = RigidBodyRegressor(model.mjmodel)
+            self._reg_of = model.mjmodel
+        self._friction = has_friction(model.mjmodel)
+        self._integral[:] = 0.0
+        self._p0 = None
+        self.d_hat[:] = 0.0
+
+    def torque(self, t: float, q: NDArray[np.float64], qd: NDArray[np.float64],
+               ref: Reference, model: NominalModel,
+               out: NDArray[np.float64]) -> NDArray[np.float64]:
+        if self._reg_of is not model.mjmodel:
+            self.reset(model)
+        reg, acc, tmp = self._reg, self._acc, self._tmp
+        p = reg.mass_matrix(q) @ qd                          # p = M(q)·q̇
+        beta = reg.coriolis(q, qd).T @ qd                    # Cᵀq̇ − g − f
+        beta -= reg.gravity(q)
+        if self._friction:
+            beta -= model.bias(q, qd) - reg.rigid_bias(q, qd)
+        if self._p0 is None:
+            self._p0 = p
+        np.subtract(p, self._p0, out=tmp)
+        tmp -= self._integral
+        np.multiply(self.k_o, tmp, out=self.d_hat)          # r = K_O(p − p0 − I)
+        np.subtract(ref.q, q, out=acc)
+        acc *= self.kp
+        np.subtract(ref.qd, qd, out=tmp)
+        tmp *= self.kv
+        acc += tmp
+        acc += ref.qdd                                       # q̈_d + K_p·e + K_v·ė
+        np.subtract(model.inverse(q, qd, acc), self.d_hat, out=out)
+        tmp[:] = out
+        tmp += beta
+        tmp += self.d_hat
+        tmp *= model.control_period_s
+        self._integral += tmp                                # I += T(τ + Cᵀq̇ − g − f + r)
+        return out
+
+    def params(self) -> dict[str, Any]:
+        return {"kp": self.kp.tolist(), "kv": self.kv.tolist(), "k_o": self.k_o.tolist()}
+
+    def signals(self) -> dict[str, Any]:
+        return {"d_hat": self.d_hat.copy()}
