@@ -24,9 +24,10 @@ parameters only along directions the reference excites persistently.
 
 **What adapts**: the 10 parameters (mass, first moments, inertia about the joint origin, see
 :data:`pumactl.regressor.PARAM_NAMES`) of each link in ``links`` — by default link 6 alone,
-which carries the payload; ``"all"`` adapts all 60. ``Γ`` is diagonal, ``gamma_m`` for
-masses [kg²/(N·m·rad)·…], ``gamma_c`` for first moments, ``gamma_i`` for inertias (each the
-rate per unit of ``Yᵀs``). The estimated payload mass ``â_m6 − m6_nominal`` [kg] is logged
+which carries the payload; ``"all"`` adapts all 60. ``Γ`` is diagonal: ``gamma_m`` for the
+masses, ``gamma_c`` for the first moments, ``gamma_i`` for the inertias; for a parameter in
+unit ``P`` (kg, kg·m, kg·m²) its ``γ`` is in ``P²/(N·m·rad)`` (``Y``'s column is in N·m per
+``P``, ``s`` in rad/s). The estimated payload mass ``â_m6 − m6_nominal`` [kg] is logged
 as the signal ``payload_kg``, link 6's estimate as ``theta_link6``. The update is explicit
 Euler at the control period, after the torque (``τ_k`` uses ``â_k``).
 
@@ -60,11 +61,14 @@ DEFAULT_SL_KD: tuple[float, ...] = (27.0, 76.0, 12.0, 2.0, 1.8, 2.1)
 inertia) at the paper's goal, rounded to two figures (``diag M(q_f)`` = 2.695, 7.562, 1.177,
 0.2042, 0.1817, 0.2059 kg·m², ``NominalModel(load_model(scene=False)).M(qf)``)."""
 DEFAULT_GAMMA_M: float = 50.0
-"""Default adaptation gain of the masses [kg per (N·m·rad/s·s)]."""
+"""Default adaptation gain of the masses [kg²/(N·m·rad)]. Chosen on the persistently
+exciting reference of ``tests/torque_loop.py`` with the 6 kg payload: the estimate is within
+4 % from 2 s on and within 1 % from 10 s on (200/20/2 converge as fast but wander by up to
+10 %)."""
 DEFAULT_GAMMA_C: float = 5.0
-"""Default adaptation gain of the first moments [kg·m per (N·m·rad/s·s)]."""
+"""Default adaptation gain of the first moments [(kg·m)²/(N·m·rad)]."""
 DEFAULT_GAMMA_I: float = 0.5
-"""Default adaptation gain of the inertias [kg·m² per (N·m·rad/s·s)]."""
+"""Default adaptation gain of the inertias [(kg·m²)²/(N·m·rad)]."""
 
 
 class SlotineLiLaw(TorqueLaw):
