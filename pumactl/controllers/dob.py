@@ -31,6 +31,14 @@ the fixed point ``r = τ_d`` is exact). ``M``, ``C``, ``g`` come from Pinocchio
 
 Defaults: ``K_p = 100 s⁻²``, ``K_v = 20 s⁻¹`` (PD-CTC's) and ``K_O = 50 s⁻¹`` (a 20 ms
 observer time constant, five times faster than the 10 rad/s tracking loop).
+
+**Noise**: ``d̂`` contains ``K_O·M(q)·q̇`` of the *measured* velocity, unfiltered, so on the
+``puma`` hardware profile (quantised encoders, estimated velocity) the observer passes velocity
+noise into the torque. Measured (``pumactl simulate --controller dob --scenario payload
+--hardware puma``, largest per-joint torque chatter, 20 Hz high-pass RMS): 1.31, 1.76, 2.22,
+3.13 N·m for ``K_O`` = 10, 20, 30, 50 s⁻¹ against PD-CTC's 0.86 N·m, while the RMS error
+falls from 2.9e-3 to 6.1e-4 rad (PD-CTC: 0.1 rad). The tuner's default chatter bound (1 N·m)
+therefore rules the default out on ``puma``; tuning trades ``K_O`` against chatter.
 """
 
 from __future__ import annotations

@@ -51,6 +51,7 @@ from typing import Any
 import numpy as np
 
 from pumactl._validate import short_repr
+from pumactl.controllers import adaptive, dob, smc
 from pumactl.controllers.base import LawError, OuterLoopLaw
 from pumactl.controllers.linear import DEFAULT_KI, DEFAULT_KP, DEFAULT_KV, PDLaw, PIDLaw
 from pumactl.controllers.pdg import DEFAULT_PDG_KD, DEFAULT_PDG_KP, PDGravityLaw
@@ -287,6 +288,23 @@ def _defaults_pdg() -> dict[str, Any]:
     return {"kp": list(DEFAULT_PDG_KP), "kd": list(DEFAULT_PDG_KD)}
 
 
+def _defaults_smc() -> dict[str, Any]:
+    return {"lam": smc.DEFAULT_SMC_LAMBDA, "k": smc.DEFAULT_SMC_K, "phi": smc.DEFAULT_SMC_PHI}
+
+
+def _defaults_pbc() -> dict[str, Any]:
+    return {"lam": adaptive.DEFAULT_SL_LAMBDA, "kd": list(adaptive.DEFAULT_SL_KD)}
+
+
+def _defaults_adaptive() -> dict[str, Any]:
+    return {**_defaults_pbc(), "gamma_m": adaptive.DEFAULT_GAMMA_M,
+            "gamma_c": adaptive.DEFAULT_GAMMA_C, "gamma_i": adaptive.DEFAULT_GAMMA_I}
+
+
+def _defaults_dob() -> dict[str, Any]:
+    return {"kp": DEFAULT_KP, "kv": DEFAULT_KV, "k_o": dob.DEFAULT_DOB_KO}
+
+
 def _scalings(law: Any) -> dict[str, Any]:
     return {"e_scale": float(law.e_scale[0]), "de_scale": float(law.de_scale[0]),
             "u_scale": float(law.u_scale[0])}
@@ -311,6 +329,8 @@ def _defaults_fpid() -> dict[str, Any]:
 _KP = Tunable("kp", 1.0, 1e4, unit="1/s^2", description="proportional gain")
 _KV = Tunable("kv", 0.1, 500.0, unit="1/s", description="derivative gain")
 _KI = Tunable("ki", 1.0, 1e5, unit="1/s^3", description="integral gain")
+_LAMBDA = Tunable("lam", 0.5, 100.0, unit="1/s", description="sliding-surface slope Λ")
+_KD_SL = Tunable("kd", 0.01, 1e4, unit="N*m*s/rad", description="damping gain K_D on s")
 _FLC_TUNABLE = (
     Tunable("e_scale", 0.01, 10.0, unit="rad", description="error universe half-width S_e"),
     Tunable("de_scale", 0.05, 100.0, unit="rad/s", description="error-rate universe S_de"),
@@ -343,6 +363,41 @@ BUILTIN: dict[str, ControllerEntry] = {
         tunable=(Tunable("kp", 1.0, 1e5, unit="N*m/rad", description="proportional gain"),
                  Tunable("kd", 0.1, 1e4, unit="N*m*s/rad", description="derivative gain")),
         gain_params=("kp", "kd"), gain_defaults=_defaults_pdg, kind="torque"),
+    "smc": ControllerEntry(
+        "smc", "SMC", "#CC6677",
+        "Sliding-mode CTC: tau = M(q)(qdd_d + Λė + K·sat(s/φ)) + N(q, qd), s = ė + Λe "
+        "(Slotine-Li, boundary layer)", smc.SlidingModeLaw, _defaults_smc,
+        tunable=(_LAMBDA,
+                 Tunable("k", 0.5, 1e4, unit="rad/s^2", description="switching gain K"),
+                 Tunable("phi", 1e-3, 100.0, unit="rad/s",
+                         description="boundary-layer width φ")),
+        gain_params=("k",), gain_defaults=_defaults_smc, kind="torque"),
+    "adaptive": ControllerEntry(
+        "adaptive", "Adaptive", "#332288",
+        "Slotine-Li adaptive: tau = Y(q, qd, qr_d, qr_dd)·â + K_D·s, â' = Γ·Yᵀ·s (link 6 and "
+        "its load adapted)", adaptive.SlotineLiLaw, _defaults_adaptive,
+        tunable=(_LAMBDA, _KD_SL,
+                 Tunable("gamma_m", 0.01, 1e4, unit="kg^2/(N*m*rad)",
+                         description="adaptation gain of the masses"),
+                 Tunable("gamma_c", 1e-3, 1e3, unit="(kg*m)^2/(N*m*rad)",
+                         description="adaptation gain of the first moments"),
+                 Tunable("gamma_i", 1e-4, 1e2, unit="(kg*m^2)^2/(N*m*rad)",
+                         description="adaptation gain of the inertias")),
+        gain_params=("kd",), gain_defaults=_defaults_adaptive, kind="torque"),
+    "pbc": ControllerEntry(
+        "pbc", "Passivity-based", "#AA4499",
+        "Passivity-based: tau = M(q)qr_dd + C(q, qd)qr_d + g(q) + K_D·s on the nominal "
+        "parameters (Slotine-Li without adaptation)", adaptive.PassivityBasedLaw,
+        _defaults_pbc, tunable=(_LAMBDA, _KD_SL), gain_params=("kd",),
+        gain_defaults=_defaults_pbc, kind="torque"),
+    "dob": ControllerEntry(
+        "dob", "CTC + DOB", "#44AA99",
+        "CTC with a disturbance observer: tau = M(q)(qdd_d + Kp·e + Kv·ė) + N(q, qd) − d̂, "
+        "d̂ from the generalized-momentum observer (K_O/(s + K_O))",
+        dob.DisturbanceObserverLaw, _defaults_dob,
+        tunable=(_KP, _KV, Tunable("k_o", 1.0, 1000.0, unit="1/s",
+                                   description="observer bandwidth K_O")),
+        gain_params=("kp", "kv"), gain_defaults=_defaults_dob, kind="torque"),
 }
 """The built-in controllers, in display order."""
 

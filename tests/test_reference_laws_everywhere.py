@@ -1,0 +1,76 @@
+"""smc, adaptive, pbc and dob through pumactl's own loops and commands: the registry, the
+serial loop (ideal and puma hardware), the lockstep sweep, the CLI; their signals logged."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import numpy as np
+import pytest
+
+from pumactl.cli import main
+from pumactl.controllers.registry import BUILTIN, get_controller, make_law
+from pumactl.params import PAPER_DISTURBANCE_NM
+from pumactl.simulate import simulate
+
+LAWS = ("smc", "adaptive", "pbc", "dob")
+
+
+@pytest.mark.parametrize("name", LAWS)
+def test_each_law_is_a_registered_torque_law_whose_params_rebuild_it(name):
+    entry = get_controller(name)
+    assert name in BUILTIN and entry.kind == "torque"
+    law = entry.make(**entry.default_params())
+    assert law.params() == make_law(name).params()
+    assert make_law(name, **law.params()).params() == law.params()
+    names = {t.name for t in entry.tunable}
+    assert names and names <= set(entry.accepted_params())
+    for t in entry.tunable:  # every default lies inside its search range
+        assert t.contains(entry.default_params()[t.name]), t
+
+
+def test_dob_on_pumactl_s_loop_removes_the_papers_constant_disturbance():
+    r = simulate("dob", "disturbance", hold_s=2.0)
+    d_hat = r.signals["d_hat"][-1]
+    assert np.all(np.abs(d_hat - PAPER_DISTURBANCE_NM) <= 0.01 * np.abs(PAPER_DISTURBANCE_NM))
+    assert np.max(np.abs(r.q[-1] - r.q_d[-1])) < 1e-6
+
+
+def test_adaptive_logs_its_payload_estimate_on_the_papers_payload_run():
+    r = simulate("adaptive", "payload")
+    est = r.signals["payload_kg"][:, 0]
+    assert est[0] == pytest.approx(0.0, abs=1e-3)
+    assert abs(est[-1] - 6.0) <= 0.05 * 6.0  # measured 5.95 kg at the end of the 6 s run
+    assert r.signals["theta_link6"].shape == (len(r.time_s), 10)
+    pbc = simulate("pbc", "payload")
+    assert r.metrics()["overall"]["rms_error_rad"] < 0.05 * pbc.metrics()["overall"][
+        "rms_error_rad"]
+
+
+@pytest.mark.parametrize("name", LAWS)
+def test_cli_simulate_runs_each_law_on_the_puma_hardware(name, capsys):
+    code = main(["simulate", "--controller", name, "--scenario", "disturbance+payload",
+                 "--hardware", "puma", "--duration", "0.4", "--hold", "0.1", "--json"])
+    out = capsys.readouterr().out
+    assert code == 0
+    data = json.loads(out)
+    assert data["controller"] == name
+    assert np.all(np.isfinite(data["metrics"]["rms_error_rad"]))
+
+
+def test_sweep_serial_and_batch_backends_agree_for_the_torque_laws(tmp_path, capsys):
+    rows = {}
+    for backend in ("serial", "batch"):
+        out = tmp_path / backend
+        code = main(["sweep", "--controllers", "adaptive,dob", "--backend", backend,
+                     "--payload-kg", "0,6", "--disturbance-scale", "0.1", "--duration", "0.4",
+                     "--hold", "0.1", "--out", str(out)])
+        capsys.readouterr()
+        assert code == 0
+        with open(out / "sweep.csv", newline="") as fh:
+            rows[backend] = {(r["controller"], r["payload_kg"]): float(r["rms_error_rad"])
+                             for r in csv.DictReader(fh)}
+    assert rows["serial"].keys() == rows["batch"].keys() and len(rows["serial"]) == 4
+    for key, value in rows["serial"].items():
+        assert rows["batch"][key] == pytest.approx(value, rel=1e-12, abs=1e-15), key
