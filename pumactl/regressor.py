@@ -96,6 +96,7 @@ class RigidBodyRegressor:
         self.theta: NDArray[np.float64] = np.concatenate(
             [self.model.inertias[j].toDynamicParameters() for j in range(1, self.nv + 1)])
         """The model's inertial parameters ``θ`` (``10·nv``,), see the module notes."""
+        self._upper = np.triu_indices(self.nv, 1)
         self._zero = np.zeros(self.nv)
         self._vp = np.zeros(self.nv)
         self._vm = np.zeros(self.nv)
@@ -152,7 +153,9 @@ class RigidBodyRegressor:
         """``M(q)`` (nv, nv) [kg·m²] with the armature (``crba``, symmetrised: Pinocchio fills
         the upper triangle only)."""
         m = self._pin.crba(self.model, self.data, np.asarray(q, dtype=np.float64)).copy()
-        return np.triu(m) + np.triu(m, 1).T
+        upper = self._upper
+        m[upper[1], upper[0]] = m[upper]
+        return m
 
     def link_params(self, theta: ArrayLike, link: int) -> dict[str, float]:
         """Link ``link``'s (1-based) 10 parameters of ``theta`` by :data:`PARAM_NAMES`."""

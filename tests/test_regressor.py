@@ -126,3 +126,14 @@ def test_importing_pumactl_and_its_cli_does_not_import_pinocchio():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True).stdout.strip()
     assert out == "False"
+
+
+def test_mass_matrix_is_mujocos_full_m_with_armature(nominal):
+    m, reg = nominal
+    d = mujoco.MjData(m)
+    full = np.zeros((6, 6))
+    for q, _, _, _ in _states(5, seed=12):
+        d.qpos[:] = q
+        mujoco.mj_forward(m, d)
+        mujoco.mj_fullM(m, d, full)
+        assert np.max(np.abs(reg.mass_matrix(q) - full)) <= 1e-12
