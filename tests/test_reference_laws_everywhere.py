@@ -74,3 +74,15 @@ def test_sweep_serial_and_batch_backends_agree_for_the_torque_laws(tmp_path, cap
     assert rows["serial"].keys() == rows["batch"].keys() and len(rows["serial"]) == 4
     for key, value in rows["serial"].items():
         assert rows["batch"][key] == pytest.approx(value, rel=1e-12, abs=1e-15), key
+
+
+def test_simulate_out_plots_the_adaptive_payload_estimate(tmp_path, capsys):
+    out = tmp_path / "run"
+    code = main(["simulate", "--controller", "adaptive", "--scenario", "payload",
+                 "--duration", "1", "--hold", "0", "--out", str(out)])
+    capsys.readouterr()
+    assert code == 0
+    assert (out / "signals.png").stat().st_size > 10_000
+    with open(out / "run.csv", newline="") as fh:
+        header = next(csv.reader(fh))
+    assert "sig_payload_kg" in header and "sig_theta_link6_9" in header
