@@ -7,8 +7,8 @@ N closed loops of one timing stepped together on ``mujoco.batch``) and
 """
 
 from pumactl.sim.lockstep import (
-    ENGINE_BATCH,
-    ENGINE_PER_RUN_LAW,
+    LAW_BATCHED,
+    LAW_PER_RUN,
     BatchOutcome,
     BatchRun,
     simulate_batch,
@@ -25,7 +25,7 @@ from pumactl.sweep.batched import (
 )
 
 __all__ = [
-    "DEFAULT_MAX_BATCH", "ENGINE_BATCH", "ENGINE_PER_RUN_LAW", "PER_RUN_LAW_NOTE",
+    "DEFAULT_MAX_BATCH", "LAW_BATCHED", "LAW_PER_RUN", "PER_RUN_LAW_NOTE",
     "SERIAL_FRICTION_NOTE", "BatchOutcome", "BatchRun", "batch_inputs", "ray_chunks",
     "run_batch", "run_batch_chunk", "simulate_batch", "sweep_backend",
 ]

@@ -14,8 +14,8 @@ import pytest
 
 from pumactl import sweep
 from pumactl.batch import (
-    ENGINE_BATCH,
-    ENGINE_PER_RUN_LAW,
+    LAW_BATCHED,
+    LAW_PER_RUN,
     PER_RUN_LAW_NOTE,
     SERIAL_FRICTION_NOTE,
     BatchRun,
@@ -122,7 +122,7 @@ def test_every_sample_agrees_with_simulate(index):
     spec = agreement_grid()[index]
     cfg, runs = batch_inputs([spec])
     out = simulate_batch(runs, cfg, keep=[0])[0]
-    assert out.status == "ok" and out.engine == ENGINE_BATCH
+    assert out.status == "ok" and out.law_kernel == LAW_BATCHED
     scen, nominal, gains = sweep.simulation_inputs(spec)
     ref = simulate(spec.controller, scen, cfg, gains=gains, nominal=nominal)
     got = out.result
@@ -232,7 +232,7 @@ def test_a_law_without_batched_kernel_runs_per_run_and_says_so():
     cfg, runs = batch_inputs([spec, spec])
     runs[1] = BatchRun(runs[1].plant, runs[1].nominal, PlainPD(), runs[1].disturbance)
     out = simulate_batch(runs, cfg)
-    assert [o.engine for o in out] == [ENGINE_BATCH, ENGINE_PER_RUN_LAW]
+    assert [o.law_kernel for o in out] == [LAW_BATCHED, LAW_PER_RUN]
     assert out[0].metrics == out[1].metrics  # same PD, same operations
 
 

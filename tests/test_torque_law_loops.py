@@ -1,5 +1,5 @@
 """Torque laws in every loop: a PD-CTC written as a torque-law plugin gives the built-in pd's
-metrics through simulate, the lockstep engine, bench, sweep (both backends) and view; pdg's
+metrics through simulate, the lockstep loop, bench, sweep (both backends) and view; pdg's
 steady state under a constant disturbance; returned outputs; logged signals. The CLI paths
 run in a fresh process each (a plugin must load there on its own)."""
 
@@ -125,7 +125,7 @@ def test_pdg_runs_in_the_lockstep_engine_with_the_serial_numbers() -> None:
     out = simulate_batch(runs, cfg, keep=[0, 1])
     for kp, o in zip((300.0, 600.0), out, strict=True):
         serial = simulate("pdg", scen, cfg, gains={"kp": kp})
-        assert o.status == "ok" and "per-run" in o.engine
+        assert o.status == "ok" and o.law_kernel == "per-run"
         np.testing.assert_array_equal(o.result.q, serial.q)
         _close(o.metrics["overall"], _overall(serial))
 
@@ -253,7 +253,7 @@ def test_cli_bench_runs_both_kinds_of_plugin_in_a_fresh_process(tmp_path) -> Non
 
 
 def test_sweep_runs_torque_laws_on_both_engines_with_the_serial_numbers(at_root) -> None:
-    """A sweep's serial engine (run_one) and lockstep engine (run_batch): the torque-law
+    """A sweep's serial loop (run_one) and lockstep loop (run_batch): the torque-law
     plugin gives pd's metrics; pdg gives the same rows on both (per-run fallback)."""
     from pumactl.batch import PER_RUN_LAW_NOTE, run_batch
     from pumactl.sweep import RunSpec, run_one

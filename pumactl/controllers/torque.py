@@ -5,7 +5,7 @@ torque ``tau`` [N·m], on the controller's *nominal* model (never the plant). Co
 (:class:`~pumactl.controllers.ctc.ComputedTorque`, around an
 :class:`~pumactl.controllers.base.OuterLoopLaw`) is one torque law; PD with gravity
 compensation (:mod:`pumactl.controllers.pdg`) is another. Every loop — the serial loop, the
-lockstep engine and the viewer — runs a torque law through the same control step.
+lockstep loop and the viewer — runs a torque law through the same control step.
 
 Conventions:
 

@@ -1,4 +1,4 @@
-"""The lockstep engine: N closed-loop runs of one timing stepped together on ``mujoco.batch``.
+"""The lockstep loop: N closed-loop runs of one timing stepped together on ``mujoco.batch``.
 
 :func:`simulate_batch` takes :class:`BatchRun` (plant and nominal models, a law, a
 disturbance) and a :class:`~pumactl.config.RunConfig`, and returns a :class:`BatchOutcome`
@@ -86,10 +86,12 @@ from pumactl.sim.result import SimResult
 from pumactl.sim.setup import reference_of
 from pumactl.sim.step import ControlStep, SignalLog, law_kernel
 
-__all__ = ["ENGINE_BATCH", "ENGINE_PER_RUN_LAW", "BatchOutcome", "BatchRun", "simulate_batch"]
+__all__ = ["LAW_BATCHED", "LAW_PER_RUN", "BatchOutcome", "BatchRun", "simulate_batch"]
 
-ENGINE_BATCH = "batch"
-ENGINE_PER_RUN_LAW = "batch, per-run law kernel"
+LAW_BATCHED = "batched"
+"""``BatchOutcome.law_kernel`` of a run whose law ran in a batched kernel."""
+LAW_PER_RUN = "per-run"
+"""``BatchOutcome.law_kernel`` of a run whose law ran through its own kernel (slower)."""
 
 _STAGE_NONE = int(mujoco.mjtStage.mjSTAGE_NONE)
 _STAGE_VEL = int(mujoco.mjtStage.mjSTAGE_VEL)
@@ -133,14 +135,14 @@ class BatchOutcome:
         message: the divergence (time, joint, state), or ``""``.
         metrics: ``{"joints", "metrics", "overall"}`` as
             :func:`pumactl.metrics.compute_metrics` returns them (``None`` if diverged).
-        engine: :data:`ENGINE_BATCH` or :data:`ENGINE_PER_RUN_LAW`.
+        law_kernel: how the law ran: :data:`LAW_BATCHED` or :data:`LAW_PER_RUN`.
         result: the full logs, for the runs given in ``keep`` (``None`` otherwise).
     """
 
     status: str
     message: str
     metrics: dict[str, Any] | None
-    engine: str
+    law_kernel: str
     result: SimResult | None = None
 
 
@@ -376,7 +378,7 @@ def resolve_nthread(nthread: int | None) -> int:
 
 
 # --------------------------------------------------------------------------------------------
-# the lockstep engine
+# the lockstep loop
 
 
 def simulate_batch(runs: Sequence[BatchRun], config: RunConfig | None = None, *,
@@ -545,7 +547,7 @@ class _Lockstep:
                             else int(runs[i].noise_seed) for i in self.order]
         self.position = np.empty(n, dtype=np.intp)
         self.position[self.order] = np.arange(n)
-        self.engine = [ENGINE_BATCH if k is not None else ENGINE_PER_RUN_LAW for k in keys]
+        self.law_kernel = [LAW_BATCHED if k is not None else LAW_PER_RUN for k in keys]
         self.kernels: list[tuple[slice, Callable]] = []
         self.torque_laws: list[tuple[int, TorqueLaw]] = []
         """(batch position, own copy of the law) of every run of a torque law that is not
@@ -805,10 +807,10 @@ class _Lockstep:
         for p in range(n):
             orig = int(self.order[p])
             if p in failed:
-                outcomes[orig] = BatchOutcome("diverged", failed[p], None, self.engine[orig])
+                outcomes[orig] = BatchOutcome("diverged", failed[p], None, self.law_kernel[orig])
                 continue
             per = {k: per_all[k][p] for k in METRIC_KEYS}
-            outcomes[orig] = BatchOutcome("ok", "", summarise(per), self.engine[orig])
+            outcomes[orig] = BatchOutcome("ok", "", summarise(per), self.law_kernel[orig])
         for j, p in enumerate(self.keep):
             orig = int(self.order[p])
             outcomes[orig].result = self._result(

@@ -124,7 +124,7 @@ def disturbance_torques(scen: Scenario, time_s: NDArray[np.float64]) -> NDArray[
 @dataclass(frozen=True)
 class Setup:
     """Everything a closed-loop run is set up from (:func:`prepare`), for the serial loop,
-    the lockstep engine and the viewer alike.
+    the lockstep loop and the viewer alike.
 
     Attributes:
         scenario: the :class:`~pumactl.scenarios.Scenario`.
@@ -166,7 +166,7 @@ def prepare(scenario: Scenario, config: RunConfig, *, plant: mujoco.MjModel | No
         scenario: the scenario (plant payload and friction, disturbance, nominal friction).
         config: timing, start and goal, hardware.
         plant: the plant to step instead of :func:`shared_plant`'s (the viewer's scene
-            model, the lockstep engine's lean one); it must have ``config``'s timestep.
+            model, the lockstep loop's lean one); it must have ``config``'s timestep.
         nominal: the controller's model instead of the scenario's nominal model (a sweep's
             mass error).
 

@@ -1,6 +1,6 @@
 """One control step — measure → law → torque path → apply — for every loop.
 
-The serial loop (:mod:`pumactl.sim.serial`), the lockstep engine
+The serial loop (:mod:`pumactl.sim.serial`), the lockstep loop
 (:mod:`pumactl.sim.lockstep`) and the viewer (:mod:`pumactl.viewer`) run a controller
 through :class:`ControlStep`, chosen once at set-up:
 
@@ -10,7 +10,7 @@ through :class:`ControlStep`, chosen once at set-up:
 2. **law**: a step kernel ``kernel(k, meas, tau)`` (:data:`~pumactl.controllers.ctc.StepKernel`)
    computes the torque law's command for sample ``k`` (:func:`law_kernel`: computed torque
    through its prebound kernel, any other :class:`~pumactl.controllers.torque.TorqueLaw`
-   through its ``torque`` method); the lockstep engine's kernel does the same for ``n`` runs;
+   through its ``torque`` method); the lockstep loop's kernel does the same for ``n`` runs;
 3. **torque path**: on ``ideal`` hardware the command is applied as it is; otherwise the
    profile's :class:`~pumactl.hardware.TorquePath` delays and saturates it (the command is
    logged as :attr:`ControlStep.cmd`);

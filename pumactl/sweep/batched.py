@@ -31,7 +31,7 @@ from pumactl.controllers.torque import TorqueLaw
 from pumactl.hardware import HARDWARE
 from pumactl.model import has_friction
 from pumactl.sim.lockstep import (
-    ENGINE_PER_RUN_LAW,
+    LAW_PER_RUN,
     BatchRun,
     kernel_key,
     resolve_nthread,
@@ -253,7 +253,7 @@ def _run_chunk(specs: list[Any], nthread: int | None, cache: _InputCache,
         wall = (time.perf_counter() - t0) / len(runs)
         for i, out in zip(batched, outcomes, strict=True):
             msg = out.message
-            if out.engine == ENGINE_PER_RUN_LAW:
+            if out.law_kernel == LAW_PER_RUN:
                 msg = PER_RUN_LAW_NOTE if not msg else f"{PER_RUN_LAW_NOTE}; {msg}"
             rows[i] = _row(specs[i], out.status, msg, out.metrics, wall)
     for i in serial:
