@@ -107,7 +107,8 @@ class SlotineLiLaw(TorqueLaw):
         self._friction = False
         self._m6_nominal = 0.0
         idx = np.concatenate([np.arange(10 * (j - 1), 10 * j) for j in self.links])
-        self._idx = idx
+        contiguous = bool(np.all(np.diff(idx) == 1))
+        self._idx: Any = slice(int(idx[0]), int(idx[-1]) + 1) if contiguous else idx
         per_link = np.array([self.gamma_m] + [self.gamma_c] * 3 + [self.gamma_i] * 6)
         self._gamma = np.tile(per_link, len(self.links))
         self._e = np.zeros(6)
@@ -153,7 +154,10 @@ class SlotineLiLaw(TorqueLaw):
             out += model.bias(q, qd) - reg.rigid_bias(q, qd)
         if self._adapts():                                   # â += T·Γ·Yᵀ·s
             idx = self._idx
-            self.theta_hat[idx] += model.control_period_s * self._gamma * (y[:, idx].T @ s)
+            step = y[:, idx].T @ s
+            step *= self._gamma
+            step *= model.control_period_s
+            self.theta_hat[idx] += step
         return out
 
     def params(self) -> dict[str, Any]:
