@@ -35,6 +35,12 @@ Euler at the control period, after the torque (``τ_k`` uses ``â_k``).
 an exact model ``ṡ ≈ −10·s`` and ``ė = s − Λe``, a double pole at −10 rad/s — PD-CTC's
 default closed loop. Γ by :data:`DEFAULT_GAMMA_M` etc.
 
+**Limits** (the textbook law: no projection, no normalisation, no dead zone): the update is
+explicit Euler, so a large ``T·Γ·YᵀY`` — fast references, large errors — makes it unstable,
+and nothing bounds ``â``. Measured on the paper's payload move (``simulate("adaptive",
+"payload", duration_s=D, hold_s=0.5)``): D = 5 s ends at 5.94 kg, D = 0.5 s at 8.1 kg, D =
+0.3 s at 72 kg, D = 0.2 s diverges after 46 ms.
+
 **Passivity-based law** (``pbc``, :class:`PassivityBasedLaw`): the same ``τ`` with ``â``
 fixed at the nominal ``θ`` (``Γ = 0``): Slotine–Li's non-adaptive form, in the family of
 Paden & Panja (IJC 47(6), 1988) and Berghuis, Ortega & Nijmeijer (IEEE TRA 9(6), 1993).
