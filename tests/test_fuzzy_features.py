@@ -81,7 +81,10 @@ def test_nan_lanes_are_nan_and_leave_the_other_lanes_alone():
     ref, fast = _both(6, PAPER_RULE_TABLE, False)
     e = np.array([np.nan, 0.2, 0.0, -0.7, 0.4, 1.0])
     de = np.array([0.1, 0.0, np.nan, 0.3, -0.9, np.nan])
-    got, want = fast.evaluate(e, de), ref.evaluate(e, de)
+    # the reference (NumPy) path casts a NaN lane's grid cell to an integer, which NumPy warns
+    # about ("invalid value encountered in cast"); the lane is NaN all the same (asserted)
+    with np.errstate(invalid="ignore"):
+        got, want = fast.evaluate(e, de), ref.evaluate(e, de)
     assert np.isnan(got[[0, 2, 5]]).all() and np.isnan(want[[0, 2, 5]]).all()
     assert np.array_equal(got[[1, 3, 4]], want[[1, 3, 4]])
     assert np.isfinite(got[[1, 3, 4]]).all()
