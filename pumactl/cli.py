@@ -1235,8 +1235,8 @@ def cmd_study(args: argparse.Namespace) -> int:
         _print_json(args, data)
     else:
         print(data["verdict"])
-        print(f"wrote {args.out / 'study.json'}; open {args.out / 'index.md'} "
-              f"({data['wall_time_s']:.0f} s)")
+        print(f"wrote {args.out / 'study.json'}; open {args.out / 'index.html'} in a browser "
+              f"(or read {args.out / 'index.md'}) ({data['wall_time_s']:.0f} s)")
     return EXIT_OK
 
 
