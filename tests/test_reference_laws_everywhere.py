@@ -86,3 +86,22 @@ def test_simulate_out_plots_the_adaptive_payload_estimate(tmp_path, capsys):
     with open(out / "run.csv", newline="") as fh:
         header = next(csv.reader(fh))
     assert "sig_payload_kg" in header and "sig_theta_link6_9" in header
+
+
+@pytest.mark.slow
+def test_the_controllers_doc_table_holds_the_new_laws_numbers():
+    import math
+    import re
+    from pathlib import Path
+
+    doc = (Path(__file__).resolve().parent.parent / "docs" / "controllers.md").read_text(
+        encoding="utf-8")
+    scenarios = ("nominal", "disturbance", "payload", "disturbance+payload")
+    for name in LAWS:
+        number = r"[0-9.e+-]+"
+        row = re.search(rf"^\| `{name}` \| ({number}(?: \| {number}){{3}}) \|$", doc, re.M)
+        assert row, name
+        printed = [float(x) for x in row.group(1).split(" | ")]
+        for scenario, value in zip(scenarios, printed, strict=True):
+            rms = simulate(name, scenario).metrics()["overall"]["rms_error_rad"] * 180 / math.pi
+            assert float(f"{rms:.4g}") == value, (name, scenario, rms, value)
