@@ -56,6 +56,8 @@ from numpy.typing import ArrayLike, NDArray
 
 from pumactl._validate import finite_float, short_repr, vector
 from pumactl.controllers.torque import NominalModel, Reference, TorqueLaw
+from pumactl.model import has_friction
+from pumactl.regressor import RigidBodyRegressor
 
 __all__ = ["DEFAULT_GAMMA_C", "DEFAULT_GAMMA_I", "DEFAULT_GAMMA_M", "DEFAULT_SL_KD",
            "DEFAULT_SL_LAMBDA", "PassivityBasedLaw", "SlotineLiLaw"]
@@ -124,9 +126,6 @@ class SlotineLiLaw(TorqueLaw):
 
     def reset(self, model: NominalModel) -> None:
         """Build (once per nominal model) the regressor; ``â`` = the nominal ``θ``."""
-        from pumactl.model import has_friction
-        from pumactl.regressor import RigidBodyRegressor
-
         if self._reg_of is not model.mjmodel:
             self._reg = RigidBodyRegressor(model.mjmodel)
             self._reg_of = model.mjmodel

@@ -51,6 +51,8 @@ from numpy.typing import ArrayLike, NDArray
 from pumactl._validate import vector
 from pumactl.controllers.linear import DEFAULT_KP, DEFAULT_KV
 from pumactl.controllers.torque import NominalModel, Reference, TorqueLaw
+from pumactl.model import has_friction
+from pumactl.regressor import RigidBodyRegressor
 
 __all__ = ["DEFAULT_DOB_KO", "DisturbanceObserverLaw"]
 
@@ -90,9 +92,6 @@ class DisturbanceObserverLaw(TorqueLaw):
         self._tmp = np.zeros(6)
 
     def reset(self, model: NominalModel) -> None:
-        from pumactl.model import has_friction
-        from pumactl.regressor import RigidBodyRegressor
-
         if self._reg_of is not model.mjmodel:
             self._reg = RigidBodyRegressor(model.mjmodel)
             self._reg_of = model.mjmodel

@@ -30,7 +30,7 @@ from numpy.typing import ArrayLike, NDArray
 from pumactl._validate import vector
 from pumactl.controllers.base import BatchedKernel, Kernel, OuterLoopLaw
 from pumactl.controllers.fuzzy import FuzzyLaw
-from pumactl.controllers.fuzzy.law import engine_runner, fpid_kernel
+from pumactl.controllers.fuzzy.law import engine_runner, fpid_kernel, fuzzy_stacked
 from pumactl.controllers.linear import DEFAULT_KI
 
 __all__ = ["FuzzyPIDLaw"]
@@ -123,8 +123,6 @@ class FuzzyPIDLaw(FuzzyLaw):
     def stacked_kernel(cls, laws: list, dt: float) -> BatchedKernel:
         """One kernel for ``laws``: :meth:`kernel`'s operations on (n, 6) arrays, the
         integral fresh (as after ``reset``) and kept per run."""
-        from pumactl.controllers.fuzzy.law import fuzzy_stacked
-
         return fuzzy_stacked(laws, dt, integral=True)
 
     def params(self) -> dict[str, Any]:  # type: ignore[override]

@@ -241,6 +241,8 @@ def _flc(e_scale: Any = None, de_scale: Any = None, u_scale: Any = None, kp: Any
     PD slopes (``kp``, ``kv`` [and ``e_scale``]); not both. With ``fis`` (a MATLAB ``.fis``
     file instead of ``rule_table``) and none of those, the scalings are the half-widths of
     the file's ranges (the system as its author wrote it)."""
+    # the fuzzy package is imported when a fuzzy law is made, not with the registry:
+    # `pumactl --help` and the PD/PID runs do without it (~65 ms)
     from pumactl.controllers.fuzzy import (
         DEFAULT_E_SCALE_RAD,
         N_POINTS,
@@ -274,7 +276,7 @@ def _fpid(e_scale: Any = None, de_scale: Any = None, u_scale: Any = None, kp: An
           kv: Any = None, ki: Any = None, integral_limit: Any = "auto",
           rule_table: Any = None, n_points: Any = None, engine: str = "fast",
           fis: Any = None) -> OuterLoopLaw:
-    from pumactl.controllers.fpid import FuzzyPIDLaw
+    from pumactl.controllers.fpid import FuzzyPIDLaw  # the fuzzy package: see _flc
 
     flc = _flc(e_scale, de_scale, u_scale, kp, kv, rule_table, n_points, engine, fis)
     return FuzzyPIDLaw.from_fuzzy(flc, ki=ki, integral_limit=integral_limit)

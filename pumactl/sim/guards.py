@@ -9,6 +9,7 @@ import contextlib
 import math
 import re
 import threading
+import warnings
 from collections.abc import Iterator
 
 import mujoco
@@ -77,7 +78,6 @@ _WARNINGS = threading.local()
 def _collect_warning(message: str) -> None:
     msgs = getattr(_WARNINGS, "messages", None)
     if msgs is None:  # a warning from a thread outside any run: keep it, in Python
-        import warnings
 
         warnings.warn(f"MuJoCo: {message}", RuntimeWarning, stacklevel=2)
     elif len(msgs) < 100:

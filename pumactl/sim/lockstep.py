@@ -73,7 +73,7 @@ from pumactl.metrics import (
     summarise,
     torque_chatter,
 )
-from pumactl.model import data_layout, has_friction
+from pumactl.model import data_layout, has_friction, pooled_data
 from pumactl.provenance import usable_cores
 from pumactl.sim.guards import (
     BYTES_PER_STEP,
@@ -248,7 +248,6 @@ def _same_dynamics(plant: mujoco.MjModel, nominal: mujoco.MjModel,
     hit = cache.get(key)
     if hit is not None:
         return hit
-    from pumactl.model import pooled_data
 
     same = (plant.nv == nominal.nv == 6 and plant.nM == nominal.nM
             and not has_friction(plant) and not has_friction(nominal)

@@ -4,6 +4,7 @@ a ``pandas.DataFrame``)."""
 from __future__ import annotations
 
 import csv
+import dataclasses
 import io
 import json
 import os
@@ -16,8 +17,9 @@ from numpy.typing import NDArray
 
 from pumactl import params
 from pumactl.hardware import HardwareProfile
+from pumactl.io import atomic_path, atomic_write_bytes
 from pumactl.kinematics import tool_errors
-from pumactl.metrics import tool_metrics
+from pumactl.metrics import compute_metrics, tool_metrics
 
 CSV_CHUNK_ROWS = 10_000
 """Rows formatted at a time by :meth:`SimResult.save_csv`."""
@@ -149,8 +151,6 @@ class SimResult:
         Raises:
             ValueError: ``k`` not an integer ≥ 1.
         """
-        import dataclasses
-
         if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 1:
             raise ValueError(f"k must be an integer >= 1, got {k!r}")
         if k == 1:
@@ -190,14 +190,10 @@ class SimResult:
 
     def metrics(self) -> dict[str, Any]:
         """Per-joint and overall metrics (see :mod:`pumactl.metrics`)."""
-        from pumactl.metrics import compute_metrics
-
         return compute_metrics(self)
 
     def save_npz(self, path: str | Path) -> Path:
         """Write every array and the settings (as JSON) to a ``.npz`` file."""
-        from pumactl.io import atomic_write_bytes
-
         buf = io.BytesIO()
         arrays = {k: getattr(self, k) for k in self.ARRAYS}
         arrays.update({k: getattr(self, k) for k in self.OPTIONAL_ARRAYS
@@ -227,8 +223,6 @@ class SimResult:
 
     def save_csv(self, path: str | Path) -> Path:
         """Write the log as CSV: one row per sample; radians, rad/s, N·m in the headers."""
-        from pumactl.io import atomic_path
-
         columns = self._columns()
         with atomic_path(path) as tmp, open(tmp, "w", encoding="utf-8", newline="") as fh:
             writer = csv.writer(fh, lineterminator="\n")

@@ -52,7 +52,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from pumactl.controllers.fuzzy.engine import FuzzyEngine
+from pumactl.controllers.fuzzy.fis_engine import FisEngine
 from pumactl.controllers.fuzzy.rules import LABELS, N_POINTS, RuleTable, validate_n_points
+from pumactl.controllers.fuzzy.skfuzzy_system import SkfuzzyEngine, memoized_control_system_class
 
 MF_TYPES: dict[str, int] = {"trimf": 3, "trapmf": 4, "gaussmf": 2, "gbellmf": 3}
 """Membership-function types accepted and their number of parameters (MATLAB's order)."""
@@ -223,8 +226,6 @@ class FisSystem:
         """
         from skfuzzy import control as ctrl
 
-        from pumactl.controllers.fuzzy.skfuzzy_system import memoized_control_system_class
-
         universe = np.linspace(-1.0, 1.0, validate_n_points(n_points))
         variables = []
         for var, kind in ((self.inputs[0], ctrl.Antecedent), (self.inputs[1], ctrl.Antecedent),
@@ -273,10 +274,6 @@ class FisSystem:
         Raises:
             ValueError: an unknown ``kind``.
         """
-        from pumactl.controllers.fuzzy.engine import FuzzyEngine
-        from pumactl.controllers.fuzzy.fis_engine import FisEngine
-        from pumactl.controllers.fuzzy.skfuzzy_system import SkfuzzyEngine
-
         if kind == "fast":
             if self.fast_engine_error() is None:
                 return FuzzyEngine(self.rule_table(), n_points, n_joints=n_joints)

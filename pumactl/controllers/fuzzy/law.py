@@ -17,10 +17,12 @@ from pumactl._validate import vector
 from pumactl.controllers.base import BatchedKernel, Kernel, OuterLoopLaw
 from pumactl.controllers.fuzzy.engine import (
     DEFAULT_SLOPE_STEP,
+    FuzzyEngine,
     check_step,
     make_engine,
     surface_slopes,
 )
+from pumactl.controllers.fuzzy.fis import FisSystem, load_fis
 from pumactl.controllers.fuzzy.rules import N_POINTS, PAPER_RULE_TABLE, RuleTable
 from pumactl.controllers.linear import DEFAULT_KP, DEFAULT_KV, stacked_integral_limit
 
@@ -283,8 +285,6 @@ class FuzzyLaw(OuterLoopLaw):
 
 def fuzzy_stacked(laws: list, dt: float, *, integral: bool) -> BatchedKernel:
     """The batched FLC (``integral=False``) or fuzzy PID kernel of ``laws``."""
-    from pumactl.controllers.fuzzy.engine import FuzzyEngine
-
     n = len(laws)
     first = laws[0]
     engine = FuzzyEngine(first.rule_table, first.n_points, n_joints=6 * n,
@@ -352,8 +352,6 @@ def engine_runner(engine: Any, x_e: NDArray[np.float64], x_de: NDArray[np.float6
 
 def fis_system(fis: Any) -> Any:
     """``fis`` as a :class:`~pumactl.controllers.fuzzy.fis.FisSystem` (a path is loaded)."""
-    from pumactl.controllers.fuzzy.fis import FisSystem, load_fis
-
     if isinstance(fis, FisSystem):
         return fis
     if not isinstance(fis, (str, os.PathLike)):
