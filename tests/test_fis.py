@@ -368,3 +368,14 @@ def test_a_general_fis_runs_closed_loop_on_its_fast_engine(tmp_path):
     r = simulate(law, "disturbance", duration_s=0.2, hold_s=0.0)
     assert np.all(np.isfinite(r.tau))
     assert make_law("flc", **law.params()).params() == law.params()
+
+
+def test_a_fis_with_no_rule_at_zero_error_is_refused_when_the_law_is_built(tmp_path):
+    text = PAPER_FIS.read_text()
+    head, _, _ = text.partition("[Rules]")
+    rules = [f"7 {j}, 7 (1) : 1" for j in range(1, 8)]  # only e = PB
+    path = tmp_path / "pb_only.fis"
+    path.write_text(head.replace("NumRules=49", "NumRules=7") + "[Rules]\n"
+                    + "\n".join(rules) + "\n")
+    with pytest.raises(ValueError, match="no output at zero error"):
+        make_law("flc", fis=str(path))

@@ -106,7 +106,13 @@ class FuzzyLaw(OuterLoopLaw):
             self.engine = self.fis.engine(engine, n_points)
         self.rule_table: RuleTable | None = self.engine.rule_table
         self.n_points: int = self.engine.n_points
-        self.surface_slopes: tuple[float, float] = surface_slopes(self.engine)
+        try:
+            slopes = surface_slopes(self.engine)
+        except RuntimeError as exc:  # a .fis whose rules do not cover zero error
+            raise ValueError(f"fis {self.fis.path if self.fis else ''}: the fuzzy system has "
+                             f"no output at zero error ({exc}); every (e, de) near 0 needs "
+                             f"a rule that fires") from None
+        self.surface_slopes: tuple[float, float] = slopes
         """``(f_x, f_y)``: the normalised surface slopes at the origin (measured)."""
         fx, fy = self.surface_slopes
         if us is None:
