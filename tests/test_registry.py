@@ -46,13 +46,15 @@ def plugin(tmp_path, monkeypatch):
 # ------------------------------------------------------------------------- built-ins
 
 def test_builtins_have_labels_colours_defaults_and_tunables():
-    assert list(BUILTIN) == ["pd", "pid", "flc", "fpid", "pdg", "smc", "adaptive", "pbc", "dob"]
+    assert list(BUILTIN) == ["pd", "pid", "flc", "fpid", "pdg", "smc", "adaptive", "pbc", "dob",
+                             "osc", "cpd"]
     assert PAPER_CONTROLLERS == ("pd", "pid", "flc")
-    assert len({e.colour for e in BUILTIN.values()}) == 9
+    assert len({e.colour for e in BUILTIN.values()}) == 11
     assert [e.label for e in BUILTIN.values()] == ["PD-CTC", "PID-CTC", "FLC", "Fuzzy PID",
                                                     "PD+g", "SMC", "Adaptive",
-                                                    "Passivity-based", "CTC + DOB"]
-    assert [e.kind for e in BUILTIN.values()] == ["outer"] * 4 + ["torque"] * 5
+                                                    "Passivity-based", "CTC + DOB", "OSC",
+                                                    "Cartesian PD+g"]
+    assert [e.kind for e in BUILTIN.values()] == ["outer"] * 4 + ["torque"] * 7
     assert [t.name for t in BUILTIN["flc"].tunable] == ["e_scale", "de_scale", "u_scale"]
     assert [t.name for t in BUILTIN["fpid"].tunable] == ["e_scale", "de_scale", "u_scale", "ki"]
     for entry in BUILTIN.values():

@@ -12,6 +12,8 @@ name      label       law (``e = q_d − q`` [rad], ``ė = qd_d − qd`` [rad/s]
 ``flc``   FLC         computed torque, ``u = S_u·f(e/S_e, ė/S_Δe)`` (the paper's table)
 ``fpid``  Fuzzy PID   computed torque, the FLC plus ``Ki·∫e dt`` (clamped integral)
 ``pdg``   PD+g        ``tau = Kp·e + Kd·ė + g(q)`` [N·m] (a torque law, no CTC)
+``osc``   OSC         operational space on the flange pose, ``tau = Jᵀ·Λ·a + b``
+``cpd``   Cart. PD+g  Cartesian PD on the flange pose, ``tau = Jᵀ·(Kp·e_x + Kd·ė_x) + g``
 ========  ==========  ==========================================================
 
 An entry's ``kind`` says what its factory builds: ``"outer"`` an :class:`OuterLoopLaw` (run
@@ -55,6 +57,12 @@ from pumactl.controllers import adaptive, dob, smc
 from pumactl.controllers.base import LawError, OuterLoopLaw
 from pumactl.controllers.linear import DEFAULT_KI, DEFAULT_KP, DEFAULT_KV, PDLaw, PIDLaw
 from pumactl.controllers.pdg import DEFAULT_PDG_KD, DEFAULT_PDG_KP, PDGravityLaw
+from pumactl.controllers.taskspace import (
+    DEFAULT_CPD_KD,
+    DEFAULT_CPD_KP,
+    CartesianPDLaw,
+    OperationalSpaceLaw,
+)
 from pumactl.controllers.torque import TorqueLaw
 
 Law = OuterLoopLaw | TorqueLaw
@@ -307,6 +315,22 @@ def _defaults_dob() -> dict[str, Any]:
     return {"kp": DEFAULT_KP, "kv": DEFAULT_KV, "k_o": dob.DEFAULT_DOB_KO}
 
 
+def _osc(kp: Any = DEFAULT_KP, kv: Any = DEFAULT_KV) -> TorqueLaw:
+    return OperationalSpaceLaw(kp, kv)
+
+
+def _defaults_osc() -> dict[str, Any]:
+    return {"kp": [DEFAULT_KP] * 6, "kv": [DEFAULT_KV] * 6}
+
+
+def _cpd(kp: Any = DEFAULT_CPD_KP, kd: Any = DEFAULT_CPD_KD) -> TorqueLaw:
+    return CartesianPDLaw(kp, kd)
+
+
+def _defaults_cpd() -> dict[str, Any]:
+    return {"kp": list(DEFAULT_CPD_KP), "kd": list(DEFAULT_CPD_KD)}
+
+
 def _scalings(law: Any) -> dict[str, Any]:
     return {"e_scale": float(law.e_scale[0]), "de_scale": float(law.de_scale[0]),
             "u_scale": float(law.u_scale[0])}
@@ -400,6 +424,20 @@ BUILTIN: dict[str, ControllerEntry] = {
         tunable=(_KP, _KV, Tunable("k_o", 1.0, 1000.0, unit="1/s",
                                    description="observer bandwidth K_O")),
         gain_params=("kp", "kv"), gain_defaults=_defaults_dob, kind="torque"),
+    "osc": ControllerEntry(
+        "osc", "OSC", "#117733",
+        "operational space (Khatib) on the flange pose: tau = J^T Lambda (xdd_d + Kv de + "
+        "Kp e - Jdot qd) + b [N·m]", _osc, _defaults_osc,
+        tunable=(Tunable("kp", 1.0, 1e4, unit="1/s^2", description="task stiffness"),
+                 Tunable("kv", 0.1, 1e3, unit="1/s", description="task damping")),
+        gain_params=("kp", "kv"), gain_defaults=_defaults_osc, kind="torque"),
+    "cpd": ControllerEntry(
+        "cpd", "Cartesian PD+g", "#DDCC77",
+        "Cartesian PD on the flange pose + gravity: tau = J^T (Kp e + Kd de) + g(q) [N·m]",
+        _cpd, _defaults_cpd,
+        tunable=(Tunable("kp", 1.0, 1e5, unit="N/m, N*m/rad", description="stiffness"),
+                 Tunable("kd", 0.1, 1e4, unit="N*s/m, N*m*s/rad", description="damping")),
+        gain_params=("kp", "kd"), gain_defaults=_defaults_cpd, kind="torque"),
 }
 """The built-in controllers, in display order."""
 
