@@ -85,7 +85,7 @@ class FuzzyLaw(OuterLoopLaw):
     Raises:
         ValueError: a scale that is not positive and finite or has the wrong length, a bad
             rule table, ``n_points`` or engine name, a ``.fis`` file that does not load (the
-            message names its line) or that the chosen engine cannot evaluate.
+            message names its line) or whose rules give no output at zero error.
     """
 
     name = "flc"
