@@ -112,17 +112,23 @@ class FisEngine:
         n = u.size
         points = np.full((lanes, 2 * len(mf)), u[0])  # absent points: a duplicate of u[0]
         for k, row in enumerate(mf):
-            c = cuts[k][:, None]
-            above = np.where(c == 0.0, row[None, :] > 0.0, row[None, :] >= c)
-            flips = above[:, 1:] != above[:, :-1]
+            c = cuts[k]
+            above = row[None, :] >= c[:, None]
+            zero = c == 0.0               # scikit-fuzzy's special case: a zero cut uses > 0
+            if zero.any():
+                above[zero] = row > 0.0
+            flips = above[:, 1:] ^ above[:, :-1]
             has = flips.any(axis=1)
             first = np.argmax(flips, axis=1)
             last = n - 2 - np.argmax(flips[:, ::-1], axis=1)
-            for j, idx in enumerate((first, last)):
-                with np.errstate(divide="ignore", invalid="ignore"):
-                    p = u[idx] + (c[:, 0] - row[idx]) * (u[idx + 1] - u[idx]) \
-                        / (row[idx + 1] - row[idx])
-                points[:, 2 * k + j] = np.where(has, p, u[0])
+            idx = np.concatenate([first, last])
+            level = np.concatenate([c, c])
+            with np.errstate(divide="ignore", invalid="ignore"):
+                p = u[idx] + (level - row[idx]) * (u[idx + 1] - u[idx]) \
+                    / (row[idx + 1] - row[idx])
+            p = p.reshape(2, lanes)
+            points[:, 2 * k] = np.where(has, p[0], u[0])
+            points[:, 2 * k + 1] = np.where(has, p[1], u[0])
         x = np.sort(np.concatenate([np.broadcast_to(u, (lanes, n)), points], axis=1), axis=1)
         y = np.zeros_like(x)
         for k, row in enumerate(mf):
