@@ -32,6 +32,8 @@ from typing import Any
 
 import numpy as np
 
+from pumactl.params import JOINT_NAMES
+
 STEADY_WINDOW_S = 0.5
 """Length of the window at the end of the run for the steady-state error [s]."""
 
@@ -83,7 +85,7 @@ def torque_chatter(tau: np.ndarray, dt_s: float,
     nyquist = 0.5 / dt_s
     if n < 16 or cutoff_hz >= nyquist:
         return np.zeros(tau.shape[1])
-    from scipy import signal
+    from scipy import signal  # SciPy is a slow import: only when metrics are computed
 
     sos = signal.butter(2, cutoff_hz / nyquist, output="sos")
     low = signal.sosfiltfilt(sos, tau, axis=0, padlen=min(n - 1, 3 * 6))  # scipy's default
@@ -143,7 +145,6 @@ def summarise(per: dict[str, Any]) -> dict[str, Any]:
         "saturation_fraction": float(np.max(per["saturation_fraction"])),
         "torque_chatter_nm": float(np.sqrt(np.mean(per["torque_chatter_nm"] ** 2))),
     }
-    from pumactl.params import JOINT_NAMES
 
     return {
         "joints": list(JOINT_NAMES),

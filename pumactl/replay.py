@@ -30,6 +30,7 @@ the arm's frame) and ``ready``.
 
 from __future__ import annotations
 
+import html
 import json
 from collections.abc import Mapping, Sequence
 from importlib import resources
@@ -41,6 +42,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from pumactl import params
+from pumactl.controllers.registry import colour, label
 from pumactl.frames import (
     DEFAULT_FPS,
     GHOST_RGBA,
@@ -94,8 +96,6 @@ def _run_parts(run: Any, i: int) -> dict[str, Any]:
     """Label, scenario, log and model of ``runs[i]`` (a SimResult or a mapping with
     ``time_s``, ``q``, ``q_d`` and optional ``label``, ``controller``, ``scenario``,
     ``payload``, ``model``)."""
-    from pumactl.controllers.registry import colour, label
-
     t = _field(run, "time_s")
     q = _field(run, "q")
     if t is None or q is None:
@@ -295,8 +295,6 @@ def write_replay(out_dir: str | Path, runs: Sequence[Any], *, fps: float = DEFAU
 def replay_html(caption: str = "") -> str:
     """The page fragment for the files :func:`write_replay` wrote: the canvas, the controls
     and the scripts (relative links into ``replay/``)."""
-    import html
-
     cap = f"<p class=\"replay-caption\">{html.escape(caption)}</p>" if caption else ""
     return (
         '<div class="replay" id="replay">\n'

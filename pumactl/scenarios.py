@@ -125,7 +125,7 @@ class NoiseDisturbance(ConstantDisturbance):
         self.seed = int(seed)
 
     def torques(self, time_s: NDArray[np.float64]) -> NDArray[np.float64]:
-        from scipy import signal
+        from scipy import signal  # SciPy is a slow import: only for a noise disturbance
 
         n = len(time_s)
         if n < 2:

@@ -44,7 +44,7 @@ def bootstrap_ci(scores: ArrayLike, *, confidence: float = 0.95, seed: int = 0,
 
     A sample with no spread (every score equal) has the degenerate interval ``(m, m)``.
     """
-    from scipy import stats
+    from scipy import stats  # SciPy is a slow import: only when statistics are computed
 
     s = np.asarray(scores, dtype=np.float64)
     if s.ndim != 1 or s.size == 0:

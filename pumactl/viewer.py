@@ -45,6 +45,7 @@ from pumactl.config import DEFAULT_DT_S, DEFAULT_DURATION_S, DEFAULT_HOLD_S, Run
 from pumactl.controllers.ctc import as_torque_law
 from pumactl.controllers.registry import BUILTIN, get_controller, label, make_law
 from pumactl.controllers.torque import NominalModel, TorqueLaw
+from pumactl.frames import GHOST_RGBA, GHOST_SCALE, PAYLOAD_RGBA
 from pumactl.model import PAYLOAD_BODY, Payload, load_model
 from pumactl.scenarios import ConstantDisturbance, get_scenario
 from pumactl.sim.result import SimResult
@@ -162,7 +163,6 @@ class LiveLoop:
         self._payload_body = bid
         self._payload_mass = float(self.model.body_mass[bid])
         self._payload_geoms = np.flatnonzero(self.model.geom_bodyid == bid)
-        from pumactl.frames import PAYLOAD_RGBA
 
         self.model.geom_rgba[self._payload_geoms] = PAYLOAD_RGBA
         self.payload_on = scen.payload is not None
@@ -334,8 +334,6 @@ def _ghost_into(viewer: Any, model: mujoco.MjModel, ghost: mujoco.MjData,
                 q_ref: NDArray[np.float64], qadr: NDArray[np.int_],
                 hide_geoms: NDArray[np.int_] | None) -> None:
     """Draw the reference arm as translucent geoms in the viewer's user scene."""
-    from pumactl.render import GHOST_RGBA, GHOST_SCALE
-
     ghost.qpos[qadr] = q_ref
     mujoco.mj_kinematics(model, ghost)
     scn = viewer.user_scn
@@ -357,7 +355,7 @@ def _ghost_into(viewer: Any, model: mujoco.MjModel, ghost: mujoco.MjData,
 
 def _frame_camera(viewer: Any, model: mujoco.MjModel, q: NDArray, q_ref: NDArray) -> None:
     """Start the viewer's free camera framed to the whole move (as the videos are)."""
-    from pumactl.render import frame_run
+    from pumactl.render import frame_run  # needs OpenGL
 
     w = viewer.viewport.width if viewer.viewport is not None else 1280
     h = viewer.viewport.height if viewer.viewport is not None else 800
@@ -389,7 +387,7 @@ class _Window:
 
 def _launch(model: mujoco.MjModel, data: mujoco.MjData, on_key: Callable[[int], None]) -> Any:
     _require_display()
-    import mujoco.viewer
+    import mujoco.viewer  # opens a GLFW window: needs a display
 
     before = set(threading.enumerate())
     try:
@@ -498,8 +496,6 @@ def replay(result: Any, *, rate: float = 1.0, once: bool = False,
         if isinstance(desc, dict) and float(desc.get("mass_kg", 0.0)) > 0 else None
     model = load_model(scene=True, payload=payload)
     if payload is not None:
-        from pumactl.render import PAYLOAD_RGBA
-
         geoms = np.flatnonzero(model.geom_bodyid == model.body(PAYLOAD_BODY).id)
         model.geom_rgba[geoms] = PAYLOAD_RGBA
     data = mujoco.MjData(model)
