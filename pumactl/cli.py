@@ -537,8 +537,9 @@ def build_parser() -> argparse.ArgumentParser:
     _add_gains(p)
     _add_params(p)
     p.add_argument("--out", type=Path, metavar="DIR",
-                   help="write the log (run.npz, run.csv), its metadata (run.json) and a "
-                        "tracking/error figure here")
+                   help="write the log (run.npz, run.csv), its metadata (run.json), a "
+                        "tracking/error figure and index.html (a page with the run in 3D, "
+                        "its scripts in replay/) here")
     p.add_argument("--decimate", type=int, default=1, metavar="K",
                    help="keep every K-th sample in run.npz and run.csv (default 1: all; the "
                         "metrics always use every sample)")
