@@ -401,42 +401,37 @@ class CartesianReference(Reference):
         return q, qd, qdd
 
     def _check(self, grid: NDArray[np.float64]) -> None:
-        """The path on the check grid: continuous, inside the ranges, under the speed limits."""
+        """The path on the check grid: under the speed limits, continuous, inside the ranges."""
         q, qd, _ = self.sample(grid)
         poses = self.task(grid)[0]
+
+        def refuse(k: int, what: str) -> kin.IKError:
+            return kin.IKError(
+                f"{self.kind} reference on branch {self.branch!r}: at t = {grid[k]:.3f} s "
+                f"(pose {kin.describe_pose(poses[k])}) {what}{_near_singularity(q[k])}")
+
         vmax = params.JOINT_SPEED_LIMIT_RAD_S
         fast = np.abs(qd) > vmax
         if fast.any():
             k, j = np.argwhere(fast)[0]
-            raise kin.IKError(
-                f"{self.kind} reference on branch {self.branch!r}: at t = {grid[k]:.3f} s "
-                f"(pose {kin.describe_pose(poses[k])}) {params.JOINT_NAMES[j]} would turn at "
-                f"{abs(qd[k, j]):.3f} rad/s, over its limit {vmax[j]:.2f} rad/s"
-                f"{_near_singularity(q[k])}; slow the path down or move it")
+            raise refuse(k, f"{params.JOINT_NAMES[j]} would turn at {abs(qd[k, j]):.3f} rad/s, "
+                            f"over its limit {vmax[j]:.2f} rad/s; slow the path down or move it")
         # continuity: each step of q agrees with the trapezoid of q̇ (a branch flip or a
         # wrapped turn would not)
-        if len(grid) > 1:
-            dt = np.diff(grid)[:, None]
-            jump = np.abs(np.diff(q, axis=0) - 0.5 * (qd[1:] + qd[:-1]) * dt)
-            tol = 1e-3 + 0.05 * np.abs(np.diff(q, axis=0))
-            bad = jump > tol
-            if bad.any():
-                k, j = np.argwhere(bad)[0]
-                raise kin.IKError(
-                    f"{self.kind} reference on branch {self.branch!r}: the joint path jumps "
-                    f"at t = {grid[k + 1]:.3f} s (pose {kin.describe_pose(poses[k + 1])}): "
-                    f"{params.JOINT_NAMES[j]} moves {math.degrees(np.diff(q, axis=0)[k, j]):.2f}"
-                    f" deg in one step{_near_singularity(q[k + 1])}")
+        step = np.diff(q, axis=0)
+        jump = np.abs(step - 0.5 * (qd[1:] + qd[:-1]) * np.diff(grid)[:, None])
+        bad = jump > 1e-3 + 0.05 * np.abs(step)
+        if bad.any():
+            k, j = np.argwhere(bad)[0]
+            raise refuse(k + 1, f"the joint path jumps: {params.JOINT_NAMES[j]} moves "
+                                f"{math.degrees(step[k, j]):.2f} deg in one step")
         lim = params.JOINT_LIMITS_RAD
         outside = (q < lim[:, 0]) | (q > lim[:, 1])
         if outside.any():
             k, j = np.argwhere(outside)[0]
-            raise kin.IKError(
-                f"{self.kind} reference on branch {self.branch!r}: at t = {grid[k]:.3f} s "
-                f"(pose {kin.describe_pose(poses[k])}) {params.JOINT_NAMES[j]} = "
-                f"{math.degrees(q[k, j]):.1f} deg leaves its range "
-                f"[{math.degrees(lim[j, 0]):.0f}, {math.degrees(lim[j, 1]):.0f}] deg"
-                f"{_near_singularity(q[k])}")
+            raise refuse(k, f"{params.JOINT_NAMES[j]} = {math.degrees(q[k, j]):.1f} deg leaves "
+                            f"its range [{math.degrees(lim[j, 0]):.0f}, "
+                            f"{math.degrees(lim[j, 1]):.0f}] deg")
 
 
 def _near_singularity(q: NDArray[np.float64]) -> str:
