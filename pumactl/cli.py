@@ -830,6 +830,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="seed of tunes and test set (default 0)")
     _add_move(p)
     _add_execution(p)
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace a study (and its tunes) done in DIR with another budget or "
+                        "other settings (default: refuse; the same command resumes)")
     p.add_argument("--json", action="store_true", help="print study.json's content")
     p.set_defaults(func=cmd_study)
 
@@ -870,6 +873,10 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     outputs = ["run.npz", "run.csv", "run.json", "tracking.png", "tool_path.png",
                "signals.png", "index.html", *REPLAY_FILES] + (["run.mp4"] if args.video else [])
     if args.out is not None:
+        # what the run's outputs need, checked before the run, not after it
+        _check_writable_dir(args.out, "simulate", "--out")
+        if args.video:
+            _check_can_render(args)
         prepare_output_dir(args.out, outputs, overwrite=args.overwrite)
     progress = None if args.json else _progress_bar("simulate")
     try:
@@ -981,6 +988,7 @@ def cmd_video(args: argparse.Namespace) -> int:
 
         raise OutputExistsError(f"{args.out} already exists; pass --overwrite or choose "
                                 "another --out")
+    _check_can_render(args)
     from pumactl import render
 
     scenario = _scenario(args, args.scenario)
@@ -1037,7 +1045,9 @@ def cmd_view(args: argparse.Namespace) -> int:
             raise _usage(args, f"--replay {args.replay}: no such file")
         try:
             result = SimResult.load_npz(args.replay)
-        except Exception as exc:  # not an npz of ours: zipfile, KeyError, json, ...
+        except ValueError as exc:  # ours, but damaged: wrong shapes, NaN angles
+            raise _usage(args, f"--replay: {one_line(exc)}") from None
+        except Exception as exc:  # not an npz of ours: zipfile, KeyError, ...
             raise _usage(args, f"--replay {args.replay} is not a run saved by pumactl "
                                f"simulate --out ({type(exc).__name__})") from None
         viewer.replay(result, rate=args.rate, once=args.once)
@@ -1229,7 +1239,7 @@ def cmd_study(args: argparse.Namespace) -> int:
         raise _usage(args, f"--workers must be >= 1, got {args.workers}")
     data = study(args.out, quick=args.quick, trials=args.trials, test_size=args.test_size,
                  seed=args.seed, duration_s=args.duration, hold_s=args.hold,
-                 backend=args.backend, workers=args.workers,
+                 backend=args.backend, workers=args.workers, overwrite=args.overwrite,
                  progress=None if args.json else
                  (lambda msg: print(f"pumactl study: {msg}", file=sys.stderr)))
     if args.json:
@@ -1279,6 +1289,19 @@ def cmd_perf(args: argparse.Namespace) -> int:
     else:
         print(perf.format_table(report))
     return EXIT_OK
+
+
+def _check_can_render(args: argparse.Namespace) -> None:
+    """An OpenGL backend and ffmpeg are there: a video fails before the runs, not after."""
+    from pumactl._gl import RenderError, ensure_gl_backend
+
+    try:
+        ensure_gl_backend()
+        from pumactl.render import ffmpeg_exe
+
+        ffmpeg_exe()
+    except RenderError as exc:
+        raise _usage(args, f"cannot write a video here: {one_line(exc)}") from None
 
 
 def _check_writable_dir(folder: Path, command: str, opt: str) -> None:

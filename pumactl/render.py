@@ -600,6 +600,9 @@ def _fit(points: NDArray[np.float64], azimuth: float, elevation: float, fovy_deg
          ) -> tuple[NDArray[np.float64], float]:
     """Look-at point and distance that put every point inside ``rect`` [px], the larger of
     its two extents filling ``fill`` of the rectangle."""
+    if not np.all(np.isfinite(points)):  # else the search below doubles for ever
+        raise ValueError("cannot frame the camera on non-finite positions (NaN angles in "
+                         "the run?)")
     basis = _basis(azimuth, elevation)
     focal = (height / 2) / math.tan(math.radians(fovy_deg) / 2)
     x0, y0, x1, y1 = rect

@@ -150,10 +150,28 @@ def _tight_params(result: Any, bound: float) -> tuple[dict[str, Any], dict[str, 
              "torque_chatter_nm": best["torque_chatter_nm"]})
 
 
+def _check_budget(out: Path, budget: Mapping[str, int], seed: int, duration_s: float,
+                  hold_s: float) -> None:
+    """A ``study.json`` of another budget or settings is not replaced silently."""
+    path = out / "study.json"
+    try:
+        old = json.loads(path.read_text(encoding="utf-8"))["settings"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return
+    new = {"trials": budget["trials"], "test_size": budget["test_size"], "seed": seed,
+           "duration_s": duration_s, "hold_s": hold_s}
+    diff = [f"{k}: {old.get(k)!r} -> {v!r}" for k, v in new.items() if old.get(k) != v]
+    if diff:
+        raise ValueError(f"{path} holds a study with other settings ({', '.join(diff[:3])}); "
+                         "rerun it with the same options to resume, pass --overwrite to "
+                         "replace it, or choose another --out")
+
+
 def study(out_dir: str | Path, *, quick: bool = False, trials: int | None = None,
           test_size: int | None = None, seed: int = 0, duration_s: float = DEFAULT_DURATION_S,
           hold_s: float = DEFAULT_HOLD_S, backend: str = "batch", workers: int | None = None,
-          progress: Callable[[str], None] | None = None) -> dict[str, Any]:
+          progress: Callable[[str], None] | None = None,
+          overwrite: bool = False) -> dict[str, Any]:
     """Run (or resume) the study; write its files to ``out_dir``; return ``study.json``'s data.
 
     Args:
@@ -164,9 +182,13 @@ def study(out_dir: str | Path, *, quick: bool = False, trials: int | None = None
         duration_s, hold_s: the move and hold of every run [s].
         backend, workers: how runs execute (:func:`pumactl.sweep.run_sweep`).
         progress: called with a short message at each stage.
+        overwrite: replace a study (and its tunes) done with other settings or another
+            budget; without it such a folder is refused (a rerun of the same study
+            resumes).
 
     Raises:
-        ValueError: bad arguments (naming them).
+        ValueError: bad arguments (naming them), or ``out_dir`` holds a study with another
+            budget or settings (and not ``overwrite``).
     """
     from pumactl.sweep import run_sweep
 
@@ -181,6 +203,8 @@ def study(out_dir: str | Path, *, quick: bool = False, trials: int | None = None
     if out.exists() and not out.is_dir():
         raise ValueError(f"output directory {str(out)!r} exists and is not a directory")
     out.mkdir(parents=True, exist_ok=True)
+    if not overwrite:
+        _check_budget(out, budget, seed, duration_s, hold_s)
     scenarios = held_out_set(budget["test_size"], seed)
 
     tuned: dict[str, Any] = {}
@@ -189,7 +213,7 @@ def study(out_dir: str | Path, *, quick: bool = False, trials: int | None = None
         say(f"tuning {label(c)} ({budget['trials']} trials)")
         tuned[c] = tune(c, trials=budget["trials"], seed=seed, out_dir=out / f"tune_{c}",
                         duration_s=duration_s, hold_s=hold_s, backend=backend,
-                        workers=workers)
+                        workers=workers, overwrite=overwrite)
         say(f"tuned {label(c)} in {time.perf_counter() - t0:.0f} s: objective "
             f"{tuned[c].objective:.4g} rad (default {tuned[c].default_objective:.4g})")
 

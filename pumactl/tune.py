@@ -202,7 +202,9 @@ def _sampler(seed: int, index: int) -> Any:
             n_startup_trials=8, multivariate=True)
 
 
-def _open_study(out: Path, name: str) -> Any:
+def _open_study(out: Path, name: str, overwrite: bool = False) -> Any:
+    """The study record ``out/study.db``; a damaged one is a ``ValueError`` naming it, or,
+    with ``overwrite``, removed and started afresh."""
     import sqlite3
 
     import optuna
@@ -218,11 +220,24 @@ def _open_study(out: Path, name: str) -> Any:
         conn.execute("PRAGMA synchronous=NORMAL")
         return conn
 
-    storage = optuna.storages.RDBStorage(f"sqlite:///{path}",
-                                         engine_kwargs={"creator": connect})
-    # the record only: every round is proposed by an in-memory study (see tune)
-    return optuna.create_study(study_name=name, storage=storage, load_if_exists=True,
-                               direction="minimize")
+    def open_() -> Any:
+        storage = optuna.storages.RDBStorage(f"sqlite:///{path}",
+                                             engine_kwargs={"creator": connect})
+        # the record only: every round is proposed by an in-memory study (see tune)
+        return optuna.create_study(study_name=name, storage=storage, load_if_exists=True,
+                                   direction="minimize")
+
+    try:
+        return open_()
+    except Exception as exc:  # sqlite3.DatabaseError, sqlalchemy's, optuna's
+        if not overwrite:
+            raise ValueError(f"{path} is not a readable Optuna study ({type(exc).__name__}: "
+                             f"{' '.join(str(exc).split())[:120]}); pass --overwrite to start "
+                             "the tune afresh (runs.csv is kept and reused)") from None
+    for suffix in ("", "-wal", "-shm", "-journal"):
+        with contextlib.suppress(FileNotFoundError):
+            Path(f"{path}{suffix}").unlink()
+    return open_()
 
 
 def _settings(entry: ControllerEntry, seed: int, hardware: str, scenarios: Sequence[str],
@@ -290,6 +305,8 @@ def tune(controller: str, *, trials: int, seed: int = 0, out_dir: str | Path,
     # study.db and runs.csv of a tune that is running
     with locked_dir(out, "tune"):
         _check_settings(out, settings, trials, overwrite)
+        _check_budget(out, trials, overwrite)
+        _open_study(out, f"tune-{entry.name}", overwrite)  # a damaged record: say so now
         return _tune(entry, out, settings, trials, seed, batch, scenarios, hw, duration_s,
                      hold_s, chatter_bound_nm, saturation_bound, backend, workers,
                      distributions, progress)
@@ -384,6 +401,21 @@ def _check_settings(out: Path, settings: dict[str, Any], trials: int, overwrite:
                 with contextlib.suppress(FileNotFoundError):
                     (out / name).unlink()
     atomic_write_text(path, json.dumps(settings, indent=1, sort_keys=True))
+
+
+def _check_budget(out: Path, trials: int, overwrite: bool) -> None:
+    """A ``best_params.json`` of another number of trials is not replaced silently."""
+    path = out / "best_params.json"
+    if overwrite or not path.is_file():
+        return
+    try:
+        old = json.loads(path.read_text(encoding="utf-8")).get("trials")
+    except (OSError, ValueError, AttributeError):
+        return
+    if isinstance(old, int) and old != trials:
+        raise ValueError(f"{path} holds the best of {old} trials, this tune asks for {trials}; "
+                         f"rerun with --trials {old}, pass --overwrite to replace it (the "
+                         "trials done are kept and resumed), or choose another --out")
 
 
 def _diff(old: Any, new: dict[str, Any]) -> str:

@@ -486,3 +486,129 @@ def test_a_plugin_label_with_a_newline_keeps_the_results_table_whole(plugin_dir)
     assert len(table) == 4  # header, rule, two rows: no line broken
     assert all(len(re.split(r"(?<!\\)\|", line)) == 10 for line in table)  # 8 cells each
     assert "two lines \\| pipe" in table[3]
+
+
+# --------------------------------------------------------------------------------------------
+# 7. one tune per folder
+
+
+def test_a_tune_folder_in_use_is_not_overwritten(tmp_path, capsys):
+    from pumactl.io import locked_dir
+
+    out = tmp_path / "t"
+    out.mkdir()
+    (out / "tune_settings.json").write_text('{"seed": 0}')
+    (out / "study.db").write_bytes(b"the running tune's record")
+    with locked_dir(out, "tune"):  # as a tune that is running holds it
+        code, _, err = cli(capsys, "tune", "--controller", "pd", "--trials", "1", "--seed",
+                           "1", "--overwrite", "--out", str(out), *TINY)
+    assert code == 2 and "another tune is running" in err
+    assert (out / "study.db").read_bytes() == b"the running tune's record"
+
+
+# --------------------------------------------------------------------------------------------
+# 8 and 12: damaged replays
+
+
+@pytest.fixture(scope="module")
+def saved_run(tmp_path_factory) -> Path:
+    from pumactl.simulate import simulate
+
+    out = tmp_path_factory.mktemp("run") / "run.npz"
+    simulate("pd", duration_s=0.02, hold_s=0.0).save_npz(out)
+    return out
+
+
+def damaged(saved_run: Path, tmp_path: Path, **changes) -> Path:
+    with np.load(saved_run, allow_pickle=False) as z:
+        arrays = {k: z[k] for k in z.files}
+    arrays.update(changes)
+    path = tmp_path / "bad.npz"
+    np.savez(path, **arrays)
+    return path
+
+
+@pytest.mark.parametrize("what, match", [
+    ("nan", "q holds non-finite values"), ("shape", "q must have shape"),
+])
+def test_a_damaged_replay_is_refused_before_the_viewer(saved_run, tmp_path, what, match):
+    """(A fresh process with a time limit: NaN angles made the old framing loop for ever.)"""
+    with np.load(saved_run, allow_pickle=False) as z:
+        q = z["q"].copy()
+    q = np.where(np.arange(q.shape[0])[:, None] == 3, np.nan, q) if what == "nan" else q[:, :3]
+    bad = damaged(saved_run, tmp_path, q=q)
+    proc = fresh(tmp_path, "view", "--replay", str(bad), "--once", timeout=60)
+    assert proc.returncode == 2
+    assert match in one_line(proc)
+
+
+def test_framing_non_finite_points_is_an_error_not_a_hang():
+    pytest.importorskip("pumactl.render")
+    from pumactl import render
+
+    pts = np.array([[0.0, 0.0, 0.0], [np.nan, 0.0, 1.0]])
+    with pytest.raises(ValueError, match="non-finite"):
+        render._fit(pts, 45.0, -20.0, 45.0, 640, 480, (0, 0, 640, 480), 0.8)
+
+
+# --------------------------------------------------------------------------------------------
+# 12. study and tune outputs, corrupt records, video checks before the run
+
+TUNE = ["tune", "--controller", "pd", "--scenarios", "nominal", "--duration", "0.05",
+        "--hold", "0", "--backend", "serial", "--batch", "1"]
+
+
+def test_a_corrupt_study_db_is_named_and_overwrite_recovers(tmp_path, capsys):
+    out = tmp_path / "t"
+    assert cli(capsys, *TUNE, "--trials", "1", "--out", str(out))[0] == 0
+    (out / "study.db").write_bytes(b"this is not SQLite" * 100)
+    for extra in ("-wal", "-shm"):
+        (out / f"study.db{extra}").unlink(missing_ok=True)
+    code, _, err = cli(capsys, *TUNE, "--trials", "1", "--out", str(out))
+    assert code == 2 and "study.db is not a readable Optuna study" in err
+    code, _, err = cli(capsys, *TUNE, "--trials", "1", "--out", str(out), "--overwrite")
+    assert code == 0, err
+
+
+def test_tune_does_not_silently_replace_a_result_of_another_budget(tmp_path, capsys):
+    out = tmp_path / "t"
+    assert cli(capsys, *TUNE, "--trials", "2", "--out", str(out))[0] == 0
+    before = (out / "best_params.json").read_bytes()
+    code, _, err = cli(capsys, *TUNE, "--trials", "1", "--out", str(out))
+    assert code == 2 and "holds the best of 2 trials" in err
+    assert (out / "best_params.json").read_bytes() == before
+    assert cli(capsys, *TUNE, "--trials", "1", "--out", str(out), "--overwrite")[0] == 0
+    assert json.loads((out / "best_params.json").read_text())["trials"] == 1
+
+
+def test_study_has_the_overwrite_it_advises_and_keeps_another_budgets_result(tmp_path,
+                                                                             capsys):
+    out = tmp_path / "s"
+    out.mkdir()
+    (out / "study.json").write_text(json.dumps({"settings": {
+        "trials": 16, "test_size": 60, "seed": 0, "duration_s": 5.0, "hold_s": 1.0}}))
+    code, _, err = cli(capsys, "study", "--trials", "8", "--out", str(out))
+    assert code == 2 and "holds a study with other settings" in err and "--overwrite" in err
+    parser_help = subprocess.run([sys.executable, "-m", "pumactl", "study", "--help"],
+                                 capture_output=True, text=True,
+                                 env=dict(os.environ, PYTHONPATH=str(ROOT))).stdout
+    assert "--overwrite" in parser_help
+
+
+def test_a_video_that_cannot_be_written_fails_before_the_run(tmp_path, capsys, monkeypatch):
+    import pumactl.render
+    import pumactl.sim.serial
+    from pumactl._gl import RenderError
+
+    ran = []
+    monkeypatch.setattr(pumactl.sim.serial, "simulate", lambda *a, **k: ran.append(1))
+
+    def no_ffmpeg():
+        raise RenderError("no ffmpeg: install it")
+
+    monkeypatch.setattr(pumactl.render, "ffmpeg_exe", no_ffmpeg)
+    code, _, err = cli(capsys, "simulate", *TINY, "--out", str(tmp_path / "o"), "--video")
+    assert code == 2 and "cannot write a video here: no ffmpeg" in err and not ran
+    assert not list((tmp_path / "o").iterdir())  # no run.* to clean up before a rerun
+    code, _, err = cli(capsys, "video", *TINY, "--out", str(tmp_path / "v.mp4"))
+    assert code == 2 and "no ffmpeg" in err and not ran

@@ -204,13 +204,19 @@ class SimResult:
 
     @classmethod
     def load_npz(cls, path: str | Path) -> SimResult:
-        """Read a result written by :meth:`save_npz`."""
+        """Read a result written by :meth:`save_npz`.
+
+        Raises:
+            ValueError: an array of the wrong shape, or with non-finite values (names the
+                array and the file): a replay must never loop on NaN angles.
+        """
         with np.load(path, allow_pickle=False) as z:
             meta = json.loads(str(z["meta"]))
             arrays = {k: z[k] for k in cls.ARRAYS}
             arrays.update({k: z[k] for k in cls.OPTIONAL_ARRAYS if k in z.files})
             signals = {k[len(cls.SIGNAL_PREFIX):]: z[k] for k in z.files
                        if k.startswith(cls.SIGNAL_PREFIX)}
+        _check_arrays(arrays, str(path))
         extra = {k: v for k, v in meta.items() if k not in {
             "controller", "scenario", "params", "duration_s", "hold_s", "dt_s",
             "control_every", "joints", "hardware"}}
@@ -235,3 +241,20 @@ class SimResult:
             fh.flush()
             os.fsync(fh.fileno())
         return Path(path)
+
+
+def _check_arrays(arrays: dict[str, Any], source: str) -> None:
+    """``time_s`` of shape (n,) with n >= 1, every other log array (n, 6), all finite."""
+    t = np.asarray(arrays["time_s"])
+    if t.ndim != 1 or t.size < 1:
+        raise ValueError(f"{source}: time_s must have shape (n,) with n >= 1, got shape "
+                         f"{t.shape}")
+    for name, value in arrays.items():
+        a = np.asarray(value)
+        if a.dtype.kind not in "fiu":
+            raise ValueError(f"{source}: {name} must hold numbers, got dtype {a.dtype}")
+        if name != "time_s" and a.shape != (t.size, 6):
+            raise ValueError(f"{source}: {name} must have shape ({t.size}, 6) like time_s, "
+                             f"got {a.shape}")
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"{source}: {name} holds non-finite values (NaN or infinity)")
