@@ -1032,9 +1032,6 @@ def cmd_view(args: argparse.Namespace) -> int:
     from pumactl.controllers.registry import BUILTIN
 
     config = _config(args)
-    if config.reference is not None:
-        raise _usage(args, "the live viewer follows jtraj(q0, qf) only: --to, --path and "
-                           "--waypoints work with simulate, bench and video")
     if not (math.isfinite(args.rate) and 0.0 < args.rate <= viewer.MAX_RATE):
         raise _usage(args, f"--rate must be in (0, {viewer.MAX_RATE:g}] simulated seconds per "
                            f"wall second, got {args.rate}")
@@ -1058,7 +1055,8 @@ def cmd_view(args: argparse.Namespace) -> int:
     loop = viewer.LiveLoop(controller, _scenario(args, args.scenario),
                            duration_s=config.duration_s, hold_s=config.hold_s,
                            dt_s=config.dt_s, control_every=config.control_every, gains=gains,
-                           q0=config.q0, qf=config.qf, hardware=config.hardware)
+                           q0=config.q0, qf=config.qf, hardware=config.hardware,
+                           reference=config.reference)
     viewer.run_live(loop, rate=args.rate, once=args.once)
     return EXIT_OK
 

@@ -123,6 +123,8 @@ class LiveLoop:
         q0, qf: start and goal [rad] (default: zero pose and the paper's goal).
         hardware: hardware profile (name, JSON path or profile; default ``ideal``): the live
             loop measures, delays and saturates through it as :func:`simulate` does.
+        reference: a :class:`~pumactl.references.Reference` to follow instead of
+            ``jtraj(q0, qf)`` (it sets q0, qf and the move's length, as in :func:`simulate`).
     """
 
     controller: str = "pd"
@@ -135,11 +137,13 @@ class LiveLoop:
     q0: Any = None
     qf: Any = None
     hardware: Any = None
+    reference: Any = None
 
     def __post_init__(self) -> None:
         pose = {k: v for k, v in (("q0", self.q0), ("qf", self.qf)) if v is not None}
         cfg = RunConfig(duration_s=self.duration_s, hold_s=self.hold_s, dt_s=self.dt_s,
-                        control_every=self.control_every, hardware=self.hardware, **pose)
+                        control_every=self.control_every, hardware=self.hardware,
+                        reference=self.reference, **pose)
         self.config = cfg
         self.hw = cfg.hardware
         self.controller = get_controller(self.controller).name

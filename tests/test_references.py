@@ -234,3 +234,16 @@ def test_run_config_takes_the_references_start_length_and_tool():
         RunConfig(reference=c, tool_m=(0.0, 0.0, 0.1))
     with pytest.raises(ValueError, match="reference must be a pumactl.references.Reference"):
         RunConfig(reference="circle")
+
+
+def test_the_live_viewer_follows_a_reference_as_simulate_does():
+    from pumactl import viewer
+    from pumactl.simulate import simulate
+
+    c = _circle()
+    loop = viewer.LiveLoop("pd", "nominal", hold_s=0.1, reference=c)
+    assert loop.n_steps == 2100
+    loop.step(1500)
+    ref = simulate("pd", "nominal", reference=c, hold_s=0.1)
+    assert np.array_equal(loop.reference_at(1500)[0], ref.q_d[1500])
+    np.testing.assert_allclose(loop.data.qpos[loop.qadr], ref.q[1500], atol=1e-9)
