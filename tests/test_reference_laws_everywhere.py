@@ -105,3 +105,19 @@ def test_the_controllers_doc_table_holds_the_new_laws_numbers():
         for scenario, value in zip(scenarios, printed, strict=True):
             rms = simulate(name, scenario).metrics()["overall"]["rms_error_rad"] * 180 / math.pi
             assert float(f"{rms:.4g}") == value, (name, scenario, rms, value)
+
+
+def test_adaptive_learns_the_6_kg_on_pumactl_s_loop_along_an_exciting_multi_segment_path():
+    # 14 seeded via points within ±0.6 rad of a mid-workspace pose, every axis at 1 rad/s
+    # (12.8 s): measured 5.96–6.04 kg over 2.6–5.1 s, 5.98–6.02 kg from 5.1 s on.
+    from pumactl.references import MultiSegment
+
+    rng = np.random.default_rng(3)
+    centre = np.deg2rad([0.0, -45.0, 90.0, 0.0, 45.0, 0.0])
+    via = centre + rng.uniform(-0.6, 0.6, (14, 6))
+    path = MultiSegment(q0=tuple(centre), waypoints=tuple(map(tuple, via)),
+                        qd_max=(1.0,) * 6, blend_s=0.8)
+    r = simulate("adaptive", "payload", reference=path, hold_s=0.5)
+    est = r.signals["payload_kg"][:, 0]
+    late = est[len(est) // 2:]
+    assert np.all(np.abs(late - 6.0) <= 0.05 * 6.0), (late.min(), late.max())
