@@ -365,3 +365,18 @@ def test_cli_tune_tunes_a_torque_law_in_a_fresh_process(tmp_path, controller) ->
     best = json.loads((tmp_path / "best_params.json").read_text())
     assert best["controller"] == controller and set(best["params"]) == {
         t for t in (("kp", "kd") if controller == "pdg" else ("kp", "kv"))}
+
+
+def test_cli_reproduce_with_a_torque_law_plugin_in_a_fresh_process(tmp_path) -> None:
+    """``reproduce --with`` adds the plugin's cells: the same numbers as pd's."""
+    import csv
+
+    p = _cli("reproduce", "--out", str(tmp_path), "--duration", "0.3", "--hold", "0.1",
+             "--no-video", "--with", PLUGIN)
+    assert p.returncode == 0, p.stderr
+    with open(tmp_path / "results.csv", encoding="utf-8") as fh:
+        rows = {(r["controller"], r["scenario"]): r for r in csv.DictReader(fh)}
+    for scen in ("nominal", "disturbance", "payload", "disturbance+payload"):
+        a, b = rows[(PLUGIN, scen)], rows[("pd", scen)]
+        for k in ("overall_rms_error_rad", "overall_max_abs_error_rad", "overall_iae_rad_s"):
+            assert float(a[k]) == pytest.approx(float(b[k]), rel=TOL, abs=TOL), (scen, k)
