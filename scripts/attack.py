@@ -244,43 +244,8 @@ CASE_TIMEOUT_S = 30
 TINY = ["--duration", "0.02", "--hold", "0"]
 SWEEP_TINY = ["--payload-kg", "0,2", "--disturbance-scale", "0", *TINY, "--backend", "serial"]
 
-LAWS = '''
-import numpy as np
-from pumactl.controllers.base import OuterLoopLaw
-
-
-class Raises(OuterLoopLaw):
-    def compute(self, e, de, dt, out):
-        raise ValueError("the law's own ValueError")
-
-    def params(self):
-        return {}
-
-
-class WrongShape(OuterLoopLaw):
-    def compute(self, e, de, dt, out):
-        out[:] = np.zeros(3)
-        return out
-
-    def params(self):
-        return {}
-
-
-class Chatty(OuterLoopLaw):
-    label = "two\\nlines | pipe"
-
-    def __init__(self, kp=100.0, kv=20.0, odd=float("nan")):
-        self.kp, self.kv, self.odd = kp, kv, odd
-        print("a plugin printing to stdout")
-
-    def compute(self, e, de, dt, out):
-        np.multiply(self.kp, e, out=out)
-        out += self.kv * de
-        return out
-
-    def params(self):
-        return {"kp": self.kp, "kv": self.kv, "odd": self.odd}
-'''
+LAWS = (ROOT / "tests" / "data" / "attack_laws.py").read_text()
+"""Misbehaving user laws (a module copied into the case's folder as ``laws.py``)."""
 
 EVIL = "open('CODE_RAN', 'w').write('imported')\nprint('evil module ran')\n"
 

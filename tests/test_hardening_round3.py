@@ -20,43 +20,8 @@ from conftest import run_cli as cli
 ROOT = Path(__file__).resolve().parents[1]
 TINY = ["--duration", "0.02", "--hold", "0"]
 
-LAWS = '''
-import numpy as np
-from pumactl.controllers.base import OuterLoopLaw
-
-
-class Raises(OuterLoopLaw):
-    def compute(self, e, de, dt, out):
-        raise ValueError("the law's own ValueError")
-
-    def params(self):
-        return {}
-
-
-class WrongShape(OuterLoopLaw):
-    def compute(self, e, de, dt, out):
-        out[:] = np.zeros(3)
-        return out
-
-    def params(self):
-        return {}
-
-
-class Chatty(OuterLoopLaw):
-    label = "chatty"
-
-    def __init__(self, kp=100.0, kv=20.0, odd=float("nan")):
-        self.kp, self.kv, self.odd = kp, kv, odd
-        print("a plugin printing to stdout")
-
-    def compute(self, e, de, dt, out):
-        np.multiply(self.kp, e, out=out)
-        out += self.kv * de
-        return out
-
-    def params(self):
-        return {"kp": self.kp, "kv": self.kv, "odd": self.odd}
-'''
+LAWS = (ROOT / "tests" / "data" / "attack_laws.py").read_text()
+"""Misbehaving user laws (copied into a test's folder as ``laws.py``)."""
 
 
 def fresh(cwd: Path, *argv: str, env: dict | None = None, timeout: float = 120,
@@ -475,9 +440,7 @@ def test_stale_partials_of_a_killed_writer_are_swept_on_the_next_write(tmp_path)
 
 
 def test_a_plugin_label_with_a_newline_keeps_the_results_table_whole(plugin_dir):
-    (plugin_dir / "odd.py").write_text(LAWS.replace('label = "chatty"',
-                                                    'label = "two\\nlines | pipe"'))
-    proc = fresh(plugin_dir, "bench", "--controllers", "pd,odd:Chatty", "--scenarios",
+    proc = fresh(plugin_dir, "bench", "--controllers", "pd,laws:Chatty", "--scenarios",
                  "nominal", *TINY, "--out", "b")
     assert proc.returncode == 0, proc.stderr
     table = (plugin_dir / "b" / "results.md").read_text().splitlines()
