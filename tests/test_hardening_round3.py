@@ -86,6 +86,22 @@ def test_a_plugin_in_sweep_works_in_a_fresh_process(tmp_path, random):
     assert any("examples.my_pd:MyPD" in p for p in doc["heatmaps"])
 
 
+@pytest.mark.parametrize("command", [
+    ["tune", "--controller", "examples.my_pd:MyPD", "--trials", "1", "--scenarios",
+     "nominal", "--duration", "0.05", "--hold", "0", "--backend", "serial", "--out", "t"],
+    ["bench", "--controllers", "pd,examples.my_pd:MyPD", "--scenarios", "nominal", *TINY,
+     "--out", "b"],
+    ["simulate", "--controller", "examples.my_pd:MyPD", *TINY, "--out", "s"],
+])
+def test_a_plugin_works_on_every_command_line_path_in_a_fresh_process(tmp_path, command):
+    import shutil
+
+    shutil.copytree(ROOT / "examples", tmp_path / "examples")
+    proc = fresh(tmp_path, *command, "--json")
+    assert proc.returncode == 0, proc.stderr
+    strict(proc.stdout)
+
+
 # --------------------------------------------------------------------------------------------
 # 8. non-regular files and non-finite data
 
