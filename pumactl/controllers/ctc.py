@@ -92,8 +92,9 @@ class ComputedTorque(TorqueLaw):
 
         Args:
             model: the run's nominal model.
-            ref: (n+1, 2, 6) the reference ``(q_d, qd_d)`` [rad, rad/s] per sample.
-            qdd_d: (n+1, 6) the reference acceleration [rad/s²].
+            ref: (n+1, 2, 6) the reference ``(q_d, qd_d)`` [rad, rad/s] per sample (an
+                array, or a list of its rows: cheaper to index).
+            qdd_d: (n+1, 6) the reference acceleration [rad/s²] (array or list of rows).
 
         The operations are :meth:`torque`'s, in its order, with the per-call overhead
         stripped: the error is one subtraction on the stacked ``(e, ė)`` buffer, the law runs

@@ -146,7 +146,8 @@ def _simulate(setup: Setup, data: mujoco.MjData, model: NominalModel, law: Torqu
     data.qpos[:] = cfg.q0_rad
     with mujoco_warnings_routed():
         mujoco.mj_forward(setup.plant, data)
-        kernel = law_kernel(law, model, setup.ref, setup.qdd_ref, time_s, signals)
+        kernel = law_kernel(law, model, setup.ref, setup.qdd_ref, time_s, signals,
+                            rows=(setup.ref_rows, setup.qdd_rows))
         control = ControlStep(kernel, hw, cfg.ctrl_dt_s)
         extra_logs: dict[str, Any] = {}
         meas = log_cmd = None

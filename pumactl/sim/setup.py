@@ -62,6 +62,24 @@ def reference_of(cfg: RunConfig, time_s: NDArray[np.float64], *,
 _REFERENCES: dict[tuple, tuple[NDArray, ...]] = {}
 
 
+def reference_rows(cfg: RunConfig, time_s: NDArray[np.float64]) -> tuple[list, list]:
+    """The read-only rows of :func:`reference_of`'s stacked ``(q_d, qd_d)`` and of ``qdd_d``
+    as two lists of views, cached with the reference: a list item costs ~15 ns where
+    indexing the array costs ~150 ns, twice per control step of the serial loop. Building
+    them costs about what one run saves, so a config's second run onwards gains."""
+    _, _, _, ref, qdd = reference_of(cfg, time_s, with_qdd=True)
+    key = (id(ref), id(qdd))
+    hit = _ROWS.get(key)
+    if hit is None or hit[0] is not ref or hit[1] is not qdd:
+        hit = remember(_ROWS, key, (ref, qdd, list(ref), list(qdd)), 8)
+    return hit[2], hit[3]
+
+
+_ROWS: dict[tuple, tuple] = {}
+"""Row lists by the ids of the cached arrays; each entry holds its arrays, so an id is
+never reused while its entry lives."""
+
+
 def plant_model(scen: Scenario, cfg: RunConfig, *, visual: bool = True,
                 payload_body: bool = False) -> mujoco.MjModel:
     """The plant ``MjModel`` a run steps: the scenario's plant (no scene), ``opt.timestep``
@@ -137,6 +155,8 @@ class Setup:
             result's).
         ref: (N+1, 2, 6) the stacked ``(q_d, qd_d)``, read-only (what the loops index).
         qdd_ref: (N+1, 6) ``qdd_d``, read-only (what the loops index).
+        ref_rows, qdd_rows: ``ref`` and ``qdd_ref`` as lists of their rows
+            (:func:`reference_rows`: cheaper to index per step).
         disturbance: (N+1, 6) the scenario's disturbance torque [N·m] on the grid.
     """
 
@@ -151,6 +171,8 @@ class Setup:
     ref: NDArray[np.float64]
     qdd_ref: NDArray[np.float64]
     disturbance: NDArray[np.float64]
+    ref_rows: list
+    qdd_rows: list
 
     @property
     def has_disturbance(self) -> bool:
@@ -189,5 +211,6 @@ def prepare(scenario: Scenario, config: RunConfig, *, plant: mujoco.MjModel | No
     time_s = config.time_s
     q_d, qd_d, qdd_d, ref, qdd_ref = reference_of(config, time_s, with_qdd=True)
     dist = np.ascontiguousarray(disturbance_torques(scenario, time_s), dtype=np.float64)
+    ref_rows, qdd_rows = reference_rows(config, time_s)
     return Setup(scenario, config, plant, nominal, time_s, q_d, qd_d, qdd_d, ref, qdd_ref,
-                 dist)
+                 dist, ref_rows, qdd_rows)

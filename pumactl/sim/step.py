@@ -156,7 +156,8 @@ def _signal_value(law: Any, name: Any, value: Any) -> NDArray[np.float64]:
 
 def law_kernel(law: TorqueLaw, model: NominalModel, ref: NDArray[np.float64],
                qdd_d: NDArray[np.float64], time_s: NDArray[np.float64],
-               signals: SignalLog | None = None) -> StepKernel:
+               signals: SignalLog | None = None,
+               rows: tuple[Sequence, Sequence] | None = None) -> StepKernel:
     """The step kernel ``kernel(k, meas, tau)`` of ``law`` for one run (after its
     ``reset``).
 
@@ -174,8 +175,13 @@ def law_kernel(law: TorqueLaw, model: NominalModel, ref: NDArray[np.float64],
         qdd_d: (N+1, 6) reference acceleration [rad/s²].
         time_s: (N+1,) sample times [s].
         signals: where to log the law's signals, or ``None``.
+        rows: ``ref`` and ``qdd_d`` as lists of their rows
+            (:func:`~pumactl.sim.setup.reference_rows`), cheaper to index; computed torque
+            takes them when given.
     """
     if isinstance(law, ComputedTorque) and type(law).torque is ComputedTorque.torque:
+        if rows is not None:
+            return law.step_kernel(model, *rows)
         return law.step_kernel(model, ref, qdd_d)
     torque = law.torque
     buf = np.zeros((2, 6))
