@@ -20,6 +20,8 @@ import math
 import os
 import re
 import stat
+import time
+import uuid
 from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
@@ -223,8 +225,6 @@ stale."""
 def partial_name(target: Path, tag: str = "") -> Path:
     """A fresh temporary name beside ``target``: ``.<stem>.<pid>-<hex>.partial<tag><suffix>``
     (the stem cut to 64 characters)."""
-    import uuid
-
     suffix = target.suffix[:17] if not tag.endswith(".txt") else ""
     return target.with_name(f".{target.stem[:_STEM_IN_PARTIAL]}.{os.getpid()}-"
                             f"{uuid.uuid4().hex[:10]}.partial{tag}{suffix}")
@@ -251,8 +251,6 @@ def clean_stale_partials(folder: str | os.PathLike[str]) -> list[Path]:
     Returns:
         The files removed.
     """
-    import time
-
     removed: list[Path] = []
     try:
         entries = list(os.scandir(folder))

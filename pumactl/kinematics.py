@@ -49,6 +49,7 @@ from scipy.spatial.transform import Rotation
 from pumactl import params
 from pumactl._validate import finite_float, short_repr, vector
 from pumactl.dynamics import fkine as _fkine_flange
+from pumactl.model import pooled_data, shared_model
 
 __all__ = [
     "BRANCHES", "IKError", "branch_of", "fkine", "ik_branches", "ik_solve", "ikine_a",
@@ -470,8 +471,6 @@ def ikine_lm(target: ArrayLike, q_init: ArrayLike | None = None, *,
         IKError: no start converged (naming the pose and the smallest residual left), e.g.
             an unreachable target or one beyond a joint limit.
     """
-    from pumactl.model import pooled_data, shared_model
-
     t = homogeneous("target", target)
     off = tool_offset(tool_m)
     tol = finite_float("tol", tol, positive=True)

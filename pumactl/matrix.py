@@ -28,7 +28,8 @@ from pumactl.report_html import (
     provenance,
     write_report,
 )
-from pumactl.scenarios import PAPER_SCENARIOS, SCENARIOS
+from pumactl.scenarios import PAPER_SCENARIOS, SCENARIOS, Scenario
+from pumactl.sim.serial import simulate
 
 MATRIX_FILES = ("results.csv", "results.json", "results.md", "rms_error_bars.png")
 DEG = 180.0 / math.pi
@@ -80,10 +81,7 @@ def run_matrix(
     Raises:
         ValueError: an unknown name (the valid ones are listed) or bad timing.
     """
-    from pumactl.sim.serial import simulate
-
     controllers = _controllers(controllers)
-    from pumactl.scenarios import Scenario
 
     scenarios = [s if isinstance(s, Scenario) else _names("scenarios", [s], list(SCENARIOS))[0]
                  for s in scenarios]

@@ -5,19 +5,30 @@
 from __future__ import annotations
 
 import contextlib
+import ctypes
+import importlib.util
 import itertools
+import multiprocessing as mp
 import os
+import signal
+import socket
 import sys
+import threading
+import time
 from collections.abc import Callable, Iterable, Iterator, Mapping
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from multiprocessing import forkserver
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from tqdm import tqdm
 
 from pumactl.provenance import usable_cores
+from pumactl.sim.guards import check_run_memory
+from pumactl.sweep.batched import ray_chunks, run_batch_chunk, sweep_backend
 from pumactl.sweep.runs import run_one
-from pumactl.sweep.spec import RunSpec
+from pumactl.sweep.spec import DT_S, RunSpec
 from pumactl.sweep.store import ResultsWriter, read_results
 
 BACKENDS: tuple[str, ...] = ("batch", "process", "serial", "ray")
@@ -29,8 +40,6 @@ BACKENDS: tuple[str, ...] = ("batch", "process", "serial", "ray")
 
 
 def pool_context(start_method: str | None) -> Any:
-    import multiprocessing as mp
-
     methods = mp.get_all_start_methods()
     if start_method is None:
         start_method = "forkserver" if "forkserver" in methods else "spawn"
@@ -46,8 +55,6 @@ def pool_context(start_method: str | None) -> Any:
                          f"{', '.join(methods)}")
     ctx = mp.get_context(start_method)
     if start_method == "forkserver":
-        from multiprocessing import forkserver
-
         current = list(getattr(forkserver._forkserver, "_preload_modules", ["__main__"]))
         wanted = ["pumactl.sim.serial", "pumactl.sweep"]
         if any(m not in current for m in wanted):
@@ -78,8 +85,6 @@ def _pid_alive(pid: int) -> bool:
 
 
 def _watch_parent(pid: int, poll_s: float) -> None:
-    import time
-
     while _pid_alive(pid):
         time.sleep(poll_s)
     os._exit(3)  # the sweep is gone (SIGKILL, a crash): nobody will read our results
@@ -95,9 +100,6 @@ def worker_init(parent_pid: int | None = None) -> None:
     the worker's parent dies (``PR_SET_PDEATHSIG``; with ``forkserver`` that parent is the
     server).
     """
-    import threading
-
-    import pumactl.sim.serial  # noqa: F401  (import once per worker, not in the first run)
 
     if parent_pid is not None:
         _set_pdeathsig()
@@ -111,9 +113,6 @@ def _set_pdeathsig() -> None:
     if not sys.platform.startswith("linux"):
         return
     try:
-        import ctypes
-        import signal
-
         libc = ctypes.CDLL(None, use_errno=True)
         libc.prctl(1, int(signal.SIGKILL), 0, 0, 0)  # PR_SET_PDEATHSIG = 1
     except (OSError, AttributeError):  # pragma: no cover - no prctl: the thread suffices
@@ -127,7 +126,6 @@ def _run_serial(todo: list[RunSpec], emit: Callable[[dict], None]) -> None:
 
 def _run_process(todo: list[RunSpec], emit: Callable[[dict], None], workers: int,
                  start_method: str | None) -> None:
-    import pumactl.sim.serial  # noqa: F401  (so that forked workers inherit it)
 
     ctx = pool_context(start_method)
     window = 4 * workers  # bounded in-flight work: quick to interrupt, little memory
@@ -195,9 +193,6 @@ def _check_ray_address(address: str | None) -> None:
     connection within :data:`RAY_CONNECT_TIMEOUT_S` (``ray.init`` retries an unreachable
     address for minutes). ``"auto"`` and ``"local"`` are left to Ray.
     """
-    import importlib.util
-    import socket
-
     where = _ray_address(address)
     if where is None or where in ("auto", "local"):
         return
@@ -238,7 +233,6 @@ def _run_ray(todo: list[RunSpec], emit: Callable[[dict], None], workers: int | N
         # A run is deterministic, so redoing one whose worker or node died is safe; an
         # exception raised by the run itself is not retried. Each task is a chunk of specs
         # run as one batch on one core.
-        from pumactl.sweep.batched import ray_chunks, run_batch_chunk
 
         remote = ray.remote(num_cpus=1, max_retries=2)(run_batch_chunk)
         cpus = int(ray.cluster_resources().get("CPU", 1)) or 1
@@ -323,9 +317,6 @@ def run_sweep(specs: Iterable[RunSpec], out_csv: str | Path, *, backend: str = "
         if not isinstance(s, RunSpec):
             raise ValueError(f"specs[{i}] must be a RunSpec, got {type(s).__name__}")
     if specs:
-        from pumactl.sim.guards import check_run_memory
-        from pumactl.sweep.spec import DT_S
-
         longest = max(round((s.duration_s + s.hold_s) / DT_S) for s in specs)
         at_once = 1 if backend != "process" else min(
             len(specs), int(workers) if workers is not None else usable_cores())
@@ -357,8 +348,6 @@ def run_sweep(specs: Iterable[RunSpec], out_csv: str | Path, *, backend: str = "
 def _dispatch(todo: list[RunSpec], writer: ResultsWriter, backend: str, n_workers: int,
               workers: int | None, address: str | None, start_method: str | None,
               ray_init: Mapping[str, Any] | None, progress: bool, skipped: int) -> None:
-    from tqdm import tqdm
-
     n_workers = min(n_workers, len(todo)) if backend in ("process", "batch") else n_workers
     desc = f"sweep [{backend}{'' if backend == 'serial' else f' x{n_workers}'}]"
     bar = tqdm(total=len(todo), desc=desc, unit="run", file=sys.stderr, disable=not progress,
@@ -410,9 +399,6 @@ class SweepTerminated(SystemExit):
 @contextlib.contextmanager
 def _sigterm_raises() -> Iterator[None]:
     """Turn SIGTERM into :class:`SweepTerminated` (main thread, default handler only)."""
-    import signal
-    import threading
-
     if threading.current_thread() is not threading.main_thread() \
             or signal.getsignal(signal.SIGTERM) is not signal.SIG_DFL:
         yield
@@ -436,8 +422,6 @@ def _run_backend(todo: list[RunSpec], emit: Callable[[dict], None], backend: str
     if backend == "serial":
         _run_serial(todo, emit)
     elif backend == "batch":
-        from pumactl.sweep.batched import sweep_backend
-
         sweep_backend(todo, emit, n_workers, bar)
     elif backend == "process":
         _run_process(todo, emit, n_workers, start_method)

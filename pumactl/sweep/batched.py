@@ -273,8 +273,6 @@ def sweep_backend(todo: list[Any], emit: Callable[[dict[str, Any]], None], nthre
     """``pumactl.sweep``'s ``"batch"`` backend: :func:`run_batch` on ``todo``, each row
     emitted as its batch finishes; ``bar`` (a tqdm bar) shows the running batch's steps and
     the time left in it, from its own step rate (its set-up excluded)."""
-    import time
-
     start: dict[str, float] = {"t": 0.0, "done": -1.0, "last": math.inf}
 
     def progress(done: float, total: int) -> None:

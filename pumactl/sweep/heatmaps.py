@@ -11,6 +11,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from pumactl.controllers.registry import REGISTRY
+from pumactl.controllers.registry import label as controller_label
 from pumactl.metrics import METRIC_KEYS
 from pumactl.sweep.spec import COLUMNS, SAMPLE_FIELDS, SPEC_FIELDS, STR_FIELDS
 from pumactl.sweep.store import read_results
@@ -128,8 +130,6 @@ def _metric_label(metric: str) -> str:
 
 def _controllers(rows: Sequence[Mapping[str, Any]], controllers: Sequence[str] | None
                  ) -> list[str]:
-    from pumactl.controllers.registry import REGISTRY
-
     seen = list(dict.fromkeys(r["controller"] for r in rows))
     if controllers is not None:
         seen = [c for c in dict.fromkeys(controllers) if c in seen]
@@ -172,7 +172,6 @@ def write_heatmaps(table: str | Path | Sequence[Mapping[str, Any]], out_dir: str
     Raises:
         FileExistsError: an image exists and ``overwrite`` is false.
     """
-    from pumactl.controllers.registry import label as controller_label
     from pumactl.plots import plot_heatmap
 
     rows = _rows(table)  # only valid rows: controller names from the registry
@@ -229,7 +228,6 @@ def write_scatters(table: str | Path | Sequence[Mapping[str, Any]], out_dir: str
         The paths written, in the order of ``controllers`` (default: the order the
         controllers first appear in the table).
     """
-    from pumactl.controllers.registry import label as controller_label
     from pumactl.plots import plot_scatter
 
     rows = _rows(table)
@@ -269,8 +267,6 @@ def heatmap_path(out_dir: str | Path, controller: str, *, x: str = "payload_kg",
         ValueError: ``controller`` is not a registered controller, ``x``/``y`` not spec
             fields or ``metric`` not a metric column (a file name is never made from data).
     """
-    from pumactl.controllers.registry import REGISTRY
-
     names = {"controller": (controller, tuple(REGISTRY)), "x": (x, _NUMERIC_SPEC),
              "y": (y, _NUMERIC_SPEC), "metric": (metric, _METRIC_COLUMNS)}
     parts = []

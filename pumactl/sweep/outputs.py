@@ -20,7 +20,20 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from pumactl.io import OutputExistsError, atomic_write_text, json_text
+import numpy as np
+
+from pumactl.controllers.registry import label
+from pumactl.io import OutputExistsError, atomic_write_text, json_text, read_json_file
+from pumactl.report_html import (
+    Section,
+    figure_grid,
+    file_links,
+    markdown_table,
+    paragraph,
+    provenance,
+    write_report,
+)
+from pumactl.sweep.heatmaps import metric_display
 
 __all__ = ["MANIFEST", "PAGE", "check_outputs", "record_drawn", "settings_of", "sweep_report"]
 
@@ -40,8 +53,6 @@ def settings_of(keys: Sequence[str], *, x: str, y: str, metric: str, figure: str
 
 
 def _read_manifest(out: Path) -> Any:
-    from pumactl.io import read_json_file
-
     try:
         return read_json_file(out / MANIFEST, "sweep manifest")
     except ValueError:
@@ -103,11 +114,6 @@ def record_drawn(out: str | Path, settings: Mapping[str, Any], paths: Sequence[P
 def _summary_table(rows: Sequence[Mapping[str, Any]], controllers: Sequence[str],
                    metric: str) -> str:
     """A Markdown table: per controller, runs, diverged, median and max of ``metric``."""
-    import numpy as np
-
-    from pumactl.controllers.registry import label
-    from pumactl.sweep.heatmaps import metric_display
-
     factor, name = metric_display(metric)
     lines = [f"| controller | runs | diverged | median {name} | max {name} |",
              "|---|---:|---:|---:|---:|"]
@@ -127,17 +133,6 @@ def sweep_report(out: str | Path, rows: Sequence[Mapping[str, Any]], figures: Se
                  command: Sequence[str] | None = None) -> Path:
     """``index.html`` of a sweep: a summary per controller, its figures (one colour scale)
     and the files, from the page parts of :mod:`pumactl.report_html`."""
-    from pumactl.controllers.registry import label
-    from pumactl.report_html import (
-        Section,
-        figure_grid,
-        file_links,
-        markdown_table,
-        paragraph,
-        provenance,
-        write_report,
-    )
-
     folder = Path(out)
     by_name = {Path(p).name: c for p, c in zip(figures, _drawn(figures, controllers),
                                                  strict=True)}

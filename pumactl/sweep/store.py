@@ -7,6 +7,7 @@ import io
 import json
 import math
 import os
+import stat
 import warnings
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
@@ -14,8 +15,10 @@ from pathlib import Path
 from typing import Any
 
 from pumactl._validate import one_line
+from pumactl.controllers.registry import REGISTRY, is_plugin_name
+from pumactl.io import OutputBusyError, atomic_write_bytes
 from pumactl.sweep.runs import MESSAGE_CHARS
-from pumactl.sweep.spec import COLUMNS, INT_FIELDS, STR_FIELDS
+from pumactl.sweep.spec import COLUMNS, INT_FIELDS, SPEC_FIELDS, STR_FIELDS, RunSpec, spec_key
 
 # --------------------------------------------------------------------------------------------
 # the results file
@@ -71,9 +74,6 @@ def _check_row(rec: list[str]) -> dict[str, Any]:
     without importing it: reading data never runs code); ``status`` is ``ok`` or
     ``diverged``; an ``ok`` row has every metric finite.
     """
-    from pumactl.controllers.registry import REGISTRY, is_plugin_name
-    from pumactl.sweep.spec import SPEC_FIELDS, RunSpec, spec_key
-
     if len(rec) != len(COLUMNS):
         raise ValueError(f"{len(rec)} fields, expected {len(COLUMNS)}")
     row: dict[str, Any] = {}
@@ -221,8 +221,6 @@ def _open_append(path: Path, what: str) -> Any:
     Raises:
         ValueError: ``path`` is a symbolic link or not a regular file (names it).
     """
-    import stat
-
     flags = os.O_RDWR | os.O_APPEND | os.O_CREAT | getattr(os, "O_NOFOLLOW", 0) \
         | getattr(os, "O_NONBLOCK", 0)
     try:
@@ -293,15 +291,12 @@ class ResultsWriter:
             fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError:
             fh.close()
-            from pumactl.io import OutputBusyError
 
             raise OutputBusyError(f"another sweep is writing to {self.path}; wait for it or "
                                   "choose another --out") from None
         return fh
 
     def _repair(self, scan: _Scan) -> None:
-        from pumactl.io import atomic_write_bytes
-
         if scan.tail:
             warnings.warn(f"{self.path}: dropping an incomplete last line ({scan.tail} bytes) "
                           "left by an interrupted sweep", RuntimeWarning, stacklevel=4)
