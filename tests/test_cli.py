@@ -265,10 +265,14 @@ def test_sweep_command_writes_rows_and_heatmaps_and_resumes(tmp_path, capsys):
     assert report["rows"] == 8 and len(report["heatmaps"]) == 2
     lines = (tmp_path / "sweep.csv").read_text().splitlines()
     assert len(lines) == 9
-    code, _, err = run(capsys, *argv)  # the heat maps exist: refused before any run
-    assert code == 2 and "--overwrite" in err
-    code, out, _ = run(capsys, *argv, "--overwrite")  # resumed: nothing redone or duplicated
-    assert code == 0 and (tmp_path / "sweep.csv").read_text().splitlines() == lines
+    # the same sweep again is a resume: nothing redone or duplicated, its own maps redrawn
+    # without --overwrite (issue 21 item 5); another sweep's maps are not (test_hardening)
+    code, out, err = run(capsys, *argv)
+    assert code == 0, err
+    assert (tmp_path / "sweep.csv").read_text().splitlines() == lines
+    assert json.loads(out)["heatmaps"] == report["heatmaps"]
+    code, _, err = run(capsys, *argv[:-3], "--hold", "0", "--out", str(tmp_path), "--json")
+    assert code == 2 and "--overwrite" in err  # other settings: its maps would be replaced
 
 
 @pytest.mark.parametrize(
