@@ -189,7 +189,7 @@ class FisSystem:
     def membership_arrays(self, var: FisVariable, n_points: int = N_POINTS,
                           ) -> dict[str, NDArray[np.float64]]:
         """``var``'s sets sampled on its normalised grid (see the module notes)."""
-        import skfuzzy
+        import skfuzzy  # scikit-fuzzy is a slow import: only when it is used
 
         n = validate_n_points(n_points)
         index = np.arange(n, dtype=np.float64)
@@ -224,7 +224,7 @@ class FisSystem:
             memoize_rule_order: resolve the rule order once (bit-identical results, see
                 :func:`~pumactl.controllers.fuzzy.skfuzzy_system.build_control_system`).
         """
-        from skfuzzy import control as ctrl
+        from skfuzzy import control as ctrl  # scikit-fuzzy is a slow import: only when it is used
 
         universe = np.linspace(-1.0, 1.0, validate_n_points(n_points))
         variables = []

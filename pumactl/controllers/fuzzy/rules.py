@@ -170,7 +170,7 @@ def membership_functions(
     Raises:
         ValueError: bad ``n_points``.
     """
-    import skfuzzy
+    import skfuzzy  # scikit-fuzzy is a slow import: only when it is used
 
     n = validate_n_points(n_points)
     m = (n - 1) // 6

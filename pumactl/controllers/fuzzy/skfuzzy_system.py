@@ -51,7 +51,7 @@ from pumactl.controllers.fuzzy.rules import (
 
 @functools.cache
 def memoized_control_system_class() -> type:
-    from skfuzzy import control as ctrl
+    from skfuzzy import control as ctrl  # scikit-fuzzy is a slow import: only when it is used
 
     class RuleOrderMemoizedControlSystem(ctrl.ControlSystem):
         """A ``ControlSystem`` whose ``rules`` resolves the rule order once per graph."""
@@ -88,7 +88,7 @@ def build_control_system(rule_table: Any = PAPER_RULE_TABLE, n_points: int = N_P
     Raises:
         ValueError: bad ``rule_table`` or ``n_points``.
     """
-    from skfuzzy import control as ctrl
+    from skfuzzy import control as ctrl  # scikit-fuzzy is a slow import: only when it is used
 
     table = validate_rule_table(rule_table)
     universe, mfs = membership_functions(n_points)
@@ -140,7 +140,7 @@ class SkfuzzyEngine:
     def __init__(self, rule_table: Any = PAPER_RULE_TABLE, n_points: int = N_POINTS, *,
                  n_joints: int = 6, memoize_rule_order: bool = False,
                  fis: Any = None) -> None:
-        from skfuzzy import control as ctrl
+        from skfuzzy import control as ctrl  # scikit-fuzzy is a slow import: only when it is used
 
         self.n_points: int = validate_n_points(n_points)
         self.n_joints: int = validate_n_joints(n_joints)
