@@ -627,20 +627,25 @@ def build_parser() -> argparse.ArgumentParser:
     _add_scenario_options(p)
     _add_gains(p)
     _add_params(p)
-    p.add_argument("--camera", default="wide",
+    from pumactl.frames import VideoOptions  # the video's defaults, without OpenGL
+
+    video = VideoOptions()
+    p.add_argument("--camera", default=video.camera,
                    help="camera: wide, side, wrist (a close-up following the wrist) or free "
-                        "(default wide); framed to the run's own motion so the whole arm, the "
-                        "reference ghost and the payload stay in view below the text band")
+                        f"(default {video.camera}); framed to the run's own motion so the whole "
+                        "arm, the reference ghost and the payload stay in view below the text "
+                        "band")
     p.add_argument("--inset", choices=["wrist"],
                    help="add a close-up of the wrist (joint 5, the payload) in the top-right "
                         "corner of each panel")
     p.add_argument("--fixed-camera", action="store_true",
                    help="use the model's camera as it is instead of framing it to the run")
-    p.add_argument("--width", type=int, default=640, metavar="PX",
-                   help="frame (panel) width [px], even (default 640)")
-    p.add_argument("--height", type=int, default=480, metavar="PX",
-                   help="frame (panel) height [px], even (default 480)")
-    p.add_argument("--fps", type=float, default=30.0, help="frames per second (default 30)")
+    p.add_argument("--width", type=int, default=video.width, metavar="PX",
+                   help=f"frame (panel) width [px], even (default {video.width})")
+    p.add_argument("--height", type=int, default=video.height, metavar="PX",
+                   help=f"frame (panel) height [px], even (default {video.height})")
+    p.add_argument("--fps", type=float, default=float(video.fps),
+                   help=f"frames per second (default {video.fps:g})")
     p.add_argument("--no-shadows", action="store_true",
                    help="turn shadows off (about twice as fast in software rendering)")
     p.add_argument("--out", type=Path, default=None, metavar="FILE",

@@ -15,6 +15,7 @@ interpolated in the log (:func:`resample`). A 6 s log at 30 fps gives 181 frames
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import Any
 
 import mujoco
@@ -82,3 +83,41 @@ def payload_geoms(model: mujoco.MjModel) -> frozenset[int]:
     if bid < 0:
         return frozenset()
     return frozenset(int(i) for i in np.flatnonzero(model.geom_bodyid == bid))
+
+
+@dataclass(frozen=True)
+class VideoOptions:
+    """How :func:`pumactl.render.render_run_video`,
+    :func:`~pumactl.render.render_comparison_video` and
+    :func:`~pumactl.render.start_comparison_video` draw and encode, and the defaults of
+    ``pumactl video`` (one definition of their options; each function also takes the fields
+    as keyword arguments, which replace the ones of ``options``). Here, not in
+    :mod:`pumactl.render`, so that it can be read without an OpenGL context.
+
+    Attributes:
+        fps: frame rate [frames/s], 0 < fps ≤ 240.
+        width, height: size of ONE panel [px] (even; a comparison video is
+            ``columns·width`` × ``rows·height``, so it is even too).
+        columns: panels per row; default all in one row.
+        camera, ghost, shadows, framing, inset, antialias: as in
+            :func:`pumactl.render.render_frames`.
+            With ``framing``, every panel gets the same camera, fitted to all runs together,
+            so the panels compare like for like.
+        overlay: burn each panel's label, time [s] and errors [deg] into it.
+        workers: processes that render (and encode) consecutive stretches of the video in
+            parallel, joined without re-encoding; ``None``:
+            :func:`pumactl.render.default_workers`. 1 renders in this process.
+    """
+
+    fps: float = DEFAULT_FPS
+    width: int = 640
+    height: int = 480
+    columns: int | None = None
+    camera: str = "wide"
+    overlay: bool = True
+    ghost: bool = True
+    shadows: bool = True
+    framing: bool = True
+    inset: str | None = None
+    antialias: bool = True
+    workers: int | None = None

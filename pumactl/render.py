@@ -64,6 +64,7 @@ from pumactl.frames import (
     GHOST_RGBA,
     GHOST_SCALE,
     PAYLOAD_RGBA,
+    VideoOptions,
     check_fps,
     frame_times,
     payload_geoms,
@@ -1132,40 +1133,6 @@ def render_frames(
     finally:
         close()
     return out
-
-
-@dataclass(frozen=True)
-class VideoOptions:
-    """How :func:`render_run_video`, :func:`render_comparison_video` and
-    :func:`start_comparison_video` draw and encode (one definition of their options; each
-    also takes the fields as keyword arguments, which replace the ones of ``options``).
-
-    Attributes:
-        fps: frame rate [frames/s], 0 < fps ≤ 240.
-        width, height: size of ONE panel [px] (even; a comparison video is
-            ``columns·width`` × ``rows·height``, so it is even too).
-        columns: panels per row; default all in one row.
-        camera, ghost, shadows, framing, inset, antialias: as in :func:`render_frames`.
-            With ``framing``, every panel gets the same camera, fitted to all runs together,
-            so the panels compare like for like.
-        overlay: burn each panel's label, time [s] and errors [deg] into it.
-        workers: processes that render (and encode) consecutive stretches of the video in
-            parallel, joined without re-encoding; ``None``: :func:`default_workers`. 1
-            renders in this process.
-    """
-
-    fps: float = DEFAULT_FPS
-    width: int = 640
-    height: int = 480
-    columns: int | None = None
-    camera: str = "wide"
-    overlay: bool = True
-    ghost: bool = True
-    shadows: bool = True
-    framing: bool = True
-    inset: str | None = None
-    antialias: bool = True
-    workers: int | None = None
 
 
 def _video_options(options: VideoOptions | None, changes: Mapping[str, Any],
