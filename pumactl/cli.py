@@ -1478,11 +1478,60 @@ class Terminated(SystemExit):
         super().__init__(EXIT_TERMINATED)
 
 
-def _on_sigterm(signum: int, frame: Any) -> None:
-    import signal
+SIGTERM_DEFER_MAX_S: float = 5.0
+"""The longest a SIGTERM waits for an import or a pool worker's start to finish [s]."""
 
+_SIGTERM_RETRY_S = 0.02  # how often a deferred SIGTERM is delivered again [s]
+_sigterm_since: list[float] = []  # when the SIGTERM being deferred came (time.monotonic)
+
+
+def _sigterm_must_wait(frame: Any) -> bool:
+    """Whether the main thread (at ``frame``) is where raising :class:`Terminated` breaks
+    more than it stops: inside an import (a C extension's init, e.g. pybind11's in mujoco,
+    turns it into ``ImportError("initialization failed")``, which optional imports then
+    swallow) or a process pool starting a worker (a child whose pid the pool does not know
+    yet is not killed by the sweep, and dies unpickling the queues whose semaphores the
+    sweep removed as it exited, with a traceback on the shared stderr)."""
+    while frame is not None:
+        code = frame.f_code
+        if code.co_filename.startswith("<frozen importlib") or (
+                code.co_name in ("_spawn_process", "start")
+                and frame.f_globals.get("__name__") in ("concurrent.futures.process",
+                                                        "multiprocessing.process")):
+            return True
+        frame = frame.f_back
+    return False
+
+
+def _on_sigterm(signum: int, frame: Any) -> None:
+    import os
+    import signal
+    import threading
+    import time
+
+    if not _sigterm_since:
+        _sigterm_since.append(time.monotonic())
+    if time.monotonic() - _sigterm_since[0] < SIGTERM_DEFER_MAX_S \
+            and _sigterm_must_wait(frame):
+        retry = threading.Timer(_SIGTERM_RETRY_S, os.kill, (os.getpid(), signum))
+        retry.daemon = True
+        retry.start()  # deliver it again soon: raised once the import or start is done
+        return
+    _sigterm_since.clear()
     signal.signal(signal.SIGTERM, signal.SIG_IGN)  # once: let the clean-up run
     raise Terminated()
+
+
+def _by_sigterm(exc: BaseException | None) -> bool:
+    """Whether ``exc`` was caused by a :class:`Terminated` (raised where an extension
+    wrapped it, e.g. pybind11's ``ImportError("initialization failed")``)."""
+    seen: set[int] = set()
+    while exc is not None and id(exc) not in seen:
+        if isinstance(exc, Terminated):
+            return True
+        seen.add(id(exc))
+        exc = exc.__cause__ or exc.__context__
+    return False
 
 
 def _warning_line(message: Any, category: type, filename: str, lineno: int,
@@ -1501,6 +1550,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     hook = sys.unraisablehook
     if threading.current_thread() is threading.main_thread() \
             and signal.getsignal(signal.SIGTERM) is signal.SIG_DFL:
+        _sigterm_since.clear()
         restore_sigterm = signal.signal(signal.SIGTERM, _on_sigterm)
 
         def unraisable(info: Any) -> None:
@@ -1575,16 +1625,20 @@ def _main(argv: Sequence[str] | None) -> int:
     except SystemExit as exc:  # Terminated, or the sweep's SweepTerminated (both 143)
         if exc.code != EXIT_TERMINATED:
             raise
-        print(f"{_prog(argv)}: terminated", file=sys.stderr)
-        return EXIT_TERMINATED
-    except (ValueError, OutputExistsError) as exc:
-        print(f"{_prog(argv)}: error: {one_line(exc)}", file=sys.stderr)
-        return EXIT_USAGE
-    except ImportError as exc:  # an optional dependency missing: says what to install
-        print(f"{_prog(argv)}: error: {one_line(exc)}", file=sys.stderr)
-        return EXIT_USAGE
-    except Exception as exc:  # a failed run: one line, no traceback
-        return _failed(argv, exc)
+        return _terminated(argv)
+    except Exception as exc:
+        if _by_sigterm(exc):  # a SIGTERM an extension wrapped (past SIGTERM_DEFER_MAX_S)
+            return _terminated(argv)
+        if isinstance(exc, (ValueError, OutputExistsError, ImportError)):
+            # bad input; or an optional dependency missing: says what to install
+            print(f"{_prog(argv)}: error: {one_line(exc)}", file=sys.stderr)
+            return EXIT_USAGE
+        return _failed(argv, exc)  # a failed run: one line, no traceback
+
+
+def _terminated(argv: Sequence[str] | None) -> int:
+    print(f"{_prog(argv)}: terminated", file=sys.stderr)
+    return EXIT_TERMINATED
 
 
 def _failed(argv: Sequence[str] | None, exc: BaseException) -> int:
