@@ -110,7 +110,11 @@ def bench_page(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 def test_bench_writes_a_page_with_the_table_the_chart_and_provenance(bench_page) -> None:
     page = bench_page.read_text()
-    assert page.count("<tr>") == 1 + 4  # header + one row per (controller, scenario)
+    # the metrics and the errors at the tool: each a header and one row per (controller,
+    # scenario); the replay's readout table is filled by its script
+    rows = {t.split("<th>")[3].split("<")[0]: t.split("</table>")[0].count("<tr>")
+            for t in page.split("<table")[1:] if "<th>" in t}
+    assert rows == {"RMS e [deg]": 1 + 4, "RMS position [mm]": 1 + 4}
     assert '<img src="rms_error_bars.png"' in page and 'href="results.csv"' in page
     assert 'src="replay/replay-data.js"' in page  # the 3D replay of the four runs
     data = (bench_page.parent / "replay" / "replay-data.js").read_text()
