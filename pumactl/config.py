@@ -50,6 +50,9 @@ MAX_STEPS: int = 10**9
 def whole_steps(name: str, total_s: float, dt_s: float) -> int:
     """``total_s / dt_s`` as an integer, or ``ValueError`` if it is not whole."""
     n = total_s / dt_s
+    if not math.isfinite(n) or n > MAX_STEPS:  # (round(inf) would be an OverflowError)
+        raise ValueError(f"{name} = {total_s:g} s at dt {dt_s:g} s is more than {MAX_STEPS:,} "
+                         "steps; a shorter run or a larger dt")
     n_int = int(round(n))
     if abs(n - n_int) > 1e-6 * max(1.0, n):
         raise ValueError(f"{name} = {total_s} s is not a whole number of steps of dt {dt_s} s")

@@ -591,3 +591,10 @@ def test_a_video_that_cannot_be_written_fails_before_the_run(tmp_path, capsys, m
     assert not list((tmp_path / "o").iterdir())  # no run.* to clean up before a rerun
     code, _, err = cli(capsys, "video", *TINY, "--out", str(tmp_path / "v.mp4"))
     assert code == 2 and "no ffmpeg" in err and not ran
+
+
+def test_a_duration_whose_step_count_overflows_is_bad_usage(capsys):
+    """(Found by the attack's inputs after the fixes: ``round(inf)`` was an OverflowError.)"""
+    code, _, err = cli(capsys, "simulate", "--duration=9.110597139420633e+307", "--hold=0.02",
+                       "--control-every=2")
+    assert code == 2 and "more than 1,000,000,000 steps" in err
