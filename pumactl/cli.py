@@ -77,6 +77,16 @@ def _floats(text: str) -> float | list[float]:
     return values[0] if len(values) == 1 else values
 
 
+def _bound_or_off(text: str) -> float | None:
+    """``"off"`` (or ``"none"``) -> None, else the number (range-checked by the command)."""
+    if text.strip().lower() in ("off", "none"):
+        return None
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number or 'off', got {text!r}") from None
+
+
 def _add_move(p: argparse.ArgumentParser, paper: str = "") -> None:
     """``--duration`` and ``--hold``, defaults from :class:`~pumactl.config.RunConfig`."""
     from pumactl.config import DEFAULT_DURATION_S, DEFAULT_HOLD_S
@@ -762,31 +772,48 @@ def build_parser() -> argparse.ArgumentParser:
                         "stdout")
     p.set_defaults(func=cmd_sweep)
 
-    from pumactl.tune import CHATTER_BOUND_NM, DEFAULT_BATCH, SATURATION_BOUND
+    from pumactl.constraints import CHATTER_SHARE, DAMPING_MIN, SATURATION_BOUND
+    from pumactl.gain_structure import GAIN_STRUCTURES
+    from pumactl.tune import DEFAULT_BATCH, TPE_MAX_PARAMS, TRIALS_BASE, TRIALS_PER_PARAM
 
     p = sub.add_parser(
         "tune", help="tune one controller's parameters with Optuna (resumable)",
         description="Tune the parameters the registry declares tunable for a controller "
-                    "(one value for all joints, log scale, within the declared bounds) with "
-                    "Optuna's TPE sampler, to minimise the mean over the training scenarios "
-                    "of the overall RMS tracking error [rad], subject to: no divergence, "
-                    "torque chatter <= --chatter-bound, saturation <= --saturation-bound. "
-                    "Trial 0 is the default parameters. The study is kept in DIR/study.db "
-                    "and every run in DIR/runs.csv: rerunning the same command resumes a "
-                    "killed tune and ends with the same result. Writes best_params.json, "
-                    "trials.csv and convergence.png to DIR.",
+                    "(log scale, within the declared bounds; --gains: one value for all "
+                    "joints, one per group arm j1-j3 / wrist j4-j6, or one per joint) with "
+                    f"Optuna (TPE up to {TPE_MAX_PARAMS} search parameters, CMA-ES above), to "
+                    "minimise the mean over the training scenarios of the overall RMS "
+                    "tracking error [rad], subject to: no divergence, each joint's torque "
+                    "chatter <= --chatter-share of its torque limit, damping ratio of the "
+                    "linearised nominal loop >= --damping-min, saturation <= "
+                    "--saturation-bound. Trial 0 is the default parameters. The study is kept "
+                    "in DIR/study.log and every run in DIR/runs.csv: rerunning the same command "
+                    "resumes a killed tune and ends with the same result. Writes "
+                    "best_params.json (says whether the search converged and whether a value "
+                    "sits near a bound), trials.csv and convergence.png to DIR.",
     )
     p.add_argument("--controller", type=_controller_name, required=True, metavar="NAME",
                    help="controller to tune: " + ", ".join(CONTROLLERS) +
                         ", or package.module:ClassName with a 'tunable' attribute")
-    p.add_argument("--trials", type=int, required=True, metavar="N",
-                   help="completed trials, >= 1 (trial 0 is the defaults)")
+    p.add_argument("--gains", choices=list(GAIN_STRUCTURES), default="scalar",
+                   help="gain structure (default scalar: one value per tunable for all "
+                        "joints; groups: arm and wrist; joint: one per joint)")
+    p.add_argument("--train", default="paper", metavar="paper|random:N",
+                   help="training set: paper (the --scenarios, default the paper's four) or "
+                        "random:N (N scenarios drawn like the study's test set, seeds "
+                        "disjoint from it; random:N+paper adds the paper's four)")
+    p.add_argument("--trials", type=int, metavar="N",
+                   help=f"completed trials, >= 1 (trial 0 is the defaults; default "
+                        f"{TRIALS_BASE} + {TRIALS_PER_PARAM} per search parameter)")
+    p.add_argument("--sampler", choices=["auto", "tpe", "cmaes"], default="auto",
+                   help=f"search (default auto: tpe up to {TPE_MAX_PARAMS} search "
+                        "parameters, cmaes above)")
     p.add_argument("--seed", type=int, default=0, help="seed of the search (default 0)")
     p.add_argument("--scenarios", type=_list(["nominal", "disturbance", "payload",
                                               "disturbance+payload", "step", "sine"],
                                              "scenario"),
                    default=list(PAPER_SCENARIOS), metavar="A,B",
-                   help="training scenarios (default the paper's four: "
+                   help="training scenarios of --train paper (default the paper's four: "
                         f"{','.join(PAPER_SCENARIOS)}; also step, sine)")
     _add_move(p)
     from pumactl.hardware import HARDWARE
@@ -795,14 +822,21 @@ def build_parser() -> argparse.ArgumentParser:
                    help=f"hardware profile of the training runs: {', '.join(HARDWARE)} or a "
                         "JSON file (default puma: with ideal hardware only the parameter "
                         "bounds limit the gains)")
-    p.add_argument("--chatter-bound", type=float, default=CHATTER_BOUND_NM, metavar="NM",
-                   help="largest torque chatter of any training run [N·m] (default "
-                        f"{CHATTER_BOUND_NM:g})")
+    p.add_argument("--chatter-share", type=_bound_or_off, default=CHATTER_SHARE, metavar="F",
+                   help="largest torque chatter of any joint in any training run as a fraction "
+                        f"of that joint's torque limit (default {CHATTER_SHARE:g}; off: none)")
+    p.add_argument("--chatter-bound", type=_bound_or_off, default=None, metavar="NM",
+                   help="largest overall RMS torque chatter of any training run [N·m] (the "
+                        "first study's bound, 1; default off)")
+    p.add_argument("--damping-min", type=_bound_or_off, default=DAMPING_MIN, metavar="Z",
+                   help="smallest damping ratio of the linearised nominal loop (default "
+                        f"{DAMPING_MIN:g}; off: none)")
     p.add_argument("--saturation-bound", type=float, default=SATURATION_BOUND, metavar="F",
                    help="largest share of samples at a torque limit in any training run "
                         f"(default {SATURATION_BOUND:g})")
     p.add_argument("--batch", type=int, default=DEFAULT_BATCH, metavar="K",
-                   help=f"trials proposed per round, run together (default {DEFAULT_BATCH})")
+                   help=f"TPE trials proposed per round, run together (default "
+                        f"{DEFAULT_BATCH}; CMA-ES rounds are its generations)")
     _add_execution(p, "batch runs each round's runs in lockstep; see sweep --help")
     p.add_argument("--out", type=Path, default=None, metavar="DIR",
                    help="output directory (default out/tune_CONTROLLER; an existing tune with "
@@ -813,26 +847,49 @@ def build_parser() -> argparse.ArgumentParser:
                    help="print best_params.json's content as one JSON object")
     p.set_defaults(func=cmd_tune)
 
-    from pumactl.study import FULL, QUICK
+    from pumactl.study import FULL, QUICK, STUDY_CONTROLLERS
 
     p = sub.add_parser(
         "study", help="the whole experiment: tune every controller, test on held-out "
                       "scenarios, report",
-        description="Tune pd, pid, flc and fpid with the same budget, seed and constraints "
-                    "(puma hardware), evaluate the tuned and the default parameters on a "
-                    "held-out Monte-Carlo test set (seeds disjoint from training), and write "
-                    "study.json, index.md and figures to DIR: medians, 90th percentiles, "
-                    "pairwise win rates with bootstrap 95% intervals, results by scenario "
-                    "class and a verdict. Resumable: rerun the same command.",
+        description="Tune pd, pid, flc and fpid with the same budget rule, seed, training set "
+                    "and constraints (puma hardware) for each --gains structure, evaluate the "
+                    "tuned and the default parameters on a held-out Monte-Carlo test set "
+                    "(seeds disjoint from training; every run checked against the "
+                    "constraints), and write study.json, index.md, index.html and figures to "
+                    "DIR: medians, 90th percentiles, gross failures, constraint violations, "
+                    "pairwise win rates with Holm-adjusted Wilson intervals and median error "
+                    "ratios, results by scenario class and a verdict. Resumable: rerun the "
+                    "same command.",
     )
     p.add_argument("--out", type=Path, default=Path("out/study"), metavar="DIR",
                    help="output directory (default out/study)")
     p.add_argument("--quick", action="store_true",
-                   help=f"small budget ({QUICK['trials']} trials, {QUICK['test_size']} test "
-                        f"scenarios; default {FULL['trials']} and {FULL['test_size']})")
+                   help=f"smoke-run budget ({QUICK['trials_base']} + "
+                        f"{QUICK['trials_per_param']} trials per search parameter, "
+                        f"{QUICK['test_size']} test scenarios, {QUICK['train']} training; "
+                        f"default {FULL['trials_base']} + {FULL['trials_per_param']}, "
+                        f"{FULL['test_size']}, {FULL['train']})")
+    p.add_argument("--gains", type=_list(list(GAIN_STRUCTURES), "gain structure"),
+                   default=["groups"], metavar="A,B",
+                   help="gain structures to study, comma-separated (default groups; also "
+                        "scalar, joint)")
+    p.add_argument("--train", metavar="paper|random:N",
+                   help=f"training set (default {FULL['train']}; --quick {QUICK['train']})")
+    p.add_argument("--controllers", type=_controller_list, default=list(STUDY_CONTROLLERS),
+                   metavar="A,B", help="controllers to compare (default "
+                                       f"{','.join(STUDY_CONTROLLERS)})")
     p.add_argument("--trials", type=int, metavar="N", help="trials per controller")
     p.add_argument("--test-size", type=int, metavar="N", help="held-out test scenarios")
     p.add_argument("--seed", type=int, default=0, help="seed of tunes and test set (default 0)")
+    p.add_argument("--chatter-share", type=_bound_or_off, default=CHATTER_SHARE, metavar="F",
+                   help=f"as for tune (default {CHATTER_SHARE:g})")
+    p.add_argument("--chatter-bound", type=_bound_or_off, default=None, metavar="NM",
+                   help="as for tune (default off)")
+    p.add_argument("--damping-min", type=_bound_or_off, default=DAMPING_MIN, metavar="Z",
+                   help=f"as for tune (default {DAMPING_MIN:g})")
+    p.add_argument("--saturation-bound", type=float, default=SATURATION_BOUND, metavar="F",
+                   help=f"as for tune (default {SATURATION_BOUND:g})")
     _add_move(p)
     _add_execution(p)
     p.add_argument("--overwrite", action="store_true",
@@ -1174,14 +1231,30 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _constraints(args: argparse.Namespace) -> Any:
+    """The :class:`~pumactl.constraints.Constraints` of the tune/study bound options."""
+    from pumactl.constraints import Constraints
+
+    for opt, value in (("--chatter-share", args.chatter_share),
+                       ("--chatter-bound", args.chatter_bound),
+                       ("--saturation-bound", args.saturation_bound)):
+        if value is not None and not (value > 0 and value < float("inf")):
+            raise _usage(args, f"{opt} must be a finite number > 0, got {value}")
+    if args.damping_min is not None and not (0 <= args.damping_min < float("inf")):
+        raise _usage(args, f"--damping-min must be a finite number >= 0, got "
+                           f"{args.damping_min}")
+    return Constraints(chatter_share=args.chatter_share, damping_min=args.damping_min,
+                       saturation=args.saturation_bound, chatter_nm=args.chatter_bound)
+
+
 def cmd_tune(args: argparse.Namespace) -> int:
-    from pumactl.tune import tune
+    from pumactl.tune import parse_train, tune
 
     args.controller = _controller(args, args.controller)
     if args.out is None:  # as bench and study have theirs
         args.out = Path("out") / re.sub(r"[^\w.+-]", "_", f"tune_{args.controller}")
     _check_timing(args)
-    if args.trials < 1:
+    if args.trials is not None and args.trials < 1:
         raise _usage(args, f"--trials must be >= 1, got {args.trials}")
     if args.seed < 0:
         raise _usage(args, f"--seed must be >= 0, got {args.seed}")
@@ -1189,22 +1262,29 @@ def cmd_tune(args: argparse.Namespace) -> int:
         raise _usage(args, f"--batch must be >= 1, got {args.batch}")
     if args.workers is not None and args.workers < 1:
         raise _usage(args, f"--workers must be >= 1, got {args.workers}")
-    for opt, value in (("--chatter-bound", args.chatter_bound),
-                       ("--saturation-bound", args.saturation_bound)):
-        if not (value > 0 and value < float("inf")):
-            raise _usage(args, f"{opt} must be a finite number > 0, got {value}")
+    constraints = _constraints(args)
+    try:
+        train = parse_train(args.train)
+    except ValueError as exc:
+        raise _usage(args, f"--train: {one_line(exc)}") from None
     from pumactl.hardware import get_hardware
 
     try:
         hardware = get_hardware(args.hardware)
     except ValueError as exc:
         raise _usage(args, f"--hardware: {one_line(exc)}") from None
-    bar = _run_bar("tune", args.trials, disable=args.json)
+    from pumactl.controllers.registry import get_controller
+    from pumactl.gain_structure import expand
+    from pumactl.tune import default_trials
+
+    n = args.trials or default_trials(len(expand(get_controller(args.controller).tunable,
+                                                 args.gains)))
+    bar = _run_bar("tune", n, disable=args.json)
     try:
-        result = tune(args.controller, trials=args.trials, seed=args.seed, out_dir=args.out,
-                      hardware=hardware, scenarios=args.scenarios, duration_s=args.duration,
-                      hold_s=args.hold, chatter_bound_nm=args.chatter_bound,
-                      saturation_bound=args.saturation_bound, backend=args.backend,
+        result = tune(args.controller, trials=n, seed=args.seed, out_dir=args.out,
+                      hardware=hardware, train=train, scenarios=args.scenarios,
+                      gains=args.gains, constraints=constraints, sampler=args.sampler,
+                      duration_s=args.duration, hold_s=args.hold, backend=args.backend,
                       workers=args.workers, batch=args.batch, overwrite=args.overwrite,
                       progress=lambda d, n, b: bar.update_to(d, f"best {math.degrees(b):.4g} deg"))
     finally:
@@ -1212,18 +1292,24 @@ def cmd_tune(args: argparse.Namespace) -> int:
     if args.json:
         _print_json(args, result.summary)
     else:
-        ps = ", ".join(f"{k} = {v:.6g}" for k, v in result.params.items())
-        print(f"{result.controller}: best of {len(result.trials)} trials: {ps}")
+        s = result.summary
+        ps = ", ".join(f"{k} = " + (f"{v:.6g}" if not isinstance(v, list) else
+                                    "[" + ", ".join(f"{x:.6g}" for x in v) + "]")
+                       for k, v in result.params.items())
+        print(f"{result.controller} ({s['gains']} gains, {s['sampler']}, {s['train']} "
+              f"training): best of {len(result.trials)} trials: {ps}")
         feasible = "yes" if result.feasible else \
             "NO (no trial met the constraints; the least-violating one is reported)"
         # degrees, as the convergence plot; best_params.json keeps radians
         default = f"{math.degrees(result.default_objective):.6g} deg" \
             if result.summary["default_feasible"] else "infeasible"
         print(f"objective (mean RMS error) {math.degrees(result.objective):.6g} deg "
-              f"(defaults: {default}); feasible: {feasible}")
+              f"(defaults: {default}); feasible: {feasible}; converged: "
+              f"{'yes' if s['converged'] else 'no'}"
+              + (f"; near a bound: {', '.join(s['near_bound'])}" if s["near_bound"] else ""))
         if result.summary["best_trial"] == 0:
             print(f"no trial beat the defaults (trial 0): the defaults are reported; more "
-                  f"--trials (here {args.trials}) or other --scenarios may find better")
+                  f"--trials (here {n}) or other --scenarios may find better")
         for kind, path in result.files.items():
             print(f"wrote {kind}: {path}")
     return EXIT_OK
@@ -1231,6 +1317,7 @@ def cmd_tune(args: argparse.Namespace) -> int:
 
 def cmd_study(args: argparse.Namespace) -> int:
     from pumactl.study import study
+    from pumactl.tune import parse_train
 
     _check_timing(args)
     for opt, value in (("--trials", args.trials), ("--test-size", args.test_size)):
@@ -1240,8 +1327,16 @@ def cmd_study(args: argparse.Namespace) -> int:
         raise _usage(args, f"--seed must be >= 0, got {args.seed}")
     if args.workers is not None and args.workers < 1:
         raise _usage(args, f"--workers must be >= 1, got {args.workers}")
+    constraints = _constraints(args)
+    if args.train is not None:
+        try:
+            parse_train(args.train)
+        except ValueError as exc:
+            raise _usage(args, f"--train: {one_line(exc)}") from None
     data = study(args.out, quick=args.quick, trials=args.trials, test_size=args.test_size,
-                 seed=args.seed, duration_s=args.duration, hold_s=args.hold,
+                 seed=args.seed, gains=args.gains, train=args.train,
+                 controllers=args.controllers, constraints=constraints,
+                 duration_s=args.duration, hold_s=args.hold,
                  backend=args.backend, workers=args.workers, overwrite=args.overwrite,
                  progress=None if args.json else
                  (lambda msg: print(f"pumactl study: {msg}", file=sys.stderr)))

@@ -1024,14 +1024,18 @@ def plot_convergence(trials: Sequence[int], objective: Sequence[float],
 
 def plot_pareto(points: Mapping[str, tuple[ArrayLike, ArrayLike]], path: str | Path, *,
                 title: str, bounds: Sequence[float] = (), overwrite: bool = False,
-                dpi: int = DEFAULT_DPI) -> Path:
+                dpi: int = DEFAULT_DPI,
+                xlabel: str = "torque chatter, worst training run [N·m]",
+                bound_label: str = "chatter bound {:g} N·m") -> Path:
     """RMS error against torque chatter per controller, with each one's Pareto front.
 
     Args:
-        points: ``{controller: (chatter [N·m] (n,), error [rad] (n,))}`` (feasible trials).
+        points: ``{controller: (chatter (n,), error [rad] (n,))}`` (feasible trials), the
+            chatter in the unit of ``xlabel``.
         path: output file.
         title: the figure's title.
-        bounds: chatter bounds to mark [N·m].
+        bounds: chatter bounds to mark (same unit).
+        xlabel: the x axis's label; bound_label: each bound's label (``{}``: its value).
 
     Returns:
         The written path.
@@ -1058,10 +1062,10 @@ def plot_pareto(points: Mapping[str, tuple[ArrayLike, ArrayLike]], path: str | P
                     label=controller_label(name))
         for i, b in enumerate(bounds):  # named in the legend, not written over the points
             ax.axvline(b, color="0.3", linestyle=(":", "--", "-.")[i % 3], linewidth=1.2,
-                       label=f"chatter bound {b:g} N·m")
+                       label=bound_label.format(b))
         ax.set_xscale("log")
         ax.set_yscale("log")
-        ax.set_xlabel("torque chatter, worst training run [N·m]")
+        ax.set_xlabel(xlabel)
         ax.set_ylabel("objective: mean RMS error [deg]")
         if any(not lab.startswith("chatter bound") for lab in ax.get_legend_handles_labels()[1]):
             fig.legend(loc="outside right upper", fontsize=9)  # beside the axes

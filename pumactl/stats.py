@@ -1,25 +1,51 @@
-"""Statistics of a held-out comparison: quantiles, paired win rates, bootstrap intervals.
+"""Statistics of a held-out comparison: quantiles, paired win rates, intervals, effect sizes.
 
 A *win* of controller A over B on a test scenario is ``rms_A < rms_B`` (a tie counts one
-half). The win rate is the mean of those scores over the scenarios; its 95 % confidence
-interval is the percentile bootstrap over scenarios (paired: each resample draws whole
-scenarios, both controllers' results together), computed by ``scipy.stats.bootstrap`` with a
-fixed seed so that the numbers are reproducible.
+half). For every pair of controllers of a family (:func:`pairwise`):
+
+* **win rate** (the mean of the scores) with its **Wilson score interval**
+  (:func:`wilson_interval`; ties count one half of a success). Unlike a percentile bootstrap
+  it does not collapse to a point at 0 % or 100 %: 60 wins of 60 give [94, 100] %, not
+  [100, 100]. For whole counts it is exactly ``scipy.stats.binomtest(k, n)
+  .proportion_ci(method="wilson")``; scipy only takes whole counts, hence the formula here.
+* **p-value**: the two-sided sign test of wins against losses, ties dropped
+  (``scipy.stats.binomtest``).
+* **Holm–Bonferroni** over the family (:func:`holm`; scipy has no Holm): the adjusted
+  p-values, and each pair's interval at the level of its Holm step, ``1 − α/(m − r)`` for the
+  pair of rank ``r`` (0-based, ascending p) among ``m``. A pair is decided (A or B better
+  more often than not) only where its Holm-adjusted p is below α.
+* **effect size**: the paired median ratio ``median(rms_A / rms_B)`` (< 1: A's errors are
+  smaller) with its BCa bootstrap interval (``scipy.stats.bootstrap``, ``method="BCa"``,
+  fixed seed) — how much better, not only how often.
+
+A diverged run (NaN) counts as the worst possible result: it loses to any finished run, ties
+another diverged one, and its ratio is taken at :data:`DIVERGED_RAD`.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+import warnings
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["BOOTSTRAP_RESAMPLES", "bootstrap_ci", "summary", "win_scores", "win_rate"]
+__all__ = ["BOOTSTRAP_RESAMPLES", "DIVERGED_RAD", "bootstrap_ci", "holm", "holm_levels",
+           "median_ratio", "pairwise", "ranked", "summary", "wilson_interval", "win_rate",
+           "win_scores"]
 
 BOOTSTRAP_RESAMPLES = 9999
 """Bootstrap resamples of every interval."""
+DIVERGED_RAD = 1e3
+"""RMS error [rad] a diverged run counts as in ratios and rankings (worse than any run)."""
+
+
+def ranked(a: ArrayLike) -> NDArray[np.float64]:
+    """RMS errors with a diverged run (NaN or inf) at :data:`DIVERGED_RAD`."""
+    x = np.asarray(a, dtype=np.float64)
+    return np.where(np.isfinite(x), x, DIVERGED_RAD)
 
 
 def win_scores(a: ArrayLike, b: ArrayLike) -> NDArray[np.float64]:
@@ -38,37 +64,163 @@ def win_scores(a: ArrayLike, b: ArrayLike) -> NDArray[np.float64]:
     return np.where(x < y, 1.0, np.where(x == y, 0.5, 0.0))
 
 
-def bootstrap_ci(scores: ArrayLike, *, confidence: float = 0.95, seed: int = 0,
-                 n_resamples: int = BOOTSTRAP_RESAMPLES) -> tuple[float, float]:
-    """Percentile bootstrap interval of the mean of ``scores``.
+def wilson_interval(successes: float, n: int, confidence: float = 0.95) -> tuple[float, float]:
+    """The Wilson score interval of a proportion ``successes / n`` (``successes`` may be a
+    half-integer: ties count one half).
 
-    A sample with no spread (every score equal) has the degenerate interval ``(m, m)``.
+    ``(p̂ + z²/2n ± z·√(p̂(1−p̂)/n + z²/4n²)) / (1 + z²/n)``, ``z`` the two-sided normal
+    quantile of ``confidence``.
+
+    Raises:
+        ValueError: ``n < 1``, ``successes`` outside ``[0, n]`` or ``confidence`` outside
+            (0, 1).
     """
     from scipy import stats  # SciPy is a slow import: only when statistics are computed
 
+    if isinstance(n, bool) or int(n) != n or n < 1:
+        raise ValueError(f"n must be an integer >= 1, got {n!r}")
+    if not 0.0 <= successes <= n:
+        raise ValueError(f"successes must be in [0, n], got {successes!r} of {n}")
+    if not 0.0 < confidence < 1.0:
+        raise ValueError(f"confidence must be in (0, 1), got {confidence!r}")
+    z = float(stats.norm.ppf(0.5 + confidence / 2.0))
+    p = successes / n
+    denom = 1.0 + z * z / n
+    centre = (p + z * z / (2 * n)) / denom
+    half = z * math.sqrt(p * (1.0 - p) / n + z * z / (4.0 * n * n)) / denom
+    # exactly 0 (n) successes: the bound is exactly 0 (1), not its round-off
+    lo = 0.0 if successes == 0 else max(0.0, centre - half)
+    hi = 1.0 if successes == n else min(1.0, centre + half)
+    return lo, hi
+
+
+def sign_test_p(scores: ArrayLike) -> float:
+    """Two-sided sign-test p-value of wins (score 1) against losses (0), ties dropped."""
+    from scipy import stats
+
     s = np.asarray(scores, dtype=np.float64)
+    wins, losses = int(np.sum(s == 1.0)), int(np.sum(s == 0.0))
+    if wins + losses == 0:
+        return 1.0
+    return float(stats.binomtest(wins, wins + losses, 0.5).pvalue)
+
+
+def holm(pvalues: Sequence[float]) -> list[float]:
+    """Holm–Bonferroni adjusted p-values: sorted ascending, ``p̃_(r) = max_{i ≤ r}
+    min(1, (m − i)·p_(i))`` (0-based ranks), returned in the input order."""
+    p = np.asarray(pvalues, dtype=np.float64)
+    m = p.size
+    order = np.argsort(p, kind="stable")
+    adjusted = np.empty(m)
+    running = 0.0
+    for rank, i in enumerate(order):
+        running = max(running, min(1.0, (m - rank) * p[i]))
+        adjusted[i] = running
+    return adjusted.tolist()
+
+
+def holm_levels(pvalues: Sequence[float], alpha: float = 0.05) -> list[float]:
+    """Each hypothesis's confidence level at its Holm step: ``1 − α/(m − r)`` for rank ``r``
+    (0-based, ascending p), in the input order."""
+    p = np.asarray(pvalues, dtype=np.float64)
+    m = p.size
+    levels = np.empty(m)
+    for rank, i in enumerate(np.argsort(p, kind="stable")):
+        levels[i] = 1.0 - alpha / (m - rank)
+    return levels.tolist()
+
+
+def bootstrap_ci(values: ArrayLike, statistic: Any = np.mean, *, confidence: float = 0.95,
+                 seed: int = 0, method: str = "BCa",
+                 n_resamples: int = BOOTSTRAP_RESAMPLES) -> tuple[float, float]:
+    """Bootstrap interval of ``statistic`` of ``values`` (``scipy.stats.bootstrap``, fixed
+    seed). A sample with no spread has the point interval ``(s, s)``; a BCa interval scipy
+    cannot form (NaN) falls back to the percentile interval."""
+    from scipy import stats
+
+    s = np.asarray(values, dtype=np.float64)
     if s.ndim != 1 or s.size == 0:
-        raise ValueError("scores must be a non-empty 1-D array")
+        raise ValueError("values must be a non-empty 1-D array")
     if np.all(s == s[0]):
-        return float(s[0]), float(s[0])
-    res = stats.bootstrap((s,), np.mean, confidence_level=confidence, n_resamples=n_resamples,
-                          method="percentile", vectorized=True,
-                          rng=np.random.default_rng(seed))
-    return float(res.confidence_interval.low), float(res.confidence_interval.high)
+        v = float(statistic(s))
+        return v, v
+    for m in (method, "percentile"):
+        with warnings.catch_warnings():  # a degenerate BCa is NaN: then the percentile one
+            warnings.simplefilter("ignore")
+            res = stats.bootstrap((s,), statistic, confidence_level=confidence,
+                                  n_resamples=n_resamples, method=m, vectorized=True,
+                                  rng=np.random.default_rng(seed))
+        lo, hi = float(res.confidence_interval.low), float(res.confidence_interval.high)
+        if math.isfinite(lo) and math.isfinite(hi):
+            return lo, hi
+    return lo, hi
 
 
-def win_rate(a: ArrayLike, b: ArrayLike, *, seed: int = 0) -> dict[str, Any]:
-    """``{"win_rate", "ci95": [lo, hi], "n"}`` of A over B (see the module docstring)."""
-    scores = win_scores(a, b)
-    lo, hi = bootstrap_ci(scores, seed=seed)
-    return {"win_rate": float(np.mean(scores)), "ci95": [lo, hi], "n": int(scores.size)}
+def _median(x: NDArray[np.float64], axis: int = -1) -> NDArray[np.float64]:
+    return np.median(x, axis=axis)
+
+
+def median_ratio(a: ArrayLike, b: ArrayLike, *, confidence: float = 0.95,
+                 seed: int = 0) -> dict[str, Any]:
+    """The paired median of ``a/b`` (diverged runs at :data:`DIVERGED_RAD`) with its BCa
+    interval: ``{"median_ratio", "ci": [lo, hi], "confidence"}``. Computed on ``log(a/b)``
+    and mapped back (the median commutes with the log)."""
+    x, y = ranked(a), ranked(b)
+    if x.shape != y.shape or x.ndim != 1 or x.size == 0:
+        raise ValueError(f"a and b must be 1-D of one non-zero length, got {x.shape} and "
+                         f"{y.shape}")
+    with np.errstate(divide="ignore"):
+        r = np.log(np.maximum(x, 1e-300)) - np.log(np.maximum(y, 1e-300))
+    lo, hi = bootstrap_ci(r, _median, confidence=confidence, seed=seed)
+    return {"median_ratio": float(np.exp(np.median(r))), "ci": [math.exp(lo), math.exp(hi)],
+            "confidence": confidence}
+
+
+def win_rate(a: ArrayLike, b: ArrayLike, *, confidence: float = 0.95) -> dict[str, Any]:
+    """``{"win_rate", "ci": [lo, hi] (Wilson), "wins", "ties", "losses", "n", "p"}`` of A
+    over B (diverged runs ranked last, see the module docstring)."""
+    scores = win_scores(ranked(a), ranked(b))
+    n = int(scores.size)
+    lo, hi = wilson_interval(float(scores.sum()), n, confidence)
+    return {"win_rate": float(np.mean(scores)), "ci": [lo, hi], "confidence": confidence,
+            "wins": int(np.sum(scores == 1.0)), "ties": int(np.sum(scores == 0.5)),
+            "losses": int(np.sum(scores == 0.0)), "n": n, "p": sign_test_p(scores)}
+
+
+def pairwise(results: Mapping[str, ArrayLike], *, alpha: float = 0.05, seed: int = 0
+             ) -> dict[str, dict[str, Any]]:
+    """Every pair ``A_vs_B`` (A before B in ``results``' order) of one family: the win rate of
+    A over B with its Wilson interval, sign-test p, Holm-adjusted p and the interval at the
+    pair's Holm level (``ci_holm``, ``holm_level``), the paired median ratio A/B with its BCa
+    interval, and ``decision`` (``"A"``/``"B"`` where the Holm-adjusted p is below ``alpha``
+    and A wins more/less than half, else ``"no difference"``)."""
+    names = list(results)
+    out: dict[str, dict[str, Any]] = {}
+    for i, a in enumerate(names):
+        for b in names[i + 1:]:
+            w = win_rate(results[a], results[b], confidence=1.0 - alpha)
+            w["median_ratio"] = median_ratio(results[a], results[b], seed=seed)
+            out[f"{a}_vs_{b}"] = w
+    if not out:
+        return out
+    keys = list(out)
+    ps = [out[k]["p"] for k in keys]
+    for k, p_adj, level in zip(keys, holm(ps), holm_levels(ps, alpha), strict=True):
+        w = out[k]
+        w["p_holm"] = p_adj
+        w["holm_level"] = level
+        w["ci_holm"] = list(wilson_interval(w["win_rate"] * w["n"], w["n"], level))
+        a, b = k.split("_vs_", 1)
+        decided = p_adj < alpha and w["win_rate"] != 0.5
+        w["decision"] = (a if w["win_rate"] > 0.5 else b) if decided else "no difference"
+    return out
 
 
 def summary(values: Sequence[float], *, gross_above: float = math.inf) -> dict[str, Any]:
     """Median, 90th percentile and mean of per-scenario RMS errors [rad] (keys end in
     ``_rms_error_rad``), with ``n``, ``diverged`` (the NaN values, counted as infinitely bad:
     a median or percentile that reaches them is ``inf``) and ``gross_failures`` (values above
-    ``gross_above``)."""
+    ``gross_above``, diverged runs included)."""
     raw = np.asarray(values, dtype=np.float64)
     v = np.where(np.isfinite(raw), raw, np.inf)
     p90 = float(np.percentile(v, 90)) if np.all(np.isfinite(v)) else \

@@ -4,29 +4,33 @@
 as each can be, under the same constraints, on scenarios none of them was tuned on, which
 controller tracks best, and when?*
 
-1. **Tuning** (:func:`pumactl.tune.tune`): pd, pid, flc and fpid, each with the same budget
-   (``trials``), seed, training scenarios (the paper's four), hardware (``puma``) and
-   constraints (no divergence, torque chatter ≤ 1.0 N·m, saturation ≤ 1 %). A second,
-   tighter chatter bound (0.5 N·m) is applied to the *same* trials: the best trial that also
-   meets it is that controller's "tight" tuning (no extra search, same budget).
-2. **Held-out test set**: ``test_size`` scenarios drawn with their own seeds (disjoint from
-   the training runs', which are all 0): payload 0–10 kg at a random flange offset
-   (x, y in ±5 cm, z in 0–20 cm of the link-6 frame), nominal-model mass/inertia error
-   ±20 %, a constant, step, sine or band-limited noise disturbance of 0–50 % of the move's
-   peak torque, and a fresh sensor-noise seed of the ``puma`` profile.
-3. **Evaluation**: every controller with its default, tuned and tight-tuned parameters on
-   every test scenario (the default is the slope-matched baseline of the paper
-   reproduction).
-4. **Statistics** (:mod:`pumactl.stats`): median, 90th percentile and mean of the test RMS
-   error; pairwise win rates with percentile-bootstrap 95 % intervals; results by scenario
-   class; a verdict computed from these numbers.
+1. **Tuning** (:func:`pumactl.tune.tune`): pd, pid, flc and fpid, for each **gain structure**
+   asked (``gains``: ``scalar``, ``groups`` (default: arm and wrist each their own values) or
+   ``joint``), each with the same budget rule (:func:`pumactl.tune.default_trials`: 40 + 60
+   per search parameter; ``--quick``: 6 + 2 per parameter), seed, training set, hardware
+   (``puma``) and constraints (:mod:`pumactl.constraints`: no divergence, each joint's chatter
+   ≤ 1 % of its torque limit, damping ratio of the linearised loop ≥ 0.3, saturation ≤ 1 %).
+   The **training set** defaults to ``random:8``, drawn like the test set (seeds disjoint from
+   it); the paper's four scenarios are evaluated apart. A "tight" tuning is the best of the
+   same trials that also meets half the chatter bound (no extra search).
+2. **Held-out test set** (:func:`pumactl.draws.held_out_set`): ``test_size`` scenarios:
+   payload 0–10 kg at a random flange offset, nominal-model mass error ±20 %, a constant,
+   step, sine or noise disturbance of 0–50 % of the peak torque, a fresh sensor-noise seed.
+3. **Evaluation**: every controller with its default, tuned and tight parameters on every
+   test scenario, **every run checked against the same constraints** (the share of runs
+   violating each is reported; ζ is a property of a parameter set).
+4. **Statistics** (:mod:`pumactl.stats`): median, 90th percentile, gross failures (> 1°) and
+   divergences; pairwise win rates with Wilson intervals, Holm–Bonferroni over the family of
+   pairs, the paired median ratio of RMS errors with its BCa interval; results by scenario
+   class; a verdict computed from these numbers, per structure and across them.
 
-Everything is resumable: the tunes live in ``DIR/tune_<controller>/``, the test runs in
-``DIR/test_runs.csv`` (keyed by the run's parameters); a killed study rerun with the same
-command continues where it stopped.
+Everything is resumable: the tunes live in ``DIR/tune_<controller>_<gains>/``, the test runs
+in ``DIR/test_runs.csv`` and the paper-scenario runs in ``DIR/paper_runs.csv`` (keyed by the
+run's parameters); a killed study rerun with the same command continues where it stopped.
 
-Outputs: ``DIR/study.json``, ``DIR/index.md``, ``DIR/index.html``, ``DIR/pareto.png``,
-``DIR/test_rms_error.png`` and each tune's files.
+Outputs: ``DIR/study.json``, ``DIR/index.md``, ``DIR/index.html``, ``DIR/pareto_<gains>.png``,
+``DIR/test_rms_error_<gains>.png``, ``DIR/profile.json`` (where the time went) and each tune's
+files.
 """
 
 from __future__ import annotations
@@ -42,88 +46,37 @@ import numpy as np
 
 from pumactl import stats
 from pumactl.config import DEFAULT_DURATION_S, DEFAULT_HOLD_S
+from pumactl.constraints import Constraints, check_runs, loop_damping
 from pumactl.controllers.registry import BUILTIN, get_controller, label
+from pumactl.draws import TEST_SEEDS, TRAIN_SEEDS, held_out_set
+from pumactl.draws import scenario_spec as drawn_spec
+from pumactl.gain_structure import GAIN_STRUCTURES, expand
 from pumactl.io import atomic_write_text
-from pumactl.tune import (
-    CHATTER_BOUND_NM,
-    SATURATION_BOUND,
-    TIGHT_CHATTER_BOUND_NM,
-    TRAINING_SCENARIOS,
-    tune,
-)
+from pumactl.tune import TRAINING_SCENARIOS, parse_train, scenario_spec, tune
 
-__all__ = ["FULL", "QUICK", "STUDY_CONTROLLERS", "study", "held_out_set"]
+__all__ = ["FULL", "QUICK", "STUDY_CONTROLLERS", "held_out_set", "study", "verdict"]
 
 STUDY_CONTROLLERS: tuple[str, ...] = tuple(k for k, e in BUILTIN.items() if e.kind == "outer")
-"""The controllers every study tunes and tests: the computed-torque family of the paper's
-comparison, pd, pid, flc, fpid (the built-in torque laws such as pdg are not studied)."""
+"""The controllers every study tunes and tests by default: the computed-torque family of the
+paper's comparison, pd, pid, flc, fpid (the built-in torque laws such as pdg are not studied
+by default; ``controllers`` adds them)."""
 
-FULL: dict[str, int] = {"trials": 200, "test_size": 400}
-"""Budget of the default study: trials per controller, held-out test scenarios."""
-QUICK: dict[str, int] = {"trials": 16, "test_size": 60}
-"""Budget of ``--quick`` (same code path, fewer trials and scenarios)."""
+FULL: dict[str, Any] = {"trials_base": 40, "trials_per_param": 60, "test_size": 400,
+                        "train": "random:8"}
+"""Budget of the default study: trials per law ``base + per_param × search parameters``,
+held-out test scenarios, training set."""
+QUICK: dict[str, Any] = {"trials_base": 6, "trials_per_param": 2, "test_size": 40,
+                         "train": "random:2"}
+"""Budget of ``--quick``, a smoke run (same code path, far too small a budget to mean
+anything)."""
 
-TRAINING_SEEDS: dict[str, int] = {"run_seed": 0, "noise_seed": 0}
-"""Seeds of every training run: the RunSpec seed and the puma profile's sensor-noise seed."""
-
-DISTURBANCE_KINDS = ("constant", "step", "sine", "noise")
 GROSS_FAILURE_RAD = math.radians(1.0)
-"""A test run whose RMS error exceeds 1° counts as a gross failure in the verdict."""
+"""A test run whose RMS error exceeds 1° counts as a gross failure."""
+TIGHT_FACTOR = 0.5
+"""The tight variant meets the chatter bounds multiplied by this."""
 VARIANTS = ("default", "tuned", "tight")
-
-
-def held_out_set(n: int, seed: int = 0) -> list[dict[str, Any]]:
-    """``n`` held-out scenarios (plain dicts of :class:`~pumactl.sweep.RunSpec` fields plus
-    ``noise_seed`` and ``kind``), drawn from ``SeedSequence([seed, 7919, i])``.
-
-    Every scenario's run seed and sensor-noise seed is ≥ 1 and unique, so none equals a
-    training seed (0).
-    """
-    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
-        raise ValueError(f"test_size must be an integer >= 1, got {n!r}")
-    out = []
-    used: set[int] = set(TRAINING_SEEDS.values())
-    for i in range(int(n)):
-        rng = np.random.default_rng(np.random.SeedSequence([int(seed), 7919, i]))
-        kind = DISTURBANCE_KINDS[int(rng.integers(0, len(DISTURBANCE_KINDS)))]
-        amp = float(rng.uniform(0.0, 0.5))
-        seeds = []
-        while len(seeds) < 2:
-            s = int(rng.integers(1, 2**62))
-            if s not in used:
-                used.add(s)
-                seeds.append(s)
-        out.append({
-            "kind": kind,
-            "payload_kg": float(rng.uniform(0.0, 10.0)),
-            "payload_x_m": float(rng.uniform(-0.05, 0.05)),
-            "payload_y_m": float(rng.uniform(-0.05, 0.05)),
-            "payload_z_m": float(rng.uniform(0.0, 0.2)),
-            "mass_error": float(rng.uniform(-0.2, 0.2)),
-            "disturbance_scale": 0.0 if kind == "noise" else amp,
-            "disturbance_kind": "constant" if kind == "noise" else kind,
-            "noise_scale": amp if kind == "noise" else 0.0,
-            "seed": seeds[0], "noise_seed": seeds[1],
-        })
-    return out
-
-
-def _hardware_for(noise_seed: int) -> str:
-    from pumactl.hardware import HARDWARE, HardwareProfile
-    from pumactl.sweep import hardware_field
-
-    base = HARDWARE["puma"].to_dict()
-    base.pop("resolution_rad")
-    return hardware_field(HardwareProfile.from_dict({**base, "noise_seed": noise_seed}))
-
-
-def _spec(controller: str, scenario: Mapping[str, Any], params: Mapping[str, Any],
-          duration_s: float, hold_s: float) -> Any:
-    from pumactl.sweep import RunSpec
-
-    fields = {k: v for k, v in scenario.items() if k not in ("kind", "noise_seed")}
-    return RunSpec(controller, **fields, duration_s=duration_s, hold_s=hold_s,
-                   hardware=_hardware_for(int(scenario["noise_seed"])), params=dict(params))
+VIOLATIONS = ("diverged", "chatter", "saturation", "damping")
+ALPHA = 0.05
 
 
 def _classes(scenario: Mapping[str, Any]) -> dict[str, str]:
@@ -135,31 +88,45 @@ def _classes(scenario: Mapping[str, Any]) -> dict[str, str]:
     }
 
 
-def _tight_params(result: Any, bound: float) -> tuple[dict[str, Any], dict[str, Any]]:
+def _tight_params(result: Any, constraints: Constraints, gains: str
+                  ) -> tuple[dict[str, Any], dict[str, Any]]:
     """The best trial that also meets the tight chatter bound (the defaults if none does)."""
+    from pumactl.gain_structure import assemble
+
+    tight = constraints.tighter(TIGHT_FACTOR)
     best = None
     for row in result.trials:
-        if row["feasible"] and row["torque_chatter_nm"] <= bound and \
-                (best is None or row["objective"] < best["objective"]):
+        ok = row["feasible"] and (tight.chatter_share is None or
+                                  (row["chatter_share"] or 0.0) <= tight.chatter_share) and \
+            (tight.chatter_nm is None or (row["torque_chatter_nm"] or 0.0) <= tight.chatter_nm)
+        if ok and (best is None or row["objective"] < best["objective"]):
             best = row
-    names = [t.name for t in get_controller(result.controller).tunable]
+    entry = get_controller(result.controller)
     if best is None:
         return {}, {"trial": None, "objective": None, "feasible": False}
-    return ({n: float(best[n]) for n in names},
+    search = {sp.name: float(best[sp.name]) for sp in expand(entry.tunable, gains)}
+    return (assemble(search, entry.tunable, gains),
             {"trial": best["trial"], "objective": best["objective"], "feasible": True,
-             "torque_chatter_nm": best["torque_chatter_nm"]})
+             "chatter_share": best["chatter_share"]})
 
 
-def _check_budget(out: Path, budget: Mapping[str, int], seed: int, duration_s: float,
-                  hold_s: float) -> None:
+class _Clock:
+    """Wall time per stage [s] (what profile.json reports)."""
+
+    def __init__(self) -> None:
+        self.stages: dict[str, float] = {}
+
+    def add(self, stage: str, seconds: float) -> None:
+        self.stages[stage] = self.stages.get(stage, 0.0) + seconds
+
+
+def _check_budget(out: Path, new: Mapping[str, Any]) -> None:
     """A ``study.json`` of another budget or settings is not replaced silently."""
     path = out / "study.json"
     try:
         old = json.loads(path.read_text(encoding="utf-8"))["settings"]
     except (OSError, ValueError, KeyError, TypeError):
         return
-    new = {"trials": budget["trials"], "test_size": budget["test_size"], "seed": seed,
-           "duration_s": duration_s, "hold_s": hold_s}
     diff = [f"{k}: {old.get(k)!r} -> {v!r}" for k, v in new.items() if old.get(k) != v]
     if diff:
         raise ValueError(f"{path} holds a study with other settings ({', '.join(diff[:3])}); "
@@ -168,7 +135,9 @@ def _check_budget(out: Path, budget: Mapping[str, int], seed: int, duration_s: f
 
 
 def study(out_dir: str | Path, *, quick: bool = False, trials: int | None = None,
-          test_size: int | None = None, seed: int = 0, duration_s: float = DEFAULT_DURATION_S,
+          test_size: int | None = None, seed: int = 0, gains: Sequence[str] = ("groups",),
+          train: str | None = None, controllers: Sequence[str] = STUDY_CONTROLLERS,
+          constraints: Constraints | None = None, duration_s: float = DEFAULT_DURATION_S,
           hold_s: float = DEFAULT_HOLD_S, backend: str = "batch", workers: int | None = None,
           progress: Callable[[str], None] | None = None,
           overwrite: bool = False) -> dict[str, Any]:
@@ -176,9 +145,14 @@ def study(out_dir: str | Path, *, quick: bool = False, trials: int | None = None
 
     Args:
         out_dir: output folder (resumed if it holds a study with the same settings).
-        quick: the small budget :data:`QUICK` instead of :data:`FULL`.
-        trials, test_size: override the budget.
-        seed: seed of the tunes and of the test set.
+        quick: the smoke-run budget :data:`QUICK` instead of :data:`FULL`.
+        trials: trials per law (default: the budget rule of :data:`FULL`/:data:`QUICK`).
+        test_size: held-out test scenarios.
+        seed: seed of the tunes, the random training set and the test set.
+        gains: gain structures to study (each a full set of tunes).
+        train: training set (``paper`` or ``random:N[+paper]``; default the budget's).
+        controllers: the laws (default pd, pid, flc, fpid; plugins with tunables too).
+        constraints: the bounds (default :class:`~pumactl.constraints.Constraints()`).
         duration_s, hold_s: the move and hold of every run [s].
         backend, workers: how runs execute (:func:`pumactl.sweep.run_sweep`).
         progress: called with a short message at each stage.
@@ -193,52 +167,104 @@ def study(out_dir: str | Path, *, quick: bool = False, trials: int | None = None
     from pumactl.sweep import run_sweep
 
     t_start = time.perf_counter()
+    clock = _Clock()
     budget = dict(QUICK if quick else FULL)
-    if trials is not None:
-        budget["trials"] = trials
     if test_size is not None:
         budget["test_size"] = test_size
+    if train is not None:
+        budget["train"] = train
+    training = parse_train(budget["train"])
+    gains = list(gains)
+    if not gains:
+        raise ValueError("gains must name at least one gain structure")
+    for g in gains:
+        if g not in GAIN_STRUCTURES:
+            raise ValueError(f"gains: {g!r} is not a gain structure; valid: "
+                             f"{', '.join(GAIN_STRUCTURES)}")
+    controllers = [get_controller(c).name for c in controllers]
+    if len(controllers) < 2:
+        raise ValueError("a study compares at least two controllers")
+    constraints = Constraints() if constraints is None else constraints
     say = progress or (lambda msg: None)
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise ValueError(f"output directory {str(out)!r} exists and is not a directory")
     out.mkdir(parents=True, exist_ok=True)
-    if not overwrite:
-        _check_budget(out, budget, seed, duration_s, hold_s)
     scenarios = held_out_set(budget["test_size"], seed)
 
-    tuned: dict[str, Any] = {}
-    for c in STUDY_CONTROLLERS:
-        t0 = time.perf_counter()
-        say(f"tuning {label(c)} ({budget['trials']} trials)")
-        tuned[c] = tune(c, trials=budget["trials"], seed=seed, out_dir=out / f"tune_{c}",
-                        duration_s=duration_s, hold_s=hold_s, backend=backend,
-                        workers=workers, overwrite=overwrite)
-        say(f"tuned {label(c)} in {time.perf_counter() - t0:.0f} s: objective "
-            f"{tuned[c].objective:.4g} rad (default {tuned[c].default_objective:.4g})")
+    def n_trials(c: str, g: str) -> int:
+        if trials is not None:
+            return trials
+        return budget["trials_base"] + budget["trials_per_param"] * len(
+            expand(get_controller(c).tunable, g))
 
-    variants: dict[str, dict[str, dict[str, Any]]] = {}
-    tight_info: dict[str, Any] = {}
-    for c in STUDY_CONTROLLERS:
-        tight, info = _tight_params(tuned[c], TIGHT_CHATTER_BOUND_NM)
-        tight_info[c] = info
-        variants[c] = {"default": {}, "tuned": tuned[c].params, "tight": tight}
+    if not overwrite:
+        _check_budget(out, {"trials": {g: {c: n_trials(c, g) for c in controllers}
+                                       for g in gains},
+                            "test_size": budget["test_size"], "seed": seed,
+                            "train": training.label, "gains": gains,
+                            "controllers": controllers, "constraints": constraints.to_dict(),
+                            "duration_s": duration_s, "hold_s": hold_s})
 
-    say(f"testing {len(STUDY_CONTROLLERS)} controllers x {len(VARIANTS)} parameter sets on "
-        f"{len(scenarios)} held-out scenarios")
-    specs = {(c, v, i): _spec(c, sc, variants[c][v], duration_s, hold_s)
-             for c in STUDY_CONTROLLERS for v in VARIANTS for i, sc in enumerate(scenarios)}
-    rows = run_sweep(list(specs.values()), out / "test_runs.csv", backend=backend,
-                     workers=workers, progress=progress is not None)
+    tuned: dict[tuple[str, str], Any] = {}
+    for g in gains:
+        for c in controllers:
+            t0 = time.perf_counter()
+            say(f"tuning {label(c)}, {g} gains ({n_trials(c, g)} trials, {training.label} "
+                "training)")
+            tuned[(c, g)] = tune(c, trials=n_trials(c, g), seed=seed, gains=g,
+                                 train=training, constraints=constraints,
+                                 out_dir=out / f"tune_{c}_{g}", duration_s=duration_s,
+                                 hold_s=hold_s, backend=backend, workers=workers,
+                                 overwrite=overwrite)
+            clock.add("tuning", time.perf_counter() - t0)
+            say(f"tuned {label(c)} ({g}) in {time.perf_counter() - t0:.0f} s: objective "
+                f"{tuned[(c, g)].objective:.4g} rad (default "
+                f"{tuned[(c, g)].default_objective:.4g})")
+
+    params: dict[tuple[str, str, str], dict[str, Any]] = {}
+    tight_info: dict[tuple[str, str], Any] = {}
+    for g in gains:
+        for c in controllers:
+            tight, info = _tight_params(tuned[(c, g)], constraints, g)
+            tight_info[(c, g)] = info
+            params[(c, g, "default")] = {}
+            params[(c, g, "tuned")] = tuned[(c, g)].params
+            params[(c, g, "tight")] = tight
+
+    t0 = time.perf_counter()
+    say(f"testing {len(controllers)} controllers x {len(gains)} structures x "
+        f"{len(VARIANTS)} parameter sets on {len(scenarios)} held-out scenarios")
+    specs = {(k, i): drawn_spec(k[0], sc, p, hardware="puma", duration_s=duration_s,
+                                hold_s=hold_s)
+             for k, p in params.items() for i, sc in enumerate(scenarios)}
+    rows = run_sweep(list(dict.fromkeys(specs.values())), out / "test_runs.csv",
+                     backend=backend, workers=workers, progress=progress is not None)
+    clock.add("test runs", time.perf_counter() - t0)
     by_key = {r["key"]: r for r in rows}
-    rms = {(c, v): np.array([float(by_key[specs[(c, v, i)].key()]["rms_error_rad"])
-                             for i in range(len(scenarios))])
-           for c in STUDY_CONTROLLERS for v in VARIANTS}
-    failed = {k: int(np.sum(~np.isfinite(x))) for k, x in rms.items()}
+    test_rows = {k: [by_key[specs[(k, i)].key()] for i in range(len(scenarios))]
+                 for k in params}
 
-    data = _report(out, tuned, variants, tight_info, scenarios, rms, failed, seed, budget,
-                   duration_s, hold_s)
+    t0 = time.perf_counter()
+    paper_specs = {(k, s): scenario_spec(s, k[0], hardware="puma", params=p,
+                                         duration_s=duration_s, hold_s=hold_s)
+                   for k, p in params.items() if k[2] != "tight" for s in TRAINING_SCENARIOS}
+    paper_rows = run_sweep(list(dict.fromkeys(paper_specs.values())), out / "paper_runs.csv",
+                           backend=backend, workers=workers, progress=False)
+    clock.add("paper-scenario runs", time.perf_counter() - t0)
+    paper_by_key = {r["key"]: r for r in paper_rows}
+    paper = {k: {s: float(paper_by_key[sp.key()]["rms_error_rad"])
+                 for (kk, s), sp in paper_specs.items() if kk == k}
+             for k in params if k[2] != "tight"}
+
+    t0 = time.perf_counter()
+    data = _report(out, tuned, params, tight_info, test_rows, paper, scenarios, controllers,
+                   gains, training, constraints, seed, budget, n_trials, duration_s, hold_s,
+                   quick)
+    clock.add("statistics and figures", time.perf_counter() - t0)
     data["wall_time_s"] = time.perf_counter() - t_start
+    data["profile"] = _profile(out, clock, data["wall_time_s"], tuned)
+    atomic_write_text(out / "profile.json", json.dumps(data["profile"], indent=1))
     atomic_write_text(out / "study.json", json.dumps(data, indent=1))
     md = index_markdown(data)
     atomic_write_text(out / "index.md", md)
@@ -249,89 +275,154 @@ def study(out_dir: str | Path, *, quick: bool = False, trials: int | None = None
     return data
 
 
-def _ranked(a: np.ndarray) -> np.ndarray:
-    """RMS errors with a diverged run (NaN) as the worst possible value (finite, as
-    :func:`pumactl.stats.win_scores` needs): it loses to any finished run, ties another."""
-    return np.where(np.isfinite(a), a, 1e300)
+def _profile(out: Path, clock: _Clock, wall_s: float, tuned: Mapping[Any, Any]
+             ) -> dict[str, Any]:
+    """Where the time went: the stages' wall time and, for the tunes, the simulation time the
+    runs' rows record (``wall_s`` of each new run) against the rest (sampler, constraints,
+    storage)."""
+    sim_s = 0.0
+    n_runs = 0
+    import csv
+
+    for (c, g) in tuned:
+        path = out / f"tune_{c}_{g}" / "runs.csv"
+        if path.exists():
+            with open(path, newline="") as fh:
+                for r in csv.DictReader(fh):
+                    n_runs += 1
+                    sim_s += float(r.get("wall_s") or 0.0)
+    stages = {k: round(v, 2) for k, v in clock.stages.items()}
+    tuning = clock.stages.get("tuning", 0.0)
+    return {"wall_time_s": round(wall_s, 2), "stages_s": stages,
+            "tuning_runs": n_runs, "tuning_simulation_s": round(sim_s, 2),
+            "tuning_other_s": round(max(0.0, tuning - sim_s), 2),
+            "note": "tuning_simulation_s sums each run's own wall time (in a batch, the "
+                    "batch's time shared among its runs); it includes every run in the tune "
+                    "folders, also those of an earlier, resumed invocation"}
 
 
-def _wins(a: np.ndarray, b: np.ndarray, seed: int) -> dict[str, Any]:
-    return stats.win_rate(_ranked(a), _ranked(b), seed=seed)
+def _violation_shares(rows: Sequence[Mapping[str, Any]], constraints: Constraints,
+                      damping: float | None) -> dict[str, float]:
+    from pumactl.hardware import PUMA_TORQUE_LIMITS_NM
+
+    check = check_runs(rows, constraints, PUMA_TORQUE_LIMITS_NM, damping)
+    n = max(len(rows), 1)
+    shares = {v: sum(v in b for b in check["per_run"]) / n for v in VIOLATIONS
+              if v != "damping"}
+    shares["damping"] = 1.0 if "damping" in check["violations"] else 0.0
+    shares["any"] = sum(bool(b) for b in check["per_run"]) / n if shares["damping"] == 0.0 \
+        else 1.0
+    return shares
 
 
-def _report(out: Path, tuned: Mapping[str, Any], variants: Mapping[str, Any],
-            tight_info: Mapping[str, Any], scenarios: Sequence[Mapping[str, Any]],
-            rms: Mapping[tuple[str, str], np.ndarray], failed: Mapping[Any, int], seed: int,
-            budget: Mapping[str, int], duration_s: float, hold_s: float) -> dict[str, Any]:
+def _rms(rows: Sequence[Mapping[str, Any]]) -> np.ndarray:
+    return np.array([float(r["rms_error_rad"]) if r.get("status") == "ok" else math.nan
+                     for r in rows])
+
+
+def _report(out: Path, tuned: Mapping[Any, Any], params: Mapping[Any, Any],
+            tight_info: Mapping[Any, Any], test_rows: Mapping[Any, Any],
+            paper: Mapping[Any, Any], scenarios: Sequence[Mapping[str, Any]],
+            controllers: Sequence[str], gains: Sequence[str], training: Any,
+            constraints: Constraints, seed: int, budget: Mapping[str, Any],
+            n_trials: Callable[[str, str], int], duration_s: float, hold_s: float,
+            quick: bool) -> dict[str, Any]:
     from pumactl import plots
 
-    controllers: dict[str, Any] = {}
-    for c in STUDY_CONTROLLERS:
-        controllers[c] = {
-            "label": label(c),
-            "params": variants[c]["tuned"],
-            "train_objective": tuned[c].objective,
-            "default_train_objective": tuned[c].default_objective,
-            "tight_params": variants[c]["tight"], "tight": tight_info[c],
-            **{key: stats.summary(rms[(c, v)], gross_above=GROSS_FAILURE_RAD)
-               for key, v in (("test", "tuned"), ("test_default", "default"),
-                              ("test_tight", "tight"))},
-            "failed_test_runs": {v: failed[(c, v)] for v in VARIANTS},
-        }
-    pairwise: dict[str, Any] = {}
-    for v, suffix in (("tuned", ""), ("default", "__default"), ("tight", "__tight")):
-        for i, a in enumerate(STUDY_CONTROLLERS):
-            for b in STUDY_CONTROLLERS[i + 1:]:
-                pairwise[f"{a}_vs_{b}{suffix}"] = _wins(rms[(a, v)], rms[(b, v)], seed)
-    by_class: dict[str, dict[str, dict[str, float]]] = {}
+    structures: dict[str, Any] = {}
     labels = [_classes(s) for s in scenarios]
-    for axis in ("load", "disturbance", "model error"):
-        for cls in sorted({lab[axis] for lab in labels}):
-            idx = np.array([lab[axis] == cls for lab in labels])
-            by_class[f"{axis}: {cls}"] = {
-                "n": int(idx.sum()),
-                **{c: float(np.nanmedian(rms[(c, "tuned")][idx])) for c in STUDY_CONTROLLERS},
-                **{f"{c}_default": float(np.nanmedian(rms[(c, "default")][idx]))
-                   for c in STUDY_CONTROLLERS},
-                **{f"flc_vs_{b}_win_rate": float(np.mean(stats.win_scores(
-                    _ranked(rms[("flc", "tuned")][idx]), _ranked(rms[(b, "tuned")][idx]))))
-                   for b in ("pd", "pid")},
+    for g in gains:
+        rms = {(c, v): _rms(test_rows[(c, g, v)]) for c in controllers for v in VARIANTS}
+        entries: dict[str, Any] = {}
+        for c in controllers:
+            r = tuned[(c, g)]
+            damp = {v: loop_damping(c, params[(c, g, v)]) for v in VARIANTS}
+            entries[c] = {
+                "label": label(c),
+                "params": params[(c, g, "tuned")],
+                "search_params": r.summary["search_params"],
+                "trials": r.summary["trials"], "sampler": r.summary["sampler"],
+                "converged": r.summary["converged"], "near_bound": r.summary["near_bound"],
+                "train_objective": r.objective,
+                "default_train_objective": r.default_objective,
+                "train_feasible": r.feasible,
+                "damping": None if damp["tuned"] is None else damp["tuned"]["zeta"],
+                "tight_params": params[(c, g, "tight")], "tight": tight_info[(c, g)],
+                "paper_scenarios_rms_error_rad": paper[(c, g, "tuned")],
+                "paper_scenarios_default_rms_error_rad": paper[(c, g, "default")],
+                **{key: stats.summary(rms[(c, v)], gross_above=GROSS_FAILURE_RAD)
+                   for key, v in (("test", "tuned"), ("test_default", "default"),
+                                  ("test_tight", "tight"))},
+                "test_violations": {
+                    v: _violation_shares(test_rows[(c, g, v)], constraints,
+                                         None if damp[v] is None else damp[v]["zeta"])
+                    for v in VARIANTS},
             }
-    points = {}
-    for c in STUDY_CONTROLLERS:
-        xs, ys = [], []
-        for row in tuned[c].trials:
-            per = row.get("per_scenario_rms_error_rad") or []
-            if per and all(map(math.isfinite, per)) and row["saturation_fraction"] is not None \
-                    and row["saturation_fraction"] <= SATURATION_BOUND:
-                xs.append(row["torque_chatter_nm"])
-                ys.append(float(np.mean(per)))
-        points[c] = (xs, ys)
-    plots.plot_pareto(points, out / "pareto.png",
-                      title="Tuning trials: objective against torque chatter (puma hardware)",
-                      bounds=(TIGHT_CHATTER_BOUND_NM, CHATTER_BOUND_NM), overwrite=True)
-    plots.plot_metric_distribution(
-        {c: rms[(c, "tuned")] for c in STUDY_CONTROLLERS},
-        {c: rms[(c, "default")] for c in STUDY_CONTROLLERS}, out / "test_rms_error.png",
-        title=f"Held-out test set ({len(scenarios)} scenarios): RMS error per scenario",
-        overwrite=True)
+        pairwise = {v: stats.pairwise({c: rms[(c, v)] for c in controllers}, alpha=ALPHA,
+                                      seed=seed) for v in VARIANTS}
+        by_class: dict[str, dict[str, Any]] = {}
+        others = [c for c in controllers if c != "flc"]
+        for axis in ("load", "disturbance", "model error"):
+            for cls in sorted({lab[axis] for lab in labels}):
+                idx = np.array([lab[axis] == cls for lab in labels])
+                row: dict[str, Any] = {"n": int(idx.sum())}
+                for c in controllers:
+                    row[c] = float(np.median(stats.ranked(rms[(c, "tuned")][idx])))
+                if "flc" in controllers:
+                    for b in others:
+                        row[f"flc_vs_{b}_win_rate"] = float(np.mean(stats.win_scores(
+                            stats.ranked(rms[("flc", "tuned")][idx]),
+                            stats.ranked(rms[(b, "tuned")][idx]))))
+                by_class[f"{axis}: {cls}"] = row
+        points = {}
+        for c in controllers:
+            xs, ys = [], []
+            for row in tuned[(c, g)].trials:
+                per = row.get("per_scenario_rms_error_rad") or []
+                if per and all(map(math.isfinite, per)) and row["saturation_fraction"] \
+                        is not None and row["saturation_fraction"] <= constraints.saturation \
+                        and row.get("chatter_share"):
+                    xs.append(100.0 * row["chatter_share"])
+                    ys.append(float(np.mean(per)))
+            points[c] = (xs, ys)
+        bounds = () if constraints.chatter_share is None else \
+            (100 * TIGHT_FACTOR * constraints.chatter_share, 100 * constraints.chatter_share)
+        plots.plot_pareto(points, out / f"pareto_{g}.png",
+                          title=f"Tuning trials ({g} gains): objective against torque chatter",
+                          bounds=bounds, overwrite=True,
+                          xlabel="torque chatter, worst joint and training run [% of the "
+                                 "joint's torque limit]", bound_label="chatter bound {:g} %")
+        plots.plot_metric_distribution(
+            {c: rms[(c, "tuned")] for c in controllers},
+            {c: rms[(c, "default")] for c in controllers}, out / f"test_rms_error_{g}.png",
+            title=f"Held-out test set ({len(scenarios)} scenarios, {g} gains): RMS error "
+                  "per scenario", overwrite=True)
+        structures[g] = {"controllers": entries, "pairwise": pairwise, "by_class": by_class,
+                         "files": {"pareto": f"pareto_{g}.png",
+                                   "test_rms_error": f"test_rms_error_{g}.png",
+                                   **{f"tune_{c}": f"tune_{c}_{g}/best_params.json"
+                                      for c in controllers}}}
     data = {
-        "controllers": controllers, "pairwise": pairwise, "by_class": by_class,
+        "structures": structures,
         "settings": {
-            "trials": budget["trials"], "test_size": budget["test_size"], "seed": seed,
+            "quick": quick, "gains": list(gains), "controllers": list(controllers),
+            "trials": {g: {c: n_trials(c, g) for c in controllers} for g in gains},
+            "budget_rule": f"{budget['trials_base']} + {budget['trials_per_param']} per search "
+                           "parameter",
+            "test_size": budget["test_size"], "seed": seed, "train": training.label,
             "duration_s": duration_s, "hold_s": hold_s, "hardware": "puma",
-            "training_scenarios": list(TRAINING_SCENARIOS),
-            "chatter_bound_nm": CHATTER_BOUND_NM,
-            "tight_chatter_bound_nm": TIGHT_CHATTER_BOUND_NM,
-            "saturation_bound": SATURATION_BOUND,
+            "constraints": constraints.to_dict(), "tight_factor": TIGHT_FACTOR,
+            "alpha": ALPHA, "gross_failure_rad": GROSS_FAILURE_RAD,
+            "paper_scenarios": list(TRAINING_SCENARIOS),
         },
-        "training_seeds": dict(TRAINING_SEEDS),
+        "seed_ranges": {"train": list(TRAIN_SEEDS), "test": list(TEST_SEEDS)},
+        "training_scenarios": tuned[(controllers[0], gains[0])].summary["training_scenarios"],
         "test_seeds": {"run_seeds": [int(s["seed"]) for s in scenarios],
                        "noise_seeds": [int(s["noise_seed"]) for s in scenarios]},
         "test_scenarios": list(scenarios),
-        "files": {"pareto": "pareto.png", "test_rms_error": "test_rms_error.png",
-                  **{f"tune_{c}": f"tune_{c}/best_params.json" for c in STUDY_CONTROLLERS}},
     }
+    for g in gains:
+        structures[g]["verdict"] = structure_verdict(data, g)
     data["verdict"] = verdict(data)
     return data
 
@@ -340,80 +431,128 @@ def _pct(x: float) -> str:
     return f"{100 * x:.0f} %"
 
 
-def _ci(w: Mapping[str, Any]) -> str:
-    lo, hi = w["ci95"]
-    return f"{_pct(w['win_rate'])} (95 % CI {_pct(lo)}–{_pct(hi)})"
+def _deg(x: float) -> str:
+    return f"{math.degrees(x):.3g}°" if math.isfinite(x) else "∞"
+
+
+def _pair(p: Mapping[str, Any], a: str, b: str) -> dict[str, Any]:
+    """The pairwise entry of A over B whichever order it is stored in."""
+    if f"{a}_vs_{b}" in p:
+        return dict(p[f"{a}_vs_{b}"])
+    w = p[f"{b}_vs_{a}"]
+    mr = w["median_ratio"]
+    return {**w, "win_rate": 1.0 - w["win_rate"], "ci_holm": [1.0 - w["ci_holm"][1],
+                                                              1.0 - w["ci_holm"][0]],
+            "ci": [1.0 - w["ci"][1], 1.0 - w["ci"][0]],
+            "median_ratio": {**mr, "median_ratio": 1.0 / mr["median_ratio"],
+                             "ci": [1.0 / mr["ci"][1], 1.0 / mr["ci"][0]]}}
+
+
+def _claim(data: Mapping[str, Any], g: str, variant: str = "tuned") -> bool | None:
+    """Whether the FLC beats every computed-torque law (Holm-significant), or ``None`` when
+    the study has no FLC or no CTC."""
+    ctrl = data["settings"]["controllers"]
+    ctcs = [c for c in ("pd", "pid") if c in ctrl]
+    if "flc" not in ctrl or not ctcs:
+        return None
+    p = data["structures"][g]["pairwise"][variant]
+    return all(_pair(p, "flc", b)["decision"] == "flc" for b in ctcs)
+
+
+def structure_verdict(data: Mapping[str, Any], g: str) -> str:
+    """The verdict paragraph of one gain structure, computed from its numbers."""
+    s = data["settings"]
+    st = data["structures"][g]
+    c = st["controllers"]
+    names = list(c)
+    cons = s["constraints"]
+    parts = []
+    best = min(names, key=lambda n: c[n]["test"]["median_rms_error_rad"])
+    parts.append(
+        f"With {g} gains — median test RMS error (90th percentile): "
+        + ", ".join(f"{label(n)} {_deg(c[n]['test']['median_rms_error_rad'])} "
+                    f"({_deg(c[n]['test']['p90_rms_error_rad'])})" for n in names)
+        + f"; the best median is {label(best)}'s.")
+    if "flc" in names:
+        bits = []
+        for b in [n for n in ("pd", "pid", "fpid") if n in names]:
+            w = _pair(st["pairwise"]["tuned"], "flc", b)
+            mr = w["median_ratio"]
+            bits.append(
+                f"{label(b)} in {_pct(w['win_rate'])} of the scenarios (Holm-adjusted "
+                f"{100 * w['holm_level']:.1f} % interval {_pct(w['ci_holm'][0])}–"
+                f"{_pct(w['ci_holm'][1])}; median error ratio FLC/{label(b)} "
+                f"{mr['median_ratio']:.2f}, 95 % BCa {mr['ci'][0]:.2f}–{mr['ci'][1]:.2f})")
+        parts.append("The tuned FLC tracks better than tuned " + "; than ".join(bits) + ".")
+        claim = _claim(data, g)
+        if claim:
+            parts.append("So the paper's claim holds here: the FLC beats both computed-torque "
+                         "laws, significantly after Holm's correction.")
+        else:
+            worse = [label(b) for b in ("pd", "pid") if b in names and
+                     _pair(st["pairwise"]["tuned"], "flc", b)["decision"] == b]
+            parts.append("So the paper's claim does not hold here"
+                         + (f": {' and '.join(worse)} beat{'s' if len(worse) == 1 else ''} the "
+                            "FLC significantly." if worse else
+                            ": the FLC does not beat both computed-torque laws significantly."))
+        tight = _claim(data, g, "tight")
+        parts.append(f"With the chatter bound halved (the best of the same trials that meet "
+                     f"it) the claim {'holds' if tight else 'does not hold'}, so the verdict "
+                     + ("does not depend on the bound." if tight == claim else
+                        "depends on how much chatter is allowed."))
+    viol = []
+    for n in names:
+        v = c[n]["test_violations"]["tuned"]
+        viol.append(f"{label(n)} {_pct(v['chatter'])} chatter, {_pct(v['saturation'])} "
+                    f"saturation, {c[n]['test']['gross_failures']} gross failures (> 1°), "
+                    f"{c[n]['test']['diverged']} diverged"
+                    + (", ζ below the bound" if v["damping"] else ""))
+    infeasible = [label(n) for n in names if not c[n]["train_feasible"]]
+    unconverged = [label(n) for n in names if not c[n]["converged"]]
+    if infeasible:
+        parts.append("No trial met the constraints for " + ", ".join(infeasible) + " (the "
+                     "least-violating trial is tested).")
+    if unconverged:
+        parts.append("The search had not converged for " + ", ".join(unconverged) + " (its "
+                     "last quarter still improved the best by 1 % or more).")
+    parts.append(
+        f"On the test set the tuned laws break the training constraints (chatter ≤ "
+        f"{100 * cons['chatter_share']:g} % of each joint's torque limit, saturation ≤ "
+        f"{100 * cons['saturation']:g} %) in this share of the runs: " + "; ".join(viol) + ".")
+    return " ".join(parts)
 
 
 def verdict(data: Mapping[str, Any]) -> str:
-    """The verdict paragraph, computed from the study's numbers."""
-    c = data["controllers"]
-    p = data["pairwise"]
+    """The study's verdict: the setting, each structure's verdict, and whether it depends on
+    the gain structure."""
     s = data["settings"]
-    deg = 180.0 / math.pi
-
-    def med(name: str, key: str = "test") -> str:
-        return f"{c[name][key]['median_rms_error_rad'] * deg:.3g}°"
-
-    best = min(STUDY_CONTROLLERS, key=lambda n: c[n]["test"]["median_rms_error_rad"])
-    beats = []
-    for b in ("pd", "pid"):
-        w = p[f"{b}_vs_flc"]  # share where b beats flc
-        flc_wins = 1.0 - w["win_rate"]
-        lo, hi = 1.0 - w["ci95"][1], 1.0 - w["ci95"][0]
-        beats.append((b, flc_wins, lo, hi))
-    claim = all(lo > 0.5 for _, _, lo, _ in beats)
-    parts = [
-        f"Each controller was tuned with the same budget ({s['trials']} trials), seed, training "
-        f"scenarios (the paper's four) and constraints (puma hardware, torque chatter ≤ "
-        f"{s['chatter_bound_nm']:g} N·m, saturation ≤ {100 * s['saturation_bound']:g} %), then "
-        f"tested on {s['test_size']} held-out scenarios. Median test RMS error: PD-CTC "
-        f"{med('pd')}, PID-CTC {med('pid')}, FLC {med('flc')}, fuzzy PID {med('fpid')} "
-        f"(defaults: {med('pd', 'test_default')}, {med('pid', 'test_default')}, "
-        f"{med('flc', 'test_default')}, {med('fpid', 'test_default')}); the best is "
-        f"{label(best)}.",
-    ]
-    flc_pd, flc_pid = beats
+    cons = s["constraints"]
+    gains = s["gains"]
+    trials = "; ".join(f"{g}: " + ", ".join(f"{label(c)} {n}" for c, n in s["trials"][g].items())
+                       for g in gains)
+    parts = []
+    if s["quick"]:
+        parts.append("This is a smoke run (--quick): the budgets are far too small for its "
+                     "numbers to mean anything about the controllers; run the full study "
+                     "for a result.")
     parts.append(
-        f"The tuned FLC tracks better than tuned PD-CTC in {_pct(flc_pd[1])} of the test "
-        f"scenarios (95 % CI {_pct(flc_pd[2])}–{_pct(flc_pd[3])}) and better than tuned "
-        f"PID-CTC in {_pct(flc_pid[1])} ({_pct(flc_pid[2])}–{_pct(flc_pid[3])}).")
-    classes = []
-    for name, row in data["by_class"].items():
-        if row["n"] >= 5 and row["flc_vs_pd_win_rate"] > 0.5 and row["flc_vs_pid_win_rate"] > 0.5:
-            classes.append(f"{name} (n = {row['n']}: {_pct(row['flc_vs_pd_win_rate'])} vs "
-                           f"PD-CTC, {_pct(row['flc_vs_pid_win_rate'])} vs PID-CTC)")
-    if claim:
-        parts.append("So the paper's claim holds on this test set: the FLC beats both "
-                     "computed-torque controllers with confidence.")
-    elif classes:
-        parts.append("The paper's claim does not hold overall; the FLC beats both CTCs in a "
-                     "majority of the scenarios only in these classes: " + "; ".join(classes)
-                     + ".")
-    else:
-        parts.append("The paper's claim does not hold: in no scenario class (load, "
-                     "disturbance kind, model error) does the tuned FLC beat both tuned "
-                     "CTCs in a majority of the scenarios.")
-    tight = [(b, 1.0 - p[f"{b}_vs_flc__tight"]["win_rate"]) for b in ("pd", "pid")]
-    parts.append(
-        f"With the tighter chatter bound ({s['tight_chatter_bound_nm']:g} N·m, the best of "
-        f"the same trials that meet it) the FLC beats PD-CTC in {_pct(tight[0][1])} and "
-        f"PID-CTC in {_pct(tight[1][1])} of the scenarios (median test RMS: PD-CTC "
-        f"{med('pd', 'test_tight')}, PID-CTC {med('pid', 'test_tight')}, FLC "
-        f"{med('flc', 'test_tight')}, fuzzy PID {med('fpid', 'test_tight')}), so the verdict "
-        + ("does not change with the bound." if (all(w > 0.5 for _, w in tight) == claim)
-           else "changes with the bound: it is sensitive to how much chatter is allowed."))
-    fp = p["pid_vs_fpid"]
-    parts.append(f"Of the two laws with integral action, tuned PID-CTC beats the tuned fuzzy "
-                 f"PID in {_ci(fp)} of the scenarios.")
-    gross = {n: c[n]["test"].get("gross_failures", 0) for n in STUDY_CONTROLLERS}
-    if any(gross.values()):
-        parts.append(
-            "Tails matter as well as medians: test scenarios with an RMS error above 1° — "
-            + ", ".join(f"{label(n)} {gross[n]}" for n in STUDY_CONTROLLERS)
-            + f" of {s['test_size']} (90th percentiles: "
-            + ", ".join(f"{label(n)} {c[n]['test']['p90_rms_error_rad'] * deg:.3g}°"
-                        for n in STUDY_CONTROLLERS) + ").")
+        f"Each law was tuned with the same budget rule ({s['budget_rule']}; trials — "
+        f"{trials}), seed, training set ({s['train']}, drawn like the test set with disjoint "
+        f"seeds), puma hardware and constraints (each joint's chatter ≤ "
+        f"{100 * cons['chatter_share']:g} % of its torque limit, damping ratio of the "
+        f"linearised loop ≥ {cons['damping_min']:g}, saturation ≤ "
+        f"{100 * cons['saturation']:g} %), then tested on {s['test_size']} held-out scenarios "
+        "(every run checked against the same constraints).")
+    for g in gains:
+        parts.append(data["structures"][g]["verdict"])
+    claims = {g: _claim(data, g) for g in gains}
+    if len(gains) > 1 and None not in claims.values():
+        same = len(set(claims.values())) == 1
+        parts.append("The verdict on the paper's claim "
+                     + ("does not depend on the gain structure." if same else
+                        "depends on the gain structure: " + ", ".join(
+                            f"{g} {'holds' if v else 'does not hold'}"
+                            for g, v in claims.items()) + "."))
     return " ".join(parts)
 
 
@@ -421,50 +560,87 @@ def index_markdown(data: Mapping[str, Any]) -> str:
     """``index.md``: the tables, the verdict and links to every figure and file."""
     deg = 180.0 / math.pi
     s = data["settings"]
-    lines = ["# pumactl study: tuned controllers on held-out scenarios", "",
-             f"{s['trials']} tuning trials per controller (seed {s['seed']}, "
-             f"{s['hardware']} hardware, training scenarios: "
-             f"{', '.join(s['training_scenarios'])}), {s['test_size']} held-out test "
-             f"scenarios; {s['duration_s']:g} s move + {s['hold_s']:g} s hold. Errors in "
-             "degrees (study.json holds radians).", "", "## Verdict", "", data["verdict"], "",
-             "## Per controller", "",
-             "| controller | train objective tuned (default) [deg] | test median [deg] | "
-             "test p90 [deg] | test median, default [deg] | test median, tight bound [deg] |",
-             "|---|---|---|---|---|---|"]
-    for c in data["controllers"].values():
-        lines.append(
-            f"| {c['label']} | {c['train_objective'] * deg:.4g} "
-            f"({c['default_train_objective'] * deg:.4g}) | "
-            f"{c['test']['median_rms_error_rad'] * deg:.4g} | "
-            f"{c['test']['p90_rms_error_rad'] * deg:.4g} | "
-            f"{c['test_default']['median_rms_error_rad'] * deg:.4g} | "
-            f"{c['test_tight']['median_rms_error_rad'] * deg:.4g} |")
-    lines += ["", "Tuned parameters:", ""]
-    for name, c in data["controllers"].items():
-        ps = ", ".join(f"{k} = {v:.4g}" for k, v in c["params"].items())
-        lines.append(f"- {c['label']}: {ps} ([best_params.json](tune_{name}/best_params.json),"
-                     f" [convergence](tune_{name}/convergence.png))")
-    lines += ["", "## Pairwise win rates (share of test scenarios where A tracks better than B)",
-              "", "| A vs B | tuned | default (slope-matched baseline) | tight chatter bound |",
-              "|---|---|---|---|"]
-    p = data["pairwise"]
-    names = list(data["controllers"])
-    for i, a in enumerate(names):
-        for b in names[i + 1:]:
-            key = f"{a}_vs_{b}"
-            lines.append(f"| {label(a)} vs {label(b)} | {_ci(p[key])} | "
-                         f"{_ci(p[key + '__default'])} | {_ci(p[key + '__tight'])} |")
-    lines += ["", "## By scenario class (median test RMS error [deg], tuned)", "",
-              "| class | n | " + " | ".join(label(n) for n in names)
-              + " | FLC beats PD-CTC | FLC beats PID-CTC |",
-              "|---|---|" + "---|" * len(names) + "---|---|"]
-    for cls, row in data["by_class"].items():
-        lines.append(f"| {cls} | {row['n']} | "
-                     + " | ".join(f"{row[n] * deg:.3g}" for n in names)
-                     + f" | {_pct(row['flc_vs_pd_win_rate'])} | "
-                     f"{_pct(row['flc_vs_pid_win_rate'])} |")
-    lines += ["", "## Figures", "",
-              "- [Pareto: objective against torque chatter, tuning trials](pareto.png)",
-              "- [Test-set RMS error per scenario](test_rms_error.png)", "",
-              "![Pareto](pareto.png)", "", "![Test RMS](test_rms_error.png)", ""]
+    title = ("# pumactl study (smoke run, --quick): not a result" if s["quick"] else
+             "# pumactl study: tuned controllers on held-out scenarios")
+    lines = [title, ""]
+    if s["quick"]:
+        lines += ["**This page is a smoke run** (`pumactl study --quick`): it checks that the "
+                  "pipeline works end to end. Its budgets are far too small for the numbers "
+                  "below to say anything about the controllers. Run `pumactl study` for a "
+                  "result.", ""]
+    lines += [f"Gain structures: {', '.join(s['gains'])}; training set {s['train']} (seeds "
+              f"disjoint from the test set's), budget {s['budget_rule']}, seed {s['seed']}, "
+              f"{s['hardware']} hardware, {s['test_size']} held-out test scenarios; "
+              f"{s['duration_s']:g} s move + {s['hold_s']:g} s hold. Errors in degrees "
+              "(study.json holds radians).", "", "## Verdict", "", data["verdict"], ""]
+    for g, st in data["structures"].items():
+        names = list(st["controllers"])
+        lines += [f"## {g} gains: per controller", "",
+                  "| controller | trials (sampler, converged) | train objective tuned "
+                  "(default) [deg] | paper's four, mean [deg] | ζ | test median [deg] | "
+                  "test p90 [deg] | gross / diverged | test runs breaking chatter / "
+                  "saturation | test median, default [deg] | test median, tight [deg] |",
+                  "|---|---|---|---|---|---|---|---|---|---|---|"]
+        for c in st["controllers"].values():
+            v = c["test_violations"]["tuned"]
+            paper = c["paper_scenarios_rms_error_rad"]
+            zeta = "—" if c["damping"] is None else f"{c['damping']:.2f}"
+            lines.append(
+                f"| {c['label']} | {c['trials']} ({c['sampler']}, "
+                f"{'yes' if c['converged'] else 'no'}) | {c['train_objective'] * deg:.4g}"
+                f"{'' if c['train_feasible'] else ' (no feasible trial)'} "
+                f"({c['default_train_objective'] * deg:.4g}) | "
+                f"{np.mean(list(paper.values())) * deg:.4g} | "
+                f"{zeta} | "
+                f"{c['test']['median_rms_error_rad'] * deg:.4g} | "
+                f"{c['test']['p90_rms_error_rad'] * deg:.4g} | "
+                f"{c['test']['gross_failures']} / {c['test']['diverged']} | "
+                f"{_pct(v['chatter'])} / {_pct(v['saturation'])} | "
+                f"{c['test_default']['median_rms_error_rad'] * deg:.4g} | "
+                f"{c['test_tight']['median_rms_error_rad'] * deg:.4g} |")
+        lines += ["", "Tuned parameters (per joint j1–j6):", ""]
+        for n, c in st["controllers"].items():
+            ps = ", ".join(f"{k} = " + (f"{v:.4g}" if np.ndim(v) == 0 else
+                                        "[" + ", ".join(f"{x:.4g}" for x in v) + "]")
+                           for k, v in c["params"].items())
+            near = f"; near a bound: {', '.join(c['near_bound'])}" if c["near_bound"] else ""
+            lines.append(f"- {c['label']}: {ps}{near} ([best_params.json]"
+                         f"(tune_{n}_{g}/best_params.json), [convergence]"
+                         f"(tune_{n}_{g}/convergence.png))")
+        lines += ["", f"## {g} gains: pairwise (A beats B: share of test scenarios where A's "
+                  "RMS error is smaller)", "",
+                  "| A vs B | tuned: win rate [Holm interval] | median ratio A/B [95 % BCa] | "
+                  "Holm p | decision | default | tight bound |", "|---|---|---|---|---|---|---|"]
+        for key, w in st["pairwise"]["tuned"].items():
+            a, b = key.split("_vs_", 1)
+            mr = w["median_ratio"]
+            d = st["pairwise"]["default"][key]
+            t = st["pairwise"]["tight"][key]
+            lines.append(
+                f"| {label(a)} vs {label(b)} | {_pct(w['win_rate'])} [{_pct(w['ci_holm'][0])}, "
+                f"{_pct(w['ci_holm'][1])}] | {mr['median_ratio']:.3g} [{mr['ci'][0]:.3g}, "
+                f"{mr['ci'][1]:.3g}] | {w['p_holm']:.2g} | "
+                f"{label(w['decision']) if w['decision'] != 'no difference' else 'none'} | "
+                f"{_pct(d['win_rate'])} [{_pct(d['ci_holm'][0])}, {_pct(d['ci_holm'][1])}] | "
+                f"{_pct(t['win_rate'])} [{_pct(t['ci_holm'][0])}, {_pct(t['ci_holm'][1])}] |")
+        others = [n for n in names if n != "flc"]
+        lines += ["", f"## {g} gains: by scenario class (median test RMS error [deg], tuned)",
+                  "", "| class | n | " + " | ".join(label(n) for n in names)
+                  + "".join(f" | FLC beats {label(b)}" for b in others if "flc" in names)
+                  + " |", "|---|---|" + "---|" * len(names)
+                  + "---|" * (len(others) if "flc" in names else 0)]
+        for cls, row in st["by_class"].items():
+            lines.append(f"| {cls} | {row['n']} | "
+                         + " | ".join(f"{row[n] * deg:.3g}" for n in names)
+                         + "".join(f" | {_pct(row[f'flc_vs_{b}_win_rate'])}" for b in others
+                                   if "flc" in names) + " |")
+        lines += ["", f"![Pareto, {g} gains]({st['files']['pareto']})", "",
+                  f"![Test RMS, {g} gains]({st['files']['test_rms_error']})", ""]
+    prof = data.get("profile")
+    if prof:
+        lines += ["## Where the time went", "",
+                  f"Wall time {prof['wall_time_s']:.0f} s: "
+                  + ", ".join(f"{k} {v:.0f} s" for k, v in prof["stages_s"].items())
+                  + f"; of the tuning, {prof['tuning_simulation_s']:.0f} s simulating "
+                  f"{prof['tuning_runs']} runs (see profile.json).", ""]
     return "\n".join(lines)

@@ -1,52 +1,55 @@
 """Fair tuning: each controller's declared parameters tuned by Optuna under one set of limits.
 
-``tune(controller, trials=N, seed=S, out_dir=DIR)`` searches the parameters the registry
-declares tunable for the controller (:attr:`ControllerEntry.tunable`: pd ``kp, kv``; pid ``+ ki``;
-flc ``e_scale, de_scale, u_scale``; fpid ``+ ki``; a user law what it declares), one value
-shared by all six joints, on a log scale within the declared bounds.
+``tune(controller, gains=G, train=T, seed=S, out_dir=DIR)`` searches the parameters the
+registry declares tunable for the controller (:attr:`ControllerEntry.tunable`: pd ``kp, kv``;
+pid ``+ ki, integral_limit``; flc ``e_scale, de_scale, u_scale``; fpid ``+ ki,
+integral_limit``; a user law what it declares), each on a log scale within its declared range,
+with the **gain structure** ``G`` (:mod:`pumactl.gain_structure`): ``scalar`` (one value for
+all six joints), ``groups`` (arm j1–j3 and wrist j4–j6 each their own) or ``joint`` (one value
+per joint). Any law's tunables expand alike.
 
-**Objective**: the mean over the training scenarios (default the paper's four: nominal,
-disturbance, 6 kg payload, both) of the run's overall RMS tracking error [rad] (RMS over all
-samples and joints of ``e = q_d − q``), on the ``puma`` hardware profile by default, 5 s move
-+ 1 s hold.
+**Training set** ``T``: ``paper`` (the paper's four scenarios, or the named ``scenarios``, one
+sensor-noise seed) or ``random:N`` (``N`` scenarios drawn like the study's held-out set,
+:func:`pumactl.draws.random_training_set`: seeds disjoint from the test set's, one sensor-noise
+seed each); ``random:N+paper`` adds the paper's four.
 
-**Constraints**, the same for every controller (a trial that breaks one is *infeasible*: its
-objective is recorded as :data:`INFEASIBLE` + the violation, so the search learns to avoid it,
-and it can never be the best):
+**Objective**: the mean over the training scenarios of the run's overall RMS tracking error
+[rad] (RMS over all samples and joints of ``e = q_d − q``), on the ``puma`` hardware profile by
+default, 5 s move + 1 s hold.
 
-* no training run diverges (non-finite state or a MuJoCo warning);
-* torque chatter (``torque_chatter_nm``: RMS of the applied torque above 20 Hz, the worst
-  training scenario) ≤ ``chatter_bound_nm`` (default 1.0 N·m). On the ``puma`` profile every
-  default controller makes 0.3–0.5 N·m from encoder quantisation and noise; chatter grows
-  with the gains that see the noise (Kv above all), and what a real drive tolerates is a
-  matter of heating and gear wear, not a sharp limit — so the bound allows about twice the
-  defaults' chatter, and the study states its verdict for a second, tighter bound (0.5 N·m);
-* saturation (``saturation_fraction``: the share of samples in which any joint sits at its
-  torque limit, the worst training scenario) ≤ ``saturation_bound`` (default 0.01): a law
-  that leans on the torque limits most of the time is not the computed-torque design the
-  comparison is about.
+**Constraints** (:class:`pumactl.constraints.Constraints`, the same for every controller and
+checked again on every test run of the study): no run diverges; each joint's torque chatter
+≤ 1 % of its torque limit; the linearised nominal loop's damping ratio ζ ≥ 0.3; saturation
+≤ 1 % of the samples. A trial that breaks one is *infeasible*: its objective is recorded as
+:data:`INFEASIBLE` + the summed relative excess, so the search learns to avoid it, and it can
+never be the best. A trial whose parameters break the damping bound is not simulated at all
+(ζ does not depend on the runs).
 
-With ``hardware="ideal"`` there is no noise, hence no chatter, and no torque limit: the
-search is then bounded only by the declared parameter ranges (gains up to 1e4 s⁻²), which
-keep the problem well posed; expect the tuned gains at the top of the ranges.
+**Search** (:func:`choose_sampler`): Optuna's multivariate TPE for up to
+:data:`TPE_MAX_PARAMS` search parameters, Optuna's ``CmaEsSampler`` (the ``cmaes`` package,
+started at the defaults) above. **Budget**: ``trials`` or, by default,
+:func:`default_trials` = 40 + 60 per search parameter. **Convergence**: the search has
+converged when the best objective of the last quarter of the trials improved the best before
+it by less than 1 % (:func:`converged`); ``best_params.json`` says whether it did.
 
-**Reproducible and resumable**: the record of completed trials lives in ``DIR/study.db``
-(Optuna's SQLite storage) and every closed-loop run in ``DIR/runs.csv`` (the sweep table,
-keyed by the run's parameters). Trials are proposed in rounds of ``batch`` (default 8) whose
-runs go to the backend at once; round ``r`` is proposed by an in-memory Optuna study holding
-only the completed rounds before it, trial ``k`` by a TPE sampler seeded with ``(seed, k)``.
-So the same command and seed give the same trials, and a tune killed at any moment and
-started again with the same command proposes the interrupted round again (same history,
-same seeds: the same parameters), records only its missing trials, and reads every run
-already in ``runs.csv`` instead of repeating it: it ends with exactly ``N`` completed trials
-and the same best as an uninterrupted tune. Trial 0 is the registry's default parameters, so
-the tuned controller is never worse than its default on the training objective.
+**Reproducible and resumable**: the record of completed trials lives in ``DIR/study.log``
+(Optuna's journal storage) and every closed-loop run in ``DIR/runs.csv`` (the sweep table,
+keyed by the run's parameters). Trials are proposed in rounds whose runs go to the backend at
+once (TPE: ``batch`` trials, default 8; CMA-ES: trial 0 alone, then one generation per round);
+round ``r`` is proposed by an in-memory Optuna study holding only the completed rounds before
+it (CMA-ES's state travels in their system attributes), trial ``k`` by a sampler seeded with
+``(seed, k)``. So the same command and seed give the same trials, and a tune killed at any
+moment and started again with the same command proposes the interrupted round again, records
+only its missing trials, and reads every run already in ``runs.csv`` instead of repeating it.
+Trial 0 is the registry's default parameters (a tunable the defaults leave unset, such as
+PID-CTC's clamp, at its upper bound: the loosest), so the tuned controller is never worse than
+its default on the training objective.
 
-Outputs in ``DIR``: ``best_params.json`` (``{"controller", "params", "objective",
-"constraints", "trials", "seed", "hardware", "scenarios", ...}``; the objective is recomputed
-with the serial loop, so ``pumactl simulate --params best_params.json`` on the training
-scenarios gives it exactly), ``trials.csv`` (one row per completed trial) and
-``convergence.png`` (best feasible objective against trial).
+Outputs in ``DIR``: ``best_params.json`` (``{"controller", "params" (per joint unless
+scalar), "objective", "constraints", "gains", "train", "converged", "near_bound", ...}``; the
+objective is recomputed with the serial loop, so ``pumactl simulate --params
+best_params.json`` on a paper training scenario gives its term exactly), ``trials.csv`` (one row
+per completed trial) and ``convergence.png`` (best feasible objective against trial).
 """
 
 from __future__ import annotations
@@ -64,27 +67,34 @@ from typing import Any
 
 import numpy as np
 
+from pumactl import draws
 from pumactl.config import DEFAULT_DURATION_S, DEFAULT_HOLD_S
+from pumactl.constraints import Constraints, check_runs, loop_damping
 from pumactl.controllers.registry import ControllerEntry, get_controller
+from pumactl.gain_structure import GAIN_STRUCTURES, assemble, expand, flatten
 from pumactl.io import atomic_write_text, locked_dir
 from pumactl.scenarios import PAPER_SCENARIOS
 
 __all__ = [
-    "CHATTER_BOUND_NM", "INFEASIBLE", "SATURATION_BOUND", "TRAINING_SCENARIOS", "TuneResult",
+    "INFEASIBLE", "TPE_MAX_PARAMS", "TRAINING_SCENARIOS", "Training", "TuneResult",
+    "choose_sampler", "converged", "default_trials", "near_bound", "parse_train",
     "scenario_spec", "training_specs", "tune",
 ]
 
-CHATTER_BOUND_NM: float = 1.0
-"""Default bound on the worst training run's torque chatter [N·m]."""
-TIGHT_CHATTER_BOUND_NM: float = 0.5
-"""The second, tighter chatter bound the study reports [N·m]."""
-SATURATION_BOUND: float = 0.01
-"""Default bound on the worst training run's saturation fraction."""
 INFEASIBLE: float = 10.0
 """Objective [rad] recorded for an infeasible trial, plus its violation (≫ any feasible one)."""
 TRAINING_SCENARIOS: tuple[str, ...] = PAPER_SCENARIOS
-"""Default training scenarios: the paper's four."""
+"""Default training scenarios of ``--train paper``: the paper's four."""
 DEFAULT_BATCH = 8
+TPE_MAX_PARAMS = 3
+"""Most search parameters searched by TPE; more go to CMA-ES."""
+TRIALS_BASE, TRIALS_PER_PARAM = 40, 60
+"""Default budget: ``TRIALS_BASE + TRIALS_PER_PARAM × (search parameters)`` trials."""
+NEAR_BOUND = 0.1
+"""A tuned value within this share of its range (log space for a log-scale tunable) of a
+bound is reported as *near a bound*: the range, not the objective, may have stopped it."""
+CONVERGED_GAIN = 0.01
+"""The search has converged when its last quarter improved the best by less than this."""
 
 _SCENARIO_SPECS: dict[str, dict[str, Any]] = {
     "nominal": {},
@@ -99,9 +109,60 @@ and ``payload_kg`` 6 sits at the paper's ``[0, 0, 0.1]`` m (the step switches on
 move, 2.5 s, as the named ``step`` scenario does)."""
 
 
+def default_trials(n_params: int) -> int:
+    """The default budget for ``n_params`` search parameters (see :data:`TRIALS_BASE`)."""
+    return TRIALS_BASE + TRIALS_PER_PARAM * int(n_params)
+
+
+def choose_sampler(n_params: int) -> str:
+    """``"tpe"`` for up to :data:`TPE_MAX_PARAMS` search parameters, else ``"cmaes"``."""
+    return "tpe" if n_params <= TPE_MAX_PARAMS else "cmaes"
+
+
+def cma_popsize(n_params: int) -> int:
+    """CMA-ES's default population, ``4 + ⌊3·ln n⌋`` (Hansen; the ``cmaes`` package's)."""
+    return 4 + int(math.floor(3.0 * math.log(max(int(n_params), 1))))
+
+
+@dataclass(frozen=True)
+class Training:
+    """A training set: ``paper`` (named scenarios) or ``random`` (``n`` drawn, optionally
+    with the paper's four)."""
+
+    kind: str = "paper"
+    n: int = 0
+    with_paper: bool = False
+
+    @property
+    def label(self) -> str:
+        if self.kind == "paper":
+            return "paper"
+        return f"random:{self.n}" + ("+paper" if self.with_paper else "")
+
+
+def parse_train(value: Any) -> Training:
+    """``"paper"``, ``"random:N"`` or ``"random:N+paper"`` (or a :class:`Training`).
+
+    Raises:
+        ValueError: anything else (names the value and the accepted forms).
+    """
+    if isinstance(value, Training):
+        return value
+    text = str(value).strip()
+    if text == "paper":
+        return Training()
+    head, _, n_text = text.partition(":")
+    with_paper = n_text.endswith("+paper")
+    n_text = n_text[: -len("+paper")] if with_paper else n_text
+    if head == "random" and n_text.isdigit() and int(n_text) >= 1:
+        return Training("random", int(n_text), with_paper)
+    raise ValueError(f"train must be 'paper', 'random:N' or 'random:N+paper' with N >= 1, got "
+                     f"{value!r}")
+
+
 def scenario_spec(name: str, controller: str, *, hardware: str = "puma",
-                  params: Mapping[str, Any] | None = None, duration_s: float = DEFAULT_DURATION_S,
-                  hold_s: float = DEFAULT_HOLD_S) -> Any:
+                  params: Mapping[str, Any] | None = None,
+                  duration_s: float = DEFAULT_DURATION_S, hold_s: float = DEFAULT_HOLD_S) -> Any:
     """The :class:`~pumactl.sweep.RunSpec` of a named training scenario.
 
     Raises:
@@ -116,11 +177,34 @@ def scenario_spec(name: str, controller: str, *, hardware: str = "puma",
                    hardware=hardware, params=dict(params or {}))
 
 
-def training_specs(controller: str, params: Mapping[str, Any], scenarios: Sequence[str], *,
-                   hardware: str, duration_s: float, hold_s: float) -> list[Any]:
-    """One spec per training scenario for ``params``."""
-    return [scenario_spec(s, controller, hardware=hardware, params=params,
-                          duration_s=duration_s, hold_s=hold_s) for s in scenarios]
+def training_set(train: Training, scenarios: Sequence[str], seed: int
+                 ) -> list[dict[str, Any]]:
+    """The training scenarios: ``{"name"}`` for a named one, a drawn scenario (with
+    ``noise_seed``) and ``"name": "random-i"`` for a random one."""
+    named = [{"name": s} for s in (scenarios if train.kind == "paper" else
+                                   (PAPER_SCENARIOS if train.with_paper else ()))]
+    drawn = [] if train.kind == "paper" else [
+        {"name": f"random-{i}", **sc}
+        for i, sc in enumerate(draws.random_training_set(train.n, seed))]
+    return named + drawn
+
+
+def _spec(controller: str, scenario: Mapping[str, Any], params: Mapping[str, Any], *,
+          hardware: str, duration_s: float, hold_s: float) -> Any:
+    if "noise_seed" in scenario:
+        return draws.scenario_spec(controller, scenario, params, hardware=hardware,
+                                   duration_s=duration_s, hold_s=hold_s)
+    return scenario_spec(scenario["name"], controller, hardware=hardware, params=params,
+                         duration_s=duration_s, hold_s=hold_s)
+
+
+def training_specs(controller: str, params: Mapping[str, Any],
+                   scenarios: Sequence[str | Mapping[str, Any]], *, hardware: str,
+                   duration_s: float, hold_s: float) -> list[Any]:
+    """One spec per training scenario (a name or a :func:`training_set` entry)."""
+    return [_spec(controller, {"name": s} if isinstance(s, str) else s, params,
+                  hardware=hardware, duration_s=duration_s, hold_s=hold_s)
+            for s in scenarios]
 
 
 @dataclass
@@ -143,118 +227,162 @@ def _check_int(name: str, value: Any, lo: int) -> int:
     return int(value)
 
 
-def _check_bound(name: str, value: Any) -> float:
-    try:
-        x = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a number > 0, got {value!r}") from None
-    if not (math.isfinite(x) and x > 0):
-        raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
-    return x
-
-
 def _hardware_name(hardware: Any) -> str:
     from pumactl.sweep import hardware_field
 
     return hardware_field(hardware)
 
 
-def evaluate(rows: Sequence[Mapping[str, Any]], *, chatter_bound_nm: float,
-             saturation_bound: float) -> dict[str, Any]:
-    """Objective and constraints of one trial from its training rows (one per scenario)."""
+def _torque_limit(hardware: str) -> Any:
+    from pumactl.hardware import get_hardware
+
+    return get_hardware(json.loads(hardware) if hardware.startswith("{") else hardware
+                        ).torque_limit_nm
+
+
+def evaluate(rows: Sequence[Mapping[str, Any]], constraints: Constraints, torque_limit_nm: Any,
+             damping: float | None = None) -> dict[str, Any]:
+    """Objective and constraints of one trial from its training rows (one per scenario;
+    none when the damping bound alone already rules it out)."""
     rms = [float(r["rms_error_rad"]) for r in rows]
-    diverged = [r for r in rows if r.get("status") != "ok" or not all(map(math.isfinite, rms))]
-    chatter = max((float(r["torque_chatter_nm"]) for r in rows), default=math.nan)
-    saturation = max((float(r["saturation_fraction"]) for r in rows), default=math.nan)
-    out = {"per_scenario_rms_error_rad": rms, "torque_chatter_nm": chatter,
-           "saturation_fraction": saturation, "diverged": len(diverged)}
-    if diverged:
-        out.update(objective=INFEASIBLE * 10.0, feasible=False, violation="diverged")
+    check = check_runs(rows, constraints, torque_limit_nm, damping)
+    out = {"per_scenario_rms_error_rad": rms, "torque_chatter_nm": check["chatter_nm"],
+           "chatter_share": check["chatter_share"],
+           "saturation_fraction": check["saturation_fraction"], "damping": damping,
+           "diverged": check["diverged"], "violation": ",".join(check["violations"])}
+    if check["diverged"]:
+        out.update(objective=INFEASIBLE * 10.0, feasible=False)
+        return out
+    if not rows:  # ruled out by its parameters alone (damping)
+        out.update(objective=INFEASIBLE + check["violation"], feasible=False)
         return out
     mean = float(np.mean(rms))
-    violation = max(0.0, chatter - chatter_bound_nm) / chatter_bound_nm + \
-        max(0.0, saturation - saturation_bound) / saturation_bound
-    feasible = violation == 0.0
-    out.update(objective=mean if feasible else INFEASIBLE + violation, feasible=feasible,
-               mean_rms_error_rad=mean,
-               violation="" if feasible else
-               ("chatter" if chatter > chatter_bound_nm else "saturation"))
+    feasible = not check["violations"]
+    out.update(objective=mean if feasible else INFEASIBLE + check["violation"],
+               feasible=feasible, mean_rms_error_rad=mean)
     return out
 
 
-def _distributions(entry: ControllerEntry) -> dict[str, Any]:
+def _distributions(space: Sequence[Any]) -> dict[str, Any]:
     import optuna
 
-    if not entry.tunable:
-        raise ValueError(f"controller {entry.name!r} declares no tunable parameters; give its "
-                         "class a 'tunable' attribute, e.g. [(\"kp\", 1.0, 1e4)]")
-    return {t.name: optuna.distributions.FloatDistribution(t.low, t.high, log=t.log)
-            for t in entry.tunable}
+    return {sp.name: optuna.distributions.FloatDistribution(sp.tunable.low, sp.tunable.high,
+                                                            log=sp.tunable.log)
+            for sp in space}
 
 
-def _sampler(seed: int, index: int) -> Any:
+def _sampler(kind: str, seed: int, index: int, popsize: int, x0: Mapping[str, float]) -> Any:
     import optuna
 
+    s = int(np.random.SeedSequence([seed, index]).generate_state(1)[0])
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
-        return optuna.samplers.TPESampler(
-            seed=int(np.random.SeedSequence([seed, index]).generate_state(1)[0]),
-            n_startup_trials=8, multivariate=True)
+        if kind == "cmaes":
+            # started at the defaults (x0; deprecated in Optuna 4.9, kept until 6, hence
+            # optuna<6 in pyproject): from the centre of the wide log box it searched 400 trials
+            # of flc groups without finding one that met both the damping and chatter bounds
+            warnings.simplefilter("ignore", FutureWarning)
+            return optuna.samplers.CmaEsSampler(
+                x0=dict(x0), seed=s, n_startup_trials=0, popsize=popsize,
+                warn_independent_sampling=False)
+        return optuna.samplers.TPESampler(seed=s, n_startup_trials=8, multivariate=True)
 
 
 def _open_study(out: Path, name: str, overwrite: bool = False) -> Any:
-    """The study record ``out/study.db``; a damaged one is a ``ValueError`` naming it, or,
-    with ``overwrite``, removed and started afresh."""
-    import sqlite3
-
+    """The record of completed trials: Optuna's journal storage in ``DIR/study.log`` (an
+    append-only JSON-lines file, fsync'd per write, a torn last line ignored on reading).
+    Chosen over Optuna's SQLite storage because it writes a trial in ~2 ms instead of ~0.25 s
+    (measured on the shared 2-core machine at a load of ~9: 120 trials took 30 s in SQLite,
+    a quarter of that tune; 0.25 s in the journal)."""
     import optuna
+    from optuna.storages.journal import JournalFileBackend, JournalFileSymlinkLock
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)
-    path = (out / "study.db").resolve()
-
-    def connect() -> sqlite3.Connection:
-        # WAL with synchronous=NORMAL: a commit survives a killed process (what resuming
-        # needs) without an fsync per commit (17 ms each here; a trial makes several).
-        conn = sqlite3.connect(str(path), timeout=60.0)
-        conn.execute("PRAGMA journal_mode=WAL")
-        conn.execute("PRAGMA synchronous=NORMAL")
-        return conn
-
+    path = str((out / "study.log").resolve())
     def open_() -> Any:
-        storage = optuna.storages.RDBStorage(f"sqlite:///{path}",
-                                             engine_kwargs={"creator": connect})
+        # a lock left by a killed tune is taken over after 5 s
+        storage = optuna.storages.JournalStorage(JournalFileBackend(
+            path, lock_obj=JournalFileSymlinkLock(path, grace_period=5)))
         # the record only: every round is proposed by an in-memory study (see tune)
         return optuna.create_study(study_name=name, storage=storage, load_if_exists=True,
                                    direction="minimize")
 
     try:
         return open_()
-    except Exception as exc:  # sqlite3.DatabaseError, sqlalchemy's, optuna's
+    except Exception as exc:  # a damaged journal: optuna's or json's errors
         if not overwrite:
             raise ValueError(f"{path} is not a readable Optuna study ({type(exc).__name__}: "
                              f"{' '.join(str(exc).split())[:120]}); pass --overwrite to start "
                              "the tune afresh (runs.csv is kept and reused)") from None
-    for suffix in ("", "-wal", "-shm", "-journal"):
-        with contextlib.suppress(FileNotFoundError):
-            Path(f"{path}{suffix}").unlink()
+    with contextlib.suppress(FileNotFoundError):
+        Path(path).unlink()
     return open_()
 
 
-def _settings(entry: ControllerEntry, seed: int, hardware: str, scenarios: Sequence[str],
-              duration_s: float, hold_s: float, chatter_bound_nm: float,
-              saturation_bound: float, batch: int) -> dict[str, Any]:
+def _round(index: int, trials: int, kind: str, batch: int) -> tuple[int, int]:
+    """The round ``[start, stop)`` holding trial ``index`` (CMA-ES: trial 0 alone, then
+    generations of ``batch``)."""
+    offset = 1 if kind == "cmaes" else 0
+    if index < offset:
+        return 0, 1
+    start = offset + (index - offset) // batch * batch
+    return start, min(start + batch, trials)
+
+
+def near_bound(values: Mapping[str, float], space: Sequence[Any],
+               share: float = NEAR_BOUND) -> list[str]:
+    """The search parameters whose value lies within ``share`` of its range of a bound
+    (log space for a log-scale tunable)."""
+    out = []
+    for sp in space:
+        t = sp.tunable
+        x = float(values[sp.name])
+        if t.log:
+            pos = (math.log(x) - math.log(t.low)) / (math.log(t.high) - math.log(t.low))
+        else:
+            pos = (x - t.low) / (t.high - t.low)
+        if pos < share or pos > 1.0 - share:
+            out.append(sp.name)
+    return out
+
+
+def converged(objectives: Sequence[float], gain: float = CONVERGED_GAIN) -> bool:
+    """True when the best of the last quarter of ``objectives`` (in trial order) improved the
+    best of the trials before it by less than ``gain`` (relative). Fewer than 4 trials: False.
+    """
+    n = len(objectives)
+    if n < 4:
+        return False
+    cut = n - n // 4
+    before = min(objectives[:cut])
+    best = min(objectives)
+    return bool(before > 0 and (before - best) / before < gain)
+
+
+def _settings(entry: ControllerEntry, seed: int, hardware: str, train: Training,
+              scenarios: Sequence[str], gains: str, sampler: str, duration_s: float,
+              hold_s: float, constraints: Constraints, batch: int) -> dict[str, Any]:
     return {"controller": entry.name, "seed": seed, "hardware": hardware,
-            "scenarios": list(scenarios), "duration_s": duration_s, "hold_s": hold_s,
-            "chatter_bound_nm": chatter_bound_nm, "saturation_bound": saturation_bound,
-            "batch": batch,
+            "train": train.label, "scenarios": list(scenarios), "gains": gains,
+            "sampler": sampler, "duration_s": duration_s, "hold_s": hold_s,
+            "constraints": constraints.to_dict(), "batch": batch,
             "tunable": [[t.name, t.low, t.high, t.log] for t in entry.tunable]}
 
 
-def tune(controller: str, *, trials: int, seed: int = 0, out_dir: str | Path,
-         hardware: Any = "puma", scenarios: Sequence[str] = TRAINING_SCENARIOS,
-         duration_s: float = DEFAULT_DURATION_S,
-         hold_s: float = DEFAULT_HOLD_S,
-         chatter_bound_nm: float = CHATTER_BOUND_NM, saturation_bound: float = SATURATION_BOUND,
+def first_params(entry: ControllerEntry, gains: str) -> dict[str, float]:
+    """Trial 0's search values: the registry's defaults (a tunable they leave unset at its
+    upper bound)."""
+    defaults = entry.default_params()
+    base = {t.name: (defaults[t.name] if defaults.get(t.name) is not None else t.high)
+            for t in entry.tunable}
+    return flatten(base, entry.tunable, gains)
+
+
+def tune(controller: str, *, trials: int | None = None, seed: int = 0, out_dir: str | Path,
+         hardware: Any = "puma", train: Any = "paper",
+         scenarios: Sequence[str] = TRAINING_SCENARIOS, gains: str = "scalar",
+         constraints: Constraints | None = None, sampler: str = "auto",
+         duration_s: float = DEFAULT_DURATION_S, hold_s: float = DEFAULT_HOLD_S,
          backend: str = "batch", workers: int | None = None, batch: int = DEFAULT_BATCH,
          progress: Callable[[int, int, float], None] | None = None,
          overwrite: bool = False) -> TuneResult:
@@ -262,15 +390,21 @@ def tune(controller: str, *, trials: int, seed: int = 0, out_dir: str | Path,
 
     Args:
         controller: a registry name or ``package.module:ClassName`` with declared tunables.
-        trials: number of completed trials, ≥ 1 (trial 0 is the default parameters).
-        seed: seed of the search, ≥ 0.
+        trials: number of completed trials, ≥ 1 (trial 0 is the default parameters);
+            ``None``: :func:`default_trials` of the search's dimension.
+        seed: seed of the search and of a random training set, ≥ 0.
         out_dir: output folder; an existing tune there is resumed when the settings match.
         hardware: hardware profile of the training runs (default ``puma``).
-        scenarios: training scenarios (named; see :func:`scenario_spec`).
+        train: ``"paper"``, ``"random:N"`` or ``"random:N+paper"`` (see :func:`parse_train`).
+        scenarios: the named training scenarios of ``train="paper"`` (see
+            :func:`scenario_spec`).
+        gains: gain structure, ``scalar``, ``groups`` or ``joint``.
+        constraints: the bounds (default :class:`~pumactl.constraints.Constraints()`).
+        sampler: ``auto`` (:func:`choose_sampler`), ``tpe`` or ``cmaes``.
         duration_s, hold_s: the move and hold of each run [s].
-        chatter_bound_nm, saturation_bound: the constraints.
         backend, workers: how the runs are executed (see :func:`pumactl.sweep.run_sweep`).
-        batch: trials proposed per round (their runs execute together).
+        batch: TPE trials proposed per round (their runs execute together); CMA-ES rounds
+            are its generations.
         progress: ``progress(done, total, best_objective)`` after each round.
         overwrite: replace the outputs of a finished tune with different settings.
 
@@ -283,53 +417,72 @@ def tune(controller: str, *, trials: int, seed: int = 0, out_dir: str | Path,
         OutputBusyError: another tune is running in ``out_dir``.
     """
     entry = get_controller(controller)
+    if not entry.tunable:
+        raise ValueError(f"controller {entry.name!r} declares no tunable parameters; give its "
+                         "class a 'tunable' attribute, e.g. [(\"kp\", 1.0, 1e4)]")
+    if gains not in GAIN_STRUCTURES:
+        raise ValueError(f"gains must be one of {', '.join(GAIN_STRUCTURES)}, got {gains!r}")
+    space = expand(entry.tunable, gains)
+    if trials is None:
+        trials = default_trials(len(space))
     trials = _check_int("trials", trials, 1)
     seed = _check_int("seed", seed, 0)
     batch = _check_int("batch", batch, 1)
-    chatter_bound_nm = _check_bound("chatter_bound_nm", chatter_bound_nm)
-    saturation_bound = _check_bound("saturation_bound", saturation_bound)
+    constraints = Constraints() if constraints is None else constraints
+    if not isinstance(constraints, Constraints):
+        raise ValueError(f"constraints must be a Constraints, got {type(constraints).__name__}")
+    train = parse_train(train)
+    kind = choose_sampler(len(space)) if sampler == "auto" else sampler
+    if kind not in ("tpe", "cmaes"):
+        raise ValueError(f"sampler must be auto, tpe or cmaes, got {sampler!r}")
     scenarios = list(scenarios)
-    if not scenarios:
+    if train.kind == "paper" and not scenarios:
         raise ValueError("scenarios must name at least one training scenario")
     for s in scenarios:
         scenario_spec(s, entry.name)  # validates the name
     hw = _hardware_name(hardware)
-    distributions = _distributions(entry)
+    limit = _torque_limit(hw)
+    train_set = training_set(train, scenarios, seed)
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise ValueError(f"output directory {str(out)!r} exists and is not a directory")
     out.mkdir(parents=True, exist_ok=True)
-    settings = _settings(entry, seed, hw, scenarios, float(duration_s), float(hold_s),
-                         chatter_bound_nm, saturation_bound, batch)
+    popsize = cma_popsize(len(space))
+    round_size = popsize if kind == "cmaes" else batch
+    settings = _settings(entry, seed, hw, train, scenarios if train.kind == "paper" else [],
+                         gains, kind, float(duration_s), float(hold_s), constraints, round_size)
     # one tune per folder: a second one (an --overwrite above all) must not delete the
-    # study.db and runs.csv of a tune that is running
+    # study.log and runs.csv of a tune that is running
     with locked_dir(out, "tune"):
         _check_settings(out, settings, trials, overwrite)
         _check_budget(out, trials, overwrite)
         _open_study(out, f"tune-{entry.name}", overwrite)  # a damaged record: say so now
-        return _tune(entry, out, settings, trials, seed, batch, scenarios, hw, duration_s,
-                     hold_s, chatter_bound_nm, saturation_bound, backend, workers,
-                     distributions, progress)
+        return _tune(entry, out, settings, trials, seed, space, train_set, hw, limit,
+                     constraints, kind, popsize, round_size, duration_s, hold_s, backend,
+                     workers, progress)
 
 
 def _tune(entry: ControllerEntry, out: Path, settings: dict[str, Any], trials: int, seed: int,
-          batch: int, scenarios: list[str], hw: str, duration_s: float, hold_s: float,
-          chatter_bound_nm: float, saturation_bound: float, backend: str,
-          workers: int | None, distributions: dict[str, Any],
+          space: list[Any], train_set: list[dict[str, Any]], hw: str, limit: Any,
+          constraints: Constraints, kind: str, popsize: int, round_size: int,
+          duration_s: float, hold_s: float, backend: str, workers: int | None,
           progress: Callable[[int, int, float], None] | None) -> TuneResult:
     """The body of :func:`tune`, under its folder lock."""
     from pumactl.sweep import run_sweep
 
-    defaults = entry.default_params()
-    first = {n: float(np.mean(defaults[n])) for n in distributions}
+    gains = settings["gains"]
+    distributions = _distributions(space)
+
+    first = first_params(entry, gains)
     study = _open_study(out, f"tune-{entry.name}")
     runs_csv = out / "runs.csv"
 
     def rows_for(param_sets: list[dict[str, Any]]) -> list[list[dict[str, Any]]]:
-        specs = [training_specs(entry.name, p, scenarios, hardware=hw, duration_s=duration_s,
+        specs = [training_specs(entry.name, p, train_set, hardware=hw, duration_s=duration_s,
                                 hold_s=hold_s) for p in param_sets]
         flat = [s for group in specs for s in group]
-        rows = run_sweep(flat, runs_csv, backend=backend, workers=workers, progress=False)
+        rows = run_sweep(flat, runs_csv, backend=backend, workers=workers,
+                         progress=False) if flat else []
         by_key = {r["key"]: r for r in rows}
         return [[by_key[s.key()] for s in group] for group in specs]
 
@@ -342,31 +495,48 @@ def _tune(entry: ControllerEntry, out: Path, settings: dict[str, Any], trials: i
         # the next round is the first one with a trial missing: proposed again in full from
         # the completed rounds before it (same history, same seeds: the same parameters), so
         # a round cut short by a kill resumes to exactly what an uninterrupted tune records
-        start = min(i for i in range(trials) if i not in record) // batch * batch
-        stop = min(start + batch, trials)
+        start, stop = _round(min(i for i in range(trials) if i not in record), trials, kind,
+                             round_size)
         proposer = optuna.create_study(direction="minimize")
         proposer.add_trials([record[i] for i in range(start)])
         asked = []
         for index in range(start, stop):
-            proposer.sampler = _sampler(seed, index)
+            proposer.sampler = _sampler(kind, seed, index, popsize, first)
             if index == 0:
                 proposer.enqueue_trial(first, skip_if_exists=False)
-            asked.append((index, proposer.ask(distributions)))
-        todo = [(index, t) for index, t in asked if index not in record]
-        results = rows_for([dict(t.params) for _, t in todo])
-        for (index, trial), rows in zip(todo, results, strict=True):
-            ev = evaluate(rows, chatter_bound_nm=chatter_bound_nm,
-                          saturation_bound=saturation_bound)
+            trial = proposer.ask(distributions)
+            attrs = proposer._storage.get_trial(trial._trial_id).system_attrs
+            asked.append((index, dict(trial.params), dict(attrs)))
+        todo = [a for a in asked if a[0] not in record]
+        law_params = [assemble(p, entry.tunable, gains) for _, p, _ in todo]
+        damping = [_damping(entry.name, p) for p in law_params]
+        run_now = [i for i, d in enumerate(damping) if not _damping_rules_out(d, constraints)]
+        results: list[list[dict[str, Any]]] = [[] for _ in todo]
+        for i, rows in zip(run_now, rows_for([law_params[i] for i in run_now]), strict=True):
+            results[i] = rows
+        for (index, params, attrs), rows, d in zip(todo, results, damping, strict=True):
+            ev = evaluate(rows, constraints, limit, d)
             study.add_trial(optuna.trial.create_trial(
-                params=dict(trial.params), distributions=distributions,
-                value=ev["objective"], user_attrs={"index": index, "eval": {k: ev.get(k) for k in (
-                    "feasible", "torque_chatter_nm", "saturation_fraction", "violation",
-                    "per_scenario_rms_error_rad", "diverged")}}))
+                params=params, distributions=distributions, value=ev["objective"],
+                system_attrs=attrs,
+                user_attrs={"index": index, "eval": {k: ev.get(k) for k in (
+                    "feasible", "torque_chatter_nm", "chatter_share", "saturation_fraction",
+                    "damping", "violation", "per_scenario_rms_error_rad", "diverged")}}))
         if progress is not None:
             comp = list(_record(study).values())
             progress(min(len(comp), trials), trials, min(t.value for t in comp))
 
-    return _finish(study, entry, out, settings, trials, first)
+    return _finish(study, entry, out, settings, trials, first, train_set, space)
+
+
+def _damping(controller: str, params: Mapping[str, Any]) -> float | None:
+    d = loop_damping(controller, params)
+    return None if d is None else d["zeta"]
+
+
+def _damping_rules_out(damping: float | None, constraints: Constraints) -> bool:
+    return constraints.damping_min is not None and damping is not None and \
+        damping < constraints.damping_min
 
 
 def _record(study: Any) -> dict[int, Any]:
@@ -396,7 +566,7 @@ def _check_settings(out: Path, settings: dict[str, Any], trials: int, overwrite:
                     f"{out} holds a tune with other settings ({path.name} differs: "
                     f"{_diff(old, settings)}); rerun with the same settings to resume, choose "
                     "another --out, or pass --overwrite to start afresh")
-            for name in ("study.db", "runs.csv", "tune_settings.json", "best_params.json",
+            for name in ("study.log", "runs.csv", "tune_settings.json", "best_params.json",
                          "trials.csv", "convergence.png"):
                 with contextlib.suppress(FileNotFoundError):
                     (out / name).unlink()
@@ -425,19 +595,26 @@ def _diff(old: Any, new: dict[str, Any]) -> str:
     return ", ".join(f"{k}: {old.get(k)!r} -> {new.get(k)!r}" for k in keys[:3])
 
 
-def recompute_objective(controller: str, params: Mapping[str, Any], scenarios: Sequence[str],
-                        *, hardware: str, duration_s: float, hold_s: float) -> list[float]:
-    """Each training scenario's overall RMS error [rad] from the serial ``simulate()``."""
+def recompute_objective(controller: str, params: Mapping[str, Any],
+                        scenarios: Sequence[str | Mapping[str, Any]], *, hardware: str,
+                        duration_s: float, hold_s: float) -> list[float]:
+    """Each training scenario's overall RMS error [rad] from the serial engine: a named
+    scenario through ``simulate()`` (what ``pumactl simulate --params`` runs), a drawn one
+    through :func:`pumactl.sweep.run_one`."""
     from pumactl.sim.guards import SimulationDiverged
     from pumactl.sim.serial import simulate
-    from pumactl.sweep import spec_hardware
+    from pumactl.sweep import run_one, spec_hardware
 
     out = []
     for s in scenarios:
-        spec = scenario_spec(s, controller, hardware=hardware, params=params,
-                             duration_s=duration_s, hold_s=hold_s)
+        sc = {"name": s} if isinstance(s, str) else s
+        spec = _spec(controller, sc, params, hardware=hardware, duration_s=duration_s,
+                     hold_s=hold_s)
+        if "noise_seed" in sc:
+            out.append(float(run_one(spec)["rms_error_rad"]))
+            continue
         try:
-            r = simulate(controller, s, duration_s=duration_s, hold_s=hold_s,
+            r = simulate(controller, sc["name"], duration_s=duration_s, hold_s=hold_s,
                          hardware=spec_hardware(spec), gains=dict(params))
         except SimulationDiverged:
             out.append(math.nan)
@@ -447,10 +624,11 @@ def recompute_objective(controller: str, params: Mapping[str, Any], scenarios: S
 
 
 def _finish(study: Any, entry: ControllerEntry, out: Path, settings: dict[str, Any],
-            trials: int, first: dict[str, float]) -> TuneResult:
+            trials: int, first: dict[str, float], train_set: list[dict[str, Any]],
+            space: Sequence[Any]) -> TuneResult:
     """Best trial, ``best_params.json``, ``trials.csv`` and the convergence figure; the run's
     settings (hardware, scenarios, timing, bounds) are those of :func:`_settings`."""
-    hw, scenarios = settings["hardware"], settings["scenarios"]
+    hw, gains = settings["hardware"], settings["gains"]
     duration_s, hold_s = settings["duration_s"], settings["hold_s"]
     comp = _complete(study)[:trials]
     table = []
@@ -459,8 +637,8 @@ def _finish(study: Any, entry: ControllerEntry, out: Path, settings: dict[str, A
         ev = t.user_attrs.get("eval", {})
         row = {"trial": t.user_attrs.get("index", t.number), **dict(t.params),
                "objective": t.value, "feasible": bool(ev.get("feasible")),
-               "torque_chatter_nm": ev.get("torque_chatter_nm"),
-               "saturation_fraction": ev.get("saturation_fraction"),
+               **{k: ev.get(k) for k in ("torque_chatter_nm", "chatter_share",
+                                         "saturation_fraction", "damping")},
                "violation": ev.get("violation") or "",
                "per_scenario_rms_error_rad": ev.get("per_scenario_rms_error_rad")}
         table.append(row)
@@ -471,26 +649,33 @@ def _finish(study: Any, entry: ControllerEntry, out: Path, settings: dict[str, A
         t = min(comp, key=lambda t: t.value)
         best = (table[comp.index(t)], t)
     best_row, best_trial = best
-    params = dict(best_trial.params)
-    rms = recompute_objective(entry.name, params, scenarios, hardware=hw,
+    search = dict(best_trial.params)
+    params = assemble(search, entry.tunable, gains)
+    names = [s["name"] for s in train_set]
+    rms = recompute_objective(entry.name, params, train_set, hardware=hw,
                               duration_s=duration_s, hold_s=hold_s)
     objective = float(np.mean(rms))
+    damping = loop_damping(entry.name, params)
     summary = {
-        "controller": entry.name, "params": params, "objective": objective,
+        "controller": entry.name, "params": params, "search_params": search,
+        "objective": objective,
         "objective_unit": "rad (mean over the training scenarios of the overall RMS error)",
-        "per_scenario_rms_error_rad": dict(zip(scenarios, rms, strict=True)),
-        "constraints": {"chatter_bound_nm": settings["chatter_bound_nm"],
-                        "saturation_bound": settings["saturation_bound"],
-                        "feasible": best_row["feasible"],
+        "per_scenario_rms_error_rad": dict(zip(names, rms, strict=True)),
+        "constraints": {**settings["constraints"], "feasible": best_row["feasible"],
                         "torque_chatter_nm": best_row["torque_chatter_nm"],
+                        "chatter_share": best_row["chatter_share"],
                         "saturation_fraction": best_row["saturation_fraction"],
-                        "diverged": False},
+                        "damping": None if damping is None else damping["zeta"],
+                        "damping_per_joint": None if damping is None else
+                        damping["zeta_per_joint"], "diverged": False},
+        "gains": gains, "train": settings["train"], "sampler": settings["sampler"],
         "trials": len(comp), "best_trial": best_row["trial"], "seed": settings["seed"],
-        "hardware": hw, "scenarios": list(scenarios), "duration_s": duration_s,
-        "hold_s": hold_s, "default_params": first,
-        "default_objective": default_row["objective"], "default_feasible":
-            default_row["feasible"],
-        "tunable": settings["tunable"],
+        "converged": converged([r["objective"] for r in table]),
+        "near_bound": near_bound(search, space),
+        "hardware": hw, "scenarios": [s["name"] for s in train_set if "noise_seed" not in s],
+        "training_scenarios": train_set, "duration_s": duration_s, "hold_s": hold_s,
+        "default_params": first, "default_objective": default_row["objective"],
+        "default_feasible": default_row["feasible"], "tunable": settings["tunable"],
     }
     files = {
         "best_params": atomic_write_text(out / "best_params.json",
@@ -502,8 +687,9 @@ def _finish(study: Any, entry: ControllerEntry, out: Path, settings: dict[str, A
     files["convergence"] = plot_convergence(
         [r["trial"] for r in table], [r["objective"] for r in table],
         [r["feasible"] for r in table], out / "convergence.png",
-        title=f"pumactl tune {entry.name}: best feasible objective ({hw} hardware, "
-              f"{len(scenarios)} training scenarios)", overwrite=True)
+        title=f"pumactl tune {entry.name} ({gains} gains, {settings['sampler']}): best "
+              f"feasible objective ({hw} hardware, {settings['train']} training)",
+        overwrite=True)
     return TuneResult(controller=entry.name, params=params, objective=objective,
                       default_objective=default_row["objective"],
                       feasible=best_row["feasible"], trials=table, files=files,
@@ -514,11 +700,12 @@ def _trials_csv(table: list[dict[str, Any]], names: list[str]) -> str:
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     header = ["trial", *names, "objective_rad", "feasible", "torque_chatter_nm",
-              "saturation_fraction", "violation", "per_scenario_rms_error_rad"]
+              "chatter_share", "saturation_fraction", "damping", "violation",
+              "per_scenario_rms_error_rad"]
     w.writerow(header)
     for r in table:
         w.writerow([r["trial"], *[repr(float(r[n])) for n in names], repr(float(r["objective"])),
-                    int(r["feasible"]), repr(r["torque_chatter_nm"]),
-                    repr(r["saturation_fraction"]), r["violation"],
+                    int(r["feasible"]), repr(r["torque_chatter_nm"]), repr(r["chatter_share"]),
+                    repr(r["saturation_fraction"]), repr(r["damping"]), r["violation"],
                     json.dumps(r["per_scenario_rms_error_rad"])])
     return buf.getvalue()

@@ -383,7 +383,7 @@ def _concurrent_tune(d, env):
 
 def _first_tune_whole(d, proc):
     code = int((d / "first.txt").read_text().split("\n", 1)[0])
-    ok = code == 0 and all((d / "t" / n).exists() for n in ("study.db", "runs.csv",
+    ok = code == 0 and all((d / "t" / n).exists() for n in ("study.log", "runs.csv",
                                                             "best_params.json"))
     if ok:  # the folder is the first tune's: its settings, not the second's
         ok = json.loads((d / "t" / "tune_settings.json").read_text()).get("seed") == 0

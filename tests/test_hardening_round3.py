@@ -477,12 +477,12 @@ def test_a_tune_folder_in_use_is_not_overwritten(tmp_path, capsys):
     out = tmp_path / "t"
     out.mkdir()
     (out / "tune_settings.json").write_text('{"seed": 0}')
-    (out / "study.db").write_bytes(b"the running tune's record")
+    (out / "study.log").write_bytes(b"the running tune's record")
     with locked_dir(out, "tune"):  # as a tune that is running holds it
         code, _, err = cli(capsys, "tune", "--controller", "pd", "--trials", "1", "--seed",
                            "1", "--overwrite", "--out", str(out), *TINY)
     assert code == 2 and "another tune is running" in err
-    assert (out / "study.db").read_bytes() == b"the running tune's record"
+    assert (out / "study.log").read_bytes() == b"the running tune's record"
 
 
 # --------------------------------------------------------------------------------------------
@@ -537,14 +537,12 @@ TUNE = ["tune", "--controller", "pd", "--scenarios", "nominal", "--duration", "0
         "--hold", "0", "--backend", "serial", "--batch", "1"]
 
 
-def test_a_corrupt_study_db_is_named_and_overwrite_recovers(tmp_path, capsys):
+def test_a_corrupt_study_record_is_named_and_overwrite_recovers(tmp_path, capsys):
     out = tmp_path / "t"
     assert cli(capsys, *TUNE, "--trials", "1", "--out", str(out))[0] == 0
-    (out / "study.db").write_bytes(b"this is not SQLite" * 100)
-    for extra in ("-wal", "-shm"):
-        (out / f"study.db{extra}").unlink(missing_ok=True)
+    (out / "study.log").write_bytes(b"this is not an Optuna journal\n" * 100)
     code, _, err = cli(capsys, *TUNE, "--trials", "1", "--out", str(out))
-    assert code == 2 and "study.db is not a readable Optuna study" in err
+    assert code == 2 and "study.log is not a readable Optuna study" in err
     code, _, err = cli(capsys, *TUNE, "--trials", "1", "--out", str(out), "--overwrite")
     assert code == 0, err
 

@@ -56,9 +56,13 @@ def test_builtins_have_labels_colours_defaults_and_tunables():
                                                     "Cartesian PD+g"]
     assert [e.kind for e in BUILTIN.values()] == ["outer"] * 4 + ["torque"] * 7
     assert [t.name for t in BUILTIN["flc"].tunable] == ["e_scale", "de_scale", "u_scale"]
-    assert [t.name for t in BUILTIN["fpid"].tunable] == ["e_scale", "de_scale", "u_scale", "ki"]
+    assert [t.name for t in BUILTIN["fpid"].tunable] == ["e_scale", "de_scale", "u_scale", "ki",
+                                                         "integral_limit"]
     for entry in BUILTIN.values():
         for t in entry.tunable:
+            if t.name == "integral_limit" and entry.name == "pid":
+                assert "integral_limit" not in entry.default_params()  # no clamp by default
+                continue
             assert t.contains(entry.default_params()[t.name]), (entry.name, t.name)
 
 

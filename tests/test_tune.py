@@ -121,43 +121,55 @@ def test_test_set_seeds_are_disjoint_from_training_and_from_each_other():
 
 
 def test_a_small_study_writes_its_files_with_disjoint_seeds(tmp_path):
-    data = study(tmp_path, trials=3, test_size=6, duration_s=0.3, hold_s=0.1,
-                 backend="serial")
+    data = study(tmp_path, trials=3, test_size=6, duration_s=0.3, hold_s=0.1, train="random:2",
+                 gains=("scalar", "groups"), backend="serial")
     on_disk = json.loads((tmp_path / "study.json").read_text())
     assert on_disk["verdict"] == data["verdict"] and "claim" in data["verdict"]
-    train = set(on_disk["training_seeds"].values())
+    assert "depend on the gain structure" in data["verdict"]
+    train = {s[k] for s in on_disk["training_scenarios"] for k in ("seed", "noise_seed")}
     test = set(on_disk["test_seeds"]["run_seeds"]) | set(on_disk["test_seeds"]["noise_seeds"])
-    assert train == {0} and not train & test and len(test) == 12
-    for c in ("pd", "pid", "flc", "fpid"):
-        entry = on_disk["controllers"][c]
-        assert set(entry["test"]) >= {"median_rms_error_rad", "p90_rms_error_rad",
-                                      "mean_rms_error_rad"}
-        assert entry["train_objective"] <= entry["default_train_objective"] or \
-            not json.loads((tmp_path / f"tune_{c}" / "best_params.json").read_text())[
-                "constraints"]["feasible"]
-    for key in ("pd_vs_flc", "pid_vs_flc", "flc_vs_fpid"):
-        w = on_disk["pairwise"][key]
-        assert 0 <= w["ci95"][0] <= w["win_rate"] <= w["ci95"][1] <= 1
-    for name in ("index.md", "index.html", "pareto.png", "test_rms_error.png"):
+    assert len(train) == 4 and not train & test and len(test) == 12
+    for g in ("scalar", "groups"):
+        st = on_disk["structures"][g]
+        assert g in st["verdict"]
+        for c in ("pd", "pid", "flc", "fpid"):
+            entry = st["controllers"][c]
+            assert set(entry["test"]) >= {"median_rms_error_rad", "p90_rms_error_rad",
+                                          "mean_rms_error_rad", "gross_failures", "diverged"}
+            assert set(entry["test_violations"]["tuned"]) >= {"chatter", "saturation",
+                                                              "diverged", "damping"}
+            assert len(entry["paper_scenarios_rms_error_rad"]) == 4
+            best = json.loads((tmp_path / f"tune_{c}_{g}" / "best_params.json").read_text())
+            assert best["gains"] == g and best["train"] == "random:2"
+            assert entry["train_objective"] <= entry["default_train_objective"] or \
+                not best["constraints"]["feasible"]
+        assert len(st["pairwise"]["tuned"]) == 6  # the family Holm corrects over
+        for key in ("pd_vs_flc", "pid_vs_flc", "flc_vs_fpid"):
+            w = st["pairwise"]["tuned"][key]
+            assert 0 <= w["ci_holm"][0] <= w["win_rate"] <= w["ci_holm"][1] <= 1
+            assert w["ci_holm"][0] < w["ci_holm"][1]  # Wilson: never a point
+            assert w["median_ratio"]["ci"][0] <= w["median_ratio"]["median_ratio"] <= \
+                w["median_ratio"]["ci"][1]
+        for name in (f"pareto_{g}.png", f"test_rms_error_{g}.png"):
+            assert (tmp_path / name).stat().st_size > 0
+    for name in ("index.md", "index.html", "profile.json"):
         assert (tmp_path / name).stat().st_size > 0
-    # the test runs used the held-out noise seeds, never the training seed
+    # the test runs used the held-out noise seeds, never a training seed
     with open(tmp_path / "test_runs.csv", newline="") as fh:
         rows = list(csv.DictReader(fh))
-    assert len(rows) == 4 * 3 * 6 - _duplicates(on_disk)
     assert all(json.loads(r["hardware"])["noise_seed"] in test for r in rows)
 
 
-def _duplicates(data: dict) -> int:
-    """Specs shared by two variants (e.g. tuned == default) run once."""
-    n = 0
-    for c in data["controllers"].values():
-        variants = [json.dumps(v, sort_keys=True) for v in
-                    ({}, c["params"], c["tight_params"])]
-        n += (len(variants) - len(set(variants))) * data["settings"]["test_size"]
-    return n
+def test_the_quick_study_says_it_is_a_smoke_run(tmp_path):
+    data = study(tmp_path, quick=True, trials=2, test_size=3, duration_s=0.2, hold_s=0.1,
+                 backend="serial", controllers=("pd", "flc"))
+    assert data["verdict"].startswith("This is a smoke run")
+    md = (tmp_path / "index.md").read_text()
+    assert md.startswith("# pumactl study (smoke run, --quick): not a result")
+    assert "smoke run" in (tmp_path / "index.html").read_text()
 
 
-def test_bootstrap_interval_equals_scipy_on_a_synthetic_sample():
+def test_interval_equals_scipy_on_a_synthetic_sample():
     from scipy import stats as sps
 
     rng = np.random.default_rng(11)
@@ -165,10 +177,13 @@ def test_bootstrap_interval_equals_scipy_on_a_synthetic_sample():
     scores = stats.win_scores(a, b)
     ref = sps.bootstrap((scores,), np.mean, confidence_level=0.95, n_resamples=9999,
                         method="percentile", vectorized=True, rng=np.random.default_rng(4))
-    lo, hi = stats.bootstrap_ci(scores, seed=4)
+    lo, hi = stats.bootstrap_ci(scores, seed=4, method="percentile")
     assert (lo, hi) == (ref.confidence_interval.low, ref.confidence_interval.high)
-    w = stats.win_rate(a, b, seed=4)
-    assert w["win_rate"] == np.mean(a < b) and w["ci95"] == [lo, hi]
+    w = stats.win_rate(a, b)
+    wins = int(np.sum(a < b))
+    ref = sps.binomtest(wins, 80).proportion_ci(method="wilson")
+    assert w["win_rate"] == np.mean(a < b)
+    assert w["ci"] == pytest.approx([ref.low, ref.high], abs=1e-12)
     assert stats.win_scores([1, 2, 3], [1, 3, 2]).tolist() == [0.5, 1.0, 0.0]
     assert stats.bootstrap_ci([1.0, 1.0, 1.0]) == (1.0, 1.0)
 

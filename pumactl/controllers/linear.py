@@ -105,7 +105,9 @@ class PIDLaw(PDLaw):
         kv: derivative gain [s⁻¹], ≥ 0.
         ki: integral gain [s⁻³], ≥ 0.
         integral_limit: optional anti-windup clamp on ``|∫e dt|`` per joint [rad·s]
-            (``None``: no clamp). The integral is clamped after each update.
+            (``None``: no clamp, the paper's default law). The integral is clamped after
+            each update, as the fuzzy PID's is; the tuner tunes the clamp of both integral
+            laws alike (registry tunable ``integral_limit``, 1e-4 to 10 rad·s).
     """
 
     name = "pid"

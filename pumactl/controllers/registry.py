@@ -89,6 +89,8 @@ class Tunable:
         log: search on a log scale (gains and scalings span decades).
         unit: unit for humans (``"1/s^2"``, ``"rad"``...).
         description: one phrase for humans.
+        per_joint: the law takes one value per joint (a gain structure may give each joint
+            group its own); ``False`` for a scalar of the whole law (an adaptation gain).
     """
 
     name: str
@@ -97,6 +99,7 @@ class Tunable:
     log: bool = True
     unit: str = ""
     description: str = ""
+    per_joint: bool = True
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name.isidentifier():
@@ -349,18 +352,24 @@ def _defaults_flc() -> dict[str, Any]:
 
 
 def _defaults_fpid() -> dict[str, Any]:
-    return {**_defaults_flc(), "ki": DEFAULT_KI}
+    flc = _defaults_flc()
+    # the "auto" clamp S_u/Ki as a number: the same law, and a start for the tuner
+    return {**flc, "ki": DEFAULT_KI, "integral_limit": flc["u_scale"] / DEFAULT_KI}
 
 
-_KP = Tunable("kp", 1.0, 1e4, unit="1/s^2", description="proportional gain")
-_KV = Tunable("kv", 0.1, 500.0, unit="1/s", description="derivative gain")
-_KI = Tunable("ki", 1.0, 1e5, unit="1/s^3", description="integral gain")
+# Ranges wide enough that no tuned value sits near a bound (pumactl tune reports any within
+# 10 % of its range in log space): with a value per joint group the wrist's best Kp is ~4e4.
+_KP = Tunable("kp", 1.0, 1e6, unit="1/s^2", description="proportional gain")
+_KV = Tunable("kv", 0.1, 1e4, unit="1/s", description="derivative gain")
+_KI = Tunable("ki", 1.0, 1e7, unit="1/s^3", description="integral gain")
+_CLAMP = Tunable("integral_limit", 1e-4, 10.0, unit="rad*s",
+                 description="anti-windup clamp on |integral of e dt| per joint")
 _LAMBDA = Tunable("lam", 0.5, 100.0, unit="1/s", description="sliding-surface slope Λ")
 _KD_SL = Tunable("kd", 0.01, 1e4, unit="N*m*s/rad", description="damping gain K_D on s")
 _FLC_TUNABLE = (
-    Tunable("e_scale", 0.01, 10.0, unit="rad", description="error universe half-width S_e"),
-    Tunable("de_scale", 0.05, 100.0, unit="rad/s", description="error-rate universe S_de"),
-    Tunable("u_scale", 1.0, 1e4, unit="rad/s^2", description="output scale S_u"),
+    Tunable("e_scale", 1e-4, 10.0, unit="rad", description="error universe half-width S_e"),
+    Tunable("de_scale", 1e-3, 1e3, unit="rad/s", description="error-rate universe S_de"),
+    Tunable("u_scale", 1.0, 1e6, unit="rad/s^2", description="output scale S_u"),
 )
 
 BUILTIN: dict[str, ControllerEntry] = {
@@ -370,7 +379,7 @@ BUILTIN: dict[str, ControllerEntry] = {
         batched=True),
     "pid": ControllerEntry(
         "pid", "PID-CTC", "#D55E00", "PID-CTC: u = Kp·e + Kv·ė + Ki·∫e dt", _pid,
-        _defaults_pid, tunable=(_KP, _KV, _KI), gain_params=("kp", "kv", "ki"),
+        _defaults_pid, tunable=(_KP, _KV, _KI, _CLAMP), gain_params=("kp", "kv", "ki"),
         gain_defaults=_defaults_pid, batched=True),
     "flc": ControllerEntry(
         "flc", "FLC", "#009E73",
@@ -380,7 +389,7 @@ BUILTIN: dict[str, ControllerEntry] = {
     "fpid": ControllerEntry(
         "fpid", "Fuzzy PID", "#7B3294",
         "Fuzzy PID: the FLC + Ki·∫e dt (integral clamped to |Ki·∫e| <= S_u)", _fpid,
-        _defaults_fpid, tunable=(*_FLC_TUNABLE, _KI), gain_params=("kp", "kv", "ki"),
+        _defaults_fpid, tunable=(*_FLC_TUNABLE, _KI, _CLAMP), gain_params=("kp", "kv", "ki"),
         gain_defaults=_defaults_pid, batched=True),
     "pdg": ControllerEntry(
         "pdg", "PD+g", "#999933",
@@ -404,11 +413,11 @@ BUILTIN: dict[str, ControllerEntry] = {
         "its load adapted)", adaptive.SlotineLiLaw, _defaults_adaptive,
         tunable=(_LAMBDA, _KD_SL,
                  Tunable("gamma_m", 0.01, 1e4, unit="kg^2/(N*m*rad)",
-                         description="adaptation gain of the masses"),
+                         description="adaptation gain of the masses", per_joint=False),
                  Tunable("gamma_c", 1e-3, 1e3, unit="(kg*m)^2/(N*m*rad)",
-                         description="adaptation gain of the first moments"),
+                         description="adaptation gain of the first moments", per_joint=False),
                  Tunable("gamma_i", 1e-4, 1e2, unit="(kg*m^2)^2/(N*m*rad)",
-                         description="adaptation gain of the inertias")),
+                         description="adaptation gain of the inertias", per_joint=False)),
         gain_params=("kd",), gain_defaults=_defaults_adaptive, kind="torque"),
     "pbc": ControllerEntry(
         "pbc", "Passivity-based", "#AA4499",

@@ -1,0 +1,268 @@
+"""The study, version 2: the definitions it rests on, each with a case that fails if it is wrong.
+
+Gain-structure expansion, the constraints (per-joint chatter against each joint's torque
+limit, the linearised loop's damping ratio, saturation), Holm–Bonferroni, the Wilson interval,
+the median ratio, the search's convergence and near-bound checks, the random training set's
+seeds, PID anti-windup, the FLC's behaviour where e and ė share a sign, and a small tune with
+groups gains whose per-joint parameters run through ``simulate --params``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+from conftest import run_cli
+
+from pumactl import stats
+from pumactl.constraints import Constraints, check_runs, linearised_gains, loop_damping
+from pumactl.controllers.registry import BUILTIN, Tunable, get_controller
+from pumactl.draws import TEST_SEEDS, TRAIN_SEEDS, held_out_set, random_training_set
+from pumactl.gain_structure import assemble, expand, flatten
+from pumactl.hardware import PUMA_TORQUE_LIMITS_NM
+from pumactl.tune import converged, near_bound, parse_train, tune
+
+FAST = {"duration_s": 0.3, "hold_s": 0.1, "hardware": "ideal", "backend": "serial"}
+
+
+# ------------------------------------------------------------------- gain structure
+
+def test_groups_expand_every_tunable_into_arm_and_wrist_and_assemble_per_joint():
+    tunables = (Tunable("a", 1.0, 10.0), Tunable("b", 0.1, 5.0, log=False))
+    space = expand(tunables, "groups")
+    assert [sp.name for sp in space] == ["a__arm", "a__wrist", "b__arm", "b__wrist"]
+    assert [sp.joints for sp in space[:2]] == [(0, 1, 2), (3, 4, 5)]
+    assert space[1].tunable is tunables[0]  # the group keeps its tunable's range and scale
+    params = assemble({"a__arm": 2.0, "a__wrist": 7.0, "b__arm": 0.5, "b__wrist": 4.0},
+                      tunables, "groups")
+    assert params == {"a": [2.0, 2.0, 2.0, 7.0, 7.0, 7.0], "b": [0.5, 0.5, 0.5, 4.0, 4.0, 4.0]}
+    assert flatten(params, tunables, "groups") == {"a__arm": 2.0, "a__wrist": 7.0,
+                                                   "b__arm": 0.5, "b__wrist": 4.0}
+    # scalar keeps the names and gives numbers; joint gives one value per joint
+    assert [sp.name for sp in expand(tunables, "scalar")] == ["a", "b"]
+    assert assemble({"a": 3.0, "b": 1.0}, tunables, "scalar") == {"a": 3.0, "b": 1.0}
+    joint = expand(tunables, "joint")
+    assert len(joint) == 12 and joint[4].name == "a__j5" and joint[4].joints == (4,)
+    values = {sp.name: float(i + 1) for i, sp in enumerate(joint)}
+    assert assemble(values, tunables, "joint")["b"] == [7.0, 8.0, 9.0, 10.0, 11.0, 12.0]
+    # a log-scale tunable's group value from unequal joints is their geometric mean
+    assert flatten({"a": [1, 4, 16, 2, 2, 2], "b": 1.0}, tunables, "groups")["a__arm"] == \
+        pytest.approx(4.0)
+    # a scalar of the whole law (an adaptation gain) stays one value under every structure
+    whole = (Tunable("kp", 1.0, 10.0), Tunable("gamma", 0.1, 5.0, per_joint=False))
+    assert [sp.name for sp in expand(whole, "groups")] == ["kp__arm", "kp__wrist", "gamma"]
+    assert assemble({"kp__arm": 2.0, "kp__wrist": 3.0, "gamma": 0.5}, whole, "groups") == \
+        {"gamma": 0.5, "kp": [2.0, 2.0, 2.0, 3.0, 3.0, 3.0]}
+    with pytest.raises(ValueError, match="gain structure must be one of"):
+        expand(tunables, "pairs")
+
+
+@pytest.mark.parametrize("name", list(BUILTIN))
+def test_every_builtin_law_expands_its_declared_tunables_and_builds_per_joint(name):
+    entry = get_controller(name)
+    space = expand(entry.tunable, "groups")
+    assert len(space) == sum(2 if t.per_joint else 1 for t in entry.tunable)
+    values = {sp.name: math.sqrt(sp.tunable.low * sp.tunable.high) for sp in space}
+    law = entry.make(**assemble(values, entry.tunable, "groups"))
+    assert law is not None
+
+
+def test_declared_ranges_hold_the_audits_wrist_gain():
+    kp = get_controller("pd").tunable_by_name()["kp"]
+    assert kp.contains([8076.0] * 3 + [42065.0] * 3)
+    from pumactl.gain_structure import SearchParam
+
+    sp = SearchParam("kp__wrist", kp, (3, 4, 5))
+    assert near_bound({"kp__wrist": 42065.0}, [sp]) == []
+    assert near_bound({"kp__wrist": 0.95 * kp.high}, [sp]) == ["kp__wrist"]
+
+
+# ------------------------------------------------------------------- constraints
+
+def _row(chatter_j, sat=0.0, status="ok", rms=0.01):
+    row = {"status": status, "rms_error_rad": rms if status == "ok" else math.nan,
+           "saturation_fraction": sat,
+           "torque_chatter_nm": float(np.sqrt(np.mean(np.square(chatter_j))))}
+    row.update({f"torque_chatter_nm_j{j + 1}": float(c) for j, c in enumerate(chatter_j)})
+    return row
+
+
+def test_chatter_is_bounded_per_joint_relative_to_its_torque_limit():
+    lim = PUMA_TORQUE_LIMITS_NM
+    c = Constraints()  # 1 % of each joint's limit
+    # 0.25 N·m on joint 5 is 1.24 % of its 20.1 N·m: broken; on joint 1 (97.6 N·m) it is not
+    wrist = _row([0.1, 0.1, 0.1, 0.1, 0.25, 0.1])
+    arm = _row([0.25, 0.1, 0.1, 0.1, 0.1, 0.1])
+    assert check_runs([wrist], c, lim)["violations"] == ["chatter"]
+    assert check_runs([arm], c, lim)["violations"] == []
+    assert check_runs([wrist], c, lim)["chatter_share"] == pytest.approx(0.25 / 20.1)
+    # 1.5 N·m on joint 2 (0.8 % of 186.4) is fine although its overall RMS exceeds 0.6 N·m
+    big_arm = _row([0.5, 1.5, 0.5, 0.05, 0.05, 0.05])
+    assert check_runs([big_arm], c, lim)["violations"] == []
+    assert check_runs([big_arm], Constraints(chatter_nm=0.6), lim)["violations"] == ["chatter"]
+    # saturation: 1 % allowed, 1.1 % not; a diverged run is its own violation
+    assert check_runs([_row([0.1] * 6, sat=0.01)], c, lim)["violations"] == []
+    assert check_runs([_row([0.1] * 6, sat=0.011)], c, lim)["violations"] == ["saturation"]
+    res = check_runs([_row([0.1] * 6), _row([0.1] * 6, status="diverged")], c, lim)
+    assert res["diverged"] == 1 and res["per_run"] == [[], ["diverged"]]
+    # the damping bound is a property of the parameter set
+    assert check_runs([arm], c, lim, damping=0.29)["violations"] == ["damping"]
+    assert check_runs([arm], c, lim, damping=0.31)["violations"] == []
+
+
+def test_damping_ratio_of_the_linearised_loop():
+    rng = np.random.default_rng(3)
+    for _ in range(5):
+        kp, kv = float(rng.uniform(50, 5e4)), float(rng.uniform(1, 50))
+        zeta = kv / (2.0 * math.sqrt(kp))
+        if zeta < 1:
+            assert loop_damping("pd", {"kp": kp, "kv": kv})["zeta"] == pytest.approx(zeta,
+                                                                                    rel=1e-6)
+    # the first study's tuned PD: poles −7.0 ± 91.8j
+    assert loop_damping("pd", {"kp": 8476.0, "kv": 14.0})["zeta"] == pytest.approx(0.076,
+                                                                                 abs=1e-3)
+    # PID: the roots of s³ + Kv s² + Kp s + Ki; the default's slow pair −3.10 ± 2.21j
+    roots = np.roots([1.0, 20.0, 100.0, 200.0])
+    want = float(np.min(-roots.real / np.abs(roots)))
+    assert loop_damping("pid")["zeta"] == pytest.approx(want, rel=1e-6)
+    assert want == pytest.approx(3.10 / math.hypot(3.10, 2.21), abs=2e-3)
+    # an unstable PID (Ki > Kp·Kv) has a negative ratio
+    assert loop_damping("pid", {"kp": 100.0, "kv": 1.0, "ki": 500.0})["zeta"] < 0
+    # the FLC is probed through its small-signal slopes: matched to PD 100/20, ζ = 1
+    g = linearised_gains(get_controller("flc").make())
+    np.testing.assert_allclose(g["kp"], 100.0, rtol=1e-6)
+    np.testing.assert_allclose(g["kv"], 20.0, rtol=1e-6)
+    np.testing.assert_array_equal(g["ki"], 0.0)
+    g = linearised_gains(get_controller("fpid").make(ki=50.0))
+    np.testing.assert_allclose(g["ki"], 50.0, rtol=1e-6)
+
+
+# ------------------------------------------------------------------- statistics
+
+def test_holm_adjusted_p_values_by_hand():
+    # sorted 0.005, 0.01, 0.03, 0.04 -> 4·0.005, 3·0.01, 2·0.03, max(1·0.04, 0.06)
+    assert stats.holm([0.01, 0.04, 0.03, 0.005]) == pytest.approx([0.03, 0.06, 0.06, 0.02])
+    assert stats.holm([0.5, 0.9]) == pytest.approx([1.0, 1.0])  # monotone: never below 2·0.5
+    assert stats.holm_levels([0.01, 0.04, 0.03, 0.005], 0.05) == pytest.approx(
+        [1 - 0.05 / 3, 1 - 0.05 / 1, 1 - 0.05 / 2, 1 - 0.05 / 4])
+
+
+def test_wilson_interval_equals_scipy_and_does_not_collapse_at_the_ends():
+    from scipy.stats import binomtest
+
+    for k, n in ((0, 40), (17, 40), (40, 40), (3, 7)):
+        ref = binomtest(k, n).proportion_ci(confidence_level=0.95, method="wilson")
+        lo, hi = stats.wilson_interval(k, n)
+        assert lo == pytest.approx(ref.low, abs=1e-12) and hi == pytest.approx(ref.high,
+                                                                             abs=1e-12)
+    lo, hi = stats.wilson_interval(60, 60)
+    assert 0.9 < lo < 0.95 and hi == pytest.approx(1.0)  # not [100, 100]
+    lo, hi = stats.wilson_interval(0, 60)
+    assert lo == pytest.approx(0.0) and 0.05 < hi < 0.1
+    w = stats.win_rate(np.ones(60), np.full(60, 2.0))
+    assert w["win_rate"] == 1.0 and w["ci"][0] < 0.95
+
+
+def test_median_ratio_and_pairwise_decisions():
+    rng = np.random.default_rng(5)
+    b = rng.lognormal(0.0, 0.5, 200)
+    a = 0.8 * b * rng.lognormal(0.0, 0.05, 200)
+    mr = stats.median_ratio(a, b, seed=1)
+    assert mr["median_ratio"] == pytest.approx(float(np.median(a / b)))
+    assert mr["ci"][0] < 0.8 * 1.01 and mr["ci"][1] > 0.8 * 0.99 and mr["ci"][1] < 0.85
+    noise = b * rng.lognormal(0.0, 0.5, 200)
+    fam = stats.pairwise({"a": a, "b": b, "c": noise}, seed=1)
+    assert fam["a_vs_b"]["decision"] == "a"
+    assert fam["b_vs_c"]["decision"] == "no difference"
+    assert all(f["ci_holm"][0] <= f["ci"][0] and f["ci_holm"][1] >= f["ci"][1]
+               for f in fam.values())  # Holm's intervals are at least as wide
+    # a diverged run loses to any finished run and counts at DIVERGED_RAD in the ratio
+    w = stats.win_rate([math.nan, 0.1], [0.2, 0.2])
+    assert w["wins"] == 1 and w["losses"] == 1
+
+
+# ------------------------------------------------------------------- search
+
+def test_convergence_check_is_the_last_quarters_relative_gain():
+    assert converged([10.0, 5.0, 4.0, 3.99])       # 0.25 % better: converged
+    assert not converged([10.0, 5.0, 4.0, 3.0])    # 25 % better: not
+    assert not converged([1.0, 1.0, 1.0])          # too few trials to say
+
+
+def test_train_spec_and_random_training_seeds_disjoint_from_the_test_set():
+    assert parse_train("random:8").label == "random:8"
+    assert parse_train("random:3+paper").with_paper
+    for bad in ("random", "random:0", "rand:3", "paper:2"):
+        with pytest.raises(ValueError, match="train must be"):
+            parse_train(bad)
+    train, test = random_training_set(20, 0), held_out_set(50, 0)
+    tr = {s[k] for s in train for k in ("seed", "noise_seed")}
+    te = {s[k] for s in test for k in ("seed", "noise_seed")}
+    assert not tr & te and len(tr) == 40
+    assert all(TRAIN_SEEDS[0] <= s < TRAIN_SEEDS[1] for s in tr)
+    assert all(TEST_SEEDS[0] <= s < TEST_SEEDS[1] for s in te)
+
+
+def test_cmaes_tune_resumed_in_two_steps_equals_one_straight_run(tmp_path):
+    a = tune("pd", trials=9, seed=2, gains="groups", sampler="cmaes", out_dir=tmp_path / "a",
+             **FAST)
+    tune("pd", trials=4, seed=2, gains="groups", sampler="cmaes", out_dir=tmp_path / "b",
+         **FAST)
+    b = tune("pd", trials=9, seed=2, gains="groups", sampler="cmaes", out_dir=tmp_path / "b",
+             overwrite=True, **FAST)  # overwrite: another budget (the 4 trials are resumed)
+    assert a.summary["sampler"] == "cmaes" and a.trials == b.trials
+    assert len({json.dumps(t["kp__arm"]) for t in a.trials}) == 9  # CMA-ES really proposed
+
+
+def test_groups_tune_writes_per_joint_params_that_simulate_accepts(tmp_path, capsys):
+    r = tune("pd", trials=6, seed=0, gains="groups", out_dir=tmp_path, duration_s=0.3,
+             hold_s=0.1, hardware="ideal", backend="serial",
+             constraints=Constraints(damping_min=None))
+    best = json.loads((tmp_path / "best_params.json").read_text())
+    assert best["gains"] == "groups" and set(best["search_params"]) == {
+        "kp__arm", "kp__wrist", "kv__arm", "kv__wrist"}
+    kp = best["params"]["kp"]
+    assert len(kp) == 6 and kp[:3] == [best["search_params"]["kp__arm"]] * 3
+    assert kp[3:] == [best["search_params"]["kp__wrist"]] * 3
+    assert r.trials[0]["kp__arm"] == r.trials[0]["kp__wrist"] == 100.0  # trial 0: defaults
+    rms = []
+    for scen in best["scenarios"]:
+        code, out, err = run_cli(capsys, "simulate", "--controller", "pd", "--scenario", scen,
+                                 "--params", str(tmp_path / "best_params.json"), "--duration",
+                                 "0.3", "--hold", "0.1", "--json")
+        assert code == 0, err
+        rms.append(json.loads(out)["overall"]["rms_error_rad"])
+    assert float(np.mean(rms)) == best["objective"]
+
+
+# ------------------------------------------------------------------- laws
+
+def test_pid_anti_windup_clamp_is_tunable_alike_and_off_by_default():
+    from pumactl.controllers.linear import PIDLaw
+
+    pid, fpid = (get_controller(n).tunable_by_name()["integral_limit"] for n in ("pid", "fpid"))
+    assert (pid.low, pid.high) == (fpid.low, fpid.high)
+    assert get_controller("pid").make().integral_limit is None  # the paper's default PID
+    out = np.zeros(6)
+    clamped, free = PIDLaw(ki=10.0, integral_limit=0.05), PIDLaw(ki=10.0)
+    for law in (clamped, free):
+        for _ in range(200):  # 0.2 s of e = 1 rad
+            law.compute(np.ones(6), np.zeros(6), 0.001, out)
+        for _ in range(10):   # then 10 ms of e = −1 rad: the clamped one unwinds at once
+            law.compute(-np.ones(6), np.zeros(6), 0.001, out)
+    np.testing.assert_allclose(clamped.integral, 0.04, atol=1e-12)
+    np.testing.assert_allclose(free.integral, 0.19, atol=1e-12)
+
+
+def test_flc_behaves_like_a_max_where_e_and_de_share_a_sign():
+    from pumactl.controllers.fuzzy.engine import make_engine
+
+    eng = make_engine("fast")
+    for x in (0.01, 0.05, 0.1, 0.2, 0.3):
+        both = float(eng.evaluate(np.array([x]), np.array([x]))[0])
+        e_only = float(eng.evaluate(np.array([x]), np.array([0.0]))[0])
+        de_only = float(eng.evaluate(np.array([0.0]), np.array([x]))[0])
+        assert both == pytest.approx(max(e_only, de_only), rel=1e-9)
+        assert both == pytest.approx(0.5 * (e_only + de_only), rel=1e-9)  # not the sum
