@@ -220,7 +220,10 @@ def test_bad_params_files_for_simulate_are_one_line_and_exit_2(capsys, tmp_path,
 def test_tune_has_a_default_folder_reports_degrees_and_says_when_the_defaults_won(
         capsys, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
-    code, out, err = run_cli(capsys, "tune", "--controller", "pd", "--trials", "1", *FAST_CLI)
+    # the overall chatter bound of the first study (1 N·m; the per-joint share is not defined
+    # on ideal hardware, which has no torque limits)
+    code, out, err = run_cli(capsys, "tune", "--controller", "pd", "--trials", "1",
+                             "--chatter-bound", "1", *FAST_CLI)
     assert code == 0, err
     best = json.loads((tmp_path / "out" / "tune_pd" / "best_params.json").read_text())
     assert best["best_trial"] == 0  # one trial: the defaults themselves
