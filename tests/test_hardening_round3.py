@@ -421,6 +421,8 @@ def test_the_batch_bar_is_not_drawn_at_a_batchs_first_row(tmp_path, monkeypatch)
     import tqdm
 
     monkeypatch.setattr(tqdm, "tqdm", Bar)
+    if hasattr(backends, "tqdm"):  # imported at the top of backends
+        monkeypatch.setattr(backends, "tqdm", Bar)
     specs = grid(["pd"], payload_kg=[0.0, 2.0, 4.0], duration_s=0.05, hold_s=0.0)
     backends.run_sweep(specs, tmp_path / "s.csv", backend="batch", progress=True)
     assert not [d for d in drawn if isinstance(d, int)]  # rows counted, not drawn one by one
