@@ -15,7 +15,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, NoReturn
 
-from pumactl import __version__
+from pumactl import __version__, sigterm  # (standard library only: cheap)
 from pumactl.io import OutputExistsError  # (standard library only: cheap)
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
@@ -1573,56 +1573,22 @@ class Terminated(SystemExit):
         super().__init__(EXIT_TERMINATED)
 
 
-SIGTERM_DEFER_MAX_S: float = 5.0
-"""The longest a SIGTERM waits for an import or a pool worker's start to finish [s]."""
-
-_SIGTERM_RETRY_S = 0.02  # how often a deferred SIGTERM is delivered again [s]
-_sigterm_since: list[float] = []  # when the SIGTERM being deferred came (time.monotonic)
-
-
-def _sigterm_must_wait(frame: Any) -> bool:
-    """Whether the main thread (at ``frame``) is where raising :class:`Terminated` breaks
-    more than it stops: inside an import (a C extension's init, e.g. pybind11's in mujoco,
-    turns it into ``ImportError("initialization failed")``, which optional imports then
-    swallow) or a process pool starting a worker (a child whose pid the pool does not know
-    yet is not killed by the sweep, and dies unpickling the queues whose semaphores the
-    sweep removed as it exited, with a traceback on the shared stderr)."""
-    while frame is not None:
-        code = frame.f_code
-        if code.co_filename.startswith("<frozen importlib") or (
-                code.co_name in ("_spawn_process", "start")
-                and frame.f_globals.get("__name__") in ("concurrent.futures.process",
-                                                        "multiprocessing.process")):
-            return True
-        frame = frame.f_back
-    return False
-
-
 def _on_sigterm(signum: int, frame: Any) -> None:
-    import os
     import signal
-    import threading
-    import time
 
-    if not _sigterm_since:
-        _sigterm_since.append(time.monotonic())
-    if time.monotonic() - _sigterm_since[0] < SIGTERM_DEFER_MAX_S \
-            and _sigterm_must_wait(frame):
-        retry = threading.Timer(_SIGTERM_RETRY_S, os.kill, (os.getpid(), signum))
-        retry.daemon = True
-        retry.start()  # deliver it again soon: raised once the import or start is done
+    if sigterm.deferred(signum, frame):  # inside an import or a pool worker's start
         return
-    _sigterm_since.clear()
     signal.signal(signal.SIGTERM, signal.SIG_IGN)  # once: let the clean-up run
     raise Terminated()
 
 
 def _by_sigterm(exc: BaseException | None) -> bool:
-    """Whether ``exc`` was caused by a :class:`Terminated` (raised where an extension
-    wrapped it, e.g. pybind11's ``ImportError("initialization failed")``)."""
+    """Whether ``exc`` was caused by a :class:`Terminated` (or the sweep's
+    ``SweepTerminated``) that an extension wrapped, e.g. pybind11's
+    ``ImportError("initialization failed")``."""
     seen: set[int] = set()
     while exc is not None and id(exc) not in seen:
-        if isinstance(exc, Terminated):
+        if isinstance(exc, SystemExit) and exc.code == EXIT_TERMINATED:
             return True
         seen.add(id(exc))
         exc = exc.__cause__ or exc.__context__
@@ -1645,7 +1611,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     hook = sys.unraisablehook
     if threading.current_thread() is threading.main_thread() \
             and signal.getsignal(signal.SIGTERM) is signal.SIG_DFL:
-        _sigterm_since.clear()
         restore_sigterm = signal.signal(signal.SIGTERM, _on_sigterm)
 
         def unraisable(info: Any) -> None:
@@ -1722,7 +1687,7 @@ def _main(argv: Sequence[str] | None) -> int:
             raise
         return _terminated(argv)
     except Exception as exc:
-        if _by_sigterm(exc):  # a SIGTERM an extension wrapped (past SIGTERM_DEFER_MAX_S)
+        if _by_sigterm(exc):  # a SIGTERM an extension wrapped (sigterm.SIGTERM_DEFER_MAX_S)
             return _terminated(argv)
         if isinstance(exc, (ValueError, OutputExistsError, ImportError)):
             # bad input; or an optional dependency missing: says what to install

@@ -16,7 +16,7 @@ LAYERS: list[tuple[str, tuple[str, ...]]] = [
     # (layer, module prefixes), lowest first. A module may import its own layer and lower
     # ones. "pumactl" alone is the package's __init__.
     ("foundations", ("pumactl", "pumactl._gl", "pumactl._validate", "pumactl.params",
-                     "pumactl.io", "pumactl.provenance", "pumactl.stats",
+                     "pumactl.io", "pumactl.provenance", "pumactl.sigterm", "pumactl.stats",
                      "pumactl.trajectory", "pumactl.metrics")),
     ("model", ("pumactl.dynamics", "pumactl.model", "pumactl.hardware", "pumactl.config",
                "pumactl.kinematics", "pumactl.references", "pumactl.regressor")),

@@ -18,15 +18,15 @@ from pumactl import cli
 from pumactl.cli import EXIT_TERMINATED, Terminated
 
 
-def run_driver(tmp_path: Path, files: dict[str, str], module: str,
+def run_driver(tmp_path: Path, files: dict[str, str], module: str, *args: str,
                timeout_s: float = 60.0) -> tuple[int, str, str, list[int]]:
-    """Run ``python -m module`` in ``tmp_path`` (holding ``files``) in a new session; its
+    """Run ``python -m module *args`` in ``tmp_path`` (holding ``files``) in a new session; its
     exit code, stdout, stderr (a file: a pipe would stay open in a leaked child) and the
     processes of its session still alive 10 s after it ended."""
     for name, text in files.items():
         (tmp_path / name).write_text(textwrap.dedent(text), encoding="utf-8")
     with open(tmp_path / "stderr.txt", "wb") as err:
-        proc = subprocess.Popen([sys.executable, "-m", module], cwd=tmp_path,
+        proc = subprocess.Popen([sys.executable, "-m", module, *args], cwd=tmp_path,
                                 start_new_session=True, stdout=subprocess.PIPE, stderr=err)
         try:
             out, _ = proc.communicate(timeout=timeout_s)
@@ -139,18 +139,26 @@ POOL_DRIVER = """
 
 
         forkserver.read_signed = read_signed
-        sys.exit(cli.main(["sweep", "--controllers", "pd,flc", "--payload-kg", "0,2",
-                           "--disturbance-scale", "0", "--duration", "0.2", "--hold", "0",
-                           "--backend", "process", "--workers", "2", "--out", "out",
-                           "--json"]))
+        if sys.argv[1:] == ["cli"]:
+            sys.exit(cli.main(["sweep", "--controllers", "pd,flc", "--payload-kg", "0,2",
+                               "--disturbance-scale", "0", "--duration", "0.2", "--hold",
+                               "0", "--backend", "process", "--workers", "2", "--out",
+                               "out", "--json"]))
+        from pumactl.sweep import grid, run_sweep  # SIGTERM: SweepTerminated, exit 143
+
+        run_sweep(grid(["pd", "flc"], payload_kg=[0.0, 2.0], duration_s=0.2, hold_s=0.0),
+                  "out.csv", backend="process", workers=2, progress=False)
 """
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="forkserver, ps -eo sid")
-def test_sigterm_while_the_pool_starts_a_worker_leaves_no_traceback(tmp_path):
-    code, out, err, left = run_driver(tmp_path, {"pooldriver.py": POOL_DRIVER}, "pooldriver")
+@pytest.mark.parametrize("entry", ["cli", "run_sweep"])
+def test_sigterm_while_the_pool_starts_a_worker_leaves_no_traceback(tmp_path, entry):
+    code, out, err, left = run_driver(tmp_path, {"pooldriver.py": POOL_DRIVER}, "pooldriver",
+                                      entry)
     # the child being started is the pool's, so the sweep kills it before it can fail on
     # the queues (semaphores) the sweep removes as it exits
     assert "Traceback" not in err, err
-    assert (code, err) == (EXIT_TERMINATED, "pumactl sweep: terminated\n")
+    assert code == EXIT_TERMINATED
+    assert err == ("pumactl sweep: terminated\n" if entry == "cli" else "")
     assert left == []

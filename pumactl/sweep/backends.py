@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
+from pumactl import sigterm
 from pumactl.provenance import usable_cores
 from pumactl.sim.guards import check_run_memory
 from pumactl.sweep.batched import ray_chunks, run_batch_chunk, sweep_backend
@@ -405,6 +406,8 @@ def _sigterm_raises() -> Iterator[None]:
         return
 
     def handler(signum: int, frame: Any) -> None:
+        if sigterm.deferred(signum, frame):  # inside an import or a pool worker's start
+            return
         signal.signal(signal.SIGTERM, signal.SIG_IGN)  # once: let the clean-up run
         raise SweepTerminated()
 
