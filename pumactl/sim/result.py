@@ -8,6 +8,7 @@ import dataclasses
 import io
 import json
 import os
+import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -207,15 +208,24 @@ class SimResult:
         """Read a result written by :meth:`save_npz`.
 
         Raises:
-            ValueError: an array of the wrong shape, or with non-finite values (names the
-                array and the file): a replay must never loop on NaN angles.
+            ValueError: the file is not an npz written by :meth:`save_npz` (not a zip, a
+                pickled array, a missing array or key; names the file and the reason), or an
+                array has the wrong shape or non-finite values (names the array and the
+                file): a replay must never loop on NaN angles.
         """
-        with np.load(path, allow_pickle=False) as z:
-            meta = json.loads(str(z["meta"]))
-            arrays = {k: z[k] for k in cls.ARRAYS}
-            arrays.update({k: z[k] for k in cls.OPTIONAL_ARRAYS if k in z.files})
-            signals = {k[len(cls.SIGNAL_PREFIX):]: z[k] for k in z.files
-                       if k.startswith(cls.SIGNAL_PREFIX)}
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                meta = json.loads(str(z["meta"]))
+                arrays = {k: z[k] for k in cls.ARRAYS}
+                arrays.update({k: z[k] for k in cls.OPTIONAL_ARRAYS if k in z.files})
+                signals = {k[len(cls.SIGNAL_PREFIX):]: z[k] for k in z.files
+                           if k.startswith(cls.SIGNAL_PREFIX)}
+            if not isinstance(meta, dict):
+                raise ValueError(f"its meta is a {type(meta).__name__}, not an object")
+        except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
+            # np.load refuses pickles and non-zips with ValueError/OSError/BadZipFile
+            raise ValueError(f"{path} is not a run saved by pumactl simulate --out "
+                             f"({type(exc).__name__}: {exc})") from None
         _check_arrays(arrays, str(path))
         extra = {k: v for k, v in meta.items() if k not in {
             "controller", "scenario", "params", "duration_s", "hold_s", "dt_s",
