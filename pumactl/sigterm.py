@@ -1,4 +1,4 @@
-"""When a SIGTERM handler may raise: not inside an import or a process pool's worker start.
+"""When a SIGTERM handler may raise: not inside an import or a process pool's ``submit``.
 
 The CLI (:class:`pumactl.cli.Terminated`) and :func:`pumactl.sweep.run_sweep`
 (:class:`pumactl.sweep.backends.SweepTerminated`) turn SIGTERM into an exception, so that
@@ -11,7 +11,10 @@ that exception does harm instead:
 - while a process pool starts a worker (``ProcessPoolExecutor._spawn_process``): the child
   the forkserver forks is not yet in the pool's table, so the sweep does not kill it, and
   it dies unpickling the queues whose semaphores the sweep removed as it exited, with a
-  traceback on the shared stderr.
+  traceback on the shared stderr;
+- in the rest of ``ProcessPoolExecutor.submit``: raised while it starts its manager thread
+  (``Thread.start`` waits for it), the pool's shutdown fails with "cannot join thread
+  before it is started".
 
 There, :func:`deferred` delivers the signal again a moment later instead, until the import
 or start is done, or at most :data:`SIGTERM_DEFER_MAX_S`.
@@ -33,15 +36,20 @@ RETRY_S: float = 0.02
 
 _since: list[float] = []  # when the SIGTERM being deferred came (time.monotonic, s)
 
+_UNBROKEN: frozenset[tuple[str, str]] = frozenset({  # (module, function) to let finish
+    ("concurrent.futures.process", "submit"),  # a pool's worker start, manager thread
+    ("concurrent.futures.process", "_spawn_process"),
+    ("multiprocessing.process", "start"),  # any Process.start
+})
+
 
 def must_wait(frame: Any) -> bool:
-    """Whether the main thread, at ``frame``, is inside an import or a pool worker's start."""
+    """Whether the main thread, at ``frame``, is inside an import, a pool's ``submit`` or a
+    process start."""
     while frame is not None:
         code = frame.f_code
         if code.co_filename.startswith("<frozen importlib") or (
-                code.co_name in ("_spawn_process", "start")
-                and frame.f_globals.get("__name__") in ("concurrent.futures.process",
-                                                        "multiprocessing.process")):
+                (frame.f_globals.get("__name__"), code.co_name) in _UNBROKEN):
             return True
         frame = frame.f_back
     return False

@@ -135,11 +135,22 @@ POOL_DRIVER = """
                 sent.append(1)
                 os.kill(os.getpid(), signal.SIGTERM)
                 time.sleep(0.5)  # Python runs the SIGTERM handler here
-            return real(fd)
+            return real(fd) if fd is not None else None
 
 
-        forkserver.read_signed = read_signed
-        if sys.argv[1:] == ["cli"]:
+        if sys.argv[2] == "spawn":
+            forkserver.read_signed = read_signed
+        else:  # SIGTERM as the pool starts its manager thread (Thread.start waits for it)
+            from concurrent.futures import process
+
+            real_start = process._ExecutorManagerThread.start
+
+            def start(self):
+                read_signed(None)
+                real_start(self)
+
+            process._ExecutorManagerThread.start = start
+        if sys.argv[1] == "cli":
             sys.exit(cli.main(["sweep", "--controllers", "pd,flc", "--payload-kg", "0,2",
                                "--disturbance-scale", "0", "--duration", "0.2", "--hold",
                                "0", "--backend", "process", "--workers", "2", "--out",
@@ -152,10 +163,11 @@ POOL_DRIVER = """
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="forkserver, ps -eo sid")
+@pytest.mark.parametrize("moment", ["spawn", "manager"])
 @pytest.mark.parametrize("entry", ["cli", "run_sweep"])
-def test_sigterm_while_the_pool_starts_a_worker_leaves_no_traceback(tmp_path, entry):
+def test_sigterm_while_the_pool_starts_a_worker_leaves_no_traceback(tmp_path, entry, moment):
     code, out, err, left = run_driver(tmp_path, {"pooldriver.py": POOL_DRIVER}, "pooldriver",
-                                      entry)
+                                      entry, moment)
     # the child being started is the pool's, so the sweep kills it before it can fail on
     # the queues (semaphores) the sweep removes as it exits
     assert "Traceback" not in err, err
