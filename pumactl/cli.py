@@ -852,14 +852,16 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser(
         "study", help="the whole experiment: tune every controller, test on held-out "
                       "scenarios, report",
-        description="Tune pd, pid, flc and fpid with the same budget rule, seed, training set "
+        description="Tune pd, pid, flc, fpid and the laws built for load and disturbance (smc, "
+                    "adaptive, pbc, dob) with the same budget rule, seed, training set "
                     "and constraints (puma hardware) for each --gains structure, evaluate the "
                     "tuned and the default parameters on a held-out Monte-Carlo test set "
                     "(seeds disjoint from training; every run checked against the "
                     "constraints), and write study.json, index.md, index.html and figures to "
                     "DIR: medians, 90th percentiles, gross failures, constraint violations, "
                     "pairwise win rates with Holm-adjusted Wilson intervals and median error "
-                    "ratios, results by scenario class and a verdict. Resumable: rerun the "
+                    "ratios, results by scenario class, a verdict and leaderboard.html (the laws "
+                    "ranked by held-out median, with compute time per step). Resumable: rerun the "
                     "same command.",
     )
     p.add_argument("--out", type=Path, default=Path("out/study"), metavar="DIR",

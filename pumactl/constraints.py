@@ -36,7 +36,7 @@ from typing import Any
 import numpy as np
 
 __all__ = ["CHATTER_SHARE", "DAMPING_MIN", "SATURATION_BOUND", "Constraints", "check_runs",
-           "linearised_gains", "loop_damping"]
+           "linearised_gains", "loop_damping", "run_chatter_shares"]
 
 CHATTER_SHARE: float = 0.01
 """Default bound on each joint's torque chatter as a fraction of its torque limit."""
@@ -92,6 +92,14 @@ class Constraints:
 
 def _joint_chatter(row: Mapping[str, Any]) -> np.ndarray:
     return np.array([float(row[f"torque_chatter_nm_j{j}"]) for j in range(1, 7)])
+
+
+def run_chatter_shares(rows: Sequence[Mapping[str, Any]], torque_limit_nm: Any) -> list[float]:
+    """Each run's torque chatter as a share of the torque limit, worst joint (what the
+    ``chatter_share`` bound checks), for the runs that finished; diverged runs are left out."""
+    lim = np.asarray(torque_limit_nm, dtype=np.float64)
+    return [float(np.max(_joint_chatter(r) / lim)) for r in rows
+            if r.get("status") == "ok" and math.isfinite(float(r["rms_error_rad"]))]
 
 
 def check_runs(rows: Sequence[Mapping[str, Any]], constraints: Constraints,

@@ -404,6 +404,12 @@ def index_markdown(rows: list[dict[str, Any]], verdict_text: str, duration_s: fl
     return "\n".join(lines)
 
 
+STUDY_SUBFOLDER = "study"
+"""A study run into this subfolder of reproduce's folder (``pumactl study --out OUT/study``)
+is linked from reproduce's ``index.html`` (its leaderboard and its page) when the report is
+written after it."""
+
+
 def reproduce_report(out: Path, rows: list[dict[str, Any]], verdict_text: str, *,
                      duration_s: float, hold_s: float, video_file: str | None,
                      flc_params: dict[str, Any], info: dict[str, str] | None = None,
@@ -458,6 +464,13 @@ def reproduce_report(out: Path, rows: list[dict[str, Any]], verdict_text: str, *
             f"∂u/∂ė = {flc_params['Kv_equivalent_per_s'][0]:.4g} s⁻¹.")))
     sections.append(Section("Fig. 14: the disturbance vector",
                             markdown_document((out / "fig14_disturbance.md").read_text())))
+    from pumactl.leaderboard import LEADERBOARD_FILE
+
+    if (out / STUDY_SUBFOLDER / LEADERBOARD_FILE).is_file():
+        sections.append(Section("The study's leaderboard", paragraph(
+            f"Every law tuned alike and ranked on held-out scenarios: [the leaderboard]"
+            f"({STUDY_SUBFOLDER}/{LEADERBOARD_FILE}) of the study in "
+            f"[{STUDY_SUBFOLDER}/]({STUDY_SUBFOLDER}/index.html).")))
     lead = (f"Move `q = 0 → qf = [90, −90, 90, 45, 66, 15]°` along `jtraj` in {duration_s:g} "
             f"s, then hold {hold_s:g} s; physics and control at 1 kHz; friction-free plant "
             "(`p560m`). The same content as [index.md](index.md).")

@@ -4,7 +4,8 @@
 as each can be, under the same constraints, on scenarios none of them was tuned on, which
 controller tracks best, and when?*
 
-1. **Tuning** (:func:`pumactl.tune.tune`): pd, pid, flc and fpid, for each **gain structure**
+1. **Tuning** (:func:`pumactl.tune.tune`): pd, pid, flc, fpid and the reviewer's laws smc,
+   adaptive, pbc, dob (:data:`STUDY_CONTROLLERS`), for each **gain structure**
    asked (``gains``: ``scalar``, ``groups`` (default: arm and wrist each their own values) or
    ``joint``), each with the same budget rule (:func:`pumactl.tune.default_trials`: 40 + 60
    per search parameter; ``--quick``: 6 + 2 per parameter), seed, training set, hardware
@@ -28,7 +29,8 @@ Everything is resumable: the tunes live in ``DIR/tune_<controller>_<gains>/``, t
 in ``DIR/test_runs.csv`` and the paper-scenario runs in ``DIR/paper_runs.csv`` (keyed by the
 run's parameters); a killed study rerun with the same command continues where it stopped.
 
-Outputs: ``DIR/study.json``, ``DIR/index.md``, ``DIR/index.html``, ``DIR/pareto_<gains>.png``,
+Outputs: ``DIR/study.json``, ``DIR/index.md``, ``DIR/index.html``, ``DIR/leaderboard.html``
+(:mod:`pumactl.leaderboard`: the laws ranked by held-out median), ``DIR/pareto_<gains>.png``,
 ``DIR/test_rms_error_<gains>.png``, ``DIR/profile.json`` (where the time went) and each tune's
 files.
 """
@@ -46,7 +48,7 @@ import numpy as np
 
 from pumactl import stats
 from pumactl.config import DEFAULT_DURATION_S, DEFAULT_HOLD_S
-from pumactl.constraints import Constraints, check_runs, loop_damping
+from pumactl.constraints import Constraints, check_runs, loop_damping, run_chatter_shares
 from pumactl.controllers.registry import BUILTIN, get_controller, label
 from pumactl.draws import TEST_SEEDS, TRAIN_SEEDS, held_out_set
 from pumactl.draws import scenario_spec as drawn_spec
@@ -54,21 +56,29 @@ from pumactl.gain_structure import GAIN_STRUCTURES, expand
 from pumactl.io import atomic_write_text
 from pumactl.tune import TRAINING_SCENARIOS, parse_train, scenario_spec, tune
 
-__all__ = ["FULL", "QUICK", "STUDY_CONTROLLERS", "held_out_set", "study", "verdict"]
+__all__ = ["FULL", "QUICK", "REVIEWER_LAWS", "STUDY_CONTROLLERS", "held_out_set", "step_cost",
+           "study", "verdict"]
 
-STUDY_CONTROLLERS: tuple[str, ...] = tuple(k for k, e in BUILTIN.items() if e.kind == "outer")
+REVIEWER_LAWS: tuple[str, ...] = ("smc", "adaptive", "pbc", "dob")
+"""The torque laws built for load and disturbance (issue 19) that a study pits against the FLC
+by default: sliding-mode CTC, Slotine–Li adaptive, passivity-based, CTC with a disturbance
+observer."""
+STUDY_CONTROLLERS: tuple[str, ...] = (
+    *(k for k, e in BUILTIN.items() if e.kind == "outer"), *REVIEWER_LAWS)
 """The controllers every study tunes and tests by default: the computed-torque family of the
-paper's comparison, pd, pid, flc, fpid (the built-in torque laws such as pdg are not studied
-by default; ``controllers`` adds them)."""
+paper's comparison (pd, pid, flc, fpid) and :data:`REVIEWER_LAWS`. pdg (PD + gravity, no model
+of the load or the disturbance) and the task-space laws osc and cpd are not studied by default;
+``controllers`` adds them."""
 
 FULL: dict[str, Any] = {"trials_base": 40, "trials_per_param": 60, "test_size": 400,
                         "train": "random:8"}
 """Budget of the default study: trials per law ``base + per_param × search parameters``,
 held-out test scenarios, training set."""
-QUICK: dict[str, Any] = {"trials_base": 6, "trials_per_param": 2, "test_size": 40,
+QUICK: dict[str, Any] = {"trials_base": 6, "trials_per_param": 2, "test_size": 12,
                          "train": "random:2"}
 """Budget of ``--quick``, a smoke run (same code path, far too small a budget to mean
-anything)."""
+anything; 12 test scenarios since the four reviewer's laws joined, to stay near 2 min on two
+cores)."""
 
 GROSS_FAILURE_RAD = math.radians(1.0)
 """A test run whose RMS error exceeds 1° counts as a gross failure."""
@@ -151,7 +161,8 @@ def study(out_dir: str | Path, *, quick: bool = False, trials: int | None = None
         seed: seed of the tunes, the random training set and the test set.
         gains: gain structures to study (each a full set of tunes).
         train: training set (``paper`` or ``random:N[+paper]``; default the budget's).
-        controllers: the laws (default pd, pid, flc, fpid; plugins with tunables too).
+        controllers: the laws (default :data:`STUDY_CONTROLLERS`; plugins with tunables
+            too).
         constraints: the bounds (default :class:`~pumactl.constraints.Constraints()`).
         duration_s, hold_s: the move and hold of every run [s].
         backend, workers: how runs execute (:func:`pumactl.sweep.run_sweep`).
@@ -268,10 +279,13 @@ def study(out_dir: str | Path, *, quick: bool = False, trials: int | None = None
     atomic_write_text(out / "study.json", json.dumps(data, indent=1))
     md = index_markdown(data)
     atomic_write_text(out / "index.md", md)
+    from pumactl.leaderboard import write_leaderboard
     from pumactl.report_html import markdown_report
 
+    write_leaderboard(out, data)  # first: index.html links it
     markdown_report(out, md)
-    say(f"wrote {out / 'study.json'}, {out / 'index.md'} and {out / 'index.html'}")
+    say(f"wrote {out / 'study.json'}, {out / 'index.md'}, {out / 'index.html'} and "
+        f"{out / 'leaderboard.html'}")
     return data
 
 
@@ -309,10 +323,46 @@ def _violation_shares(rows: Sequence[Mapping[str, Any]], constraints: Constraint
     n = max(len(rows), 1)
     shares = {v: sum(v in b for b in check["per_run"]) / n for v in VIOLATIONS
               if v != "damping"}
-    shares["damping"] = 1.0 if "damping" in check["violations"] else 0.0
-    shares["any"] = sum(bool(b) for b in check["per_run"]) / n if shares["damping"] == 0.0 \
-        else 1.0
+    # ζ is a property of the parameter set: every run breaks it or none does; a law without a
+    # linearised loop (a torque law) has no ζ: None, "not defined", not a pass
+    shares["damping"] = None if damping is None else \
+        (1.0 if "damping" in check["violations"] else 0.0)
+    shares["any"] = 1.0 if shares["damping"] else sum(bool(b) for b in check["per_run"]) / n
     return shares
+
+
+STEP_COST_STEPS = 1500
+"""Physics steps of the run :func:`step_cost` times (1 kHz: a 1.5 s move)."""
+
+
+def step_cost(controller: str, params: Mapping[str, Any], *, repeats: int = 3
+              ) -> float | None:
+    """Compute time per control step [µs] of one law with its parameters: the steady-state
+    cost of the serial closed loop (:func:`pumactl.simulate.simulate`, the paper's nominal
+    scenario on puma hardware, a 1.5 s move at 1 kHz), timed between the 500th and the last
+    500-step progress mark so model compilation and set-up are left out; the median of
+    ``repeats`` runs. It includes the plant's ``mj_step``, the hardware model (noise,
+    quantisation, delay), the law's control step (for computed-torque laws the nominal
+    model's inverse dynamics too) and the loop's logging; the batch backend the study's test
+    runs use costs less per run. ``None`` if the run diverges."""
+    from pumactl.simulate import SimulationDiverged, simulate
+
+    costs = []
+    for _ in range(repeats):
+        marks: dict[int, float] = {}
+
+        def mark(done: int, total: int, marks: dict[int, float] = marks) -> None:
+            marks.setdefault(done, time.perf_counter())
+
+        try:
+            simulate(controller, "nominal", hardware="puma", gains=dict(params),
+                     duration_s=STEP_COST_STEPS / 1000.0, hold_s=0.0, dt_s=1e-3,
+                     progress=mark)
+        except SimulationDiverged:
+            return None
+        last = max(m for m in marks if m % 500 == 0)
+        costs.append((marks[last] - marks[500]) / (last - 500) * 1e6)
+    return float(np.median(costs))
 
 
 def _rms(rows: Sequence[Mapping[str, Any]]) -> np.ndarray:
@@ -328,6 +378,7 @@ def _report(out: Path, tuned: Mapping[Any, Any], params: Mapping[Any, Any],
             n_trials: Callable[[str, str], int], duration_s: float, hold_s: float,
             quick: bool) -> dict[str, Any]:
     from pumactl import plots
+    from pumactl.hardware import PUMA_TORQUE_LIMITS_NM
 
     structures: dict[str, Any] = {}
     labels = [_classes(s) for s in scenarios]
@@ -337,6 +388,7 @@ def _report(out: Path, tuned: Mapping[Any, Any], params: Mapping[Any, Any],
         for c in controllers:
             r = tuned[(c, g)]
             damp = {v: loop_damping(c, params[(c, g, v)]) for v in VARIANTS}
+            shares = run_chatter_shares(test_rows[(c, g, "tuned")], PUMA_TORQUE_LIMITS_NM)
             entries[c] = {
                 "label": label(c),
                 "params": params[(c, g, "tuned")],
@@ -357,6 +409,12 @@ def _report(out: Path, tuned: Mapping[Any, Any], params: Mapping[Any, Any],
                     v: _violation_shares(test_rows[(c, g, v)], constraints,
                                          None if damp[v] is None else damp[v]["zeta"])
                     for v in VARIANTS},
+                "test_median_ci_rad": _median_ci(rms[(c, "tuned")]),
+                "test_chatter_share": {
+                    "median": float(np.median(shares)) if shares else None,
+                    "max": float(np.max(shares)) if shares else None},
+                "compute_us_per_step": step_cost(c, params[(c, g, "tuned")],
+                                                 repeats=1 if quick else 3),
             }
         pairwise = {v: stats.pairwise({c: rms[(c, v)] for c in controllers}, alpha=ALPHA,
                                       seed=seed) for v in VARIANTS}
@@ -370,10 +428,12 @@ def _report(out: Path, tuned: Mapping[Any, Any], params: Mapping[Any, Any],
                     row[c] = float(np.median(stats.ranked(rms[(c, "tuned")][idx])))
                 if "flc" in controllers:
                     for b in others:
-                        row[f"flc_vs_{b}_win_rate"] = float(np.mean(stats.win_scores(
-                            stats.ranked(rms[("flc", "tuned")][idx]),
-                            stats.ranked(rms[(b, "tuned")][idx]))))
+                        w = stats.win_rate(rms[("flc", "tuned")][idx], rms[(b, "tuned")][idx],
+                                           confidence=1.0 - ALPHA)
+                        row[f"flc_vs_{b}_win_rate"] = w["win_rate"]
+                        row[f"flc_vs_{b}_p"] = w["p"]
                 by_class[f"{axis}: {cls}"] = row
+        flc_classes = _flc_classes(by_class, others) if "flc" in controllers else None
         points = {}
         for c in controllers:
             xs, ys = [], []
@@ -398,6 +458,7 @@ def _report(out: Path, tuned: Mapping[Any, Any], params: Mapping[Any, Any],
             title=f"Held-out test set ({len(scenarios)} scenarios, {g} gains): RMS error "
                   "per scenario", overwrite=True)
         structures[g] = {"controllers": entries, "pairwise": pairwise, "by_class": by_class,
+                         "flc_beats_all_in": flc_classes,
                          "files": {"pareto": f"pareto_{g}.png",
                                    "test_rms_error": f"test_rms_error_{g}.png",
                                    **{f"tune_{c}": f"tune_{c}_{g}/best_params.json"
@@ -425,6 +486,39 @@ def _report(out: Path, tuned: Mapping[Any, Any], params: Mapping[Any, Any],
         structures[g]["verdict"] = structure_verdict(data, g)
     data["verdict"] = verdict(data)
     return data
+
+
+def _median_ci(values: np.ndarray, confidence: float = 0.95) -> list[float] | None:
+    """Distribution-free interval of the median [rad] (SciPy's ``quantile_test``: order
+    statistics, exact binomial coverage; a diverged run counts as +inf); ``None`` when the
+    sample is too small for one (fewer than 6 values at 95 %)."""
+    from scipy.stats import quantile_test
+
+    v = stats.ranked(values)
+    ci = quantile_test(v, q=float(np.median(v)), p=0.5).confidence_interval(confidence)
+    lo, hi = float(ci.low), float(ci.high)
+    return None if math.isnan(lo) or math.isnan(hi) else [lo, hi]
+
+
+def _flc_classes(by_class: dict[str, dict[str, Any]], others: Sequence[str]
+                 ) -> dict[str, Any]:
+    """The held-out classes in which the tuned FLC beats every other law: per class and law
+    the sign test of FLC against it, Holm–Bonferroni over the whole family (classes × laws);
+    a class counts when the FLC wins more than half against each law with Holm-adjusted
+    p < :data:`ALPHA`. Adds ``flc_vs_<law>_p_holm`` and ``flc_vs_<law>_decision`` to each
+    class row."""
+    keys = [(cls, b) for cls in by_class for b in others]
+    adjusted = stats.holm([by_class[cls][f"flc_vs_{b}_p"] for cls, b in keys])
+    for (cls, b), p_adj in zip(keys, adjusted, strict=True):
+        row = by_class[cls]
+        row[f"flc_vs_{b}_p_holm"] = p_adj
+        wr = row[f"flc_vs_{b}_win_rate"]
+        row[f"flc_vs_{b}_decision"] = (("flc" if wr > 0.5 else b) if p_adj < ALPHA and
+                                       wr != 0.5 else "no difference")
+    classes = [cls for cls in by_class
+               if all(by_class[cls][f"flc_vs_{b}_decision"] == "flc" for b in others)]
+    return {"classes": classes, "opponents": list(others), "family_size": len(keys),
+            "alpha": ALPHA}
 
 
 def _pct(x: float) -> str:
@@ -475,7 +569,7 @@ def structure_verdict(data: Mapping[str, Any], g: str) -> str:
         + f"; the best median is {label(best)}'s.")
     if "flc" in names:
         bits = []
-        for b in [n for n in ("pd", "pid", "fpid") if n in names]:
+        for b in [n for n in names if n != "flc"]:
             w = _pair(st["pairwise"]["tuned"], "flc", b)
             mr = w["median_ratio"]
             bits.append(
@@ -495,6 +589,16 @@ def structure_verdict(data: Mapping[str, Any], g: str) -> str:
                          + (f": {' and '.join(worse)} beat{'s' if len(worse) == 1 else ''} the "
                             "FLC significantly." if worse else
                             ": the FLC does not beat both computed-torque laws significantly."))
+        others = [n for n in names if n != "flc"]
+        beats_all = all(_pair(st["pairwise"]["tuned"], "flc", b)["decision"] == "flc"
+                        for b in others)
+        fc = st.get("flc_beats_all_in")
+        parts.append(
+            f"Against every other law of the study ({', '.join(label(b) for b in others)}) "
+            f"the FLC {'wins' if beats_all else 'does not win'} significantly over the whole "
+            "test set. A held-out class of scenarios in which the FLC beats every one of them "
+            f"(sign test per class and law, Holm over the {fc['family_size']} class × law "
+            "pairs): " + (", ".join(fc["classes"]) if fc["classes"] else "none") + ".")
         tight = _claim(data, g, "tight")
         parts.append(f"With the chatter bound halved (the best of the same trials that meet "
                      f"it) the claim {'holds' if tight else 'does not hold'}, so the verdict "
@@ -506,7 +610,8 @@ def structure_verdict(data: Mapping[str, Any], g: str) -> str:
         viol.append(f"{label(n)} {_pct(v['chatter'])} chatter, {_pct(v['saturation'])} "
                     f"saturation, {c[n]['test']['gross_failures']} gross failures (> 1°), "
                     f"{c[n]['test']['diverged']} diverged"
-                    + (", ζ below the bound" if v["damping"] else ""))
+                    + (", ζ below the bound" if v["damping"] else
+                       ", ζ not defined" if v["damping"] is None else ""))
     infeasible = [label(n) for n in names if not c[n]["train_feasible"]]
     unconverged = [label(n) for n in names if not c[n]["converged"]]
     if infeasible:
@@ -584,7 +689,7 @@ def index_markdown(data: Mapping[str, Any]) -> str:
         for c in st["controllers"].values():
             v = c["test_violations"]["tuned"]
             paper = c["paper_scenarios_rms_error_rad"]
-            zeta = "—" if c["damping"] is None else f"{c['damping']:.2f}"
+            zeta = "not defined" if c["damping"] is None else f"{c['damping']:.2f}"
             lines.append(
                 f"| {c['label']} | {c['trials']} ({c['sampler']}, "
                 f"{'yes' if c['converged'] else 'no'}) | {c['train_objective'] * deg:.4g}"
@@ -627,14 +732,19 @@ def index_markdown(data: Mapping[str, Any]) -> str:
         lines += ["", f"## {g} gains: by scenario class (median test RMS error [deg], tuned)",
                   "", "| class | n | " + " | ".join(label(n) for n in names)
                   + "".join(f" | FLC beats {label(b)}" for b in others if "flc" in names)
+                  + (" | FLC beats every law (Holm)" if "flc" in names else "")
                   + " |", "|---|---|" + "---|" * len(names)
-                  + "---|" * (len(others) if "flc" in names else 0)]
+                  + "---|" * (len(others) + 1 if "flc" in names else 0)]
         for cls, row in st["by_class"].items():
             lines.append(f"| {cls} | {row['n']} | "
                          + " | ".join(f"{row[n] * deg:.3g}" for n in names)
                          + "".join(f" | {_pct(row[f'flc_vs_{b}_win_rate'])}" for b in others
-                                   if "flc" in names) + " |")
-        lines += ["", f"![Pareto, {g} gains]({st['files']['pareto']})", "",
+                                   if "flc" in names)
+                         + ((" | yes" if cls in st["flc_beats_all_in"]["classes"] else " | no")
+                            if "flc" in names else "") + " |")
+        lines += ["", "The laws ranked by held-out median, with compute time per control "
+                  "step: [leaderboard.html](leaderboard.html).", "",
+                  f"![Pareto, {g} gains]({st['files']['pareto']})", "",
                   f"![Test RMS, {g} gains]({st['files']['test_rms_error']})", ""]
     prof = data.get("profile")
     if prof:

@@ -215,3 +215,125 @@ def test_study_page_in_headless_chromium_shows_its_tables_and_figures(study_page
     text = browser.execute_script("return document.body.innerText")
     assert "Verdict" in text and "claim" in text
     assert not [e for e in browser.get_log("browser") if e.get("level") == "SEVERE"]
+
+
+def _tables(page: str) -> list[list[list[str]]]:
+    """Every <table> of a page as rows of cell texts (header row first)."""
+    from html.parser import HTMLParser
+
+    class P(HTMLParser):
+        def __init__(self) -> None:
+            super().__init__()
+            self.tables: list[list[list[str]]] = []
+            self.cell: list[str] | None = None
+
+        def handle_starttag(self, tag, attrs):
+            if tag == "table":
+                self.tables.append([])
+            elif tag == "tr":
+                self.tables[-1].append([])
+            elif tag in ("td", "th"):
+                self.cell = []
+
+        def handle_endtag(self, tag):
+            if tag in ("td", "th") and self.cell is not None:
+                self.tables[-1][-1].append("".join(self.cell).strip())
+                self.cell = None
+
+        def handle_data(self, data):
+            if self.cell is not None:
+                self.cell.append(data)
+
+    p = P()
+    p.feed(page)
+    return p.tables
+
+
+def test_study_leaderboard_ranks_every_law_by_its_held_out_median(study_page) -> None:
+    import json
+    import math
+
+    from pumactl.study import STUDY_CONTROLLERS
+
+    folder = study_page.parent
+    data = json.loads((folder / "study.json").read_text(encoding="utf-8"))
+    page = (folder / "leaderboard.html").read_text(encoding="utf-8")
+    report_html.check_self_contained(page, folder)
+    entries = data["structures"]["groups"]["controllers"]
+    assert list(entries) == list(STUDY_CONTROLLERS)
+    for law in ("pd", "pid", "flc", "fpid", "smc", "adaptive", "dob"):
+        assert law in entries
+    table = _tables(page)[0]
+    head, rows = table[0], table[1:]
+    assert len(rows) == len(entries)  # a row per law
+    col = {h: i for i, h in enumerate(head)}
+    by_label = {c["label"]: (n, c) for n, c in entries.items()}
+    medians = []
+    for i, row in enumerate(rows, 1):
+        assert row[col["rank"]] == str(i)
+        name, c = by_label[row[col["law"]]]
+        med = c["test"]["median_rms_error_rad"]
+        medians.append(med)
+        # the page's numbers are study.json's
+        assert row[col["median [deg]"]] == f"{math.degrees(med):.4g}"
+        assert row[col["p90 [deg]"]] == f"{math.degrees(c['test']['p90_rms_error_rad']):.4g}"
+        ci = c["test_median_ci_rad"]  # 3 test scenarios: too few for a 95 % interval
+        assert ci is None and row[col["95 % interval [deg]"]] == "—"
+        assert row[col["gross / diverged"]] == \
+            f"{c['test']['gross_failures']} / {c['test']['diverged']}"
+        cost = c["compute_us_per_step"]
+        assert cost > 0 and row[col["compute [µs/step]"]] == f"{cost:.0f}"
+        # torque laws have no linearised loop: ζ is "not defined", never a pass
+        if c["damping"] is None:
+            assert c["test_violations"]["tuned"]["damping"] is None
+            assert row[col["ζ bound"]] == "not defined"
+        else:
+            assert row[col["ζ bound"]].startswith(f"ζ {c['damping']:.2f}")
+    assert medians == sorted(medians)  # rank order
+    assert entries["smc"]["damping"] is None and entries["pd"]["damping"] is not None
+    # the verdict answers the class question for every law, from the study's numbers
+    fc = data["structures"]["groups"]["flc_beats_all_in"]
+    assert fc["opponents"] == [n for n in entries if n != "flc"]
+    assert "A held-out class of scenarios in which the FLC beats every one of them" in \
+        data["verdict"]
+
+
+def test_the_median_interval_is_the_order_statistics_one() -> None:
+    import numpy as np
+    from scipy.stats import binom
+
+    from pumactl.study import _median_ci
+
+    x = np.arange(1.0, 21.0)  # 20 values: [x_(6), x_(15)] covers the median with >= 95 %
+    lo, hi = _median_ci(x)
+    assert (lo, hi) == (6.0, 15.0)
+    assert binom.cdf(14, 20, 0.5) - binom.cdf(5, 20, 0.5) >= 0.95
+    assert binom.cdf(13, 20, 0.5) - binom.cdf(6, 20, 0.5) < 0.95  # one narrower is not
+    assert _median_ci(np.array([1.0, 2.0, np.nan])) is None  # too few values
+
+
+def test_a_class_counts_only_where_the_flc_beats_every_law_after_holm() -> None:
+    from pumactl.study import _flc_classes
+
+    by_class = {
+        "load: a": {"flc_vs_pd_win_rate": 1.0, "flc_vs_pd_p": 1e-6,
+                    "flc_vs_dob_win_rate": 0.9, "flc_vs_dob_p": 1e-5},
+        "load: b": {"flc_vs_pd_win_rate": 1.0, "flc_vs_pd_p": 1e-6,
+                    "flc_vs_dob_win_rate": 0.7, "flc_vs_dob_p": 0.02},
+        "load: c": {"flc_vs_pd_win_rate": 0.1, "flc_vs_pd_p": 1e-6,
+                    "flc_vs_dob_win_rate": 0.9, "flc_vs_dob_p": 1e-6},
+    }
+    out = _flc_classes(by_class, ["pd", "dob"])
+    assert out["family_size"] == 6
+    # load: b's dob p = 0.02 is the largest of six: Holm multiplies it by 1 -> 0.02 < 0.05
+    assert by_class["load: b"]["flc_vs_dob_p_holm"] == pytest.approx(0.02)
+    assert out["classes"] == ["load: a", "load: b"]
+    assert by_class["load: c"]["flc_vs_pd_decision"] == "pd"
+    by_class["load: b"]["flc_vs_dob_p"] = 0.03
+    by_class["load: a"]["flc_vs_dob_p"] = 0.02  # now Holm: 0.02·2 = 0.04, 0.03·1
+    out = _flc_classes(by_class, ["pd", "dob"])
+    assert by_class["load: a"]["flc_vs_dob_p_holm"] == pytest.approx(0.04)
+    assert out["classes"] == ["load: a", "load: b"]
+    by_class["load: a"]["flc_vs_dob_p"] = 0.03  # 0.03·2 = 0.06 > α: both drop out
+    out = _flc_classes(by_class, ["pd", "dob"])
+    assert out["classes"] == []
