@@ -95,6 +95,20 @@ def test_reproduce_writes_a_page_that_references_only_its_own_files(report) -> N
     for ref in refs:
         assert (report.parent / ref).is_file(), ref
     assert "<video" in page and "does not hold" in page and "Provenance" in page
+    assert "study/leaderboard.html" not in refs  # no study in its folder: no link
+
+
+def test_reproduce_links_the_leaderboard_of_a_study_in_its_study_subfolder(tmp_path) -> None:
+    from pumactl.reproduce import STUDY_SUBFOLDER, reproduce
+
+    study_dir = tmp_path / STUDY_SUBFOLDER
+    study_dir.mkdir()
+    for name in ("leaderboard.html", "index.html"):
+        (study_dir / name).write_text("<!DOCTYPE html><title>study</title>\n")
+    reproduce(tmp_path, duration_s=0.2, hold_s=0.1, video=False, overwrite=True)
+    page = (tmp_path / "index.html").read_text(encoding="utf-8")
+    report_html.check_self_contained(page, tmp_path)  # the links name existing files
+    assert 'href="study/leaderboard.html"' in page and 'href="study/index.html"' in page
 
 
 @pytest.fixture(scope="module")
