@@ -29,7 +29,8 @@ LAYERS: list[tuple[str, tuple[str, ...]]] = [
     ("sim", ("pumactl.sim",)),
     ("experiments", ("pumactl.sweep", "pumactl.tune", "pumactl.study", "pumactl.reproduce",
                      "pumactl.matrix", "pumactl.perf", "pumactl.viewer",
-                     "pumactl.gain_structure", "pumactl.constraints", "pumactl.draws")),
+                     "pumactl.gain_structure", "pumactl.constraints", "pumactl.draws",
+                     "pumactl.leaderboard")),
     # the public import paths users know; nothing inside pumactl but the CLI imports them
     ("api", ("pumactl.simulate", "pumactl.batch", "pumactl.fuzzy")),
     ("cli", ("pumactl.cli", "pumactl.__main__")),
