@@ -345,7 +345,8 @@ def step_cost(controller: str, params: Mapping[str, Any], *, repeats: int = 3
     quantisation, delay), the law's control step (for computed-torque laws the nominal
     model's inverse dynamics too) and the loop's logging; the batch backend the study's test
     runs use costs less per run. ``None`` if the run diverges."""
-    from pumactl.simulate import SimulationDiverged, simulate
+    from pumactl.sim.guards import SimulationDiverged
+    from pumactl.sim.serial import simulate
 
     costs = []
     for _ in range(repeats):
