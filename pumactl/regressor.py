@@ -89,6 +89,8 @@ class RigidBodyRegressor:
         if not isinstance(mjmodel, mujoco.MjModel):
             raise ValueError(f"mjmodel must be a mujoco.MjModel, got {type(mjmodel).__name__}")
         self._pin = pin
+        self.source = mjmodel
+        """The ``MjModel`` this regressor was built from (read, never written)."""
         self.model, self.armature = _pinocchio_model(mjmodel)
         """The ``pinocchio.Model`` and the reflected motor inertia (armature) [kg·m²], (nv,)."""
         self.data = self.model.createData()
@@ -227,3 +229,13 @@ def _jointed_ancestor(m: mujoco.MjModel, joint_of_body: NDArray[np.int_], body: 
     while joint_of_body[b] < 0:
         b = int(m.body_parentid[b])
     return int(joint_of_body[b])
+
+
+def regressor_for(mjmodel: mujoco.MjModel,
+                  current: RigidBodyRegressor | None) -> RigidBodyRegressor:
+    """``current`` if it was built from ``mjmodel``, else a new :class:`RigidBodyRegressor`
+    of ``mjmodel`` (building one costs milliseconds: a law keeps it across runs on the same
+    nominal model and rebuilds it for another)."""
+    if current is not None and current.source is mjmodel:
+        return current
+    return RigidBodyRegressor(mjmodel)

@@ -57,7 +57,7 @@ from numpy.typing import ArrayLike, NDArray
 from pumactl._validate import finite_float, short_repr, vector
 from pumactl.controllers.torque import NominalModel, Reference, TorqueLaw
 from pumactl.model import has_friction
-from pumactl.regressor import RigidBodyRegressor
+from pumactl.regressor import regressor_for
 
 __all__ = ["DEFAULT_GAMMA_C", "DEFAULT_GAMMA_I", "DEFAULT_GAMMA_M", "DEFAULT_SL_KD",
            "DEFAULT_SL_LAMBDA", "PassivityBasedLaw", "SlotineLiLaw"]
@@ -111,7 +111,6 @@ class SlotineLiLaw(TorqueLaw):
         self.s = np.zeros(6)
         """Last ``s = ė + Λe`` [rad/s]."""
         self._reg: Any = None
-        self._reg_of: Any = None
         self._friction = False
         self._m6_nominal = 0.0
         idx = np.concatenate([np.arange(10 * (j - 1), 10 * j) for j in self.links])
@@ -126,9 +125,7 @@ class SlotineLiLaw(TorqueLaw):
 
     def reset(self, model: NominalModel) -> None:
         """Build (once per nominal model) the regressor; ``â`` = the nominal ``θ``."""
-        if self._reg_of is not model.mjmodel:
-            self._reg = RigidBodyRegressor(model.mjmodel)
-            self._reg_of = model.mjmodel
+        self._reg = regressor_for(model.mjmodel, self._reg)
         self.theta_hat = self._reg.theta.copy()
         self._m6_nominal = float(self._reg.theta[50])
         self._friction = has_friction(model.mjmodel)
@@ -140,7 +137,7 @@ class SlotineLiLaw(TorqueLaw):
     def torque(self, t: float, q: NDArray[np.float64], qd: NDArray[np.float64],
                ref: Reference, model: NominalModel,
                out: NDArray[np.float64]) -> NDArray[np.float64]:
-        if self._reg_of is not model.mjmodel:
+        if self._reg is None or self._reg.source is not model.mjmodel:
             self.reset(model)
         reg, e, de, s = self._reg, self._e, self._de, self.s
         np.subtract(ref.q, q, out=e)

@@ -52,7 +52,7 @@ from pumactl._validate import vector
 from pumactl.controllers.linear import DEFAULT_KP, DEFAULT_KV
 from pumactl.controllers.torque import NominalModel, Reference, TorqueLaw
 from pumactl.model import has_friction
-from pumactl.regressor import RigidBodyRegressor
+from pumactl.regressor import regressor_for
 
 __all__ = ["DEFAULT_DOB_KO", "DisturbanceObserverLaw"]
 
@@ -84,7 +84,6 @@ class DisturbanceObserverLaw(TorqueLaw):
         self.d_hat = np.zeros(6)
         """The disturbance estimate ``d̂`` [N·m] of the last sample."""
         self._reg: Any = None
-        self._reg_of: Any = None
         self._friction = False
         self._integral = np.zeros(6)
         self._p0: NDArray[np.float64] | None = None
@@ -92,9 +91,7 @@ class DisturbanceObserverLaw(TorqueLaw):
         self._tmp = np.zeros(6)
 
     def reset(self, model: NominalModel) -> None:
-        if self._reg_of is not model.mjmodel:
-            self._reg = RigidBodyRegressor(model.mjmodel)
-            self._reg_of = model.mjmodel
+        self._reg = regressor_for(model.mjmodel, self._reg)
         self._friction = has_friction(model.mjmodel)
         self._integral[:] = 0.0
         self._p0 = None
@@ -103,7 +100,7 @@ class DisturbanceObserverLaw(TorqueLaw):
     def torque(self, t: float, q: NDArray[np.float64], qd: NDArray[np.float64],
                ref: Reference, model: NominalModel,
                out: NDArray[np.float64]) -> NDArray[np.float64]:
-        if self._reg_of is not model.mjmodel:
+        if self._reg is None or self._reg.source is not model.mjmodel:
             self.reset(model)
         reg, acc, tmp = self._reg, self._acc, self._tmp
         p = reg.mass_matrix(q) @ qd                          # p = M(q)·q̇
