@@ -25,9 +25,13 @@ controller tracks best, and when?*
    pairs, the paired median ratio of RMS errors with its BCa interval; results by scenario
    class; a verdict computed from these numbers, per structure and across them.
 
-Everything is resumable: the tunes live in ``DIR/tune_<controller>_<gains>/``, the test runs
-in ``DIR/test_runs.csv`` and the paper-scenario runs in ``DIR/paper_runs.csv`` (keyed by the
-run's parameters); a killed study rerun with the same command continues where it stopped.
+Each law and structure is one job (:func:`_law_job`: its tune, then its test and
+paper-scenario runs); with the ``batch`` backend the jobs run one per usable core in a process
+pool, longest first, each on one thread (:func:`_job_processes` says why), else one after the
+other; the numbers do not depend on it (tested). Everything is resumable: each job lives in
+``DIR/tune_<controller>_<gains>/`` (its tune, ``test_runs.csv``, ``paper_runs.csv``, keyed by
+the run's parameters), merged into ``DIR/test_runs.csv`` and ``DIR/paper_runs.csv``; a killed
+study rerun with the same command continues where it stopped.
 
 Outputs: ``DIR/study.json``, ``DIR/index.md``, ``DIR/index.html``, ``DIR/leaderboard.html``
 (:mod:`pumactl.leaderboard`: the laws ranked by held-out median), ``DIR/pareto_<gains>.png``,
@@ -39,6 +43,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import time
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
@@ -175,8 +180,6 @@ def study(out_dir: str | Path, *, quick: bool = False, trials: int | None = None
         ValueError: bad arguments (naming them), or ``out_dir`` holds a study with another
             budget or settings (and not ``overwrite``).
     """
-    from pumactl.sweep import run_sweep
-
     t_start = time.perf_counter()
     clock = _Clock()
     budget = dict(QUICK if quick else FULL)
@@ -217,56 +220,38 @@ def study(out_dir: str | Path, *, quick: bool = False, trials: int | None = None
                             "controllers": controllers, "constraints": constraints.to_dict(),
                             "duration_s": duration_s, "hold_s": hold_s})
 
-    tuned: dict[tuple[str, str], Any] = {}
-    for g in gains:
-        for c in controllers:
-            t0 = time.perf_counter()
-            say(f"tuning {label(c)}, {g} gains ({n_trials(c, g)} trials, {training.label} "
-                "training)")
-            tuned[(c, g)] = tune(c, trials=n_trials(c, g), seed=seed, gains=g,
-                                 train=training, constraints=constraints,
-                                 out_dir=out / f"tune_{c}_{g}", duration_s=duration_s,
-                                 hold_s=hold_s, backend=backend, workers=workers,
-                                 overwrite=overwrite)
-            clock.add("tuning", time.perf_counter() - t0)
-            say(f"tuned {label(c)} ({g}) in {time.perf_counter() - t0:.0f} s: objective "
-                f"{tuned[(c, g)].objective:.4g} rad (default "
-                f"{tuned[(c, g)].default_objective:.4g})")
+    jobs = [{"controller": c, "gains": g, "trials": n_trials(c, g), "seed": seed,
+             "train": training, "constraints": constraints, "out": str(out),
+             "scenarios": scenarios, "duration_s": duration_s, "hold_s": hold_s,
+             "backend": backend, "overwrite": overwrite,
+             "verbose": progress is not None} for g in gains for c in controllers]
+    n_proc = _job_processes(backend, workers, len(jobs))
+    for job in jobs:
+        job["workers"] = 1 if n_proc > 1 else workers
+    say(f"{len(jobs)} laws x structures to tune ({training.label} training) and test on "
+        f"{len(scenarios)} held-out scenarios x {len(VARIANTS)} parameter sets"
+        + (f", {n_proc} at a time in their own processes (one core each)" if n_proc > 1
+           else ""))
+    t0 = time.perf_counter()
+    done = _run_jobs(jobs, n_proc, say)
+    clock.add("tuning, test and paper-scenario runs", time.perf_counter() - t0)
+    for key in ("tuning", "test runs", "paper-scenario runs"):
+        clock.add(f"{key} (summed over the laws)", sum(d["seconds"][key] for d in done.values()))
 
+    tuned = {k: d["tuned"] for k, d in done.items()}
     params: dict[tuple[str, str, str], dict[str, Any]] = {}
     tight_info: dict[tuple[str, str], Any] = {}
-    for g in gains:
-        for c in controllers:
-            tight, info = _tight_params(tuned[(c, g)], constraints, g)
-            tight_info[(c, g)] = info
-            params[(c, g, "default")] = {}
-            params[(c, g, "tuned")] = tuned[(c, g)].params
-            params[(c, g, "tight")] = tight
-
-    t0 = time.perf_counter()
-    say(f"testing {len(controllers)} controllers x {len(gains)} structures x "
-        f"{len(VARIANTS)} parameter sets on {len(scenarios)} held-out scenarios")
-    specs = {(k, i): drawn_spec(k[0], sc, p, hardware="puma", duration_s=duration_s,
-                                hold_s=hold_s)
-             for k, p in params.items() for i, sc in enumerate(scenarios)}
-    rows = run_sweep(list(dict.fromkeys(specs.values())), out / "test_runs.csv",
-                     backend=backend, workers=workers, progress=progress is not None)
-    clock.add("test runs", time.perf_counter() - t0)
-    by_key = {r["key"]: r for r in rows}
-    test_rows = {k: [by_key[specs[(k, i)].key()] for i in range(len(scenarios))]
-                 for k in params}
-
-    t0 = time.perf_counter()
-    paper_specs = {(k, s): scenario_spec(s, k[0], hardware="puma", params=p,
-                                         duration_s=duration_s, hold_s=hold_s)
-                   for k, p in params.items() if k[2] != "tight" for s in TRAINING_SCENARIOS}
-    paper_rows = run_sweep(list(dict.fromkeys(paper_specs.values())), out / "paper_runs.csv",
-                           backend=backend, workers=workers, progress=False)
-    clock.add("paper-scenario runs", time.perf_counter() - t0)
-    paper_by_key = {r["key"]: r for r in paper_rows}
-    paper = {k: {s: float(paper_by_key[sp.key()]["rms_error_rad"])
-                 for (kk, s), sp in paper_specs.items() if kk == k}
-             for k in params if k[2] != "tight"}
+    test_rows: dict[tuple[str, str, str], list[dict[str, Any]]] = {}
+    paper: dict[tuple[str, str, str], dict[str, float]] = {}
+    for (c, g), d in done.items():
+        tight_info[(c, g)] = d["tight_info"]
+        for v in VARIANTS:
+            params[(c, g, v)] = d["params"][v]
+            test_rows[(c, g, v)] = d["test_rows"][v]
+            if v in d["paper"]:
+                paper[(c, g, v)] = d["paper"][v]
+    _merge_tables(out, "test_runs.csv", [d["test_csv"] for d in done.values()])
+    _merge_tables(out, "paper_runs.csv", [d["paper_csv"] for d in done.values()])
 
     t0 = time.perf_counter()
     data = _report(out, tuned, params, tight_info, test_rows, paper, scenarios, controllers,
@@ -289,6 +274,171 @@ def study(out_dir: str | Path, *, quick: bool = False, trials: int | None = None
     return data
 
 
+JOB_COST: dict[str, float] = {"outer": 1.0, "torque": 2.5}
+"""Relative cost of a law's runs by kind (a torque law's step runs in Python per run,
+computed torque's in the batched kernel; measured 0.045 CPU-s per 6 s run of pd against 0.08
+(smc) to 0.14 (adaptive), one thread): the order in which :func:`_run_jobs` starts the laws,
+longest first, so that the processes finish together."""
+
+
+def _job_processes(backend: str, workers: int | None, n_jobs: int) -> int:
+    """How many laws run at once: one process per usable core (``workers`` if given), each
+    running its law's batches on one thread, for the ``batch`` backend; 1 (in this process,
+    ``workers`` passed on) for the others, which bring their own parallelism.
+
+    Why processes and not the batch backend's threads: a tuning round is 40–100 runs, too
+    few for MuJoCo's threads to pay (on 2 cores 16 runs of flc took 0.063 s a run on two
+    threads against 0.047 on one), and a torque law's per-run step holds the GIL (adaptive:
+    0.178 against 0.136). Results do not depend on it (a run's numbers never depend on its
+    batch, its neighbours or its thread)."""
+    from pumactl.sim.lockstep import resolve_nthread
+
+    if backend != "batch":
+        return 1
+    return max(1, min(resolve_nthread(workers), n_jobs))
+
+
+def _run_jobs(jobs: list[dict[str, Any]], n_proc: int, say: Callable[[str], None]
+              ) -> dict[tuple[str, str], dict[str, Any]]:
+    """Every :func:`_law_job`, ``n_proc`` at a time in a process pool (in this process when
+    1), longest first; a failed or interrupted job stops the others."""
+    order = sorted(jobs, key=lambda j: -j["trials"] * JOB_COST.get(
+        get_controller(j["controller"]).kind, JOB_COST["torque"]))
+    done: dict[tuple[str, str], dict[str, Any]] = {}
+
+    def finished(d: dict[str, Any]) -> None:
+        c, g = d["key"]
+        done[(c, g)] = d
+        r = d["tuned"]
+        say(f"done {label(c)} ({g}) in {sum(d['seconds'].values()):.0f} s "
+            f"({len(done)}/{len(jobs)}): training objective {r.objective:.4g} rad (default "
+            f"{r.default_objective:.4g}), tuning {d['seconds']['tuning']:.0f} s, test runs "
+            f"{d['seconds']['test runs']:.0f} s")
+
+    if n_proc <= 1:
+        for job in order:
+            say(f"tuning {label(job['controller'])}, {job['gains']} gains ({job['trials']} "
+                "trials), then its test runs")
+            finished(_law_job(job))
+    else:
+        from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+
+        from pumactl.sweep.backends import pool_context, worker_init
+
+        ex = ProcessPoolExecutor(max_workers=n_proc, mp_context=pool_context(None),
+                                 initializer=worker_init, initargs=(os.getpid(),))
+        clean = False
+        try:
+            pending = {ex.submit(_law_job, job): job for job in order}
+            for job in order:
+                say(f"queued {label(job['controller'])}, {job['gains']} gains "
+                    f"({job['trials']} trials)")
+            while pending:
+                ready, _ = wait(pending, return_when=FIRST_COMPLETED)
+                for fut in ready:
+                    job = pending.pop(fut)
+                    try:
+                        finished(fut.result())
+                    except Exception as exc:
+                        raise RuntimeError(f"{label(job['controller'])} ({job['gains']} "
+                                           f"gains) failed: {exc}") from exc
+            clean = True
+        finally:
+            if not clean:
+                for proc in list(getattr(ex, "_processes", {}).values()):
+                    proc.kill()
+            ex.shutdown(wait=True, cancel_futures=True)
+    return {(j["controller"], j["gains"]): done[(j["controller"], j["gains"])] for j in jobs}
+
+
+def _tune_progress(name: str, done: int, total: int, best: float) -> None:
+    """A tune's progress in a study, to stderr (also from a pool process)."""
+    import sys
+
+    print(f"  {name}: {done}/{total} trials, best {best:.4g} rad", file=sys.stderr,
+          flush=True)
+
+
+def _law_job(job: Mapping[str, Any]) -> dict[str, Any]:
+    """One law and gain structure of a study: tune it, pick its tight parameters, run its
+    default, tuned and tight parameters on the test scenarios (``tune_<c>_<g>/test_runs.csv``)
+    and its default and tuned on the paper's four (``tune_<c>_<g>/paper_runs.csv``).
+    Resumable: each table keeps what is done. Module-level and plain in, plain out, so that a
+    pool process can run it."""
+    from pumactl.sweep import run_sweep
+
+    c, g = job["controller"], job["gains"]
+    out = Path(job["out"])
+    folder = out / f"tune_{c}_{g}"
+    seconds = {"tuning": 0.0, "test runs": 0.0, "paper-scenario runs": 0.0}
+    every = max(1, job["trials"] // 10)
+    last = {"n": 0}
+
+    def tick(done: int, total: int, best: float) -> None:
+        if job["verbose"] and (done - last["n"] >= every or done >= total):
+            last["n"] = done
+            _tune_progress(f"{c} ({g})", done, total, best)
+
+    t0 = time.perf_counter()
+    result = tune(c, trials=job["trials"], seed=job["seed"], gains=g, train=job["train"],
+                  constraints=job["constraints"], out_dir=folder,
+                  duration_s=job["duration_s"], hold_s=job["hold_s"],
+                  backend=job["backend"], workers=job["workers"],
+                  overwrite=job["overwrite"], progress=tick)
+    seconds["tuning"] = time.perf_counter() - t0
+    tight, info = _tight_params(result, job["constraints"], g)
+    params = {"default": {}, "tuned": result.params, "tight": tight}
+
+    t0 = time.perf_counter()
+    scenarios = job["scenarios"]
+    specs = {(v, i): drawn_spec(c, sc, p, hardware="puma", duration_s=job["duration_s"],
+                                hold_s=job["hold_s"])
+             for v, p in params.items() for i, sc in enumerate(scenarios)}
+    test_csv = folder / "test_runs.csv"
+    rows = run_sweep(list(dict.fromkeys(specs.values())), test_csv, backend=job["backend"],
+                     workers=job["workers"], progress=False)
+    by_key = {r["key"]: r for r in rows}
+    test_rows = {v: [by_key[specs[(v, i)].key()] for i in range(len(scenarios))]
+                 for v in params}
+    seconds["test runs"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    paper_specs = {(v, s): scenario_spec(s, c, hardware="puma", params=p,
+                                         duration_s=job["duration_s"], hold_s=job["hold_s"])
+                   for v, p in params.items() if v != "tight" for s in TRAINING_SCENARIOS}
+    paper_csv = folder / "paper_runs.csv"
+    paper_rows = run_sweep(list(dict.fromkeys(paper_specs.values())), paper_csv,
+                           backend=job["backend"], workers=job["workers"], progress=False)
+    paper_by_key = {r["key"]: r for r in paper_rows}
+    paper = {v: {s: float(paper_by_key[sp.key()]["rms_error_rad"])
+                 for (vv, s), sp in paper_specs.items() if vv == v}
+             for v in params if v != "tight"}
+    seconds["paper-scenario runs"] = time.perf_counter() - t0
+    return {"key": (c, g), "tuned": result, "tight_info": info, "params": params,
+            "test_rows": test_rows, "paper": paper, "seconds": seconds,
+            "test_csv": str(test_csv), "paper_csv": str(paper_csv)}
+
+
+def _merge_tables(out: Path, name: str, parts: Sequence[str]) -> None:
+    """``DIR/name``: the laws' own tables (``tune_<c>_<g>/name``) in one, for a reader who
+    wants every run of the study in one file (each law's table stays the resumable one);
+    written whole, then moved into place."""
+    from pumactl.sweep import ResultsWriter, read_results
+
+    tmp = out / f".{name}.part"
+    tmp.unlink(missing_ok=True)
+    writer = ResultsWriter(tmp)
+    seen: set[str] = set()
+    try:
+        for part in parts:
+            for row in read_results(part):
+                if row["key"] not in seen:
+                    seen.add(row["key"])
+                    writer.write(row)
+    finally:
+        writer.close()
+    os.replace(tmp, out / name)
+
 def _profile(out: Path, clock: _Clock, wall_s: float, tuned: Mapping[Any, Any]
              ) -> dict[str, Any]:
     """Where the time went: the stages' wall time and, for the tunes, the simulation time the
@@ -306,7 +456,7 @@ def _profile(out: Path, clock: _Clock, wall_s: float, tuned: Mapping[Any, Any]
                     n_runs += 1
                     sim_s += float(r.get("wall_s") or 0.0)
     stages = {k: round(v, 2) for k, v in clock.stages.items()}
-    tuning = clock.stages.get("tuning", 0.0)
+    tuning = clock.stages.get("tuning (summed over the laws)", 0.0)
     return {"wall_time_s": round(wall_s, 2), "stages_s": stages,
             "tuning_runs": n_runs, "tuning_simulation_s": round(sim_s, 2),
             "tuning_other_s": round(max(0.0, tuning - sim_s), 2),

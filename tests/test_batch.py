@@ -451,6 +451,7 @@ def test_a_batch_split_into_concurrent_parts_gives_the_rows_of_one_part(grid_row
                                                                          monkeypatch):
 
     specs, rows, _ = grid_rows
+    monkeypatch.setattr(lockstep, "MIN_PART_RUNS", 8)  # a grid of 23 runs is split
     assert len(lockstep._parts(len(specs), 2)) == lockstep.PARTS >= 2  # the grid is split
     assert len(lockstep._parts(len(specs), 1)) == 1
     assert same_rows(run_batch(specs, nthread=1), rows)  # one part
@@ -465,9 +466,27 @@ def test_a_batch_split_into_concurrent_parts_gives_the_rows_of_one_part(grid_row
     assert all(o.result is None for i, o in enumerate(kept) if i not in (0, 13, 19))
 
 
-def test_an_interrupt_during_a_split_batch_stops_every_part():
+def test_only_a_batch_mostly_on_batched_kernels_is_split(monkeypatch):
+    # two parts contend for the GIL when the runs' laws step per run in Python (torque laws)
+    n = lockstep.PARTS * lockstep.MIN_PART_RUNS
+    assert len(lockstep._parts(n, 2)) == lockstep.PARTS
+    assert len(lockstep._parts(n - 1, 2)) == 1  # too few runs per part
+    assert len(lockstep._parts(n, 1)) == 1  # one thread
+    assert len(lockstep._parts(2 * n, 2, n)) == lockstep.PARTS  # half on a batched kernel
+    assert len(lockstep._parts(2 * n + 1, 2, n)) == 1  # most on per-run kernels
+    calls = []
+    real = lockstep._parts
+    monkeypatch.setattr(lockstep, "_parts", lambda *a: calls.append(a) or real(*a))
+    cfg, runs = batch_inputs([RunSpec("smc", **TINY), RunSpec("pd", **TINY),
+                              RunSpec("pd", **TINY)])
+    simulate_batch(runs, cfg, nthread=1)
+    assert calls == [(3, 1, 2)]  # smc steps per run, pd in the batched kernel
+
+
+def test_an_interrupt_during_a_split_batch_stops_every_part(monkeypatch):
     import threading
 
+    monkeypatch.setattr(lockstep, "MIN_PART_RUNS", 16)  # 32 runs: two parts
     cfg, runs = batch_inputs([RunSpec("pd", duration_s=2.0, hold_s=0.0)] * 32)
     calls = []
 
@@ -494,6 +513,7 @@ def test_an_error_in_one_part_is_raised_once_the_other_parts_stopped(monkeypatch
         return real(self, progress)
 
     monkeypatch.setattr(lockstep._Lockstep, "run", run)
+    monkeypatch.setattr(lockstep, "MIN_PART_RUNS", 16)  # 32 runs: two parts
     specs = [RunSpec("pd", **TINY)] * 16 + [RunSpec("pid", **TINY)] * 16
     cfg, runs = batch_inputs(specs)
     with pytest.raises(RuntimeError, match="part failed"):

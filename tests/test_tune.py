@@ -233,3 +233,58 @@ def test_tune_has_a_default_folder_reports_degrees_and_says_when_the_defaults_wo
     assert not best["default_feasible"]
     assert f"objective (mean RMS error) {deg} (defaults: infeasible); feasible: NO" in out
     assert "no trial beat the defaults (trial 0): the defaults are reported" in out
+
+
+def _sans_timing(x):
+    if isinstance(x, dict):
+        return {k: _sans_timing(v) for k, v in x.items()
+                if k not in ("wall_time_s", "profile", "compute_us_per_step")}
+    if isinstance(x, list):
+        return [_sans_timing(v) for v in x]
+    return x
+
+
+def test_a_study_run_law_by_law_in_processes_equals_one_run_in_this_process(tmp_path):
+    # the batch backend on two cores runs the laws two at a time in pool processes, one
+    # thread each; workers=1 runs them one after the other here: the same study, number for
+    # number, and DIR/test_runs.csv holds every law's test runs
+    kw = dict(trials=3, test_size=4, duration_s=0.3, hold_s=0.1, train="random:2",
+              controllers=("pd", "smc", "flc"), backend="batch")
+    pooled = study(tmp_path / "pool", workers=2, **kw)
+    here = study(tmp_path / "here", workers=1, **kw)
+    assert _sans_timing(pooled) == _sans_timing(here)
+    assert "tuning, test and paper-scenario runs" in pooled["profile"]["stages_s"]
+    for d in ("pool", "here"):
+        with open(tmp_path / d / "test_runs.csv", newline="") as fh:
+            rows = list(csv.DictReader(fh))
+        assert sorted({r["controller"] for r in rows}) == ["flc", "pd", "smc"]
+        per_law = sum(len((tmp_path / d / f"tune_{c}_groups" / "test_runs.csv").read_text()
+                          .splitlines()) - 1 for c in ("pd", "smc", "flc"))
+        assert len(rows) == per_law <= 3 * 3 * 4  # default, tuned, tight (equal ones once)
+
+
+def test_a_killed_pooled_study_leaves_no_process_and_resumes_to_the_same_study(tmp_path):
+    from conftest import wait_gone
+
+    def cmd(out):
+        return [sys.executable, "-m", "pumactl", "study", "--out", str(out), "--trials", "6",
+                "--test-size", "4", "--train", "random:2", "--duration", "0.3", "--hold",
+                "0.1", "--controllers", "pd,smc,flc", "--workers", "2"]
+
+    subprocess.run(cmd(tmp_path / "ref"), check=True, capture_output=True, timeout=300)
+    killed = tmp_path / "killed"
+    proc = subprocess.Popen(cmd(killed), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            start_new_session=True)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline:  # kill once a law's tune has runs in its table
+        if any(p.read_text().count("\n") > 4 for p in killed.glob("tune_*/runs.csv")):
+            break
+        time.sleep(0.05)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait(timeout=30)
+    assert wait_gone(proc.pid, 20) == []  # the pool's processes end with the study
+    assert not (killed / "study.json").exists()  # it really was interrupted
+    subprocess.run(cmd(killed), check=True, capture_output=True, timeout=300)
+    a = json.loads((tmp_path / "ref" / "study.json").read_text())
+    b = json.loads((killed / "study.json").read_text())
+    assert _sans_timing(a) == _sans_timing(b)

@@ -427,7 +427,7 @@ def simulate_batch(runs: Sequence[BatchRun], config: RunConfig | None = None, *,
                          "available: run fewer at once (run_batch's max_batch) or shorter runs")
     if not isinstance(plant_dynamics, (bool, np.bool_)):
         raise ValueError(f"plant_dynamics must be True or False, got {plant_dynamics!r}")
-    parts = _parts(len(runs), n_thr)
+    parts = _parts(len(runs), n_thr, sum(kernel_key(r.law) is not None for r in runs))
     # MuJoCo's warnings (a diverging plant) are collected, not printed or appended to
     # ./MUJOCO_LOG.TXT; the handler is process-global, so it is set once for all parts
     with mujoco_warnings_collected():
@@ -438,22 +438,32 @@ def simulate_batch(runs: Sequence[BatchRun], config: RunConfig | None = None, *,
 
 
 PARTS = 2
-"""A batch of at least :data:`MIN_PART_RUNS` runs per part on two or more threads is split
-into this many parts, stepped concurrently from as many Python threads: ``mujoco.batch``
-releases the GIL while it steps, so one part's physics runs while another part's Python
-(the laws, the torque, the metrics) does, instead of the cores idling through it (measured
-on 2 cores: 3.4 → 2.5 µs per PD robot-step for 256 runs). Each part gets ``nthread //
-PARTS`` MuJoCo threads. A run's numbers never depend on its batch neighbours, so they do not
-depend on the split either (tested)."""
-MIN_PART_RUNS = 8
+"""A batch whose runs are mostly on a batched law kernel, at least :data:`MIN_PART_RUNS` of
+them per part, on two or more threads, is split into this many parts, stepped concurrently
+from as many Python threads: ``mujoco.batch`` releases the GIL while it steps, so one part's
+physics runs while another part's Python (the laws, the torque, the metrics) does, instead of
+the cores idling through it (measured on 2 cores: 3.4 → 2.5 µs per PD robot-step for 256
+runs). Each part gets ``nthread // PARTS`` MuJoCo threads. A run's numbers never depend on its
+batch neighbours, so they do not depend on the split either (tested)."""
+MIN_PART_RUNS = 32
+"""Fewest batched-kernel runs per part for a split to pay. Measured on the 2-core machine
+(6 s runs, puma hardware, wall time per run, one thread against two parts): pd 16 runs
+0.045 → 0.071 s, 32 runs 0.038 → 0.035–0.038 s, 64 runs 0.036 → 0.026 s; flc 16 runs
+0.047 → 0.063 s, 32 runs 0.039 → 0.049 s. Runs on a per-run kernel (a torque law, a user law
+without a batched kernel) hold the GIL through their Python step, so two parts only contend
+for it (smc, 64 runs: 0.074 → 0.095 s; adaptive, 16 runs: 0.136 → 0.178 s): a batch with
+fewer batched-kernel runs than per-run ones is never split."""
 
 
 class _Cancelled(Exception):
     """A part was told to stop (another part failed or the caller was interrupted)."""
 
 
-def _parts(n: int, nthread: int) -> list[NDArray[np.intp]]:
-    if nthread < 2 or n < PARTS * MIN_PART_RUNS:
+def _parts(n: int, nthread: int, n_batched: int | None = None) -> list[NDArray[np.intp]]:
+    """The parts of a batch of ``n`` runs, ``n_batched`` of them (default all) on a batched
+    law kernel (see :data:`PARTS`)."""
+    n_batched = n if n_batched is None else n_batched
+    if nthread < 2 or n_batched < PARTS * MIN_PART_RUNS or 2 * n_batched < n:
         return [np.arange(n)]
     return [a for a in np.array_split(np.arange(n), PARTS)]
 
