@@ -110,6 +110,14 @@ class Reference(ABC):
         """The configuration held after ``duration_s`` [rad]."""
         return self.sample([self.duration_s])[0][0]
 
+    @property
+    def grasp_s(self) -> tuple[float, float] | None:
+        """``(t_grasp, t_release)`` [s] if the motion grasps a payload and releases it (a
+        pick-and-place: :func:`pick_and_place`), else ``None``. A scenario with
+        ``payload_at_grasp`` carries its payload on the plant only over ``[t_grasp,
+        t_release)`` (see :class:`~pumactl.scenarios.Scenario`)."""
+        return None
+
     def describe(self) -> str:
         """One line for humans."""
         return f"{self.kind} reference, {self.duration_s:g} s"
@@ -471,6 +479,9 @@ class CartesianPolyline(CartesianReference):
         tool_m: tool point in the flange frame [m] whose pose is given; default the flange.
         branch: the IK branch (:func:`pumactl.kinematics.parse_branch`); default ``qn``'s.
         label: a name for tables (``"line"``, ``"square"``, ``"pick-and-place"``).
+        grasp: ``(t_grasp, t_release)`` [s], ``0 ≤ t_grasp < t_release ≤ duration_s``: the
+            path picks a payload up at ``t_grasp`` and puts it down at ``t_release``
+            (:attr:`grasp_s`; :func:`pick_and_place` sets it); default ``None``, no grasp.
     """
 
     poses: tuple
@@ -478,6 +489,7 @@ class CartesianPolyline(CartesianReference):
     tool_m: tuple[float, ...] = (0.0, 0.0, 0.0)
     branch: str = "luf"
     label: str = "line"
+    grasp: tuple[float, float] | None = None
     kind: ClassVar[str] = "cartesian"
 
     def __post_init__(self) -> None:
@@ -492,6 +504,8 @@ class CartesianPolyline(CartesianReference):
                              f"got {short_repr(self.durations_s)}")
         object.__setattr__(self, "poses", tuple(tuple(map(tuple, p)) for p in arr.tolist()))
         object.__setattr__(self, "durations_s", tuple(dur.tolist()))
+        if self.grasp is not None:
+            object.__setattr__(self, "grasp", _grasp_window(self.grasp, float(dur.sum())))
         object.__setattr__(self, "_arr", (arr, np.r_[0.0, np.cumsum(dur)],
                                           [_slerp_terms(arr[i, :3, :3], arr[i + 1, :3, :3])
                                            for i in range(len(arr) - 1)]))
@@ -500,6 +514,10 @@ class CartesianPolyline(CartesianReference):
     @property
     def duration_s(self) -> float:
         return float(sum(self.durations_s))
+
+    @property
+    def grasp_s(self) -> tuple[float, float] | None:
+        return self.grasp
 
     def task(self, time_s: ArrayLike) -> tuple[NDArray, NDArray, NDArray]:
         t = _times(time_s)
@@ -521,10 +539,13 @@ class CartesianPolyline(CartesianReference):
         return out, twist, dtwist
 
     def to_dict(self) -> dict[str, Any]:
-        return {"kind": self.kind, "label": self.label,
-                "poses": [[list(r) for r in p] for p in self.poses],
-                "durations_s": list(self.durations_s), "tool_m": list(self.tool_m),
-                "branch": self.branch}
+        out = {"kind": self.kind, "label": self.label,
+               "poses": [[list(r) for r in p] for p in self.poses],
+               "durations_s": list(self.durations_s), "tool_m": list(self.tool_m),
+               "branch": self.branch}
+        if self.grasp is not None:  # only then: a path without a grasp reads as before
+            out["grasp"] = list(self.grasp)
+        return out
 
     def describe(self) -> str:
         return (f"{self.label}: {len(self.poses) - 1} straight segments, {self.duration_s:g} s, "
@@ -534,7 +555,22 @@ class CartesianPolyline(CartesianReference):
         return isinstance(other, CartesianPolyline) and self.to_dict() == other.to_dict()
 
     def __hash__(self) -> int:
-        return hash((self.kind, self.poses, self.durations_s, self.tool_m, self.branch))
+        return hash((self.kind, self.poses, self.durations_s, self.tool_m, self.branch,
+                     self.grasp))
+
+
+def _grasp_window(value: Any, duration_s: float) -> tuple[float, float]:
+    """``grasp`` checked: two finite times ``0 ≤ t_grasp < t_release ≤ duration_s`` [s]."""
+    try:
+        t = np.array(value, dtype=np.float64).reshape(-1)
+    except (TypeError, ValueError):
+        t = np.array([])
+    if t.shape != (2,) or not np.all(np.isfinite(t)) or not (
+            0.0 <= t[0] < t[1] <= duration_s + 1e-12):
+        raise ValueError(f"grasp must be (t_grasp, t_release) [s] with 0 <= t_grasp < "
+                         f"t_release <= the path's duration {duration_s:g} s, got "
+                         f"{short_repr(value)}")
+    return float(t[0]), float(t[1])
 
 
 @dataclass(frozen=True, eq=False)
@@ -835,17 +871,25 @@ def pick_and_place(*, tool_m: ArrayLike | None = None, branch: str = DEFAULT_PAT
              _pose_at(place + up, rot_place)]
     durations = [move_s, vertical_s, dwell_s, vertical_s, move_s, vertical_s, dwell_s,
                  vertical_s]
+    starts = np.r_[0.0, np.cumsum(durations)]
+    grasp = (float(starts[2] + dwell_s / 2), float(starts[6] + dwell_s / 2))
     return CartesianPolyline(poses=poses, durations_s=durations,
                              tool_m=tuple(kin.tool_offset(tool_m)), branch=branch,
-                             label="pick-and-place")
+                             label="pick-and-place", grasp=grasp)
 
 
-def grasp_time_s(task: CartesianPolyline) -> tuple[float, float]:
-    """``(t_grasp, t_release)`` [s] of :func:`pick_and_place`: the middle of its two
-    dwells."""
-    starts = np.r_[0.0, np.cumsum(task.durations_s)]
-    return (float(starts[2] + task.durations_s[2] / 2),
-            float(starts[6] + task.durations_s[6] / 2))
+def grasp_time_s(task: Reference) -> tuple[float, float]:
+    """``(t_grasp, t_release)`` [s] of a reference that grasps (:attr:`Reference.grasp_s`);
+    for :func:`pick_and_place` the middle of its two dwells (2.45 s and 5.85 s by default).
+
+    Raises:
+        ValueError: the reference does not grasp (naming it).
+    """
+    if not isinstance(task, Reference) or task.grasp_s is None:
+        what = task.describe() if isinstance(task, Reference) else type(task).__name__
+        raise ValueError(f"task must be a reference that grasps (e.g. pick_and_place()), got "
+                         f"{what}")
+    return task.grasp_s
 
 
 CIRCLE_AT_SPEED_MM_S: float = 500.0

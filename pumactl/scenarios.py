@@ -162,6 +162,14 @@ class Scenario:
         disturbance: torques added to the plant through ``qfrc_applied``.
         plant_friction: the plant has the borrowed joint friction.
         nominal_friction: the controller's nominal model has it too.
+        payload_at_grasp: the payload is on the plant only while the run's reference holds
+            it: from its ``t_grasp`` to its ``t_release``
+            (:attr:`~pumactl.references.Reference.grasp_s`, e.g.
+            :func:`~pumactl.references.pick_and_place`), a massless body at the same place
+            before and after; never on the nominal model, so the controller does not know
+            (as the paper's payload). Needs a payload, and a reference that grasps when the
+            run is set up (:func:`pumactl.sim.setup.prepare` says which is missing).
+            ``False`` (default): the payload is there for the whole run.
     """
 
     name: str
@@ -170,6 +178,7 @@ class Scenario:
     disturbance: Disturbance = field(default_factory=Disturbance)
     plant_friction: bool = False
     nominal_friction: bool = False
+    payload_at_grasp: bool = False
 
     def __post_init__(self) -> None:
         for name in ("name", "description"):
@@ -180,16 +189,30 @@ class Scenario:
         if not isinstance(self.disturbance, Disturbance):
             raise ValueError(f"disturbance must be a Disturbance (e.g. ConstantDisturbance), "
                              f"got {self.disturbance!r}")
-        for name in ("plant_friction", "nominal_friction"):
+        for name in ("plant_friction", "nominal_friction", "payload_at_grasp"):
             if not isinstance(getattr(self, name), (bool, np.bool_)):
                 raise ValueError(f"{name} must be True or False, got {getattr(self, name)!r}")
+        if self.payload_at_grasp and (self.payload is None or self.payload.mass_kg == 0.0):
+            raise ValueError(f"scenario {self.name!r}: payload_at_grasp needs a payload of "
+                             f"mass > 0 kg to grasp, got payload={self.payload!r}")
 
     def plant_model(self, *, scene: bool = True, visual: bool = True,
                     payload_body: bool = False):
         """A fresh plant ``MjModel`` for this scenario (``visual``, ``payload_body``: see
-        :func:`~pumactl.model.load_model`)."""
+        :func:`~pumactl.model.load_model`), carrying the payload (with
+        ``payload_at_grasp``: the plant while it is held; :meth:`released_plant_model` the
+        one before and after)."""
         return load_model(scene=scene, friction=self.plant_friction, payload=self.payload,
                           visual=visual, payload_body=payload_body)
+
+    def released_plant_model(self, *, scene: bool = True, visual: bool = True):
+        """The plant when the payload is not held: :meth:`plant_model` with a massless
+        payload body at the payload's place, so both give ``MjData`` one layout (with
+        ``visual=False``: the held payload's visual block is a geom the massless body
+        lacks)."""
+        where = (0.0, 0.0, 0.1) if self.payload is None else tuple(self.payload.pos_m)
+        return load_model(scene=scene, friction=self.plant_friction,
+                          payload=Payload(0.0, where), visual=visual, payload_body=True)
 
     def nominal_model(self, *, shared: bool = False):
         """A fresh nominal ``MjModel``: no payload, friction as ``nominal_friction``.
@@ -209,6 +232,8 @@ class Scenario:
             "disturbance": self.disturbance.describe(),
             "plant_friction": self.plant_friction,
             "nominal_friction": self.nominal_friction,
+            # only when set: every other scenario's description reads as before
+            **({"payload_at_grasp": True} if self.payload_at_grasp else {}),
         }
 
 

@@ -169,7 +169,12 @@ class LiveLoop:
         self._payload_geoms = np.flatnonzero(self.model.geom_bodyid == bid)
 
         self.model.geom_rgba[self._payload_geoms] = PAYLOAD_RGBA
-        self.payload_on = scen.payload is not None
+        self.grasp = self.setup.grasp_steps
+        """``(k_grasp, k_release)`` of a ``payload_at_grasp`` scenario
+        (:func:`~pumactl.sim.setup.grasp_steps`): the payload comes on before physics step
+        ``k_grasp`` and off before ``k_release``, as in the serial loop; ``P`` still
+        toggles it in between. ``None``: the payload is as ``P`` leaves it."""
+        self.payload_on = scen.payload is not None and self.grasp is None
         self.n_steps = cfg.n_steps
         self.time_s = self.setup.time_s
         self.q0, self.qf = cfg.q0_rad, cfg.qf_rad
@@ -186,7 +191,11 @@ class LiveLoop:
     # ---------------------------------------------------------------- switches
 
     def restart(self) -> None:
-        """Back to ``q0`` at rest, time 0, controller state reset, the logs cleared."""
+        """Back to ``q0`` at rest, time 0, controller state reset, the logs cleared (a
+        payload held at the grasp is let go: it is picked up again at ``t_grasp``)."""
+        if self.grasp is not None and self.payload_on:
+            self.payload_on = False
+            self._apply_payload()
         mujoco.mj_resetData(self.model, self.data)
         self.data.qpos[self.qadr] = self.q0
         mujoco.mj_forward(self.model, self.data)
@@ -264,10 +273,14 @@ class LiveLoop:
         m, d = self.model, self.data
         run, state, tau = self.control.run, self._state, self.tau
         n_steps, every = self.n_steps, self.control_every
+        grasp = self.grasp
         for _ in range(n):
             if self.diverged:
                 return
             k = self.k
+            if grasp is not None and k in grasp:  # grasp or release before this step
+                self.payload_on = k == grasp[0]
+                self._apply_payload()
             state[0] = d.qpos[self.qadr]
             state[1] = d.qvel[self.dofs]
             i = min(k, n_steps)  # after the run: the reference holds qf

@@ -115,6 +115,11 @@ class BatchRun:
         scenario: the scenario description reported there.
         noise_seed: this run's sensor-noise seed (``None``: the config's profile's), so runs
             that differ only in their noise seed share one batch.
+        plant_events: ``((k, model), ...)``, increasing ``k``: from physics step ``k`` on,
+            the run steps ``model`` instead of ``plant`` (one ``MjData`` layout with it):
+            a payload held between grasp and release, as
+            :attr:`~pumactl.sim.setup.Setup.plant_events` gives it. The batch switches the
+            run's model (``set_models``) between two steps, as the serial loop does.
     """
 
     plant: mujoco.MjModel
@@ -124,6 +129,7 @@ class BatchRun:
     controller: str = ""
     scenario: dict[str, Any] = field(default_factory=dict)
     noise_seed: int | None = None
+    plant_events: tuple[tuple[int, mujoco.MjModel], ...] = ()
 
 
 @dataclass
@@ -346,6 +352,7 @@ def _check_run_inputs(runs: Sequence[BatchRun], cfg: RunConfig) -> None:
                 f"runs[{i}]: plant timestep {r.plant.opt.timestep:g} s differs from the "
                 f"batch's dt_s = {cfg.dt_s:g} s; runs of different timesteps cannot share a "
                 "batch (run them in separate batches)")
+        _check_events(i, r, cfg)
         m0 = runs[0].nominal
         if not (np.array_equal(r.nominal.M_rowadr, m0.M_rowadr)
                 and np.array_equal(r.nominal.M_colind, m0.M_colind)):
@@ -364,6 +371,28 @@ def _check_run_inputs(runs: Sequence[BatchRun], cfg: RunConfig) -> None:
             if d.shape != (n_rows, 6) or not np.all(np.isfinite(d)):
                 raise ValueError(f"runs[{i}]: disturbance must be finite with shape "
                                  f"({n_rows}, 6), got {d.shape}")
+
+
+def _check_events(i: int, r: BatchRun, cfg: RunConfig) -> None:
+    """``runs[i].plant_events``: (step, model) pairs, steps increasing in ``1..n_steps``,
+    models of the plant's ``MjData`` layout and timestep."""
+    last = 0
+    for j, ev in enumerate(r.plant_events):
+        ok = (isinstance(ev, tuple) and len(ev) == 2
+              and isinstance(ev[0], (int, np.integer)) and not isinstance(ev[0], bool)
+              and isinstance(ev[1], mujoco.MjModel))
+        if not ok:
+            raise ValueError(f"runs[{i}].plant_events[{j}] must be (step, MjModel), got "
+                             f"{ev!r}")
+        k, model = int(ev[0]), ev[1]
+        if not last < k <= cfg.n_steps:
+            raise ValueError(f"runs[{i}].plant_events[{j}]: step {k} must be in "
+                             f"{last + 1}..{cfg.n_steps} (increasing, after step 0)")
+        if data_layout(model) != data_layout(r.plant) or model.opt.timestep != cfg.dt_s:
+            raise ValueError(f"runs[{i}].plant_events[{j}]: the model at step {k} must "
+                             f"give MjData the plant's layout and have dt_s = {cfg.dt_s:g} s "
+                             "(build both as pumactl.sim.setup.grasp_plants does)")
+        last = k
 
 
 def resolve_nthread(nthread: int | None) -> int:
@@ -596,6 +625,7 @@ class _Lockstep:
         # A torque law's run needs neither: its law asks its own nominal model.
         torque_pos = {p for p, _ in self.torque_laws}
         own = [bool(plant_dynamics and cfg.hardware.is_ideal and p not in torque_pos
+                    and not runs[i].plant_events  # its plant changes mid-run
                     and _same_dynamics(runs[i].plant, runs[i].nominal, self._probe_cache))
                for p, i in enumerate(self.order)]
         positions = list(range(n))
@@ -754,6 +784,7 @@ class _Lockstep:
             for s, c in zip(plants, plant_ctrl, strict=True):
                 c[...] = tau[s.ix]
 
+        switches = self._switches()
         total_blocks = (n_rows + CHECK_EVERY - 1) // CHECK_EVERY
         # a diverging run's NaNs must not warn per step (MuJoCo's own warnings are collected
         # by simulate_batch around every part)
@@ -779,6 +810,9 @@ class _Lockstep:
                         break  # the last sample: logged, never applied
                     for sims, local, rows_d in varying:
                         sims.batch.bind("qfrc_applied")[local] = rows_d[k]
+                    if switches and k in switches:  # a plant changes (payload grasped)
+                        for s, models in switches[k]:
+                            s.batch.set_models(models)
                     for s in plants:
                         try:
                             s.batch.step(s.ids, 1, s.stage)
@@ -826,6 +860,28 @@ class _Lockstep:
                 self.runs[p], j, k_state, k_meas, k_cmd, tau_log[:, p], time_s, q_d, qd_d,
                 qdd_d, self.signal_logs.get(p))
         return outcomes
+
+    def _switches(self) -> dict[int, list[tuple[_Sims, list[mujoco.MjModel]]]]:
+        """The runs' ``plant_events`` as, per step ``k``, the plant batches whose models
+        change before step ``k`` and the model of each of their simulations from then on."""
+        steps = sorted({int(k) for r in self.runs for k, _ in r.plant_events})
+        out: dict[int, list[tuple[_Sims, list[mujoco.MjModel]]]] = {}
+        for sims in self.plants:
+            runs = [self.runs[int(p)] for p in sims.global_ix]
+            if not any(r.plant_events for r in runs):
+                continue
+            for k in steps:
+                if not any(int(e) == k for r in runs for e, _ in r.plant_events):
+                    continue
+                models = []
+                for r in runs:
+                    now = r.plant
+                    for e, model in r.plant_events:
+                        if int(e) <= k:
+                            now = model
+                    models.append(now)
+                out.setdefault(k, []).append((sims, models))
+        return out
 
     def _per_joint(self, sum_e2: NDArray, max_abs: NDArray, iae: NDArray, sum_ss: NDArray,
                    final_e: NDArray, tau_log: NDArray, limit: NDArray | None,

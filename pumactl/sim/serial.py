@@ -156,7 +156,7 @@ def _simulate(setup: Setup, data: mujoco.MjData, model: NominalModel, law: Torqu
             log_cmd = np.empty((n_steps + 1, 6))
         run_loop(setup.plant, data, control, state, log_tau, log_cmd, meas,
                  setup.disturbance if setup.has_disturbance else None, n_steps,
-                 cfg.control_every, time_s, progress)
+                 cfg.control_every, time_s, progress, events=setup.plant_events)
         if meas is not None:
             extra_logs = {"tau_cmd": log_cmd, "q_meas": np.ascontiguousarray(meas[:, 0]),
                           "qd_meas": np.ascontiguousarray(meas[:, 1])}
@@ -203,7 +203,8 @@ def run_loop(plant: mujoco.MjModel, data: mujoco.MjData, control: ControlStep,
              log_cmd: NDArray[np.float64] | None, meas: NDArray[np.float64] | None,
              dist: NDArray[np.float64] | None, n_steps: int, control_every: int,
              time_s: NDArray[np.float64],
-             progress: Callable[[int, int], None] | None) -> None:
+             progress: Callable[[int, int], None] | None, *,
+             events: tuple[tuple[int, mujoco.MjModel], ...] = ()) -> None:
     """The serial step loop: fill ``state``, ``log_tau`` (and on hardware ``meas``,
     ``log_cmd``) in place.
 
@@ -227,6 +228,10 @@ def run_loop(plant: mujoco.MjModel, data: mujoco.MjData, control: ControlStep,
         control_every: control period in physics steps.
         time_s: (n+1,) sample times [s] (for error messages).
         progress: ``progress(done, total)`` every 500 steps, or ``None``.
+        events: ``((k, model), ...)``, increasing ``k``: from physics step ``k`` on, step
+            ``model`` (same ``MjData`` layout) instead of ``plant`` — the payload held
+            between grasp and release (:attr:`~pumactl.sim.setup.Setup.plant_events`). A
+            block with a switch is stepped in two pieces; without events nothing changes.
 
     Raises:
         SimulationDiverged: see :func:`check_block`.
@@ -238,20 +243,24 @@ def run_loop(plant: mujoco.MjModel, data: mujoco.MjData, control: ControlStep,
     step = mujoco.mj_step
     has_dist = dist is not None
     every_step = control_every == 1
+    switches = [(int(k), model) for k, model in events]
     for lo in range(0, n_steps, CHECK_EVERY):
         hi = min(lo + CHECK_EVERY, n_steps)
-        for k, s_row, tau_row in zip(range(lo, hi), state[lo:hi], log_tau[lo:hi],
-                                     strict=True):
-            s_row[...] = p_state
-            if every_step or k % control_every == 0:
-                run(k, s_row, ctrl)
-            tau_row[...] = ctrl
-            if logs_hw:
-                meas[k] = m
-                log_cmd[k] = cmd
-            if has_dist:
-                applied[...] = dist[k]
-            step(plant, data)
+        pieces = ((lo, hi, plant),) if not switches else _pieces(lo, hi, plant, switches)
+        for a, b, model in pieces:
+            plant = model  # the model the data is stepped with from step a on
+            for k, s_row, tau_row in zip(range(a, b), state[a:b], log_tau[a:b],
+                                         strict=True):
+                s_row[...] = p_state
+                if every_step or k % control_every == 0:
+                    run(k, s_row, ctrl)
+                tau_row[...] = ctrl
+                if logs_hw:
+                    meas[k] = m
+                    log_cmd[k] = cmd
+                if has_dist:
+                    applied[...] = dist[k]
+                step(plant, data)
         if hi - lo == CHECK_EVERY:
             check_block(data, state, lo, hi, time_s)
             if progress is not None and hi % 500 == 0:
@@ -266,3 +275,21 @@ def run_loop(plant: mujoco.MjModel, data: mujoco.MjData, control: ControlStep,
         meas[k] = m
         log_cmd[k] = cmd
     check_block(data, state, max(0, n_steps - CHECK_EVERY), n_steps + 1, time_s)
+
+
+def _pieces(lo: int, hi: int, plant: mujoco.MjModel,
+            switches: list[tuple[int, mujoco.MjModel]]
+            ) -> list[tuple[int, int, mujoco.MjModel]]:
+    """Steps ``lo..hi-1`` as ``(a, b, model)`` pieces: ``plant`` (the model stepped at
+    ``lo``) until the next switch ``(k, model)`` in the block, then that model; the
+    switches reached are popped from the front of ``switches``."""
+    out = []
+    a = lo
+    while switches and switches[0][0] < hi:
+        k, model = switches.pop(0)
+        k = max(k, lo)
+        if k > a:
+            out.append((a, k, plant))
+        a, plant = k, model
+    out.append((a, hi, plant))
+    return out

@@ -3,6 +3,16 @@ read-only by :func:`shared_plant`), the reference (:func:`reference`, cached by
 :func:`reference_of`) and the scenario's disturbance torques (:func:`disturbance_torques`);
 :func:`prepare` gathers them (and the nominal model) for every loop.
 
+**A payload held between grasp and release** (a scenario with ``payload_at_grasp`` on a
+reference that grasps, e.g. the pick-and-place): the plant changes mid-run. The run steps
+the *released* plant (a massless payload body at the payload's place) until ``t_grasp``,
+the plant carrying the payload from the first sample at or after ``t_grasp`` to the first
+at or after ``t_release``, then the released one again (:func:`grasp_steps`). The two are
+separately compiled models of one ``MjData`` layout (no geoms), so a loop switches the
+model it steps its data with between two physics steps (:attr:`Setup.plant_events`); the
+state carries over untouched and every derived constant (subtree masses and the like) is
+the compiler's. The nominal model never changes: the controller is not told.
+
 The reference is ``jtraj(q0, qf)`` over ``duration_s`` (a quintic with zero boundary velocity
 and acceleration), or the run's :class:`~pumactl.references.Reference`, then ``qf`` held for
 ``hold_s``."""
@@ -10,6 +20,7 @@ and acceleration), or the run's :class:`~pumactl.references.Reference`, then ``q
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -122,7 +133,49 @@ def shared_plant(scen: Scenario, cfg: RunConfig) -> mujoco.MjModel:
     return plant
 
 
-_PLANTS: dict[tuple, mujoco.MjModel] = {}
+_PLANTS: dict[tuple, Any] = {}
+
+
+def grasp_steps(scen: Scenario, cfg: RunConfig) -> tuple[int, int] | None:
+    """``(k_grasp, k_release)``: the physics steps over which a ``payload_at_grasp``
+    scenario's payload is on the plant, ``k_grasp ≤ k < k_release`` (step ``k`` integrates
+    ``[t_k, t_k+1)``; ``k_grasp`` is the first sample at or after the reference's
+    ``t_grasp``, ``k_release`` the first at or after its ``t_release``); ``None`` for any
+    other scenario (the payload, if any, is there all along).
+
+    Raises:
+        ValueError: ``payload_at_grasp`` on a run whose reference does not grasp (names the
+            scenario, the reference and what is expected).
+    """
+    if not scen.payload_at_grasp:
+        return None
+    ref = cfg.reference
+    window = None if ref is None else ref.grasp_s
+    if window is None:
+        what = "the paper's jtraj(q0, qf)" if ref is None else ref.describe()
+        raise ValueError(
+            f"scenario {scen.name!r} holds its payload from the grasp to the release "
+            f"(payload_at_grasp), so the reference must grasp (Reference.grasp_s, e.g. "
+            f"references.pick_and_place(); CLI --path pick-and-place), got {what}")
+    time_s = cfg.time_s
+    k0, k1 = (int(np.searchsorted(time_s, t - 1e-9)) for t in window)
+    return k0, max(k1, k0 + 1)
+
+
+def grasp_plants(scen: Scenario, cfg: RunConfig) -> tuple[mujoco.MjModel, mujoco.MjModel]:
+    """``(released, held)``: the plant of a ``payload_at_grasp`` run without and with its
+    payload (:meth:`~pumactl.scenarios.Scenario.released_plant_model`,
+    :meth:`~pumactl.scenarios.Scenario.plant_model`; no geoms, so both give ``MjData`` one
+    layout), made as :func:`plant_model`, cached and shared **read-only**."""
+    limit = cfg.hardware.torque_limit_nm
+    key = ("grasp", type(scen), scen.plant_friction, scen.payload, cfg.dt_s,
+           None if limit is None else tuple(limit.tolist()))
+    hit = _PLANTS.get(key)
+    if hit is None:
+        released = configure_plant(scen.released_plant_model(scene=False, visual=False), cfg)
+        held = configure_plant(scen.plant_model(scene=False, visual=False), cfg)
+        hit = remember(_PLANTS, key, (released, held), 64)
+    return hit
 
 
 def disturbance_torques(scen: Scenario, time_s: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -158,6 +211,13 @@ class Setup:
         ref_rows, qdd_rows: ``ref`` and ``qdd_ref`` as lists of their rows
             (:func:`reference_rows`: cheaper to index per step).
         disturbance: (N+1, 6) the scenario's disturbance torque [N·m] on the grid.
+        grasp_steps: ``(k_grasp, k_release)`` of a ``payload_at_grasp`` run
+            (:func:`grasp_steps`), else ``None``.
+        plant_events: ``((k, model), ...)``, increasing ``k``: from physics step ``k`` on, the
+            loop steps ``model`` instead of :attr:`plant` (the held and the released plant
+            of :func:`grasp_plants`); empty for a run whose plant never changes, and when
+            :func:`prepare` was given the plant (its owner applies :attr:`grasp_steps`
+            itself, as the viewer does).
     """
 
     scenario: Scenario
@@ -173,6 +233,8 @@ class Setup:
     disturbance: NDArray[np.float64]
     ref_rows: list
     qdd_rows: list
+    grasp_steps: tuple[int, int] | None = None
+    plant_events: tuple[tuple[int, mujoco.MjModel], ...] = ()
 
     @property
     def has_disturbance(self) -> bool:
@@ -188,15 +250,22 @@ def prepare(scenario: Scenario, config: RunConfig, *, plant: mujoco.MjModel | No
         scenario: the scenario (plant payload and friction, disturbance, nominal friction).
         config: timing, start and goal, hardware.
         plant: the plant to step instead of :func:`shared_plant`'s (the viewer's scene
-            model, the lockstep loop's lean one); it must have ``config``'s timestep.
+            model, the lockstep loop's lean one); it must have ``config``'s timestep. For
+            a ``payload_at_grasp`` run the default is :func:`grasp_plants`' released plant
+            with the switches to the held one and back in ``plant_events``.
         nominal: the controller's model instead of the scenario's nominal model (a sweep's
             mass error).
 
     Raises:
         ValueError: a plant of another timestep, a nominal model that is not 6-dof, a bad
-            disturbance (named).
+            disturbance (named), ``payload_at_grasp`` without a reference that grasps.
     """
-    if plant is None:
+    steps = grasp_steps(scenario, config)
+    events: tuple[tuple[int, mujoco.MjModel], ...] = ()
+    if plant is None and steps is not None:
+        plant, held = grasp_plants(scenario, config)
+        events = ((steps[0], held), (steps[1], plant))
+    elif plant is None:
         plant = shared_plant(scenario, config)
     elif plant.opt.timestep != config.dt_s:
         raise ValueError(f"plant timestep {plant.opt.timestep:g} s differs from the run's "
@@ -213,4 +282,4 @@ def prepare(scenario: Scenario, config: RunConfig, *, plant: mujoco.MjModel | No
     dist = np.ascontiguousarray(disturbance_torques(scenario, time_s), dtype=np.float64)
     ref_rows, qdd_rows = reference_rows(config, time_s)
     return Setup(scenario, config, plant, nominal, time_s, q_d, qd_d, qdd_d, ref, qdd_ref,
-                 dist, ref_rows, qdd_rows)
+                 dist, ref_rows, qdd_rows, grasp_steps=steps, plant_events=events)
