@@ -254,6 +254,9 @@ def _xyz(text: str) -> list[float]:
 
 PAYLOAD_KG_MAX = 50.0
 """Largest --payload-kg accepted [kg] (the PUMA 560 is rated for 2.5 kg; the paper uses 6)."""
+PAYLOAD_AT = ("always", "grasp")
+"""What --payload-at takes: the payload on the plant for the whole run, or only between the
+reference's grasp and release (:attr:`pumactl.scenarios.Scenario.payload_at_grasp`)."""
 DISTURBANCE_SCALE_MAX = 5.0
 """Largest --disturbance-scale accepted (50 × the paper's tau_d)."""
 
@@ -266,6 +269,10 @@ def _add_scenario_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--payload-pos", type=_xyz, metavar="X,Y,Z",
                    help="payload position in the link-6 frame [m] (default the paper's "
                         "0,0,0.1)")
+    g.add_argument("--payload-at", choices=PAYLOAD_AT, metavar="WHEN",
+                   help="when the plant carries the payload: always, or grasp (from the "
+                        "path's grasp to its release; --path pick-and-place). Default: grasp "
+                        "on a path that grasps, else always")
     g.add_argument("--disturbance-scale", type=float, metavar="F",
                    help="constant joint torque instead of the scenario's disturbance, as a "
                         "fraction of the move's peak torque, 0..5 (0.1 is the paper's tau_d)")
@@ -316,7 +323,7 @@ def _scenario(args: argparse.Namespace, name: str) -> Any:
     pos = getattr(args, "payload_pos", None)
     scale = getattr(args, "disturbance_scale", None)
     if mass is None and pos is None and scale is None:
-        return scen
+        return _payload_at(args, scen)
     notes = []
     changes: dict[str, Any] = {}
     if mass is not None and not (math.isfinite(mass) and 0 <= mass <= PAYLOAD_KG_MAX):
@@ -341,8 +348,43 @@ def _scenario(args: argparse.Namespace, name: str) -> Any:
         changes["disturbance"] = ConstantDisturbance(
             scale / 0.1 * np.asarray(akb.PAPER_DISTURBANCE_NM, dtype=np.float64))
         notes.append(f"constant disturbance {scale:g} of the peak torque")
-    return dataclasses.replace(scen, **changes, description=scen.description +
-                               " Changed on the command line: " + "; ".join(notes) + ".")
+    return _payload_at(args, dataclasses.replace(
+        scen, **changes, description=scen.description + " Changed on the command line: "
+        + "; ".join(notes) + "."))
+
+
+def _path_grasps(args: argparse.Namespace) -> bool:
+    """Does --path name a path that grasps (``pick-and-place``)?"""
+    from pumactl.references import GRASPING_PATHS
+
+    path = getattr(args, "path", None)
+    return path is not None and path.partition(":")[0].strip().lower() in GRASPING_PATHS
+
+
+def _payload_at(args: argparse.Namespace, scen: Any) -> Any:
+    """``scen`` with --payload-at applied: ``grasp`` (the default on a path that grasps,
+    when there is a payload) holds the payload from the grasp to the release."""
+    import dataclasses
+
+    when = getattr(args, "payload_at", None)
+    grasps = _path_grasps(args)
+    has_payload = scen.payload is not None and scen.payload.mass_kg > 0
+    if when == "grasp":
+        if not grasps:
+            got = (f"--path {args.path}" if getattr(args, "path", None) is not None
+                   else "no --path")
+            raise _usage(args, f"--payload-at grasp needs a path that grasps (--path "
+                               f"pick-and-place), got {got}")
+        if not has_payload:
+            raise _usage(args, f"--payload-at grasp needs a payload: scenario "
+                               f"{scen.name!r} has none; give --payload-kg or a scenario "
+                               "with one")
+    if when == "grasp" or (when is None and grasps and has_payload):
+        return dataclasses.replace(
+            scen, payload_at_grasp=True,
+            description=scen.description + " The payload is held from the grasp to the "
+                                           "release only.")
+    return scen
 
 
 _GAIN_FLAGS = (("kp", "--kp"), ("kv", "--kv"), ("ki", "--ki"), ("e_scale", "--e-scale"),

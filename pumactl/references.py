@@ -715,6 +715,8 @@ _PATH_KEYS: dict[str, dict[str, float | str]] = {
 """The keys of each ``--path`` kind and their defaults (lengths in mm, angles in deg)."""
 PATH_KINDS: tuple[str, ...] = ("circle", "square", "pick-and-place", "circle-at-speed")
 """What ``--path`` accepts: the two shapes with keys, and the two tasks of the study."""
+GRASPING_PATHS: tuple[str, ...] = ("pick-and-place",)
+"""The ``--path`` kinds whose reference grasps (:attr:`Reference.grasp_s`)."""
 
 
 def _rotation_deg(roll: float, pitch: float, yaw: float) -> NDArray[np.float64]:

@@ -75,11 +75,36 @@ def test_named_poses_in_q0_and_qf(capsys):
     (["--branch", "lun"], "--branch needs --to, --path or --waypoints"),
     (["--to", "1,2"], "expected X,Y,Z"),
     (["--tool", "0,0"], "expected X,Y,Z"),
+    (["--payload-at", "grasp", "--scenario", "payload", "--path", "circle"],
+     "--payload-at grasp needs a path that grasps (--path pick-and-place), got --path circle"),
+    (["--payload-at", "grasp", "--scenario", "payload"],
+     "--payload-at grasp needs a path that grasps (--path pick-and-place), got no --path"),
+    (["--payload-at", "grasp", "--path", "pick-and-place", "--scenario", "nominal"],
+     "--payload-at grasp needs a payload: scenario 'nominal' has none; give --payload-kg"),
+    (["--payload-at", "later"], "argument --payload-at: invalid choice: 'later'"),
 ])
 def test_bad_tool_space_options_are_usage_errors(capsys, argv, match):
     code, _, err = run_cli(capsys, "simulate", *argv)
     assert code == 2
     assert match in err and "Traceback" not in err
+
+
+def test_a_pick_and_place_holds_its_payload_from_the_grasp_to_the_release(capsys):
+    """On a path that grasps the payload is held from the grasp on (the default), unless
+    --payload-at always; the scenario says which."""
+    reps = {}
+    for extra in ([], ["--payload-at", "always"]):
+        code, out, err = run_cli(capsys, "simulate", "--path", "pick-and-place",
+                                 "--scenario", "nominal", "--payload-kg", "2", "--hold", "0.2",
+                                 "--json", *extra)
+        assert code == 0, err
+        reps[tuple(extra)] = json.loads(out)
+    held, always = reps[()], reps[("--payload-at", "always")]
+    assert held["payload_held"] == {"mass_kg": 2.0, "pos_m": [0.0, 0.0, 0.1],
+                                    "from_s": pytest.approx(2.45), "to_s": pytest.approx(5.85)}
+    assert "payload_held" not in always
+    # carried from the start, the payload drags the arm off at once; held, only from 2.45 s
+    assert held["tool"]["rms_position_error_mm"] < always["tool"]["rms_position_error_mm"]
 
 
 def test_a_bad_waypoints_file_names_the_line(capsys, tmp_path):

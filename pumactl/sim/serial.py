@@ -172,13 +172,16 @@ def _simulate(setup: Setup, data: mujoco.MjData, model: NominalModel, law: Torqu
         scenario=setup.scenario.describe(), params=law.params(),
         duration_s=cfg.duration_s, hold_s=cfg.hold_s, dt_s=cfg.dt_s,
         control_every=cfg.control_every, hardware=hw.to_dict(),
-        extra=_extra(cfg, law),
+        extra=_extra(cfg, law, setup),
         **extra_logs,
     )
 
 
-def _extra(cfg: RunConfig, law: TorqueLaw) -> dict[str, Any]:
-    """Settings reported beside the standard keys: derived law figures, a moved pose."""
+def _extra(cfg: RunConfig, law: TorqueLaw, setup: Setup) -> dict[str, Any]:
+    """Settings reported beside the standard keys: derived law figures, a moved pose, the
+    reference, the tool, and when a payload was held (``payload_held``: its mass [kg], place
+    [m] in the link-6 frame, and the times [s] of the first step with it and the first
+    without it again)."""
     out: dict[str, Any] = {}
     info = law.info()
     if info:
@@ -189,6 +192,12 @@ def _extra(cfg: RunConfig, law: TorqueLaw) -> dict[str, Any]:
         out["reference"] = cfg.reference.to_dict()
     if any(cfg.tool_m):
         out["tool_m"] = list(cfg.tool_m)
+    if setup.grasp_steps is not None:
+        payload = setup.scenario.payload
+        k0, k1 = setup.grasp_steps
+        out["payload_held"] = {"mass_kg": payload.mass_kg, "pos_m": payload.pos_m.tolist(),
+                               "from_s": float(setup.time_s[k0]),
+                               "to_s": float(setup.time_s[k1])}
     return out
 
 
