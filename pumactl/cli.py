@@ -551,6 +551,18 @@ def _controller_name(text: str) -> str:
         "package.module:ClassName for your own law")
 
 
+def _tasks(text: str) -> list[str]:
+    from pumactl.tasks import parse_tasks
+
+    try:
+        names = parse_tasks(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc).removeprefix("tasks: ")) from None
+    if not names:
+        raise argparse.ArgumentTypeError(f"expected comma-separated tasks, got {text!r}")
+    return names
+
+
 def _controller_list(text: str) -> list[str]:
     names = [n.strip() for n in text.split(",") if n.strip()]
     if not names:
@@ -934,6 +946,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help=f"as for tune (default {DAMPING_MIN:g})")
     p.add_argument("--saturation-bound", type=float, default=SATURATION_BOUND, metavar="F",
                    help=f"as for tune (default {SATURATION_BOUND:g})")
+    p.add_argument("--tasks", type=_tasks, default=[], metavar="A,B",
+                   help="also run every law, default and tuned, on these tool-space tasks on "
+                        "puma hardware and report its tool errors (mm, deg): pick-and-place "
+                        "(a 2 kg payload held from the grasp to the release), circle-at-speed "
+                        "(default none)")
     _add_move(p)
     _add_execution(p)
     p.add_argument("--overwrite", action="store_true",
@@ -1382,7 +1399,7 @@ def cmd_study(args: argparse.Namespace) -> int:
                  controllers=args.controllers, constraints=constraints,
                  duration_s=args.duration, hold_s=args.hold,
                  backend=args.backend, workers=args.workers, overwrite=args.overwrite,
-                 progress=None if args.json else
+                 tasks=args.tasks, progress=None if args.json else
                  (lambda msg: print(f"pumactl study: {msg}", file=sys.stderr)))
     if args.json:
         _print_json(args, data)

@@ -10,7 +10,9 @@ test runs breaking the chatter and saturation bounds, the damping bound (a prope
 parameter set; "not defined" for a torque law without a linearised loop), the test runs'
 chatter (worst joint, share of its torque limit), the compute time per control step
 (:func:`pumactl.study.step_cost`) and the FLC's win rate against the law with its Holm
-interval.
+interval. A study run with ``--tasks`` adds a table per tool-space task
+(:func:`task_rows`: the laws ranked by the tuned parameters' RMS position error at the
+tool, with their default parameters' beside them).
 """
 
 from __future__ import annotations
@@ -22,7 +24,8 @@ from typing import Any
 
 from pumactl.report_html import Section, markdown_table, paragraph, write_report
 
-__all__ = ["LEADERBOARD_FILE", "leaderboard_markdown", "leaderboard_rows", "write_leaderboard"]
+__all__ = ["LEADERBOARD_FILE", "leaderboard_markdown", "leaderboard_rows", "task_markdown",
+           "task_rows", "write_leaderboard"]
 
 LEADERBOARD_FILE = "leaderboard.html"
 
@@ -100,6 +103,70 @@ def leaderboard_markdown(data: Mapping[str, Any], gains: str) -> str:
     return "\n".join(lines)
 
 
+TASK_COLUMNS = ("rank", "law", "position RMS / max [mm]", "orientation RMS / max [deg]",
+                "default: position RMS / max [mm]", "default: orientation RMS / max [deg]")
+
+
+def _rms_key(row: Mapping[str, Any] | None) -> float:
+    x = None if row is None else row.get("rms_position_error_mm")
+    return math.inf if x is None else float(x)
+
+
+def task_rows(data: Mapping[str, Any], task: str, gains: str) -> list[dict[str, Any]]:
+    """The laws on tool-space ``task`` (``data["tasks"]``, :mod:`pumactl.tasks`) with the
+    ``gains`` structure's tuned parameters, best first (RMS position error at the tool; a
+    diverged run last; ties by name): ``rank``, ``controller``, ``label``, ``tuned`` and
+    ``default`` (the task's rows: mm, deg)."""
+    from pumactl.controllers.registry import label
+
+    laws = data["tasks"]["results"][task][gains]
+    rows = [{"controller": c, "label": label(c), "tuned": r.get("tuned"),
+             "default": r.get("default")} for c, r in laws.items()]
+    rows.sort(key=lambda r: (_rms_key(r["tuned"]), _rms_key(r["default"]), r["controller"]))
+    for i, r in enumerate(rows, 1):
+        r["rank"] = i
+    return rows
+
+
+def _pair(row: Mapping[str, Any] | None, what: str, unit: str) -> str:
+    if row is None:
+        return "—"
+    rms, mx = row.get(f"rms_{what}_error_{unit}"), row.get(f"max_{what}_error_{unit}")
+    if rms is None or mx is None:
+        return "diverged"
+    return f"{rms:.3g} / {mx:.3g}"
+
+
+def task_markdown(data: Mapping[str, Any], task: str, gains: str) -> str:
+    """:func:`task_rows` as a Markdown pipe table."""
+    lines = ["| " + " | ".join(TASK_COLUMNS) + " |", "|" + "---|" * len(TASK_COLUMNS)]
+    for r in task_rows(data, task, gains):
+        lines.append("| " + " | ".join([
+            str(r["rank"]), r["label"], _pair(r["tuned"], "position", "mm"),
+            _pair(r["tuned"], "orientation", "deg"), _pair(r["default"], "position", "mm"),
+            _pair(r["default"], "orientation", "deg")]) + " |")
+    return "\n".join(lines)
+
+
+def _task_sections(data: Mapping[str, Any]) -> list[Section]:
+    """One section per tool-space task and gain structure of a study run with tasks."""
+    tasks = data.get("tasks")
+    if not tasks:
+        return []
+    s = tasks["settings"]
+    pay = s["payload"]
+    out = []
+    for task, by_g in tasks["results"].items():
+        note = (f"The tool (flange) on {task}, {s['hardware']} hardware"
+                + (f"; a {pay['mass_kg']:g} kg payload held {pay['held']}, unknown to the "
+                   "laws" if task == pay["task"] else "") + ".")
+        for g in by_g:
+            out.append(Section(f"{task}, {g} gains", paragraph(note)
+                               + markdown_table(task_markdown(data, task, g)),
+                               anchor=f"task-{task}-{g}"))
+    return out
+
+
 def write_leaderboard(out_dir: str | Path, data: Mapping[str, Any],
                       info: dict[str, str] | None = None) -> Path:
     """Write ``out_dir/leaderboard.html`` (one ranked table per gain structure) and return
@@ -125,6 +192,7 @@ def write_leaderboard(out_dir: str | Path, data: Mapping[str, Any],
                 f"class and law, Holm over {fc['family_size']} pairs, α = {fc['alpha']:g}): "
                 + (", ".join(fc["classes"]) if fc["classes"] else "none") + ".")
         sections.append(Section(f"{g} gains", body, anchor=f"gains-{g}"))
+    sections += _task_sections(data)
     sections.append(Section("Columns", paragraph(
         "Median and p90 of the per-scenario RMS error (all joints) [deg]; the median's 95 % "
         "interval is distribution-free (order statistics, SciPy's `quantile_test`); gross: RMS "

@@ -155,7 +155,7 @@ def study(out_dir: str | Path, *, quick: bool = False, trials: int | None = None
           constraints: Constraints | None = None, duration_s: float = DEFAULT_DURATION_S,
           hold_s: float = DEFAULT_HOLD_S, backend: str = "batch", workers: int | None = None,
           progress: Callable[[str], None] | None = None,
-          overwrite: bool = False) -> dict[str, Any]:
+          overwrite: bool = False, tasks: Sequence[str] = ()) -> dict[str, Any]:
     """Run (or resume) the study; write its files to ``out_dir``; return ``study.json``'s data.
 
     Args:
@@ -175,6 +175,10 @@ def study(out_dir: str | Path, *, quick: bool = False, trials: int | None = None
         overwrite: replace a study (and its tunes) done with other settings or another
             budget; without it such a folder is refused (a rerun of the same study
             resumes).
+        tasks: tool-space tasks to evaluate every law on with its default and tuned
+            parameters (:mod:`pumactl.tasks`: ``pick-and-place``, ``circle-at-speed``);
+            reported under ``tasks`` in study.json, in index.md and on the leaderboard.
+            Default none: the study's output is as without them.
 
     Raises:
         ValueError: bad arguments (naming them), or ``out_dir`` holds a study with another
@@ -199,6 +203,7 @@ def study(out_dir: str | Path, *, quick: bool = False, trials: int | None = None
     if len(controllers) < 2:
         raise ValueError("a study compares at least two controllers")
     constraints = Constraints() if constraints is None else constraints
+    task_names = _task_names(tasks)
     say = progress or (lambda msg: None)
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
@@ -258,6 +263,8 @@ def study(out_dir: str | Path, *, quick: bool = False, trials: int | None = None
                    gains, training, constraints, seed, budget, n_trials, duration_s, hold_s,
                    quick)
     clock.add("statistics and figures", time.perf_counter() - t0)
+    if task_names:
+        _tasks_stage(data, params, task_names, hold_s, clock, say)
     data["wall_time_s"] = time.perf_counter() - t_start
     data["profile"] = _profile(out, clock, data["wall_time_s"], tuned)
     atomic_write_text(out / "profile.json", json.dumps(data["profile"], indent=1))
@@ -438,6 +445,26 @@ def _merge_tables(out: Path, name: str, parts: Sequence[str]) -> None:
     finally:
         writer.close()
     os.replace(tmp, out / name)
+
+
+def _task_names(tasks: Sequence[str] | str | None) -> list[str]:
+    """``tasks`` checked (:func:`pumactl.tasks.parse_tasks`)."""
+    from pumactl.tasks import parse_tasks
+
+    return parse_tasks(tasks)
+
+
+def _tasks_stage(data: dict[str, Any], params: Mapping[Any, Any], task_names: Sequence[str],
+                 hold_s: float, clock: _Clock, say: Callable[[str], None]) -> None:
+    """Every law's default and tuned parameters on the tool-space tasks, into
+    ``data["tasks"]`` (:func:`pumactl.tasks.evaluate_tasks`)."""
+    from pumactl.tasks import evaluate_tasks
+
+    t0 = time.perf_counter()
+    say(f"tool-space tasks: {', '.join(task_names)}")
+    data["tasks"] = evaluate_tasks(params, task_names, hold_s=hold_s)
+    clock.add("tool-space tasks", time.perf_counter() - t0)
+
 
 def _profile(out: Path, clock: _Clock, wall_s: float, tuned: Mapping[Any, Any]
              ) -> dict[str, Any]:
@@ -897,6 +924,10 @@ def index_markdown(data: Mapping[str, Any]) -> str:
                   "step: [leaderboard.html](leaderboard.html).", "",
                   f"![Pareto, {g} gains]({st['files']['pareto']})", "",
                   f"![Test RMS, {g} gains]({st['files']['test_rms_error']})", ""]
+    if data.get("tasks"):
+        from pumactl.tasks import tasks_markdown
+
+        lines += tasks_markdown(data["tasks"])
     prof = data.get("profile")
     if prof:
         lines += ["## Where the time went", "",
