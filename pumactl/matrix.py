@@ -145,13 +145,17 @@ def rows_to_markdown(rows: Sequence[dict[str, Any]]) -> str:
 
 def tool_rows_to_markdown(rows: Sequence[dict[str, Any]]) -> str:
     """A Markdown table of the errors at the tool (each row's report ``tool`` block):
-    position [mm] and orientation [deg], RMS and largest, one line per (scenario, controller).
+    position [mm] and orientation [deg], RMS and largest, one line per (scenario, controller);
+    a payload held from the grasp to the release (the report's ``payload_held``) is named.
     """
     lines = ["| scenario | controller | RMS position [mm] | max position [mm] | "
              "RMS orientation [deg] | max orientation [deg] |", "|" + "---|" * 6]
     for r in rows:
         t = r["tool"]
-        lines.append(f"| {r['scenario']} | {label(r['controller'])} | "
+        held = r.get("payload_held")
+        scen = r["scenario"] if held is None else (
+            f"{r['scenario']}, {held['mass_kg']:g} kg held {held['from_s']:g}–{held['to_s']:g} s")
+        lines.append(f"| {scen} | {label(r['controller'])} | "
                      f"{t['rms_position_error_mm']:.4g} | {t['max_position_error_mm']:.4g} | "
                      f"{t['rms_orientation_error_deg']:.4g} | "
                      f"{t['max_orientation_error_deg']:.4g} |")

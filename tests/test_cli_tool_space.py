@@ -107,6 +107,15 @@ def test_a_pick_and_place_holds_its_payload_from_the_grasp_to_the_release(capsys
     assert held["tool"]["rms_position_error_mm"] < always["tool"]["rms_position_error_mm"]
 
 
+def test_bench_names_the_payload_held_from_the_grasp_in_its_tool_table(capsys, tmp_path):
+    code, out, err = run_cli(capsys, "bench", "--path", "pick-and-place", "--scenarios",
+                             "payload", "--payload-kg", "2", "--controllers", "pd", "--hold",
+                             "0.1", "--out", str(tmp_path / "b"))
+    assert code == 0, err
+    tool = out.split("Errors at the tool:", 1)[1]
+    assert "| payload, 2 kg held 2.45–5.85 s | PD-CTC |" in tool
+
+
 def test_a_bad_waypoints_file_names_the_line(capsys, tmp_path):
     f = tmp_path / "wp.csv"
     f.write_text("0,0,0,0,0,0\n1,2,3\n")
