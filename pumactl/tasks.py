@@ -36,8 +36,8 @@ from pumactl.scenarios import Scenario, get_scenario
 from pumactl.sim.guards import SimulationDiverged
 from pumactl.sim.serial import simulate
 
-__all__ = ["TASKS", "TASK_HARDWARE", "TASK_PAYLOAD_KG", "evaluate_tasks", "parse_tasks",
-           "task_setup", "tasks_markdown"]
+__all__ = ["TASKS", "TASK_HARDWARE", "TASK_PAYLOAD_KG", "defaults_table", "evaluate_tasks",
+           "parse_tasks", "task_setup", "tasks_markdown"]
 
 TASKS: tuple[str, ...] = ("pick-and-place", "circle-at-speed")
 """The tasks :func:`evaluate_tasks` knows (the ``--path`` kinds of the same names)."""
@@ -176,3 +176,25 @@ def tasks_markdown(data: Mapping[str, Any]) -> list[str]:
                 lines.append(f"| {label(c)} | " + " | ".join(cells) + " |")
             lines.append("")
     return lines
+
+
+def _cell(row: Mapping[str, Any], what: str, unit: str) -> str:
+    return f"{_num(row[f'rms_{what}_error_{unit}'])} / {_num(row[f'max_{what}_error_{unit}'])}"
+
+
+def defaults_table(controllers: Sequence[str], *, hold_s: float = DEFAULT_HOLD_S) -> str:
+    """The tool-space table of docs/tool-space.md (``scripts/tool_space_table.py``): each
+    law of ``controllers`` with its default parameters on both :data:`TASKS`, position RMS /
+    max [mm] and orientation RMS / max [deg] at the flange, one Markdown row per law."""
+    data = evaluate_tasks({(c, "defaults", "default"): {} for c in controllers}, TASKS,
+                          hold_s=hold_s)["results"]
+    lines = ["| controller | circle-at-speed: position RMS / max [mm] | orientation RMS / "
+             f"max [deg] | pick-and-place, {TASK_PAYLOAD_KG:g} kg held: position RMS / max "
+             "[mm] | orientation RMS / max [deg] |", "|---|---|---|---|---|"]
+    for c in controllers:
+        a = data["circle-at-speed"]["defaults"][c]["default"]
+        b = data["pick-and-place"]["defaults"][c]["default"]
+        lines.append(f"| {label(c)} | {_cell(a, 'position', 'mm')} | "
+                     f"{_cell(a, 'orientation', 'deg')} | {_cell(b, 'position', 'mm')} | "
+                     f"{_cell(b, 'orientation', 'deg')} |")
+    return "\n".join(lines) + "\n"

@@ -95,3 +95,15 @@ def test_bad_tasks_name_the_argument_the_value_and_the_valid_ones(capsys) -> Non
     assert code == 2
     assert "argument --tasks: unknown task 'spiral'; valid: pick-and-place, circle-at-speed" \
         in err
+
+
+def test_the_docs_tool_space_table_is_what_the_script_computes() -> None:
+    """docs/tool-space.md's closing table (``scripts/tool_space_table.py``): two of its rows
+    recomputed (a law the held payload drags off, one that estimates it)."""
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "tool-space.md").read_text()
+    block = doc.split("<!-- tool-space-table:start -->\n", 1)[1].split("<!--", 1)[0]
+    lines = block.strip().splitlines()
+    table = tasks.defaults_table(["pd", "dob"]).strip().splitlines()
+    assert lines[:2] == table[:2]
+    for row in table[2:]:
+        assert row in lines, row
