@@ -20,10 +20,16 @@ default, 5 s move + 1 s hold.
 **Constraints** (:class:`pumactl.constraints.Constraints`, the same for every controller and
 checked again on every test run of the study): no run diverges; each joint's torque chatter
 ≤ 1 % of its torque limit; the linearised nominal loop's damping ratio ζ ≥ 0.3; saturation
-≤ 1 % of the samples. A trial that breaks one is *infeasible*: its objective is recorded as
-:data:`INFEASIBLE` + the summed relative excess, so the search learns to avoid it, and it can
-never be the best. A trial whose parameters break the damping bound is not simulated at all
-(ζ does not depend on the runs).
+≤ 1 % of the samples. A trial that breaks one is *infeasible* and can never be the best. Its
+objective ranks it in stages (:func:`penalty`): a simulated trial records :data:`INFEASIBLE` +
+its summed relative excess ``v`` squashed into [0, 90) (``90·v/(1 + v)``, the same order as
+``v``: the samplers only rank values), one with a diverged run :data:`DIVERGED`. A trial whose
+parameters break the damping bound is not simulated at all (ζ does not depend on the runs) and
+records :data:`RULED_OUT` + its damping excess: it ranks below every simulated trial, diverged
+ones included, because its other constraints are unknown, not met. (Scored like a simulated
+infeasible trial, its unknown chatter and saturation counted as zero, a trial just under the
+damping bound beat every simulated one that broke a torque bound: the fuzzy PID's search hugged
+ζ = 0.297 from below for 640 trials and never simulated a feasible point.)
 
 **Search** (:func:`choose_sampler`): Optuna's multivariate TPE for up to
 :data:`TPE_MAX_PARAMS` search parameters, Optuna's ``CmaEsSampler`` (the ``cmaes`` package,
@@ -76,13 +82,19 @@ from pumactl.io import atomic_write_text, locked_dir
 from pumactl.scenarios import PAPER_SCENARIOS
 
 __all__ = [
-    "INFEASIBLE", "TPE_MAX_PARAMS", "TRAINING_SCENARIOS", "Training", "TuneResult",
-    "choose_sampler", "converged", "default_trials", "near_bound", "parse_train",
+    "DIVERGED", "INFEASIBLE", "RULED_OUT", "TPE_MAX_PARAMS", "TRAINING_SCENARIOS", "Training",
+    "TuneResult",
+    "choose_sampler", "converged", "default_trials", "near_bound", "parse_train", "penalty",
     "scenario_spec", "training_specs", "tune",
 ]
 
 INFEASIBLE: float = 10.0
 """Objective [rad] recorded for an infeasible trial, plus its violation (≫ any feasible one)."""
+DIVERGED: float = 10.0 * INFEASIBLE
+"""Objective [rad] recorded for a trial with a diverged run."""
+RULED_OUT: float = 100.0 * INFEASIBLE
+"""Objective [rad] recorded, plus the damping excess, for a trial the damping bound rules out
+before it is simulated: above every simulated trial's."""
 TRAINING_SCENARIOS: tuple[str, ...] = PAPER_SCENARIOS
 """Default training scenarios of ``--train paper``: the paper's four."""
 DEFAULT_BATCH = 8
@@ -240,6 +252,18 @@ def _torque_limit(hardware: str) -> Any:
                         ).torque_limit_nm
 
 
+def penalty(violation: float, *, simulated: bool = True, diverged: bool = False) -> float:
+    """The objective [rad] recorded for an infeasible trial with summed relative excess
+    ``violation`` (≥ 0): ``INFEASIBLE + 90·v/(1 + v)`` ∈ [10, 100) if it was simulated,
+    ``DIVERGED`` if a run diverged, ``RULED_OUT + v`` if the damping bound ruled it out before
+    any run. Feasible objectives (mean RMS errors, rad) lie below ``INFEASIBLE``."""
+    if diverged:
+        return DIVERGED
+    if not simulated:
+        return RULED_OUT + violation
+    return INFEASIBLE + (DIVERGED - INFEASIBLE) * violation / (1.0 + violation)
+
+
 def evaluate(rows: Sequence[Mapping[str, Any]], constraints: Constraints, torque_limit_nm: Any,
              damping: float | None = None) -> dict[str, Any]:
     """Objective and constraints of one trial from its training rows (one per scenario;
@@ -251,14 +275,14 @@ def evaluate(rows: Sequence[Mapping[str, Any]], constraints: Constraints, torque
            "saturation_fraction": check["saturation_fraction"], "damping": damping,
            "diverged": check["diverged"], "violation": ",".join(check["violations"])}
     if check["diverged"]:
-        out.update(objective=INFEASIBLE * 10.0, feasible=False)
+        out.update(objective=penalty(check["violation"], diverged=True), feasible=False)
         return out
-    if not rows:  # ruled out by its parameters alone (damping)
-        out.update(objective=INFEASIBLE + check["violation"], feasible=False)
+    if not rows:  # ruled out by its parameters alone (damping): other constraints unknown
+        out.update(objective=penalty(check["violation"], simulated=False), feasible=False)
         return out
     mean = float(np.mean(rms))
     feasible = not check["violations"]
-    out.update(objective=mean if feasible else INFEASIBLE + check["violation"],
+    out.update(objective=mean if feasible else penalty(check["violation"]),
                feasible=feasible, mean_rms_error_rad=mean)
     return out
 

@@ -22,7 +22,17 @@ from pumactl.controllers.registry import BUILTIN, Tunable, get_controller
 from pumactl.draws import TEST_SEEDS, TRAIN_SEEDS, held_out_set, random_training_set
 from pumactl.gain_structure import assemble, expand, flatten
 from pumactl.hardware import PUMA_TORQUE_LIMITS_NM
-from pumactl.tune import converged, near_bound, parse_train, tune
+from pumactl.tune import (
+    DIVERGED,
+    INFEASIBLE,
+    RULED_OUT,
+    converged,
+    evaluate,
+    near_bound,
+    parse_train,
+    penalty,
+    tune,
+)
 
 FAST = {"duration_s": 0.3, "hold_s": 0.1, "hardware": "ideal", "backend": "serial"}
 
@@ -110,6 +120,31 @@ def test_chatter_is_bounded_per_joint_relative_to_its_torque_limit():
     # the damping bound is a property of the parameter set
     assert check_runs([arm], c, lim, damping=0.29)["violations"] == ["damping"]
     assert check_runs([arm], c, lim, damping=0.31)["violations"] == []
+
+
+def test_a_trial_the_damping_bound_rules_out_ranks_below_every_simulated_trial():
+    """The objective ranks infeasible trials in stages: simulated (by the summed excess,
+    order kept) < diverged < ruled out by ζ before any run. Scored alike, a trial just under
+    the damping bound (its chatter and saturation unknown, counted as zero) beat simulated
+    trials that broke a torque bound, and the fuzzy PID's search stayed under the bound."""
+    lim, c = PUMA_TORQUE_LIMITS_NM, Constraints()
+    worst = [_row([3.0 * x for x in lim], sat=1.0) for _ in range(8)]  # 8 runs, all broken
+    mild = [_row([0.1] * 6, sat=0.02)]
+    feasible = [_row([0.1] * 6, rms=0.5)]
+    ruled_out = evaluate([], c, lim, damping=0.2967)  # 1.1 % under ζ ≥ 0.3
+    o_worst = evaluate(worst, c, lim, damping=0.8)["objective"]
+    o_mild = evaluate(mild, c, lim, damping=0.8)["objective"]
+    o_div = evaluate([_row([0.1] * 6, status="diverged")], c, lim, damping=0.8)["objective"]
+    o_ok = evaluate(feasible, c, lim, damping=0.8)
+    assert o_ok["feasible"] and o_ok["objective"] == pytest.approx(0.5)
+    assert o_ok["objective"] < INFEASIBLE < o_mild < o_worst < o_div < ruled_out["objective"]
+    assert ruled_out["violation"] == "damping" and not ruled_out["feasible"]
+    # the squash keeps the order of the summed relative excess and stays under DIVERGED
+    v = np.array([0.0, 0.01, 1.0, 10.0, 1e3, 1e9])
+    got = [penalty(x) for x in v]
+    assert got[0] == INFEASIBLE and np.all(np.diff(got) > 0) and got[-1] < DIVERGED
+    assert penalty(2.0) == pytest.approx(INFEASIBLE + 90.0 * 2.0 / 3.0)
+    assert penalty(0.5, simulated=False) == RULED_OUT + 0.5 > penalty(0.0, diverged=True)
 
 
 def test_damping_ratio_of_the_linearised_loop():
