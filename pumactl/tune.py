@@ -21,12 +21,11 @@ default, 5 s move + 1 s hold.
 checked again on every test run of the study): no run diverges; each joint's torque chatter
 ≤ 1 % of its torque limit; the linearised nominal loop's damping ratio ζ ≥ 0.3; saturation
 ≤ 1 % of the samples. A trial that breaks one is *infeasible* and can never be the best. Its
-objective ranks it in stages (:func:`penalty`): a simulated trial records :data:`INFEASIBLE` +
-its summed relative excess ``v`` squashed into [0, 90) (``90·v/(1 + v)``, the same order as
-``v``: the samplers only rank values), one with a diverged run :data:`DIVERGED`. A trial whose
+objective (:func:`penalty`): simulated, :data:`INFEASIBLE` + its summed relative excess, so
+the search learns to avoid it; with a diverged run :data:`DIVERGED`. A trial whose
 parameters break the damping bound is not simulated at all (ζ does not depend on the runs) and
-records :data:`RULED_OUT` + its damping excess: it ranks below every simulated trial, diverged
-ones included, because its other constraints are unknown, not met. (Scored like a simulated
+records :data:`RULED_OUT` + its damping excess: it ranks below every simulated trial, because
+its other constraints are unknown, not met. (Scored like a simulated
 infeasible trial, its unknown chatter and saturation counted as zero, a trial just under the
 damping bound beat every simulated one that broke a torque bound: the fuzzy PID's search hugged
 ζ = 0.297 from below for 640 trials and never simulated a feasible point.)
@@ -92,9 +91,10 @@ INFEASIBLE: float = 10.0
 """Objective [rad] recorded for an infeasible trial, plus its violation (≫ any feasible one)."""
 DIVERGED: float = 10.0 * INFEASIBLE
 """Objective [rad] recorded for a trial with a diverged run."""
-RULED_OUT: float = 100.0 * INFEASIBLE
+RULED_OUT: float = 1e9
 """Objective [rad] recorded, plus the damping excess, for a trial the damping bound rules out
-before it is simulated: above every simulated trial's."""
+before it is simulated: above every simulated trial's (their scores are capped at half of it;
+a simulated violation's summed relative excess reaches that only for bounds below ~1e-7)."""
 TRAINING_SCENARIOS: tuple[str, ...] = PAPER_SCENARIOS
 """Default training scenarios of ``--train paper``: the paper's four."""
 DEFAULT_BATCH = 8
@@ -254,14 +254,14 @@ def _torque_limit(hardware: str) -> Any:
 
 def penalty(violation: float, *, simulated: bool = True, diverged: bool = False) -> float:
     """The objective [rad] recorded for an infeasible trial with summed relative excess
-    ``violation`` (≥ 0): ``INFEASIBLE + 90·v/(1 + v)`` ∈ [10, 100) if it was simulated,
+    ``violation`` (≥ 0): ``INFEASIBLE + v`` if it was simulated (at most ``RULED_OUT / 2``),
     ``DIVERGED`` if a run diverged, ``RULED_OUT + v`` if the damping bound ruled it out before
     any run. Feasible objectives (mean RMS errors, rad) lie below ``INFEASIBLE``."""
     if diverged:
         return DIVERGED
     if not simulated:
         return RULED_OUT + violation
-    return INFEASIBLE + (DIVERGED - INFEASIBLE) * violation / (1.0 + violation)
+    return min(INFEASIBLE + violation, 0.5 * RULED_OUT)
 
 
 def evaluate(rows: Sequence[Mapping[str, Any]], constraints: Constraints, torque_limit_nm: Any,

@@ -123,10 +123,10 @@ def test_chatter_is_bounded_per_joint_relative_to_its_torque_limit():
 
 
 def test_a_trial_the_damping_bound_rules_out_ranks_below_every_simulated_trial():
-    """The objective ranks infeasible trials in stages: simulated (by the summed excess,
-    order kept) < diverged < ruled out by ζ before any run. Scored alike, a trial just under
-    the damping bound (its chatter and saturation unknown, counted as zero) beat simulated
-    trials that broke a torque bound, and the fuzzy PID's search stayed under the bound."""
+    """A trial ruled out by ζ before any run ranks below every simulated one, whatever it
+    broke. Scored alike, a trial just under the damping bound (its chatter and saturation
+    unknown, counted as zero) beat simulated trials that broke a torque bound, and the fuzzy
+    PID's search stayed under the bound. Simulated trials keep 10 + their summed excess."""
     lim, c = PUMA_TORQUE_LIMITS_NM, Constraints()
     worst = [_row([3.0 * x for x in lim], sat=1.0) for _ in range(8)]  # 8 runs, all broken
     mild = [_row([0.1] * 6, sat=0.02)]
@@ -137,14 +137,13 @@ def test_a_trial_the_damping_bound_rules_out_ranks_below_every_simulated_trial()
     o_div = evaluate([_row([0.1] * 6, status="diverged")], c, lim, damping=0.8)["objective"]
     o_ok = evaluate(feasible, c, lim, damping=0.8)
     assert o_ok["feasible"] and o_ok["objective"] == pytest.approx(0.5)
-    assert o_ok["objective"] < INFEASIBLE < o_mild < o_worst < o_div < ruled_out["objective"]
+    assert o_ok["objective"] < INFEASIBLE < o_mild < DIVERGED == o_div < o_worst
+    assert o_worst < ruled_out["objective"] and o_div < ruled_out["objective"]
     assert ruled_out["violation"] == "damping" and not ruled_out["feasible"]
-    # the squash keeps the order of the summed relative excess and stays under DIVERGED
-    v = np.array([0.0, 0.01, 1.0, 10.0, 1e3, 1e9])
-    got = [penalty(x) for x in v]
-    assert got[0] == INFEASIBLE and np.all(np.diff(got) > 0) and got[-1] < DIVERGED
-    assert penalty(2.0) == pytest.approx(INFEASIBLE + 90.0 * 2.0 / 3.0)
-    assert penalty(0.5, simulated=False) == RULED_OUT + 0.5 > penalty(0.0, diverged=True)
+    # simulated: 10 + the summed relative excess (0.02 saturation against 1 %: excess 1)
+    assert o_mild == pytest.approx(INFEASIBLE + 1.0)
+    assert penalty(1e12) == 0.5 * RULED_OUT < penalty(0.0, simulated=False) == RULED_OUT
+    assert penalty(0.5, simulated=False) == RULED_OUT + 0.5
 
 
 def test_damping_ratio_of_the_linearised_loop():
