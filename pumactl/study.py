@@ -59,7 +59,7 @@ from pumactl.draws import TEST_SEEDS, TRAIN_SEEDS, held_out_set
 from pumactl.draws import scenario_spec as drawn_spec
 from pumactl.gain_structure import GAIN_STRUCTURES, expand
 from pumactl.io import atomic_write_text
-from pumactl.tune import TRAINING_SCENARIOS, parse_train, scenario_spec, tune
+from pumactl.tune import INFEASIBLE, TRAINING_SCENARIOS, parse_train, scenario_spec, tune
 
 __all__ = ["FULL", "QUICK", "REVIEWER_LAWS", "STUDY_CONTROLLERS", "held_out_set", "step_cost",
            "study", "verdict"]
@@ -319,8 +319,8 @@ def _run_jobs(jobs: list[dict[str, Any]], n_proc: int, say: Callable[[str], None
         r = d["tuned"]
         say(f"done {label(c)} ({g}) in {sum(d['seconds'].values()):.0f} s "
             f"({len(done)}/{len(jobs)}): training objective {r.objective:.4g} rad (default "
-            f"{r.default_objective:.4g}), tuning {d['seconds']['tuning']:.0f} s, test runs "
-            f"{d['seconds']['test runs']:.0f} s")
+            f"{_objective(r.default_objective, 'rad')}), tuning {d['seconds']['tuning']:.0f} s, "
+            f"test runs {d['seconds']['test runs']:.0f} s")
 
     if n_proc <= 1:
         for job in order:
@@ -699,6 +699,14 @@ def _flc_classes(by_class: dict[str, dict[str, Any]], others: Sequence[str]
             "alpha": ALPHA}
 
 
+def _objective(x: float, unit: str = "deg") -> str:
+    """A training objective [rad] for a table, in degrees (or rad); a penalty score (an
+    infeasible trial's, ≥ :data:`pumactl.tune.INFEASIBLE`) is not an error and says so."""
+    if x >= INFEASIBLE:
+        return f"infeasible, score {x:.4g}"
+    return f"{math.degrees(x):.4g}" if unit == "deg" else f"{x:.4g} rad"
+
+
 def _pct(x: float) -> str:
     return f"{100 * x:.0f} %"
 
@@ -768,13 +776,18 @@ def structure_verdict(data: Mapping[str, Any], g: str) -> str:
                             "FLC significantly." if worse else
                             ": the FLC does not beat both computed-torque laws significantly."))
         others = [n for n in names if n != "flc"]
-        beats_all = all(_pair(st["pairwise"]["tuned"], "flc", b)["decision"] == "flc"
-                        for b in others)
+        decision = {b: _pair(st["pairwise"]["tuned"], "flc", b)["decision"] for b in others}
+        beaten = [label(b) for b in others if decision[b] == "flc"]
+        lost = [label(b) for b in others if decision[b] == b]
+        tied = [label(b) for b in others if decision[b] not in ("flc", b)]
         fc = st.get("flc_beats_all_in")
         parts.append(
-            f"Against every other law of the study ({', '.join(label(b) for b in others)}) "
-            f"the FLC {'wins' if beats_all else 'does not win'} significantly over the whole "
-            "test set. A held-out class of scenarios in which the FLC beats every one of them "
+            "Over the whole test set (Holm-significant) the FLC beats "
+            + (", ".join(beaten) if beaten else "none of the other laws")
+            + (f"; {', '.join(lost)} beat{'s' if len(lost) == 1 else ''} it" if lost else "")
+            + (f"; no significant difference from {', '.join(tied)}" if tied else "")
+            + (" — every other law of the study." if len(beaten) == len(others) else ".")
+            + " A held-out class of scenarios in which the FLC beats every one of them "
             f"(sign test per class and law, Holm over the {fc['family_size']} class × law "
             "pairs): " + (", ".join(fc["classes"]) if fc["classes"] else "none") + ".")
         tight = _claim(data, g, "tight")
@@ -872,7 +885,7 @@ def index_markdown(data: Mapping[str, Any]) -> str:
                 f"| {c['label']} | {c['trials']} ({c['sampler']}, "
                 f"{'yes' if c['converged'] else 'no'}) | {c['train_objective'] * deg:.4g}"
                 f"{'' if c['train_feasible'] else ' (no feasible trial)'} "
-                f"({c['default_train_objective'] * deg:.4g}) | "
+                f"({_objective(c['default_train_objective'])}) | "
                 f"{np.mean(list(paper.values())) * deg:.4g} | "
                 f"{zeta} | "
                 f"{c['test']['median_rms_error_rad'] * deg:.4g} | "

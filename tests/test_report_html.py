@@ -310,6 +310,27 @@ def test_study_leaderboard_ranks_every_law_by_its_held_out_median(study_page) ->
     assert fc["opponents"] == [n for n in entries if n != "flc"]
     assert "A held-out class of scenarios in which the FLC beats every one of them" in \
         data["verdict"]
+    # the whole-test-set sentence sorts every other law by its Holm decision against the FLC
+    from pumactl.controllers.registry import label
+    from pumactl.study import _pair
+
+    pw = data["structures"]["groups"]["pairwise"]["tuned"]
+    head = "Over the whole test set (Holm-significant) the FLC beats "
+    sentence = data["structures"]["groups"]["verdict"].split(head)[1].split(
+        " A held-out class")[0].rstrip(".").replace(" — every other law of the study", "")
+    said = {"beaten": [], "lost": [], "tied": []}
+    for i, part in enumerate(sentence.split("; ")):
+        if i == 0:
+            said["beaten"] = [] if part == "none of the other laws" else part.split(", ")
+        elif part.startswith("no significant difference from "):
+            said["tied"] = part.removeprefix("no significant difference from ").split(", ")
+        else:
+            said["lost"] = part.removesuffix(" beats it").removesuffix(" beat it").split(", ")
+    want = {"beaten": [], "lost": [], "tied": []}
+    for b in fc["opponents"]:
+        d = _pair(pw, "flc", b)["decision"]
+        want["beaten" if d == "flc" else "lost" if d == b else "tied"].append(label(b))
+    assert said == want
 
 
 def test_the_median_interval_is_the_order_statistics_one() -> None:
