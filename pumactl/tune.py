@@ -48,7 +48,10 @@ moment and started again with the same command proposes the interrupted round ag
 only its missing trials, and reads every run already in ``runs.csv`` instead of repeating it.
 Trial 0 is the registry's default parameters (a tunable the defaults leave unset, such as
 PID-CTC's clamp, at its upper bound: the loosest), so the tuned controller is never worse than
-its default on the training objective.
+its default on the training objective — the defaults as the structure can hold them: where
+they differ between the joints of a group (the Slotine–Li laws' ``kd``), the group's geometric
+mean (:func:`pumactl.gain_structure.flatten`), so a ``scalar`` tune's trial 0 may differ from
+the default law.
 
 Outputs in ``DIR``: ``best_params.json`` (``{"controller", "params" (per joint unless
 scalar), "objective", "constraints", "gains", "train", "converged", "near_bound", ...}``; the
