@@ -151,11 +151,13 @@ def test_the_lockstep_loop_switches_the_plant_as_the_serial_loop(task, hardware)
         assert o.status == "ok", o.message
         serial = simulate(c, scen, cfg)
         # the batched computed torque M·(qdd_d + u) + qfrc_bias rounds apart from
-        # mj_inverse's by ~1e-16 per step: ~1e-12 rad after 7800 steps
-        np.testing.assert_allclose(o.result.q, serial.q, rtol=0, atol=5e-12)
+        # mj_inverse's by ~1e-16 per step: ~1e-12 rad after 7800 steps, 7.4e-12 seen in a
+        # fresh CI venv on puma hardware (the loop's gains amplify it); a plant switched one
+        # step early or late is off by ~1e-5 rad (the 2 kg weight moment over one step)
+        np.testing.assert_allclose(o.result.q, serial.q, rtol=0, atol=1e-10)
         np.testing.assert_allclose(o.result.tau, serial.tau, rtol=0, atol=1e-9)
     np.testing.assert_allclose(out[-1].result.q, simulate("pd", "nominal", cfg).q, rtol=0,
-                               atol=1e-12)
+                               atol=1e-10)  # the same rounding: 2.4e-12 seen on puma
     assert not np.allclose(out[0].result.q, out[-1].result.q, atol=1e-6)
 
 
