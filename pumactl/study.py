@@ -754,9 +754,12 @@ def structure_verdict(data: Mapping[str, Any], g: str) -> str:
                     f"({_deg(c[n]['test']['p90_rms_error_rad'])})" for n in names)
         + f"; the best median is {label(best)}'s.")
     if "flc" in names:
+        others = [n for n in names if n != "flc"]
+        vs = {b: _pair(st["pairwise"]["tuned"], "flc", b) for b in others}
+        decision = {b: vs[b]["decision"] for b in others}
         bits = []
-        for b in [n for n in names if n != "flc"]:
-            w = _pair(st["pairwise"]["tuned"], "flc", b)
+        for b in others:
+            w = vs[b]
             mr = w["median_ratio"]
             bits.append(
                 f"{label(b)} in {_pct(w['win_rate'])} of the scenarios (Holm-adjusted "
@@ -769,14 +772,11 @@ def structure_verdict(data: Mapping[str, Any], g: str) -> str:
             parts.append("So the paper's claim holds here: the FLC beats both computed-torque "
                          "laws, significantly after Holm's correction.")
         else:
-            worse = [label(b) for b in ("pd", "pid") if b in names and
-                     _pair(st["pairwise"]["tuned"], "flc", b)["decision"] == b]
+            worse = [label(b) for b in ("pd", "pid") if b in names and decision[b] == b]
             parts.append("So the paper's claim does not hold here"
                          + (f": {' and '.join(worse)} beat{'s' if len(worse) == 1 else ''} the "
                             "FLC significantly." if worse else
                             ": the FLC does not beat both computed-torque laws significantly."))
-        others = [n for n in names if n != "flc"]
-        decision = {b: _pair(st["pairwise"]["tuned"], "flc", b)["decision"] for b in others}
         beaten = [label(b) for b in others if decision[b] == "flc"]
         lost = [label(b) for b in others if decision[b] == b]
         tied = [label(b) for b in others if decision[b] not in ("flc", b)]

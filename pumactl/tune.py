@@ -85,9 +85,8 @@ from pumactl.scenarios import PAPER_SCENARIOS
 
 __all__ = [
     "DIVERGED", "INFEASIBLE", "RULED_OUT", "TPE_MAX_PARAMS", "TRAINING_SCENARIOS", "Training",
-    "TuneResult",
-    "choose_sampler", "converged", "default_trials", "near_bound", "parse_train", "penalty",
-    "scenario_spec", "training_specs", "tune",
+    "TuneResult", "choose_sampler", "converged", "default_trials", "near_bound", "parse_train",
+    "penalty", "scenario_spec", "training_specs", "tune",
 ]
 
 INFEASIBLE: float = 10.0
