@@ -78,7 +78,7 @@ import numpy as np
 from pumactl import draws
 from pumactl.config import DEFAULT_DURATION_S, DEFAULT_HOLD_S
 from pumactl.constraints import Constraints, check_runs, loop_damping
-from pumactl.controllers.registry import ControllerEntry, get_controller
+from pumactl.controllers.registry import ControllerEntry, PerJointParamsError, get_controller
 from pumactl.gain_structure import GAIN_STRUCTURES, assemble, expand, flatten
 from pumactl.io import atomic_write_text, locked_dir
 from pumactl.scenarios import PAPER_SCENARIOS
@@ -86,7 +86,7 @@ from pumactl.scenarios import PAPER_SCENARIOS
 __all__ = [
     "DIVERGED", "INFEASIBLE", "RULED_OUT", "TPE_MAX_PARAMS", "TRAINING_SCENARIOS", "Training",
     "TuneResult", "choose_sampler", "converged", "default_trials", "near_bound", "parse_train",
-    "penalty", "scenario_spec", "training_specs", "tune",
+    "penalty", "probe_law", "scenario_spec", "training_specs", "tune",
 ]
 
 INFEASIBLE: float = 10.0
@@ -438,9 +438,13 @@ def tune(controller: str, *, trials: int | None = None, seed: int = 0, out_dir: 
         A :class:`TuneResult`.
 
     Raises:
-        ValueError: bad arguments, or ``out_dir`` holds a tune with other settings (and not
-            ``overwrite``).
+        ValueError: bad arguments, a law that cannot be built with the structure's parameters
+            (:func:`probe_law`: checked before anything is written), or ``out_dir`` holds a
+            tune with other settings (and not ``overwrite``).
         OutputBusyError: another tune is running in ``out_dir``.
+
+    A start that fails (an exception, not a kill) before it records a trial removes the files
+    it wrote (settings, study record, runs table) and leaves ``out_dir`` as it found it.
     """
     entry = get_controller(controller)
     if not entry.tunable:
@@ -469,9 +473,13 @@ def tune(controller: str, *, trials: int | None = None, seed: int = 0, out_dir: 
     hw = _hardware_name(hardware)
     limit = _torque_limit(hw)
     train_set = training_set(train, scenarios, seed)
+    # the law built once as the trials build it, before anything is written or simulated: a
+    # constructor that takes scalars only fails here, with what to do, not inside a run
+    probe_law(entry, gains)
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise ValueError(f"output directory {str(out)!r} exists and is not a directory")
+    made_dir = not out.exists()
     out.mkdir(parents=True, exist_ok=True)
     popsize = cma_popsize(len(space))
     round_size = popsize if kind == "cmaes" else batch
@@ -480,20 +488,74 @@ def tune(controller: str, *, trials: int | None = None, seed: int = 0, out_dir: 
     # one tune per folder: a second one (an --overwrite above all) must not delete the
     # study.log and runs.csv of a tune that is running
     with locked_dir(out, "tune"):
-        _check_settings(out, settings, trials, overwrite)
-        _check_budget(out, trials, overwrite)
-        _open_study(out, f"tune-{entry.name}", overwrite)  # a damaged record: say so now
-        return _tune(entry, out, settings, trials, seed, space, train_set, hw, limit,
-                     constraints, kind, popsize, round_size, duration_s, hold_s, backend,
-                     workers, progress)
+        created = [n for n in _START_FILES if not (out / n).exists()]
+        recorded: list[int] = []  # the trials this start records
+        try:
+            _check_settings(out, settings, trials, overwrite)
+            _check_budget(out, trials, overwrite)
+            _open_study(out, f"tune-{entry.name}", overwrite)  # a damaged record: say so now
+            return _tune(entry, out, settings, trials, seed, space, train_set, hw, limit,
+                         constraints, kind, popsize, round_size, duration_s, hold_s, backend,
+                         workers, progress, recorded)
+        except Exception:
+            # a start that failed before its first trial leaves nothing that would refuse
+            # the next tune into DIR (its settings) or feed it stale runs; a kill
+            # (KeyboardInterrupt, SIGTERM's SystemExit) keeps everything, to resume
+            if not recorded:
+                _undo_failed_start(out, created, made_dir)
+            raise
+
+
+_START_FILES: tuple[str, ...] = ("tune_settings.json", "study.log", "runs.csv")
+"""What a tune writes before its first trial completes (see :func:`_undo_failed_start`)."""
+
+
+def probe_law(entry: ControllerEntry, gains: str) -> None:
+    """Build ``entry``'s law once from trial 0's parameters as the structure ``gains`` passes
+    them (a number per tunable for ``scalar``, six otherwise).
+
+    Raises:
+        ValueError: the law cannot be built; for a constructor that rejects per-joint values
+            (a plugin taking scalars only) under ``groups`` or ``joint``, a message naming
+            the controller, the tunables, the structure, what was passed and what to do.
+    """
+    params = assemble(first_params(entry, gains), entry.tunable, gains)
+    try:
+        entry.make(**params)
+    except PerJointParamsError as exc:
+        names = ", ".join(repr(n) for n in exc.names)
+        first = exc.names[0]
+        raise ValueError(
+            f"controller {entry.name!r} cannot be tuned with --gains {gains}: that structure "
+            f"passes each tunable as 6 values, one per joint (trial 0: {first}="
+            f"{[float(x) for x in params[first]]}), and its constructor rejects them for "
+            f"tunable{'s' if len(exc.names) > 1 else ''} {names} "
+            f"({type(exc.cause).__name__}: {' '.join(str(exc.cause).split())}); make the "
+            f"constructor accept a scalar or 6 values per tunable, e.g. {first} = "
+            f"numpy.broadcast_to(numpy.asarray({first}, dtype=float), (6,)), or tune with "
+            "--gains scalar") from None
+
+
+def _undo_failed_start(out: Path, created: Sequence[str], made_dir: bool) -> None:
+    """After a tune into ``out`` failed before recording a trial: remove the files of
+    ``created`` (those this start wrote; none that was there before it) and ``out`` itself if
+    this start made it and it is empty, so ``out`` is as this start found it."""
+    for name in created:
+        with contextlib.suppress(FileNotFoundError):
+            (out / name).unlink()
+    if made_dir:
+        with contextlib.suppress(OSError):
+            out.rmdir()  # only when empty
 
 
 def _tune(entry: ControllerEntry, out: Path, settings: dict[str, Any], trials: int, seed: int,
           space: list[Any], train_set: list[dict[str, Any]], hw: str, limit: Any,
           constraints: Constraints, kind: str, popsize: int, round_size: int,
           duration_s: float, hold_s: float, backend: str, workers: int | None,
-          progress: Callable[[int, int, float], None] | None) -> TuneResult:
-    """The body of :func:`tune`, under its folder lock."""
+          progress: Callable[[int, int, float], None] | None,
+          recorded: list[int] | None = None) -> TuneResult:
+    """The body of :func:`tune`, under its folder lock (appends to ``recorded`` the index of
+    each trial it records)."""
     from pumactl.sweep import run_sweep
 
     gains = settings["gains"]
@@ -548,6 +610,8 @@ def _tune(entry: ControllerEntry, out: Path, settings: dict[str, Any], trials: i
                 user_attrs={"index": index, "eval": {k: ev.get(k) for k in (
                     "feasible", "torque_chatter_nm", "chatter_share", "saturation_fraction",
                     "damping", "violation", "per_scenario_rms_error_rad", "diverged")}}))
+            if recorded is not None:
+                recorded.append(index)
         if progress is not None:
             comp = list(_record(study).values())
             progress(min(len(comp), trials), trials, min(t.value for t in comp))

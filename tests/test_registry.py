@@ -175,6 +175,8 @@ def test_plugin_sweep_rows_equal_builtin_rows(plugin):
     ("{p}:NotALaw", None, "is neither an outer-loop law"),
     ("{p}:Picky", {"kp": 5000}, "kp must be <= 1000"),
     ("{p}:MyPD", {"gain": 1}, "unknown parameter 'gain'"),
+    ("{p}:MyPD", {"kp": [100.0] * 6}, "takes 'kp' as one number only, and was given one "
+     "value per joint (kp=[100.0, 100.0, 100.0, 100.0, 100.0, 100.0]; it raised TypeError"),
     ("not a path", None, "unknown controller 'not a path'"),
 ])
 def test_bad_plugins_are_one_line_and_exit_2(plugin, capsys, tmp_path, target, params, match):

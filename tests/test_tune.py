@@ -10,6 +10,7 @@ import os
 import signal
 import subprocess
 import sys
+import textwrap
 import time
 from pathlib import Path
 
@@ -216,6 +217,63 @@ def test_bad_params_files_for_simulate_are_one_line_and_exit_2(capsys, tmp_path,
     code, out, err = run_cli(capsys, "simulate", "--controller", "pd", "--params", str(path),
                           "--duration", "0.2", "--hold", "0")
     assert code == 2 and len(err.strip().splitlines()) == 1 and match in err, err
+
+
+ROOT = Path(__file__).resolve().parent.parent
+"""The repository root: ``examples.my_pd:MyPD`` imports from it."""
+
+
+def test_a_scalar_only_plugin_under_groups_fails_clearly_and_blocks_no_later_tune(
+        capsys, tmp_path, monkeypatch):
+    # the README's example law takes scalars only (float(kp)); groups passes 6 values each
+    monkeypatch.syspath_prepend(str(ROOT))
+    out = tmp_path / "t"
+    code, stdout, err = run_cli(capsys, "tune", "--controller", "examples.my_pd:MyPD",
+                                "--gains", "groups", "--trials", "3", "--out", str(out),
+                                *FAST_CLI)
+    assert code == 2 and stdout == "" and len(err.strip().splitlines()) == 1, err
+    for part in ("pumactl tune: error: controller 'examples.my_pd:MyPD'", "--gains groups",
+                 "tunables 'kp', 'kv'", "6 values, one per joint", "kp=[100.0, 100.0",
+                 "float() argument", "accept a scalar or 6 values per tunable",
+                 "numpy.broadcast_to(numpy.asarray(kp, dtype=float), (6,))",
+                 "or tune with --gains scalar"):
+        assert part in err, (part, err)
+    assert not out.exists()  # refused before anything was written or simulated
+    # the next tune into the same folder, with other settings, is not refused
+    code, stdout, err = run_cli(capsys, "tune", "--controller", "examples.my_pd:MyPD",
+                                "--gains", "scalar", "--trials", "2", "--out", str(out),
+                                *FAST_CLI)
+    assert code == 0, err
+    best = json.loads((out / "best_params.json").read_text())
+    assert best["gains"] == "scalar" and best["trials"] == 2
+
+
+def test_a_tune_failing_before_its_first_trial_leaves_nothing_that_refuses_the_next(
+        capsys, tmp_path, monkeypatch):
+    (tmp_path / "boomlaw.py").write_text(textwrap.dedent("""
+        from examples.my_pd import MyPD
+
+        class Boom(MyPD):
+            def compute(self, e, de, dt, out):
+                raise RuntimeError("boom")
+    """))
+    monkeypatch.syspath_prepend(str(ROOT))
+    monkeypatch.syspath_prepend(str(tmp_path))
+    out = tmp_path / "t"
+    out.mkdir()
+    (out / "notes.txt").write_text("mine")  # not the tune's: kept
+    code, _, err = run_cli(capsys, "tune", "--controller", "boomlaw:Boom", "--trials", "2",
+                           "--out", str(out), *FAST_CLI)
+    assert code == 1 and "compute() raised RuntimeError: boom" in err, err
+    assert sorted(p.name for p in out.iterdir()) == ["notes.txt"]
+    code, _, err = run_cli(capsys, "tune", "--controller", "pd", "--trials", "1",
+                           "--out", str(out), *FAST_CLI)
+    assert code == 0, err
+    # a refused start removes nothing of a tune that completed trials
+    code, _, err = run_cli(capsys, "tune", "--controller", "pd", "--trials", "1", "--seed",
+                           "1", "--out", str(out), *FAST_CLI)
+    assert code == 2 and "holds a tune with other settings" in err
+    assert (out / "tune_settings.json").is_file() and (out / "best_params.json").is_file()
 
 
 def test_tune_has_a_default_folder_reports_degrees_and_says_when_the_defaults_won(

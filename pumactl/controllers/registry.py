@@ -70,13 +70,58 @@ Law = OuterLoopLaw | TorqueLaw
 KINDS: tuple[str, ...] = ("outer", "torque")
 
 __all__ = [
-    "BUILTIN", "EXTRA_COLOURS", "PAPER_CONTROLLERS", "REGISTRY", "ControllerEntry", "Tunable",
+    "BUILTIN", "EXTRA_COLOURS", "PAPER_CONTROLLERS", "REGISTRY", "ControllerEntry",
+    "PerJointParamsError", "Tunable",
     "colour", "controller_names", "get_controller", "is_plugin_name", "label", "make_law",
 ]
 
 _PLUGIN_RE = re.compile(r"^[A-Za-z_][\w]*(\.[A-Za-z_][\w]*)*:[A-Za-z_][\w]*$")
 EXTRA_COLOURS: tuple[str, ...] = ("#CC79A7", "#E69F00", "#56B4E9", "#882255", "#555555")
 """Colour-blind-safe colours for controllers beyond the built-ins (none is a built-in's)."""
+
+
+class PerJointParamsError(ValueError):
+    """A controller's constructor rejects per-joint values (a list of six) for parameters it
+    accepts as one number (a plugin written for scalars only).
+
+    Attributes:
+        controller: the controller's name.
+        names: the parameters it rejects as per-joint values.
+        params: what was passed.
+        cause: the constructor's own error.
+    """
+
+    def __init__(self, controller: str, names: tuple[str, ...], params: Mapping[str, Any],
+                 cause: BaseException) -> None:
+        self.controller, self.names, self.params, self.cause = controller, names, \
+            dict(params), cause
+        super().__init__(
+            f"bad parameters for controller {controller!r}: its constructor takes "
+            f"{_quoted(names)} as one number only, and was given one value per joint "
+            f"({_shown(names, params)}; it raised {_cause(cause)}); give one number, or make "
+            f"the constructor accept a number or 6 values (one per joint), e.g. "
+            f"{_broadcast_hint(names[0])}")
+
+
+def _quoted(names: tuple[str, ...]) -> str:
+    return ", ".join(repr(n) for n in names)
+
+
+def _shown(names: tuple[str, ...], params: Mapping[str, Any]) -> str:
+    return ", ".join(f"{n}={short_repr(_plain(params[n]))}" for n in names)
+
+
+def _plain(value: Any) -> Any:
+    arr = np.asarray(value)
+    return arr.tolist() if arr.dtype.kind in "fiu" else value
+
+
+def _cause(exc: BaseException) -> str:
+    return f"{type(exc).__name__}: {' '.join(str(exc).split())}"
+
+
+def _broadcast_hint(name: str) -> str:
+    return f"{name} = numpy.broadcast_to(numpy.asarray({name}, dtype=float), (6,))"
 
 
 @dataclass(frozen=True)
@@ -220,15 +265,43 @@ class ControllerEntry:
             self.check_params(params)
         try:
             law = self.factory(**params)
-        except TypeError as exc:  # e.g. a missing required argument of a plugin
-            raise ValueError(f"bad parameters for controller {self.name!r}: {exc}") from None
-        except ValueError as exc:
+        except (TypeError, ValueError) as exc:  # e.g. a missing required argument of a plugin
+            rejected = self.per_joint_rejected(params)
+            if rejected:
+                raise PerJointParamsError(self.name, rejected, params, exc) from None
             raise ValueError(f"bad parameters for controller {self.name!r}: {exc}") from None
         want = TorqueLaw if self.kind == "torque" else OuterLoopLaw
         if not isinstance(law, want):
             raise ValueError(f"controller {self.name!r}: its factory returned a "
                              f"{type(law).__name__}, not an {want.__name__}")
         return law
+
+    def per_joint_rejected(self, params: Mapping[str, Any]) -> tuple[str, ...]:
+        """The keywords of ``params`` given as several values (one per joint) that the
+        factory rejects although it accepts each of them as one number: what a constructor
+        that takes scalars only (``float(kp)``) makes of per-joint gains. Empty when the
+        factory also fails with those values as numbers (another fault) or none is several
+        values. Called on a failed construction only (it builds the law up to 2 + n times)."""
+        several = [k for k, v in params.items() if np.ndim(v) > 0 and np.size(v) > 0]
+        if not several:
+            return ()
+        try:
+            as_one = {k: float(np.ravel(np.asarray(params[k], dtype=np.float64))[0])
+                      for k in several}
+        except (TypeError, ValueError):
+            return ()
+
+        def builds(p: Mapping[str, Any]) -> bool:
+            try:
+                self.factory(**p)
+            except (TypeError, ValueError):
+                return False
+            return True
+
+        if not builds({**params, **as_one}):
+            return ()
+        alone = tuple(k for k in several if not builds({**params, **as_one, k: params[k]}))
+        return alone or tuple(several)  # only together: name them all
 
     def tunable_by_name(self) -> dict[str, Tunable]:
         return {t.name: t for t in self.tunable}
