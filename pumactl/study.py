@@ -7,7 +7,7 @@ controller tracks best, and when?*
 1. **Tuning** (:func:`pumactl.tune.tune`): pd, pid, flc, fpid and the reviewer's laws smc,
    adaptive, pbc, dob (:data:`STUDY_CONTROLLERS`), for each **gain structure**
    asked (``gains``: ``scalar``, ``groups`` (default: arm and wrist each their own values) or
-   ``joint``), each with the same budget rule (:func:`pumactl.tune.default_trials`: 40 + 60
+   ``joint``), each with the same budget rule (:func:`pumactl.tune.default_trials`: 40 + 70
    per search parameter; ``--quick``: 6 + 2 per parameter), seed, training set, hardware
    (``puma``) and constraints (:mod:`pumactl.constraints`: no divergence, each joint's chatter
    ≤ 1 % of its torque limit, damping ratio of the linearised loop ≥ 0.3, saturation ≤ 1 %).
@@ -59,7 +59,15 @@ from pumactl.draws import TEST_SEEDS, TRAIN_SEEDS, held_out_set
 from pumactl.draws import scenario_spec as drawn_spec
 from pumactl.gain_structure import GAIN_STRUCTURES, expand
 from pumactl.io import atomic_write_text
-from pumactl.tune import INFEASIBLE, TRAINING_SCENARIOS, parse_train, scenario_spec, tune
+from pumactl.tune import (
+    INFEASIBLE,
+    TRAINING_SCENARIOS,
+    TRIALS_BASE,
+    TRIALS_PER_PARAM,
+    parse_train,
+    scenario_spec,
+    tune,
+)
 
 __all__ = ["FULL", "QUICK", "REVIEWER_LAWS", "STUDY_CONTROLLERS", "held_out_set", "step_cost",
            "study", "verdict"]
@@ -75,10 +83,11 @@ paper's comparison (pd, pid, flc, fpid) and :data:`REVIEWER_LAWS`. pdg (PD + gra
 of the load or the disturbance) and the task-space laws osc and cpd are not studied by default;
 ``controllers`` adds them."""
 
-FULL: dict[str, Any] = {"trials_base": 40, "trials_per_param": 60, "test_size": 400,
-                        "train": "random:8"}
-"""Budget of the default study: trials per law ``base + per_param × search parameters``,
-held-out test scenarios, training set."""
+FULL: dict[str, Any] = {"trials_base": TRIALS_BASE, "trials_per_param": TRIALS_PER_PARAM,
+                        "test_size": 400, "train": "random:8"}
+"""Budget of the default study: trials per law ``base + per_param × search parameters`` (the
+tuner's own default, :func:`pumactl.tune.default_trials`), held-out test scenarios, training
+set."""
 QUICK: dict[str, Any] = {"trials_base": 6, "trials_per_param": 2, "test_size": 12,
                          "train": "random:2"}
 """Budget of ``--quick``, a smoke run (same code path, far too small a budget to mean

@@ -33,7 +33,7 @@ damping bound beat every simulated one that broke a torque bound: the fuzzy PID'
 **Search** (:func:`choose_sampler`): Optuna's multivariate TPE for up to
 :data:`TPE_MAX_PARAMS` search parameters, Optuna's ``CmaEsSampler`` (the ``cmaes`` package,
 started at the defaults) above. **Budget**: ``trials`` or, by default,
-:func:`default_trials` = 40 + 60 per search parameter. **Convergence**: the search has
+:func:`default_trials` = 40 + 70 per search parameter. **Convergence**: the search has
 converged when the best objective of the last quarter of the trials improved the best before
 it by less than 1 % (:func:`converged`); ``best_params.json`` says whether it did.
 
@@ -102,8 +102,12 @@ TRAINING_SCENARIOS: tuple[str, ...] = PAPER_SCENARIOS
 DEFAULT_BATCH = 8
 TPE_MAX_PARAMS = 3
 """Most search parameters searched by TPE; more go to CMA-ES."""
-TRIALS_BASE, TRIALS_PER_PARAM = 40, 60
-"""Default budget: ``TRIALS_BASE + TRIALS_PER_PARAM × (search parameters)`` trials."""
+TRIALS_BASE, TRIALS_PER_PARAM = 40, 70
+"""Default budget: ``TRIALS_BASE + TRIALS_PER_PARAM × (search parameters)`` trials (the
+study's too). 70, not 60: pd ``groups`` on the paper's four under the first study's
+constraints (the audit's test of the search) needs 309 CMA-ES trials with seed 0 to come within
+10 % of the audit's 0.0097° (0.01093° at 280, 0.01019° at 320); more trials never make a
+search worse (trial ``k`` does not depend on the budget)."""
 NEAR_BOUND = 0.1
 """A tuned value within this share of its range (log space for a log-scale tunable) of a
 bound is reported as *near a bound*: the range, not the objective, may have stopped it."""
