@@ -15,13 +15,17 @@ Conventions:
   paper does (its Figs 11–20 show ``q5``, index 4);
 * one colour per controller in every figure (Okabe–Ito, colour-blind safe): PD-CTC blue,
   PID-CTC vermilion, FLC bluish green; the reference is dashed black;
-* figures use constrained layout and fonts of at least 10 pt at the saved size.
+* figures use constrained layout and fonts of at least 10 pt at the saved size;
+* the title is the figure's (its suptitle, above the axes and any legend beside them);
+  one too long for a line, such as a tune title naming a ``package.module:ClassName``
+  plugin, is broken into lines that fit the figure's width, never clipped.
 """
 
 from __future__ import annotations
 
 import math
 import os
+import re
 import sys
 from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
@@ -165,6 +169,105 @@ def _figure(path: str | Path, overwrite: bool, figsize: tuple[float, float],
                 f"{target} already exists; pass overwrite=True to replace it")
         with atomic_path(target) as tmp:
             fig.savefig(tmp, format=fmt, dpi=dpi)
+
+
+_TITLE_MARGIN_IN = 0.1
+"""Space kept free of the title at each side of the figure [in]."""
+
+# A title's words: runs of non-blank characters, a mathtext span ``$...$`` (spaces and all)
+# kept whole.
+_TITLE_WORD = re.compile(r"(?:\$[^$]*\$|[^\s$]+|\$)+")
+# Where a word too long for a line may be broken: after one of these.
+_TITLE_BREAK = re.compile(r"[^.:/_\-]+[.:/_\-]*|[.:/_\-]+")
+
+
+def _set_title(fig: Figure, text: str, *, fontsize: float | None = None) -> Any:
+    """Set ``text`` as ``fig``'s title (its suptitle), in lines that fit the figure's width.
+
+    A title that fits the width (less :data:`_TITLE_MARGIN_IN` each side) stays one line,
+    unchanged. A longer one is broken at spaces into the fewest lines that fit, made as
+    even in width as those allow; a word too long for a line on its own, such as a long
+    ``package.module:ClassName``, is broken after a ``.``, ``:``, ``/``, ``_`` or ``-``,
+    else anywhere. If a line is still too wide (one huge mathtext span), the font is made
+    smaller until it fits. Widths are measured with the figure's renderer, so this holds for
+    any title, font and figure size; constrained layout then makes room for the lines.
+
+    Returns:
+        The title's :class:`matplotlib.text.Text`.
+    """
+    title = fig.suptitle(text, **({} if fontsize is None else {"fontsize": fontsize}))
+    renderer = fig.canvas.get_renderer()
+    avail = fig.bbox.width - 2 * _TITLE_MARGIN_IN * fig.dpi
+
+    widths: dict[str, float] = {}
+
+    def width(s: str) -> float:
+        if s not in widths:
+            title.set_text(s)
+            widths[s] = float(title.get_window_extent(renderer).width)
+        return widths[s]
+
+    if width(text) <= avail:
+        title.set_text(text)
+        return title
+
+    def pieces(word: str) -> list[str]:
+        """``word`` in parts no wider than ``avail`` (one part if it fits or is math)."""
+        if "$" in word or width(word) <= avail:
+            return [word]
+        out: list[str] = []
+        for part in _TITLE_BREAK.findall(word):
+            while part:  # a part too wide by itself is broken anywhere
+                lo, hi = 1, len(part)  # the longest head that fits (at least 1 character)
+                while lo < hi:
+                    mid = (lo + hi + 1) // 2
+                    lo, hi = (mid, hi) if width(part[:mid]) <= avail else (lo, mid - 1)
+                head, part = part[:lo], part[lo:]
+                if out and width(out[-1] + head) <= avail:
+                    out[-1] += head
+                else:
+                    out.append(head)
+        return out
+
+    def wrap(tokens: list[tuple[str, str]], w: float) -> list[str] | None:
+        """Greedy lines no wider than ``w``; ``None`` if a piece alone is wider, unless ``w``
+        is the whole width (then that piece gets a line of its own)."""
+        lines: list[str] = []
+        for piece, sep in tokens:
+            joined = lines[-1] + sep + piece if lines else piece
+            if lines and width(joined) <= w:
+                lines[-1] = joined
+            elif w >= avail or width(piece) <= w:
+                lines.append(piece)
+            else:
+                return None
+        return lines
+
+    out: list[str] = []
+    for line in text.split("\n"):  # the caller's line breaks stay
+        # (piece, separator before it): words broken into pieces join with no space.
+        tokens = [(p, "" if k else " ") for word in _TITLE_WORD.findall(line)
+                  for k, p in enumerate(pieces(word))]
+        fewest = wrap(tokens, avail) or [""]
+        lo, hi = 0.0, avail  # the narrowest width that needs no more lines: even lines
+        for _ in range(12):
+            mid = 0.5 * (lo + hi)
+            trial = wrap(tokens, mid)
+            if trial is not None and len(trial) <= len(fewest):
+                hi = mid
+            else:
+                lo = mid
+        out.extend(wrap(tokens, hi) or fewest)
+    wrapped = "\n".join(out)
+    widest = width(wrapped)
+    size = title.get_fontsize()
+    while widest > avail and size > 1.0:  # only a line that cannot be broken is left
+        size *= max(0.5, 0.98 * avail / widest)
+        title.set_fontsize(size)
+        title.set_text(wrapped)
+        widest = float(title.get_window_extent(renderer).width)
+    title.set_text(wrapped)
+    return title
 
 
 def _joint_index(joint: Any) -> int:
@@ -341,7 +444,7 @@ def plot_joint_tracking(result: Any, path: str | Path, joint: int = 4, *,
         ax_e.set_xlabel("time t [s]")
         ax_e.legend(loc="best")
         ax_e.set_xlim(t[0], t[-1])
-        fig.suptitle(f"Joint q{j + 1} tracking — {_heading(result)}")
+        _set_title(fig, f"Joint q{j + 1} tracking — {_heading(result)}")
     return target
 
 
@@ -380,7 +483,7 @@ def plot_errors(result: Any, path: str | Path, *, overwrite: bool = False,
         ax.set_xlabel("time t [s]")
         ax.set_ylabel(f"tracking error {_sym('e')} = {_sym('q', ref=True)} − {_sym('q')} "
                       f"[{unit}]")
-        fig.suptitle(f"Tracking errors of all joints — {_heading(result)}")
+        _set_title(fig, f"Tracking errors of all joints — {_heading(result)}")
     return target
 
 
@@ -410,7 +513,7 @@ def plot_signals(result: Any, path: str | Path, *, overwrite: bool = False,
                 ax.legend(loc="best", fontsize="small")
         axes[-1].set_xlim(t[0], t[-1])
         axes[-1].set_xlabel("time t [s]")
-        fig.suptitle(f"Signals of the law — {_heading(result)}")
+        _set_title(fig, f"Signals of the law — {_heading(result)}")
     return target
 
 
@@ -461,7 +564,7 @@ def plot_tracking_and_error_overview(result: Any, path: str | Path, *,
         ax_e.set_xlabel("time t [s]")
         ax_e.set_xlim(t[0], t[-1])
         _legend_above(ax_q)
-        fig.suptitle(f"Tracking and error, all joints — {_heading(result)}")
+        _set_title(fig, f"Tracking and error, all joints — {_heading(result)}")
     return target
 
 
@@ -540,7 +643,7 @@ def plot_tool_path(result: Any, path: str | Path, *, tool_m: ArrayLike | None = 
         ax_e.legend(lines[0] + more[0], lines[1] + more[1], loc="best")
         where = "flange" if tool is None or not np.any(tool) else (
             "tool point " + ",".join(f"{x * 1e3:g}" for x in np.asarray(tool)) + " mm")
-        fig.suptitle(f"Path and error at the {where} — {_heading(result)}")
+        _set_title(fig, f"Path and error at the {where} — {_heading(result)}")
     return target
 
 
@@ -636,7 +739,7 @@ def plot_comparison(results: Sequence[Any], path: str | Path, joint: int = 4, *,
         who = ", ".join(controller_label(c) for c in controllers)
         where = f"scenario “{scenarios[0]}”" if not mixed else \
             "scenarios " + ", ".join(f"“{s}”" for s in scenarios)
-        fig.suptitle(f"Joint q{j + 1}: {who} — {where}")
+        _set_title(fig, f"Joint q{j + 1}: {who} — {where}")
     return target
 
 
@@ -724,7 +827,7 @@ def plot_membership_functions(universe: ArrayLike, mfs: Mapping[str, ArrayLike],
             top = ax.secondary_xaxis("top", functions=(lambda v: v * s, lambda v: v / s))
             top.set_xlabel(top_label or f"physical value [{unit or 'physical unit'}]")
             ax.spines["top"].set_visible(True)
-        fig.suptitle(title)
+        _set_title(fig, title)
     return target
 
 
@@ -828,7 +931,7 @@ def plot_rule_table(table: Sequence[Sequence[str | None]], path: str | Path, *,
         ax.tick_params(which="minor", length=0)
         for side in ("top", "right", "bottom", "left"):
             ax.spines[side].set_visible(False)
-        fig.suptitle(title)
+        _set_title(fig, title)
     return target
 
 
@@ -917,7 +1020,7 @@ def plot_control_surface(e_grid: ArrayLike, de_grid: ArrayLike, u_grid: ArrayLik
         ax2.set_ylabel(axis_label(1))
         ax2.set_title("heat map with contours", loc="left")
         fig.colorbar(mesh, ax=ax2, label=axis_label(2))
-        fig.suptitle(title)
+        _set_title(fig, title)
     return target
 
 
@@ -968,7 +1071,7 @@ def plot_surface_slices(s: ArrayLike, slices: Mapping[str, tuple[ArrayLike, Arra
         axes[0].set_ylabel("output u / S_u (normalised)")
         handles, labels = axes[0].get_legend_handles_labels()
         fig.legend(handles, labels, loc="outside lower center", ncols=2)
-        fig.suptitle(title)
+        _set_title(fig, title)
     return target
 
 
@@ -1017,8 +1120,10 @@ def plot_convergence(trials: Sequence[int], objective: Sequence[float],
                    edgecolors="black", linewidths=1.5, label="trial 0: the defaults", zorder=5)
         ax.set_xlabel("trial")
         ax.set_ylabel("objective: mean RMS error [deg]")
-        fig.legend(loc="outside right upper", fontsize=9)  # beside the axes: hides no trial
-        ax.set_title(title, fontsize=11)
+        # Beside the axes (hides no trial), below the title: a figure legend "outside right
+        # upper" would share the top margin with the title and be drawn over a long one.
+        ax.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0.0, fontsize=9)
+        _set_title(fig, title, fontsize=11)
     return target
 
 
@@ -1068,11 +1173,12 @@ def plot_pareto(points: Mapping[str, tuple[ArrayLike, ArrayLike]], path: str | P
         ax.set_xlabel(xlabel)
         ax.set_ylabel("objective: mean RMS error [deg]")
         if any(not lab.startswith("chatter bound") for lab in ax.get_legend_handles_labels()[1]):
-            fig.legend(loc="outside right upper", fontsize=9)  # beside the axes
+            ax.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0.0,
+                      fontsize=9)  # beside the axes, below the title (see plot_convergence)
         else:
             ax.text(0.5, 0.5, "no trial within the saturation bound", ha="center",
                     transform=ax.transAxes)
-        ax.set_title(title, fontsize=11)
+        _set_title(fig, title, fontsize=11)
     return target
 
 
@@ -1115,7 +1221,7 @@ def plot_metric_distribution(tuned: Mapping[str, ArrayLike], default: Mapping[st
         fig.legend(handles=[Patch(color="0.5", alpha=0.35, label="default parameters"),
                             Patch(color="0.5", alpha=0.9, label="tuned")],
                    loc="outside lower center", ncols=2)
-        ax.set_title(title + " (whiskers: 10th–90th percentile)", fontsize=11)
+        _set_title(fig, title + " (whiskers: 10th–90th percentile)", fontsize=11)
     return target
 
 
@@ -1284,7 +1390,7 @@ def plot_metric_bars(rows: Sequence[Mapping[str, Any]], path: str | Path,
             fig.legend(list(handles.values()), list(handles), loc="outside lower center",
                        ncol=len(handles), title="controller")
         who = ", ".join(controller_label(c) for c in controllers)
-        fig.suptitle(f"{_metric_title(metric)} by joint group — {who}")
+        _set_title(fig, f"{_metric_title(metric)} by joint group — {who}")
     return target
 
 
@@ -1342,7 +1448,7 @@ def plot_scatter(x: ArrayLike, y: ArrayLike, z: ArrayLike, path: str | Path, xla
         fig.colorbar(sc, ax=ax, label=cbar_label)
         ax.set_xlabel(xlabel)
         ax.set_ylabel(ylabel)
-        ax.set_title(title, fontsize=11)
+        _set_title(fig, title, fontsize=11)
     return target
 
 
@@ -1447,7 +1553,7 @@ def plot_heatmap(x: ArrayLike, y: ArrayLike, z: ArrayLike, path: str | Path, xla
         ax.set_xlabel(xlabel)
         ax.set_ylabel(ylabel)
         fig.colorbar(mesh, ax=ax, label=cbar_label)
-        fig.suptitle(title)
+        _set_title(fig, title)
     return target
 
 

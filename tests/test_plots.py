@@ -358,6 +358,59 @@ def test_convergence_and_pareto_legends_cover_no_data(tmp_path, monkeypatch) -> 
     plots.plot_pareto(points, tmp_path / "pareto.png", title="t", bounds=(0.5, 1.0))
     fig = made[-1]
     _legend_clear_of_the_axes(fig)
-    labels = [t.get_text() for t in fig.legends[0].get_texts()]
+    labels = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
     assert "chatter bound 0.5 N·m" in labels and "chatter bound 1 N·m" in labels
     assert not fig.axes[0].texts  # no label written over the points
+
+
+# A tune title of a plugin controller with a long name: once ran off both edges.
+LONG_TITLE = ("pumactl tune some_company.robotics.controllers.computed_torque_variants:"
+              "AdaptiveComputedTorqueWithFrictionCompensation (joint gains, cmaes): best "
+              "feasible objective (puma hardware, random:30+paper training)")
+_RNG = np.random.default_rng(1)
+_OBJ = np.abs(_RNG.normal(0.02, 0.01, 20))
+# Every figure that takes the caller's title: name -> function of (path, title).
+TITLED = {
+    "convergence": lambda p, t: plots.plot_convergence(
+        np.arange(20), _OBJ, _OBJ < 0.03, p, title=t),
+    "pareto": lambda p, t: plots.plot_pareto(
+        {"pd": (_RNG.uniform(0.1, 2, 20), _OBJ)}, p, title=t, bounds=(1.0,)),
+    "metric_distribution": lambda p, t: plots.plot_metric_distribution(
+        {"pd": _OBJ, "pid": _OBJ / 2}, {"pd": _OBJ * 2, "pid": _OBJ}, p, title=t),
+    "scatter": lambda p, t: plots.plot_scatter(
+        _OBJ, _OBJ[::-1], _OBJ, p, "x [-]", "y [-]", t, "z [deg]"),
+    "heatmap": lambda p, t: plots.plot_heatmap(
+        [0.0, 1.0], [0.0, 1.0], [[1.0, 2.0], [3.0, 4.0]], p, "x [-]", "y [-]", t, "z"),
+    "membership": lambda p, t: plots.plot_membership_functions(
+        np.linspace(-1, 1, 11), {"ZE": np.clip(1 - np.abs(np.linspace(-1, 1, 11)), 0, 1)},
+        p, t, "e [-]"),
+    "rule_table": lambda p, t: plots.plot_rule_table(TABLE, p, title=t),
+    "control_surface": lambda p, t: plots.plot_control_surface(
+        np.linspace(-1, 1, 5), np.linspace(-1, 1, 4), np.ones((5, 4)), p, t),
+    "surface_slices": lambda p, t: plots.plot_surface_slices(
+        np.linspace(-1, 1, 5), {"along e": (np.zeros(5), np.zeros(5))}, p, t),
+}
+
+
+@pytest.mark.parametrize("name", sorted(TITLED))
+def test_a_long_title_is_wrapped_inside_the_figure_and_a_short_one_stays_one_line(
+        name, tmp_path, monkeypatch) -> None:
+    from matplotlib.legend import Legend
+
+    made = _figures(monkeypatch)
+    for k, title in enumerate((LONG_TITLE, "short title")):
+        TITLED[name](tmp_path / f"{name}{k}.png", title)
+        fig = made[-1]
+        fig.canvas.draw()
+        shown = fig._suptitle or fig.axes[0].title
+        text = shown.get_text()
+        box = shown.get_window_extent()
+        assert fig.bbox.x0 <= box.x0 and box.x1 <= fig.bbox.x1, f"title clipped: {text!r}"
+        assert fig.bbox.y0 <= box.y0 and box.y1 <= fig.bbox.y1, f"title clipped: {text!r}"
+        assert "".join(title.split()) in "".join(text.split()), "title lost characters"
+        for leg in fig.findobj(Legend):
+            assert not leg.get_window_extent().overlaps(box), "legend hits the title"
+        if title == LONG_TITLE:
+            assert text.count("\n") >= 1
+        else:
+            assert "\n" not in text and title in text
