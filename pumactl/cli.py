@@ -863,6 +863,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help=f"search (default auto: tpe up to {TPE_MAX_PARAMS} search "
                         "parameters, cmaes above)")
     p.add_argument("--seed", type=int, default=0, help="seed of the search (default 0)")
+    p.add_argument("--start-from", type=Path, action="append", metavar="FILE.json",
+                   dest="start_from", default=[],
+                   help="parameters (a best_params.json, e.g. of a --gains scalar tune, or a "
+                        "plain {param: value} file) evaluated as an extra trial after the "
+                        "search, projected onto --gains; counts for the best, does not steer "
+                        "the search (repeatable)")
     p.add_argument("--scenarios", type=_list(["nominal", "disturbance", "payload",
                                               "disturbance+payload", "step", "sine"],
                                              "scenario"),
@@ -1340,6 +1346,14 @@ def cmd_tune(args: argparse.Namespace) -> int:
 
     n = args.trials or default_trials(len(expand(get_controller(args.controller).tunable,
                                                  args.gains)))
+    from pumactl.params_file import load_params
+
+    starts = []
+    for path in args.start_from:
+        try:
+            starts.append(load_params(path, [args.controller])[1])
+        except ValueError as exc:
+            raise _usage(args, f"--start-from: {one_line(exc)}") from None
     bar = _run_bar("tune", n, disable=args.json)
     try:
         result = tune(args.controller, trials=n, seed=args.seed, out_dir=args.out,
@@ -1347,7 +1361,8 @@ def cmd_tune(args: argparse.Namespace) -> int:
                       gains=args.gains, constraints=constraints, sampler=args.sampler,
                       duration_s=args.duration, hold_s=args.hold, backend=args.backend,
                       workers=args.workers, batch=args.batch, overwrite=args.overwrite,
-                      progress=lambda d, n, b: bar.update_to(d, f"best {math.degrees(b):.4g} deg"))
+                      progress=lambda d, n, b: bar.update_to(d, f"best {math.degrees(b):.4g} deg"),
+                      start_from=starts)
     finally:
         bar.close()
     if args.json:
@@ -1357,8 +1372,12 @@ def cmd_tune(args: argparse.Namespace) -> int:
         ps = ", ".join(f"{k} = " + (f"{v:.6g}" if not isinstance(v, list) else
                                     "[" + ", ".join(f"{x:.6g}" for x in v) + "]")
                        for k, v in result.params.items())
+        extra = len(s["start_points"])
         print(f"{result.controller} ({s['gains']} gains, {s['sampler']}, {s['train']} "
-              f"training): best of {len(result.trials)} trials: {ps}")
+              f"training): best of {s['trials']} trials"
+              + (f" and {extra} start point{'s' if extra > 1 else ''}" if extra else "")
+              + (" (a start point: the search found nothing better)"
+                 if s["best_is_start_point"] else "") + f": {ps}")
         feasible = "yes" if result.feasible else \
             "NO (no trial met the constraints; the least-violating one is reported)"
         # degrees, as the convergence plot; best_params.json keeps radians

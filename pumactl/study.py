@@ -13,7 +13,10 @@ controller tracks best, and when?*
    ≤ 1 % of its torque limit, damping ratio of the linearised loop ≥ 0.3, saturation ≤ 1 %).
    The **training set** defaults to ``random:8``, drawn like the test set (seeds disjoint from
    it); the paper's four scenarios are evaluated apart. A "tight" tuning is the best of the
-   same trials that also meets half the chatter bound (no extra search).
+   same trials that also meets half the chatter bound (no extra search). With several
+   structures a law's tunes run poorest first and each richer tune also evaluates the poorer
+   ones' tuned parameters after its search (:func:`_law_chain`), so a richer structure's
+   training objective is never worse than a poorer one's.
 2. **Held-out test set** (:func:`pumactl.draws.held_out_set`): ``test_size`` scenarios:
    payload 0–10 kg at a random flange offset, nominal-model mass error ±20 %, a constant,
    step, sine or noise disturbance of 0–50 % of the peak torque, a fresh sensor-noise seed.
@@ -26,9 +29,10 @@ controller tracks best, and when?*
    class; a verdict computed from these numbers, per structure and across them.
 
 Each law and structure is one job (:func:`_law_job`: its tune, then its test and
-paper-scenario runs); with the ``batch`` backend the jobs run one per usable core in a process
-pool, longest first, each on one thread (:func:`_job_processes` says why), else one after the
-other; the numbers do not depend on it (tested). Everything is resumable: each job lives in
+paper-scenario runs), a law's structures one chain (:func:`_law_chain`); with the ``batch``
+backend the chains run one per usable core in a process pool, longest first, each on one
+thread (:func:`_job_processes` says why), else one after the other; the numbers do not
+depend on it (tested). Everything is resumable: each job lives in
 ``DIR/tune_<controller>_<gains>/`` (its tune, ``test_runs.csv``, ``paper_runs.csv``, keyed by
 the run's parameters), merged into ``DIR/test_runs.csv`` and ``DIR/paper_runs.csv``; a killed
 study rerun with the same command continues where it stopped.
@@ -239,7 +243,7 @@ def study(out_dir: str | Path, *, quick: bool = False, trials: int | None = None
              "scenarios": scenarios, "duration_s": duration_s, "hold_s": hold_s,
              "backend": backend, "overwrite": overwrite,
              "verbose": progress is not None} for g in gains for c in controllers]
-    n_proc = _job_processes(backend, workers, len(jobs))
+    n_proc = _job_processes(backend, workers, len(controllers))
     for job in jobs:
         job["workers"] = 1 if n_proc > 1 else workers
     say(f"{len(jobs)} laws x structures to tune ({training.label} training) and test on "
@@ -314,12 +318,37 @@ def _job_processes(backend: str, workers: int | None, n_jobs: int) -> int:
     return max(1, min(resolve_nthread(workers), n_jobs))
 
 
+def _chains(jobs: list[dict[str, Any]]) -> list[list[dict[str, Any]]]:
+    """The jobs of each law in one chain, its structures from the poorest to the richest
+    (``scalar``, ``groups``, ``joint``): :func:`_law_chain` runs them in that order."""
+    by_law: dict[str, list[dict[str, Any]]] = {}
+    for job in jobs:
+        by_law.setdefault(job["controller"], []).append(job)
+    rank = {g: i for i, g in enumerate(GAIN_STRUCTURES)}
+    return [sorted(chain, key=lambda j: rank[j["gains"]]) for chain in by_law.values()]
+
+
+def _law_chain(chain: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
+    """One law's :func:`_law_job` per structure, poorest first, each richer structure's tune
+    given the tuned parameters of the poorer ones as start points
+    (:func:`pumactl.tune.tune`'s ``start_from``: evaluated after its search, which they do
+    not steer): every point of a poorer structure is a point of a richer one, so a richer
+    structure never reports a worse training objective than a poorer one because its larger
+    search found less (the full study's PID-CTC: ``groups`` 0.0497° against ``scalar``
+    0.0426°, before). Plain in, plain out, for a pool process."""
+    done: list[dict[str, Any]] = []
+    for job in chain:
+        done.append(_law_job({**job, "start_from": [d["params"]["tuned"] for d in done]}))
+    return done
+
+
 def _run_jobs(jobs: list[dict[str, Any]], n_proc: int, say: Callable[[str], None]
               ) -> dict[tuple[str, str], dict[str, Any]]:
-    """Every :func:`_law_job`, ``n_proc`` at a time in a process pool (in this process when
-    1), longest first; a failed or interrupted job stops the others."""
-    order = sorted(jobs, key=lambda j: -j["trials"] * JOB_COST.get(
-        get_controller(j["controller"]).kind, JOB_COST["torque"]))
+    """Every law's chain of :func:`_law_job` (:func:`_law_chain`), ``n_proc`` laws at a time in
+    a process pool (in this process when 1), longest first; a failed or interrupted job stops
+    the others."""
+    order = sorted(_chains(jobs), key=lambda ch: -sum(j["trials"] for j in ch) * JOB_COST.get(
+        get_controller(ch[0]["controller"]).kind, JOB_COST["torque"]))
     done: dict[tuple[str, str], dict[str, Any]] = {}
 
     def finished(d: dict[str, Any]) -> None:
@@ -331,11 +360,15 @@ def _run_jobs(jobs: list[dict[str, Any]], n_proc: int, say: Callable[[str], None
             f"{_objective(r.default_objective, 'rad')}), tuning {d['seconds']['tuning']:.0f} s, "
             f"test runs {d['seconds']['test runs']:.0f} s")
 
+    def names(chain: Sequence[Mapping[str, Any]]) -> str:
+        return (f"{label(chain[0]['controller'])}, "
+                + " then ".join(f"{j['gains']} gains ({j['trials']} trials)" for j in chain))
+
     if n_proc <= 1:
-        for job in order:
-            say(f"tuning {label(job['controller'])}, {job['gains']} gains ({job['trials']} "
-                "trials), then its test runs")
-            finished(_law_job(job))
+        for chain in order:
+            say(f"tuning {names(chain)}, each then its test runs")
+            for d in _law_chain(chain):
+                finished(d)
     else:
         from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
@@ -345,19 +378,19 @@ def _run_jobs(jobs: list[dict[str, Any]], n_proc: int, say: Callable[[str], None
                                  initializer=worker_init, initargs=(os.getpid(),))
         clean = False
         try:
-            pending = {ex.submit(_law_job, job): job for job in order}
-            for job in order:
-                say(f"queued {label(job['controller'])}, {job['gains']} gains "
-                    f"({job['trials']} trials)")
+            pending = {ex.submit(_law_chain, chain): chain for chain in order}
+            for chain in order:
+                say(f"queued {names(chain)}")
             while pending:
                 ready, _ = wait(pending, return_when=FIRST_COMPLETED)
                 for fut in ready:
-                    job = pending.pop(fut)
+                    chain = pending.pop(fut)
                     try:
-                        finished(fut.result())
+                        results = fut.result()
                     except Exception as exc:
-                        raise RuntimeError(f"{label(job['controller'])} ({job['gains']} "
-                                           f"gains) failed: {exc}") from exc
+                        raise RuntimeError(f"{names(chain)} failed: {exc}") from exc
+                    for d in results:
+                        finished(d)
             clean = True
         finally:
             if not clean:
@@ -400,7 +433,8 @@ def _law_job(job: Mapping[str, Any]) -> dict[str, Any]:
                   constraints=job["constraints"], out_dir=folder,
                   duration_s=job["duration_s"], hold_s=job["hold_s"],
                   backend=job["backend"], workers=job["workers"],
-                  overwrite=job["overwrite"], progress=tick)
+                  overwrite=job["overwrite"], progress=tick,
+                  start_from=job.get("start_from", ()))
     seconds["tuning"] = time.perf_counter() - t0
     tight, info = _tight_params(result, job["constraints"], g)
     params = {"default": {}, "tuned": result.params, "tight": tight}
@@ -657,6 +691,7 @@ def _report(out: Path, tuned: Mapping[Any, Any], params: Mapping[Any, Any],
             "trials": {g: {c: n_trials(c, g) for c in controllers} for g in gains},
             "budget_rule": f"{budget['trials_base']} + {budget['trials_per_param']} per search "
                            "parameter",
+            "start_from_poorer_structures": len(gains) > 1,
             "test_size": budget["test_size"], "seed": seed, "train": training.label,
             "duration_s": duration_s, "hold_s": hold_s, "hardware": "puma",
             "constraints": constraints.to_dict(), "tight_factor": TIGHT_FACTOR,

@@ -415,7 +415,8 @@ def tune(controller: str, *, trials: int | None = None, seed: int = 0, out_dir: 
          duration_s: float = DEFAULT_DURATION_S, hold_s: float = DEFAULT_HOLD_S,
          backend: str = "batch", workers: int | None = None, batch: int = DEFAULT_BATCH,
          progress: Callable[[int, int, float], None] | None = None,
-         overwrite: bool = False) -> TuneResult:
+         overwrite: bool = False,
+         start_from: Sequence[Mapping[str, Any]] = ()) -> TuneResult:
     """Tune ``controller`` (see the module docstring) and write the outputs to ``out_dir``.
 
     Args:
@@ -437,6 +438,14 @@ def tune(controller: str, *, trials: int | None = None, seed: int = 0, out_dir: 
             are its generations.
         progress: ``progress(done, total, best_objective)`` after each round.
         overwrite: replace the outputs of a finished tune with different settings.
+        start_from: law parameters (a ``best_params.json``'s ``params``, e.g. the best of a
+            poorer gain structure) evaluated as extra trials after the search, on the same
+            training runs and constraints, each projected onto ``gains`` as
+            :func:`~pumactl.gain_structure.flatten` does (exact from a poorer structure: a
+            ``scalar`` point is a ``groups`` point). They do not steer the search (its trials
+            are those of a tune without them) but count for the best: a ``groups`` tune
+            started from the ``scalar`` best is never worse than it. Not part of the
+            settings: adding one to a finished tune evaluates only it.
 
     Returns:
         A :class:`TuneResult`.
@@ -477,6 +486,7 @@ def tune(controller: str, *, trials: int | None = None, seed: int = 0, out_dir: 
     hw = _hardware_name(hardware)
     limit = _torque_limit(hw)
     train_set = training_set(train, scenarios, seed)
+    starts = start_points(entry, start_from, gains)
     # the law built once as the trials build it, before anything is written or simulated: a
     # constructor that takes scalars only fails here, with what to do, not inside a run
     probe_law(entry, gains)
@@ -500,7 +510,7 @@ def tune(controller: str, *, trials: int | None = None, seed: int = 0, out_dir: 
             _open_study(out, f"tune-{entry.name}", overwrite)  # a damaged record: say so now
             return _tune(entry, out, settings, trials, seed, space, train_set, hw, limit,
                          constraints, kind, popsize, round_size, duration_s, hold_s, backend,
-                         workers, progress, recorded)
+                         workers, progress, recorded, starts)
         except Exception:
             # a start that failed before its first trial leaves nothing that would refuse
             # the next tune into DIR (its settings) or feed it stale runs; a kill
@@ -557,9 +567,10 @@ def _tune(entry: ControllerEntry, out: Path, settings: dict[str, Any], trials: i
           constraints: Constraints, kind: str, popsize: int, round_size: int,
           duration_s: float, hold_s: float, backend: str, workers: int | None,
           progress: Callable[[int, int, float], None] | None,
-          recorded: list[int] | None = None) -> TuneResult:
+          recorded: list[int] | None = None,
+          starts: Sequence[Mapping[str, float]] = ()) -> TuneResult:
     """The body of :func:`tune`, under its folder lock (appends to ``recorded`` the index of
-    each trial it records)."""
+    each trial it records; ``starts``: the search values of :func:`start_points`)."""
     from pumactl.sweep import run_sweep
 
     gains = settings["gains"]
@@ -611,16 +622,35 @@ def _tune(entry: ControllerEntry, out: Path, settings: dict[str, Any], trials: i
             study.add_trial(optuna.trial.create_trial(
                 params=params, distributions=distributions, value=ev["objective"],
                 system_attrs=attrs,
-                user_attrs={"index": index, "eval": {k: ev.get(k) for k in (
-                    "feasible", "torque_chatter_nm", "chatter_share", "saturation_fraction",
-                    "damping", "violation", "per_scenario_rms_error_rad", "diverged")}}))
+                user_attrs={"index": index, "eval": {k: ev.get(k) for k in _EVAL_KEYS}}))
             if recorded is not None:
                 recorded.append(index)
         if progress is not None:
             comp = list(_record(study).values())
             progress(min(len(comp), trials), trials, min(t.value for t in comp))
 
-    return _finish(study, entry, out, settings, trials, first, train_set, space)
+    # the start points: after the search, which they do not steer (no sampler attributes);
+    # one already recorded with the same values is not run again
+    done = _start_trials(study)
+    todo_starts = [dict(v) for v in starts if not any(t.params == dict(v) for t in done)]
+    if todo_starts:
+        law_params = [assemble(v, entry.tunable, gains) for v in todo_starts]
+        damping = [_damping(entry.name, p) for p in law_params]
+        run_now = [i for i, d in enumerate(damping) if not _damping_rules_out(d, constraints)]
+        results = [[] for _ in todo_starts]
+        for i, rows in zip(run_now, rows_for([law_params[i] for i in run_now]), strict=True):
+            results[i] = rows
+        index = max([trials - 1, *(int(t.user_attrs["index"]) for t in done)]) + 1
+        for k, (values, rows, d) in enumerate(zip(todo_starts, results, damping,
+                                                  strict=True)):
+            ev = evaluate(rows, constraints, limit, d)
+            study.add_trial(optuna.trial.create_trial(
+                params=values, distributions=distributions, value=ev["objective"],
+                user_attrs={"index": index + k, "start_point": True, "eval": {k_: ev.get(k_)
+                            for k_ in _EVAL_KEYS}}))
+    recorded_starts = _start_trials(study)
+    chosen = [next(t for t in recorded_starts if t.params == dict(v)) for v in starts]
+    return _finish(study, entry, out, settings, trials, first, train_set, space, chosen)
 
 
 def _damping(controller: str, params: Mapping[str, Any]) -> float | None:
@@ -633,13 +663,61 @@ def _damping_rules_out(damping: float | None, constraints: Constraints) -> bool:
         damping < constraints.damping_min
 
 
+_EVAL_KEYS: tuple[str, ...] = ("feasible", "torque_chatter_nm", "chatter_share",
+                               "saturation_fraction", "damping", "violation",
+                               "per_scenario_rms_error_rad", "diverged")
+"""What a recorded trial keeps of :func:`evaluate` (its ``eval`` user attribute)."""
+
+
+def start_points(entry: ControllerEntry, start_from: Sequence[Mapping[str, Any]],
+                 gains: str) -> list[dict[str, float]]:
+    """The search values of each of ``start_from`` (law keywords) under ``gains``
+    (:func:`~pumactl.gain_structure.flatten`).
+
+    Raises:
+        ValueError: not a list of dicts, a tunable missing or not 1 or 6 finite numbers, or a
+            value outside its declared range (names the point, the parameter and the range).
+    """
+    if isinstance(start_from, (str, bytes, Mapping)) or not isinstance(start_from, Sequence):
+        raise ValueError(f"start_from must be a list of parameter dicts, got "
+                         f"{type(start_from).__name__}")
+    out = []
+    space = {sp.name: sp for sp in expand(entry.tunable, gains)}
+    for i, p in enumerate(start_from):
+        if not isinstance(p, Mapping):
+            raise ValueError(f"start_from[{i}] must be a dict of {entry.name}'s parameters, "
+                             f"got {type(p).__name__}")
+        try:
+            values = flatten(p, entry.tunable, gains)
+        except ValueError as exc:
+            raise ValueError(f"start_from[{i}] for {entry.name}: {exc}") from None
+        for name, x in values.items():
+            t = space[name].tunable
+            if not t.low <= x <= t.high:
+                raise ValueError(f"start_from[{i}] for {entry.name}: {name} = {x!r} lies outside "
+                                 f"its declared range [{t.low:g}, {t.high:g}]")
+        out.append(values)
+    return out
+
+
+def _start_trials(study: Any) -> list[Any]:
+    """The completed start-point trials, in the order they were recorded."""
+    import optuna
+
+    return [t for t in study.get_trials(deepcopy=False,
+                                        states=(optuna.trial.TrialState.COMPLETE,))
+            if t.user_attrs.get("start_point")]
+
+
 def _record(study: Any) -> dict[int, Any]:
-    """The completed trials by their index (the first one recorded for each index)."""
+    """The completed search trials by their index (the first one recorded for each index;
+    start points are not search trials)."""
     import optuna
 
     out: dict[int, Any] = {}
     for t in study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,)):
-        out.setdefault(int(t.user_attrs.get("index", t.number)), t)
+        if not t.user_attrs.get("start_point"):
+            out.setdefault(int(t.user_attrs.get("index", t.number)), t)
     return dict(sorted(out.items()))
 
 
@@ -719,12 +797,14 @@ def recompute_objective(controller: str, params: Mapping[str, Any],
 
 def _finish(study: Any, entry: ControllerEntry, out: Path, settings: dict[str, Any],
             trials: int, first: dict[str, float], train_set: list[dict[str, Any]],
-            space: Sequence[Any]) -> TuneResult:
-    """Best trial, ``best_params.json``, ``trials.csv`` and the convergence figure; the run's
-    settings (hardware, scenarios, timing, bounds) are those of :func:`_settings`."""
+            space: Sequence[Any], starts: Sequence[Any] = ()) -> TuneResult:
+    """Best trial (of the search's and the ``starts``' trials), ``best_params.json``,
+    ``trials.csv`` and the convergence figure; the run's settings (hardware, scenarios,
+    timing, bounds) are those of :func:`_settings`."""
     hw, gains = settings["hardware"], settings["gains"]
     duration_s, hold_s = settings["duration_s"], settings["hold_s"]
-    comp = _complete(study)[:trials]
+    search_trials = _complete(study)[:trials]
+    comp = [*search_trials, *starts]
     table = []
     best = None
     for t in comp:
@@ -734,7 +814,8 @@ def _finish(study: Any, entry: ControllerEntry, out: Path, settings: dict[str, A
                **{k: ev.get(k) for k in ("torque_chatter_nm", "chatter_share",
                                          "saturation_fraction", "damping")},
                "violation": ev.get("violation") or "",
-               "per_scenario_rms_error_rad": ev.get("per_scenario_rms_error_rad")}
+               "per_scenario_rms_error_rad": ev.get("per_scenario_rms_error_rad"),
+               "start_point": bool(t.user_attrs.get("start_point"))}
         table.append(row)
         if row["feasible"] and (best is None or t.value < best[1].value):
             best = (row, t)
@@ -763,8 +844,13 @@ def _finish(study: Any, entry: ControllerEntry, out: Path, settings: dict[str, A
                         "damping_per_joint": None if damping is None else
                         damping["zeta_per_joint"], "diverged": False},
         "gains": gains, "train": settings["train"], "sampler": settings["sampler"],
-        "trials": len(comp), "best_trial": best_row["trial"], "seed": settings["seed"],
-        "converged": converged([r["objective"] for r in table]),
+        "trials": len(search_trials), "best_trial": best_row["trial"],
+        "seed": settings["seed"],
+        "converged": converged([r["objective"] for r in table[:len(search_trials)]]),
+        "start_points": [{"trial": r["trial"], "search_params": dict(t.params),
+                          "objective": r["objective"], "feasible": r["feasible"]}
+                         for r, t in zip(table[len(search_trials):], starts, strict=True)],
+        "best_is_start_point": best_row["start_point"],
         "near_bound": near_bound(search, space),
         "hardware": hw, "scenarios": [s["name"] for s in train_set if "noise_seed" not in s],
         "training_scenarios": train_set, "duration_s": duration_s, "hold_s": hold_s,
@@ -795,11 +881,11 @@ def _trials_csv(table: list[dict[str, Any]], names: list[str]) -> str:
     w = csv.writer(buf, lineterminator="\n")
     header = ["trial", *names, "objective_rad", "feasible", "torque_chatter_nm",
               "chatter_share", "saturation_fraction", "damping", "violation",
-              "per_scenario_rms_error_rad"]
+              "per_scenario_rms_error_rad", "start_point"]
     w.writerow(header)
     for r in table:
         w.writerow([r["trial"], *[repr(float(r[n])) for n in names], repr(float(r["objective"])),
                     int(r["feasible"]), repr(r["torque_chatter_nm"]), repr(r["chatter_share"]),
                     repr(r["saturation_fraction"]), repr(r["damping"]), r["violation"],
-                    json.dumps(r["per_scenario_rms_error_rad"])])
+                    json.dumps(r["per_scenario_rms_error_rad"]), int(r["start_point"])])
     return buf.getvalue()

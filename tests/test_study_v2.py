@@ -31,6 +31,7 @@ from pumactl.tune import (
     near_bound,
     parse_train,
     penalty,
+    recompute_objective,
     tune,
 )
 
@@ -300,3 +301,63 @@ def test_flc_behaves_like_a_max_where_e_and_de_share_a_sign():
         de_only = float(eng.evaluate(np.array([0.0]), np.array([x]))[0])
         assert both == pytest.approx(max(e_only, de_only), rel=1e-9)
         assert both == pytest.approx(0.5 * (e_only + de_only), rel=1e-9)  # not the sum
+
+
+# ------------------------------------------------------------------- start points
+def test_a_start_point_is_an_extra_trial_after_the_search_and_does_not_steer_it(tmp_path):
+    """tune(start_from=...) evaluates the point (projected onto the structure) after the
+    search: the search's trials are those of the same tune without it, the point's objective
+    is its own evaluation, and the best is the better of the two."""
+    kw = {"trials": 4, "seed": 1, "gains": "groups", **FAST,
+          "constraints": Constraints(damping_min=None)}
+    plain = tune("pd", out_dir=tmp_path / "plain", **kw)
+    start = {"kp": 2500.0, "kv": 100.0}  # a scalar point: stiff, critically damped
+    r = tune("pd", out_dir=tmp_path / "start", start_from=[start], **kw)
+    search = [t for t in r.trials if not t["start_point"]]
+    assert [{k: v for k, v in t.items() if k != "start_point"} for t in search] == \
+        [{k: v for k, v in t.items() if k != "start_point"} for t in plain.trials]
+    (extra,) = [t for t in r.trials if t["start_point"]]
+    assert extra["trial"] == 4  # after the budget's trials 0..3
+    assert extra["kp__arm"] == extra["kp__wrist"] == 2500.0  # scalar -> groups: exact
+    rms = recompute_objective("pd", start, r.summary["training_scenarios"], hardware="ideal",
+                              duration_s=FAST["duration_s"], hold_s=FAST["hold_s"])
+    assert extra["feasible"] and extra["objective"] == pytest.approx(float(np.mean(rms)), rel=1e-9)
+    runs = (tmp_path / "start" / "runs.csv").read_text()
+    again = tune("pd", out_dir=tmp_path / "start", start_from=[start], **kw)  # resumed
+    assert again.trials == r.trials and (tmp_path / "start" / "runs.csv").read_text() == runs
+    feasible = [t["objective"] for t in r.trials if t["feasible"]]
+    assert r.summary["best_is_start_point"] == (min(feasible) == extra["objective"])
+    assert r.objective == min(feasible)
+    assert r.summary["trials"] == 4 and len(r.summary["start_points"]) == 1
+
+
+def test_a_start_point_outside_the_declared_range_is_refused_by_name(tmp_path):
+    with pytest.raises(ValueError, match=r"start_from\[0\] for pd: kp__arm = 2000000.0 lies "
+                                         r"outside its declared range \[1, 1e\+06\]"):
+        tune("pd", trials=2, gains="groups", out_dir=tmp_path, start_from=[
+            {"kp": [2e6] * 3 + [10.0] * 3, "kv": 20.0}], **FAST)
+    assert not tmp_path.joinpath("tune_settings.json").exists()
+    with pytest.raises(ValueError, match=r"start_from\[0\] for pd: missing parameter 'kv'"):
+        tune("pd", trials=2, out_dir=tmp_path, start_from=[{"kp": 10.0}], **FAST)
+
+
+def test_a_study_of_several_structures_never_reports_a_richer_one_worse_on_training(tmp_path):
+    """The study runs a law's structures poorest first and hands each richer tune the poorer
+    ones' tuned parameters as start points: groups' training objective <= scalar's."""
+    from pumactl.study import _chains, study
+
+    jobs = [{"controller": c, "gains": g, "trials": 1} for g in ("joint", "scalar", "groups")
+            for c in ("pd", "flc")]
+    assert [[j["gains"] for j in ch] for ch in _chains(jobs)] == \
+        [["scalar", "groups", "joint"]] * 2
+    data = study(tmp_path, trials=3, test_size=2, duration_s=0.3, hold_s=0.1,
+                 train="random:1", controllers=("pd", "flc"), gains=("groups", "scalar"),
+                 backend="serial")
+    for c in ("pd", "flc"):
+        rich = data["structures"]["groups"]["controllers"][c]
+        poor = data["structures"]["scalar"]["controllers"][c]
+        assert rich["train_objective"] <= poor["train_objective"]
+        best = json.loads((tmp_path / f"tune_{c}_groups" / "best_params.json").read_text())
+        assert len(best["start_points"]) == 1
+        assert best["start_points"][0]["search_params"] == flatten(
+            poor["params"], get_controller(c).tunable, "groups")
