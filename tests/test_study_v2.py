@@ -361,3 +361,25 @@ def test_a_study_of_several_structures_never_reports_a_richer_one_worse_on_train
         assert len(best["start_points"]) == 1
         assert best["start_points"][0]["search_params"] == flatten(
             poor["params"], get_controller(c).tunable, "groups")
+
+
+def test_tune_cli_start_from_a_scalar_tunes_best_params(tmp_path, capsys):
+    args = ["tune", "--controller", "pd", "--trials", "3", "--duration", "0.3", "--hold", "0.1",
+            "--hardware", "ideal", "--backend", "serial", "--damping-min", "off"]
+    code, _, err = run_cli(capsys, *args, "--out", str(tmp_path / "s"))
+    assert code == 0, err
+    best = tmp_path / "s" / "best_params.json"
+    code, out, err = run_cli(capsys, *args, "--gains", "groups", "--start-from", str(best),
+                             "--out", str(tmp_path / "g"))
+    assert code == 0, err
+    assert "best of 3 trials and 1 start point" in out
+    g = json.loads((tmp_path / "g" / "best_params.json").read_text())
+    s = json.loads(best.read_text())
+    assert g["objective"] <= s["objective"]
+    assert g["start_points"][0]["search_params"] == flatten(s["params"],
+                                                            get_controller("pd").tunable,
+                                                            "groups")
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps({"kp": 1e9, "kv": 20.0}))
+    code, _, err = run_cli(capsys, *args, "--start-from", str(bad), "--out", str(tmp_path / "b"))
+    assert code == 2 and "--start-from:" in err and "kp" in err and "\n" not in err.strip()
