@@ -589,6 +589,18 @@ def _tune(entry: ControllerEntry, out: Path, settings: dict[str, Any], trials: i
         by_key = {r["key"]: r for r in rows}
         return [[by_key[s.key()] for s in group] for group in specs]
 
+    def evaluated(values: list[dict[str, float]]) -> list[dict[str, Any]]:
+        """:func:`evaluate` of each set of search values: the law built as the structure
+        passes it, its damping checked first, the training runs only of those it leaves."""
+        law_params = [assemble(v, entry.tunable, gains) for v in values]
+        damping = [_damping(entry.name, p) for p in law_params]
+        run_now = [i for i, d in enumerate(damping) if not _damping_rules_out(d, constraints)]
+        results: list[list[dict[str, Any]]] = [[] for _ in values]
+        for i, rows in zip(run_now, rows_for([law_params[i] for i in run_now]), strict=True):
+            results[i] = rows
+        return [evaluate(rows, constraints, limit, d)
+                for rows, d in zip(results, damping, strict=True)]
+
     import optuna
 
     while True:
@@ -611,14 +623,8 @@ def _tune(entry: ControllerEntry, out: Path, settings: dict[str, Any], trials: i
             attrs = proposer._storage.get_trial(trial._trial_id).system_attrs
             asked.append((index, dict(trial.params), dict(attrs)))
         todo = [a for a in asked if a[0] not in record]
-        law_params = [assemble(p, entry.tunable, gains) for _, p, _ in todo]
-        damping = [_damping(entry.name, p) for p in law_params]
-        run_now = [i for i, d in enumerate(damping) if not _damping_rules_out(d, constraints)]
-        results: list[list[dict[str, Any]]] = [[] for _ in todo]
-        for i, rows in zip(run_now, rows_for([law_params[i] for i in run_now]), strict=True):
-            results[i] = rows
-        for (index, params, attrs), rows, d in zip(todo, results, damping, strict=True):
-            ev = evaluate(rows, constraints, limit, d)
+        for (index, params, attrs), ev in zip(todo, evaluated([p for _, p, _ in todo]),
+                                              strict=True):
             study.add_trial(optuna.trial.create_trial(
                 params=params, distributions=distributions, value=ev["objective"],
                 system_attrs=attrs,
@@ -634,16 +640,9 @@ def _tune(entry: ControllerEntry, out: Path, settings: dict[str, Any], trials: i
     done = _start_trials(study)
     todo_starts = [dict(v) for v in starts if not any(t.params == dict(v) for t in done)]
     if todo_starts:
-        law_params = [assemble(v, entry.tunable, gains) for v in todo_starts]
-        damping = [_damping(entry.name, p) for p in law_params]
-        run_now = [i for i, d in enumerate(damping) if not _damping_rules_out(d, constraints)]
-        results = [[] for _ in todo_starts]
-        for i, rows in zip(run_now, rows_for([law_params[i] for i in run_now]), strict=True):
-            results[i] = rows
         index = max([trials - 1, *(int(t.user_attrs["index"]) for t in done)]) + 1
-        for k, (values, rows, d) in enumerate(zip(todo_starts, results, damping,
-                                                  strict=True)):
-            ev = evaluate(rows, constraints, limit, d)
+        for k, (values, ev) in enumerate(zip(todo_starts, evaluated(todo_starts),
+                                             strict=True)):
             study.add_trial(optuna.trial.create_trial(
                 params=values, distributions=distributions, value=ev["objective"],
                 user_attrs={"index": index + k, "start_point": True, "eval": {k_: ev.get(k_)
