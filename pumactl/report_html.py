@@ -309,7 +309,7 @@ def provenance(command: Sequence[str] | None = None) -> dict[str, str]:
     prefix: list[str] = []
     if argv:
         first = Path(argv[0])
-        if first.name == "pumactl" or (first.name in ("__main__.py", "cli.py")
+        if first.name == "pumactl" or (first.name == "__main__.py"
                                        and first.parent.name == "pumactl"):
             argv[0] = "pumactl"
         elif first.name == "__main__.py":  # python -m package ...

@@ -61,8 +61,9 @@ IMPORT_DRIVER = """
     import time
 
     from pumactl import cli
+    from pumactl.cli import parser
 
-    real = cli.build_parser
+    real = parser.build_parser
 
 
     def build_parser():
@@ -76,7 +77,7 @@ IMPORT_DRIVER = """
         return real()
 
 
-    cli.build_parser = build_parser
+    parser.build_parser = build_parser  # where cli.main looks it up
     sys.exit(cli.main(["sweep", "--controllers", "pd", "--payload-kg", "0",
                        "--disturbance-scale", "0", "--duration", "0.05", "--hold", "0",
                        "--backend", "serial", "--out", "out"]))
@@ -100,7 +101,7 @@ def test_a_sigterm_wrapped_by_an_extension_is_still_a_termination(
         except Terminated as exc:  # what pybind11 does with an exception in a module init
             raise wrapper("initialization failed") from exc
 
-    monkeypatch.setattr(cli, "build_parser", build_parser)
+    monkeypatch.setattr(cli.parser, "build_parser", build_parser)  # where main looks it up
     assert cli.main(["sweep", "--controllers", "pd"]) == EXIT_TERMINATED
     assert capsys.readouterr().err == "pumactl sweep: terminated\n"
 

@@ -1,0 +1,110 @@
+"""``pumactl study``: tune every controller, test on held-out scenarios, report. Its options
+(:func:`add_parser`) and its handler (:func:`run`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from pumactl.cli import options, output, settings
+from pumactl.cli.errors import EXIT_OK, one_line, usage
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    """Add ``pumactl study`` and its options to ``sub``."""
+    from pumactl.constraints import CHATTER_SHARE, DAMPING_MIN, SATURATION_BOUND
+    from pumactl.gain_structure import GAIN_STRUCTURES
+    from pumactl.study import FULL, QUICK, STUDY_CONTROLLERS
+
+    p = sub.add_parser(
+        "study", help="the whole experiment: tune every controller, test on held-out "
+                      "scenarios, report",
+        description="Tune pd, pid, flc, fpid and the laws built for load and disturbance (smc, "
+                    "adaptive, pbc, dob) with the same budget rule, seed, training set "
+                    "and constraints (puma hardware) for each --gains structure, evaluate the "
+                    "tuned and the default parameters on a held-out Monte-Carlo test set "
+                    "(seeds disjoint from training; every run checked against the "
+                    "constraints), and write study.json, index.md, index.html and figures to "
+                    "DIR: medians, 90th percentiles, gross failures, constraint violations, "
+                    "pairwise win rates with Holm-adjusted Wilson intervals and median error "
+                    "ratios, results by scenario class, a verdict and leaderboard.html (the laws "
+                    "ranked by held-out median, with compute time per step). Resumable: rerun the "
+                    "same command.",
+    )
+    p.add_argument("--out", type=Path, default=Path("out/study"), metavar="DIR",
+                   help="output directory (default out/study)")
+    p.add_argument("--quick", action="store_true",
+                   help=f"smoke-run budget ({QUICK['trials_base']} + "
+                        f"{QUICK['trials_per_param']} trials per search parameter, "
+                        f"{QUICK['test_size']} test scenarios, {QUICK['train']} training; "
+                        f"default {FULL['trials_base']} + {FULL['trials_per_param']}, "
+                        f"{FULL['test_size']}, {FULL['train']})")
+    p.add_argument("--gains", type=options.name_list(list(GAIN_STRUCTURES), "gain structure"),
+                   default=["groups"], metavar="A,B",
+                   help="gain structures to study, comma-separated (default groups; also "
+                        "scalar, joint)")
+    p.add_argument("--train", metavar="paper|random:N",
+                   help=f"training set (default {FULL['train']}; --quick {QUICK['train']})")
+    p.add_argument("--controllers", type=options.controller_list, default=list(STUDY_CONTROLLERS),
+                   metavar="A,B", help="controllers to compare (default "
+                                       f"{','.join(STUDY_CONTROLLERS)})")
+    p.add_argument("--trials", type=int, metavar="N", help="trials per controller")
+    p.add_argument("--test-size", type=int, metavar="N", help="held-out test scenarios")
+    p.add_argument("--seed", type=int, default=0, help="seed of tunes and test set (default 0)")
+    p.add_argument("--chatter-share", type=options.bound_or_off, default=CHATTER_SHARE, metavar="F",
+                   help=f"as for tune (default {CHATTER_SHARE:g})")
+    p.add_argument("--chatter-bound", type=options.bound_or_off, default=None, metavar="NM",
+                   help="as for tune (default off)")
+    p.add_argument("--damping-min", type=options.bound_or_off, default=DAMPING_MIN, metavar="Z",
+                   help=f"as for tune (default {DAMPING_MIN:g})")
+    p.add_argument("--saturation-bound", type=float, default=SATURATION_BOUND, metavar="F",
+                   help=f"as for tune (default {SATURATION_BOUND:g})")
+    p.add_argument("--tasks", type=options.task_list, default=[], metavar="A,B",
+                   help="also run every law, default and tuned, on these tool-space tasks on "
+                        "puma hardware and report its tool errors (mm, deg): pick-and-place "
+                        "(a 2 kg payload held from the grasp to the release), circle-at-speed "
+                        "(default none)")
+    options.add_move(p)
+    options.add_execution(p)
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace a study (and its tunes) done in DIR with another budget or "
+                        "other settings (default: refuse; the same command resumes)")
+    p.add_argument("--json", action="store_true", help="print study.json's content")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run ``pumactl study`` with the parsed ``args``; its exit status."""
+    from pumactl.study import study
+    from pumactl.tune import parse_train
+
+    settings.check_timing(args)
+    for opt, value in (("--trials", args.trials), ("--test-size", args.test_size)):
+        if value is not None and value < 1:
+            raise usage(args, f"{opt} must be >= 1, got {value}")
+    if args.seed < 0:
+        raise usage(args, f"--seed must be >= 0, got {args.seed}")
+    if args.workers is not None and args.workers < 1:
+        raise usage(args, f"--workers must be >= 1, got {args.workers}")
+    constraints = settings.constraints(args)
+    if args.train is not None:
+        try:
+            parse_train(args.train)
+        except ValueError as exc:
+            raise usage(args, f"--train: {one_line(exc)}") from None
+    data = study(args.out, quick=args.quick, trials=args.trials, test_size=args.test_size,
+                 seed=args.seed, gains=args.gains, train=args.train,
+                 controllers=args.controllers, constraints=constraints,
+                 duration_s=args.duration, hold_s=args.hold,
+                 backend=args.backend, workers=args.workers, overwrite=args.overwrite,
+                 tasks=args.tasks, progress=None if args.json else
+                 (lambda msg: print(f"pumactl study: {msg}", file=sys.stderr)))
+    if args.json:
+        output.print_json(args, data)
+    else:
+        print(data["verdict"])
+        print(f"wrote {args.out / 'study.json'}; open {args.out / 'index.html'} in a browser "
+              f"(or read {args.out / 'index.md'}) ({data['wall_time_s']:.0f} s)")
+    return EXIT_OK
