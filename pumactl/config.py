@@ -9,7 +9,9 @@ defaults are the paper's run and stand only here:
 * physics at ``dt_s`` = 1 ms (the model's timestep, ``implicitfast``), the controller every
   ``control_every`` = 1 physics step (zero-order hold in between);
 * ``q0`` = the zero pose, ``qf`` = the paper's goal ``[90, −90, 90, 45, 66, 15]°``;
-* ``hardware`` = the ``ideal`` profile (exact ``q``, ``qd``; no delay, no torque limit);
+* ``hardware`` = the ``ideal`` profile (exact ``q``, ``qd``; no delay, no torque limit); a
+  profile with a ``servo_period_s`` (``puma-924us``) sets ``dt_s`` to it over
+  ``control_every`` and rounds the move and the hold up to whole steps of it;
 * ``reference`` = ``None``: the paper's ``jtraj(q0, qf)``. A
   :class:`~pumactl.references.Reference` (a multi-segment, Cartesian line, path or circle)
   replaces it: then ``q0``, ``qf`` are its start and end and ``duration_s`` its length
@@ -125,6 +127,10 @@ class RunConfig:
         if isinstance(ce, bool) or not isinstance(ce, (int, np.integer)) or ce < 1:
             raise ValueError(f"control_every must be an integer >= 1, got {short_repr(ce)}")
         object.__setattr__(self, "control_every", int(ce))
+        hw = get_hardware(self.hardware)
+        object.__setattr__(self, "hardware", hw)
+        if hw.servo_period_s is not None:
+            self._take_servo_period(hw)
         if ref is not None:
             steps = math.ceil(ref.duration_s / self.dt_s - 1e-9)
             object.__setattr__(self, "duration_s", steps * self.dt_s)
@@ -132,7 +138,6 @@ class RunConfig:
             object.__setattr__(self, "qf", tuple(ref.q_end.tolist()))
         object.__setattr__(self, "q0", _tuple6("q0", self.q0))
         object.__setattr__(self, "qf", _tuple6("qf", self.qf))
-        object.__setattr__(self, "hardware", get_hardware(self.hardware))
         whole_steps("duration_s", self.duration_s, self.dt_s)
         n = self.n_steps
         if n > MAX_STEPS:
@@ -146,6 +151,20 @@ class RunConfig:
             raise ValueError(f"hardware delay_periods = {self.hardware.delay_periods} control "
                              f"periods ({lag} steps) is not shorter than the run ({n} steps): "
                              "no computed torque would reach the plant")
+
+    def _take_servo_period(self, hw: HardwareProfile) -> None:
+        """A profile with a ``servo_period_s``: ``dt_s = servo_period_s / control_every``
+        (refused if another ``dt_s`` than the default was asked for), the move and the hold
+        rounded up to whole steps of it."""
+        dt = hw.servo_period_s / self.control_every
+        if self.dt_s != DEFAULT_DT_S and not math.isclose(self.dt_s, dt, rel_tol=1e-12):
+            raise ValueError(f"dt_s = {self.dt_s:g} s does not fit hardware {hw.name!r}, "
+                             f"whose servo period is {hw.servo_period_s:g} s: dt_s must be "
+                             f"servo_period_s / control_every = {dt:g} s (or left out)")
+        object.__setattr__(self, "dt_s", dt)
+        for name in ("duration_s", "hold_s"):
+            steps = math.ceil(getattr(self, name) / dt - 1e-9)
+            object.__setattr__(self, name, steps * dt)
 
     # ------------------------------------------------------------------ derived
 

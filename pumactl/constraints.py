@@ -20,6 +20,10 @@ definitions are applied by the tuner (a trial that breaks one is infeasible) and
   test set it is the same for every run of one parameter set.
 * **saturation**: ``saturation_fraction`` (share of samples with any joint at its torque
   limit) ≤ ``saturation`` (default 1 %).
+* **speed**: ``speed_limit_fraction`` (share of samples with a joint faster than the
+  hardware's speed limit, the ``puma`` profile's 1.92–5.74 rad/s) ≤ ``speed`` (default 1 %,
+  as saturation). Rows without the figure (stored before it existed) count as 0; on
+  hardware without speed limits it is 0.
 * **divergence**: no run may diverge.
 
 On hardware without torque limits (``ideal``) the chatter share is not defined (and the
@@ -35,7 +39,8 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["CHATTER_SHARE", "DAMPING_MIN", "SATURATION_BOUND", "Constraints", "check_runs",
+__all__ = ["CHATTER_SHARE", "DAMPING_MIN", "SATURATION_BOUND", "SPEED_BOUND", "Constraints",
+           "check_runs",
            "linearised_gains", "loop_damping", "run_chatter_shares"]
 
 CHATTER_SHARE: float = 0.01
@@ -44,6 +49,8 @@ DAMPING_MIN: float = 0.3
 """Default lower bound on the linearised nominal loop's damping ratio."""
 SATURATION_BOUND: float = 0.01
 """Default bound on the share of samples with any joint at its torque limit."""
+SPEED_BOUND: float = 0.01
+"""Default bound on the share of samples with any joint above its speed limit."""
 PROBE_RAD: float = 1e-8
 """Size of the error and error-rate steps that probe a law's small-signal gains [rad, rad/s]."""
 
@@ -68,10 +75,12 @@ class Constraints:
     damping_min: float | None = DAMPING_MIN
     saturation: float = SATURATION_BOUND
     chatter_nm: float | None = None
+    speed: float = SPEED_BOUND
 
     def __post_init__(self) -> None:
         _bound("chatter_share", self.chatter_share, optional=True)
         _bound("saturation", self.saturation, optional=False)
+        _bound("speed", self.speed, optional=False)
         _bound("chatter_nm", self.chatter_nm, optional=True)
         if self.damping_min is not None:
             d = self.damping_min
@@ -87,7 +96,8 @@ class Constraints:
         return Constraints(
             chatter_share=None if self.chatter_share is None else self.chatter_share * factor,
             damping_min=self.damping_min, saturation=self.saturation,
-            chatter_nm=None if self.chatter_nm is None else self.chatter_nm * factor)
+            chatter_nm=None if self.chatter_nm is None else self.chatter_nm * factor,
+            speed=self.speed)
 
 
 def _joint_chatter(row: Mapping[str, Any]) -> np.ndarray:
@@ -114,13 +124,14 @@ def check_runs(rows: Sequence[Mapping[str, Any]], constraints: Constraints,
 
     Returns:
         ``{"diverged", "chatter_share" (worst joint share, worst run), "chatter_nm" (overall
-        RMS, worst run), "saturation_fraction" (worst run), "damping", "violations" (names of
-        the broken bounds: diverged, chatter, saturation, damping), "violation" (their summed
+        RMS, worst run), "saturation_fraction" (worst run), "speed_limit_fraction" (worst
+        run), "damping", "violations" (names of the broken bounds: diverged, chatter,
+        saturation, speed, damping), "violation" (their summed
         relative excess, 0 when feasible), "per_run" (each run's broken bounds)}``.
     """
     lim = None if torque_limit_nm is None else np.asarray(torque_limit_nm, dtype=np.float64)
     per_run: list[list[str]] = []
-    worst_share = worst_nm = worst_sat = 0.0
+    worst_share = worst_nm = worst_sat = worst_speed = 0.0
     excess = 0.0
     n_diverged = 0
     for r in rows:
@@ -134,6 +145,11 @@ def check_runs(rows: Sequence[Mapping[str, Any]], constraints: Constraints,
         if sat > constraints.saturation:
             broken.append("saturation")
             excess += (sat - constraints.saturation) / constraints.saturation
+        speed = float(r.get("speed_limit_fraction") or 0.0)
+        worst_speed = max(worst_speed, speed)
+        if speed > constraints.speed:
+            broken.append("speed")
+            excess += (speed - constraints.speed) / constraints.speed
         chatter_broken = False
         if lim is not None and constraints.chatter_share is not None:
             share = float(np.max(_joint_chatter(r) / lim))
@@ -155,7 +171,8 @@ def check_runs(rows: Sequence[Mapping[str, Any]], constraints: Constraints,
         violations.append("damping")
         excess += (constraints.damping_min - damping) / max(constraints.damping_min, 1e-12)
     return {"diverged": n_diverged, "chatter_share": worst_share, "chatter_nm": worst_nm,
-            "saturation_fraction": worst_sat, "damping": damping, "violations": violations,
+            "saturation_fraction": worst_sat, "speed_limit_fraction": worst_speed,
+            "damping": damping, "violations": violations,
             "violation": excess, "per_run": per_run}
 
 

@@ -25,24 +25,53 @@ and without limit). Its parts, in the order a control period sees them:
    (MuJoCo's ``ctrlrange`` on the plant's motors enforces the same limits). The controller
    does not know the limits: its nominal model has none.
 
-The ``ideal`` profile turns every part off and gives bit-identical results to a run without
-any profile. The ``puma`` profile holds the real arm's constraints:
+5. **Speed limits** (checked, not enforced): a sample whose plant joint speed ``|qd_j|``
+   exceeds ``speed_limit_rad_s[j]`` counts against the run
+   (``speed_limit_fraction`` in :mod:`pumactl.metrics`); the plant is not slowed down.
 
-* torque limits ``[97.6, 186.4, 89.4, 24.2, 20.1, 21.3]`` N·m: the figures commonly quoted
-  from Armstrong, Khatib & Burdick (1986), Table 7. They are *quoted*, not checked against a
-  Unimation document;
-* 1000 encoder counts per motor revolution on every joint: an **assumption** (a 250-line
-  incremental encoder decoded in quadrature, ×4). We found no sourced count for the PUMA
-  560's encoders. With the gear ratios it gives a resolution at the joint of 1.00e-4, 5.83e-5,
-  1.17e-4, 8.26e-5, 8.74e-5 and 8.19e-5 rad (0.0033–0.0067°);
+The ``ideal`` profile turns every part off and gives bit-identical results to a run without
+any profile. The ``puma`` profile holds the real arm's constraints, from these sources:
+
+* **encoders**: 1000, 800, 1000, 1000, 1000, 500 counts per *motor* revolution (Corke 1996,
+  *Visual Control of Robot Manipulators*, ch. 2, the PUMA 560 tables). With the gear ratios
+  of :data:`pumactl.params.GEAR_RATIO` that is 173.92, 239.59, 149.18, 211.21, 199.79,
+  106.51 counts per joint degree, the figures of an independent 1990 listing
+  (:data:`PUMA_COUNTS_PER_JOINT_DEG_1990`): a resolution at the joint of 1.00e-4, 7.28e-5,
+  1.17e-4, 8.26e-5, 8.74e-5, 1.64e-4 rad (0.00575, 0.00417, 0.00670, 0.00473, 0.00501,
+  0.00939°). Until this profile was sourced it assumed 1000 counts on every joint;
+* **torque limits** ``[97.6, 186.4, 89.4, 24.2, 20.1, 21.3]`` N·m: the figures commonly
+  quoted from Armstrong, Khatib & Burdick (1986), Table 7, kept as they were. Stated
+  against the current loop's bound ``Km·I_max·|G|`` (Corke 1996: torque constants
+  :data:`PUMA_TORQUE_CONSTANT_NM_PER_A`, current-loop limits :data:`PUMA_CURRENT_LIMIT_A`;
+  :func:`current_loop_torque_nm`): 125.5, 215.6, 111.7, 22.7, 22.8, 18.4 N·m. On joints 1–3
+  the quoted limits lie 22, 14 and 20 % below it (the motor's Coulomb friction through the gear,
+  ``|G|·Tc``, 25, 14 and 7 N·m, and gear losses take part of it); on joints 4 and 6 they lie
+  7 % and 16 % above it, so a wrist command the quoted limit passes could not be produced by
+  the amplifier. They are kept because every PUMA study quotes them and the wrist torques
+  stay far below either figure (the four paper laws' default peaks in the paper's four
+  scenarios on this profile: at most 7.4, 8.2 and 0.21 N·m on joints 4–6, ``pumactl bench
+  --controllers pd,pid,flc,fpid --hardware puma``), so the smaller bound would change no such
+  run; ``PUMA_TORQUE_LIMITS_NM`` is the single place to change them;
+* **joint speed limits** 1.92, 1.51, 2.40, 5.34, 5.09, 5.74 rad/s (Corke 1996, ch. 2;
+  :data:`pumactl.params.JOINT_SPEED_LIMIT_RAD_S`, which the references also use);
+* **servo period**: the real controller samples every 924 µs (Corke 1996, ch. 2;
+  :data:`PUMA_SERVO_PERIOD_S`). The ``puma`` profile keeps the 1 ms control period of every
+  run so far; the ``puma-924us`` profile is the same profile with ``servo_period_s`` set, so a
+  run on it steps the plant and the controller every 924 µs (see ``servo_period_s`` below);
 * ``q`` noise of 1e-5 rad standard deviation (about a tenth of a count: electrical jitter on
-  the encoder edges; it decorrelates the quantisation error), seed 0;
-* velocity estimated with ``f_c = 50 Hz`` (``τ = 3.2 ms``): well above the 10 rad/s
+  the encoder edges; it decorrelates the quantisation error), seed 0: an assumption;
+* velocity estimated with ``f_c = 50 Hz`` (``τ = 3.2 ms``): the arm has no tachometer (Corke
+  1996), so ``qd`` comes from the encoders. 50 Hz is our choice: well above the 10 rad/s
   (1.6 Hz) closed-loop bandwidth of the default gains, low enough to smooth the difference
-  of single counts (one count over 1 ms is 0.06–0.12 rad/s of velocity);
+  of single counts (one count over 1 ms is 0.07–0.16 rad/s of velocity);
 * one control period of delay (the torque is computed from the sample taken one period
   before it is applied, as in a controller that reads the encoders, computes, and writes the
-  DACs at the next tick).
+  DACs at the next tick): an assumption.
+
+``servo_period_s`` (``None`` by default): the control period the hardware imposes [s]. A run
+on a profile that sets it uses ``dt_s = servo_period_s / control_every`` and rounds its move
+and hold up to whole steps (:class:`pumactl.config.RunConfig`); a run that asks for another
+``dt_s`` is refused.
 
 Custom profiles are JSON files with the same fields (see :meth:`HardwareProfile.from_dict`);
 every field is validated and unknown fields are refused.
@@ -50,6 +79,7 @@ every field is validated and unknown fields are refused.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from collections.abc import Mapping
@@ -65,15 +95,40 @@ from pumactl._validate import finite_float, short_repr, vector
 from pumactl.io import read_json_file
 
 __all__ = [
-    "FIELDS", "HARDWARE", "HardwareProfile", "PUMA_TORQUE_LIMITS_NM", "Sensor", "TorquePath",
-    "get_hardware",
+    "FIELDS", "HARDWARE", "HardwareProfile", "PUMA_COUNTS_PER_JOINT_DEG_1990",
+    "PUMA_CURRENT_LIMIT_A", "PUMA_ENCODER_COUNTS_PER_REV", "PUMA_SERVO_PERIOD_S",
+    "PUMA_TORQUE_CONSTANT_NM_PER_A", "PUMA_TORQUE_LIMITS_NM", "Sensor", "TorquePath",
+    "current_loop_torque_nm", "get_hardware",
 ]
 
 PUMA_TORQUE_LIMITS_NM = np.array([97.6, 186.4, 89.4, 24.2, 20.1, 21.3])
 """Joint torque limits [N·m], quoted from Armstrong, Khatib & Burdick (1986), Table 7."""
 
-PUMA_ENCODER_COUNTS_PER_REV = 1000.0
-"""Assumed encoder counts per motor revolution (250 lines × 4, quadrature); not sourced."""
+PUMA_ENCODER_COUNTS_PER_REV = np.array([1000.0, 800.0, 1000.0, 1000.0, 1000.0, 500.0])
+"""Encoder counts per motor revolution, joints 1–6 (Corke 1996, *Visual Control of Robot
+Manipulators*, ch. 2)."""
+
+PUMA_COUNTS_PER_JOINT_DEG_1990 = np.array([173.92, 239.59, 149.18, 211.21, 199.79, 106.51])
+"""Encoder counts per joint degree from an independent 1990 listing: equal to
+``PUMA_ENCODER_COUNTS_PER_REV · |G| / 360`` to the listing's 5 digits (a cross-check of the
+counts and the gear ratios)."""
+
+PUMA_TORQUE_CONSTANT_NM_PER_A = np.array([0.227, 0.228, 0.238, 0.0675, 0.0718, 0.0534])
+"""Motor torque constants ``Km`` [N·m/A], joints 1–6 (Corke 1996, ch. 2)."""
+
+PUMA_CURRENT_LIMIT_A = np.array([8.83, 8.77, 8.74, 4.42, 4.42, 4.49])
+"""Current-loop limits ``I_max`` [A], joints 1–6 (Corke 1996, ch. 2)."""
+
+PUMA_SERVO_PERIOD_S = 924e-6
+"""The PUMA controller's servo period [s] (Corke 1996, ch. 2); the ``puma-924us`` profile's
+``servo_period_s``."""
+
+
+def current_loop_torque_nm() -> NDArray[np.float64]:
+    """The largest joint torque the current loop allows, ``Km · I_max · |G|`` [N·m] (motor
+    side, before friction and gear losses): 125.5, 215.6, 111.7, 22.7, 22.8, 18.4."""
+    return PUMA_TORQUE_CONSTANT_NM_PER_A * PUMA_CURRENT_LIMIT_A * np.abs(params.GEAR_RATIO)
+
 
 VELOCITY_MODES = ("measured", "estimated")
 
@@ -96,6 +151,10 @@ FIELDS: dict[str, str] = {
     "velocity_filter_hz": "cut-off f_c of the velocity low-pass [Hz], > 0 (used when "
                           "velocity is 'estimated')",
     "delay_periods": f"control delay in whole control periods: an integer 0..{MAX_DELAY_PERIODS}",
+    "speed_limit_rad_s": "joint speed limits [rad/s] a run is checked against (not enforced): "
+                         "null (none), a number or 6 numbers > 0",
+    "servo_period_s": "control period the hardware imposes [s]: null (the run's), or a "
+                      "number > 0 (the run then uses dt_s = servo_period_s / control_every)",
 }
 """Fields of a profile (and of a profile JSON file) and what each accepts."""
 
@@ -132,6 +191,10 @@ class HardwareProfile:
         velocity: ``"measured"`` (exact ``qd``) or ``"estimated"``.
         velocity_filter_hz: the low-pass cut-off ``f_c`` [Hz] of the velocity estimate.
         delay_periods: control delay in whole control periods.
+        speed_limit_rad_s: (6,) joint speed limits [rad/s] the run is checked against, or
+            ``None``.
+        servo_period_s: the control period the hardware imposes [s], or ``None`` (the run's
+            own).
     """
 
     name: str = "ideal"
@@ -143,6 +206,8 @@ class HardwareProfile:
     velocity: str = "measured"
     velocity_filter_hz: float = 50.0
     delay_periods: int = 0
+    speed_limit_rad_s: NDArray[np.float64] | None = None
+    servo_period_s: float | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name.strip():
@@ -164,6 +229,14 @@ class HardwareProfile:
         if self.delay_periods > MAX_DELAY_PERIODS:
             raise ValueError(f"delay_periods must be at most {MAX_DELAY_PERIODS} control "
                              f"periods, got {self.delay_periods}")
+        set_(self, "speed_limit_rad_s",
+             _optional_vector("speed_limit_rad_s", self.speed_limit_rad_s))
+        if self.servo_period_s is not None:
+            if isinstance(self.servo_period_s, (str, bytes, bool)):
+                raise ValueError(f"servo_period_s must be null or a number > 0 [s], got "
+                                 f"{short_repr(self.servo_period_s)}")
+            set_(self, "servo_period_s",
+                 finite_float("servo_period_s", self.servo_period_s, positive=True))
         counts = self.encoder_counts_per_rev
         if counts is not None and np.any(counts > MAX_ENCODER_COUNTS_PER_REV):
             raise ValueError(f"encoder_counts_per_rev must be at most 2^32 = "
@@ -185,7 +258,8 @@ class HardwareProfile:
         """True when every part is off: the step loop then reads the plant's state exactly."""
         return (self.torque_limit_nm is None and self.encoder_counts_per_rev is None
                 and not np.any(self.q_noise_rad) and self.velocity == "measured"
-                and self.delay_periods == 0)
+                and self.delay_periods == 0 and self.speed_limit_rad_s is None
+                and self.servo_period_s is None)
 
     @property
     def measures_exactly(self) -> bool:
@@ -214,6 +288,8 @@ class HardwareProfile:
             "q_noise_rad": arr(self.q_noise_rad), "noise_seed": self.noise_seed,
             "velocity": self.velocity, "velocity_filter_hz": self.velocity_filter_hz,
             "delay_periods": self.delay_periods,
+            "speed_limit_rad_s": arr(self.speed_limit_rad_s),
+            "servo_period_s": self.servo_period_s,
             "resolution_rad": arr(self.resolution_rad),
         }
 
@@ -257,21 +333,27 @@ class HardwareProfile:
         return cls.from_dict(data, source=str(path))
 
 
+_PUMA = HardwareProfile(
+    name="puma",
+    description="The real PUMA 560's constraints: AKB torque limits (quoted), Corke's encoder "
+                "counts and joint speed limits, 1e-5 rad q noise, velocity from a 50 Hz "
+                "filtered difference (no tachometer), one control period of delay.",
+    torque_limit_nm=PUMA_TORQUE_LIMITS_NM.copy(),
+    encoder_counts_per_rev=PUMA_ENCODER_COUNTS_PER_REV.copy(),
+    q_noise_rad=np.full(6, 1e-5),
+    noise_seed=0,
+    velocity="estimated",
+    velocity_filter_hz=50.0,
+    delay_periods=1,
+    speed_limit_rad_s=params.JOINT_SPEED_LIMIT_RAD_S.copy(),
+)
+
 HARDWARE: dict[str, HardwareProfile] = {
     "ideal": HardwareProfile(),
-    "puma": HardwareProfile(
-        name="puma",
-        description="The real PUMA 560's constraints: AKB torque limits (quoted), 1000-count "
-                    "encoders (assumed), 1e-5 rad q noise, velocity from a 50 Hz filtered "
-                    "difference, one control period of delay.",
-        torque_limit_nm=PUMA_TORQUE_LIMITS_NM.copy(),
-        encoder_counts_per_rev=np.full(6, PUMA_ENCODER_COUNTS_PER_REV),
-        q_noise_rad=np.full(6, 1e-5),
-        noise_seed=0,
-        velocity="estimated",
-        velocity_filter_hz=50.0,
-        delay_periods=1,
-    ),
+    "puma": _PUMA,
+    "puma-924us": dataclasses.replace(
+        _PUMA, name="puma-924us", servo_period_s=PUMA_SERVO_PERIOD_S,
+        description=_PUMA.description[:-1] + ", at the real controller's 924 µs servo period."),
 }
 """Named hardware profiles."""
 

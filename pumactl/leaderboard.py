@@ -30,7 +30,7 @@ __all__ = ["LEADERBOARD_FILE", "leaderboard_markdown", "leaderboard_rows", "task
 LEADERBOARD_FILE = "leaderboard.html"
 
 COLUMNS = ("rank", "law", "median [deg]", "95 % interval [deg]", "p90 [deg]",
-           "gross / diverged", "runs breaking chatter / saturation", "ζ bound",
+           "gross / diverged", "runs breaking chatter / saturation / speed", "ζ bound",
            "chatter, median (max) [% of limit]", "compute [µs/step]", "FLC wins [Holm interval]")
 
 
@@ -68,6 +68,7 @@ def leaderboard_rows(data: Mapping[str, Any], gains: str) -> list[dict[str, Any]
             "p90_rms_error_rad": c["test"]["p90_rms_error_rad"],
             "gross_failures": c["test"]["gross_failures"], "diverged": c["test"]["diverged"],
             "chatter_violations": v["chatter"], "saturation_violations": v["saturation"],
+            "speed_violations": v.get("speed"),
             "damping_violation": v["damping"], "zeta": c.get("damping"),
             "chatter_share": c.get("test_chatter_share") or {"median": None, "max": None},
             "compute_us_per_step": c.get("compute_us_per_step"),
@@ -98,7 +99,8 @@ def leaderboard_markdown(data: Mapping[str, Any], gains: str) -> str:
             str(r["rank"]), r["label"], _deg(r["median_rms_error_rad"]),
             "—" if ci is None else f"{_deg(ci[0])}–{_deg(ci[1])}",
             _deg(r["p90_rms_error_rad"]), f"{r['gross_failures']} / {r['diverged']}",
-            f"{_pct(r['chatter_violations'])} / {_pct(r['saturation_violations'])}", zeta,
+            f"{_pct(r['chatter_violations'])} / {_pct(r['saturation_violations'])} / "
+            f"{_pct(r['speed_violations'])}", zeta,
             chatter, "—" if cost is None else f"{cost:.0f}", flc]) + " |")
     return "\n".join(lines)
 
@@ -195,14 +197,15 @@ def write_leaderboard(out_dir: str | Path, data: Mapping[str, Any],
     sections += _task_sections(data)
     sections.append(Section("Columns", paragraph(
         "Median and p90 of the per-scenario RMS error (all joints) [deg]; the median's 95 % "
-        "interval is distribution-free (order statistics, SciPy's `quantile_test`); gross: RMS "
-        "> 1°, diverged runs count as ∞. Chatter / saturation: share of the test runs breaking "
-        "the training bounds. ζ bound: damping ratio of the linearised nominal loop, a property "
-        "of the parameter set; not defined for torque laws. Chatter: each run's worst joint's "
-        "torque chatter as a share of that joint's torque limit, median (max) over the test "
-        "runs. Compute: steady-state wall time per control step of a serial 1.5 s nominal run "
-        "on puma hardware (plant step, hardware model, the law's step, logging), measured on "
-        "the machine the study ran on. FLC wins: share of test scenarios in which the FLC's "
-        "error is smaller, with the Holm-adjusted interval of the study's pairwise family.")))
+        "interval is distribution-free (order statistics, SciPy's `quantile_test`); gross: RMS > "
+        "1°, diverged runs count as ∞. Chatter / saturation / speed: share of the test runs "
+        "breaking the training bounds (speed: joint speeds above the puma profile's limits in more"
+        " than 1 % of the samples). ζ bound: damping ratio of the linearised nominal loop, a "
+        "property of the parameter set; not defined for torque laws. Chatter: each run's worst "
+        "joint's torque chatter as a share of that joint's torque limit, median (max) over the "
+        "test runs. Compute: steady-state wall time per control step of a serial 1.5 s nominal run"
+        " on puma hardware (plant step, hardware model, the law's step, logging), measured on the "
+        "machine the study ran on. FLC wins: share of test scenarios in which the FLC's error is "
+        "smaller, with the Holm-adjusted interval of the study's pairwise family.")))
     return write_report(out_dir, title, sections, lead=lead, info=info,
                         filename=LEADERBOARD_FILE)

@@ -18,11 +18,16 @@ Per joint (lists of 6, in joint order ``j1..j6``):
   LP(tau)`` with ``LP`` a zero-phase (forward-backward) 2nd-order Butterworth low-pass at
   :data:`CHATTER_CUTOFF_HZ` = 20 Hz: torque chatter from measurement noise and quantisation
   (the move's own torque lies below ~2 Hz). 0 for runs too short to filter (< 16 samples)
-  or sampled too slowly (cut-off above the Nyquist rate).
+  or sampled too slowly (cut-off above the Nyquist rate);
+* ``speed_limit_fraction``: the fraction of samples in which the plant's joint speed
+  exceeds the hardware profile's speed limit, ``|qd| > limit`` (the ``puma`` profile's
+  1.92–5.74 rad/s, :data:`pumactl.params.JOINT_SPEED_LIMIT_RAD_S`); 0 on hardware without
+  speed limits. The limit is checked, not enforced.
 
 Overall (one number each): RMS error, RMS torque and torque chatter over all joints (root of
 the mean of the per-joint mean squares), the largest ``|e|``, peak torque and saturation
-fraction, the sum of the IAEs, and the largest magnitude of the steady-state and final
+fraction, the largest speed-limit fraction (the worst joint's, see
+:func:`worst_joint`), the sum of the IAEs, and the largest magnitude of the steady-state and final
 errors.
 """
 
@@ -43,7 +48,7 @@ CHATTER_CUTOFF_HZ = 20.0
 METRIC_KEYS: tuple[str, ...] = (
     "rms_error_rad", "max_abs_error_rad", "iae_rad_s", "steady_state_error_rad",
     "final_error_rad", "rms_torque_nm", "peak_torque_nm", "saturation_fraction",
-    "torque_chatter_nm",
+    "torque_chatter_nm", "speed_limit_fraction",
 )
 
 
@@ -102,6 +107,25 @@ def saturation_fraction(tau: np.ndarray, limit: Any) -> np.ndarray:
     return np.mean(np.abs(tau) >= (1.0 - 1e-12) * lim, axis=0)
 
 
+def speed_limit_fraction(qd: np.ndarray, limit: Any) -> np.ndarray:
+    """Per-column fraction of samples with the plant's ``|qd|`` [rad/s] above ``limit``
+    [rad/s] (zeros without a limit)."""
+    qd = np.asarray(qd, dtype=np.float64)
+    if limit is None:
+        return np.zeros(qd.shape[1])
+    return np.mean(np.abs(qd) > np.asarray(limit, dtype=np.float64)[None, :], axis=0)
+
+
+def worst_joint(metrics: dict[str, Any], key: str) -> str | None:
+    """The joint (``j1``..``j6``) with the largest per-joint ``key`` in a metrics dict of
+    :func:`compute_metrics`, or ``None`` when every joint's value is 0 (or the key is
+    missing, as in results saved before it existed)."""
+    values = (metrics.get("metrics") or {}).get(key)
+    if not values or not any(v > 0 for v in values):
+        return None
+    return metrics.get("joints", list(JOINT_NAMES))[int(np.argmax(values))]
+
+
 def compute_metrics(result: Any) -> dict[str, Any]:
     """Metrics of a :class:`~pumactl.simulate.SimResult`.
 
@@ -111,6 +135,8 @@ def compute_metrics(result: Any) -> dict[str, Any]:
     t = result.time_s
     e = result.q_d - result.q
     tau = result.tau
+    hardware = getattr(result, "hardware", None) or {}
+    speed_limit = hardware.get("speed_limit_rad_s")
     hold_s = float(result.hold_s)
     window = min(STEADY_WINDOW_S, hold_s)
     steady_mask = t >= t[-1] - window - 1e-12 if window > 0 else np.arange(len(t)) == len(t) - 1
@@ -124,9 +150,10 @@ def compute_metrics(result: Any) -> dict[str, Any]:
         "final_error_rad": e[-1],
         "rms_torque_nm": np.sqrt(np.mean(tau**2, axis=0)),
         "peak_torque_nm": np.max(np.abs(tau), axis=0),
-        "saturation_fraction": saturation_fraction(
-            tau, (getattr(result, "hardware", None) or {}).get("torque_limit_nm")),
+        "saturation_fraction": saturation_fraction(tau, hardware.get("torque_limit_nm")),
         "torque_chatter_nm": torque_chatter(tau, float(t[1] - t[0]) if len(t) > 1 else 1.0),
+        "speed_limit_fraction": np.zeros(tau.shape[1]) if speed_limit is None
+        else speed_limit_fraction(result.qd, speed_limit),
     }
     return summarise(per)
 
@@ -144,6 +171,7 @@ def summarise(per: dict[str, Any]) -> dict[str, Any]:
         "peak_torque_nm": float(np.max(per["peak_torque_nm"])),
         "saturation_fraction": float(np.max(per["saturation_fraction"])),
         "torque_chatter_nm": float(np.sqrt(np.mean(per["torque_chatter_nm"] ** 2))),
+        "speed_limit_fraction": float(np.max(per["speed_limit_fraction"])),
     }
 
     return {

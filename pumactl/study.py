@@ -103,7 +103,7 @@ GROSS_FAILURE_RAD = math.radians(1.0)
 TIGHT_FACTOR = 0.5
 """The tight variant meets the chatter bounds multiplied by this."""
 VARIANTS = ("default", "tuned", "tight")
-VIOLATIONS = ("diverged", "chatter", "saturation", "damping")
+VIOLATIONS = ("diverged", "chatter", "saturation", "speed", "damping")
 ALPHA = 0.05
 
 
@@ -751,8 +751,8 @@ def _objective(x: float, unit: str = "deg") -> str:
     return f"{math.degrees(x):.4g}" if unit == "deg" else f"{x:.4g} rad"
 
 
-def _pct(x: float) -> str:
-    return f"{100 * x:.0f} %"
+def _pct(x: float | None) -> str:
+    return "—" if x is None else f"{100 * x:.0f} %"
 
 
 def _deg(x: float) -> str:
@@ -843,7 +843,8 @@ def structure_verdict(data: Mapping[str, Any], g: str) -> str:
     for n in names:
         v = c[n]["test_violations"]["tuned"]
         viol.append(f"{label(n)} {_pct(v['chatter'])} chatter, {_pct(v['saturation'])} "
-                    f"saturation, {c[n]['test']['gross_failures']} gross failures (> 1°), "
+                    f"saturation, {_pct(v.get('speed'))} over the speed limits, "
+                    f"{c[n]['test']['gross_failures']} gross failures (> 1°), "
                     f"{c[n]['test']['diverged']} diverged"
                     + (", ζ below the bound" if v["damping"] else
                        ", ζ not defined" if v["damping"] is None else ""))
@@ -858,8 +859,16 @@ def structure_verdict(data: Mapping[str, Any], g: str) -> str:
     parts.append(
         f"On the test set the tuned laws break the training constraints (chatter ≤ "
         f"{100 * cons['chatter_share']:g} % of each joint's torque limit, saturation ≤ "
-        f"{100 * cons['saturation']:g} %) in this share of the runs: " + "; ".join(viol) + ".")
+        f"{100 * cons['saturation']:g} %{_speed_bound(cons)}) in this share of the runs: "
+        + "; ".join(viol) + ".")
     return " ".join(parts)
+
+
+def _speed_bound(cons: Mapping[str, Any]) -> str:
+    """``, joint speeds over the limits ≤ 1 %`` (empty for a study stored before the speed
+    bound existed)."""
+    return "" if cons.get("speed") is None else \
+        f", joint speeds over the limits ≤ {100 * cons['speed']:g} % of the samples"
 
 
 def verdict(data: Mapping[str, Any]) -> str:
@@ -881,8 +890,8 @@ def verdict(data: Mapping[str, Any]) -> str:
         f"seeds), puma hardware and constraints (each joint's chatter ≤ "
         f"{100 * cons['chatter_share']:g} % of its torque limit, damping ratio of the "
         f"linearised loop ≥ {cons['damping_min']:g}, saturation ≤ "
-        f"{100 * cons['saturation']:g} %), then tested on {s['test_size']} held-out scenarios "
-        "(every run checked against the same constraints).")
+        f"{100 * cons['saturation']:g} %{_speed_bound(cons)}), then tested on "
+        f"{s['test_size']} held-out scenarios (every run checked against the same constraints).")
     for g in gains:
         parts.append(data["structures"][g]["verdict"])
     claims = {g: _claim(data, g) for g in gains}
@@ -919,7 +928,8 @@ def index_markdown(data: Mapping[str, Any]) -> str:
                   "| controller | trials (sampler, converged) | train objective tuned "
                   "(default) [deg] | paper's four, mean [deg] | ζ | test median [deg] | "
                   "test p90 [deg] | gross / diverged | test runs breaking chatter / "
-                  "saturation | test median, default [deg] | test median, tight [deg] |",
+                  "saturation / speed | test median, default [deg] | test median, tight "
+                  "[deg] |",
                   "|---|---|---|---|---|---|---|---|---|---|---|"]
         for c in st["controllers"].values():
             v = c["test_violations"]["tuned"]
@@ -935,7 +945,7 @@ def index_markdown(data: Mapping[str, Any]) -> str:
                 f"{c['test']['median_rms_error_rad'] * deg:.4g} | "
                 f"{c['test']['p90_rms_error_rad'] * deg:.4g} | "
                 f"{c['test']['gross_failures']} / {c['test']['diverged']} | "
-                f"{_pct(v['chatter'])} / {_pct(v['saturation'])} | "
+                f"{_pct(v['chatter'])} / {_pct(v['saturation'])} / {_pct(v.get('speed'))} | "
                 f"{c['test_default']['median_rms_error_rad'] * deg:.4g} | "
                 f"{c['test_tight']['median_rms_error_rad'] * deg:.4g} |")
         lines += ["", "Tuned parameters (per joint j1–j6):", ""]

@@ -20,15 +20,17 @@ default, 5 s move + 1 s hold.
 **Constraints** (:class:`pumactl.constraints.Constraints`, the same for every controller and
 checked again on every test run of the study): no run diverges; each joint's torque chatter
 ≤ 1 % of its torque limit; the linearised nominal loop's damping ratio ζ ≥ 0.3; saturation
-≤ 1 % of the samples. A trial that breaks one is *infeasible* and can never be the best. Its
-objective (:func:`penalty`): simulated, :data:`INFEASIBLE` + its summed relative excess, so
-the search learns to avoid it; with a diverged run :data:`DIVERGED`. A trial whose
-parameters break the damping bound is not simulated at all (ζ does not depend on the runs) and
-records :data:`RULED_OUT` + its damping excess: it ranks below every simulated trial, because
-its other constraints are unknown, not met. (Scored like a simulated
-infeasible trial, its unknown chatter and saturation counted as zero, a trial just under the
-damping bound beat every simulated one that broke a torque bound: the fuzzy PID's search hugged
-ζ = 0.297 from below for 640 trials and never simulated a feasible point.)
+≤ 1 % of the samples; joint speeds above the hardware's speed limits in ≤ 1 % of the samples
+(the ``puma`` profile's 1.92–5.74 rad/s). A trial that breaks one is *infeasible* and can
+never be the best. Its objective (:func:`penalty`): simulated, :data:`INFEASIBLE` + its
+summed relative excess, so the search learns to avoid it; with a diverged run
+:data:`DIVERGED`. A trial whose parameters break the damping bound is not simulated at all
+(ζ does not depend on the runs) and records :data:`RULED_OUT` + its damping excess: it
+ranks below every simulated trial, because its other constraints are unknown, not met.
+(Scored like a simulated infeasible trial, its unknown chatter and saturation counted as
+zero, a trial just under the damping bound beat every simulated one that broke a torque
+bound: the fuzzy PID's search hugged ζ = 0.297 from below for 640 trials and never simulated
+a feasible point.)
 
 **Search** (:func:`choose_sampler`): Optuna's multivariate TPE for up to
 :data:`TPE_MAX_PARAMS` search parameters, Optuna's ``CmaEsSampler`` (the ``cmaes`` package,
@@ -278,7 +280,8 @@ def evaluate(rows: Sequence[Mapping[str, Any]], constraints: Constraints, torque
     check = check_runs(rows, constraints, torque_limit_nm, damping)
     out = {"per_scenario_rms_error_rad": rms, "torque_chatter_nm": check["chatter_nm"],
            "chatter_share": check["chatter_share"],
-           "saturation_fraction": check["saturation_fraction"], "damping": damping,
+           "saturation_fraction": check["saturation_fraction"],
+           "speed_limit_fraction": check["speed_limit_fraction"], "damping": damping,
            "diverged": check["diverged"], "violation": ",".join(check["violations"])}
     if check["diverged"]:
         out.update(objective=penalty(check["violation"], diverged=True), feasible=False)
@@ -663,7 +666,8 @@ def _damping_rules_out(damping: float | None, constraints: Constraints) -> bool:
 
 
 _EVAL_KEYS: tuple[str, ...] = ("feasible", "torque_chatter_nm", "chatter_share",
-                               "saturation_fraction", "damping", "violation",
+                               "saturation_fraction", "speed_limit_fraction", "damping",
+                               "violation",
                                "per_scenario_rms_error_rad", "diverged")
 """What a recorded trial keeps of :func:`evaluate` (its ``eval`` user attribute)."""
 
@@ -811,7 +815,8 @@ def _finish(study: Any, entry: ControllerEntry, out: Path, settings: dict[str, A
         row = {"trial": t.user_attrs.get("index", t.number), **dict(t.params),
                "objective": t.value, "feasible": bool(ev.get("feasible")),
                **{k: ev.get(k) for k in ("torque_chatter_nm", "chatter_share",
-                                         "saturation_fraction", "damping")},
+                                         "saturation_fraction", "speed_limit_fraction",
+                                         "damping")},
                "violation": ev.get("violation") or "",
                "per_scenario_rms_error_rad": ev.get("per_scenario_rms_error_rad"),
                "start_point": bool(t.user_attrs.get("start_point"))}
@@ -839,6 +844,7 @@ def _finish(study: Any, entry: ControllerEntry, out: Path, settings: dict[str, A
                         "torque_chatter_nm": best_row["torque_chatter_nm"],
                         "chatter_share": best_row["chatter_share"],
                         "saturation_fraction": best_row["saturation_fraction"],
+                        "speed_limit_fraction": best_row["speed_limit_fraction"],
                         "damping": None if damping is None else damping["zeta"],
                         "damping_per_joint": None if damping is None else
                         damping["zeta_per_joint"], "diverged": False},
@@ -879,12 +885,13 @@ def _trials_csv(table: list[dict[str, Any]], names: list[str]) -> str:
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     header = ["trial", *names, "objective_rad", "feasible", "torque_chatter_nm",
-              "chatter_share", "saturation_fraction", "damping", "violation",
-              "per_scenario_rms_error_rad", "start_point"]
+              "chatter_share", "saturation_fraction", "speed_limit_fraction", "damping",
+              "violation", "per_scenario_rms_error_rad", "start_point"]
     w.writerow(header)
     for r in table:
         w.writerow([r["trial"], *[repr(float(r[n])) for n in names], repr(float(r["objective"])),
                     int(r["feasible"]), repr(r["torque_chatter_nm"]), repr(r["chatter_share"]),
-                    repr(r["saturation_fraction"]), repr(r["damping"]), r["violation"],
+                    repr(r["saturation_fraction"]), repr(r["speed_limit_fraction"]),
+                    repr(r["damping"]), r["violation"],
                     json.dumps(r["per_scenario_rms_error_rad"]), int(r["start_point"])])
     return buf.getvalue()

@@ -80,7 +80,8 @@ def test_measured_q_is_a_whole_number_of_encoder_counts():
 
 def test_resolution_follows_from_the_counts_and_the_gear_ratios():
     res = HARDWARE["puma"].resolution_rad
-    np.testing.assert_allclose(res, 2 * np.pi / (1000 * np.abs(params.GEAR_RATIO)), rtol=1e-15)
+    counts = np.array([1000, 800, 1000, 1000, 1000, 500])  # Corke 1996 (test_hardware_sources)
+    np.testing.assert_allclose(res, 2 * np.pi / (counts * np.abs(params.GEAR_RATIO)), rtol=1e-15)
     np.testing.assert_allclose(res[0], 1.0035e-4, rtol=1e-3)
 
 

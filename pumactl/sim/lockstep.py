@@ -744,6 +744,8 @@ class _Lockstep:
         iae = np.zeros((n, 6))
         sum_ss = np.zeros((n, 6))
         final_e = np.zeros((n, 6))
+        speed_limit = hw.speed_limit_rad_s
+        over_speed = np.zeros((n, 6))  # samples with |qd| above the speed limit
         prev_abs = None
         prev_state: NDArray[np.float64] | None = None  # (2, n, 6): the previous block's last
         failed: dict[int, str] = {}
@@ -837,6 +839,9 @@ class _Lockstep:
                     add(sum_ss, np.sum(e[max(steady_from - lo, 0):], axis=0), sum_ss)
                 if hi == n_rows:
                     final_e[...] = e[-1]
+                if speed_limit is not None:
+                    add(over_speed, np.sum(np.abs(rows[:, 1]) > speed_limit, axis=0),
+                        over_speed)
                 self._check(rows, lo, hi, time_s, plant_qacc, plant_warn, prev_state, failed)
                 prev_abs = abs_e[-1].copy()
                 prev_state = rows[-1].copy()
@@ -846,6 +851,7 @@ class _Lockstep:
         with np.errstate(all="ignore"):  # diverged runs' rows hold inf/NaN; dropped below
             per_all = self._per_joint(sum_e2, max_abs, iae, sum_ss, final_e, tau_log,
                                       limit, n_rows, steady_from, time_s)
+        per_all["speed_limit_fraction"] = over_speed / float(n_rows)
         outcomes: list[BatchOutcome] = [None] * n  # type: ignore[list-item]
         for p in range(n):
             orig = int(self.order[p])

@@ -20,7 +20,7 @@ from pumactl import params
 from pumactl.hardware import HardwareProfile
 from pumactl.io import atomic_path, atomic_write_bytes
 from pumactl.kinematics import tool_errors
-from pumactl.metrics import compute_metrics, tool_metrics
+from pumactl.metrics import compute_metrics, tool_metrics, worst_joint
 
 CSV_CHUNK_ROWS = 10_000
 """Rows formatted at a time by :meth:`SimResult.save_csv`."""
@@ -115,7 +115,9 @@ class SimResult:
         Keys (documented in the README; none may be renamed): ``controller``, ``scenario``,
         ``duration_s``, ``hold_s``, ``dt_s``, ``control_every``, ``params``, ``hardware``,
         ``joints``, ``metrics``, ``overall`` and ``tool`` (the errors at the tool:
-        :meth:`tool_metrics` with its ``tool_m``), and ``q0_rad``/``qf_rad`` when they are not
+        :meth:`tool_metrics` with its ``tool_m``), ``worst_joint`` (the joint with the
+        largest ``saturation_fraction`` and ``speed_limit_fraction``, ``None`` where every
+        joint's is 0), and ``q0_rad``/``qf_rad`` when they are not
         the paper's, ``reference`` when the run followed a
         :class:`~pumactl.references.Reference`.
         """
@@ -126,6 +128,8 @@ class SimResult:
             "control_every": self.control_every, "params": self.params,
             "hardware": self.hardware, **self.extra,
             "joints": m["joints"], "metrics": m["metrics"], "overall": m["overall"],
+            "worst_joint": {k: worst_joint(m, k)
+                            for k in ("saturation_fraction", "speed_limit_fraction")},
             "tool": {"tool_m": list(self.tool_m), **self.tool_metrics()},
         }
 
