@@ -597,10 +597,12 @@ def _project(points: NDArray[np.float64], lookat: NDArray[np.float64], distance:
 
 
 def _fit(points: NDArray[np.float64], azimuth: float, elevation: float, fovy_deg: float,
-         width: int, height: int, rect: tuple[int, int, int, int], fill: float
+         width: int, height: int, rect: tuple[int, int, int, int], fill: float,
+         avoid: tuple[int, int, int, int] | None = None
          ) -> tuple[NDArray[np.float64], float]:
     """Look-at point and distance that put every point inside ``rect`` [px], the larger of
-    its two extents filling ``fill`` of the rectangle."""
+    its two extents filling ``fill`` of the rectangle, and none inside ``avoid`` [px] (a
+    picture-in-picture drawn over ``rect``)."""
     if not np.all(np.isfinite(points)):  # else the search below doubles for ever
         raise ValueError("cannot frame the camera on non-finite positions (NaN angles in "
                          "the run?)")
@@ -614,9 +616,16 @@ def _fit(points: NDArray[np.float64], azimuth: float, elevation: float, fovy_deg
     span = float(np.linalg.norm(hi_pts - lo_pts)) + 1e-3
     near = 0.05 + span  # keep every point well in front of the camera
 
+    def clear(u: NDArray[np.float64], v: NDArray[np.float64]) -> bool:
+        if avoid is None:
+            return True
+        ax0, ay0, ax1, ay1 = avoid
+        return not np.any((u >= ax0) & (u <= ax1) & (v >= ay0) & (v <= ay1))
+
     def fits(d: float) -> bool:
         u, v, z = _project(points, lookat, d, basis, focal, width, height)
-        return bool(z.min() > 0.05 and u.max() - u.min() <= rw and v.max() - v.min() <= rh)
+        return bool(z.min() > 0.05 and u.max() - u.min() <= rw and v.max() - v.min() <= rh
+                    and clear(u, v))
 
     distance = near
     for _ in range(6):
@@ -635,7 +644,7 @@ def _fit(points: NDArray[np.float64], azimuth: float, elevation: float, fovy_deg
     for _ in range(40):  # round-off of the centring: back off until everything is inside
         u, v, z = _project(points, lookat, distance, basis, focal, width, height)
         if z.min() > 0.05 and u.min() >= x0 and u.max() <= x1 and v.min() >= y0 \
-                and v.max() <= y1:
+                and v.max() <= y1 and clear(u, v):
             break
         distance *= 1.02
     return lookat, float(distance)
@@ -678,7 +687,7 @@ def _geom_points(model: mujoco.MjModel, data: mujoco.MjData, geoms: NDArray[np.i
 def frame_run(model: mujoco.MjModel, q: ArrayLike, q_ref: ArrayLike | None = None, *,
               camera: str = "wide", width: int = 640, height: int = 480,
               rect: tuple[int, int, int, int] | None = None, fill: float = 0.94,
-              samples: int = 90) -> Framing:
+              samples: int = 90, avoid: tuple[int, int, int, int] | None = None) -> Framing:
     """Fit a camera to a run's own motion (plant ``q`` and reference ``q_ref``) [rad].
 
     ``"wide"``, ``"side"`` and ``"free"`` keep the direction of that camera (``free``: the
@@ -696,6 +705,8 @@ def frame_run(model: mujoco.MjModel, q: ArrayLike, q_ref: ArrayLike | None = Non
         rect: (x0, y0, x1, y1) [px] region the arm must stay in (default: the picture).
         fill: fraction of ``rect`` the arm fills along its tighter direction, (0, 1].
         samples: poses sampled from ``q`` (and ``q_ref``) for the fit (the ends are always in).
+        avoid: (x0, y0, x1, y1) [px] inside ``rect`` that no sampled point may enter (an
+            inset drawn over the picture); ``None`` for none.
 
     Returns:
         The :class:`Framing`.
@@ -736,7 +747,7 @@ def frame_run(model: mujoco.MjModel, q: ArrayLike, q_ref: ArrayLike | None = Non
             pts, _ = pose(log[k])
             cloud.append(pts - anchors[k] if tracking else pts)
     lookat, distance = _fit(np.concatenate(cloud), azimuth, elevation,
-                            float(model.vis.global_.fovy), width, height, rect, fill)
+                            float(model.vis.global_.fovy), width, height, rect, fill, avoid)
     return Framing(azimuth, elevation, distance, tuple(float(x) for x in lookat), anchors,
                    rect)  # type: ignore[arg-type]
 
@@ -779,8 +790,10 @@ _Span = tuple[str, tuple[int, int, int], bool]  # text, colour, bold
 
 
 class _Painter:
-    """Burns a semi-transparent text band across the top of frames (Pillow): two rows, each
-    with a left and a right part."""
+    """Burns a semi-transparent text band across the top of frames (Pillow): rows, each
+    with a left and a right part; a row whose two parts do not fit side by side (a narrow
+    panel) puts its right part on a line of its own below, so no text is drawn over other
+    text (:meth:`lines`)."""
 
     BOX_RGBA = (12, 16, 22, 185)
     TEXT_RGB = (245, 245, 245)
@@ -806,8 +819,32 @@ class _Painter:
 
     @property
     def band_px(self) -> int:
-        """Height of the text band [px]: the arm is framed below it."""
-        return min(self.height // 3, self.ROWS * self.line + 2 * self.pad)
+        """Height of a two-line text band [px] (:meth:`band_for` of 2)."""
+        return self.band_for(self.ROWS)
+
+    def band_for(self, n_lines: int) -> int:
+        """Height of a band of ``n_lines`` text lines [px] (at most a third of the frame):
+        the arm is framed below it."""
+        return min(self.height // 3, n_lines * self.line + 2 * self.pad)
+
+    def fits_side_by_side(self, left: Sequence[_Span], right: Sequence[_Span]) -> bool:
+        """Do a row's left and right parts fit on one line, two spaces apart?"""
+        if not left or not right:
+            return True
+        room = self.width - 2 * self.pad - self.mono.getlength("  ")
+        return self._length(left) + self._length(right) <= room
+
+    def lines(self, rows: Sequence[tuple[Sequence[_Span], Sequence[_Span]]]
+              ) -> list[tuple[Sequence[_Span], Sequence[_Span]]]:
+        """The text lines of ``rows``: a row as one line, or as two (its right part below)
+        where its parts would overlap."""
+        out: list[tuple[Sequence[_Span], Sequence[_Span]]] = []
+        for left, right in rows:
+            if self.fits_side_by_side(left, right):
+                out.append((left, right))
+            else:
+                out += [(left, []), ([], right)]
+        return out
 
     def _length(self, spans: Sequence[_Span]) -> float:
         gap = self.mono.getlength("  ")
@@ -815,15 +852,19 @@ class _Painter:
             + gap * max(0, len(spans) - 1)
 
     def draw(self, frame: NDArray[np.uint8],
-             rows: Sequence[tuple[Sequence[_Span], Sequence[_Span]]]) -> None:
+             rows: Sequence[tuple[Sequence[_Span], Sequence[_Span]]],
+             band: int | None = None) -> None:
+        """Burn ``rows`` (laid out by :meth:`lines`) into a band of ``band`` px (default:
+        as many lines as they take) at the top of ``frame``."""
         from PIL import Image, ImageDraw
 
-        band = self.band_px
+        lines = self.lines(rows)
+        band = self.band_for(len(lines)) if band is None else band
         layer = Image.new("RGBA", (self.width, band), self.BOX_RGBA)
         pen = ImageDraw.Draw(layer)
         gap = self.mono.getlength("  ")
         y = self.pad
-        for left, right in rows[:self.ROWS]:
+        for left, right in lines:
             for spans, x in ((left, float(self.pad)),
                              (right, self.width - self.pad - self._length(right))):
                 for text, rgb, bold in spans:
@@ -882,6 +923,18 @@ def _overlay_rows(overlay: Overlay, t: float, q: NDArray[np.float64],
     return [(top_left, top_right), (bottom_left, bottom_right)]
 
 
+def _band_px(overlay: Overlay | None, width: int, height: int, *, ghost: bool,
+             payload: bool, has_ref: bool) -> int:
+    """Height [px] of the band ``overlay`` needs in a ``width``-px panel: its lines laid out
+    with a sample of its rows (their numbers have fixed widths), 0 without an overlay."""
+    if overlay is None:
+        return 0
+    painter = _Painter(width, height)
+    sample = _overlay_rows(overlay, 0.0, np.zeros(6), np.zeros(6) if has_ref else None,
+                           ghost, payload)
+    return painter.band_for(len(painter.lines(sample)))
+
+
 # --------------------------------------------------------------------------- panels
 
 INSETS = ("wrist",)
@@ -893,19 +946,43 @@ INSET_LABELS = {"wrist": "wrist close-up"}
 @dataclass(frozen=True)
 class _Layout:
     band: int  # text band height [px] (0: no overlay)
-    main: tuple[int, int, int, int]  # rect the arm is framed into
+    main: tuple[int, int, int, int]  # rect the arm is framed into, beside the inset
     inset: tuple[int, int, int, int] | None  # rect of the close-up picture
+    full: tuple[int, int, int, int] | None = None  # the whole picture below the band: the
+    # arm framed into it around the inset (a picture-in-picture), when that frames it larger
 
 
-def _layout(width: int, height: int, overlay: bool, inset: str | None) -> _Layout:
-    band = _Painter(width, height).band_px if overlay else 0
+def _layout(width: int, height: int, overlay: bool, inset: str | None,
+            band: int | None = None) -> _Layout:
+    """Where the band, the arm and the inset go; ``band`` [px] the text band's height
+    (default two lines, :func:`_band_px` for a given overlay)."""
+    if band is None or not overlay:
+        band = _Painter(width, height).band_px if overlay else 0
     margin = max(2, round(0.02 * height))
     if inset is None:
         return _Layout(band, (margin, band + margin, width - margin, height - margin), None)
     side = 2 * round(min(0.36 * width, 0.5 * (height - band)) / 2)
     ix1, iy0 = width - margin, band + margin
     box = (ix1 - side, iy0, ix1, iy0 + side)
-    return _Layout(band, (margin, band + margin, box[0] - margin, height - margin), box)
+    return _Layout(band, (margin, band + margin, box[0] - margin, height - margin), box,
+                   (margin, band + margin, width - margin, height - margin))
+
+
+def _frame_main(model: mujoco.MjModel, q: NDArray[np.float64], q_ref: NDArray[np.float64] | None,
+                layout: _Layout, *, camera: str, width: int, height: int, samples: int = 90
+                ) -> Framing:
+    """The main camera of a panel: the arm framed into the rect beside the inset, or into the
+    whole picture around it (the inset then covers a corner the motion never enters),
+    whichever draws the arm larger (the nearer camera: both look the same way)."""
+    beside = frame_run(model, q, q_ref, camera=camera, width=width, height=height,
+                       rect=layout.main, samples=samples)
+    if layout.inset is None or layout.full is None:
+        return beside
+    m = max(2, round(0.02 * height))
+    x0, y0, x1, y1 = layout.inset
+    around = frame_run(model, q, q_ref, camera=camera, width=width, height=height,
+                       rect=layout.full, samples=samples, avoid=(x0 - m, y0 - m, x1, y1 + m))
+    return around if around.distance_m < beside.distance_m else beside
 
 
 class _Panel:
@@ -917,16 +994,19 @@ class _Panel:
                  overlay: Overlay | None, ghost: bool, ghost_rgba: Sequence[float],
                  shadows: bool, framing: bool = True, inset: str | None = None,
                  fits: tuple[Framing | None, Framing | None] | None = None,
-                 antialias: bool = True) -> None:
+                 antialias: bool = True, band: int | None = None) -> None:
         self.model = model
         self.qadr = np.array([model.jnt_qposadr[model.joint(n).id] for n in params.JOINT_NAMES])
         self.times = times
         self.q = resample(time_s, q, times)
         self.q_ref = None if q_ref is None else resample(time_s, q_ref, times)
-        self.layout = _layout(width, height, overlay is not None, inset)
         self.inset_name = inset
         self.has_payload = bool(payload_geoms(model))
         self.ghost_on = bool(ghost and q_ref is not None)
+        if band is None:
+            band = _band_px(overlay, width, height, ghost=self.ghost_on,
+                            payload=self.has_payload, has_ref=self.q_ref is not None)
+        self.layout = _layout(width, height, overlay is not None, inset, band)
         if fits is None:
             fits = self.fit(camera, framing, width, height)
         self.framing, self.inset_framing = fits
@@ -950,8 +1030,8 @@ class _Panel:
             ) -> tuple[Framing | None, Framing | None]:
         """The cameras (main, inset) fitted to this panel's motion."""
         ref = self.q_ref if self.ghost_on else None
-        main = frame_run(self.model, self.q, ref, camera=camera, width=width, height=height,
-                         rect=self.layout.main) if framing else None
+        main = _frame_main(self.model, self.q, ref, self.layout, camera=camera, width=width,
+                           height=height) if framing else None
         inset = None
         if self.layout.inset is not None:
             x0, y0, x1, y1 = self.layout.inset
@@ -987,7 +1067,7 @@ class _Panel:
             q_ref = None if self.q_ref is None else self.q_ref[k]
             self.painter.draw(img, _overlay_rows(self.overlay, float(self.times[k]),
                                                  self.q[k], q_ref, self.ghost is not None,
-                                                 self.has_payload))
+                                                 self.has_payload), self.layout.band)
         return img
 
     def close(self) -> None:
@@ -1340,20 +1420,36 @@ def start_comparison_video(
     return job
 
 
+def _field_overlay(spec: dict[str, Any], f: dict[str, Any]) -> Overlay | None:
+    """The overlay of one run's panel (``None`` when the video has none)."""
+    if not spec["overlay"]:
+        return None
+    tool = (0.0, 0.0, 0.0) if f.get("tool_m") is None else tuple(float(x) for x in f["tool_m"])
+    return Overlay(controller=str(f["label"] or ""), scenario=str(f["scenario"] or ""),
+                   tool_m=tool)  # type: ignore[arg-type]
+
+
+def _spec_band(spec: dict[str, Any]) -> int:
+    """The text band every panel of a video shares [px]: the tallest any panel needs, so
+    that one framing fits them all."""
+    return max(_band_px(_field_overlay(spec, f), spec["width"], spec["height"],
+                        ghost=bool(spec["ghost"] and f["q_ref"] is not None),
+                        payload=bool(payload_geoms(f["model"])),
+                        has_ref=f["q_ref"] is not None) for f in spec["fields"])
+
+
 def _build_panels(spec: dict[str, Any]) -> list[_Panel]:
     panels: list[_Panel] = []
+    band = _spec_band(spec)
     try:
         for f, fits in zip(spec["fields"], spec["fits"], strict=True):
-            tool = (0.0, 0.0, 0.0) if f.get("tool_m") is None else tuple(
-                float(x) for x in f["tool_m"])
-            ov = Overlay(controller=str(f["label"] or ""), scenario=str(f["scenario"] or ""),
-                         tool_m=tool) if spec["overlay"] else None
+            ov = _field_overlay(spec, f)
             panels.append(_Panel(f["model"], f["time_s"], f["q"], f["q_ref"], spec["times"],
                                  width=spec["width"], height=spec["height"],
                                  camera=spec["camera"], overlay=ov, ghost=spec["ghost"],
                                  ghost_rgba=spec["rgba"], shadows=spec["shadows"],
                                  inset=spec["inset"], fits=fits,
-                                 antialias=spec["antialias"]))
+                                 antialias=spec["antialias"], band=band))
     except BaseException:
         for panel in panels:
             panel.close()
@@ -1367,7 +1463,7 @@ def _shared_fits(spec: dict[str, Any], framing: bool
     follows each run's own wrist, at a distance fitted to all runs)."""
     fields, times = spec["fields"], spec["times"]
     width, height = spec["width"], spec["height"]
-    layout = _layout(width, height, spec["overlay"], spec["inset"])
+    layout = _layout(width, height, spec["overlay"], spec["inset"], _spec_band(spec))
     qs = [resample(f["time_s"], f["q"], times) for f in fields]
     refs = [None if (f["q_ref"] is None or not spec["ghost"])
             else resample(f["time_s"], f["q_ref"], times) for f in fields]
@@ -1381,8 +1477,8 @@ def _shared_fits(spec: dict[str, Any], framing: bool
         q_all = np.concatenate(qs)
         r_all = np.concatenate([r if r is not None else q for r, q in zip(refs, qs,
                                                                           strict=True)])
-        main = frame_run(model, q_all, r_all, camera=spec["camera"], width=width,
-                         height=height, rect=layout.main, samples=90 * len(fields))
+        main = _frame_main(model, q_all, r_all, layout, camera=spec["camera"], width=width,
+                           height=height, samples=90 * len(fields))
     fits: list[tuple[Framing | None, Framing | None]] = []
     if layout.inset is None:
         return [(main, None) for _ in fields]
