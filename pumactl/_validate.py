@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import re
 from typing import Any
 
 import numpy as np
@@ -88,3 +89,78 @@ def vector(name: str, value: ArrayLike, n: int = 6, *, positive: bool = False,
     if nonnegative and np.any(arr < 0.0):
         raise ValueError(f"{name} must be >= 0 on every joint, got {arr.tolist()}")
     return arr
+
+
+# --------------------------------------------------------------------------- display strings
+# A plugin's colour and label reach matplotlib, Markdown tables, HTML, SVG and the replay's
+# JavaScript. A colour is checked to be a colour (then it is inert in every one of them); a
+# label is text, escaped where it lands, but refused here when it carries what a page check
+# or a Markdown link would read as active content.
+
+CSS_COLOUR_NAMES: frozenset[str] = frozenset("""
+aliceblue antiquewhite aqua aquamarine azure beige bisque black blanchedalmond blue
+blueviolet brown burlywood cadetblue chartreuse chocolate coral cornflowerblue cornsilk
+crimson cyan darkblue darkcyan darkgoldenrod darkgray darkgreen darkgrey darkkhaki
+darkmagenta darkolivegreen darkorange darkorchid darkred darksalmon darkseagreen
+darkslateblue darkslategray darkslategrey darkturquoise darkviolet deeppink deepskyblue
+dimgray dimgrey dodgerblue firebrick floralwhite forestgreen fuchsia gainsboro ghostwhite
+gold goldenrod gray green greenyellow grey honeydew hotpink indianred indigo ivory khaki
+lavender lavenderblush lawngreen lemonchiffon lightblue lightcoral lightcyan
+lightgoldenrodyellow lightgray lightgreen lightgrey lightpink lightsalmon lightseagreen
+lightskyblue lightslategray lightslategrey lightsteelblue lightyellow lime limegreen linen
+magenta maroon mediumaquamarine mediumblue mediumorchid mediumpurple mediumseagreen
+mediumslateblue mediumspringgreen mediumturquoise mediumvioletred midnightblue mintcream
+mistyrose moccasin navajowhite navy oldlace olive olivedrab orange orangered orchid
+palegoldenrod palegreen paleturquoise palevioletred papayawhip peachpuff peru pink plum
+powderblue purple rebeccapurple red rosybrown royalblue saddlebrown salmon sandybrown
+seagreen seashell sienna silver skyblue slateblue slategray slategrey snow springgreen
+steelblue tan teal thistle tomato turquoise violet wheat white whitesmoke yellow
+yellowgreen
+""".split())
+"""The CSS Color Module 4 named colours (the 148 that CSS, SVG, matplotlib's ``CSS4_COLORS``
+and Three.js's ``Color`` all know)."""
+
+_HEX_COLOUR = re.compile(r"#[0-9A-Fa-f]{6}")
+LABEL_MAX_CHARS: int = 60
+"""Longest display label [characters] (tables, legends, video overlays)."""
+_ACTIVE_IN_LABEL = re.compile(
+    r"url\s*\(|@import|expression\s*\(|\]\s*\(|\b(?:java|vb)script\s*:|\bdata\s*:|<|>|`",
+    re.IGNORECASE)
+
+
+def css_colour(what: str, value: Any) -> str:
+    """``value`` if it is a colour: ``#rrggbb`` or a CSS named colour (lowercased).
+
+    Raises:
+        ValueError: naming ``what`` and the value, saying what was expected.
+    """
+    if isinstance(value, str):
+        if _HEX_COLOUR.fullmatch(value):
+            return value
+        if value.lower() in CSS_COLOUR_NAMES:
+            return value.lower()
+    raise ValueError(f"{what} must be a colour: '#rrggbb' (6 hex digits) or a CSS named "
+                     f"colour like 'teal', got {short_repr(value)}")
+
+
+def display_label(what: str, value: Any) -> str:
+    """``value`` on one line (runs of whitespace become one space) if it is a label: a
+    non-empty string of at most :data:`LABEL_MAX_CHARS` printable characters without
+    ``<``, ``>``, backquotes, Markdown links, ``url(``, ``@import`` or a ``javascript:``
+    scheme.
+
+    Raises:
+        ValueError: naming ``what`` and the value, saying what was expected.
+    """
+    if not isinstance(value, str):
+        raise ValueError(f"{what} must be a string, got {short_repr(value)}")
+    text = one_line(value)
+    if not text or len(text) > LABEL_MAX_CHARS or not text.isprintable():
+        raise ValueError(f"{what} must be 1 to {LABEL_MAX_CHARS} printable characters, got "
+                         f"{short_repr(value)}")
+    bad = _ACTIVE_IN_LABEL.search(text)
+    if bad:
+        raise ValueError(f"{what} must be plain text (no '<', '>', backquotes, Markdown links, "
+                         f"url(, @import or script: links), got {short_repr(value)} (at "
+                         f"{bad.group(0)!r})")
+    return text

@@ -28,7 +28,8 @@ out)``, ``params()``, ``reset(model)``) is named by its import path
 ``package.module:ClassName`` (importable from ``sys.path``; the current folder is appended
 to it, as ``python -m`` would) wherever a controller name is accepted. Its keyword
 parameters are its constructor's; optional class attributes refine the entry: ``label``
-(display name), ``colour`` (a matplotlib colour), ``defaults`` (a dict of constructor
+(display name: plain text of at most 60 characters), ``colour`` (``#rrggbb`` or a CSS
+named colour), ``defaults`` (a dict of constructor
 keywords; default: the constructor's own defaults) and ``tunable`` (a sequence of
 ``(name, low, high)`` or ``(name, low, high, log)`` tuples or :class:`Tunable`).
 
@@ -52,7 +53,7 @@ from typing import Any
 
 import numpy as np
 
-from pumactl._validate import short_repr
+from pumactl._validate import css_colour, display_label, short_repr
 from pumactl.controllers import adaptive, dob, smc
 from pumactl.controllers.base import LawError, OuterLoopLaw
 from pumactl.controllers.linear import DEFAULT_KI, DEFAULT_KP, DEFAULT_KV, PDLaw, PIDLaw
@@ -175,7 +176,7 @@ class ControllerEntry:
     Attributes:
         name: the registry key (``pd``... or ``package.module:ClassName``).
         label: display name (tables, legends, video overlays).
-        colour: matplotlib colour of its curves.
+        colour: colour of its curves: ``#rrggbb`` or a CSS named colour (checked).
         description: one line: what ``u`` is.
         factory: builds the law from keyword parameters.
         default_params: ``() -> dict``: the parameters of the default law as explicit
@@ -205,6 +206,9 @@ class ControllerEntry:
     kind: str = "outer"
 
     def __post_init__(self) -> None:
+        # every entry, not only a plugin's: the label and the colour reach HTML, SVG and JS
+        css_colour(f"controller {self.name!r}: colour", self.colour)
+        display_label(f"controller {self.name!r}: label", self.label)
         if self.kind not in KINDS:
             raise ValueError(f"controller {self.name!r}: kind must be one of "
                              f"{', '.join(KINDS)}, got {self.kind!r}")
@@ -569,6 +573,9 @@ def _load_plugin(name: str) -> ControllerEntry:
     except Exception as exc:  # ImportError, or anything the module raises on import
         raise ValueError(f"controller {name!r}: cannot import module {module_name!r} "
                          f"({type(exc).__name__}: {' '.join(str(exc).split())})") from None
+    except SystemExit as exc:  # the module cannot end the command, least with success
+        raise ValueError(f"controller {name!r}: importing module {module_name!r} called "
+                         f"sys.exit({short_repr(exc.code)})") from None
     cls = getattr(module, cls_name, None)
     if cls is None:
         raise ValueError(f"controller {name!r}: module {module_name!r} has no "
@@ -597,11 +604,17 @@ def _load_plugin(name: str) -> ControllerEntry:
 
     factory.__signature__ = inspect.signature(cls)  # type: ignore[attr-defined]
     tunable = _tunables_of(cls, name)
-    colour = getattr(cls, "colour", None) or _fallback_colour(name)
+    # checked here, before any run: a label and a colour reach tables, legends, video
+    # overlays, SVG, HTML and the replay's JavaScript
+    colour = getattr(cls, "colour", None)
+    colour = _fallback_colour(name) if colour is None else css_colour(
+        f"controller {name!r}: its 'colour' attribute", colour)
+    raw_label = getattr(cls, "label", None)
+    if raw_label is None or (isinstance(raw_label, str) and not raw_label.strip()):
+        raw_label = cls_name
+    shown = display_label(f"controller {name!r}: its 'label' attribute", raw_label)
     return ControllerEntry(
-        # one line: a label goes into tables, legends and video overlays
-        name=name, label=" ".join(str(getattr(cls, "label", cls_name)).split()) or cls_name,
-        colour=str(colour),
+        name=name, label=shown, colour=colour,
         description=(inspect.getdoc(cls) or cls_name).splitlines()[0],
         factory=factory, default_params=defaults, tunable=tunable,
         gain_params=tuple(t.name for t in tunable), gain_defaults=defaults,
@@ -645,6 +658,8 @@ def _guarded_class(cls: type, name: str, kind: str = "outer") -> type:
                 return fn(*args)
             except LawError:
                 raise
+            except SystemExit as exc:  # a plugin cannot end the command, least with success
+                raise LawError(_exit_message(name, what, exc)) from None
             except Exception as exc:
                 raise LawError(f"controller {name!r}: {what} raised {type(exc).__name__}: "
                                f"{' '.join(str(exc).split())}") from exc
@@ -663,6 +678,10 @@ def _guarded_class(cls: type, name: str, kind: str = "outer") -> type:
 
     ns: dict[str, Any] = {"__module__": cls.__module__, "__qualname__": cls.__qualname__,
                           "__doc__": cls.__doc__}
+    for meth in ("__init__", "params", "reset"):
+        own = getattr(cls, meth, None)
+        if callable(own) and own is not getattr(object, meth, None):
+            ns[meth] = _no_exit(own, name, f"{meth}()")
     if kind == "torque":
         ns["torque"] = method(cls.torque, "torque()", False)
         return type(cls)(cls.__name__, (cls,), ns)
@@ -672,6 +691,23 @@ def _guarded_class(cls: type, name: str, kind: str = "outer") -> type:
         if callable(own) and own is not getattr(OuterLoopLaw, meth, None):
             ns[meth] = method(own, f"{meth}()", True)
     return type(cls)(cls.__name__, (cls,), ns)
+
+
+def _exit_message(name: str, what: str, exc: SystemExit) -> str:
+    return (f"controller {name!r}: {what} called sys.exit({short_repr(exc.code)}); a law "
+            "cannot end the command")
+
+
+def _no_exit(fn: Callable[..., Any], name: str, what: str) -> Callable[..., Any]:
+    """``fn`` with a ``SystemExit`` it raises turned into a :class:`LawError` (other errors
+    pass as they are: a constructor's ``ValueError`` is bad parameters)."""
+    def call(*args: Any, **kw: Any) -> Any:
+        try:
+            return fn(*args, **kw)
+        except SystemExit as exc:
+            raise LawError(_exit_message(name, what, exc)) from None
+    functools.update_wrapper(call, fn)
+    return call
 
 
 def get_controller(name: Any) -> ControllerEntry:

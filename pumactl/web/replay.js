@@ -204,22 +204,41 @@
     return sign && x >= 0 ? "+" + s : s;
   }
 
-  function buildReadout() {
-    var head = "<tr><th>run</th><th>max|e| [°]</th>" +
-      D.joints.map(function (j, i) { return "<th>e" + (i + 1) + " [°]</th>"; }).join("") + "</tr>";
-    var rows = runs.map(function (r, i) {
-      var name = r.rec.label + (r.rec.scenario ? " · " + r.rec.scenario : "");
-      return "<tr id=\"replay-row-" + i + "\"><td><span class=\"replay-swatch\" style=\"background:" +
-        r.rec.colour + "\"></span>" + escapeHtml(name) + "</td>" +
-        "<td class=\"num\"></td>" + D.joints.map(function () { return "<td class=\"num\"></td>"; }).join("") +
-        "</tr>";
-    }).join("");
-    readout.innerHTML = head + rows;
+  // Everything from the data (labels, scenarios, colours) goes into the page as text nodes
+  // and style properties, never as markup: a colour that is no colour is ignored.
+  function el(tag, text) {
+    var node = document.createElement(tag);
+    if (text !== undefined) { node.textContent = String(text); }
+    return node;
   }
 
-  function escapeHtml(s) {
-    return String(s).replace(/[&<>"]/g, function (c) {
-      return { "&": "&amp;", "<": "&lt;", ">": "&gt;", "\"": "&quot;" }[c];
+  function runName(r) {
+    return r.rec.label + (r.rec.scenario ? " · " + r.rec.scenario : "");
+  }
+
+  function buildReadout() {
+    readout.textContent = "";
+    var head = el("tr");
+    head.appendChild(el("th", "run"));
+    head.appendChild(el("th", "max|e| [°]"));
+    D.joints.forEach(function (j, i) { head.appendChild(el("th", "e" + (i + 1) + " [°]")); });
+    readout.appendChild(head);
+    runs.forEach(function (r, i) {
+      var row = el("tr");
+      row.id = "replay-row-" + i;
+      var name = el("td");
+      var swatch = el("span");
+      swatch.className = "replay-swatch";
+      swatch.style.background = String(r.rec.colour);
+      name.appendChild(swatch);
+      name.appendChild(document.createTextNode(runName(r)));
+      row.appendChild(name);
+      for (var j = 0; j <= D.joints.length; j++) {
+        var cell = el("td");
+        cell.className = "num";
+        row.appendChild(cell);
+      }
+      readout.appendChild(row);
     });
   }
 
@@ -235,10 +254,13 @@
   }
 
   function buildLabels() {
-    labelsBox.innerHTML = runs.map(function (r) {
-      return "<div class=\"replay-label\" style=\"border-color:" + r.rec.colour + "\">" +
-        escapeHtml(r.rec.label + (r.rec.scenario ? " · " + r.rec.scenario : "")) + "</div>";
-    }).join("");
+    labelsBox.textContent = "";
+    runs.forEach(function (r) {
+      var div = el("div", runName(r));
+      div.className = "replay-label";
+      div.style.borderColor = String(r.rec.colour);
+      labelsBox.appendChild(div);
+    });
   }
 
   var above = new T.Vector3();
@@ -322,10 +344,20 @@
   layoutSelect.addEventListener("change", function () { layout = layoutSelect.value; applyLayout(); });
   ghostBox.addEventListener("change", applyLayout);
   controls.addEventListener("change", draw);
-  runsBox.innerHTML = runs.length > 1 ? runs.map(function (r, i) {
-    return " <label><input type=\"checkbox\" data-run=\"" + i + "\" checked> " +
-      escapeHtml(r.rec.label + (r.rec.scenario ? " · " + r.rec.scenario : "")) + "</label>";
-  }).join("") : "";
+  runsBox.textContent = "";
+  if (runs.length > 1) {
+    runs.forEach(function (r, i) {
+      var lab = el("label"), box = el("input");
+      box.type = "checkbox";
+      box.dataset.run = String(i);
+      box.checked = true;
+      lab.appendChild(document.createTextNode(" "));
+      lab.appendChild(box);
+      lab.appendChild(document.createTextNode(" " + runName(r)));
+      runsBox.appendChild(document.createTextNode(" "));
+      runsBox.appendChild(lab);
+    });
+  }
   Array.prototype.forEach.call(runsBox.querySelectorAll("input"), function (box) {
     box.addEventListener("change", function () { runs[Number(box.dataset.run)].shown = box.checked; applyLayout(); });
   });
@@ -334,9 +366,13 @@
       box.parentElement.style.display = runs[Number(box.dataset.run)].rec.scenario === scenarioNow ? "" : "none";
     });
   }
-  scenarioSelect.innerHTML = scenarios.map(function (s) {
-    return "<option" + (s === scenarioNow ? " selected" : "") + ">" + escapeHtml(s) + "</option>";
-  }).join("");
+  scenarioSelect.textContent = "";
+  scenarios.forEach(function (name) {
+    var opt = el("option", name);
+    opt.value = String(name);
+    opt.selected = name === scenarioNow;
+    scenarioSelect.appendChild(opt);
+  });
   if (scenarios.length < 2) { scenarioSelect.parentElement.style.display = "none"; }
   function setScenario(name) {
     scenarioNow = name;
