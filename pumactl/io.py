@@ -70,18 +70,14 @@ def read_regular_bytes(path: str | Path, what: str, *, limit: int = MAX_INPUT_BY
             message names ``what`` and the path.
     """
     name = str(path)
-    try:
+    try:  # refused before it is opened (a FIFO, a device), then checked again once open
+        _check_regular(os.stat(path), what, name)
         fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))
     except OSError as exc:
         raise ValueError(f"cannot read {what} {name!r}: {exc.strerror or exc}") from None
     try:
         st = os.fstat(fd)
-        if not stat.S_ISREG(st.st_mode):
-            kind = ("a directory" if stat.S_ISDIR(st.st_mode) else
-                    "a FIFO" if stat.S_ISFIFO(st.st_mode) else
-                    "a device" if stat.S_ISCHR(st.st_mode) or stat.S_ISBLK(st.st_mode) else
-                    "a socket" if stat.S_ISSOCK(st.st_mode) else "not a file")
-            raise ValueError(f"{what} {name!r} is {kind}, not a regular file")
+        _check_regular(st, what, name)
         if st.st_size > limit:
             raise ValueError(f"{what} {name!r} is {st.st_size:,} bytes; at most {limit:,} "
                              "are read")
@@ -101,6 +97,26 @@ def read_regular_bytes(path: str | Path, what: str, *, limit: int = MAX_INPUT_BY
         return b"".join(chunks)
     finally:
         os.close(fd)
+
+
+def _check_regular(st: os.stat_result, what: str, name: str) -> None:
+    if not stat.S_ISREG(st.st_mode):
+        kind = ("a directory" if stat.S_ISDIR(st.st_mode) else
+                "a FIFO" if stat.S_ISFIFO(st.st_mode) else
+                "a device" if stat.S_ISCHR(st.st_mode) or stat.S_ISBLK(st.st_mode) else
+                "a socket" if stat.S_ISSOCK(st.st_mode) else "not a file")
+        raise ValueError(f"{what} {name!r} is {kind}, not a regular file")
+
+
+def read_regular_text(path: str | Path, what: str, *, limit: int = MAX_INPUT_BYTES) -> str:
+    """The UTF-8 text of ``path`` (see :func:`read_regular_bytes`), or ``ValueError`` naming
+    ``what``, the path and the first byte that is not UTF-8 (never the file's content)."""
+    data = read_regular_bytes(path, what, limit=limit)
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ValueError(f"{what} {str(path)!r} is not UTF-8 text ({exc.reason} at byte "
+                         f"{exc.start})") from None
 
 
 def read_json_file(path: str | Path, what: str = "file") -> Any:

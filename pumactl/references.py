@@ -43,6 +43,7 @@ from scipy.spatial.transform import Rotation
 from pumactl import kinematics as kin
 from pumactl import params
 from pumactl._validate import finite_float, short_repr, vector
+from pumactl.io import read_regular_text
 from pumactl.trajectory import QuinticTrajectory, jtraj
 
 __all__ = [
@@ -821,10 +822,7 @@ def waypoints_from_csv(path: Any) -> NDArray[np.float64]:
     from pathlib import Path
 
     p = Path(path)
-    try:
-        text = p.read_text()
-    except OSError as exc:
-        raise ValueError(f"waypoints file {p}: {exc.strerror or exc}") from None
+    text = read_regular_text(p, "waypoints file")  # a regular file of bounded size only
     rows: list[list[float]] = []
     for n, cells in enumerate(csv.reader(text.splitlines()), start=1):
         if not cells or cells[0].lstrip().startswith("#"):
@@ -839,6 +837,12 @@ def waypoints_from_csv(path: Any) -> NDArray[np.float64]:
         if len(vals) != 6 or not all(math.isfinite(v) for v in vals):
             raise ValueError(f"waypoints file {p}, line {n}: expected 6 finite angles in "
                              f"degrees, got {','.join(cells)!r}")
+        lim = np.degrees(params.JOINT_LIMITS_RAD)
+        for j, v in enumerate(vals):  # as --to refuses a pose the arm cannot reach
+            if not lim[j, 0] <= v <= lim[j, 1]:
+                raise ValueError(f"waypoints file {p}, line {n}: {params.JOINT_NAMES[j]} = "
+                                 f"{v:g} deg lies outside its range [{lim[j, 0]:.0f}, "
+                                 f"{lim[j, 1]:.0f}] deg")
         rows.append(vals)
     if not rows:
         raise ValueError(f"waypoints file {p} has no via points (rows of 6 angles in degrees)")

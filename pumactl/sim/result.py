@@ -17,12 +17,15 @@ import numpy as np
 from numpy.typing import NDArray
 
 from pumactl import params
+from pumactl._validate import finite_float, short_repr
 from pumactl.hardware import HardwareProfile
-from pumactl.io import atomic_path, atomic_write_bytes
+from pumactl.io import atomic_path, atomic_write_bytes, read_regular_bytes
 from pumactl.kinematics import tool_errors
 from pumactl.metrics import compute_metrics, tool_metrics
 
 CSV_CHUNK_ROWS = 10_000
+MAX_NPZ_BYTES: int = 512 * 2**20
+"""Largest run file :meth:`SimResult.load_npz` reads [bytes]."""
 """Rows formatted at a time by :meth:`SimResult.save_csv`."""
 
 
@@ -213,8 +216,10 @@ class SimResult:
                 array has the wrong shape or non-finite values (names the array and the
                 file): a replay must never loop on NaN angles.
         """
+        # a regular file of bounded size only (a FIFO would block), read before parsing
+        data = read_regular_bytes(path, "run file", limit=MAX_NPZ_BYTES)
         try:
-            with np.load(path, allow_pickle=False) as z:
+            with np.load(io.BytesIO(data), allow_pickle=False) as z:
                 meta = json.loads(str(z["meta"]))
                 arrays = {k: z[k] for k in cls.ARRAYS}
                 arrays.update({k: z[k] for k in cls.OPTIONAL_ARRAYS if k in z.files})
@@ -227,6 +232,7 @@ class SimResult:
             raise ValueError(f"{path} is not a run saved by pumactl simulate --out "
                              f"({type(exc).__name__}: {exc})") from None
         _check_arrays(arrays, str(path))
+        _check_meta(meta, str(path))
         extra = {k: v for k, v in meta.items() if k not in {
             "controller", "scenario", "params", "duration_s", "hold_s", "dt_s",
             "control_every", "joints", "hardware"}}
@@ -253,6 +259,32 @@ class SimResult:
         return Path(path)
 
 
+def _check_meta(meta: dict[str, Any], source: str) -> None:
+    """The settings of a saved run: the controller a string, ``dt_s`` > 0, ``duration_s`` > 0,
+    ``hold_s`` >= 0 [s] finite, ``control_every`` a positive integer."""
+    for key in ("controller", "scenario", "params", "duration_s", "hold_s", "dt_s",
+                "control_every"):
+        if key not in meta:
+            raise ValueError(f"{source} is not a run saved by pumactl simulate --out (its "
+                             f"meta has no {key!r})")
+    if not isinstance(meta["controller"], str):
+        raise ValueError(f"{source}: controller must be a string, got "
+                         f"{short_repr(meta['controller'])}")
+    if not isinstance(meta["params"], dict):
+        raise ValueError(f"{source}: params must be an object, got "
+                         f"{short_repr(meta['params'])}")
+    try:
+        finite_float(f"{source}: dt_s", meta["dt_s"], positive=True)
+        finite_float(f"{source}: duration_s", meta["duration_s"], positive=True)
+        finite_float(f"{source}: hold_s", meta["hold_s"], nonnegative=True)
+    except ValueError as exc:
+        raise ValueError(str(exc)) from None
+    every = meta["control_every"]
+    if isinstance(every, bool) or not isinstance(every, int) or every < 1:
+        raise ValueError(f"{source}: control_every must be a positive integer, got "
+                         f"{short_repr(every)}")
+
+
 def _check_arrays(arrays: dict[str, Any], source: str) -> None:
     """``time_s`` of shape (n,) with n >= 1, every other log array (n, 6), all finite."""
     t = np.asarray(arrays["time_s"])
@@ -268,3 +300,7 @@ def _check_arrays(arrays: dict[str, Any], source: str) -> None:
                              f"got {a.shape}")
         if not np.all(np.isfinite(a)):
             raise ValueError(f"{source}: {name} holds non-finite values (NaN or infinity)")
+    if t.size > 1 and not np.all(np.diff(t) > 0):
+        k = int(np.argmax(np.diff(t) <= 0))
+        raise ValueError(f"{source}: time_s must increase strictly, but sample {k + 1} "
+                         f"({t[k + 1]!r} s) does not follow sample {k} ({t[k]!r} s)")

@@ -56,6 +56,7 @@ from pumactl.controllers.fuzzy.engine import FuzzyEngine
 from pumactl.controllers.fuzzy.fis_engine import FisEngine
 from pumactl.controllers.fuzzy.rules import LABELS, N_POINTS, RuleTable, validate_n_points
 from pumactl.controllers.fuzzy.skfuzzy_system import SkfuzzyEngine, memoized_control_system_class
+from pumactl.io import read_regular_text
 
 MF_TYPES: dict[str, int] = {"trimf": 3, "trapmf": 4, "gaussmf": 2, "gbellmf": 3}
 """Membership-function types accepted and their number of parameters (MATLAB's order)."""
@@ -65,6 +66,18 @@ OR_METHODS: tuple[str, ...] = ("max", "probor")
 IMP_METHODS: tuple[str, ...] = ("min",)
 AGG_METHODS: tuple[str, ...] = ("max",)
 DEFUZZ_METHODS: tuple[str, ...] = ("centroid", "bisector", "mom", "som", "lom")
+
+MAX_FIS_RULES: int = 225
+"""Most rules a ``.fis`` file may hold (the paper's has 49; 225 = every AND pair of two
+variables of :data:`MAX_FIS_MFS` sets). The general engine evaluates the rules one by one
+(vectorised over the joints): per control step of 6 joints it took 8.2 ms for 49 rules,
+14 ms for 225, 33 ms for 625 and 163 ms for 4 900 (``scripts/fis_rule_cost.py``, a shared
+2-core machine under load), so a 100 000-rule file would take seconds a step; a file beyond
+the bound is refused before its rules are parsed."""
+MAX_FIS_MFS: int = 15
+"""Most membership functions of one variable (the paper's: 7)."""
+MAX_FIS_BYTES: int = 1 << 20
+"""Largest ``.fis`` file read [bytes] (the paper's is 2 kB)."""
 
 SNAP_TOL_GRID_STEPS: float = 1e-6
 """A set parameter this close to a grid point (in grid steps) is put on the grid point."""
@@ -340,15 +353,16 @@ def load_fis(path: str | os.PathLike) -> FisSystem:
             wrong, what was expected``.
     """
     path = os.path.abspath(os.fspath(path))
-    try:
-        with open(path, encoding="utf-8") as fh:
-            text = fh.read()
-    except (OSError, UnicodeDecodeError) as exc:
-        raise FisError(f"{path}: cannot read the .fis file ({exc})") from None
+    try:  # a regular file of bounded size only: a FIFO would block, /dev/zero fill memory
+        text = read_regular_text(path, "the .fis file", limit=MAX_FIS_BYTES)
+    except ValueError as exc:
+        raise FisError(str(exc)) from None
     return _Parser(path, text).system()
 
 
 class _Parser:
+    max_rules: int = MAX_FIS_RULES
+
     def __init__(self, path: str, text: str) -> None:
         self.path = path
         self.sections: dict[str, tuple[int, list[tuple[int, str]]]] = {}
@@ -364,11 +378,14 @@ class _Parser:
                     self.fail(number, f"section [{name}] appears twice")
                 current = []
                 self.sections[name] = (number, current)
+            elif current is None:
+                # the file may be anything (a --params file names it): say where, and never
+                # quote what another file holds
+                self.fail(number, "is not a .fis file: the first line that is not blank or a "
+                                  "comment must be a section like [System]")
             elif line.startswith("["):
                 self.fail(number, f"unknown section {line!r} (expected [System], [InputN], "
                                   f"[OutputN] or [Rules])")
-            elif current is None:
-                self.fail(number, f"{line!r} before the first section (expected [System])")
             else:
                 current.append((number, line))
 
@@ -453,6 +470,9 @@ class _Parser:
         if n_out != 1:
             self.fail(number, f"NumOutputs={n_out}; the FLC has 1 output (u)")
         rules_line, n_rules = self.integer("System", keys, start, "NumRules")
+        if n_rules > self.max_rules:  # up front: the engine's cost grows with the rules
+            self.fail(rules_line, f"NumRules={n_rules}; at most {MAX_FIS_RULES} rules are run "
+                                  f"(every AND pair of 2 inputs of {MAX_FIS_MFS} sets)")
         sk = "; scikit-fuzzy's Mamdani inference clips (min) and aggregates by max"
         methods = (self.method(keys, start, "AndMethod", AND_METHODS),
                    self.method(keys, start, "OrMethod", OR_METHODS),
@@ -490,6 +510,9 @@ class _Parser:
                               f"[-a a] (zero error at the centre of the universe)")
         half = (hi - lo) / 2.0
         count_line, count = self.integer(section, keys, start, "NumMFs")
+        if count > MAX_FIS_MFS:
+            self.fail(count_line, f"[{section}]: NumMFs={count}; at most {MAX_FIS_MFS} "
+                                  f"membership functions per variable are run")
         mfs: list[FisMF] = []
         for number, line in mf_lines:
             m = _MF_RE.match(line)
