@@ -32,9 +32,28 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
-import matplotlib as mpl
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+
+
+@contextmanager
+def _quiet_matplotlib_import() -> Iterator[None]:
+    """matplotlib's own warnings while it imports, off: with an unwritable ``MPLCONFIGDIR``
+    (or home) it logs two lines to stderr and uses a temporary folder, which is what it should
+    do here, silently (the figures need no config or cache that outlives the command)."""
+    import logging
+
+    log = logging.getLogger("matplotlib")
+    level = log.level
+    log.setLevel(logging.ERROR)
+    try:
+        yield
+    finally:
+        log.setLevel(level)
+
+
+with _quiet_matplotlib_import():
+    import matplotlib as mpl
 
 
 def _select_headless_backend() -> None:
@@ -54,11 +73,11 @@ def _select_headless_backend() -> None:
         mpl.use("Agg")
 
 
-_select_headless_backend()
-
-from matplotlib import colors as mcolors  # noqa: E402
-from matplotlib.backends.backend_agg import FigureCanvasAgg  # noqa: E402
-from matplotlib.figure import Figure  # noqa: E402
+with _quiet_matplotlib_import():
+    _select_headless_backend()
+    from matplotlib import colors as mcolors
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
 
 from pumactl.controllers.registry import EXTRA_COLOURS as _EXTRA_COLORS  # noqa: E402
 from pumactl.io import OutputExistsError, atomic_path  # noqa: E402

@@ -28,7 +28,7 @@ from pumactl import sigterm
 from pumactl.provenance import usable_cores
 from pumactl.sim.guards import check_run_memory
 from pumactl.sweep.batched import ray_chunks, run_batch_chunk, sweep_backend
-from pumactl.sweep.runs import run_one
+from pumactl.sweep.runs import check_laws, run_one
 from pumactl.sweep.spec import DT_S, RunSpec
 from pumactl.sweep.store import ResultsWriter, read_results
 
@@ -100,8 +100,16 @@ def worker_init(parent_pid: int | None = None) -> None:
     sweep's pid every :data:`ORPHAN_POLL_S`; on Linux the kernel also sends SIGKILL when
     the worker's parent dies (``PR_SET_PDEATHSIG``; with ``forkserver`` that parent is the
     server).
-    """
 
+    The worker's standard output (file descriptor 1 and ``sys.stdout``) is its standard
+    error: a law that prints, or writes to descriptor 1, in a worker never reaches the
+    sweep's stdout (under ``--json`` one JSON document).
+    """
+    try:
+        sys.stdout.flush()
+        os.dup2(2, 1)
+    except (OSError, ValueError, AttributeError):  # no stderr to send it to: leave it
+        pass
     if parent_pid is not None:
         _set_pdeathsig()
         if not _pid_alive(parent_pid):
@@ -326,6 +334,7 @@ def run_sweep(specs: Iterable[RunSpec], out_csv: str | Path, *, backend: str = "
         ray = _import_ray()
         if not ray.is_initialized():
             _check_ray_address(address)  # before touching the file
+    check_laws(specs)  # bad parameters: refused before the table is created
     path = Path(out_csv)
     keys = [s.key() for s in specs]
     writer = ResultsWriter(path)

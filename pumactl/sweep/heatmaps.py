@@ -52,7 +52,9 @@ def heatmap(table: str | Path | Sequence[Mapping[str, Any]], controller: str, *,
         ``y = ys[i]``, ``x = xs[j]`` (mean over every other axis); NaN where no run is.
 
     Raises:
-        ValueError: unknown axis, metric, ``diverged`` mode, or no rows for ``controller``.
+        ValueError: unknown axis, metric, ``diverged`` mode, no rows for ``controller``,
+            or rows that differ in a run setting (:data:`RUN_SETTINGS`: ``duration_s``,
+            ``hardware``...) other than ``x`` and ``y``.
     """
     for name, value in (("x", x), ("y", y)):
         if value not in _NUMERIC_SPEC:
@@ -68,6 +70,7 @@ def heatmap(table: str | Path | Sequence[Mapping[str, Any]], controller: str, *,
     rows = [r for r in _rows(table) if r["controller"] == controller]
     if not rows:
         raise ValueError(f"no rows for controller {controller!r}")
+    _check_one_setting(rows, controller, x, y)
     xs = np.array(sorted({float(r[x]) for r in rows}))
     ys = np.array(sorted({float(r[y]) for r in rows}))
     total = np.zeros((len(ys), len(xs)))
@@ -88,6 +91,27 @@ def heatmap(table: str | Path | Sequence[Mapping[str, Any]], controller: str, *,
     if diverged == "nan":
         z[failed] = np.nan
     return xs, ys, z
+
+
+RUN_SETTINGS: tuple[str, ...] = tuple(
+    f for f in SPEC_FIELDS if f not in ("controller", "seed", *SAMPLE_FIELDS))
+"""Spec fields that set how a run is made (its length, hardware, parameters...): a cell
+averages runs over the sample axes and seeds, never over two values of one of these."""
+
+
+def _check_one_setting(rows: Sequence[Mapping[str, Any]], controller: str, x: str,
+                       y: str) -> None:
+    """Refuse rows of ``controller`` that differ in a run setting that is not an axis."""
+    for f in RUN_SETTINGS:
+        if f in (x, y):
+            continue
+        values = sorted({str(r[f]) for r in rows})
+        if len(values) > 1:
+            shown = ", ".join(values[:4]) + (", ..." if len(values) > 4 else "")
+            raise ValueError(
+                f"the rows of controller {controller!r} mix runs of different {f} ({shown}): "
+                f"a heat map cell would average them; draw the rows of one set of run "
+                f"settings (filter the table), or make {f} an axis")
 
 
 _LABELS = {

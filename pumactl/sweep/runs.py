@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 import math
 import time
+from collections.abc import Iterable
 from typing import Any
 
 import mujoco
@@ -67,6 +68,24 @@ def spec_gains(spec: RunSpec) -> dict[str, Any]:
     if spec.gain_scale == 1.0:
         return base  # exactly the controller's defaults (or the given parameters)
     return get_controller(spec.controller).scale_gains(base, spec.gain_scale)
+
+
+def check_laws(specs: Iterable[RunSpec]) -> None:
+    """Build each built-in controller's law of ``specs`` once (per distinct parameters), so
+    that bad parameters (a ``fis`` that is no ``.fis`` file) are refused before a sweep
+    writes anything. A plugin's law is not built here: its constructor is the user's code,
+    run in the workers.
+
+    Raises:
+        ValueError: the first spec whose law cannot be built (names the controller).
+    """
+    seen: set[tuple[str, str, float]] = set()
+    for spec in specs:
+        key = (spec.controller, spec.params, spec.gain_scale)
+        if key in seen or get_controller(spec.controller).plugin:
+            continue
+        seen.add(key)
+        get_controller(spec.controller).make(**spec_gains(spec))
 
 
 def simulation_inputs(spec: RunSpec) -> tuple[Any, Any, dict[str, Any]]:
