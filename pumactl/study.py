@@ -62,7 +62,7 @@ from pumactl.controllers.registry import BUILTIN, get_controller, label
 from pumactl.draws import TEST_SEEDS, TRAIN_SEEDS, held_out_set
 from pumactl.draws import scenario_spec as drawn_spec
 from pumactl.gain_structure import GAIN_STRUCTURES, expand
-from pumactl.io import atomic_write_text
+from pumactl.io import atomic_write_text, locked_dir
 from pumactl.tune import (
     INFEASIBLE,
     TRAINING_SCENARIOS,
@@ -222,76 +222,80 @@ def study(out_dir: str | Path, *, quick: bool = False, trials: int | None = None
     if out.exists() and not out.is_dir():
         raise ValueError(f"output directory {str(out)!r} exists and is not a directory")
     out.mkdir(parents=True, exist_ok=True)
-    scenarios = held_out_set(budget["test_size"], seed)
+    # one study per folder: a second one is refused before any work (exit 2), not when its
+    # tunes find their folders locked
+    with locked_dir(out, "study"):
+        scenarios = held_out_set(budget["test_size"], seed)
 
-    def n_trials(c: str, g: str) -> int:
-        if trials is not None:
-            return trials
-        return budget["trials_base"] + budget["trials_per_param"] * len(
-            expand(get_controller(c).tunable, g))
+        def n_trials(c: str, g: str) -> int:
+            if trials is not None:
+                return trials
+            return budget["trials_base"] + budget["trials_per_param"] * len(
+                expand(get_controller(c).tunable, g))
 
-    if not overwrite:
-        _check_budget(out, {"trials": {g: {c: n_trials(c, g) for c in controllers}
-                                       for g in gains},
-                            "test_size": budget["test_size"], "seed": seed,
-                            "train": training.label, "gains": gains,
-                            "controllers": controllers, "constraints": constraints.to_dict(),
-                            "duration_s": duration_s, "hold_s": hold_s})
+        if not overwrite:
+            _check_budget(out, {"trials": {g: {c: n_trials(c, g) for c in controllers}
+                                           for g in gains},
+                                "test_size": budget["test_size"], "seed": seed,
+                                "train": training.label, "gains": gains,
+                                "controllers": controllers, "constraints": constraints.to_dict(),
+                                "duration_s": duration_s, "hold_s": hold_s})
 
-    jobs = [{"controller": c, "gains": g, "trials": n_trials(c, g), "seed": seed,
-             "train": training, "constraints": constraints, "out": str(out),
-             "scenarios": scenarios, "duration_s": duration_s, "hold_s": hold_s,
-             "backend": backend, "overwrite": overwrite,
-             "verbose": progress is not None} for g in gains for c in controllers]
-    n_proc = _job_processes(backend, workers, len(controllers))
-    for job in jobs:
-        job["workers"] = 1 if n_proc > 1 else workers
-    say(f"{len(jobs)} laws x structures to tune ({training.label} training) and test on "
-        f"{len(scenarios)} held-out scenarios x {len(VARIANTS)} parameter sets"
-        + (f", {n_proc} at a time in their own processes (one core each)" if n_proc > 1
-           else ""))
-    t0 = time.perf_counter()
-    done = _run_jobs(jobs, n_proc, say)
-    clock.add("tuning, test and paper-scenario runs", time.perf_counter() - t0)
-    for key in ("tuning", "test runs", "paper-scenario runs"):
-        clock.add(f"{key} (summed over the laws)", sum(d["seconds"][key] for d in done.values()))
+        jobs = [{"controller": c, "gains": g, "trials": n_trials(c, g), "seed": seed,
+                 "train": training, "constraints": constraints, "out": str(out),
+                 "scenarios": scenarios, "duration_s": duration_s, "hold_s": hold_s,
+                 "backend": backend, "overwrite": overwrite,
+                 "verbose": progress is not None} for g in gains for c in controllers]
+        n_proc = _job_processes(backend, workers, len(controllers))
+        for job in jobs:
+            job["workers"] = 1 if n_proc > 1 else workers
+        say(f"{len(jobs)} laws x structures to tune ({training.label} training) and test on "
+            f"{len(scenarios)} held-out scenarios x {len(VARIANTS)} parameter sets"
+            + (f", {n_proc} at a time in their own processes (one core each)" if n_proc > 1
+               else ""))
+        t0 = time.perf_counter()
+        done = _run_jobs(jobs, n_proc, say)
+        clock.add("tuning, test and paper-scenario runs", time.perf_counter() - t0)
+        for key in ("tuning", "test runs", "paper-scenario runs"):
+            clock.add(f"{key} (summed over the laws)",
+                      sum(d["seconds"][key] for d in done.values()))
 
-    tuned = {k: d["tuned"] for k, d in done.items()}
-    params: dict[tuple[str, str, str], dict[str, Any]] = {}
-    tight_info: dict[tuple[str, str], Any] = {}
-    test_rows: dict[tuple[str, str, str], list[dict[str, Any]]] = {}
-    paper: dict[tuple[str, str, str], dict[str, float]] = {}
-    for (c, g), d in done.items():
-        tight_info[(c, g)] = d["tight_info"]
-        for v in VARIANTS:
-            params[(c, g, v)] = d["params"][v]
-            test_rows[(c, g, v)] = d["test_rows"][v]
-            if v in d["paper"]:
-                paper[(c, g, v)] = d["paper"][v]
-    _merge_tables(out, "test_runs.csv", [d["test_csv"] for d in done.values()])
-    _merge_tables(out, "paper_runs.csv", [d["paper_csv"] for d in done.values()])
+        tuned = {k: d["tuned"] for k, d in done.items()}
+        params: dict[tuple[str, str, str], dict[str, Any]] = {}
+        tight_info: dict[tuple[str, str], Any] = {}
+        test_rows: dict[tuple[str, str, str], list[dict[str, Any]]] = {}
+        paper: dict[tuple[str, str, str], dict[str, float]] = {}
+        for (c, g), d in done.items():
+            tight_info[(c, g)] = d["tight_info"]
+            for v in VARIANTS:
+                params[(c, g, v)] = d["params"][v]
+                test_rows[(c, g, v)] = d["test_rows"][v]
+                if v in d["paper"]:
+                    paper[(c, g, v)] = d["paper"][v]
+        _merge_tables(out, "test_runs.csv", [d["test_csv"] for d in done.values()])
+        _merge_tables(out, "paper_runs.csv", [d["paper_csv"] for d in done.values()])
 
-    t0 = time.perf_counter()
-    data = _report(out, tuned, params, tight_info, test_rows, paper, scenarios, controllers,
-                   gains, training, constraints, seed, budget, n_trials, duration_s, hold_s,
-                   quick)
-    clock.add("statistics and figures", time.perf_counter() - t0)
-    if task_names:
-        _tasks_stage(data, params, task_names, hold_s, clock, say)
-    data["wall_time_s"] = time.perf_counter() - t_start
-    data["profile"] = _profile(out, clock, data["wall_time_s"], tuned)
-    atomic_write_text(out / "profile.json", json.dumps(data["profile"], indent=1))
-    atomic_write_text(out / "study.json", json.dumps(data, indent=1))
-    md = index_markdown(data)
-    atomic_write_text(out / "index.md", md)
-    from pumactl.leaderboard import write_leaderboard
-    from pumactl.report_html import markdown_report
+        t0 = time.perf_counter()
+        data = _report(out, tuned, params, tight_info, test_rows, paper, scenarios, controllers,
+                       gains, training, constraints, seed, budget, n_trials, duration_s, hold_s,
+                       quick)
+        clock.add("statistics and figures", time.perf_counter() - t0)
+        if task_names:
+            _tasks_stage(data, params, task_names, hold_s, clock, say)
+        data["wall_time_s"] = time.perf_counter() - t_start
+        data["profile"] = _profile(out, clock, data["wall_time_s"], tuned)
+        atomic_write_text(out / "profile.json", json.dumps(data["profile"], indent=1))
+        atomic_write_text(out / "study.json", json.dumps(data, indent=1))
+        md = index_markdown(data)
+        atomic_write_text(out / "index.md", md)
+        from pumactl.leaderboard import write_leaderboard
+        from pumactl.report_html import markdown_report
 
-    write_leaderboard(out, data)  # first: index.html links it
-    markdown_report(out, md)
-    say(f"wrote {out / 'study.json'}, {out / 'index.md'}, {out / 'index.html'} and "
-        f"{out / 'leaderboard.html'}")
-    return data
+        write_leaderboard(out, data)  # first: index.html links it
+        markdown_report(out, md)
+        say(f"wrote {out / 'study.json'}, {out / 'index.md'}, {out / 'index.html'} and "
+            f"{out / 'leaderboard.html'}")
+        return data
 
 
 JOB_COST: dict[str, float] = {"outer": 1.0, "torque": 2.5}

@@ -125,13 +125,14 @@ def _main(argv: Sequence[str] | None) -> int:
             top.print_help(sys.stderr)
             return EXIT_USAGE
         output.check_out(args)
-        if getattr(args, "json", False):
-            # stdout holds the one JSON document: anything else printed meanwhile (a user
-            # law's print) goes to stderr
-            args.stdout = sys.stdout
-            with contextlib.redirect_stdout(sys.stderr):
-                return int(args.func(args))
-        return int(args.func(args))
+        with contextlib.ExitStack() as args.exit_stack:  # the output locks (output.hold_out)
+            if getattr(args, "json", False):
+                # stdout holds the one JSON document: anything else printed meanwhile (a
+                # user law's print) goes to stderr
+                args.stdout = sys.stdout
+                with contextlib.redirect_stdout(sys.stderr):
+                    return int(args.func(args))
+            return int(args.func(args))
     except UsageError as exc:
         print(f"{exc.prog or _prog(argv)}: error: {one_line(exc)}", file=sys.stderr)
         return EXIT_USAGE

@@ -66,6 +66,7 @@ def run(args: argparse.Namespace) -> int:
 
     prepare_output_dir(args.out, [*MATRIX_FILES, "index.html", *REPLAY_FILES],
                        overwrite=args.overwrite)
+    output.hold_out(args, args.out)
     total = len(args.controllers) * len(args.scenarios)
     bar = output.run_bar("bench", total, disable=args.json)
     runs: list[Any] = []  # for the 3D replay

@@ -133,6 +133,20 @@ def print_json(args: argparse.Namespace, obj: Any) -> None:
     print(json_text(obj), file=out, flush=True)
 
 
+def hold_out(args: argparse.Namespace, folder: Path) -> None:
+    """Create ``folder`` and hold the one-writer lock on it until the command ends
+    (:func:`pumactl.io.locked_dir`): another pumactl command writing there meanwhile is
+    refused before it does any work (one line, exit 2), never left to replace this one's
+    files. Called by every command that writes, right after its output checks."""
+    from pumactl.io import locked_dir
+
+    stack = getattr(args, "exit_stack", None)
+    if stack is None:  # a handler called without main(): nobody to release a lock
+        return
+    folder.mkdir(parents=True, exist_ok=True)
+    stack.enter_context(locked_dir(folder, f"pumactl {args.command}"))
+
+
 def check_out(args: argparse.Namespace) -> None:
     """``--out`` must not lead through an existing file (``file/sub``): bad usage (2), not a
     failed run after the work is done."""

@@ -42,6 +42,7 @@ def run(args: argparse.Namespace) -> int:
                                 "another --out")
     if args.out is not None:
         output.check_writable_dir(args.out.parent, "perf", "--out")
+        output.hold_out(args, args.out.parent)
     report = perf.run_perf(quick=args.quick,
                            progress=None if args.json else perf.show_progress)
     if args.out is not None:

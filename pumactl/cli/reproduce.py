@@ -8,7 +8,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from pumactl.cli import options, settings
+from pumactl.cli import options, output, settings
 from pumactl.cli.errors import EXIT_OK
 
 
@@ -45,6 +45,7 @@ def run(args: argparse.Namespace) -> int:
     config = settings.config(args)
     extra = [settings.controller(args, c, "--with") for c in args.extra]
     params = settings.gains(args, [*PAPER_CONTROLLERS, *extra])
+    output.hold_out(args, args.out)
     info = reproduce(args.out, duration_s=args.duration, hold_s=args.hold,
                      hardware=config.hardware, controller_params=params, extra=extra,
                      video=not args.no_video, overwrite=args.overwrite, command=args.argv,

@@ -76,6 +76,7 @@ def run(args: argparse.Namespace) -> int:
         if args.video:
             output.check_can_render(args)
         prepare_output_dir(args.out, outputs, overwrite=args.overwrite)
+        output.hold_out(args, args.out)
     progress = None if args.json else output.progress_bar("simulate")
     try:
         result = simulate(args.controller, scenario, config, gains=gains,

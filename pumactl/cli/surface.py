@@ -7,6 +7,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from pumactl.cli import output
 from pumactl.cli.errors import EXIT_OK
 
 
@@ -39,6 +40,7 @@ def run(args: argparse.Namespace) -> int:
     names = ["flc_surface.png", "membership_functions.png", "table1_rules.png",
              "flc_surface_slices.png"]
     out = prepare_output_dir(args.out, names, overwrite=args.overwrite)
+    output.hold_out(args, out)
     table = fuzzy.PAPER_RULE_TABLE if args.rules == "paper" else fuzzy.DIAGONAL_RULE_TABLE
     grid = np.linspace(-1.0, 1.0, 81)
     law = fuzzy.FuzzyLaw.matching_pd(rule_table=table)

@@ -128,6 +128,8 @@ def run(args: argparse.Namespace) -> int:
         specs = sweep.grid(args.controllers, **axes, seed=args.seed,
                            duration_s=args.duration, hold_s=args.hold)
     specs = _with_hardware_and_params(args, specs)
+    sweep.check_laws(specs)  # bad parameters (a --fis that is no .fis): before any file
+    output.hold_out(args, args.out)
     kind = "scatter plot" if args.random is not None else "heat map"
     # the figures and the page are this sweep's: a rerun of it (a resume) redraws them,
     # another sweep refuses to replace them without --overwrite

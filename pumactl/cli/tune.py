@@ -139,7 +139,7 @@ def run(args: argparse.Namespace) -> int:
     starts = []
     for path in args.start_from:
         try:
-            starts.append(load_params(path, [args.controller])[1])
+            starts.append(load_params(path, [args.controller], bounds=True)[1])
         except ValueError as exc:
             raise usage(args, f"--start-from: {one_line(exc)}") from None
     bar = output.run_bar("tune", n, disable=args.json)

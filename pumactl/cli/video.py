@@ -90,6 +90,7 @@ def run(args: argparse.Namespace) -> int:
         raise OutputExistsError(f"{args.out} already exists; pass --overwrite or choose "
                                 "another --out")
     output.check_can_render(args)
+    output.hold_out(args, args.out.parent)  # one video at a time into a folder
     from pumactl import render
 
     scenario = settings.scenario(args, args.scenario)

@@ -72,6 +72,7 @@ from pumactl.sweep.heatmaps import (
     write_scatters,
 )
 from pumactl.sweep.runs import (  # noqa: F401
+    check_laws,
     run_one,
     simulation_inputs,
     spec_hardware,
@@ -101,6 +102,6 @@ from pumactl.sweep.store import ResultsWriter, read_results  # noqa: F401
 __all__ = [
     "BACKENDS", "COLUMNS", "RANGES", "SAMPLE_FIELDS", "RunSpec", "grid", "heatmap",
     "heatmap_path",
-    "random_sample", "read_results", "run_one", "run_sweep", "simulation_inputs",
+    "check_laws", "random_sample", "read_results", "run_one", "run_sweep", "simulation_inputs",
     "write_heatmaps", "write_scatters", "scatter_path",
 ]
