@@ -395,11 +395,21 @@ class CartesianReference(Reference):
                 mujoco.mj_comPos(mdl, data)
                 point = data.site_xpos[site] + data.site_xmat[site].reshape(3, 3) @ off
                 mujoco.mj_jac(mdl, data, jac[:3], jac[3:], point, body)
-                qd[k] = np.linalg.solve(jac[:, :6], twist[k])
-                data.qvel[:6] = qd[k]
-                mujoco.mj_comVel(mdl, data)
-                mujoco.mj_jacDot(mdl, data, jdot[:3], jdot[3:], point, body)
-                qdd[k] = np.linalg.solve(jac[:, :6], dtwist[k] - jdot[:, :6] @ qd[k])
+                try:
+                    qd[k] = np.linalg.solve(jac[:, :6], twist[k])
+                    data.qvel[:6] = qd[k]
+                    mujoco.mj_comVel(mdl, data)
+                    mujoco.mj_jacDot(mdl, data, jdot[:3], jdot[3:], point, body)
+                    qdd[k] = np.linalg.solve(jac[:, :6], dtwist[k] - jdot[:, :6] @ qd[k])
+                except np.linalg.LinAlgError:  # numpy says only "Singular matrix"
+                    why = (f"the tool's Jacobian is singular at q = "
+                           f"{np.round(np.degrees(q[k]), 1).tolist()} deg"
+                           f"{_near_singularity(q[k])}: no joint rates move the tool along "
+                           "the path there; start or pass away from a singular pose (the "
+                           "wrist at q5 = 0, the arm stretched out or the wrist centre above "
+                           "the shoulder)")
+                    raise kin.IKError(f"{self.kind} reference: {why}", reason=why,
+                                      index=k) from None
         return qd, qdd
 
     def sample(self, time_s: ArrayLike) -> tuple[NDArray, NDArray, NDArray]:
