@@ -10,7 +10,9 @@ Two shapes are accepted:
 
 Values are numbers or lists of 6 numbers (per joint), by the controller's registry names
 (``kp``, ``kv``, ``ki``, ``e_scale``, ``de_scale``, ``u_scale``...). Every key is checked against
-the controller's parameters, and every tunable parameter against its declared range.
+the controller's parameters; the values are then checked by the law as the gain flags are
+(one rule for ``--ki 0`` and ``{"ki": 0}``: the law's own, e.g. gains >= 0). A start point of a
+search (``tune --start-from``) is also checked against the declared tunable ranges.
 """
 
 from __future__ import annotations
@@ -62,15 +64,18 @@ def check_params(controller: str, params: Mapping[str, Any], *, source: str = "p
     return out
 
 
-def load_params(path: str | Path, controllers: Sequence[str]) -> tuple[str, dict[str, Any]]:
-    """Read a parameter file for a command that runs ``controllers``.
+def load_params(path: str | Path, controllers: Sequence[str], *, bounds: bool = False
+                ) -> tuple[str, dict[str, Any]]:
+    """Read a parameter file for a command that runs ``controllers``; with ``bounds``, every
+    tunable value must lie in its declared range (a search's start point).
 
     Returns:
         ``(controller, params)``.
 
     Raises:
         ValueError: unreadable, not an object, made for a controller the command does not run,
-            a plain object with several controllers, an unknown key or a value out of range.
+            a plain object with several controllers, an unknown key, a value that is no
+            number, or (``bounds``) a value out of range.
     """
     data = read_params_json(path)
     src = str(path)
@@ -94,4 +99,4 @@ def load_params(path: str | Path, controllers: Sequence[str]) -> tuple[str, dict
                              f"{len(names)} controllers ({', '.join(names)}); write "
                              '{"controller": NAME, "params": {...}} instead')
         target, values = names[0], data
-    return target, check_params(target, values, source=src)
+    return target, check_params(target, values, source=src, bounds=bounds)

@@ -206,7 +206,7 @@ def test_params_file_from_a_tuner_applies_to_its_controller(capsys, tmp_path):
 
 
 @pytest.mark.parametrize("content, match", [
-    ('{"kp": 1e9}', "outside its declared range"),
+    ('{"kp": -5}', "kp must be >= 0 on every joint"),  # the law's rule, as for --kp
     ('{"kq": 1}', "unknown parameter 'kq'"),
     ('[1, 2]', "expected a JSON object"),
     ('{"kp": NaN}', "non-finite number NaN"),
