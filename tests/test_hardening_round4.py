@@ -484,3 +484,73 @@ def test_a_process_sweep_worker_printing_leaves_stdout_empty(tmp_path):
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout == ""
     assert "PRINTED-IN-WORKER" in proc.stderr and "FD1-IN-WORKER" in proc.stderr
+
+
+# --------------------------------------------------------------------------------------------
+# 7. one rule for a gain on the command line and in a --params file
+
+
+@pytest.mark.parametrize("value, code", [(0, 0), (-1, 2)])
+def test_ki_zero_is_one_rule_for_the_flag_and_the_params_file(tmp_path, value, code):
+    """(95cac65: --ki 0 ran, {"ki": 0} in a --params file was refused as out of range.)"""
+    (tmp_path / "ki.json").write_text(json.dumps({"controller": "pid", "params": {"ki": value}}))
+    by_flag = fresh(tmp_path, "simulate", "--controller", "pid", f"--ki={value}", *TINY,
+                    "--json")
+    by_file = fresh(tmp_path, "simulate", "--controller", "pid", "--params", "ki.json", *TINY,
+                    "--json")
+    assert by_flag.returncode == by_file.returncode == code, (by_flag.stderr, by_file.stderr)
+    if code == 0:
+        assert json.loads(by_flag.stdout)["params"] == json.loads(by_file.stdout)["params"]
+        assert json.loads(by_file.stdout)["params"]["ki"] == [0.0] * 6
+    else:
+        assert one_line(by_flag).split("error: ")[1] == one_line(by_file).split("error: ")[1]
+
+
+# --------------------------------------------------------------------------------------------
+# 2. one writer per --out, for every command that writes
+
+
+WRITERS = {
+    "simulate": ["simulate", *TINY, "--out", "o"],
+    "bench": ["bench", "--controllers", "pd", "--scenarios", "nominal", *TINY, "--out", "o"],
+    "surface": ["surface", "--out", "o"],
+    "reproduce": ["reproduce", *TINY, "--no-video", "--out", "o"],
+    "sweep": ["sweep", "--controllers", "pd", "--payload", "0", "--disturbance", "0", *TINY,
+              "--backend", "serial", "--out", "o"],
+    "tune": ["tune", "--controller", "pd", "--trials", "2", *TINY, "--backend", "serial",
+             "--out", "o"],
+    "study": ["study", "--controllers", "pd,pid", "--trials", "2", "--test-size", "1", *TINY,
+              "--backend", "serial", "--out", "o"],
+    "perf": ["perf", "--quick", "--out", "o/perf.json"],
+}
+
+
+@pytest.mark.parametrize("command", list(WRITERS))
+def test_a_second_writer_on_one_out_is_refused_before_any_work(tmp_path, command):
+    """A first writer holds --out (here this test, holding the lock every writer takes):
+    every writing command refuses on one line with exit 2 and writes nothing (95cac65:
+    bench, surface, reproduce and perf ran and replaced the first one's files; study exited 1
+    when its first tune found its folder locked)."""
+    from pumactl.io import locked_dir
+
+    out = tmp_path / "o"
+    out.mkdir()
+    with locked_dir(out, "first writer"):
+        proc = fresh(tmp_path, *WRITERS[command], timeout=600)
+    assert proc.returncode == 2, proc.stderr
+    line = one_line(proc)
+    assert "is running in" in line and "choose another --out" in line
+    assert list(out.iterdir()) == []
+
+
+# --------------------------------------------------------------------------------------------
+# 11. wording: a singular start says why
+
+
+def test_a_move_from_a_singular_wrist_says_why(tmp_path):
+    """(95cac65: "--to: Singular matrix".)"""
+    proc = fresh(tmp_path, "simulate", "--q0", "0,0,0,0,0,0", "--to", "400,100,300", *TINY)
+    assert proc.returncode == 2
+    line = one_line(proc)
+    assert "--to:" in line and "Jacobian is singular at q = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0] deg" \
+        in line and "wrist singularity (q5 = 0.0 deg)" in line
