@@ -103,8 +103,16 @@ def worker_init(parent_pid: int | None = None) -> None:
 
     The worker's standard output (file descriptor 1 and ``sys.stdout``) is its standard
     error: a law that prints, or writes to descriptor 1, in a worker never reaches the
-    sweep's stdout (under ``--json`` one JSON document).
+    sweep's stdout (under ``--json`` one JSON document). Ctrl-C (SIGINT, sent by the terminal
+    to every process of the command) is ignored: the sweep handles it and kills its workers,
+    so no worker prints a ``KeyboardInterrupt`` traceback. The worker's progress bars share
+    a thread lock, not tqdm's default multiprocessing one: a named semaphore that a killed
+    worker never releases, which the resource tracker reports as "leaked" when the command
+    ends (a SIGTERMed study).
     """
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+    tqdm.set_lock(threading.RLock())
     try:
         sys.stdout.flush()
         os.dup2(2, 1)
