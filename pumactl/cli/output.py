@@ -6,7 +6,9 @@ take the files before a long run.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -131,6 +133,38 @@ def print_json(args: argparse.Namespace, obj: Any) -> None:
 
     out = getattr(args, "stdout", None) or sys.stdout
     print(json_text(obj), file=out, flush=True)
+
+
+@contextlib.contextmanager
+def json_stdout(args: argparse.Namespace) -> Iterator[None]:
+    """While the body runs, file descriptor 1 is stderr's and ``args.stdout`` (where
+    :func:`print_json` writes) the real stdout: a write to descriptor 1 (a C library's, a
+    user law's ``os.write(1, ...)``, a process started meanwhile, such as a pool worker)
+    cannot get into the JSON document. Where ``sys.stdout`` is not descriptor 1 (a test's
+    capture), ``args.stdout`` is ``sys.stdout`` and the descriptors are left alone."""
+    import os
+
+    try:
+        on_fd1 = sys.stdout.fileno() == 1
+    except (AttributeError, OSError, ValueError):  # io.UnsupportedOperation is an OSError
+        on_fd1 = False
+    if not on_fd1:
+        args.stdout = sys.stdout
+        yield
+        return
+    sys.stdout.flush()
+    saved = os.dup(1)
+    os.dup2(2, 1)
+    args.stdout = open(os.dup(saved), "w", encoding=sys.stdout.encoding,  # noqa: SIM115
+                       errors=sys.stdout.errors, closefd=True)
+    try:
+        yield
+    finally:
+        try:
+            args.stdout.close()  # flushes the document
+        finally:
+            os.dup2(saved, 1)
+            os.close(saved)
 
 
 def hold_out(args: argparse.Namespace, folder: Path) -> None:
