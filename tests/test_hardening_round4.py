@@ -554,3 +554,238 @@ def test_a_move_from_a_singular_wrist_says_why(tmp_path):
     line = one_line(proc)
     assert "--to:" in line and "Jacobian is singular at q = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0] deg" \
         in line and "wrist singularity (q5 = 0.0 deg)" in line
+
+
+# --------------------------------------------------------------------------------------------
+# 5, 9. Ctrl-C: exit 130 within seconds whatever a plugin does; one line, no traceback.
+# The signal is delivered at a chosen point: the law sends it to its own process (or, as the
+# terminal does, to every process of the command) from inside compute().
+
+_CTRL_C = '''
+import os
+import signal
+import sys
+import time
+
+import numpy as np
+from pumactl.controllers.base import OuterLoopLaw
+
+
+class _Base(OuterLoopLaw):
+    def params(self):
+        return {}
+
+
+class Swallows(_Base):
+    """Ctrl-C, then the law catches every KeyboardInterrupt and never returns."""
+    def compute(self, e, de, dt, out):
+        os.kill(os.getpid(), signal.SIGINT)
+        while True:
+            try:
+                time.sleep(0.05)
+            except BaseException:
+                pass
+
+
+class SwallowsOnce(_Base):
+    """Ctrl-C, caught by the law, which then lets the run finish."""
+    def compute(self, e, de, dt, out):
+        if not getattr(self, "done", False):
+            self.done = True
+            try:
+                os.kill(os.getpid(), signal.SIGINT)
+                time.sleep(1.0)
+            except KeyboardInterrupt:
+                pass
+        np.multiply(100.0, e, out=out)
+        return out
+
+
+class Twice(_Base):
+    """Ctrl-C caught, then a second Ctrl-C while the law is stuck."""
+    def compute(self, e, de, dt, out):
+        try:
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(1.0)
+        except KeyboardInterrupt:
+            pass
+        with open("second.txt", "w") as fh:
+            fh.write(repr(time.time()))
+        os.kill(os.getpid(), signal.SIGINT)
+        while True:
+            try:
+                time.sleep(0.05)
+            except BaseException:
+                pass
+
+
+class Terminal(_Base):
+    """Ctrl-C as a terminal sends it: to every process of the command (a pool worker)."""
+    def compute(self, e, de, dt, out):
+        os.killpg(os.getpgid(0), signal.SIGINT)
+        time.sleep(30)
+        return out
+'''
+
+
+def _ctrl_c(tmp_path: Path, *argv: str, timeout_s: float = 120.0):
+    """``python -m pumactl ARGV`` in a new session in ``tmp_path`` (holding ``ctrlc.py``): its
+    exit code, stderr, the wall time to its end and the processes of its session left."""
+    from conftest import kill_session, wait_gone
+
+    (tmp_path / "ctrlc.py").write_text(_CTRL_C)
+    env = dict(os.environ)
+    env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
+    with open(tmp_path / "stderr.txt", "wb") as err:
+        proc = subprocess.Popen([sys.executable, "-m", "pumactl", *argv], cwd=tmp_path,
+                                env=env, start_new_session=True, stdout=subprocess.DEVNULL,
+                                stderr=err)
+        try:
+            proc.wait(timeout=timeout_s)
+            ended = time.time()
+            left = wait_gone(proc.pid, 10.0)
+        finally:
+            kill_session(proc.pid)
+            proc.wait(timeout=10)
+    return proc.returncode, (tmp_path / "stderr.txt").read_text(), ended, left
+
+
+def _grace_s() -> float:
+    from pumactl.cli import app
+
+    return getattr(app, "INTERRUPT_GRACE_S", 5.0)
+
+
+def test_ctrl_c_ends_the_command_even_if_the_law_swallows_it(tmp_path):
+    """(95cac65: the law caught the KeyboardInterrupt and the command ran on for ever.)"""
+    code, err, _, left = _ctrl_c(tmp_path, "simulate", "--controller", "ctrlc:Swallows", *TINY,
+                                 timeout_s=60 + _grace_s())
+    assert code == 130 and err.strip() == "pumactl simulate: interrupted", err
+    assert left == []
+
+
+def test_ctrl_c_a_law_caught_still_ends_the_command_with_130(tmp_path):
+    """(95cac65: the run went on to exit 0 with no message.)"""
+    code, err, _, _ = _ctrl_c(tmp_path, "simulate", "--controller", "ctrlc:SwallowsOnce", *TINY)
+    assert code == 130 and err.strip() == "pumactl simulate: interrupted", err
+
+
+def test_a_second_ctrl_c_stops_at_once(tmp_path):
+    code, err, ended, _ = _ctrl_c(tmp_path, "simulate", "--controller", "ctrlc:Twice", *TINY)
+    assert code == 130 and err.strip() == "pumactl simulate: interrupted", err
+    second = float((tmp_path / "second.txt").read_text())
+    assert ended - second < _grace_s() - 1.0  # not the watchdog: the second signal
+
+
+def test_ctrl_c_in_a_process_sweep_is_one_line_without_worker_tracebacks(tmp_path):
+    """(95cac65: each pool worker printed a KeyboardInterrupt traceback.)"""
+    code, err, _, left = _ctrl_c(tmp_path, "sweep", "--controllers", "ctrlc:Terminal",
+                                 "--payload", "0,1", "--disturbance", "0", *TINY,
+                                 "--backend", "process", "--workers", "2", "--out", "o")
+    lines = [ln for ln in err.splitlines() if ln.strip() and not ln.startswith("sweep [")]
+    assert code == 130 and lines == ["pumactl sweep: interrupted"], err
+    assert "Traceback" not in err and "KeyboardInterrupt" not in err
+    assert left == []
+
+
+_WRAPPED_IMPORT = '''
+import os
+import signal
+import time
+
+try:  # as pybind11 does: an exception in a module's init becomes an ImportError
+    os.kill(os.getpid(), signal.SIGINT)
+    time.sleep(0.3)
+except BaseException as exc:
+    raise ImportError("initialization failed") from exc
+'''
+
+_IMPORT_DRIVER = '''
+import sys
+
+from pumactl import cli
+from pumactl.cli import parser
+
+real = parser.build_parser
+
+
+def build_parser():
+    import slow_ext  # noqa: F401  (Ctrl-C comes while it imports)
+    return real()
+
+
+parser.build_parser = build_parser
+sys.exit(cli.main(["simulate", "--duration", "0.02", "--hold", "0"]))
+'''
+
+
+def test_ctrl_c_during_an_import_is_one_line_and_130(tmp_path):
+    """(95cac65: raised inside the import, the KeyboardInterrupt became the extension's
+    ImportError: exit 2, "error: initialization failed".)"""
+    (tmp_path / "slow_ext.py").write_text(_WRAPPED_IMPORT)
+    proc = fresh(tmp_path, code=_IMPORT_DRIVER, timeout=60)
+    assert proc.returncode == 130, proc.stderr
+    assert proc.stderr.strip() == "pumactl simulate: interrupted"
+
+
+_LOUD = '''
+import os
+
+import numpy as np
+from pumactl.controllers.base import OuterLoopLaw
+
+
+class Loud(OuterLoopLaw):
+    def compute(self, e, de, dt, out):
+        print("PRINTED-BY-LAW", flush=True)
+        os.write(1, b"FD1-BY-LAW\\n")
+        np.multiply(100.0, e, out=out)
+        out += 20.0 * de
+        return out
+
+    def params(self):
+        return {}
+'''
+
+
+@pytest.mark.parametrize("command", [
+    ["simulate", "--controller", "loud:Loud"],
+    ["sweep", "--controllers", "loud:Loud", "--payload", "0,1", "--disturbance", "0",
+     "--backend", "process", "--workers", "2", "--out", "o"],
+])
+def test_json_stdout_is_one_document_whatever_a_law_writes(tmp_path, command):
+    """(95cac65: a write to descriptor 1, and a print in a process-backend sweep worker,
+    reached stdout under --json.)"""
+    (tmp_path / "loud.py").write_text(_LOUD)
+    proc = fresh(tmp_path, *command, *TINY, "--json")
+    assert proc.returncode == 0, proc.stderr
+    json.loads(proc.stdout)  # the whole of stdout is one JSON document
+    assert "FD1-BY-LAW" in proc.stderr and "PRINTED-BY-LAW" in proc.stderr
+
+
+def test_a_killed_pool_worker_leaves_no_leaked_semaphore_warning(tmp_path):
+    """A SIGTERMed study kills its pool's workers (as here); 95cac65's workers held tqdm's
+    multiprocessing lock, a named semaphore the resource tracker then reported as leaked."""
+    (tmp_path / "jobs.py").write_text(
+        "import time\n\n\ndef bar_then_wait(x):\n"
+        "    from tqdm import tqdm\n\n"
+        "    tqdm(total=1, disable=True).close()\n"
+        "    open('started', 'w').close()\n"
+        "    time.sleep(60)\n")
+    code = ("import os, sys, time\n"
+            "sys.path.insert(0, os.getcwd())\n"
+            "from concurrent.futures import ProcessPoolExecutor\n"
+            "import jobs\n"
+            "from pumactl.sweep.backends import _kill_workers, pool_context, worker_init\n"
+            "ex = ProcessPoolExecutor(1, mp_context=pool_context(None), "
+            "initializer=worker_init, initargs=(os.getpid(),))\n"
+            "ex.submit(jobs.bar_then_wait, 0)\n"
+            "end = time.monotonic() + 60\n"
+            "while not os.path.exists('started') and time.monotonic() < end:\n"
+            "    time.sleep(0.05)\n"
+            "_kill_workers(ex)\n"
+            "ex.shutdown(wait=True, cancel_futures=True)\n")
+    proc = fresh(tmp_path, code=code)
+    assert proc.returncode == 0, proc.stderr
+    assert (tmp_path / "started").exists()
+    assert "leaked" not in proc.stderr and proc.stderr == "", proc.stderr
