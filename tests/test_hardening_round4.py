@@ -522,6 +522,7 @@ WRITERS = {
     "study": ["study", "--controllers", "pd,pid", "--trials", "2", "--test-size", "1", *TINY,
               "--backend", "serial", "--out", "o"],
     "perf": ["perf", "--quick", "--out", "o/perf.json"],
+    "video": ["video", *TINY, "--width", "64", "--height", "48", "--out", "o/a.mp4"],
 }
 
 
@@ -529,10 +530,17 @@ WRITERS = {
 def test_a_second_writer_on_one_out_is_refused_before_any_work(tmp_path, command):
     """A first writer holds --out (here this test, holding the lock every writer takes):
     every writing command refuses on one line with exit 2 and writes nothing (95cac65:
-    bench, surface, reproduce and perf ran and replaced the first one's files; study exited 1
-    when its first tune found its folder locked)."""
+    bench, surface, reproduce, perf and video ran and replaced the first one's files; study
+    exited 1 when its first tune found its folder locked)."""
     from pumactl.io import locked_dir
 
+    if command == "video":
+        from pumactl import _gl
+
+        try:
+            _gl.ensure_gl_backend()
+        except _gl.RenderError as exc:  # a machine without EGL or OSMesa
+            pytest.skip(f"no OpenGL backend: {exc}")
     out = tmp_path / "o"
     out.mkdir()
     with locked_dir(out, "first writer"):
