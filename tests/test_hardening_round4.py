@@ -597,6 +597,11 @@ class Swallows(_Base):
 
 class SwallowsOnce(_Base):
     """Ctrl-C, caught by the law, which then lets the run finish."""
+    tunable = [("kp", 1.0, 1000.0)]
+
+    def __init__(self, kp=100.0):
+        self.kp = kp
+
     def compute(self, e, de, dt, out):
         if not getattr(self, "done", False):
             self.done = True
@@ -676,6 +681,19 @@ def test_ctrl_c_a_law_caught_still_ends_the_command_with_130(tmp_path):
     """(95cac65: the run went on to exit 0 with no message.)"""
     code, err, _, _ = _ctrl_c(tmp_path, "simulate", "--controller", "ctrlc:SwallowsOnce", *TINY)
     assert code == 130 and err.strip() == "pumactl simulate: interrupted", err
+
+
+@pytest.mark.parametrize("command", [
+    ["tune", "--controller", "ctrlc:SwallowsOnce", "--trials", "2", "--sampler", "cmaes"],
+    ["study", "--controllers", "pd,ctrlc:SwallowsOnce", "--trials", "2", "--test-size", "1"],
+])
+def test_ctrl_c_in_a_tune_or_a_study_ends_it_with_130(tmp_path, command):
+    """(95cac65: a CMA-ES tune and a study SIGINTed went on to exit 0.)"""
+    code, err, _, left = _ctrl_c(tmp_path, *command, *TINY, "--backend", "serial",
+                                 "--out", "o")
+    lines = [ln for ln in err.replace("\r", "\n").splitlines() if ln.strip()]
+    assert code == 130 and lines[-1] == f"pumactl {command[0]}: interrupted", err
+    assert "Traceback" not in err and left == []
 
 
 def test_a_second_ctrl_c_stops_at_once(tmp_path):
