@@ -10,7 +10,8 @@ test runs breaking the chatter and saturation bounds, the damping bound (a prope
 parameter set; "not defined" for a torque law without a linearised loop), the test runs'
 chatter (worst joint, share of its torque limit), the compute time per control step
 (:func:`pumactl.study.step_cost`) and the FLC's win rate against the law with its Holm
-interval. A study run with ``--tasks`` adds a table per tool-space task
+interval, and the law's textbook source (its registry entry's ``source``). A study run with
+``--tasks`` adds a table per tool-space task
 (:func:`task_rows`: the laws ranked by the tuned parameters' RMS position error at the
 tool, with their default parameters' beside them).
 """
@@ -31,7 +32,8 @@ LEADERBOARD_FILE = "leaderboard.html"
 
 COLUMNS = ("rank", "law", "median [deg]", "95 % interval [deg]", "p90 [deg]",
            "gross / diverged", "runs breaking chatter / saturation / speed", "ζ bound",
-           "chatter, median (max) [% of limit]", "compute [µs/step]", "FLC wins [Holm interval]")
+           "chatter, median (max) [% of limit]", "compute [µs/step]", "FLC wins [Holm interval]",
+           "source")
 
 
 def _deg(x: float | None) -> str:
@@ -72,7 +74,7 @@ def leaderboard_rows(data: Mapping[str, Any], gains: str) -> list[dict[str, Any]
             "damping_violation": v["damping"], "zeta": c.get("damping"),
             "chatter_share": c.get("test_chatter_share") or {"median": None, "max": None},
             "compute_us_per_step": c.get("compute_us_per_step"),
-            "flc_win": flc,
+            "flc_win": flc, "source": c.get("source") or "—",
         })
     rows.sort(key=lambda r: (r["median_rms_error_rad"], r["p90_rms_error_rad"],
                              r["controller"]))
@@ -101,7 +103,8 @@ def leaderboard_markdown(data: Mapping[str, Any], gains: str) -> str:
             _deg(r["p90_rms_error_rad"]), f"{r['gross_failures']} / {r['diverged']}",
             f"{_pct(r['chatter_violations'])} / {_pct(r['saturation_violations'])} / "
             f"{_pct(r['speed_violations'])}", zeta,
-            chatter, "—" if cost is None else f"{cost:.0f}", flc]) + " |")
+            chatter, "—" if cost is None else f"{cost:.0f}", flc,
+            " ".join(str(r["source"]).replace("|", "/").split())]) + " |")
     return "\n".join(lines)
 
 

@@ -58,7 +58,13 @@ import numpy as np
 from pumactl import stats
 from pumactl.config import DEFAULT_DURATION_S, DEFAULT_HOLD_S
 from pumactl.constraints import Constraints, check_runs, loop_damping, run_chatter_shares
-from pumactl.controllers.registry import BUILTIN, get_controller, label
+from pumactl.controllers.registry import (
+    BUILTIN,
+    get_controller,
+    label,
+    nesting_map,
+    nesting_pairs,
+)
 from pumactl.draws import TEST_SEEDS, TRAIN_SEEDS, held_out_set
 from pumactl.draws import scenario_spec as drawn_spec
 from pumactl.gain_structure import GAIN_STRUCTURES, expand
@@ -76,10 +82,13 @@ from pumactl.tune import (
 __all__ = ["FULL", "QUICK", "REVIEWER_LAWS", "STUDY_CONTROLLERS", "held_out_set", "step_cost",
            "study", "verdict"]
 
-REVIEWER_LAWS: tuple[str, ...] = ("smc", "adaptive", "pbc", "dob")
-"""The torque laws built for load and disturbance (issue 19) that a study pits against the FLC
-by default: sliding-mode CTC, Slotine–Li adaptive, passivity-based, CTC with a disturbance
-observer."""
+REVIEWER_LAWS: tuple[str, ...] = ("smc_ctc", "adaptive_ctc", "pbc_ctc", "dob")
+"""The torque laws built for load and disturbance that a study pits against the FLC by
+default, each in the form that contains a tuned PD-CTC (issue 28; at one parameter point it
+*is* PD-CTC, ζ < 1 included): sliding mode as PD-CTC plus a torque-level switching term,
+Slotine–Li adaptive and passivity-based laws with a stiffness, CTC with a disturbance
+observer. Their older forms (``smc``, ``adaptive``, ``pbc``: PDs with real poles near zero
+error) stay in the registry and can be named in ``controllers``."""
 STUDY_CONTROLLERS: tuple[str, ...] = (
     *(k for k, e in BUILTIN.items() if e.kind == "outer"), *REVIEWER_LAWS)
 """The controllers every study tunes and tests by default: the computed-torque family of the
@@ -339,20 +348,43 @@ def _law_chain(chain: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
     not steer): every point of a poorer structure is a point of a richer one, so a richer
     structure never reports a worse training objective than a poorer one because its larger
     search found less (the full study's PID-CTC: ``groups`` 0.0497° against ``scalar``
-    0.0426°, before). Plain in, plain out, for a pool process."""
+    0.0426°, before). Each job's ``nested_starts`` (the tuned parameters of the laws this one
+    contains, mapped onto it: :func:`_nested_starts`) come first. Plain in, plain out, for a
+    pool process."""
     done: list[dict[str, Any]] = []
     for job in chain:
-        done.append(_law_job({**job, "start_from": [d["params"]["tuned"] for d in done]}))
+        starts = [*job.get("nested_starts", ()), *(d["params"]["tuned"] for d in done)]
+        done.append(_law_job({**job, "start_from": starts}))
     return done
+
+
+def _nested_starts(law: str, done: Mapping[tuple[str, str], Mapping[str, Any]]
+                   ) -> list[dict[str, Any]]:
+    """The tuned parameters of every finished law that ``law`` contains (its declared
+    nestings, :func:`~pumactl.controllers.registry.nesting_map`), mapped onto ``law``: at
+    such a point ``law`` *is* the contained law, so its tune never reports a worse training
+    objective than the contained law's (every structure's point is offered to each of
+    ``law``'s structures, projected onto it)."""
+    out = []
+    for (c, _g), d in done.items():
+        if c != law:
+            mapped = nesting_map(law, c, d["params"]["tuned"])
+            if mapped is not None:
+                out.append(mapped)
+    return out
 
 
 def _run_jobs(jobs: list[dict[str, Any]], n_proc: int, say: Callable[[str], None]
               ) -> dict[tuple[str, str], dict[str, Any]]:
     """Every law's chain of :func:`_law_job` (:func:`_law_chain`), ``n_proc`` laws at a time in
-    a process pool (in this process when 1), longest first; a failed or interrupted job stops
-    the others."""
+    a process pool (in this process when 1), longest first, a law's chain only once the chains
+    of the laws it contains (:func:`~pumactl.controllers.registry.nesting_pairs`) are done,
+    so it starts from their tuned parameters (:func:`_nested_starts`); a failed or
+    interrupted job stops the others."""
     order = sorted(_chains(jobs), key=lambda ch: -sum(j["trials"] for j in ch) * JOB_COST.get(
         get_controller(ch[0]["controller"]).kind, JOB_COST["torque"]))
+    studied = [ch[0]["controller"] for ch in order]
+    needs = {c: {b for a, b in nesting_pairs(studied) if a == c} for c in studied}
     done: dict[tuple[str, str], dict[str, Any]] = {}
 
     def finished(d: dict[str, Any]) -> None:
@@ -368,11 +400,23 @@ def _run_jobs(jobs: list[dict[str, Any]], n_proc: int, say: Callable[[str], None
         return (f"{label(chain[0]['controller'])}, "
                 + " then ".join(f"{j['gains']} gains ({j['trials']} trials)" for j in chain))
 
+    def ready(waiting: list[list[dict[str, Any]]]) -> list[list[dict[str, Any]]]:
+        """The chains whose contained laws are all done (longest first), with their
+        nested start points, removed from ``waiting``."""
+        finished_laws = {c for c, _ in done}
+        go = [ch for ch in waiting if needs[ch[0]["controller"]] <= finished_laws]
+        for ch in go:
+            waiting.remove(ch)
+        return [[{**j, "nested_starts": _nested_starts(j["controller"], done)} for j in ch]
+                for ch in go]
+
+    waiting = list(order)
     if n_proc <= 1:
-        for chain in order:
-            say(f"tuning {names(chain)}, each then its test runs")
-            for d in _law_chain(chain):
-                finished(d)
+        while waiting:
+            for chain in ready(waiting):
+                say(f"tuning {names(chain)}, each then its test runs")
+                for d in _law_chain(chain):
+                    finished(d)
     else:
         from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
@@ -382,12 +426,17 @@ def _run_jobs(jobs: list[dict[str, Any]], n_proc: int, say: Callable[[str], None
                                  initializer=worker_init, initargs=(os.getpid(),))
         clean = False
         try:
-            pending = {ex.submit(_law_chain, chain): chain for chain in order}
-            for chain in order:
-                say(f"queued {names(chain)}")
+            pending: dict[Any, list[dict[str, Any]]] = {}
+
+            def submit() -> None:
+                for chain in ready(waiting):
+                    pending[ex.submit(_law_chain, chain)] = chain
+                    say(f"queued {names(chain)}")
+
+            submit()
             while pending:
-                ready, _ = wait(pending, return_when=FIRST_COMPLETED)
-                for fut in ready:
+                fin, _ = wait(pending, return_when=FIRST_COMPLETED)
+                for fut in fin:
                     chain = pending.pop(fut)
                     try:
                         results = fut.result()
@@ -395,6 +444,7 @@ def _run_jobs(jobs: list[dict[str, Any]], n_proc: int, say: Callable[[str], None
                         raise RuntimeError(f"{names(chain)} failed: {exc}") from exc
                     for d in results:
                         finished(d)
+                submit()
             clean = True
         finally:
             if not clean:
@@ -615,7 +665,7 @@ def _report(out: Path, tuned: Mapping[Any, Any], params: Mapping[Any, Any],
             damp = {v: loop_damping(c, params[(c, g, v)]) for v in VARIANTS}
             shares = run_chatter_shares(test_rows[(c, g, "tuned")], PUMA_TORQUE_LIMITS_NM)
             entries[c] = {
-                "label": label(c),
+                "label": label(c), "source": get_controller(c).source,
                 "params": params[(c, g, "tuned")],
                 "search_params": r.summary["search_params"],
                 "trials": r.summary["trials"], "sampler": r.summary["sampler"],
@@ -708,10 +758,36 @@ def _report(out: Path, tuned: Mapping[Any, Any], params: Mapping[Any, Any],
                        "noise_seeds": [int(s["noise_seed"]) for s in scenarios]},
         "test_scenarios": list(scenarios),
     }
+    data["nesting"] = nesting_table(tuned, controllers, gains)
     for g in gains:
         structures[g]["verdict"] = structure_verdict(data, g)
     data["verdict"] = verdict(data)
     return data
+
+
+NESTING_RTOL = 1e-9
+"""Relative slack of the nesting check: at its nesting point a law's runs equal the contained
+law's to round-off (1e-9 rad, tested), so its objective there can exceed the contained one's by
+that much without the inequality being broken."""
+
+
+def nesting_table(tuned: Mapping[tuple[str, str], Any], controllers: Sequence[str],
+                  gains: Sequence[str]) -> dict[str, Any]:
+    """Per gain structure and pair ``(law, nested)`` of the study in which ``law`` contains
+    ``nested``: both training objectives [rad] and whether ``law``'s ≤ ``nested``'s (within
+    :data:`NESTING_RTOL`). A broken pair is listed under ``broken``, not dropped."""
+    pairs = []
+    for g in gains:
+        for a, b in nesting_pairs(controllers):
+            la, lb = float(tuned[(a, g)].objective), float(tuned[(b, g)].objective)
+            pairs.append({"gains": g, "law": a, "nested": b, "law_objective_rad": la,
+                          "nested_objective_rad": lb,
+                          "holds": bool(la <= lb * (1.0 + NESTING_RTOL))})
+    return {"rule": "a law's training objective <= that of every law it contains (the "
+                    "contained law's tuned parameters, mapped, are among its start points)",
+            "rtol": NESTING_RTOL, "pairs": pairs,
+            "broken": [f"{p['law']} > {p['nested']} ({p['gains']})" for p in pairs
+                       if not p["holds"]]}
 
 
 def _median_ci(values: np.ndarray, confidence: float = 0.95) -> list[float] | None:
@@ -926,6 +1002,21 @@ def index_markdown(data: Mapping[str, Any]) -> str:
               f"{s['hardware']} hardware, {s['test_size']} held-out test scenarios; "
               f"{s['duration_s']:g} s move + {s['hold_s']:g} s hold. Errors in degrees "
               "(study.json holds radians).", "", "## Verdict", "", data["verdict"], ""]
+    nest = data.get("nesting") or {}
+    if nest.get("pairs"):
+        lines += ["## Nesting: no law tunes worse than a law it contains", "",
+                  "Each law below contains the other at one parameter point (its registry "
+                  "declares the map); the contained law's tuned parameters, mapped, were among "
+                  "its start points.", "",
+                  "| structure | law | contains | law's training objective [deg] | "
+                  "contained law's [deg] | holds |", "|---|---|---|---|---|---|"]
+        for p in nest["pairs"]:
+            lines.append(f"| {p['gains']} | {label(p['law'])} | {label(p['nested'])} | "
+                         f"{_objective(p['law_objective_rad'])} | "
+                         f"{_objective(p['nested_objective_rad'])} | "
+                         f"{'yes' if p['holds'] else '**BROKEN**'} |")
+        lines += ["", ("**Broken: " + "; ".join(nest["broken"]) + ".**") if nest["broken"]
+                  else "Every inequality holds.", ""]
     for g, st in data["structures"].items():
         names = list(st["controllers"])
         lines += [f"## {g} gains: per controller", "",

@@ -47,14 +47,17 @@ def plugin(tmp_path, monkeypatch):
 
 def test_builtins_have_labels_colours_defaults_and_tunables():
     assert list(BUILTIN) == ["pd", "pid", "flc", "fpid", "pdg", "smc", "adaptive", "pbc", "dob",
-                             "osc", "cpd"]
+                             "osc", "cpd", "smc_ctc", "pbc_ctc", "adaptive_ctc"]
     assert PAPER_CONTROLLERS == ("pd", "pid", "flc")
-    assert len({e.colour for e in BUILTIN.values()}) == 11
+    assert len({e.colour for e in BUILTIN.values()}) == 14
     assert [e.label for e in BUILTIN.values()] == ["PD-CTC", "PID-CTC", "FLC", "Fuzzy PID",
                                                     "PD+g", "SMC", "Adaptive",
                                                     "Passivity-based", "CTC + DOB", "OSC",
-                                                    "Cartesian PD+g"]
-    assert [e.kind for e in BUILTIN.values()] == ["outer"] * 4 + ["torque"] * 7
+                                                    "Cartesian PD+g", "SMC (CTC + switching)",
+                                                    "Passivity-based (PD-CTC + C·s)",
+                                                    "Adaptive (PD-CTC + Slotine-Li)"]
+    assert [e.kind for e in BUILTIN.values()] == ["outer"] * 4 + ["torque"] * 10
+    assert all(e.source for e in BUILTIN.values())  # the leaderboard names each law's source
     assert [t.name for t in BUILTIN["flc"].tunable] == ["e_scale", "de_scale", "u_scale"]
     assert [t.name for t in BUILTIN["fpid"].tunable] == ["e_scale", "de_scale", "u_scale", "ki",
                                                          "integral_limit"]

@@ -275,7 +275,7 @@ def test_study_leaderboard_ranks_every_law_by_its_held_out_median(study_page) ->
     report_html.check_self_contained(page, folder)
     entries = data["structures"]["groups"]["controllers"]
     assert list(entries) == list(STUDY_CONTROLLERS)
-    for law in ("pd", "pid", "flc", "fpid", "smc", "adaptive", "dob"):
+    for law in ("pd", "pid", "flc", "fpid", "smc_ctc", "adaptive_ctc", "pbc_ctc", "dob"):
         assert law in entries
     table = _tables(page)[0]
     head, rows = table[0], table[1:]
@@ -304,7 +304,7 @@ def test_study_leaderboard_ranks_every_law_by_its_held_out_median(study_page) ->
         else:
             assert row[col["ζ bound"]].startswith(f"ζ {c['damping']:.2f}")
     assert medians == sorted(medians)  # rank order
-    assert entries["smc"]["damping"] is None and entries["pd"]["damping"] is not None
+    assert entries["smc_ctc"]["damping"] is None and entries["pd"]["damping"] is not None
     # the verdict answers the class question for every law, from the study's numbers
     fc = data["structures"]["groups"]["flc_beats_all_in"]
     assert fc["opponents"] == [n for n in entries if n != "flc"]

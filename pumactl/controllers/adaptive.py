@@ -60,7 +60,7 @@ from pumactl.model import has_friction
 from pumactl.regressor import regressor_for
 
 __all__ = ["DEFAULT_GAMMA_C", "DEFAULT_GAMMA_I", "DEFAULT_GAMMA_M", "DEFAULT_SL_KD",
-           "DEFAULT_SL_LAMBDA", "PassivityBasedLaw", "SlotineLiLaw"]
+           "DEFAULT_SL_LAMBDA", "PassivityBasedLaw", "SlotineLiLaw", "parse_links"]
 
 DEFAULT_SL_LAMBDA: float = 10.0
 """Default Λ [1/s]."""
@@ -228,3 +228,12 @@ def _links(links: Any) -> tuple[int, ...]:
         raise ValueError(f"links must be 'all' or distinct link numbers 1..6, got "
                          f"{short_repr(links)}")
     return tuple(sorted(values))
+
+
+def parse_links(links: Any) -> tuple[int, ...]:
+    """The adapted links of ``links`` (``"all"`` or distinct link numbers 1..6), sorted.
+
+    Raises:
+        ValueError: anything else (names it).
+    """
+    return _links(links)

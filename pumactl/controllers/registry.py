@@ -54,7 +54,7 @@ from typing import Any
 import numpy as np
 
 from pumactl._validate import css_colour, display_label, short_repr
-from pumactl.controllers import adaptive, dob, smc
+from pumactl.controllers import adaptive, dob, passivity, smc, switching
 from pumactl.controllers.base import LawError, OuterLoopLaw
 from pumactl.controllers.linear import DEFAULT_KI, DEFAULT_KP, DEFAULT_KV, PDLaw, PIDLaw
 from pumactl.controllers.pdg import DEFAULT_PDG_KD, DEFAULT_PDG_KP, PDGravityLaw
@@ -71,9 +71,10 @@ Law = OuterLoopLaw | TorqueLaw
 KINDS: tuple[str, ...] = ("outer", "torque")
 
 __all__ = [
-    "BUILTIN", "EXTRA_COLOURS", "PAPER_CONTROLLERS", "REGISTRY", "ControllerEntry",
+    "BUILTIN", "EXTRA_COLOURS", "PAPER_CONTROLLERS", "REGISTRY", "ControllerEntry", "Nesting",
     "PerJointParamsError", "Tunable",
     "colour", "controller_names", "get_controller", "is_plugin_name", "label", "make_law",
+    "nesting_map", "nesting_pairs",
 ]
 
 _PLUGIN_RE = re.compile(r"^[A-Za-z_][\w]*(\.[A-Za-z_][\w]*)*:[A-Za-z_][\w]*$")
@@ -170,6 +171,34 @@ class Tunable:
 
 
 @dataclass(frozen=True)
+class Nesting:
+    """A law that contains another: at one parameter point it *is* the other law.
+
+    ``law`` (the entry that declares it) with the parameters :meth:`map` gives — its
+    defaults, overridden by the nested law's values of :attr:`carried`, overridden by
+    :attr:`fixed` — computes the same torque as ``nested`` with the nested law's parameters
+    (tested per declared pair to 1e-9 rad on a whole run).
+
+    Attributes:
+        nested: the registry name of the contained law.
+        carried: the nested law's parameters that keep their name and value (``kp``, ``kv``).
+        fixed: the values of the nesting law's own parameters at the nesting point
+            (``{"k_o": 0.0}``); each lies in its declared tuning range.
+    """
+
+    nested: str
+    carried: tuple[str, ...]
+    fixed: Mapping[str, Any]
+
+    def map(self, law_defaults: Mapping[str, Any], params: Mapping[str, Any],
+            nested_defaults: Mapping[str, Any]) -> dict[str, Any]:
+        """The nesting law's parameters that equal the nested law with ``params`` (the nested
+        law's keywords; a missing one is its default)."""
+        src = {**nested_defaults, **params}
+        return {**law_defaults, **{k: src[k] for k in self.carried}, **self.fixed}
+
+
+@dataclass(frozen=True)
 class ControllerEntry:
     """One controller of the registry.
 
@@ -190,6 +219,9 @@ class ControllerEntry:
         plugin: a user controller loaded by import path.
         kind: ``"outer"`` (the factory builds an :class:`OuterLoopLaw`) or ``"torque"`` (a
             :class:`~pumactl.controllers.torque.TorqueLaw`).
+        nests: the laws this one contains (:class:`Nesting`): what the study hands over as
+            start points and checks (a nesting law's training objective ≤ the nested one's).
+        source: the law's textbook or paper source, for humans (the leaderboard).
     """
 
     name: str
@@ -204,6 +236,8 @@ class ControllerEntry:
     batched: bool = False
     plugin: bool = False
     kind: str = "outer"
+    nests: tuple[Nesting, ...] = ()
+    source: str = ""
 
     def __post_init__(self) -> None:
         # every entry, not only a plugin's: the label and the colour reach HTML, SVG and JS
@@ -395,6 +429,21 @@ def _defaults_dob() -> dict[str, Any]:
     return {"kp": DEFAULT_KP, "kv": DEFAULT_KV, "k_o": dob.DEFAULT_DOB_KO}
 
 
+def _defaults_smc_ctc() -> dict[str, Any]:
+    return {"kp": DEFAULT_KP, "kv": DEFAULT_KV, "lam": switching.DEFAULT_SW_LAMBDA,
+            "k": switching.DEFAULT_SW_K_NM, "phi": switching.DEFAULT_SW_PHI}
+
+
+def _defaults_pbc_ctc() -> dict[str, Any]:
+    return {"kp": DEFAULT_KP, "kv": DEFAULT_KV, "lam": passivity.DEFAULT_PC_LAMBDA,
+            "mu": passivity.DEFAULT_PC_MU}
+
+
+def _defaults_adaptive_ctc() -> dict[str, Any]:
+    return {**_defaults_pbc_ctc(), "gamma_m": passivity.DEFAULT_PC_GAMMA_M,
+            "gamma_c": passivity.DEFAULT_PC_GAMMA_C, "gamma_i": passivity.DEFAULT_PC_GAMMA_I}
+
+
 def _osc(kp: Any = DEFAULT_KP, kv: Any = DEFAULT_KV) -> TorqueLaw:
     return OperationalSpaceLaw(kp, kv)
 
@@ -443,6 +492,19 @@ _CLAMP = Tunable("integral_limit", 1e-4, 10.0, unit="rad*s",
                  description="anti-windup clamp on |integral of e dt| per joint")
 _LAMBDA = Tunable("lam", 0.5, 100.0, unit="1/s", description="sliding-surface slope Λ")
 _KD_SL = Tunable("kd", 0.01, 1e4, unit="N*m*s/rad", description="damping gain K_D on s")
+# Linear ranges from 0 where 0 is a law's nesting point (log scales exclude it): the search
+# normalises every range to [0, 1], so a linear one costs it nothing.
+_MU = Tunable("mu", 0.0, 1.0, log=False, unit="1",
+              description="Coriolis weight μ (0: computed torque, 1: passivity-based)",
+              per_joint=False)
+_GAMMAS_FROM_0 = (
+    Tunable("gamma_m", 0.0, 500.0, log=False, unit="kg^2/(N*m*rad)",
+            description="adaptation gain of the masses", per_joint=False),
+    Tunable("gamma_c", 0.0, 50.0, log=False, unit="(kg*m)^2/(N*m*rad)",
+            description="adaptation gain of the first moments", per_joint=False),
+    Tunable("gamma_i", 0.0, 5.0, log=False, unit="(kg*m^2)^2/(N*m*rad)",
+            description="adaptation gain of the inertias", per_joint=False))
+_PD_CARRIED = ("kp", "kv")
 _FLC_TUNABLE = (
     Tunable("e_scale", 1e-4, 10.0, unit="rad", description="error universe half-width S_e"),
     Tunable("de_scale", 1e-3, 1e3, unit="rad/s", description="error-rate universe S_de"),
@@ -453,28 +515,34 @@ BUILTIN: dict[str, ControllerEntry] = {
     "pd": ControllerEntry(
         "pd", "PD-CTC", "#0072B2", "PD-CTC: u = Kp·e + Kv·ė", _pd, _defaults_pd,
         tunable=(_KP, _KV), gain_params=("kp", "kv"), gain_defaults=_defaults_pd,
-        batched=True),
+        batched=True, source="computed torque: Spong, Hutchinson & Vidyasagar, Robot Modeling "
+                             "and Control (2006), §8.3; Craig (2005), §10.5"),
     "pid": ControllerEntry(
         "pid", "PID-CTC", "#D55E00", "PID-CTC: u = Kp·e + Kv·ė + Ki·∫e dt", _pid,
         _defaults_pid, tunable=(_KP, _KV, _KI, _CLAMP), gain_params=("kp", "kv", "ki"),
-        gain_defaults=_defaults_pid, batched=True),
+        gain_defaults=_defaults_pid, batched=True,
+        source="computed torque with integral action: Spong, Hutchinson & Vidyasagar "
+               "(2006), §8.3"),
     "flc": ControllerEntry(
         "flc", "FLC", "#009E73",
         "FLC: u = S_u·fuzzy(e/S_e, ė/S_de), the paper's Mamdani controller (Table 1)", _flc,
         _defaults_flc, tunable=_FLC_TUNABLE, gain_params=("kp", "kv"),
-        gain_defaults=_defaults_pd, batched=True),
+        gain_defaults=_defaults_pd, batched=True,
+        source="the paper's Mamdani FLC in computed torque (Table 1)"),
     "fpid": ControllerEntry(
         "fpid", "Fuzzy PID", "#7B3294",
         "Fuzzy PID: the FLC + Ki·∫e dt (integral clamped to |Ki·∫e| <= S_u)", _fpid,
         _defaults_fpid, tunable=(*_FLC_TUNABLE, _KI, _CLAMP), gain_params=("kp", "kv", "ki"),
-        gain_defaults=_defaults_pid, batched=True),
+        gain_defaults=_defaults_pid, batched=True,
+        source="the paper's FLC plus a clamped integral (fuzzy PID)"),
     "pdg": ControllerEntry(
         "pdg", "PD+g", "#999933",
         "PD + gravity compensation: tau = Kp·e + Kd·ė + g(q) [N·m] (Takegaki-Arimoto)",
         _pdg, _defaults_pdg,
         tunable=(Tunable("kp", 1.0, 1e5, unit="N*m/rad", description="proportional gain"),
                  Tunable("kd", 0.1, 1e4, unit="N*m*s/rad", description="derivative gain")),
-        gain_params=("kp", "kd"), gain_defaults=_defaults_pdg, kind="torque"),
+        gain_params=("kp", "kd"), gain_defaults=_defaults_pdg, kind="torque",
+        source="Takegaki & Arimoto, J. Dyn. Sys. Meas. Control 103(2), 1981"),
     "smc": ControllerEntry(
         "smc", "SMC", "#CC6677",
         "Sliding-mode CTC: tau = M(q)(qdd_d + Λė + K·sat(s/φ)) + N(q, qd), s = ė + Λe "
@@ -483,7 +551,9 @@ BUILTIN: dict[str, ControllerEntry] = {
                  Tunable("k", 0.5, 1e4, unit="rad/s^2", description="switching gain K"),
                  Tunable("phi", 1e-3, 100.0, unit="rad/s",
                          description="boundary-layer width φ")),
-        gain_params=("k",), gain_defaults=_defaults_smc, kind="torque"),
+        gain_params=("k",), gain_defaults=_defaults_smc, kind="torque",
+        source="Slotine & Li, Applied Nonlinear Control (1991), §7.1-7.2 (switching inside "
+               "M(q))"),
     "adaptive": ControllerEntry(
         "adaptive", "Adaptive", "#332288",
         "Slotine-Li adaptive: tau = Y(q, qd, qr_d, qr_dd)·â + K_D·s, â' = Γ·Yᵀ·s (link 6 and "
@@ -495,35 +565,76 @@ BUILTIN: dict[str, ControllerEntry] = {
                          description="adaptation gain of the first moments", per_joint=False),
                  Tunable("gamma_i", 1e-4, 1e2, unit="(kg*m^2)^2/(N*m*rad)",
                          description="adaptation gain of the inertias", per_joint=False)),
-        gain_params=("kd",), gain_defaults=_defaults_adaptive, kind="torque"),
+        gain_params=("kd",), gain_defaults=_defaults_adaptive, kind="torque",
+        source="Slotine & Li, IJRR 6(3), 1987; Applied Nonlinear Control (1991), §9.2"),
     "pbc": ControllerEntry(
         "pbc", "Passivity-based", "#AA4499",
         "Passivity-based: tau = M(q)qr_dd + C(q, qd)qr_d + g(q) + K_D·s on the nominal "
         "parameters (Slotine-Li without adaptation)", adaptive.PassivityBasedLaw,
         _defaults_pbc, tunable=(_LAMBDA, _KD_SL), gain_params=("kd",),
-        gain_defaults=_defaults_pbc, kind="torque"),
+        gain_defaults=_defaults_pbc, kind="torque",
+        source="Slotine & Li (1991), §9.2, without adaptation"),
     "dob": ControllerEntry(
         "dob", "CTC + DOB", "#44AA99",
         "CTC with a disturbance observer: tau = M(q)(qdd_d + Kp·e + Kv·ė) + N(q, qd) − d̂, "
         "d̂ from the generalized-momentum observer (K_O/(s + K_O))",
         dob.DisturbanceObserverLaw, _defaults_dob,
-        tunable=(_KP, _KV, Tunable("k_o", 1.0, 1000.0, unit="1/s",
-                                   description="observer bandwidth K_O")),
-        gain_params=("kp", "kv"), gain_defaults=_defaults_dob, kind="torque"),
+        tunable=(_KP, _KV, Tunable("k_o", 0.0, 300.0, log=False, unit="1/s",
+                                   description="observer bandwidth K_O (0: PD-CTC)")),
+        gain_params=("kp", "kv"), gain_defaults=_defaults_dob, kind="torque",
+        nests=(Nesting("pd", _PD_CARRIED, {"k_o": 0.0}),),
+        source="momentum observer: De Luca & Mattone, ICRA 2005; Haddadin et al., IEEE T-RO "
+               "33(6), 2017"),
     "osc": ControllerEntry(
         "osc", "OSC", "#117733",
         "operational space (Khatib) on the flange pose: tau = J^T Lambda (xdd_d + Kv de + "
         "Kp e - Jdot qd) + b [N·m]", _osc, _defaults_osc,
         tunable=(Tunable("kp", 1.0, 1e4, unit="1/s^2", description="task stiffness"),
                  Tunable("kv", 0.1, 1e3, unit="1/s", description="task damping")),
-        gain_params=("kp", "kv"), gain_defaults=_defaults_osc, kind="torque"),
+        gain_params=("kp", "kv"), gain_defaults=_defaults_osc, kind="torque",
+        source="Khatib, IEEE J. Robot. Autom. 3(1), 1987"),
     "cpd": ControllerEntry(
         "cpd", "Cartesian PD+g", "#DDCC77",
         "Cartesian PD on the flange pose + gravity: tau = J^T (Kp e + Kd de) + g(q) [N·m]",
         _cpd, _defaults_cpd,
         tunable=(Tunable("kp", 1.0, 1e5, unit="N/m, N*m/rad", description="stiffness"),
                  Tunable("kd", 0.1, 1e4, unit="N*s/m, N*m*s/rad", description="damping")),
-        gain_params=("kp", "kd"), gain_defaults=_defaults_cpd, kind="torque"),
+        gain_params=("kp", "kd"), gain_defaults=_defaults_cpd, kind="torque",
+        source="Cartesian PD + gravity: Takegaki & Arimoto (1981) in task space"),
+    "smc_ctc": ControllerEntry(
+        "smc_ctc", "SMC (CTC + switching)", "#661100",
+        "Sliding mode on PD-CTC: tau = M(q)(qdd_d + Kp·e + Kv·ė) + N(q, qd) + K·sat(s/φ), "
+        "s = ė + Λe, K in N·m", switching.SwitchingCTCLaw, _defaults_smc_ctc,
+        tunable=(_KP, _KV, _LAMBDA,
+                 Tunable("k", 0.0, 50.0, log=False, unit="N*m",
+                         description="switching torque K (0: PD-CTC)"),
+                 Tunable("phi", 1e-3, 100.0, unit="rad/s",
+                         description="boundary-layer width φ")),
+        gain_params=("kp", "kv"), gain_defaults=_defaults_smc_ctc, kind="torque",
+        nests=(Nesting("pd", _PD_CARRIED, {"k": 0.0}),),
+        source="Slotine & Li, Applied Nonlinear Control (1991), §7.1-7.2: equivalent control "
+               "(PD-CTC) + torque-level K·sat(s/φ)"),
+    "pbc_ctc": ControllerEntry(
+        "pbc_ctc", "Passivity-based (PD-CTC + C·s)", "#AA4466",
+        "Passivity-based with a stiffness: tau = M(q)(qdd_d + Kp·e + Kv·ė) + N(q, qd) + "
+        "μ·C(q, qd)·s, s = ė + Λe (μ = 1: C·qr_d; μ = 0: PD-CTC)",
+        passivity.PassivityCTCLaw, _defaults_pbc_ctc, tunable=(_KP, _KV, _LAMBDA, _MU),
+        gain_params=("kp", "kv"), gain_defaults=_defaults_pbc_ctc, kind="torque",
+        nests=(Nesting("pd", _PD_CARRIED, {"mu": 0.0}),),
+        source="Slotine & Li, IJRR 6(3), 1987 (C·qr_d); Paden & Panja, IJC 47(6), 1988 "
+               "(PD+); the weight μ joins them to computed torque"),
+    "adaptive_ctc": ControllerEntry(
+        "adaptive_ctc", "Adaptive (PD-CTC + Slotine-Li)", "#3344AA",
+        "Adaptive with a stiffness: pbc_ctc + Y(q, qd, qr_d, qr_dd)·(â − θ0), â' = "
+        "Proj(Γ·Yᵀ·s/m²) (link 6 and its load, physically consistent)",
+        passivity.AdaptiveCTCLaw, _defaults_adaptive_ctc,
+        tunable=(_KP, _KV, _LAMBDA, _MU, *_GAMMAS_FROM_0),
+        gain_params=("kp", "kv"), gain_defaults=_defaults_adaptive_ctc, kind="torque",
+        nests=(Nesting("pbc_ctc", ("kp", "kv", "lam", "mu"),
+                       {"gamma_m": 0.0, "gamma_c": 0.0, "gamma_i": 0.0}),),
+        source="Slotine & Li, IJRR 6(3), 1987, with a stiffness (§9.2 remarks); normalised "
+               "gradient (Ioannou & Sun 1996); consistent projection (Wensing et al., RA-L "
+               "2018)"),
 }
 """The built-in controllers, in display order."""
 
@@ -756,3 +867,37 @@ def colour(name: Any) -> str:
     (the colour a user law gets when it declares none). Never imports anything."""
     entry = REGISTRY.get(str(name))
     return entry.colour if entry is not None else _fallback_colour(str(name))
+
+
+def nesting_map(law: str, nested: str, params: Mapping[str, Any]) -> dict[str, Any] | None:
+    """``law``'s parameters that make it ``nested`` with ``params`` (through a chain of
+    declared :class:`Nesting`, composed: adaptive_ctc ⊃ pbc_ctc ⊃ pd), or ``None`` when
+    ``law`` does not contain ``nested``."""
+    if law == nested:
+        return dict(params)
+    entry = get_controller(law)
+    for n in entry.nests:
+        inner = nesting_map(n.nested, nested, params)
+        if inner is not None:
+            return n.map(entry.default_params(), inner,
+                         get_controller(n.nested).default_params())
+    return None
+
+
+def nesting_pairs(names: Any) -> list[tuple[str, str]]:
+    """Every ``(law, nested)`` of ``names`` in which ``law`` contains ``nested`` (directly or
+    through laws not in ``names``), in the order of ``names``."""
+    names = list(names)
+    out = []
+    for a in names:
+        for b in names:
+            if a != b and _contains(a, b):
+                out.append((a, b))
+    return out
+
+
+def _contains(law: str, nested: str) -> bool:
+    entry = REGISTRY.get(law)
+    if entry is None:
+        return False
+    return any(n.nested == nested or _contains(n.nested, nested) for n in entry.nests)
