@@ -4,8 +4,9 @@
 as each can be, under the same constraints, on scenarios none of them was tuned on, which
 controller tracks best, and when?*
 
-1. **Tuning** (:func:`pumactl.tune.tune`): pd, pid, flc, fpid and the reviewer's laws smc,
-   adaptive, pbc, dob (:data:`STUDY_CONTROLLERS`), for each **gain structure**
+1. **Tuning** (:func:`pumactl.tune.tune`): pd, pid, flc, fpid and the reviewer's laws in the
+   forms that contain PD-CTC, smc_ctc, adaptive_ctc, pbc_ctc, dob (:data:`STUDY_CONTROLLERS`),
+   for each **gain structure**
    asked (``gains``: ``scalar``, ``groups`` (default: arm and wrist each their own values) or
    ``joint``), each with the same budget rule (:func:`pumactl.tune.default_trials`: 40 + 70
    per search parameter; ``--quick``: 6 + 2 per parameter), seed, training set, hardware
@@ -16,7 +17,10 @@ controller tracks best, and when?*
    same trials that also meets half the chatter bound (no extra search). With several
    structures a law's tunes run poorest first and each richer tune also evaluates the poorer
    ones' tuned parameters after its search (:func:`_law_chain`), so a richer structure's
-   training objective is never worse than a poorer one's.
+   training objective is never worse than a poorer one's; likewise a law that contains another
+   (its registry entry's ``nests``: dob, smc_ctc, pbc_ctc ⊃ pd, adaptive_ctc ⊃ pbc_ctc) is
+   tuned after it and evaluates its tuned parameters, mapped (:func:`_nested_starts`), and
+   ``study.json``'s ``nesting`` lists each such pair's two objectives, a broken one flagged.
 2. **Held-out test set** (:func:`pumactl.draws.held_out_set`): ``test_size`` scenarios:
    payload 0–10 kg at a random flange offset, nominal-model mass error ±20 %, a constant,
    step, sine or noise disturbance of 0–50 % of the peak torque, a fresh sensor-noise seed.

@@ -207,3 +207,19 @@ def test_a_broken_nesting_inequality_is_flagged_not_hidden() -> None:
                                "law_objective_rad": 0.002, "nested_objective_rad": 0.001,
                                "holds": False}]
     assert table["broken"] == ["dob > pd (groups)"]
+
+
+@pytest.mark.parametrize("hardware", ["ideal", "puma"])
+def test_adaptive_ctc_stays_stable_on_a_0_2_s_move_within_1_5_times_pd_ctc(hardware) -> None:
+    """The saturating 0.2 s move with the payload: the old ``adaptive`` diverges after 46 ms
+    (ideal); the normalised, projected update keeps the overall RMS within 1.5× PD-CTC's and
+    the estimated link 6 physical."""
+    def rms(r):
+        return float(np.sqrt(np.mean((r.q_d - r.q) ** 2)))
+
+    pd = simulate("pd", "payload", hardware=hardware, duration_s=0.2, hold_s=0.5)
+    r = simulate("adaptive_ctc", "payload", hardware=hardware, duration_s=0.2, hold_s=0.5)
+    assert np.all(np.isfinite(r.q)) and rms(r) <= 1.5 * rms(pd)
+    theta6 = r.signals["theta_link6"]
+    assert np.ptp(theta6[:, 0]) > 0.1  # it adapted
+    assert min(np.min(np.linalg.eigvalsh(pseudo_inertia(t))) for t in theta6[::50]) >= -1e-12

@@ -45,7 +45,7 @@ velocities that no linear gain cancels, and by gains in N·m instead of ``M̂(q)
 plus Slotine–Li's parameter correction,
 
     τ = [pbc_ctc] + Y(q, q̇, q̇_r, q̈_r)·(â − θ₀)                                   [N·m]
-    â̇ = Proj( Γ·Yₐᵀ·s / m² ),   m² = 1 + T·γ_max·‖Yₐ‖²_F                        (adapted â)
+    â̇ = Proj( Γ·Yₐᵀ·s / m² ),   m² = 1 + T·‖Yₐ·Γ^½‖²_F                         (adapted â)
 
 ``Y`` the (6, 60) Slotine–Li regressor (:mod:`pumactl.regressor`), ``θ₀`` the nominal
 parameters (``â`` starts there), ``Yₐ`` its columns of the adapted links, ``T`` the control
@@ -54,7 +54,7 @@ The update is Slotine–Li's gradient ``Γ·Yᵀ·s``, discretised by explicit E
 practical by two standard devices:
 
 * **normalisation** ``m²``: the explicit-Euler step of a gradient is a contraction only while
-  ``T·γ·‖Y‖² < 2``; dividing by ``m²`` keeps ``T·γ·‖Yₐ‖²/m² < 1`` on any move (a fast move's
+  ``T·‖YΓ^½‖² < 2``; dividing by ``m²`` keeps ``T·‖YₐΓ^½‖²/m² < 1`` on any move (a fast move's
   large ``Y`` slows the adaptation instead of blowing it up). On slow moves ``m² ≈ 1``;
 * **projection** onto physically consistent parameters after each step: per adapted link the
   pseudo-inertia ``J(θ) = [[½tr(I)·1 − I, h], [hᵀ, m]]`` (``I`` the inertia about the link
@@ -268,7 +268,7 @@ class AdaptiveCTCLaw(PassivityCTCLaw):
         out += y @ (self.theta_hat - self._theta0)
         ya = y[:, self._idx]
         dt = model.control_period_s
-        m2 = 1.0 + dt * self._gamma_max * float(np.sum(ya * ya))
+        m2 = 1.0 + dt * float(np.sum(ya * ya, axis=0) @ self._gamma)
         step = ya.T @ self.s
         step *= self._gamma
         step *= dt / m2
