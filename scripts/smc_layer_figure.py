@@ -64,6 +64,7 @@ def main() -> None:
         ax[i].axhline(y, ls="--", c="k", label="PD-CTC (K = 0)")
         ax[i].set_ylabel(name)
     ax[1].axhline(1.0, ls=":", c="r", label="study's chatter bound (1 %)")
+    ax[1].set_yscale("log")
     ax[2].set_ylabel("control steps outside the layer [%]")
     for a in ax:
         a.set_xlabel("boundary-layer width φ [rad/s]")
