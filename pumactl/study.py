@@ -404,11 +404,14 @@ def _run_jobs(jobs: list[dict[str, Any]], n_proc: int, say: Callable[[str], None
         return (f"{label(chain[0]['controller'])}, "
                 + " then ".join(f"{j['gains']} gains ({j['trials']} trials)" for j in chain))
 
+    dependents = {c: sum(c in n for n in needs.values()) for c in studied}
+
     def ready(waiting: list[list[dict[str, Any]]]) -> list[list[dict[str, Any]]]:
-        """The chains whose contained laws are all done (longest first), with their
-        nested start points, removed from ``waiting``."""
+        """The chains whose contained laws are all done, those other laws wait for first,
+        then longest first, with their nested start points, removed from ``waiting``."""
         finished_laws = {c for c, _ in done}
-        go = [ch for ch in waiting if needs[ch[0]["controller"]] <= finished_laws]
+        go = sorted((ch for ch in waiting if needs[ch[0]["controller"]] <= finished_laws),
+                    key=lambda ch: -dependents[ch[0]["controller"]])
         for ch in go:
             waiting.remove(ch)
         return [[{**j, "nested_starts": _nested_starts(j["controller"], done)} for j in ch]
