@@ -223,3 +223,22 @@ def test_adaptive_ctc_stays_stable_on_a_0_2_s_move_within_1_5_times_pd_ctc(hardw
     theta6 = r.signals["theta_link6"]
     assert np.ptp(theta6[:, 0]) > 0.1  # it adapted
     assert min(np.min(np.linalg.eigvalsh(pseudo_inertia(t))) for t in theta6[::50]) >= -1e-12
+
+
+@pytest.mark.parametrize("law", ["smc_ctc", "pbc_ctc", "adaptive_ctc"])
+def test_the_batch_engine_gives_the_serial_rows_for_the_new_laws(law) -> None:
+    """The study's test runs go through the batch backend (per-run kernels for these laws):
+    every metric as the serial loop's, on puma hardware with the payload."""
+    import json
+
+    from pumactl.batch import run_batch
+    from pumactl.sweep import RunSpec, run_one
+
+    specs = [RunSpec(law, payload_kg=6.0, hardware="puma", duration_s=0.3, hold_s=0.1,
+                     params=params)
+             for params in ("", json.dumps(nesting_map(law, "pd", TUNED_PD), sort_keys=True))]
+    for row, ref in zip(run_batch(specs), [run_one(s) for s in specs], strict=True):
+        assert row["status"] == ref["status"] == "ok"
+        assert row["rms_error_rad"] == pytest.approx(ref["rms_error_rad"], rel=1e-9)
+        assert row["torque_chatter_nm_j1"] == pytest.approx(ref["torque_chatter_nm_j1"],
+                                                            rel=1e-9)
