@@ -242,3 +242,18 @@ def test_the_batch_engine_gives_the_serial_rows_for_the_new_laws(law) -> None:
         assert row["rms_error_rad"] == pytest.approx(ref["rms_error_rad"], rel=1e-9)
         assert row["torque_chatter_nm_j1"] == pytest.approx(ref["torque_chatter_nm_j1"],
                                                             rel=1e-9)
+
+
+def test_adaptive_ctc_with_all_links_adapts_every_link_and_keeps_each_consistent() -> None:
+    law = make_law("adaptive_ctc", links="all")
+    r = simulate(law, "payload", hardware="puma", duration_s=0.5, hold_s=0.0)
+    assert np.all(np.isfinite(r.q))
+    fresh = make_law("adaptive_ctc", links="all")
+    fresh.reset(_view())
+    theta0 = fresh.theta_hat
+    moved = [not np.array_equal(law.theta_hat[10 * j:10 * j + 10], theta0[10 * j:10 * j + 10])
+             for j in range(6)]
+    assert sum(moved) >= 5  # link 1 turns about z only: most of its parameters stay unseen
+    for j in range(6):
+        assert np.min(np.linalg.eigvalsh(pseudo_inertia(law.theta_hat[10 * j:10 * j + 10]))) \
+            >= -1e-12
