@@ -224,3 +224,20 @@ def test_simulate_json_reports_the_per_joint_resolution_and_the_speed_share(caps
     assert len(rep["metrics"]["speed_limit_fraction"]) == 6
     assert "speed_limit_fraction" in rep["overall"]
     assert set(rep["worst_joint"]) == {"saturation_fraction", "speed_limit_fraction"}
+
+
+def test_simulate_prints_the_encoder_lsb_and_the_speed_share_on_puma_only(capsys):
+    code, out, _ = run_cli(capsys, "simulate", "--hardware", "puma", "--duration", "0.6",
+                           "--hold", "0.2", "--qf", "90,90,90,0,0,0")
+    assert code == 0
+    lines = out.splitlines()
+    lsb = next(ln for ln in lines if ln.startswith("encoder LSB [deg]"))
+    printed = [float(x) for x in lsb.split()[3:]]  # 4 digits: 0.00575 0.004174 ...
+    np.testing.assert_allclose(printed, CORKE_JOINT_LSB_DEG, rtol=2e-3)
+    speed = next(ln for ln in lines if ln.startswith("over speed limit [%]"))
+    shares = [float(x) for x in speed.split()[4:]]
+    assert len(shares) == 7 and all(x > 10 for x in shares[:3]) and shares[3:6] == [0, 0, 0]
+    assert "most often over its speed limit: j" in out
+    code, out, _ = run_cli(capsys, "simulate", "--duration", "0.6", "--hold", "0.2")
+    assert code == 0
+    assert "encoder LSB" not in out and "speed limit" not in out and "saturation" not in out

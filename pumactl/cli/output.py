@@ -62,10 +62,24 @@ def metrics_table(report: dict[str, Any]) -> str:
             f"dt {report['dt_s']:g} s")
     lines = [head, f"{'':22s}" + "".join(f"{j:>11s}" for j in report["joints"])
              + f"{'overall':>11s}"]
+    hw = report.get("hardware") or {}
+    # what a profile with limits and encoders costs (nothing of it on ideal hardware)
+    if hw.get("torque_limit_nm") is not None:
+        rows.append(("saturation [%]", "saturation_fraction", 100.0))
+    if hw.get("speed_limit_rad_s") is not None and "speed_limit_fraction" in report["metrics"]:
+        rows.append(("over speed limit [%]", "speed_limit_fraction", 100.0))
     for label, key, scale in rows:
         vals = report["metrics"][key]
         lines.append(f"{label:22s}" + "".join(f"{v * scale:11.4g}" for v in vals)
                      + f"{report['overall'][key] * scale:11.4g}")
+    if hw.get("resolution_rad") is not None:
+        lines.append(f"{'encoder LSB [deg]':22s}"
+                     + "".join(f"{r * deg:11.4g}" for r in hw["resolution_rad"]))
+    worst = report.get("worst_joint") or {}
+    for key, what in (("saturation_fraction", "at a torque limit"),
+                      ("speed_limit_fraction", "over its speed limit")):
+        if worst.get(key):
+            lines.append(f"most often {what}: {worst[key]}")
     tool = report.get("tool")
     if tool:
         where = ("flange" if not any(tool["tool_m"]) else
