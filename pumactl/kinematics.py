@@ -25,11 +25,26 @@ the origins of frames 4, 5 and 6 coincide (a spherical wrist), so the flange pos
   ``vy = a3·s3 − d4·c3``, so ``a3·c3 + d4·s3 = (X² + pz² − a2² − a3² − d4²)/(2·a2)``
   (two elbow solutions, **up**/**down**) and ``q2 = atan2(−pz, X) − atan2(vy, vx)``;
 * the wrist: ``Rx(π/2)ᵀ·R03ᵀ·R = Rz(q4)·Ry(q5)·Rz(q6)``, ZYZ Euler angles (two solutions,
-  ``q5`` of either sign: the Toolbox's wrist **noflip** has ``q5 < 0`` in this model).
+  ``q5`` of either sign: the Toolbox's wrist **noflip** has ``q5 < 0`` in this model; the
+  convention and its source below).
 
 The eight branches are named as the Robotics Toolbox's ``Puma560.ikine_a`` names them
 (``l``/``r`` arm, ``u``/``d`` elbow, ``n``/``f`` wrist; ``"lun"`` or ``"left-up-noflip"``);
 the test-suite checks the names against the Toolbox's solutions for the same physical pose.
+
+**The wrist letter's convention.** The arm and elbow letters are properties of q1..q3 (where
+the wrist centre is), the same under every map of the Toolbox's standard-D-H angles onto this
+model. The wrist letter is not: ``(q4, q5, q6)`` and ``(q4 + π, −q5, q6 + π)`` put the
+flange in the same pose, so a map that only matches the flange may swap ``n`` and ``f``. The
+letters here are the Toolbox's under the map that makes the two arms coincide *link by
+link* (every body frame, also links 4 and 5, not only the flange; ``scripts/
+make_ik_reference.py``): ``q = (q1ˢ − π, q2ˢ − π, q3ˢ − π, q4ˢ − π, π − q5ˢ, −q6ˢ)``, flange
+frames related by ``diag(−1, 1, −1)``. In the Toolbox (roboticstoolbox-python 1.5.0,
+``DHRobot.ikine_a``, after Paul & Zhang, IJRR 5(2) 1986) the wrist angles are the ZYZ
+Euler angles of the wrist rotation, ``noflip`` the solution with the middle angle in
+[0, π] (``R.eul()``; ``flip``: ``R.eul(flip=True)``), then negated because the Puma's
+``links[3].alpha > 0``: ``q5ˢ ≤ 0``, so ``q5 = π − q5ˢ`` wraps to ``q5 < 0`` here. So
+``n`` is the posture the Toolbox calls noflip for the same physical arm, link by link.
 
 Numerical inverse kinematics (:func:`ikine_lm`): Levenberg–Marquardt on the 6-D pose error
 with MuJoCo's Jacobians of the nominal model, inside the joint limits.
@@ -40,6 +55,7 @@ from __future__ import annotations
 import math
 import warnings
 from dataclasses import dataclass
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -133,11 +149,30 @@ def describe_pose(pose: NDArray[np.float64]) -> str:
             f"{math.degrees(rpy[2]):.1f} deg")
 
 
-def pose_from_xyz_rpy(xyz_m: ArrayLike, rpy_rad: ArrayLike = (0.0, 0.0, 0.0)
-                      ) -> NDArray[np.float64]:
-    """A pose from a position [m] and roll, pitch, yaw [rad] (``Rz(y)·Ry(p)·Rx(r)``)."""
+def pose_from_xyz_rpy(xyz_m: ArrayLike, *angles: Any, rpy_rad: ArrayLike | None = None,
+                      rpy_deg: ArrayLike | None = None) -> NDArray[np.float64]:
+    """A pose from a position [m] and roll, pitch, yaw (``Rz(y)·Ry(p)·Rx(r)``) given by name
+    with its unit: ``rpy_rad=`` [rad] or ``rpy_deg=`` [deg] (neither: no rotation).
+
+    The angles are keyword-only: passed by position, degrees where radians were meant gave
+    another pose without a word (the CLI takes degrees, this function took radians).
+
+    Raises:
+        TypeError: angles passed by position, or both ``rpy_rad`` and ``rpy_deg``.
+        ValueError: not 3 finite numbers (naming the argument).
+    """
+    if angles:
+        raise TypeError("pose_from_xyz_rpy: pass the roll, pitch, yaw by name with their "
+                        "unit, rpy_rad=(r, p, y) [rad] or rpy_deg=(r, p, y) [deg], not by "
+                        "position")
+    if rpy_rad is not None and rpy_deg is not None:
+        raise TypeError("pose_from_xyz_rpy: give rpy_rad or rpy_deg, not both")
     p = vector("xyz_m", xyz_m, 3, scalar_ok=False)
-    rpy = vector("rpy_rad", rpy_rad, 3, scalar_ok=False)
+    if rpy_deg is not None:
+        rpy = np.radians(vector("rpy_deg", rpy_deg, 3, scalar_ok=False))
+    else:
+        rpy = vector("rpy_rad", (0.0, 0.0, 0.0) if rpy_rad is None else rpy_rad, 3,
+                     scalar_ok=False)
     out = np.eye(4)
     out[:3, :3] = Rotation.from_euler("ZYX", rpy[::-1]).as_matrix()
     out[:3, 3] = p

@@ -731,7 +731,7 @@ GRASPING_PATHS: tuple[str, ...] = ("pick-and-place",)
 
 
 def _rotation_deg(roll: float, pitch: float, yaw: float) -> NDArray[np.float64]:
-    return kin.pose_from_xyz_rpy((0.0, 0.0, 0.0), np.radians([roll, pitch, yaw]))[:3, :3]
+    return kin.pose_from_xyz_rpy((0.0, 0.0, 0.0), rpy_deg=(roll, pitch, yaw))[:3, :3]
 
 
 def parse_path(spec: str, duration_s: float, *, tool_m: ArrayLike | None = None,

@@ -35,7 +35,7 @@ def test_to_moves_the_tool_point_in_a_straight_line_from_qn(capsys):
     start, end = np.array(ref.poses)
     assert np.allclose(start, kin.fkine(pose("qn"), (0, 0, 0.1)), atol=1e-12)
     assert np.allclose(end, kin.pose_from_xyz_rpy((0.45, 0.25, 0.15),
-                                                  np.radians([180, 0, 30])), atol=1e-12)
+                                                  rpy_deg=(180, 0, 30)), atol=1e-12)
     assert rep["tool"]["tool_m"] == pytest.approx([0, 0, 0.1])
     assert np.allclose(kin.fkine(ref.q_end, (0, 0, 0.1)), end, atol=1e-9)
 

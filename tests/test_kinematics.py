@@ -59,6 +59,41 @@ def test_branches_are_named_as_the_toolbox_names_them():
             assert np.abs(diff).max() < 1e-9, (name, diff)
 
 
+def test_the_wrist_letter_convention_is_the_documented_one():
+    """docs/tool-space.md ("Which wrist is noflip"): on the Toolbox's own solutions, mapped link
+    by link, noflip is q5 < 0 here and flip q5 > 0; the wrist's symmetry (q4 + π, −q5,
+    q6 + π) keeps the flange pose and swaps the letter, which is why the letter needs the
+    link-by-link map (the arm and elbow letters stay)."""
+    ref = json.loads((DATA / "ik_branches_reference.json").read_text())
+    for case in ref["cases"]:
+        for name, q in case["branches"].items():
+            assert (q[4] < 0) == (name[2] == "n"), (name, q[4])
+    rng = np.random.default_rng(3)
+    for _ in range(10):
+        q = _random_q(rng)
+        twin = q + np.array([0, 0, 0, np.pi, 0, np.pi])
+        twin[4] = -q[4]
+        assert np.abs(kin.fkine(twin) - kin.fkine(q)).max() < 1e-12
+        a, b = kin.branch_of(q), kin.branch_of(kin._wrap(twin))
+        assert a[:2] == b[:2] and {a[2], b[2]} == {"n", "f"}
+    doc = " ".join((DATA.parent.parent / "docs" / "tool-space.md").read_text().split())
+    assert "noflip is `q5 < 0` here, flip `q5 > 0`" in doc
+    assert "`q = (q1ˢ − π, q2ˢ − π, q3ˢ − π, q4ˢ − π, π − q5ˢ, −q6ˢ)`" in doc
+
+
+def test_pose_from_xyz_rpy_takes_its_angles_by_name_with_their_unit():
+    deg = kin.pose_from_xyz_rpy((0.1, 0.2, 0.3), rpy_deg=(180, 0, 30))
+    rad = kin.pose_from_xyz_rpy((0.1, 0.2, 0.3), rpy_rad=np.radians([180, 0, 30]))
+    assert np.array_equal(deg, rad)
+    assert np.array_equal(kin.pose_from_xyz_rpy((0.1, 0.2, 0.3))[:3, :3], np.eye(3))
+    with pytest.raises(TypeError, match="by name with their unit, rpy_rad=.*rpy_deg="):
+        kin.pose_from_xyz_rpy((0.1, 0.2, 0.3), (180, 0, 30))  # degrees would have been radians
+    with pytest.raises(TypeError, match="not both"):
+        kin.pose_from_xyz_rpy((0, 0, 0), rpy_rad=(0, 0, 0), rpy_deg=(0, 0, 0))
+    with pytest.raises(ValueError, match="rpy_deg must be"):
+        kin.pose_from_xyz_rpy((0, 0, 0), rpy_deg=(1, 2))
+
+
 @pytest.mark.parametrize("tool", [None, TOOL])
 def test_every_branch_reaches_the_target_to_1e9(tool):
     """Random reachable poses: all eight branches found, pairwise distinct, and forward
@@ -113,7 +148,7 @@ def test_joint6_is_moved_by_whole_turns_into_its_range():
     ((0.0, 0.0, 1.2), "out of reach"),
 ])
 def test_unreachable_poses_are_refused_by_name(xyz, why):
-    target = kin.pose_from_xyz_rpy(xyz, (math.pi, 0.0, 0.0))
+    target = kin.pose_from_xyz_rpy(xyz, rpy_rad=(math.pi, 0.0, 0.0))
     with pytest.raises(kin.IKError, match="out of reach") as info:
         kin.ikine_a(target)
     assert why in str(info.value)
@@ -176,12 +211,12 @@ def test_rpy_is_rz_ry_rx():
     rx = np.array([[1, 0, 0], [0, math.cos(r), -math.sin(r)], [0, math.sin(r), math.cos(r)]])
     ry = np.array([[math.cos(p), 0, math.sin(p)], [0, 1, 0], [-math.sin(p), 0, math.cos(p)]])
     rz = np.array([[math.cos(y), -math.sin(y), 0], [math.sin(y), math.cos(y), 0], [0, 0, 1]])
-    t = kin.pose_from_xyz_rpy((0.1, 0.2, 0.3), (r, p, y))
+    t = kin.pose_from_xyz_rpy((0.1, 0.2, 0.3), rpy_rad=(r, p, y))
     assert np.allclose(t[:3, :3], rz @ ry @ rx, atol=1e-15)
     xyz, rpy = kin.xyz_rpy(t)
     assert np.allclose(xyz, [0.1, 0.2, 0.3]) and np.allclose(rpy, [r, p, y], atol=1e-12)
     with pytest.raises(ValueError, match="rpy_rad must be"):
-        kin.pose_from_xyz_rpy((0, 0, 0), (1, 2))
+        kin.pose_from_xyz_rpy((0, 0, 0), rpy_rad=(1, 2))
     with pytest.raises(ValueError, match="rigid transform"):
         kin.ikine_a(np.diag([1.0, 1.0, 2.0, 1.0]))
 

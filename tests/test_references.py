@@ -82,8 +82,8 @@ def test_multi_segment_refuses_bad_input_by_name():
 
 
 def _line() -> refs.CartesianPolyline:
-    a = kin.pose_from_xyz_rpy((0.45, 0.05, 0.05), DOWN)
-    b = kin.pose_from_xyz_rpy((0.6, 0.3, 0.2), (math.pi - 0.3, 0.2, 0.4))
+    a = kin.pose_from_xyz_rpy((0.45, 0.05, 0.05), rpy_rad=DOWN)
+    b = kin.pose_from_xyz_rpy((0.6, 0.3, 0.2), rpy_rad=(math.pi - 0.3, 0.2, 0.4))
     return refs.CartesianPolyline(poses=[a, b], durations_s=[2.0], tool_m=(0, 0, 0.05))
 
 
@@ -131,7 +131,7 @@ def test_circle_closed_in_its_plane_at_the_quintic_speed():
 def test_square_is_a_closed_polyline():
     corners = [(0.4, 0.05, 0.0), (0.6, 0.05, 0.0), (0.6, 0.25, 0.0), (0.4, 0.25, 0.0),
                (0.4, 0.05, 0.0)]
-    sq = refs.CartesianPolyline(poses=[kin.pose_from_xyz_rpy(p, DOWN) for p in corners],
+    sq = refs.CartesianPolyline(poses=[kin.pose_from_xyz_rpy(p, rpy_rad=DOWN) for p in corners],
                                 durations_s=[1.0] * 4, label="square")
     q, qd, _ = sq.sample(np.array([0.0, 1.0, 2.0, 3.0, 4.0]))
     assert np.allclose(kin.fkine(q)[:, :3, 3], corners, atol=1e-9)

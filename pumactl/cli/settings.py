@@ -244,7 +244,7 @@ def _reference(args: argparse.Namespace, kw: dict[str, Any]) -> dict[str, Any]:
             start = np.array(POSES["qn"] if q0 is None else q0)
             rpy = (np.radians(to[3:]) if len(to) == 6
                    else kinematics.xyz_rpy(kinematics.fkine(start, tool))[1])
-            target = kinematics.pose_from_xyz_rpy(np.array(to[:3]) * 1e-3, rpy)
+            target = kinematics.pose_from_xyz_rpy(np.array(to[:3]) * 1e-3, rpy_rad=rpy)
             ref = references.line_to(start, target, kw["duration_s"], tool_m=tool,
                                      branch=branch)
         elif path is not None:
