@@ -204,3 +204,48 @@ def test_replay_in_headless_chromium_draws_the_recorded_poses(page, browser, run
     shot = ARTIFACTS / "replay.png"
     assert browser.find_element("id", "replay").screenshot(str(shot))
     assert shot.stat().st_size > 30_000
+
+
+@pytest.fixture(scope="module")
+def anchored_page(tmp_path_factory, runs) -> Path:
+    """A report whose replay section comes after a tall figure (as in reproduce's page):
+    the browser's first jump to ``#replay-in-3d`` happens before the figure has its size."""
+    from PIL import Image
+
+    out = tmp_path_factory.mktemp("anchor")
+    Image.new("RGB", (1200, 2400), (250, 250, 250)).save(out / "tall.png")
+    replay.write_replay(out, runs, fps=FPS)
+    return report_html.write_report(out, "anchor", [
+        report_html.Section("Figure", report_html.figure("tall.png", "a tall figure", wide=True)),
+        report_html.Section("Replay in 3D", replay.replay_html("the replay"))], info={})
+
+
+def test_a_link_to_the_replay_section_opens_it_with_the_scene_drawn(anchored_page,
+                                                                    browser) -> None:
+    from PIL import Image
+
+    browser.get(anchored_page.as_uri() + "#replay-in-3d")
+    assert wait_for(browser, "return window.pumactlReplay && window.pumactlReplay.ready && "
+                             "window.pumactlReplay.anchored && document.readyState === "
+                             "'complete'"), browser.get_log("browser")
+    wait_for(browser, "return document.querySelector('img').complete")
+    top = browser.execute_script(
+        "return document.getElementById('replay-in-3d').getBoundingClientRect().top")
+    assert browser.execute_script("return window.scrollY") > 1500  # past the tall figure
+    assert abs(top) <= 2, top  # the section starts at the top of the view
+    # what the reader sees (the viewport, not the canvas buffer) shows the scene drawn
+    shot = np.asarray(Image.open(io.BytesIO(browser.get_screenshot_as_png())).convert("RGB"))
+    rect = browser.execute_script("const r = document.getElementById('replay-canvas')"
+                                  ".getBoundingClientRect(); return [r.left, r.top, r.right, "
+                                  "r.bottom, window.devicePixelRatio]")
+    x0, y0, x1, y1, dpr = rect
+    view = shot[int(max(y0, 0) * dpr):int(min(y1, shot.shape[0] / dpr) * dpr),
+                int(x0 * dpr):int(x1 * dpr)].astype(np.int16)
+    assert view.shape[0] > 200 and view.shape[1] > 600
+    assert view.std() > 15 and len(np.unique(view[::3, ::3].reshape(-1, 3) // 8, axis=0)) > 50
+    # a reader who scrolls away is left where they scrolled
+    browser.execute_script("window.dispatchEvent(new WheelEvent('wheel')); window.scrollTo(0, 0);"
+                           "document.querySelector('img').dispatchEvent(new Event('load'))")
+    assert browser.execute_script("return window.scrollY") == 0
+    errors = [e for e in browser.get_log("browser") if e.get("level") == "SEVERE"]
+    assert not errors, errors

@@ -389,7 +389,7 @@
   function vec(v) { return [v.x, v.y, v.z]; }
   function wxyz(q) { return [q.w, q.x, q.y, q.z]; }
   var hook = {
-    ready: false, frame: 0, time_s: 0, nFrames: nFrames, fps: fps,
+    ready: false, anchored: false, frame: 0, time_s: 0, nFrames: nFrames, fps: fps,
     setFrame: function (k) { setPlaying(false); setFrame(k); return hook.time_s; },
     setLayout: function (name) { layoutSelect.value = name; layout = name; applyLayout(); },
     setScenario: function (name) { setScenario(name); },
@@ -406,5 +406,33 @@
   resize();
   applyLayout();
   setFrame(0);
+  keepAnchor();
   hook.ready = true;
+
+  // A link to the replay's section (index.html#replay-in-3d) must land on it with the scene
+  // drawn: the browser jumps to the anchor while the page is still being laid out (the
+  // canvas, the readout table, figures and videos get their sizes later), so jump again
+  // once each has its size and after the first frame is drawn, until the reader scrolls.
+  function keepAnchor() {
+    var id = "";
+    try { id = decodeURIComponent(window.location.hash.slice(1)); } catch (e) { return; }
+    var target = id ? document.getElementById(id) : null;
+    if (!target || !target.contains(root)) { return; }
+    var left = false;
+    ["wheel", "keydown", "mousedown", "touchstart"].forEach(function (name) {
+      window.addEventListener(name, function () { left = true; }, { passive: true });
+    });
+    function jump() {
+      if (left) { return; }
+      target.scrollIntoView({ block: "start" });
+      hook.anchored = true;
+      draw();
+    }
+    jump();
+    window.requestAnimationFrame(jump);
+    window.addEventListener("load", jump);
+    Array.prototype.forEach.call(document.querySelectorAll("img, video"), function (el) {
+      el.addEventListener(el.tagName === "VIDEO" ? "loadedmetadata" : "load", jump);
+    });
+  }
 }());
