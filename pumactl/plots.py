@@ -331,12 +331,32 @@ def _error_unit(max_abs_deg: float) -> tuple[float, str]:
     return 10.0 ** (-exp), f"10{str(exp).translate(_SUPERSCRIPT)} deg"
 
 
+def _held_s(result: Any) -> tuple[float, float] | None:
+    """``(t_grasp, t_release)`` [s] of a run that held its payload for part of the run (its
+    report's ``payload_held``), else ``None``."""
+    held = (getattr(result, "extra", None) or {}).get("payload_held")
+    if not isinstance(held, Mapping):
+        return None
+    return float(held["from_s"]), float(held["to_s"])
+
+
+GRASP_STYLE = {"color": "#b8860b", "linewidth": 1.3}
+"""The grasp and release lines (the payload's gold, darker): solid at the grasp, dashed at
+the release."""
+
+
 def _mark_events(ax: Any, result: Any, label: bool) -> list[Any]:
-    """Thin vertical lines at the end of the move and at a step disturbance, if any.
+    """Thin vertical lines at the end of the move, at a step disturbance and at the grasp
+    and the release of a held payload, if any.
 
     Returns the lines drawn (labelled if ``label``).
     """
     lines = []
+    held = _held_s(result)
+    if held is not None:
+        for name, ts, style in (("grasp", held[0], "-"), ("release", held[1], "--")):
+            lines.append(ax.axvline(ts, linestyle=style, **GRASP_STYLE,
+                                    label=f"{name} (t = {ts:.3g} s)" if label else None))
     duration = getattr(result, "duration_s", None)
     t_end = float(np.asarray(result.time_s)[-1])
     if duration is not None and 0 < float(duration) < t_end - 1e-9:
@@ -542,7 +562,8 @@ def plot_tracking_and_error_overview(result: Any, path: str | Path, *,
 
     The figure ``pumactl simulate --out`` writes. Joint colours are shared by both panels
     (one legend above); the references are dashed black; the end of the move (and a step
-    disturbance) are marked and named in the error panel.
+    disturbance, and a held payload's grasp and release) are marked and named in the error
+    panel.
 
     Args:
         result: a :class:`~pumactl.simulate.SimResult`.
@@ -594,7 +615,9 @@ def plot_tool_path(result: Any, path: str | Path, *, tool_m: ArrayLike | None = 
     orientation [deg] errors at the tool along time (bottom right).
 
     The figure ``pumactl simulate --out`` writes as ``tool_path.png`` (every run: the flange
-    moves in tool space whatever the reference).
+    moves in tool space whatever the reference). A run that held its payload for part of the
+    run (pick-and-place) has the grasp and the release marked: lines in the error panel,
+    points on the reference path.
 
     Args:
         result: a :class:`~pumactl.simulate.SimResult`.
@@ -629,6 +652,13 @@ def plot_tool_path(result: Any, path: str | Path, *, tool_m: ArrayLike | None = 
         ax3.plot(*ref.T, **REFERENCE_STYLE, label="reference")
         ax3.plot(*tip.T, color=JOINT_COLORS[0], linewidth=1.6, label="tool")
         ax3.scatter(*ref[0], color="0.2", s=18, label="start")
+        held = _held_s(result)
+        marks = [] if held is None else [
+            (name, int(np.argmin(np.abs(t - ts))), m)
+            for name, ts, m in (("grasp", held[0], "o"), ("release", held[1], "s"))]
+        for name, k, m in marks:
+            ax3.scatter(*ref[k], color=GRASP_STYLE["color"], marker=m, s=30,
+                        label=f"{name} (t = {t[k]:.3g} s)")
         both = np.vstack([ref, tip])
         mid = (both.max(axis=0) + both.min(axis=0)) / 2
         half = max(float(np.max(np.ptp(both, axis=0))) / 2, 1.0)
@@ -643,6 +673,9 @@ def plot_tool_path(result: Any, path: str | Path, *, tool_m: ArrayLike | None = 
         ax_p = fig.add_subplot(grid[0, 1])
         ax_p.plot(ref[:, a], ref[:, b], **REFERENCE_STYLE)
         ax_p.plot(tip[:, a], tip[:, b], color=JOINT_COLORS[0], linewidth=1.6)
+        for _, k, m in marks:
+            ax_p.scatter(ref[k, a], ref[k, b], color=GRASP_STYLE["color"], marker=m, s=30,
+                         zorder=4)
         ax_p.set_xlabel(f"{names[a]} [mm]")
         ax_p.set_ylabel(f"{names[b]} [mm]")
         ax_p.set_aspect("equal", adjustable="datalim")
@@ -657,6 +690,8 @@ def plot_tool_path(result: Any, path: str | Path, *, tool_m: ArrayLike | None = 
         ax_o.plot(t, ori_deg, color=JOINT_COLORS[3],
                   label=f"orientation (RMS {np.sqrt(np.mean(ori_deg**2)):.3g}°)")
         ax_o.set_ylabel("orientation error [deg]")
+        if held is not None:
+            _mark_events(ax_e, result, label=True)
         lines = ax_e.get_legend_handles_labels()
         more = ax_o.get_legend_handles_labels()
         ax_e.legend(lines[0] + more[0], lines[1] + more[1], loc="best")

@@ -44,6 +44,7 @@ import math
 import os
 import shutil
 import subprocess
+import sys
 import time
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
@@ -93,6 +94,7 @@ __all__ = [
     "VideoJob",
     "render_comparison_video",
     "render_frames",
+    "render_result_video",
     "render_run_video",
     "start_comparison_video",
     "write_video",
@@ -269,18 +271,45 @@ def _atomic_output(target: Path, overwrite: bool) -> Iterator[Path]:
         tmp.unlink(missing_ok=True)
 
 
+PROGRESS_LOG_EVERY_S: float = 5.0
+"""With ``progress=True`` and stderr not a terminal (a log, CI, a pipe): a progress line on
+stderr at most this often [s], and one when the frames are done."""
+
+
+def _log_lines(total: int | None, desc: str
+               ) -> tuple[Callable[[int], None], Callable[[], None]]:
+    """(step, close) writing ``desc: done/total frames (p %), t s`` lines to stderr every
+    :data:`PROGRESS_LOG_EVERY_S` and at the last frame."""
+    start = time.monotonic()
+    state = {"next": start + PROGRESS_LOG_EVERY_S, "last": -1}
+
+    def step(done: int) -> None:
+        now = time.monotonic()
+        if now >= state["next"] or (total and done >= total and state["last"] != done):
+            state["last"] = done
+            of = f"/{total}" if total else ""
+            pct = f" ({100 * done / total:.0f} %)" if total else ""
+            print(f"{desc}: {done}{of} frames{pct}, {now - start:.0f} s", file=sys.stderr,
+                  flush=True)
+            state["next"] = now + PROGRESS_LOG_EVERY_S
+
+    return step, (lambda: None)
+
+
 def _progress(progress: ProgressArg, total: int | None, desc: str
               ) -> tuple[Callable[[int], None], Callable[[], None]]:
-    """(step(done), close()) for a progress spec: None/False, True (tqdm) or a callback.
+    """(step(done), close()) for a progress spec: None/False, True (a tqdm bar on a
+    terminal, else a log line every :data:`PROGRESS_LOG_EVERY_S`) or a callback.
 
     A callback gets ``(done, total)``, with ``total = 0`` when the frame count is unknown.
     """
     if progress is None or progress is False:
         return (lambda done: None), (lambda: None)
     if progress is True:
+        if not (hasattr(sys.stderr, "isatty") and sys.stderr.isatty()):
+            return _log_lines(total, desc)
         from tqdm import tqdm
-        # disable=None: no bar when stderr is not a terminal (logs, CI)
-        bar = tqdm(total=total, unit="frame", desc=desc, leave=False, disable=None)
+        bar = tqdm(total=total, unit="frame", desc=desc, leave=False)
         return (lambda done: bar.update(done - bar.n)), bar.close
     if callable(progress):
         return (lambda done: progress(done, total or 0)), (lambda: None)
@@ -486,7 +515,12 @@ class _Offscreen:
         cam.elevation = elevation
 
     def render(self, data: mujoco.MjData, ghost: mujoco.MjData | None,
-               ghost_rgba: Sequence[float]) -> NDArray[np.uint8]:
+               ghost_rgba: Sequence[float],
+               payload_at: Mapping[int, tuple[NDArray[np.float64], NDArray[np.float64]]]
+               | None = None) -> NDArray[np.uint8]:
+        """The picture of ``data`` (and the translucent ``ghost``). ``payload_at``: the
+        payload is not held now: each payload geom id → its (pos [m], 3×3 mat) in the
+        world, where it lies (the ghost then draws none)."""
         scene = self.scene
         mujoco.mjv_updateScene(self.model, data, self.option, self.perturb, self.camera,
                                mujoco.mjtCatBit.mjCAT_ALL, scene)
@@ -496,12 +530,21 @@ class _Offscreen:
                 if geom.objtype == mujoco.mjtObj.mjOBJ_GEOM and geom.objid in \
                         self.payload_geoms:
                     geom.rgba[:] = PAYLOAD_RGBA
+                    if payload_at is not None:
+                        pos, mat = payload_at[int(geom.objid)]
+                        geom.pos[:] = pos
+                        geom.mat[:] = mat.reshape(3, 3)
         if ghost is not None:
             first = scene.ngeom
             mujoco.mjv_addGeoms(self.model, ghost, self.option, self.perturb,
                                 mujoco.mjtCatBit.mjCAT_DYNAMIC, scene)
             for i in range(first, scene.ngeom):
                 geom = scene.geoms[i]
+                if payload_at is not None and geom.objtype == mujoco.mjtObj.mjOBJ_GEOM \
+                        and geom.objid in self.payload_geoms:
+                    geom.rgba[:] = (0.0, 0.0, 0.0, 0.0)  # the ghost holds no payload now
+                    geom.transparent = 1
+                    continue
                 geom.rgba[:] = ghost_rgba
                 geom.size[:] = np.asarray(geom.size) * GHOST_SCALE
                 geom.matid = -1
@@ -899,7 +942,8 @@ class _Painter:
 
 
 def _overlay_rows(overlay: Overlay, t: float, q: NDArray[np.float64],
-                  q_ref: NDArray[np.float64] | None, ghost: bool, payload: bool
+                  q_ref: NDArray[np.float64] | None, ghost: bool, payload: bool,
+                  held_s: tuple[float, float] | None = None
                   ) -> list[tuple[list[_Span], list[_Span]]]:
     text = _Painter.TEXT_RGB
     title = "  ·  ".join(s for s in (overlay.controller, overlay.scenario) if s)
@@ -919,20 +963,54 @@ def _overlay_rows(overlay: Overlay, t: float, q: NDArray[np.float64],
             bottom_right.append(("■ reference", rgb, False))  # type: ignore[arg-type]
         if payload:
             rgb = tuple(int(round(255 * c)) for c in PAYLOAD_RGBA[:3])
-            bottom_right.append(("■ payload", rgb, False))  # type: ignore[arg-type]
+            name = "■ payload" if held_s is None else \
+                f"■ payload, held {held_s[0]:.2f}–{held_s[1]:.2f} s"
+            bottom_right.append((name, rgb, False))  # type: ignore[arg-type]
     return [(top_left, top_right), (bottom_left, bottom_right)]
 
 
 def _band_px(overlay: Overlay | None, width: int, height: int, *, ghost: bool,
-             payload: bool, has_ref: bool) -> int:
+             payload: bool, has_ref: bool, held_s: tuple[float, float] | None = None) -> int:
     """Height [px] of the band ``overlay`` needs in a ``width``-px panel: its lines laid out
     with a sample of its rows (their numbers have fixed widths), 0 without an overlay."""
     if overlay is None:
         return 0
     painter = _Painter(width, height)
     sample = _overlay_rows(overlay, 0.0, np.zeros(6), np.zeros(6) if has_ref else None,
-                           ghost, payload)
+                           ghost, payload, held_s)
     return painter.band_for(len(painter.lines(sample)))
+
+
+def _held(held_s: Any) -> tuple[float, float] | None:
+    """``(t_grasp, t_release)`` [s] of a payload held for part of the run, or ``None``."""
+    if held_s is None:
+        return None
+    try:
+        t0, t1 = (float(x) for x in held_s)
+    except (TypeError, ValueError):
+        raise ValueError(f"held_s must be (t_grasp, t_release) [s], got "
+                         f"{short_repr(held_s)}") from None
+    if not (math.isfinite(t0) and math.isfinite(t1) and t0 <= t1):
+        raise ValueError(f"held_s must be two finite times t_grasp <= t_release [s], got "
+                         f"{short_repr(held_s)}")
+    return t0, t1
+
+
+def _lying_payload(model: mujoco.MjModel, qadr: NDArray[np.intp], time_s: NDArray[np.float64],
+                   q: NDArray[np.float64], held_s: tuple[float, float] | None
+                   ) -> tuple[dict, dict] | None:
+    """The payload geoms' world poses (pos [m], 3×3 mat as 9 numbers) at the grasp and at
+    the release: where the payload lies before and after it is held."""
+    geoms = payload_geoms(model)
+    if held_s is None or not geoms:
+        return None
+    data = mujoco.MjData(model)
+    out = []
+    for t in held_s:
+        data.qpos[qadr] = resample(time_s, q, np.array([min(max(t, time_s[0]), time_s[-1])]))[0]
+        mujoco.mj_kinematics(model, data)
+        out.append({g: (data.geom_xpos[g].copy(), data.geom_xmat[g].copy()) for g in geoms})
+    return out[0], out[1]
 
 
 # --------------------------------------------------------------------------- panels
@@ -994,7 +1072,8 @@ class _Panel:
                  overlay: Overlay | None, ghost: bool, ghost_rgba: Sequence[float],
                  shadows: bool, framing: bool = True, inset: str | None = None,
                  fits: tuple[Framing | None, Framing | None] | None = None,
-                 antialias: bool = True, band: int | None = None) -> None:
+                 antialias: bool = True, band: int | None = None,
+                 held_s: tuple[float, float] | None = None) -> None:
         self.model = model
         self.qadr = np.array([model.jnt_qposadr[model.joint(n).id] for n in params.JOINT_NAMES])
         self.times = times
@@ -1003,9 +1082,12 @@ class _Panel:
         self.inset_name = inset
         self.has_payload = bool(payload_geoms(model))
         self.ghost_on = bool(ghost and q_ref is not None)
+        self.held_s = _held(held_s) if self.has_payload else None
+        self._lying = _lying_payload(model, self.qadr, time_s, q, self.held_s)
         if band is None:
             band = _band_px(overlay, width, height, ghost=self.ghost_on,
-                            payload=self.has_payload, has_ref=self.q_ref is not None)
+                            payload=self.has_payload, has_ref=self.q_ref is not None,
+                            held_s=self.held_s)
         self.layout = _layout(width, height, overlay is not None, inset, band)
         if fits is None:
             fits = self.fit(camera, framing, width, height)
@@ -1053,11 +1135,12 @@ class _Panel:
         if self.framing is not None:
             f = self.framing
             self.view.aim(f.lookat(k), f.distance_m, f.azimuth_deg, f.elevation_deg)
-        img = self.view.render(self.data, self.ghost, self.ghost_rgba)
+        lying = self.payload_at(float(self.times[k]))
+        img = self.view.render(self.data, self.ghost, self.ghost_rgba, lying)
         if self.inset_view is not None and self.inset_framing is not None:
             f = self.inset_framing
             self.inset_view.aim(f.lookat(k), f.distance_m, f.azimuth_deg, f.elevation_deg)
-            close = self.inset_view.render(self.data, self.ghost, self.ghost_rgba)
+            close = self.inset_view.render(self.data, self.ghost, self.ghost_rgba, lying)
             x0, y0, x1, y1 = self.layout.inset  # type: ignore[misc]
             close[:2], close[-2:], close[:, :2], close[:, -2:] = 235, 235, 235, 235
             img[y0:y1, x0:x1] = close
@@ -1067,8 +1150,21 @@ class _Panel:
             q_ref = None if self.q_ref is None else self.q_ref[k]
             self.painter.draw(img, _overlay_rows(self.overlay, float(self.times[k]),
                                                  self.q[k], q_ref, self.ghost is not None,
-                                                 self.has_payload), self.layout.band)
+                                                 self.has_payload, self.held_s),
+                              self.layout.band)
         return img
+
+    def payload_at(self, t: float
+                   ) -> dict[int, tuple[NDArray[np.float64], NDArray[np.float64]]] | None:
+        """Where the payload lies at ``t`` [s] when it is not held (``None``: held, or held
+        all run long): before the grasp where it was picked up, from the release on where
+        it was put down."""
+        if self._lying is None or self.held_s is None:
+            return None
+        t0, t1 = self.held_s
+        if t < t0:
+            return self._lying[0]
+        return self._lying[1] if t >= t1 else None
 
     def close(self) -> None:
         self.view.close()
@@ -1161,6 +1257,7 @@ def render_frames(
     inset: str | None = None,
     antialias: bool = True,
     progress: ProgressArg = None,
+    held_s: tuple[float, float] | None = None,
 ) -> NDArray[np.uint8]:
     """Render a logged run at the video's frame rate (see the frame-count rule above).
 
@@ -1189,6 +1286,10 @@ def render_frames(
         antialias: multisample as the model says (``vis.quality.offsamples``, 4 in
             scene.xml); ``False`` renders without, about twice as fast in software OpenGL.
         progress: ``True`` for a tqdm bar, or ``callback(done, total)``; off by default.
+        held_s: ``(t_grasp, t_release)`` [s] of a payload held for part of the run (a
+            SimResult's ``extra["payload_held"]``): the payload rides on the flange from the
+            grasp to the release, lies where it was picked up before and where it was put
+            down after, and the legend says when it was held; ``None``: held all run long.
 
     Returns:
         (n_frames, height, width, 3) ``uint8`` RGB frames.
@@ -1205,7 +1306,8 @@ def render_frames(
     step, close = _progress(progress, times.size, "render")
     panel = _Panel(model, t, qa, qr, times, width=width, height=height, camera=camera,
                    overlay=overlay, ghost=bool(ghost), ghost_rgba=rgba, shadows=shadows,
-                   framing=bool(framing), inset=inset, antialias=bool(antialias))
+                   framing=bool(framing), inset=inset, antialias=bool(antialias),
+                   held_s=_held(held_s))
     try:
         out = np.empty((times.size, height, width, 3), dtype=np.uint8)
         for k, img in enumerate(_iterate([panel], 1, width, height, step)):
@@ -1244,6 +1346,7 @@ def render_run_video(
     overwrite: bool = False,
     progress: ProgressArg = None,
     tool_m: ArrayLike | None = None,
+    held_s: tuple[float, float] | None = None,
     **changes: Any,
 ) -> Path:
     """Render one run straight to a video file (frames are streamed, not kept in memory).
@@ -1260,6 +1363,7 @@ def render_run_video(
             ``options``.
         tool_m: the tool point of the overlay's tool error, in the flange frame [m] (default
             the flange).
+        held_s: when a payload is held, as in :func:`render_frames`.
 
     Returns:
         The path written.
@@ -1271,12 +1375,24 @@ def render_run_video(
     """
     return render_comparison_video(
         path, [{"label": controller, "scenario": scenario, "time_s": time_s, "q": q,
-                "q_ref": q_ref, "model": model, "payload": payload, "tool_m": tool_m}],
+                "q_ref": q_ref, "model": model, "payload": payload, "tool_m": tool_m,
+                "held_s": held_s}],
         _video_options(options, changes, "render_run_video"), overwrite=overwrite,
         progress=progress)
 
 
-_RUN_KEYS = ("label", "scenario", "time_s", "q", "q_ref", "model", "payload", "tool_m")
+def render_result_video(path: str | os.PathLike[str], result: Any,
+                        options: VideoOptions | None = None, *, overwrite: bool = False,
+                        progress: ProgressArg = None, **changes: Any) -> Path:
+    """:func:`render_run_video` of a :class:`pumactl.simulate.SimResult`: its labels, its
+    reference as the ghost, its tool point, its scenario's payload and, on a path that
+    grasps, the times the payload was held (``extra["payload_held"]``)."""
+    return render_comparison_video(path, [result], _video_options(
+        options, changes, "render_result_video"), overwrite=overwrite, progress=progress)
+
+
+_RUN_KEYS = ("label", "scenario", "time_s", "q", "q_ref", "model", "payload", "tool_m",
+             "held_s")
 
 
 def _run_field(run: Any, key: str) -> Any:
@@ -1293,6 +1409,9 @@ def _run_field(run: Any, key: str) -> Any:
         return label(name) if isinstance(name, str) else name
     if key == "scenario" and hasattr(run, "scenario_name"):
         return run.scenario_name
+    if key == "held_s" and not hasattr(run, "held_s"):  # a SimResult's payload_held
+        held = (getattr(run, "extra", None) or {}).get("payload_held")
+        return None if not isinstance(held, Mapping) else (held["from_s"], held["to_s"])
     if key == "payload" and not hasattr(run, "payload"):
         scen = getattr(run, "scenario", None)
         desc = scen.get("payload") if isinstance(scen, Mapping) else None
@@ -1393,6 +1512,10 @@ def start_comparison_video(
         except ValueError as exc:
             raise ValueError(f"runs[{i}]: {exc}") from None
         f["model"] = _model_for(f["model"], f["payload"])
+        try:
+            f["held_s"] = _held(f["held_s"])
+        except ValueError as exc:
+            raise ValueError(f"runs[{i}]: {exc}") from None
         fields.append(f)
     t0 = fields[0]["time_s"]
     for i, f in enumerate(fields[1:], start=1):
@@ -1435,7 +1558,8 @@ def _spec_band(spec: dict[str, Any]) -> int:
     return max(_band_px(_field_overlay(spec, f), spec["width"], spec["height"],
                         ghost=bool(spec["ghost"] and f["q_ref"] is not None),
                         payload=bool(payload_geoms(f["model"])),
-                        has_ref=f["q_ref"] is not None) for f in spec["fields"])
+                        has_ref=f["q_ref"] is not None, held_s=_held(f["held_s"]))
+               for f in spec["fields"])
 
 
 def _build_panels(spec: dict[str, Any]) -> list[_Panel]:
@@ -1449,7 +1573,8 @@ def _build_panels(spec: dict[str, Any]) -> list[_Panel]:
                                  camera=spec["camera"], overlay=ov, ghost=spec["ghost"],
                                  ghost_rgba=spec["rgba"], shadows=spec["shadows"],
                                  inset=spec["inset"], fits=fits,
-                                 antialias=spec["antialias"], band=band))
+                                 antialias=spec["antialias"], band=band,
+                                 held_s=f["held_s"]))
     except BaseException:
         for panel in panels:
             panel.close()

@@ -83,7 +83,7 @@ def reproduce(
     controller_params: Mapping[str, Mapping[str, Any]] | None = None,
     extra: Sequence[str] = (),
     video: bool = True,
-    video_size: tuple[int, int] = (640, 480),
+    video_size: tuple[int, int] = (480, 640),
     overwrite: bool = False,
     progress: Callable[[str], None] | None = None,
     command: Sequence[str] | None = None,
@@ -101,7 +101,10 @@ def reproduce(
         controller_params: per controller (``pd``, ``pid``, ``flc``), parameters replacing the
             defaults (e.g. from ``pumactl tune``); default none.
         video: also render the side-by-side comparison video (the slowest part).
-        video_size: (width, height) of each video panel [px], even numbers.
+        video_size: (width, height) of each video panel [px], even numbers. Default 480 ×
+            640, portrait: the arm's motion is taller than wide, so in a 640 × 480 panel it
+            filled the height and a third of the width; the same pixels in portrait draw it
+            about a third larger.
         overwrite: replace existing output files.
         progress: called with a short message before each stage.
         command: the command line for the provenance of ``index.html`` (default

@@ -115,7 +115,8 @@ def test_overlay_is_a_band_across_the_top_and_touches_nothing_below_it(model, lo
     kw = {"q_ref": log["q_ref"], "fps": 10, "width": W, "height": H, "framing": False}
     plain = render.render_frames(*args, **kw)
     text = render.render_frames(*args, overlay=render.Overlay("PD-CTC", "nominal"), **kw)
-    band = render._Painter(W, H).band_px
+    band = render._band_px(render.Overlay("PD-CTC", "nominal"), W, H, ghost=True,
+                           payload=False, has_ref=True)
     assert 0 < band < H // 3 + 1
     corner = np.abs(text[:, :band, :60].astype(int) - plain[:, :band, :60].astype(int))
     below = np.abs(text[:, band:].astype(int) - plain[:, band:].astype(int))

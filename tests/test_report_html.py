@@ -152,7 +152,7 @@ def test_report_in_headless_chromium_loads_every_image_and_plays_the_video(repor
                                "return [v.readyState, v.networkState, v.error && v.error.code]")
     size = browser.execute_script("const v = document.querySelector('video'); "
                                   "return [v.videoWidth, v.videoHeight, v.duration]")
-    assert size[0] == 3 * 640 and size[1] == 480 and size[2] > 0.5
+    assert size[0] == 3 * 480 and size[1] == 640 and size[2] > 0.5  # portrait panels
     # the 3D replay holds every run (3 controllers x 4 scenarios), the video's scenario first
     assert _wait(browser, "return window.pumactlReplay && window.pumactlReplay.ready")
     assert browser.execute_script("return window.pumactlReplay.scenario()") == \

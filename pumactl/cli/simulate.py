@@ -118,13 +118,10 @@ def _simulate_extras(result: Any, args: argparse.Namespace) -> dict[str, str]:
         files["signals"] = str(plots.plot_signals(result, args.out / "signals.png",
                                                   overwrite=args.overwrite))
     if args.video:
-        from pumactl.controllers.registry import label
-        from pumactl.render import render_run_video
+        from pumactl.render import render_result_video
 
-        files["video"] = str(render_run_video(
-            args.out / "run.mp4", result.time_s, result.q, result.q_d,
-            controller=label(result.controller), scenario=result.scenario_name,
-            tool_m=result.tool_m, overwrite=args.overwrite))
+        files["video"] = str(render_result_video(args.out / "run.mp4", result,
+                                                 overwrite=args.overwrite))
     files["html"] = str(_simulate_page(result, args))
     return files
 

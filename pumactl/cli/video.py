@@ -109,12 +109,9 @@ def run(args: argparse.Namespace) -> int:
         path = render.render_comparison_video(args.out, runs, options,
                                               overwrite=args.overwrite, progress=True)
     else:
-        r = runs[0]
-        path = render.render_run_video(args.out, r.time_s, r.q, r.q_d,
-                                       controller=label(r.controller),
-                                       scenario=r.scenario_name, tool_m=r.tool_m,
-                                       options=options,
-                                       overwrite=args.overwrite, progress=True)
+        # the run's labels, tool point, payload and, on a path that grasps, when it is held
+        path = render.render_result_video(args.out, runs[0], options,
+                                          overwrite=args.overwrite, progress=True)
     print(f"wrote video: {path}")
     return EXIT_OK
 
