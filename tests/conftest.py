@@ -178,6 +178,27 @@ def _fail_skip(report) -> None:
                            f"tests pumactl itself): {reason}")
 
 
+# --------------------------------------------------------------------------- the fast subset
+
+SLOW_LIST = Path(__file__).parent / "slow_tests.txt"
+
+
+def slow_ids() -> set[str]:
+    """Test ids and whole modules (``tests/test_x.py``) of ``tests/slow_tests.txt`` (made by
+    ``scripts/slow_tests.py`` from measured durations)."""
+    lines = SLOW_LIST.read_text(encoding="utf-8").splitlines()
+    return {line.strip() for line in lines if line.strip() and not line.startswith("#")}
+
+
+def pytest_collection_modifyitems(config, items):
+    """Mark the tests of ``tests/slow_tests.txt`` ``slow``: ``-m "not slow"`` is the fast
+    subset for working sessions (the whole suite, CI's, runs them all)."""
+    slow = slow_ids()
+    for item in items:
+        if item.nodeid in slow or item.nodeid.split("::")[0] in slow:
+            item.add_marker(pytest.mark.slow)
+
+
 @pytest.hookimpl(hookwrapper=True)
 def pytest_runtest_makereport(item, call):
     outcome = yield
