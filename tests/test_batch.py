@@ -480,7 +480,16 @@ def test_only_a_batch_mostly_on_batched_kernels_is_split(monkeypatch):
     cfg, runs = batch_inputs([RunSpec("smc", **TINY), RunSpec("pd", **TINY),
                               RunSpec("pd", **TINY)])
     simulate_batch(runs, cfg, nthread=1)
-    assert calls == [(3, 1, 2)]  # smc steps per run, pd in the batched kernel
+    assert calls == [(3, 1, 3)]  # smc on its batched form, pd in the batched kernel
+    from pumactl.controllers.smc import SlidingModeLaw
+
+    class OwnSMC(SlidingModeLaw):  # overrides torque: no batched form, steps per run
+        def torque(self, *args):
+            return super().torque(*args)
+
+    runs[0] = BatchRun(runs[0].plant, runs[0].nominal, OwnSMC(), runs[0].disturbance)
+    simulate_batch(runs, cfg, nthread=1)
+    assert calls[1:] == [(3, 1, 2)]
 
 
 def test_an_interrupt_during_a_split_batch_stops_every_part(monkeypatch):

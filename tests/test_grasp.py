@@ -140,7 +140,7 @@ def test_the_lockstep_loop_switches_the_plant_as_the_serial_loop(task, hardware)
     cfg = RunConfig(reference=task, hardware=hardware)
     scen = held()
     setup = prepare(scen, cfg)
-    names = ["pd", "flc", "pdg"]  # batched outer-loop laws and a per-run torque law
+    names = ["pd", "flc", "pdg"]  # batched outer-loop laws and a batched torque law
     runs = [BatchRun(setup.plant, setup.nominal, get_controller(c).make(), None, c,
                      scen.describe(), plant_events=setup.plant_events) for c in names]
     # a run without events in the same plant batch keeps its plant

@@ -125,8 +125,10 @@ def test_pdg_runs_in_the_lockstep_engine_with_the_serial_numbers() -> None:
     out = simulate_batch(runs, cfg, keep=[0, 1])
     for kp, o in zip((300.0, 600.0), out, strict=True):
         serial = simulate("pdg", scen, cfg, gains={"kp": kp})
-        assert o.status == "ok" and o.law_kernel == "per-run"
-        np.testing.assert_array_equal(o.result.q, serial.q)
+        # pdg runs on its batched form: the serial numbers up to round-off (gravity in
+        # closed form on the chain against mj_inverse's)
+        assert o.status == "ok" and o.law_kernel == "batched"
+        np.testing.assert_allclose(o.result.q, serial.q, rtol=0, atol=1e-10)
         _close(o.metrics["overall"], _overall(serial))
 
 
@@ -254,7 +256,8 @@ def test_cli_bench_runs_both_kinds_of_plugin_in_a_fresh_process(tmp_path) -> Non
 
 def test_sweep_runs_torque_laws_on_both_engines_with_the_serial_numbers(at_root) -> None:
     """A sweep's serial loop (run_one) and lockstep loop (run_batch): the torque-law
-    plugin gives pd's metrics; pdg gives the same rows on both (per-run fallback)."""
+    plugin gives pd's metrics (per-run in the lockstep loop); pdg gives the same rows on
+    both (its batched form in the lockstep loop)."""
     from pumactl.batch import PER_RUN_LAW_NOTE, run_batch
     from pumactl.sweep import RunSpec, run_one
 
@@ -272,7 +275,8 @@ def test_sweep_runs_torque_laws_on_both_engines_with_the_serial_numbers(at_root)
         for rows in (serial, batch):
             for k in metrics:
                 assert rows[2 + i][k] == pytest.approx(rows[i][k], rel=TOL, abs=TOL), k
-    assert batch[2]["message"] == batch[4]["message"] == PER_RUN_LAW_NOTE
+    assert batch[2]["message"] == batch[3]["message"] == PER_RUN_LAW_NOTE
+    assert batch[4]["message"] == batch[5]["message"] == ""
     assert batch[0]["message"] == ""
 
 

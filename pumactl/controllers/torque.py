@@ -17,12 +17,31 @@ Conventions:
   ``M(q)·q̈ + c(q, q̇) + g(q) = tau + tau_d``;
 * the law runs every control period (``model.control_period_s``) and its torque is held in
   between (zero-order hold), then delayed and saturated by the hardware's torque path.
+
+**Batched form** (optional; the lockstep loop's fast path). A law class may also implement
+the classmethod :meth:`TorqueLaw.batched`: given the laws of ``n`` runs (one class, equal
+:meth:`TorqueLaw.batch_key`) and a
+:class:`~pumactl.controllers.nominal_batch.NominalBatch` (their nominal models at the
+measured state, as arrays over runs), it returns an object whose
+``torque(t, q, qd, ref, nominal, out)`` does for all ``n`` runs at once what
+:meth:`TorqueLaw.torque` does for one: ``q``, ``qd`` (n, 6) measured [rad, rad/s]
+(read-only), ``ref`` the :class:`Reference` of the sample (shared by the runs), ``nominal``
+the batch, ``out`` (n, 6) receives ``tau`` [N·m]. Its state (an integral, an estimate) is
+held in arrays inside that object, starting as :meth:`TorqueLaw.reset` leaves a law; what the
+per-run step does not pass but a law may need is on the batch (``nominal.applied``: the
+torque applied over the last period; ``nominal.view(i)``: run ``i``'s
+:class:`NominalModel`). If the law reports :meth:`TorqueLaw.signals`, the object must also
+have ``signals(i)``: run ``i``'s signals, the same keys and shapes. The batched form must
+give the per-run numbers (the built-in laws: ≤ 1e-10 rad on every sample, tested). A law
+without it runs per run in the lockstep loop, as before, with the same numbers; a subclass
+that overrides ``torque`` or ``reset`` but not ``batched`` runs per run too (its parent's
+batched form would compute the parent's law). Example: ``examples/my_batched_law.py``.
 """
 
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from collections.abc import Mapping
+from collections.abc import Hashable, Mapping, Sequence
 from typing import Any
 
 import mujoco
@@ -32,7 +51,7 @@ from numpy.typing import ArrayLike, NDArray
 from pumactl.controllers.base import LawOutputError, take_output
 
 __all__ = ["FLANGE_SITE", "LawOutputError", "NominalModel", "Reference", "TorqueLaw",
-           "logs_signals", "take_output"]
+           "batched_form", "logs_signals", "take_output"]
 
 FLANGE_SITE = "flange"
 """The site at link 6's origin (the tool flange) that :meth:`NominalModel.jacobian` and
@@ -210,6 +229,37 @@ class TorqueLaw(ABC):
         variable): ``{name: float or 1-D array}``, the same keys and lengths every call.
         Default: none (and then nothing is logged)."""
         return {}
+
+    def batch_key(self) -> Hashable | None:
+        """Which runs of this class one batched form can serve together: runs whose laws'
+        keys are equal (default ``()``: all of them; the batched form stacks their
+        parameters). ``None``: this law runs per run."""
+        return ()
+
+    @classmethod
+    def batched(cls, laws: Sequence[TorqueLaw], nominal: Any) -> Any:
+        """The batched form of ``laws`` (see the module): an object with
+        ``torque(t, q, qd, ref, nominal, out)`` (and ``signals(i)`` for a law with signals),
+        or ``None`` (default: no batched form, the laws run per run).
+
+        Args:
+            laws: the runs' laws, one class, equal :meth:`batch_key`; read them, never edit.
+            nominal: their :class:`~pumactl.controllers.nominal_batch.NominalBatch`.
+        """
+        return None
+
+
+def batched_form(law: Any) -> bool:
+    """True if ``law``'s class has a batched form of its own law: a :meth:`TorqueLaw.batched`
+    other than the default, and no subclass below the class that defines it overrides
+    ``torque`` or ``reset``."""
+    mro = type(law).__mro__
+    for c in mro:
+        if "batched" in c.__dict__:
+            return c is not TorqueLaw
+        if "torque" in c.__dict__ or "reset" in c.__dict__:
+            return False
+    return False
 
 
 def logs_signals(law: Any) -> bool:

@@ -63,9 +63,18 @@ from mujoco import batch as mjbatch
 from numpy.typing import NDArray
 
 from pumactl.config import RunConfig
-from pumactl.controllers.base import OuterLoopLaw
+from pumactl.controllers.base import LawOutputError, OuterLoopLaw
+from pumactl.controllers.batched_laws import builtin_form
 from pumactl.controllers.ctc import ComputedTorque, checked_kernel
-from pumactl.controllers.torque import NominalModel, TorqueLaw, logs_signals, take_output
+from pumactl.controllers.nominal_batch import NominalBatch, batchable_nominal
+from pumactl.controllers.torque import (
+    NominalModel,
+    Reference,
+    TorqueLaw,
+    batched_form,
+    logs_signals,
+    take_output,
+)
 from pumactl.metrics import (
     METRIC_KEYS,
     STEADY_WINDOW_S,
@@ -218,6 +227,17 @@ class _Sims:
         self.ids = np.flatnonzero(active).astype(np.int32)
 
 
+def _prefix_layout(plant: mujoco.MjModel, nominal: mujoco.MjModel) -> bool:
+    """Whether ``nominal``'s bodies, joints and sites are ``plant``'s first ones, the same
+    tree (parents, joint bodies, site bodies), so that the nominal's field rows can be read
+    from the plant's data."""
+    nb, nj, ns = nominal.nbody, nominal.njnt, nominal.nsite
+    return (plant.nbody >= nb and plant.njnt == nj and plant.nsite >= ns
+            and np.array_equal(plant.body_parentid[:nb], nominal.body_parentid)
+            and np.array_equal(plant.jnt_bodyid, nominal.jnt_bodyid)
+            and np.array_equal(plant.site_bodyid[:ns], nominal.site_bodyid))
+
+
 def _dense_index(model: mujoco.MjModel) -> NDArray[np.intp]:
     """Index of each of the 36 dense ``M`` entries in the sparse ``M`` of ``model``."""
     dense = np.empty(36, dtype=np.intp)
@@ -290,11 +310,20 @@ def outer_law(law: OuterLoopLaw | TorqueLaw) -> OuterLoopLaw | TorqueLaw:
 
 def kernel_key(law: OuterLoopLaw | TorqueLaw) -> Hashable | None:
     """How runs share a batched law kernel: the built-in ``batch_key``, a user law's
-    ``batched_kernel`` for equal parameters, or ``None`` (per-run kernel; every torque law
-    that is not computed torque)."""
+    ``batched_kernel`` for equal parameters, a torque law's batched form
+    (:meth:`~pumactl.controllers.torque.TorqueLaw.batched`, runs of one class and equal
+    ``batch_key()``), or ``None`` (per-run kernel: a torque law without a batched form).
+    A torque law with a batched form still runs per run on a nominal model that
+    :func:`~pumactl.controllers.nominal_batch.batchable_nominal` rejects (friction)."""
     law = outer_law(law)
     if isinstance(law, TorqueLaw):
-        return None
+        builtin = builtin_form(law)
+        if builtin is not None:
+            return ("torque", type(law), builtin[0])
+        if not batched_form(law):
+            return None
+        k = law.batch_key()
+        return None if k is None else ("torque", type(law), k)
     key = getattr(law, "batch_key", None)
     if callable(key) and callable(getattr(type(law), "stacked_kernel", None)):
         k = key()
@@ -484,6 +513,41 @@ for it (smc, 64 runs: 0.074 → 0.095 s; adaptive, 16 runs: 0.136 → 0.178 s): 
 fewer batched-kernel runs than per-run ones is never split."""
 
 
+_BATCH_FIELDS = ("xaxis", "xanchor", "xipos", "ximat", "site_xpos", "site_xmat")
+"""The position-stage fields a :class:`~pumactl.controllers.nominal_batch.NominalBatch`
+reads (joint axes and anchors, body centres of mass and inertia frames, the flange site)."""
+
+
+class _RunSignals:
+    """Run ``i`` of a batched form as a law whose ``signals()`` :class:`SignalLog` polls."""
+
+    def __init__(self, law: TorqueLaw, form: Any, i: int) -> None:
+        self.name = getattr(law, "name", "") or type(law).__name__
+        self._form, self._i = form, i
+
+    def signals(self) -> Any:
+        return self._form.signals(self._i)
+
+
+def _batched_output_check(law: TorqueLaw, sl: slice) -> Callable:
+    """A plugin's batched torque: a returned array used (copied into ``out``) if it has the
+    shape (n, 6), else one clear error."""
+    m = sl.stop - sl.start
+
+    def check(r: Any, out: NDArray[np.float64]) -> None:
+        if r is None or r is out:
+            return
+        arr = np.asarray(r, dtype=np.float64) if isinstance(r, np.ndarray) else None
+        if arr is None or arr.shape != (m, 6):
+            raise LawOutputError(
+                f"torque law {type(law).__name__}: its batched torque must write out or "
+                f"return an ({m}, 6) array, got "
+                f"{type(r).__name__}{'' if arr is None else ' of shape ' + str(arr.shape)}")
+        out[...] = arr
+
+    return check
+
+
 class _Cancelled(Exception):
     """A part was told to stop (another part failed or the caller was interrupted)."""
 
@@ -568,6 +632,7 @@ class _Lockstep:
     def __init__(self, runs: list[BatchRun], cfg: RunConfig, nthread: int,
                  keep: list[int], plant_dynamics: bool = True) -> None:
         self.cfg = cfg
+        self.nthread = nthread
         self.cancel: threading.Event | None = None  # set: stop at the next block
         self._probe_cache: dict[tuple[int, int], bool] = {}
         n = len(runs)
@@ -585,11 +650,24 @@ class _Lockstep:
                             else int(runs[i].noise_seed) for i in self.order]
         self.position = np.empty(n, dtype=np.intp)
         self.position[self.order] = np.arange(n)
+        batchable: dict[int, bool] = {}
+        for i, k in enumerate(keys):
+            if k is not None and k[0] == "torque":
+                nom = runs[i].nominal
+                ok = batchable.get(id(nom))
+                if ok is None:
+                    ok = batchable[id(nom)] = batchable_nominal(nom)
+                if not ok:
+                    keys[i] = None
         self.law_kernel = [LAW_BATCHED if k is not None else LAW_PER_RUN for k in keys]
         self.kernels: list[tuple[slice, Callable]] = []
         self.torque_laws: list[tuple[int, TorqueLaw]] = []
         """(batch position, own copy of the law) of every run of a torque law that is not
-        computed torque: each runs through the serial step kernel (see :meth:`run`)."""
+        computed torque and has no batched form: each runs through the serial step kernel
+        (see :meth:`run`)."""
+        self.torque_groups: list[tuple[slice, list[TorqueLaw]]] = []
+        """(batch rows, laws) of the runs of each batched torque-law form (see
+        :meth:`~pumactl.controllers.torque.TorqueLaw.batched`)."""
         pos = 0
         groups: dict[int, list[int]] = {}
         for i in self.order:
@@ -607,6 +685,8 @@ class _Lockstep:
                 law = copy.deepcopy(laws[0])  # own state, never shared with another run
                 law.reset()
                 self.kernels.append((sl, _per_run_kernels([law], dt_ctrl)))
+            elif key[0] == "torque":
+                self.torque_groups.append((sl, laws))  # only read by their batched form
             elif key[0] == "stacked":
                 for lw in laws:
                     lw.reset()
@@ -624,9 +704,14 @@ class _Lockstep:
         # bit for bit; the nominal forward pass (~40 % of a step's MuJoCo time) is saved.
         # A torque law's run needs neither: its law asks its own nominal model.
         torque_pos = {p for p, _ in self.torque_laws}
+        # a batched torque law also reads position-stage fields (bodies, joints, the flange
+        # site): from its plant's data only if the nominal's bodies, joints and sites are
+        # the plant's first ones (a sweep's plant adds a massless payload body at the end)
+        group_pos = {p for sl, _ in self.torque_groups for p in range(sl.start, sl.stop)}
         own = [bool(plant_dynamics and cfg.hardware.is_ideal and p not in torque_pos
                     and not runs[i].plant_events  # its plant changes mid-run
-                    and _same_dynamics(runs[i].plant, runs[i].nominal, self._probe_cache))
+                    and _same_dynamics(runs[i].plant, runs[i].nominal, self._probe_cache)
+                    and (p not in group_pos or _prefix_layout(runs[i].plant, runs[i].nominal)))
                for p, i in enumerate(self.order)]
         positions = list(range(n))
         self.plants = self._sims([runs[i].plant for i in self.order], positions, nthread,
@@ -693,6 +778,10 @@ class _Lockstep:
                 varying.append((sims, np.array(local_var, dtype=np.intp),
                                 np.ascontiguousarray(np.stack(rows, axis=1))))
 
+        # batched torque laws: the position-stage fields their NominalBatch reads, bound
+        # before the first forward (a bound output field is filled from the next call on)
+        group_fields = [self._group_fields(sl) for sl, _ in self.torque_groups]
+
         # initial state: q0, at rest; forward once as the serial loop does
         for sims in self.plants:
             sims.batch.bind("qpos")[...] = cfg.q0_rad
@@ -734,6 +823,40 @@ class _Lockstep:
                 log = self.signal_logs[p] = SignalLog(law, n_rows, every)
             torque_kernels.append((p, law_kernel(law, view, ref_rows, qdd_rows, time_s, log)))
         has_ctc = len(torque_kernels) < n
+        # batched torque laws: one NominalBatch and one batched form per group
+        applied_prev = np.zeros((n, 6))  # the torque applied over the last control period
+        applied_ro = applied_prev.view()
+        applied_ro.flags.writeable = False
+        ref_ro = ref_rows.view()
+        ref_ro.flags.writeable = False
+        qdd_ro = qdd_rows.view()
+        qdd_ro.flags.writeable = False
+        sample = Reference(ref_ro[0, 0], ref_ro[0, 1], qdd_ro[0], float(time_s[0]))
+        batched_torque: list[tuple[slice, NominalBatch, Any, Callable | None]] = []
+        batched_logs: list[SignalLog] = []
+        for (sl, laws), fields in zip(self.torque_groups, group_fields, strict=True):
+            nb = NominalBatch([self.runs[p].nominal for p in range(sl.start, sl.stop)],
+                              cfg.ctrl_dt_s, m3[sl], bias[sl], fields, applied_ro[sl],
+                              nthread=self.nthread)
+            builtin = builtin_form(laws[0])
+            form = (builtin[1](laws, nb) if builtin is not None
+                    else type(laws[0]).batched(laws, nb))
+            if form is None or not callable(getattr(form, "torque", None)):
+                raise ValueError(f"torque law {type(laws[0]).__name__}: batched() must return "
+                                 f"an object with torque(t, q, qd, ref, nominal, out), got "
+                                 f"{type(form).__name__}")
+            for p in range(sl.start, sl.stop):
+                if p in self.keep and logs_signals(laws[p - sl.start]):
+                    if not callable(getattr(form, "signals", None)):
+                        raise ValueError(f"torque law {type(laws[0]).__name__} reports "
+                                         "signals(), so its batched form needs signals(i)")
+                    log = self.signal_logs[p] = SignalLog(
+                        _RunSignals(laws[p - sl.start], form, p - sl.start), n_rows, every)
+                    batched_logs.append(log)
+            own_module = str(type(laws[0]).__module__).startswith("pumactl.controllers.")
+            check = None if own_module else _batched_output_check(laws[0], sl)
+            batched_torque.append((sl, nb, form.torque, check))
+        need_mb = has_ctc
         # kept runs' logs
         k_state = np.empty((n_rows, 2, len(keep), 6)) if keep.size else None
         k_meas = np.empty((n_rows, 2, len(keep), 6)) if keep.size and not ideal else None
@@ -757,7 +880,9 @@ class _Lockstep:
         def law_step(k: int, src: NDArray[np.float64], out: NDArray[np.float64]) -> None:
             """The batch's step kernel: every run's command for sample ``k`` from the
             measured ``src`` (2, n, 6) into ``out`` (n, 6)."""
-            if has_ctc:
+            if batched_torque:
+                np.copyto(applied_prev, tau)
+            if need_mb:
                 sub(ref[k], src, err)
                 for sl, kern in kernels:
                     kern(err[:, sl], u[sl])
@@ -770,9 +895,24 @@ class _Lockstep:
                     _gather(s, mm, bb, dense_index, m_dense, bias)
                 for s, mm, bb in own_plants:
                     _gather(s, mm, bb, dense_index, m_dense, bias)
-                add(qdd[k], u, acc)
-                einsum("nij,nj->ni", m3, acc, out=out)  # M·(qdd_d + u), per run
-                add(out, bias, out)
+                if kernels:
+                    add(qdd[k], u, acc)
+                    einsum("nij,nj->ni", m3, acc, out=out)  # M·(qdd_d + u), per run
+                    add(out, bias, out)
+            if batched_torque:
+                t = float(time_s[k])
+                row = ref_ro[k]
+                sample.q, sample.qd, sample.qdd, sample.t = row[0], row[1], qdd_ro[k], t
+                for sl, nb, torque, check in batched_torque:
+                    q_ro, qd_ro = src[0, sl], src[1, sl]
+                    q_ro.flags.writeable = False
+                    qd_ro.flags.writeable = False
+                    nb.begin(q_ro, qd_ro)
+                    r = torque(t, q_ro, qd_ro, sample, nb, out[sl])
+                    if check is not None:
+                        check(r, out[sl])
+                for log in batched_logs:
+                    log.record(k)
             for p, kern in torque_kernels:
                 if p not in failed:
                     kern(k, src[:, p], out[p])
@@ -866,6 +1006,39 @@ class _Lockstep:
                 self.runs[p], j, k_state, k_meas, k_cmd, tau_log[:, p], time_s, q_d, qd_d,
                 qdd_d, self.signal_logs.get(p))
         return outcomes
+
+    def _group_fields(self, sl: slice) -> Callable[[str], NDArray[np.float64]]:
+        """``fields(name)``: the MuJoCo data field ``name`` (one of :data:`_BATCH_FIELDS`) of
+        the runs ``sl`` at their current state, from the batches that hold it (the nominal
+        batch, or the plant's own for a run that takes its dynamics from its plant); the
+        fields are bound here, before the first forward."""
+        parts: list[tuple[_Sims, Any, NDArray[np.intp]]] = []
+        for s in (*self.nominals, *(p for p in self.plants if p.own_dynamics)):
+            local = np.flatnonzero((s.global_ix >= sl.start) & (s.global_ix < sl.stop))
+            if local.size:
+                parts.append((s, _index(local), s.global_ix[local] - sl.start))
+        m = sl.stop - sl.start
+        nominal = self.runs[sl.start].nominal
+        count = {"xaxis": nominal.njnt, "xanchor": nominal.njnt, "xipos": nominal.nbody,
+                 "ximat": nominal.nbody, "site_xpos": nominal.nsite, "site_xmat": nominal.nsite}
+        # the nominal's rows of each field (a plant may have more bodies after them)
+        bound = {name: [(s.batch.bind(name), (loc, slice(0, count[name])), rows)
+                        for s, loc, rows in parts]
+                 for name in _BATCH_FIELDS}
+        whole = (len(parts) == 1 and parts[0][2].size == m
+                 and np.array_equal(parts[0][2], np.arange(m)))
+
+        def fields(name: str) -> NDArray[np.float64]:
+            src = bound[name]
+            if whole:
+                arr, loc, _ = src[0]
+                return arr[loc]
+            out = np.empty((m, count[name], *src[0][0].shape[2:]))
+            for arr, loc, rows in src:
+                out[rows] = arr[loc]
+            return out
+
+        return fields
 
     def _switches(self) -> dict[int, list[tuple[_Sims, list[mujoco.MjModel]]]]:
         """The runs' ``plant_events`` as, per step ``k``, the plant batches whose models

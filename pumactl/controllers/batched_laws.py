@@ -1,0 +1,366 @@
+"""The batched forms of the built-in torque laws: one call per control step for all the runs
+of a lockstep batch (see :meth:`~pumactl.controllers.torque.TorqueLaw.batched`).
+
+Each form computes, for ``n`` runs at once on a
+:class:`~pumactl.controllers.nominal_batch.NominalBatch`, the numbers its law's per-run
+``torque`` computes (the same operations in the same order where the per-run law does them
+in NumPy; ``M``, the bias, gravity, the flange kinematics and the Coriolis terms from the
+batch instead of one MuJoCo or Pinocchio call per run), its state (a sliding variable, an
+observer integral, a parameter estimate) in (n, ...) arrays that start as the law's
+``reset`` leaves them. Tested: batched = per-run to ≤ 1e-10 rad on every sample of 20 mixed
+runs per law, ideal and ``puma`` hardware, with payload events.
+
+The forms are keyed by the law's *exact* class (:func:`builtin_form`): a subclass (another
+law built on one of these) runs per run until it has a batched form of its own.
+
+=============  =======================================================================
+law            what the batched form takes from the batch
+=============  =======================================================================
+``pdg``        gravity (closed form on the chain)
+``smc``        ``M``, bias (``inverse``)
+``osc``        flange pose, ``J``, ``J̇q̇`` (closed form); ``inverse``; the reference's
+               pose, ``J``, ``J̇q̇`` once per distinct nominal model (the per-run calls)
+``cpd``        as ``osc``, and gravity
+``pbc``        ``M``, bias, ``C(q, q̇)·s`` (polarisation: one forward of ``2·n``
+               simulations)
+``dob``        ``M``, bias, gravity and ``C(q, q̇)ᵀ·q̇`` (closed form)
+``adaptive``   the Slotine–Li regressor per run (Pinocchio, compiled), the rest stacked
+=============  =======================================================================
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Hashable, Sequence
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.spatial.transform import Rotation
+
+from pumactl.controllers.adaptive import PassivityBasedLaw, SlotineLiLaw
+from pumactl.controllers.dob import DisturbanceObserverLaw
+from pumactl.controllers.nominal_batch import NominalBatch
+from pumactl.controllers.pdg import PDGravityLaw
+from pumactl.controllers.smc import SlidingModeLaw
+from pumactl.controllers.taskspace import (
+    SINGULAR_DAMPING,
+    SINGULAR_SIGMA,
+    CartesianPDLaw,
+    OperationalSpaceLaw,
+)
+from pumactl.controllers.torque import Reference, TorqueLaw
+from pumactl.regressor import regressor_for
+
+__all__ = ["BUILTIN_FORMS", "builtin_form", "damped_inverse_batch", "rotation_vectors"]
+
+
+def _stack(laws: Sequence[Any], name: str) -> NDArray[np.float64]:
+    return np.stack([np.asarray(getattr(law, name), dtype=np.float64) for law in laws])
+
+
+class _PDGravity:
+    """``pdg``: ``tau = Kp·e + Kd·ė + g(q)``."""
+
+    def __init__(self, laws: Sequence[PDGravityLaw], nominal: NominalBatch) -> None:
+        self.kp, self.kd = _stack(laws, "kp"), _stack(laws, "kd")
+        self._tmp = np.zeros((len(laws), 6))
+
+    def torque(self, t: float, q: NDArray, qd: NDArray, ref: Reference, nominal: NominalBatch,
+               out: NDArray) -> None:
+        np.subtract(ref.q, q, out=out)
+        out *= self.kp
+        np.subtract(ref.qd, qd, out=self._tmp)
+        self._tmp *= self.kd
+        out += self._tmp
+        out += nominal.gravity()
+
+
+class _SlidingMode:
+    """``smc``: ``τ = M̂(q̈_d + Λė + K·sat(s/φ)) + N̂``, ``s = ė + Λe``."""
+
+    def __init__(self, laws: Sequence[SlidingModeLaw], nominal: NominalBatch) -> None:
+        self.lam, self.k, self.phi = (_stack(laws, x) for x in ("lam", "k", "phi"))
+        n = len(laws)
+        self.s = np.zeros((n, 6))
+        self._e, self._de, self._acc = np.zeros((n, 6)), np.zeros((n, 6)), np.zeros((n, 6))
+
+    def torque(self, t: float, q: NDArray, qd: NDArray, ref: Reference, nominal: NominalBatch,
+               out: NDArray) -> None:
+        e, de, s, acc = self._e, self._de, self.s, self._acc
+        np.subtract(ref.q, q, out=e)
+        np.subtract(ref.qd, qd, out=de)
+        np.multiply(self.lam, e, out=s)
+        s += de
+        np.divide(s, self.phi, out=acc)
+        np.clip(acc, -1.0, 1.0, out=acc)
+        acc *= self.k
+        np.multiply(self.lam, de, out=e)
+        acc += e
+        acc += ref.qdd
+        nominal.inverse(acc, out=out)
+
+    def signals(self, i: int) -> dict[str, Any]:
+        return {"s": self.s[i].copy()}
+
+
+def damped_inverse_batch(j: NDArray[np.float64], sigma: float = SINGULAR_SIGMA,
+                         damping: float = SINGULAR_DAMPING) -> NDArray[np.float64]:
+    """:func:`~pumactl.controllers.taskspace.damped_inverse` of each of ``j`` (n, 6, 6).
+
+    Where the damping is zero — every singular value ≥ ``sigma``, known without an SVD from
+    ``σ_min ≥ 1/‖J⁻¹‖_F`` — that inverse is ``J⁻¹`` itself, taken by LU
+    (``np.linalg.inv``; the same matrix up to round-off, ~10× cheaper than the SVD); the
+    other matrices go through the SVD as the per-run function does."""
+    out = None
+    try:
+        inv = np.linalg.inv(j)
+        norm = np.sqrt(np.einsum("nij,nij->n", inv, inv))
+        safe = norm * sigma < 1.0 - 1e-9          # 1/‖J⁻¹‖_F > σ: no singular value < σ
+        if safe.all():
+            return inv
+        out = inv
+        rows = np.flatnonzero(~safe)
+    except np.linalg.LinAlgError:                 # an exactly singular J among them
+        rows = np.arange(len(j))
+        out = np.empty_like(j)
+    u, sv, vt = np.linalg.svd(j[rows])
+    lam2 = np.where(sv < sigma, damping**2 * (1.0 - (sv / sigma) ** 2), 0.0)
+    out[rows] = (np.swapaxes(vt, 1, 2) * (sv / (sv**2 + lam2))[:, None, :]
+                 ) @ np.swapaxes(u, 1, 2)
+    return out
+
+
+def rotation_vectors(r: NDArray[np.float64]) -> NDArray[np.float64]:
+    """The rotation vectors [rad] (n, 3) of rotation matrices ``r`` (n, 3, 3) (what
+    ``Rotation.from_matrix(r).as_rotvec()`` gives, up to round-off): ``θ/(2·sin θ)·(r₃₂ −
+    r₂₃, r₁₃ − r₃₁, r₂₁ − r₁₂)`` with ``θ = atan2(sin θ, cos θ)``, for angles under 90°
+    (a tracking error); SciPy's for the others (where that form loses accuracy)."""
+    v = np.stack((r[:, 2, 1] - r[:, 1, 2], r[:, 0, 2] - r[:, 2, 0], r[:, 1, 0] - r[:, 0, 1]),
+                 axis=1)
+    sin = 0.5 * np.sqrt(np.einsum("ni,ni->n", v, v))
+    cos = 0.5 * (np.einsum("nii->n", r) - 1.0)
+    theta = np.arctan2(sin, cos)
+    small = sin < 1e-8
+    factor = np.where(small, 1.0 + theta * theta / 6.0, theta / np.where(small, 1.0, sin))
+    out = v * (0.5 * factor)[:, None]
+    wide = cos < 0.0
+    if wide.any():
+        out[wide] = Rotation.from_matrix(r[wide]).as_rotvec()
+    return out
+
+
+class _TaskSpace:
+    """The pose and twist errors of ``osc`` and ``cpd``: the reference's terms per distinct
+    nominal model (the per-run calls), the measured ones from the batch."""
+
+    def __init__(self, laws: Sequence[Any], nominal: NominalBatch, with_accel: bool) -> None:
+        self.kp = _stack(laws, "kp")
+        self.gains2 = _stack(laws, "kv" if hasattr(laws[0], "kv") else "kd")
+        self.with_accel = with_accel
+        self.n = len(laws)
+
+    def _reference(self, ref: Reference, nominal: NominalBatch) -> tuple[Any, ...]:
+        """``(p_d, R_d, J_d·q̇_d, ẍ_d)`` broadcastable to (n, ...)."""
+        groups = nominal.distinct()
+        rows = []
+        for view, _ in groups:
+            p_d, r_d = view.flange_pose(ref.q)
+            j_d = view.jacobian(ref.q)
+            xd_d = j_d @ ref.qd
+            xdd_d = None
+            if self.with_accel:
+                xdd_d = j_d @ ref.qdd + view.jacobian_dot(ref.q, ref.qd) @ ref.qd
+            rows.append((p_d, r_d, xd_d, xdd_d))
+        if len(groups) == 1:
+            return rows[0]
+        out = []
+        for f in range(4):
+            if rows[0][f] is None:
+                out.append(None)
+                continue
+            arr = np.empty((self.n, *rows[0][f].shape))
+            for (_, ix), row in zip(groups, rows, strict=True):
+                arr[ix] = row[f]
+            out.append(arr)
+        return tuple(out)
+
+    def errors(self, qd: NDArray, ref: Reference, nominal: NominalBatch
+               ) -> tuple[NDArray, NDArray, NDArray, Any]:
+        """``(e, ė, J(q), ẍ_d)``."""
+        p_d, r_d, xd_d, xdd_d = self._reference(ref, nominal)
+        p, r = nominal.flange_pose()
+        j = nominal.jacobian()
+        e = np.empty((self.n, 6))
+        np.subtract(p_d, p, out=e[:, :3])
+        e[:, 3:] = rotation_vectors(r_d @ np.swapaxes(r, 1, 2))
+        de = xd_d - np.einsum("nij,nj->ni", j, qd)
+        return e, de, j, xdd_d
+
+
+class _OperationalSpace(_TaskSpace):
+    """``osc``: ``tau = M·J⁻¹·(ẍ_d + Kv·ė + Kp·e − J̇·q̇) + b`` (damped ``J⁻¹``)."""
+
+    def __init__(self, laws: Sequence[OperationalSpaceLaw], nominal: NominalBatch) -> None:
+        super().__init__(laws, nominal, with_accel=True)
+
+    def torque(self, t: float, q: NDArray, qd: NDArray, ref: Reference, nominal: NominalBatch,
+               out: NDArray) -> None:
+        e, de, j, xdd_d = self.errors(qd, ref, nominal)
+        a = xdd_d + self.gains2 * de + self.kp * e - nominal.jacobian_dot_qd()
+        qdd = np.einsum("nij,nj->ni", damped_inverse_batch(j), a)
+        nominal.inverse(qdd, out=out)
+
+
+class _CartesianPD(_TaskSpace):
+    """``cpd``: ``tau = Jᵀ·(K_p·e + K_d·ė) + g(q)``."""
+
+    def __init__(self, laws: Sequence[CartesianPDLaw], nominal: NominalBatch) -> None:
+        super().__init__(laws, nominal, with_accel=False)
+
+    def torque(self, t: float, q: NDArray, qd: NDArray, ref: Reference, nominal: NominalBatch,
+               out: NDArray) -> None:
+        e, de, j, _ = self.errors(qd, ref, nominal)
+        w = self.kp * e + self.gains2 * de
+        np.einsum("nji,nj->ni", j, w, out=out)
+        out += nominal.gravity()
+
+
+class _DisturbanceObserver:
+    """``dob``: computed torque minus the momentum observer's ``d̂``."""
+
+    def __init__(self, laws: Sequence[DisturbanceObserverLaw], nominal: NominalBatch) -> None:
+        self.kp, self.kv, self.k_o = (_stack(laws, x) for x in ("kp", "kv", "k_o"))
+        n = len(laws)
+        self.d_hat = np.zeros((n, 6))
+        self._integral = np.zeros((n, 6))
+        self._p0: NDArray[np.float64] | None = None
+        self._acc, self._tmp = np.zeros((n, 6)), np.zeros((n, 6))
+        self._dt = nominal.control_period_s
+
+    def torque(self, t: float, q: NDArray, qd: NDArray, ref: Reference, nominal: NominalBatch,
+               out: NDArray) -> None:
+        acc, tmp = self._acc, self._tmp
+        p = np.einsum("nij,nj->ni", nominal.M(), qd)            # p = M(q)·q̇
+        beta = nominal.coriolis_t_qd() - nominal.gravity()       # Cᵀq̇ − g
+        if self._p0 is None:
+            self._p0 = p
+        np.subtract(p, self._p0, out=tmp)
+        tmp -= self._integral
+        np.multiply(self.k_o, tmp, out=self.d_hat)
+        np.subtract(ref.q, q, out=acc)
+        acc *= self.kp
+        np.subtract(ref.qd, qd, out=tmp)
+        tmp *= self.kv
+        acc += tmp
+        acc += ref.qdd
+        nominal.inverse(acc, out=out)
+        out -= self.d_hat
+        tmp[:] = out
+        tmp += beta
+        tmp += self.d_hat
+        tmp *= self._dt
+        self._integral += tmp
+
+    def signals(self, i: int) -> dict[str, Any]:
+        return {"d_hat": self.d_hat[i].copy()}
+
+
+class _PassivityBased:
+    """``pbc``: ``τ = M̂q̈_r + Ĉ(q, q̇)q̇_r + ĝ + K_D·s`` on the nominal parameters, as
+    ``M̂·q̈_r + b̂(q, q̇) + Ĉ(q, q̇)·s + K_D·s`` (``q̇_r = q̇ + s``)."""
+
+    def __init__(self, laws: Sequence[PassivityBasedLaw], nominal: NominalBatch) -> None:
+        self.lam, self.kd = _stack(laws, "lam"), _stack(laws, "kd")
+        n = len(laws)
+        self.s = np.zeros((n, 6))
+        self._e, self._de, self._qr_dd = np.zeros((n, 6)), np.zeros((n, 6)), np.zeros((n, 6))
+
+    def _errors(self, q: NDArray, qd: NDArray, ref: Reference) -> None:
+        e, de, s = self._e, self._de, self.s
+        np.subtract(ref.q, q, out=e)
+        np.subtract(ref.qd, qd, out=de)
+        np.multiply(self.lam, e, out=s)
+        s += de                                                  # s = ė + Λe
+        np.multiply(self.lam, de, out=self._qr_dd)
+        self._qr_dd += ref.qdd                                   # q̈_r = q̈_d + Λė
+
+    def torque(self, t: float, q: NDArray, qd: NDArray, ref: Reference, nominal: NominalBatch,
+               out: NDArray) -> None:
+        self._errors(q, qd, ref)
+        nominal.inverse(self._qr_dd, out=out)
+        out += nominal.coriolis(self.s)
+        out += self.kd * self.s
+
+    def signals(self, i: int) -> dict[str, Any]:
+        return {"s": self.s[i].copy()}
+
+
+class _SlotineLi(_PassivityBased):
+    """``adaptive``: the per-run regressor ``Y`` (Pinocchio, one call per run), the torque
+    ``Y·â + J_m ⊙ q̈_r + K_D·s`` and the update ``â += T·Γ·Yᵀ·s`` stacked."""
+
+    def __init__(self, laws: Sequence[SlotineLiLaw], nominal: NominalBatch) -> None:
+        super().__init__(laws, nominal)
+        n = len(laws)
+        regs: dict[int, Any] = {}
+        self.regs = []
+        for m in nominal.models:
+            if id(m) not in regs:
+                regs[id(m)] = regressor_for(m, None)
+            self.regs.append(regs[id(m)])
+        self.theta_hat = np.stack([r.theta for r in self.regs])            # (n, 60)
+        self.m6_nominal = self.theta_hat[:, 50].copy()
+        self.armature = np.stack([r.armature for r in self.regs])
+        self.gamma = np.stack([law._gamma for law in laws])
+        self.idx = laws[0]._idx
+        self.dt = nominal.control_period_s
+        self._qr_d = np.zeros((n, 6))
+        self._y = np.zeros((n, 6, 60))
+
+    def torque(self, t: float, q: NDArray, qd: NDArray, ref: Reference, nominal: NominalBatch,
+               out: NDArray) -> None:
+        self._errors(q, qd, ref)
+        s, qr_d, qr_dd, y = self.s, self._qr_d, self._qr_dd, self._y
+        np.multiply(self.lam, self._e, out=qr_d)
+        qr_d += ref.qd                                            # q̇_r = q̇_d + Λe
+        for i, reg in enumerate(self.regs):
+            y[i] = reg.slotine_li(q[i], qd[i], qr_d[i], qr_dd[i])
+        np.einsum("nij,nj->ni", y, self.theta_hat, out=out)
+        out += self.armature * qr_dd
+        out += self.kd * s
+        step = np.einsum("nij,ni->nj", y[:, :, self.idx], s)
+        step *= self.gamma
+        step *= self.dt
+        self.theta_hat[:, self.idx] += step
+
+    def signals(self, i: int) -> dict[str, Any]:
+        return {"payload_kg": float(self.theta_hat[i, 50]) - float(self.m6_nominal[i]),
+                "theta_link6": self.theta_hat[i, 50:60].copy(), "s": self.s[i].copy()}
+
+
+def _same(law: Any) -> Hashable:
+    return ()
+
+
+def _links(law: SlotineLiLaw) -> Hashable:
+    return tuple(law.links)
+
+
+BUILTIN_FORMS: dict[type, tuple[Callable[[Any], Hashable], Callable[..., Any]]] = {
+    PDGravityLaw: (_same, _PDGravity),
+    SlidingModeLaw: (_same, _SlidingMode),
+    OperationalSpaceLaw: (_same, _OperationalSpace),
+    CartesianPDLaw: (_same, _CartesianPD),
+    PassivityBasedLaw: (_same, _PassivityBased),
+    DisturbanceObserverLaw: (_same, _DisturbanceObserver),
+    SlotineLiLaw: (_links, _SlotineLi),
+}
+"""``{law class: (batch key of a law, batched form class)}`` of the built-in torque laws."""
+
+
+def builtin_form(law: TorqueLaw) -> tuple[Hashable, Callable[..., Any]] | None:
+    """``(key, form)`` if ``law``'s exact class is a built-in law with a batched form."""
+    hit = BUILTIN_FORMS.get(type(law))
+    if hit is None:
+        return None
+    return hit[0](law), hit[1]

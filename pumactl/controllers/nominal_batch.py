@@ -1,0 +1,431 @@
+"""The nominal models of many runs at one control step, for batched torque laws.
+
+A torque law with a batched form (:meth:`~pumactl.controllers.torque.TorqueLaw.batched`) runs
+once per control step for all the runs of a lockstep batch that share it. What its per-run
+form asks its :class:`~pumactl.controllers.torque.NominalModel` at the measured state, the
+batched form asks a :class:`NominalBatch`, for all ``n`` runs at once, as arrays with a
+leading run axis:
+
+* ``M(q)`` [kg·m²] (n, 6, 6) and ``bias(q, q̇)`` [N·m] (n, 6) — what computed torque already
+  uses: the lockstep loop's nominal batch (``mujoco.batch``, ``forward`` to the velocity
+  stage) or, where the nominal model has the plant's dynamics on ideal hardware, the plant's
+  own step; ``inverse(q̈) = M·q̈ + bias`` (``mj_inverse`` of a nominal model without damping
+  or friction loss, which is the only kind a batched law is given);
+* ``gravity(q)``, the flange's pose, Jacobian ``J(q)`` and ``J̇(q, q̇)·q̇``, and
+  ``C(q, q̇)ᵀ·q̇``: closed-form sums over the serial chain (:class:`SerialChain`) of the
+  position-stage fields of the same MuJoCo data (joint axes and anchors, body centres of
+  mass and frames, the flange site) — exact expressions of the rigid-body quantities, equal
+  to MuJoCo's and Pinocchio's up to round-off (tested ≤ 1e-9);
+* ``C(q, q̇)·w`` for any ``w`` (the Christoffel ``C``): by polarisation of two bias
+  evaluations, ``C(q, q̇)·w = ¼·[bias(q, q̇ + w) − bias(q, q̇ − w)]`` — the velocity part of
+  the bias is the quadratic form ``C(q, v)·v``, whose symmetric bilinear form is ``C(q, v)·w``
+  (Christoffel symbols are symmetric in their two velocity indices); gravity cancels in the
+  difference. The two evaluations are one ``forward`` of a second batch of ``2·n``
+  simulations (built on first use);
+* :meth:`NominalBatch.view`: run ``i``'s own :class:`~pumactl.controllers.torque.NominalModel`
+  (what the per-run law would get), for what has no batched form (e.g. terms of the
+  reference, the same for every run of one nominal model).
+
+Every quantity refers to the measured ``(q, q̇)`` of the current control step and is
+computed at most once per step (cached until the loop's next :meth:`NominalBatch.begin`).
+Conventions as in :mod:`pumactl.controllers.torque` (world frame, ``q`` [rad], ``q̇``
+[rad/s], torques [N·m]).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import mujoco
+import numpy as np
+from mujoco import batch as mjbatch
+from numpy.typing import NDArray
+
+from pumactl.controllers.torque import FLANGE_SITE, NominalModel
+
+__all__ = ["NominalBatch", "SerialChain", "batchable_nominal"]
+
+_STAGE_VEL = int(mujoco.mjtStage.mjSTAGE_VEL)
+
+
+def batchable_nominal(model: mujoco.MjModel) -> bool:
+    """Whether a batched law can run on ``model``: 6 hinge joints in a serial chain with a
+    flange site, and neither damping nor friction loss (so ``mj_inverse`` is
+    ``M·q̈ + qfrc_bias`` exactly)."""
+    if model.nv != 6 or np.any(model.dof_damping) or np.any(model.dof_frictionloss):
+        return False
+    if np.any(model.jnt_frictionloss if hasattr(model, "jnt_frictionloss") else 0.0):
+        return False  # pragma: no cover - older MuJoCo field names
+    try:
+        SerialChain(model)
+    except ValueError:
+        return False
+    return True
+
+
+class SerialChain:
+    """The structure of a serial arm of hinge joints (the PUMA 560) and its rigid-body
+    quantities in closed form over many states.
+
+    Joint ``i`` (0-based) turns about the world axis ``a_i`` through the anchor ``p_i``; every
+    body moves with the last joint on its path (a welded body with the link it is welded
+    to). From the position-stage fields of ``n`` states:
+
+    * gravity (the holding torque) ``g_i = −a_i · ((F_i − m_i·p_i) × g)``, with ``m_i`` and
+      ``F_i`` the mass and first moment ``Σ m_b·c_b`` of the bodies distal to joint ``i``
+      and ``g`` the gravity vector [m/s²];
+    * the flange Jacobian ``J_i = [a_i × (p_s − p_i); a_i]`` and
+      ``J̇·q̇ = Σ_i [ȧ_i × (p_s − p_i) + a_i × (ṗ_s − ṗ_i); ȧ_i]·q̇_i`` with
+      ``ȧ_i = ω_{i−1} × a_i``;
+    * ``C(q, q̇)ᵀ·q̇ = ∂T/∂q`` (``Ṁ = C + Cᵀ``; ``T = ½q̇ᵀMq̇``): rotating the bodies distal
+      to joint ``i`` about its axis gives
+      ``(Cᵀq̇)_i = a_i · [P_i × v⁰_{i−1} + G_i × ω_{i−1} − p_i × (P_i × ω_{i−1})]``, with
+      ``P_i`` the linear momentum of the distal bodies, ``G_i`` their angular momentum about
+      the world origin, and ``ω_{i−1}``, ``v⁰_{i−1}`` the angular velocity of joint ``i``'s
+      parent link and the velocity of the world origin moving with it (the motor inertia is
+      constant and drops out).
+
+    The structure comes from the first model; the masses and inertias of every model (one
+    per state, of that structure) are stacked, so the states may be of different models
+    (a mass error).
+
+    Args:
+        model: the model, or one per state (only read).
+
+    Raises:
+        ValueError: a model that is not such a chain (says why).
+    """
+
+    def __init__(self, model: mujoco.MjModel | Sequence[mujoco.MjModel]) -> None:
+        models = [model] if isinstance(model, mujoco.MjModel) else list(model)
+        model = models[0]
+        nj = int(model.njnt)
+        if nj != 6 or model.nv != 6 or np.any(model.jnt_type != mujoco.mjtJoint.mjJNT_HINGE):
+            raise ValueError("a serial chain of 6 hinge joints is needed")
+        link = -np.ones(model.nbody, dtype=int)  # the joint each body moves with
+        for b in range(1, model.nbody):
+            if int(model.body_jntnum[b]) > 1:
+                raise ValueError(f"body {b} has {model.body_jntnum[b]} joints")
+            link[b] = link[int(model.body_parentid[b])]
+            if int(model.body_jntnum[b]) == 1:
+                j = int(model.body_jntadr[b])
+                if link[b] != j - 1:
+                    raise ValueError(f"joint {j} does not follow joint {link[b]} in a chain")
+                link[b] = j
+        site = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, FLANGE_SITE)
+        self.site = int(site)
+        """The flange site's id (-1: none; then no Jacobian)."""
+        self.site_link = int(link[int(model.site_bodyid[site])]) if site >= 0 else -1
+        moving = np.flatnonzero(link >= 0)
+        self.bodies = moving
+        """The ids of the bodies that move (with joint ``link[b]``)."""
+        self.link = link[moving]
+        # per state (n, nb): mass [kg] and principal inertia [kg·m²] of each moving body
+        self.mass = np.stack([np.asarray(m.body_mass[moving], dtype=np.float64)
+                              for m in models])
+        self.inertia = np.stack([np.asarray(m.body_inertia[moving], dtype=np.float64)
+                                 for m in models])
+        # distal[i, b]: body b moves with joint i or a later one
+        self.distal = (self.link[None, :] >= np.arange(6)[:, None]).astype(np.float64)
+        self.distal_m = self.distal[None] * self.mass[:, None, :]          # (n, 6, nb)
+        self.distal_mass = self.distal_m.sum(axis=2)                       # (n, 6)
+        self.distal_t = np.ascontiguousarray(self.distal.T)                # (nb, 6)
+        self.inertia_t = np.ascontiguousarray(np.moveaxis(self.inertia, 2, 0))   # (3, n, nb)
+        gravity = {tuple(np.asarray(m.opt.gravity).tolist()) for m in models}
+        if len(gravity) != 1:
+            raise ValueError("the models differ in their gravity")
+        self.gravity_vec = np.asarray(model.opt.gravity, dtype=np.float64).copy()
+        self.joint_upto = (np.arange(6)[None, :] <= self.link[:, None]).astype(np.float64)
+        self.site_upto = (np.arange(6) <= self.site_link).astype(np.float64)
+
+    # The methods take and return vectors component-first, (3, n, k): one NumPy call per
+    # component expression instead of np.cross's axis juggling (a batch step's cost is its
+    # number of NumPy calls).
+
+    def gravity(self, axis: NDArray, anchor: NDArray, com: NDArray) -> NDArray[np.float64]:
+        """``g(q)`` [N·m] (n, 6) from joint axes and anchors (3, n, 6) and the moving bodies'
+        centres of mass (3, n, nb): ``g_i = −(g × a_i)·(F_i − m_i·p_i)``."""
+        first = (com * self.mass) @ self.distal_t                  # (3, n, 6): F_i
+        first -= self.distal_mass * anchor
+        gv = self.gravity_vec
+        if gv[0] == 0.0 and gv[1] == 0.0:                          # g along z: g_z·(a × d)_z
+            out = axis[1] * first[0]
+            out -= axis[0] * first[1]
+            out *= gv[2]
+            return out
+        return -_dot(_cross_const(gv, axis), first)
+
+    def velocities(self, axis: NDArray, anchor: NDArray, qd: NDArray
+                   ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """``(ω, v⁰)`` (3, n, 6) each: link ``i``'s angular velocity [rad/s] and the velocity
+        [m/s] of the world origin moving with it."""
+        aq = axis * qd
+        omega = np.cumsum(aq, axis=2)
+        v0 = np.cumsum(_cross(anchor, aq), axis=2)
+        return omega, v0
+
+    @staticmethod
+    def _parent(x: NDArray) -> NDArray[np.float64]:
+        out = np.zeros_like(x)
+        out[:, :, 1:] = x[:, :, :-1]
+        return out
+
+    def jacobian(self, axis: NDArray, anchor: NDArray, site_pos: NDArray
+                 ) -> NDArray[np.float64]:
+        """The flange Jacobian (n, 6, 6) (rows: linear [m/s per rad/s], angular) from axes
+        and anchors (3, n, 6) and the site's position (3, n)."""
+        n = axis.shape[1]
+        out = np.empty((n, 6, 6))
+        lin = _cross(axis, site_pos[:, :, None] - anchor)
+        out[:, :3, :] = lin.transpose(1, 0, 2)
+        out[:, 3:, :] = axis.transpose(1, 0, 2)
+        if self.site_link < 5:
+            out *= self.site_upto
+        return out
+
+    def jacobian_dot_qd(self, axis: NDArray, anchor: NDArray, site_pos: NDArray,
+                        qd: NDArray, omega: NDArray, v0: NDArray) -> NDArray[np.float64]:
+        """``J̇(q, q̇)·q̇`` (n, 6) [m/s², rad/s²] of the flange."""
+        ks = self.site_link
+        wq = qd * self.site_upto
+        adot = _cross(self._parent(omega), axis) * wq                # ȧ_i·q̇_i
+        r = site_pos[:, :, None] - anchor                            # p_s − p_i
+        v_site = v0[:, :, ks] + _cross(omega[:, :, ks], site_pos)    # ṗ_s
+        rel = v_site[:, :, None] - v0 - _cross(omega, anchor)        # ṗ_s − ṗ_i
+        lin = _cross(adot, r) + _cross(axis * wq, rel)
+        out = np.empty((axis.shape[1], 6))
+        out[:, :3] = lin.sum(axis=2).T
+        out[:, 3:] = adot.sum(axis=2).T
+        return out
+
+    def coriolis_t_qd(self, axis: NDArray, anchor: NDArray, com: NDArray, rot: NDArray,
+                      omega: NDArray, v0: NDArray) -> NDArray[np.float64]:
+        """``C(q, q̇)ᵀ·q̇`` [N·m] (n, 6), Christoffel ``C``; ``com`` (3, n, nb), ``rot``
+        (n, nb, 3, 3) the moving bodies' inertia frames, ``omega``, ``v0`` from
+        :meth:`velocities`."""
+        w_b = omega[:, :, self.link]                                 # (3, n, nb)
+        p_b = (v0[:, :, self.link] + _cross(w_b, com)) * self.mass  # linear momentum
+        local = np.einsum("nbjk,jnb->knb", rot, w_b) * self.inertia_t
+        g_b = _cross(com, p_b) + np.einsum("nbjk,knb->jnb", rot, local)
+        p_sub = p_b @ self.distal_t                                  # (3, n, 6)
+        g_sub = g_b @ self.distal_t
+        w_par, v_par = self._parent(omega), self._parent(v0)
+        total = _cross(p_sub, v_par) + _cross(g_sub, w_par) \
+            - _cross(anchor, _cross(p_sub, w_par))
+        return _dot(axis, total)
+
+
+def _cross(a: NDArray, b: NDArray) -> NDArray[np.float64]:
+    """``a × b`` of component-first vectors (3, ...)."""
+    return np.stack((a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2],
+                     a[0] * b[1] - a[1] * b[0]))
+
+
+def _cross_const(c: NDArray, b: NDArray) -> NDArray[np.float64]:
+    """``c × b`` for one vector ``c`` (3,) and component-first ``b`` (3, ...)."""
+    return np.stack((c[1] * b[2] - c[2] * b[1], c[2] * b[0] - c[0] * b[2],
+                     c[0] * b[1] - c[1] * b[0]))
+
+
+def _dot(a: NDArray, b: NDArray) -> NDArray[np.float64]:
+    """``a · b`` of component-first vectors (3, n, k), as (n, k)."""
+    out = a[0] * b[0]
+    out += a[1] * b[1]
+    out += a[2] * b[2]
+    return out
+
+
+class NominalBatch:
+    """The nominal models of ``n`` runs at the current control step (see the module).
+
+    Built by the lockstep loop; a batched law only reads it. ``models[i]`` is run ``i``'s
+    nominal ``MjModel``.
+
+    Attributes:
+        n: runs.
+        models: their nominal models.
+        control_period_s: the control period [s].
+        q, qd: the measured state of this step [rad, rad/s] (n, 6), read-only.
+        applied: the torque applied to the plants over the last control period [N·m]
+            (n, 6) (after the hardware's torque path; zero before the first step),
+            read-only.
+    """
+
+    def __init__(self, models: Sequence[mujoco.MjModel], control_period_s: float,
+                 m3: NDArray[np.float64], bias: NDArray[np.float64],
+                 fields: Any, applied: NDArray[np.float64], nthread: int = 1) -> None:
+        self.n = len(models)
+        self.models = tuple(models)
+        self.control_period_s = float(control_period_s)
+        self._m3, self._bias, self._fields = m3, bias, fields
+        self.applied = applied
+        self.q: NDArray[np.float64] = np.zeros((self.n, 6))
+        self.qd: NDArray[np.float64] = np.zeros((self.n, 6))
+        self.chain = SerialChain(self.models)
+        self._nthread = nthread
+        self._cache: dict[str, Any] = {}
+        self._views: dict[int, NominalModel] = {}
+        self._probe: Any = None
+        self._distinct: list[tuple[NominalModel, NDArray[np.intp]]] | None = None
+
+    # ------------------------------------------------------------------ the loop's side
+
+    def begin(self, q: NDArray[np.float64], qd: NDArray[np.float64]) -> None:
+        """A new control step at the measured ``q``, ``qd`` (n, 6) (the loop calls it after
+        filling ``M`` and the bias)."""
+        self.q, self.qd = q, qd
+        self._cache.clear()
+
+    # ------------------------------------------------------------------ the law's side
+
+    def M(self) -> NDArray[np.float64]:  # noqa: N802 - the textbook name
+        """``M(q)`` [kg·m²] (n, 6, 6), motor inertia included (read-only, do not edit)."""
+        return self._m3
+
+    def bias(self) -> NDArray[np.float64]:
+        """``c(q, q̇) + g(q)`` [N·m] (n, 6) (read-only, do not edit)."""
+        return self._bias
+
+    def inverse(self, qdd: NDArray[np.float64],
+                out: NDArray[np.float64] | None = None) -> NDArray[np.float64]:
+        """``M(q)·qdd + bias(q, q̇)`` [N·m] (n, 6) for ``qdd`` [rad/s²] (n, 6): the nominal
+        ``mj_inverse`` at the measured state."""
+        out = np.einsum("nij,nj->ni", self._m3, qdd, out=out)
+        out += self._bias
+        return out
+
+    def _field(self, name: str) -> NDArray[np.float64]:
+        hit = self._cache.get(name)
+        if hit is None:
+            hit = self._cache[name] = self._fields(name)
+        return hit
+
+    def _first(self, name: str, rows: Any = None) -> NDArray[np.float64]:
+        """Field ``name`` component-first, (3, n, k) (``rows``: a selection of its k)."""
+        key = "c:" + name
+        hit = self._cache.get(key)
+        if hit is None:
+            f = self._field(name)
+            if rows is not None:
+                f = f[:, rows]
+            axes = (f.ndim - 1, *range(f.ndim - 1))
+            hit = self._cache[key] = np.ascontiguousarray(f.transpose(axes))
+        return hit
+
+    def _kin(self) -> tuple[NDArray, NDArray]:
+        return self._first("xaxis"), self._first("xanchor")
+
+    def _site_pos(self) -> NDArray[np.float64]:
+        hit = self._cache.get("site_pos")
+        if hit is None:
+            hit = self._cache["site_pos"] = np.ascontiguousarray(
+                self._field("site_xpos")[:, self._site()].T)
+        return hit
+
+    def _com(self) -> NDArray[np.float64]:
+        return self._first("xipos", self.chain.bodies)
+
+    def gravity(self) -> NDArray[np.float64]:
+        """``g(q)`` [N·m] (n, 6): the torque that holds each arm at rest at ``q``."""
+        hit = self._cache.get("gravity")
+        if hit is None:
+            hit = self._cache["gravity"] = self.chain.gravity(*self._kin(), self._com())
+        return hit
+
+    def _velocities(self) -> tuple[NDArray, NDArray]:
+        hit = self._cache.get("vel")
+        if hit is None:
+            hit = self._cache["vel"] = self.chain.velocities(*self._kin(), self.qd)
+        return hit
+
+    def flange_pose(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """The flange's position [m] (n, 3) and rotation matrices (n, 3, 3), world frame."""
+        s = self._site()
+        return (self._field("site_xpos")[:, s],
+                self._field("site_xmat")[:, s].reshape(-1, 3, 3))
+
+    def _site(self) -> int:
+        if self.chain.site < 0:
+            raise ValueError(f"the nominal model has no site {FLANGE_SITE!r}")
+        return self.chain.site
+
+    def jacobian(self) -> NDArray[np.float64]:
+        """The flange's Jacobian (n, 6, 6) at ``q`` (as :meth:`NominalModel.jacobian`)."""
+        hit = self._cache.get("jac")
+        if hit is None:
+            hit = self._cache["jac"] = self.chain.jacobian(*self._kin(), self._site_pos())
+        return hit
+
+    def jacobian_dot_qd(self) -> NDArray[np.float64]:
+        """``J̇(q, q̇)·q̇`` (n, 6) [m/s², rad/s²]: the flange's acceleration at ``q̈ = 0``."""
+        hit = self._cache.get("jdot_qd")
+        if hit is None:
+            hit = self._cache["jdot_qd"] = self.chain.jacobian_dot_qd(
+                *self._kin(), self._site_pos(), self.qd, *self._velocities())
+        return hit
+
+    def coriolis_t_qd(self) -> NDArray[np.float64]:
+        """``C(q, q̇)ᵀ·q̇`` [N·m] (n, 6) with the Christoffel ``C`` (``= ∂T/∂q``)."""
+        hit = self._cache.get("ctqd")
+        if hit is None:
+            b = self.chain.bodies
+            hit = self._cache["ctqd"] = self.chain.coriolis_t_qd(
+                *self._kin(), self._com(),
+                self._field("ximat")[:, b].reshape(self.n, -1, 3, 3), *self._velocities())
+        return hit
+
+    def coriolis(self, w: NDArray[np.float64]) -> NDArray[np.float64]:
+        """``C(q, q̇)·w`` [N·m] (n, 6) for ``w`` [rad/s] (n, 6), Christoffel ``C``, by
+        polarisation of the bias at ``q̇ ± w`` (see the module)."""
+        if self._probe is None:
+            self._probe = _Probe(self.models, self._nthread)
+        return self._probe.coriolis(self.q, self.qd, w)
+
+    def view(self, i: int) -> NominalModel:
+        """Run ``i``'s :class:`NominalModel` (the per-run law's view; one per model)."""
+        m = self.models[i]
+        v = self._views.get(id(m))
+        if v is None:
+            v = self._views[id(m)] = NominalModel(m, control_period_s=self.control_period_s)
+        return v
+
+    def distinct(self) -> list[tuple[NominalModel, NDArray[np.intp]]]:
+        """``(view, runs)`` per distinct nominal model: the runs (indices) that share it."""
+        if self._distinct is None:
+            groups: dict[int, list[int]] = {}
+            for i, m in enumerate(self.models):
+                groups.setdefault(id(m), []).append(i)
+            self._distinct = [(self.view(ix[0]), np.array(ix, dtype=np.intp))
+                              for ix in groups.values()]
+        return self._distinct
+
+
+class _Probe:
+    """``2·n`` simulations of the runs' nominal models for bias evaluations at ``q̇ ± w``."""
+
+    def __init__(self, models: Sequence[mujoco.MjModel], nthread: int) -> None:
+        twice = [m for m in models for _ in (0, 1)]
+        self.batch = mjbatch.Batch(twice[0], len(twice), max(1, min(nthread, len(twice))))
+        if any(m is not twice[0] for m in twice):
+            self.batch.set_models(twice)
+        else:
+            self.batch.set_models(twice[0])
+        qpos, qvel = self.batch.bind("qpos"), self.batch.bind("qvel")
+        self.qpos = (qpos[0::2], qpos[1::2])
+        self.qvel = (qvel[0::2], qvel[1::2])
+        self.bias = self.batch.bind("qfrc_bias")
+
+    def coriolis(self, q: NDArray, qd: NDArray, w: NDArray) -> NDArray[np.float64]:
+        self.qpos[0][...] = q
+        self.qpos[1][...] = q
+        np.add(qd, w, out=self.qvel[0])
+        np.subtract(qd, w, out=self.qvel[1])
+        try:
+            self.batch.forward(None, _STAGE_VEL)
+        except mjbatch.SimulationError:
+            pass  # a diverging run's NaN; the loop marks it from its own state
+        b = self.bias
+        out = b[0::2] - b[1::2]
+        out *= 0.25
+        return out

@@ -1,0 +1,282 @@
+"""Batched torque laws: every built-in torque law's batched form (one call per control step
+for all runs of a lockstep batch) gives its per-run numbers — the serial loop's — to
+≤ 1e-10 rad on every sample of 20 mixed runs (gains, payloads held between grasp and
+release, a constant payload, disturbances, nominal mass errors, noise seeds), on ideal and
+``puma`` hardware; the closed-form chain quantities equal MuJoCo's and Pinocchio's; a
+plugin's batched form and the per-run path give the same numbers in a fresh process."""
+
+from __future__ import annotations
+
+import copy
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import pytest
+from mujoco import batch as mjbatch
+from scipy.spatial.transform import Rotation
+
+from pumactl.batch import BatchRun, simulate_batch
+from pumactl.config import RunConfig
+from pumactl.controllers.adaptive import PassivityBasedLaw, SlotineLiLaw
+from pumactl.controllers.batched_laws import builtin_form, damped_inverse_batch, rotation_vectors
+from pumactl.controllers.dob import DisturbanceObserverLaw
+from pumactl.controllers.nominal_batch import NominalBatch, batchable_nominal
+from pumactl.controllers.pdg import PDGravityLaw
+from pumactl.controllers.smc import SlidingModeLaw
+from pumactl.controllers.taskspace import CartesianPDLaw, OperationalSpaceLaw, damped_inverse
+from pumactl.controllers.torque import NominalModel, TorqueLaw, batched_form
+from pumactl.hardware import get_hardware
+from pumactl.regressor import RigidBodyRegressor
+from pumactl.scenarios import ConstantDisturbance, Payload, Scenario, StepDisturbance
+from pumactl.sim.serial import simulate
+from pumactl.sim.setup import disturbance_torques, grasp_plants, prepare
+
+ROOT = Path(__file__).resolve().parents[1]
+TOL_RAD = 1e-10
+N_RUNS = 20
+
+
+def _nominal(mass_error: float) -> mujoco.MjModel:
+    from pumactl.sweep.runs import spec_nominal
+    from pumactl.sweep.spec import RunSpec
+
+    return spec_nominal(RunSpec(mass_error=mass_error), visual=False)
+
+
+def _scenarios() -> list[Scenario]:
+    tau = np.array([3.95, -9.87, 0.56, -0.095, -0.122, 0.031])
+    grasp = Payload(2.0, (0.0, 0.0, 0.1))
+    return [
+        Scenario("g1", "held between grasp and release", payload=grasp, payload_at_grasp=True),
+        Scenario("g2", "held, disturbed", payload=Payload(4.0, (0.02, 0.0, 0.08)),
+                 payload_at_grasp=True, disturbance=ConstantDisturbance(0.5 * tau)),
+        Scenario("p", "a payload all along", payload=Payload(1.0, (0.0, 0.0, 0.1))),
+        Scenario("d", "a step disturbance", disturbance=StepDisturbance(tau, 0.4)),
+        Scenario("n", "nominal"),
+    ]
+
+
+LAWS = {
+    "pdg": lambda i: PDGravityLaw(kp=[270.0 * (1 + 0.1 * i), 760.0, 120.0, 20.0, 18.0, 21.0]),
+    "smc": lambda i: SlidingModeLaw(lam=8.0 + i, k=20.0 + 5 * i, phi=2.0 + 0.5 * (i % 3)),
+    "osc": lambda i: OperationalSpaceLaw(kp=80.0 + 10 * i, kv=18.0 + i),
+    "cpd": lambda i: CartesianPDLaw(kp=[3000.0 + 100 * i, 1200.0, 1700.0, 61.0, 18.0, 21.0]),
+    "pbc": lambda i: PassivityBasedLaw(lam=8.0 + 0.5 * i),
+    "dob": lambda i: DisturbanceObserverLaw(k_o=10.0 + 5 * (i % 4), kp=100.0 + 5 * i),
+    "adaptive": lambda i: SlotineLiLaw(gamma_m=20.0 + 10 * (i % 3),
+                                       links=(6,) if i % 5 else (4, 5, 6)),
+}
+
+
+def _cfg(hardware: str) -> RunConfig:
+    return RunConfig(duration_s=0.6, hold_s=0.1, hardware=get_hardware(hardware))
+
+
+def per_run(law: TorqueLaw) -> TorqueLaw:
+    """``law`` as an instance of a subclass that overrides ``torque`` (with the parent's):
+    the lockstep loop runs it per run, through its ``torque`` — the serial numbers."""
+    cls = type(law)
+    sub = type(f"PerRun{cls.__name__}", (cls,),
+               {"torque": lambda self, *a: cls.torque(self, *a)})
+    twin = copy.copy(law)
+    twin.__class__ = sub
+    return twin
+
+
+GRASP, RELEASE = 150, 450
+"""Physics steps at which the payload-event runs' payload is grasped and released."""
+
+
+def _runs(name: str, hardware: str, cfg: RunConfig, wrap=lambda law: law) -> list[BatchRun]:
+    scens = _scenarios()
+    nominals = {me: _nominal(me) for me in (0.0, 0.1, -0.15)}
+    runs = []
+    for i in range(N_RUNS):
+        scen = scens[i % len(scens)]
+        nom = nominals[(0.0, 0.1, -0.15)[i % 3]]
+        seed = None if hardware == "ideal" else 100 + i
+        events: tuple = ()
+        if scen.payload_at_grasp:
+            released, held = grasp_plants(scen, cfg)
+            plant = released
+            events = ((GRASP + 7 * i, held), (RELEASE + 3 * i, released))
+        else:
+            plant = prepare(scen, cfg).plant
+        dist = disturbance_torques(scen, cfg.time_s)
+        runs.append(BatchRun(plant, nom, wrap(LAWS[name](i)), dist, name, {},
+                             noise_seed=seed, plant_events=events))
+    return runs
+
+
+@pytest.mark.parametrize("hardware", ["ideal", "puma"])
+@pytest.mark.parametrize("name", list(LAWS))
+def test_batched_form_gives_the_per_run_numbers(name: str, hardware: str) -> None:
+    cfg = _cfg(hardware)
+    every = range(N_RUNS)
+    batched = simulate_batch(_runs(name, hardware, cfg), cfg, keep=every)
+    reference = simulate_batch(_runs(name, hardware, cfg, per_run), cfg, keep=every)
+    worst = 0.0
+    for o, ref in zip(batched, reference, strict=True):
+        assert o.status == ref.status == "ok", (o.message, ref.message)
+        assert o.law_kernel == "batched" and ref.law_kernel == "per-run"
+        a, b = o.result, ref.result
+        worst = max(worst, float(np.max(np.abs(a.q - b.q))))
+        assert np.max(np.abs(a.qd - b.qd)) < 1e-7
+        assert set(a.signals) == set(b.signals)
+        for k, v in b.signals.items():
+            np.testing.assert_allclose(a.signals[k], v, rtol=1e-7, atol=1e-7)
+        for k, v in o.metrics["overall"].items():
+            if isinstance(v, float):
+                assert v == pytest.approx(ref.metrics["overall"][k], rel=1e-7, abs=1e-9), k
+    print(f"{name} {hardware}: worst |q_batched - q_per_run| = {worst:.3g} rad")
+    assert worst <= TOL_RAD, worst
+
+
+def test_the_per_run_reference_of_these_tests_is_the_serial_loop() -> None:
+    """The per-run lockstep path the test above compares with gives the serial loop's
+    numbers bit for bit (puma hardware, a payload, a disturbance, a mass error)."""
+    cfg = _cfg("puma")
+    scen = _scenarios()[1]
+    scen = Scenario("pd", "payload and disturbance", payload=scen.payload,
+                    disturbance=scen.disturbance)
+    nom = _nominal(0.1)
+    setup = prepare(scen, cfg, nominal=nom)
+    run = BatchRun(setup.plant, nom, per_run(LAWS["dob"](3)), setup.disturbance, "dob", {})
+    out = simulate_batch([run], cfg, keep=[0])[0]
+    serial = simulate(LAWS["dob"](3), scen, cfg, nominal=nom)
+    assert out.law_kernel == "per-run"
+    np.testing.assert_array_equal(out.result.q, serial.q)
+
+
+# ------------------------------------------------------------------------- the batch's parts
+
+def _forwarded(models, q, qd):
+    """The position-stage fields of each state, as the lockstep loop binds them."""
+    names = ("xaxis", "xanchor", "xipos", "ximat", "site_xpos", "site_xmat")
+    rows = []
+    for m, qi, qdi in zip(models, q, qd, strict=True):
+        b = mjbatch.Batch(m, 1, 1)
+        b.set_models(m)
+        bound = {k: b.bind(k) for k in names}
+        b.bind("qpos")[...] = qi
+        b.bind("qvel")[...] = qdi
+        b.forward(None, int(mujoco.mjtStage.mjSTAGE_VEL))
+        rows.append({k: v.copy() for k, v in bound.items()})
+    return lambda name: np.concatenate([r[name] for r in rows])
+
+
+def test_the_chain_quantities_equal_mujocos_and_pinocchios() -> None:
+    models = [_nominal(0.0), _nominal(0.2), _nominal(-0.1)] * 2
+    rng = np.random.default_rng(7)
+    q, qd, w = (rng.uniform(-3.0, 3.0, (6, 6)) for _ in range(3))
+    nb = NominalBatch(models, 0.001, np.zeros((6, 6, 6)), np.zeros((6, 6)),
+                      _forwarded(models, q, qd), np.zeros((6, 6)))
+    nb.begin(q, qd)
+    p, r = nb.flange_pose()
+    for i, m in enumerate(models):
+        view, reg = NominalModel(m), RigidBodyRegressor(m)
+        np.testing.assert_allclose(nb.gravity()[i], view.gravity(q[i]), rtol=0, atol=1e-12)
+        np.testing.assert_allclose(nb.jacobian()[i], view.jacobian(q[i]), rtol=0, atol=1e-14)
+        np.testing.assert_allclose(nb.jacobian_dot_qd()[i],
+                                   view.jacobian_dot(q[i], qd[i]) @ qd[i], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(nb.coriolis_t_qd()[i], reg.coriolis(q[i], qd[i]).T @ qd[i],
+                                   rtol=0, atol=1e-12)
+        np.testing.assert_allclose(nb.coriolis(w)[i], reg.coriolis(q[i], qd[i]) @ w[i],
+                                   rtol=0, atol=1e-12)
+        pose = view.flange_pose(q[i])
+        np.testing.assert_array_equal(p[i], pose[0])
+        np.testing.assert_array_equal(r[i], pose[1])
+    assert np.abs(nb.coriolis_t_qd() - nb.coriolis(qd)).max() > 1e-3  # Cᵀq̇ is not Cq̇
+
+
+def test_the_batched_damped_inverse_and_rotation_vectors_equal_the_per_run_ones() -> None:
+    rng = np.random.default_rng(3)
+    j = rng.normal(size=(30, 6, 6))
+    j[1::3, :, 5] = j[1::3, :, 4] + 1e-3 * j[1::3, :, 3]   # near-singular: damped
+    got = damped_inverse_batch(j)
+    for i in range(30):
+        np.testing.assert_allclose(got[i], damped_inverse(j[i]), rtol=0, atol=1e-9)
+    j[0, :, 5] = j[0, :, 4]                                   # one exactly singular
+    got = damped_inverse_batch(j)
+    np.testing.assert_allclose(got[0], damped_inverse(j[0]), rtol=0, atol=1e-9)
+    for scale in (0.0, 1e-9, 1e-4, 0.3, 1.4, 2.0, 3.1):
+        rv = rng.normal(size=(40, 3))
+        rv *= scale / np.linalg.norm(rv, axis=1)[:, None]
+        m = Rotation.from_rotvec(rv).as_matrix()
+        np.testing.assert_allclose(rotation_vectors(m), Rotation.from_matrix(m).as_rotvec(),
+                                   rtol=0, atol=1e-14)
+
+
+def test_a_nominal_model_with_friction_keeps_the_per_run_path() -> None:
+    from pumactl.model import load_model
+
+    assert batchable_nominal(_nominal(0.0))
+    assert not batchable_nominal(load_model(scene=False, friction=True))
+    cfg = _cfg("ideal")
+    scen = Scenario("n", "nominal")
+    setup = prepare(scen, cfg)
+    out = simulate_batch([BatchRun(setup.plant, load_model(scene=False, friction=True),
+                                   LAWS["smc"](0))], cfg)
+    assert out[0].law_kernel == "per-run"
+
+
+def test_a_subclass_that_overrides_torque_runs_per_run(monkeypatch) -> None:
+    monkeypatch.syspath_prepend(str(ROOT))
+    from examples.my_batched_law import MyPIDG
+
+    assert batched_form(MyPIDG()) and not batched_form(per_run(MyPIDG()))
+    assert not batched_form(PDGravityLaw())  # built-in forms are keyed by the exact class
+    assert builtin_form(PDGravityLaw()) is not None
+    assert builtin_form(per_run(PDGravityLaw())) is None
+
+
+# ------------------------------------------------------------------------- plugins
+
+_PLUGIN_SCRIPT = r"""
+import json, sys
+sys.path.insert(0, sys.argv[1])
+from examples.my_batched_law import MyPIDG
+from pumactl.batch import BatchRun, simulate_batch
+from pumactl.config import RunConfig
+from pumactl.hardware import get_hardware
+from pumactl.scenarios import get_scenario
+from pumactl.sim.setup import prepare
+
+class PerRun(MyPIDG):  # the same law without its batched form
+    def torque(self, *args):
+        return super().torque(*args)
+
+out = {}
+for hw in ("ideal", "puma"):
+    cfg = RunConfig(duration_s=0.5, hold_s=0.1, hardware=get_hardware(hw))
+    s = prepare(get_scenario("disturbance+payload"), cfg)
+    def runs(cls):
+        return [BatchRun(s.plant, s.nominal, cls(kp=200.0 + 50 * i, ki=50.0 * i), s.disturbance,
+                         noise_seed=i) for i in range(6)]
+    a = simulate_batch(runs(MyPIDG), cfg, keep=range(6))
+    b = simulate_batch(runs(PerRun), cfg, keep=range(6))
+    out[hw] = {"kernels": [o.law_kernel for o in a] + [o.law_kernel for o in b],
+               "dq": max(float(abs(x.result.q - y.result.q).max()) for x, y in zip(a, b)),
+               "moved": float(abs(a[0].result.q - a[5].result.q).max())}
+print(json.dumps(out))
+"""
+
+
+def test_a_plugin_with_and_without_a_batched_form_gives_the_same_numbers() -> None:
+    """In a fresh process: ``examples/my_batched_law.py`` on its batched form and the same
+    law per run (a subclass that overrides ``torque``)."""
+    import json
+
+    proc = subprocess.run([sys.executable, "-c", _PLUGIN_SCRIPT, str(ROOT)], cwd=ROOT,
+                          capture_output=True, text=True, timeout=300,
+                          env={**os.environ, "PYTHONPATH": str(ROOT)})
+    assert proc.returncode == 0, proc.stderr
+    out = json.loads(proc.stdout.strip().splitlines()[-1])
+    for hw in ("ideal", "puma"):
+        assert out[hw]["kernels"] == ["batched"] * 6 + ["per-run"] * 6
+        assert out[hw]["dq"] <= TOL_RAD, out[hw]
+        assert out[hw]["moved"] > 1e-6  # the runs differ: their gains were stacked
