@@ -29,7 +29,13 @@
   core, rows with metrics included [µs per robot-step: wall time / (N · steps)];
 * ``pool_pd``, ``pool_flc``: the same specs through :func:`pumactl.sweep.run_one` on a
   process pool of every core, started before the timing (the sweep's ``"process"``
-  backend) [µs per robot-step, same definition].
+  backend) [µs per robot-step, same definition];
+* ``batch_<law>`` for the torque laws of :data:`TORQUE_LAWS` (``batch_smc``, ...) and
+  ``batch_pd_64``: ``run_batch`` on :data:`TORQUE_BATCH_N` specs of the nominal scenario
+  (the laws' default gains), each law on its batched form
+  (:mod:`pumactl.controllers.batched_laws`) [µs per robot-step]; the ratio
+  ``batch_<law>/batch_pd`` is ``batch_<law>`` over ``batch_pd_64`` (batched PD-CTC in a
+  batch of the same size).
 
 The batch and pool variants run in the first :data:`BATCH_REPEATS` rounds only (each takes
 seconds; quick: one round of :data:`QUICK_BATCH_N` runs).
@@ -113,10 +119,21 @@ BATCH_VARIANTS: tuple[tuple[str, str], ...] = (
     ("batch_pd", "pd"), ("batch_pid", "pid"), ("batch_flc", "flc"), ("pool_pd", "pd"),
     ("pool_flc", "flc"))
 """Report name and controller of each batch and pool figure."""
+TORQUE_BATCH_N = 64
+"""Runs per batch of the ``batch_<law>`` and ``batch_pd_64`` figures (16 with ``quick``)."""
+TORQUE_LAWS: tuple[tuple[str, float], ...] = (
+    ("smc", 1.2), ("pdg", 1.2), ("pbc", 2.0), ("dob", 2.0), ("osc", 2.0), ("cpd", 2.0),
+    ("adaptive", 4.0))
+"""The torque laws timed on their batched form and the target of each
+``batch_<law>/batch_pd`` ratio."""
+TORQUE_VARIANTS: tuple[tuple[str, str], ...] = (
+    ("batch_pd_64", "pd"), *((f"batch_{law}", law) for law, _ in TORQUE_LAWS))
+"""Report name and controller of each batched torque-law figure."""
 
 US_PER_STEP_KEYS: tuple[str, ...] = ("floor_step", "floor_ctc", "pd_ctc", "pid_ctc", "flc",
                                      "flc_engine", "flc_skfuzzy",
-                                     *(k for k, _ in BATCH_VARIANTS))
+                                     *(k for k, _ in BATCH_VARIANTS),
+                                     *(k for k, _ in TORQUE_VARIANTS))
 """The keys of ``report["us_per_step"]``, in table order."""
 
 TARGETS: tuple[tuple[str, str, str, float], ...] = (
@@ -130,6 +147,7 @@ TARGETS: tuple[tuple[str, str, str, float], ...] = (
     ("realtime_pd_ctc", "rtf", ">=", 50.0),
     ("realtime_pid_ctc", "rtf", ">=", 50.0),
     ("realtime_flc", "rtf", ">=", 25.0),
+    *((f"batch_{law}/batch_pd", "ratio", "<=", limit) for law, limit in TORQUE_LAWS),
 )
 """``(name, kind, comparison, limit)`` of every target."""
 
@@ -146,6 +164,8 @@ _DESCRIPTIONS = {
     "batch_flc": "run_batch: N FLC runs in lockstep",
     "pool_pd": "process pool: N PD-CTC runs (run_one)",
     "pool_flc": "process pool: N FLC runs (run_one)",
+    "batch_pd_64": "run_batch: 64 PD-CTC runs in lockstep",
+    **{f"batch_{law}": f"run_batch: 64 {law} runs, batched form" for law, _ in TORQUE_LAWS},
 }
 
 Progress = Callable[[int, int], None]
@@ -464,7 +484,8 @@ def _run_rounds(bench: _Bench, quick: bool, n_rounds: int, n_steps: int, batch_r
                 progress: Progress | None, t_start: float) -> dict[str, Any]:
     sk_share = [skfuzzy_calls // n_rounds + (r < skfuzzy_calls % n_rounds)
                 for r in range(n_rounds)]
-    batch_keys = {k for k, _ in BATCH_VARIANTS}
+    batch_keys = {k for k, _ in BATCH_VARIANTS} | {k for k, _ in TORQUE_VARIANTS}
+    torque_n = min(TORQUE_BATCH_N, bench.batch_n)
 
     variants: list[tuple[str, Callable[[int], Any]]] = [
         ("floor_step", lambda r: bench.floor_step()),
@@ -476,6 +497,7 @@ def _run_rounds(bench: _Bench, quick: bool, n_rounds: int, n_steps: int, batch_r
         *[(key, lambda r, c=name, k=key: (bench.batch(c) if k.startswith("batch")
                                           else bench.pool(c)))
           for key, name in BATCH_VARIANTS],
+        *[(key, lambda r, c=name: bench.batch(c, torque_n)) for key, name in TORQUE_VARIANTS],
     ]
     total = len(variants) + (len(variants) - len(batch_keys)) * n_rounds \
         + len(batch_keys) * batch_rounds
@@ -495,7 +517,7 @@ def _run_rounds(bench: _Bench, quick: bool, n_rounds: int, n_steps: int, batch_r
         elif name in batch_keys:  # imports, the pool's start: a few runs (for the batch
             # enough to be split into its concurrent parts, the path the timed rounds take)
 
-            ctrl = dict(BATCH_VARIANTS)[name]
+            ctrl = dict(BATCH_VARIANTS + TORQUE_VARIANTS)[name]
             if name.startswith("batch"):
                 bench.batch(ctrl, min(bench.batch_n, PARTS * MIN_PART_RUNS))
             else:
@@ -533,7 +555,7 @@ def _run_rounds(bench: _Bench, quick: bool, n_rounds: int, n_steps: int, batch_r
     samples_us = {"floor_step": samples["floor_step"], "floor_ctc": samples["floor_ctc"],
                   **{k: [s["wall_us"] for s in samples[k]] for k, _ in CONTROLLERS}}
     us["flc_skfuzzy"] = _median(samples["flc_skfuzzy"])
-    for key, _ in BATCH_VARIANTS:
+    for key, _ in BATCH_VARIANTS + TORQUE_VARIANTS:
         us[key] = _median(samples[key])
         samples_us[key] = samples[key]
 
@@ -560,6 +582,8 @@ def _run_rounds(bench: _Bench, quick: bool, n_rounds: int, n_steps: int, batch_r
         "batch_pd/pool_pd": us["batch_pd"] / us["pool_pd"],
         "batch_flc/pool_flc": us["batch_flc"] / us["pool_flc"],
         "pd_ctc/batch_pd": us["pd_ctc"] / us["batch_pd"],
+        **{f"batch_{law}/batch_pd": us[f"batch_{law}"] / us["batch_pd_64"]
+           for law, _ in TORQUE_LAWS},
     }
     values = {
         "pd_ctc/floor_ctc": ratios["pd_ctc/floor_ctc"],
@@ -572,6 +596,7 @@ def _run_rounds(bench: _Bench, quick: bool, n_rounds: int, n_steps: int, batch_r
         "batch_pd/floor_step": ratios["batch_pd/floor_step"],
         "batch_flc/batch_pd": ratios["batch_flc/batch_pd"],
         "batch_pd/pool_pd": ratios["batch_pd/pool_pd"],
+        **{f"batch_{law}/batch_pd": ratios[f"batch_{law}/batch_pd"] for law, _ in TORQUE_LAWS},
     }
     per_round = {  # the same ratios from variants run within one round (paired samples)
         f"{a}/{b}": _median([x / y for x, y in zip(samples_us[a], samples_us[b], strict=True)])
@@ -584,6 +609,10 @@ def _run_rounds(bench: _Bench, quick: bool, n_rounds: int, n_steps: int, batch_r
         for a, b in (("batch_pd", "floor_step"), ("batch_flc", "batch_pd"),
                      ("batch_pd", "pool_pd"))
     })
+    per_round.update({
+        f"batch_{law}/batch_pd": _median([x / y for x, y in zip(
+            samples_us[f"batch_{law}"], samples_us["batch_pd_64"], strict=False)])
+        for law, _ in TORQUE_LAWS})
     targets = {}
     for name, _, op, limit in TARGETS:
         value = values[name]
@@ -599,7 +628,7 @@ def _run_rounds(bench: _Bench, quick: bool, n_rounds: int, n_steps: int, batch_r
             "engine_calls_per_round": engine_calls, "render_log_s": bench.render_log_s,
             "statistic": "median over round-robin rounds; ratios of medians",
             "batch_n": bench.batch_n, "batch_steps": bench.batch_steps,
-            "batch_rounds": batch_rounds,
+            "batch_rounds": batch_rounds, "torque_batch_n": torque_n,
         },
         "batch_n": bench.batch_n,
         "us_per_step": us,
@@ -684,7 +713,10 @@ def format_table(report: dict[str, Any]) -> str:
                  "engines: per six-joint call = one control step;")
     lines.append(f"   batch_*, pool_*: wall time / (N · steps), N = {report.get('batch_n')}, "
                  f"{s.get('batch_steps')} steps per run, every core, "
-                 f"{s.get('batch_rounds')} round(s), setup and metrics included)")
+                 f"{s.get('batch_rounds')} round(s), setup and metrics included;")
+    lines.append(f"   batch_pd_64 and batch_<law>: the same with N = "
+                 f"{s.get('torque_batch_n', TORQUE_BATCH_N)}; batch_<law>/batch_pd is "
+                 "batch_<law> / batch_pd_64)")
     steady = report.get("steady_us_per_step", {})
     overhead = report.get("overhead_ms", {})
     if steady:

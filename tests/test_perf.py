@@ -93,6 +93,13 @@ def test_target_limits_are_pinned():
         ("realtime_pd_ctc", "rtf", ">=", 50.0),
         ("realtime_pid_ctc", "rtf", ">=", 50.0),
         ("realtime_flc", "rtf", ">=", 25.0),
+        ("batch_smc/batch_pd", "ratio", "<=", 1.2),
+        ("batch_pdg/batch_pd", "ratio", "<=", 1.2),
+        ("batch_pbc/batch_pd", "ratio", "<=", 2.0),
+        ("batch_dob/batch_pd", "ratio", "<=", 2.0),
+        ("batch_osc/batch_pd", "ratio", "<=", 2.0),
+        ("batch_cpd/batch_pd", "ratio", "<=", 2.0),
+        ("batch_adaptive/batch_pd", "ratio", "<=", 4.0),
     )
 
 
