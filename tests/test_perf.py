@@ -125,6 +125,8 @@ def test_ratios_and_real_time_factors_follow_from_the_timings(quick_run):
         ("batch_flc", "pool_flc"), ("pd_ctc", "batch_pd"))}
     want["steady pd_ctc/floor_ctc"] = steady["pd_ctc"] / us["floor_ctc"]
     want["steady flc/pd_ctc"] = steady["flc"] / steady["pd_ctc"]
+    for law, _ in perf.TORQUE_LAWS:  # the batched torque laws against PD in as many runs
+        want[f"batch_{law}/batch_pd"] = us[f"batch_{law}"] / us["batch_pd_64"]
     assert ratios == pytest.approx(want, rel=1e-12)
     # simulated seconds per wall second: (steps·dt)/(steps·µs·1e-6) = dt·1e6/µs
     for key, _ in perf.CONTROLLERS:

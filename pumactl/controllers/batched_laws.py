@@ -311,8 +311,12 @@ class _SlotineLi(_PassivityBased):
         self.theta_hat = np.stack([r.theta for r in self.regs])            # (n, 60)
         self.m6_nominal = self.theta_hat[:, 50].copy()
         self.armature = np.stack([r.armature for r in self.regs])
-        self.gamma = np.stack([law._gamma for law in laws])
-        self.idx = laws[0]._idx
+        # Γ and the adapted parameters' indices from the public parameters, as the law
+        # builds them: 10 per adapted link (mass, 3 first moments, 6 inertias)
+        links = laws[0].links
+        self.gamma = np.stack([np.tile([law.gamma_m] + [law.gamma_c] * 3 + [law.gamma_i] * 6,
+                                       len(links)) for law in laws])
+        self.idx = np.concatenate([np.arange(10 * (j - 1), 10 * j) for j in links])
         self.dt = nominal.control_period_s
         self._qr_d = np.zeros((n, 6))
         self._y = np.zeros((n, 6, 60))

@@ -29,8 +29,12 @@ side by side, one physics step of all of them per Python iteration:
   inputs, with ``exact_lanes`` so that a run's torque never depends on its neighbours); a
   user law with ``batched_kernel(dt, n)`` runs on it for runs with equal parameters; any
   other law runs per run through its ``kernel`` (slower; its outcome says so); a torque law
-  that is not computed torque (:class:`~pumactl.controllers.torque.TorqueLaw`, e.g.
-  ``pdg``) runs per run through the serial loop's step kernel
+  that is not computed torque (:class:`~pumactl.controllers.torque.TorqueLaw`) runs on its
+  batched form (every built-in one: :mod:`pumactl.controllers.batched_laws`; a plugin's
+  :meth:`~pumactl.controllers.torque.TorqueLaw.batched`), one call per control step for all
+  its runs on a :class:`~pumactl.controllers.nominal_batch.NominalBatch` over the same
+  nominal ``M`` and ``qfrc_bias`` (the serial numbers to ≤ 1e-10 rad, tested); one without
+  (or on a nominal model with friction) runs per run through the serial loop's step kernel
   (:func:`~pumactl.sim.step.law_kernel`) on a nominal model of its own — the serial
   numbers, its outcome saying "per-run";
 * the **hardware** profile (shared by the batch) goes through the same
@@ -507,10 +511,11 @@ MIN_PART_RUNS = 32
 """Fewest batched-kernel runs per part for a split to pay. Measured on the 2-core machine
 (6 s runs, puma hardware, wall time per run, one thread against two parts): pd 16 runs
 0.045 → 0.071 s, 32 runs 0.038 → 0.035–0.038 s, 64 runs 0.036 → 0.026 s; flc 16 runs
-0.047 → 0.063 s, 32 runs 0.039 → 0.049 s. Runs on a per-run kernel (a torque law, a user law
-without a batched kernel) hold the GIL through their Python step, so two parts only contend
-for it (smc, 64 runs: 0.074 → 0.095 s; adaptive, 16 runs: 0.136 → 0.178 s): a batch with
-fewer batched-kernel runs than per-run ones is never split."""
+0.047 → 0.063 s, 32 runs 0.039 → 0.049 s. Runs on a per-run kernel (a torque law without a
+batched form, a user law without a batched kernel) hold the GIL through their Python step,
+so two parts only contend for it (smc per run, before its batched form, 64 runs: 0.074 →
+0.095 s; adaptive, 16 runs: 0.136 → 0.178 s): a batch with fewer batched-kernel runs than
+per-run ones is never split. A torque law on its batched form counts as batched."""
 
 
 _BATCH_FIELDS = ("xaxis", "xanchor", "xipos", "ximat", "site_xpos", "site_xmat")
