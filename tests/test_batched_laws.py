@@ -280,3 +280,13 @@ def test_a_plugin_with_and_without_a_batched_form_gives_the_same_numbers() -> No
         assert out[hw]["kernels"] == ["batched"] * 6 + ["per-run"] * 6
         assert out[hw]["dq"] <= TOL_RAD, out[hw]
         assert out[hw]["moved"] > 1e-6  # the runs differ: their gains were stacked
+
+
+@pytest.mark.parametrize("name", list(LAWS))
+def test_a_runs_numbers_do_not_depend_on_its_batch_neighbours(name: str) -> None:
+    """Bit for bit: run 3 of a mixed batch alone, and among the others in another order."""
+    cfg = _cfg("puma")
+    runs = _runs(name, "puma", cfg)[:8]
+    alone = simulate_batch([runs[3]], cfg, keep=[0])[0].result.q
+    mixed = simulate_batch(runs[::-1], cfg, keep=[4])[4].result.q
+    np.testing.assert_array_equal(alone, mixed)

@@ -111,18 +111,23 @@ def damped_inverse_batch(j: NDArray[np.float64], sigma: float = SINGULAR_SIGMA,
     ``σ_min ≥ 1/‖J⁻¹‖_F`` — that inverse is ``J⁻¹`` itself, taken by LU
     (``np.linalg.inv``; the same matrix up to round-off, ~10× cheaper than the SVD); the
     other matrices go through the SVD as the per-run function does."""
-    out = None
-    try:
-        inv = np.linalg.inv(j)
+    # each matrix's path depends on itself only (a run's numbers never depend on its
+    # neighbours): LU where it is invertible and no singular value is below sigma, the SVD
+    # where one may be, NaN where the matrix is not finite (a diverged run)
+    out = np.full_like(j, np.nan)
+    finite = np.isfinite(j).all(axis=(1, 2))
+    det = np.where(finite, np.linalg.det(np.where(finite[:, None, None], j, 0.0)), 0.0)
+    rows = np.flatnonzero(finite & (det != 0.0))
+    if rows.size:
+        inv = np.linalg.inv(j[rows])
         norm = np.sqrt(np.einsum("nij,nij->n", inv, inv))
         safe = norm * sigma < 1.0 - 1e-9          # 1/‖J⁻¹‖_F > σ: no singular value < σ
-        if safe.all():
-            return inv
-        out = inv
-        rows = np.flatnonzero(~safe)
-    except np.linalg.LinAlgError:                 # an exactly singular J among them
-        rows = np.arange(len(j))
-        out = np.empty_like(j)
+        out[rows[safe]] = inv[safe]
+        if safe.all() and rows.size == len(j):
+            return out
+    rows = np.flatnonzero(finite & np.isnan(out[:, 0, 0]))
+    if not rows.size:
+        return out
     u, sv, vt = np.linalg.svd(j[rows])
     lam2 = np.where(sv < sigma, damping**2 * (1.0 - (sv / sigma) ** 2), 0.0)
     out[rows] = (np.swapaxes(vt, 1, 2) * (sv / (sv**2 + lam2))[:, None, :]

@@ -146,7 +146,9 @@ class SerialChain:
     def gravity(self, axis: NDArray, anchor: NDArray, com: NDArray) -> NDArray[np.float64]:
         """``g(q)`` [N·m] (n, 6) from joint axes and anchors (3, n, 6) and the moving bodies'
         centres of mass (3, n, nb): ``g_i = −(g × a_i)·(F_i − m_i·p_i)``."""
-        first = (com * self.mass) @ self.distal_t                  # (3, n, 6): F_i
+        # (einsum, not matmul: BLAS's summation order may depend on the batch's width, and
+        # a run's numbers must not depend on its neighbours)
+        first = np.einsum("cnb,bi->cni", com * self.mass, self.distal_t)  # F_i
         first -= self.distal_mass * anchor
         gv = self.gravity_vec
         if gv[0] == 0.0 and gv[1] == 0.0:                          # g along z: g_z·(a × d)_z
@@ -208,8 +210,8 @@ class SerialChain:
         p_b = (v0[:, :, self.link] + _cross(w_b, com)) * self.mass  # linear momentum
         local = np.einsum("nbjk,jnb->knb", rot, w_b) * self.inertia_t
         g_b = _cross(com, p_b) + np.einsum("nbjk,knb->jnb", rot, local)
-        p_sub = p_b @ self.distal_t                                  # (3, n, 6)
-        g_sub = g_b @ self.distal_t
+        p_sub = np.einsum("cnb,bi->cni", p_b, self.distal_t)       # (3, n, 6)
+        g_sub = np.einsum("cnb,bi->cni", g_b, self.distal_t)
         w_par, v_par = self._parent(omega), self._parent(v0)
         total = _cross(p_sub, v_par) + _cross(g_sub, w_par) \
             - _cross(anchor, _cross(p_sub, w_par))
