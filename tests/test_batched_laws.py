@@ -25,8 +25,10 @@ from pumactl.controllers.adaptive import PassivityBasedLaw, SlotineLiLaw
 from pumactl.controllers.batched_laws import builtin_form, damped_inverse_batch, rotation_vectors
 from pumactl.controllers.dob import DisturbanceObserverLaw
 from pumactl.controllers.nominal_batch import NominalBatch, batchable_nominal
+from pumactl.controllers.passivity import PassivityCTCLaw
 from pumactl.controllers.pdg import PDGravityLaw
 from pumactl.controllers.smc import SlidingModeLaw
+from pumactl.controllers.switching import SwitchingCTCLaw
 from pumactl.controllers.taskspace import CartesianPDLaw, OperationalSpaceLaw, damped_inverse
 from pumactl.controllers.torque import NominalModel, TorqueLaw, batched_form
 from pumactl.hardware import get_hardware
@@ -67,6 +69,8 @@ LAWS = {
     "cpd": lambda i: CartesianPDLaw(kp=[3000.0 + 100 * i, 1200.0, 1700.0, 61.0, 18.0, 21.0]),
     "pbc": lambda i: PassivityBasedLaw(lam=8.0 + 0.5 * i),
     "dob": lambda i: DisturbanceObserverLaw(k_o=10.0 + 5 * (i % 4), kp=100.0 + 5 * i),
+    "smc_ctc": lambda i: SwitchingCTCLaw(k=5.0 + 3 * i, phi=1.0 + 0.2 * i, lam=8.0 + i),
+    "pbc_ctc": lambda i: PassivityCTCLaw(mu=(0.0, 0.5, 1.0)[i % 3], lam=9.0 + 0.5 * i),
     "adaptive": lambda i: SlotineLiLaw(gamma_m=20.0 + 10 * (i % 3),
                                        links=(6,) if i % 5 else (4, 5, 6)),
 }

@@ -25,7 +25,11 @@ law            what the batched form takes from the batch
                simulations)
 ``dob``        ``M``, bias, gravity and ``C(q, q̇)ᵀ·q̇`` (closed form)
 ``adaptive``   the Slotine–Li regressor per run (Pinocchio, compiled), the rest stacked
+``smc_ctc``    ``M``, bias (``inverse``)
+``pbc_ctc``    ``M``, bias, ``C(q, q̇)·s`` (polarisation)
 =============  =======================================================================
+
+``adaptive_ctc`` (normalised, projected) has no batched form yet: it runs per run.
 """
 
 from __future__ import annotations
@@ -40,8 +44,10 @@ from scipy.spatial.transform import Rotation
 from pumactl.controllers.adaptive import PassivityBasedLaw, SlotineLiLaw
 from pumactl.controllers.dob import DisturbanceObserverLaw
 from pumactl.controllers.nominal_batch import NominalBatch
+from pumactl.controllers.passivity import PassivityCTCLaw
 from pumactl.controllers.pdg import PDGravityLaw
 from pumactl.controllers.smc import SlidingModeLaw
+from pumactl.controllers.switching import SwitchingCTCLaw
 from pumactl.controllers.taskspace import (
     SINGULAR_DAMPING,
     SINGULAR_SIGMA,
@@ -347,6 +353,67 @@ class _SlotineLi(_PassivityBased):
                 "theta_link6": self.theta_hat[i, 50:60].copy(), "s": self.s[i].copy()}
 
 
+class _SwitchingCTC:
+    """``smc_ctc``: PD-CTC plus ``K·sat(s/φ)`` [N·m], ``s = ė + Λe``."""
+
+    def __init__(self, laws: Sequence[SwitchingCTCLaw], nominal: NominalBatch) -> None:
+        self.kp, self.kv, self.lam, self.k, self.phi = (
+            _stack(laws, x) for x in ("kp", "kv", "lam", "k", "phi"))
+        n = len(laws)
+        self.s, self.switching = np.zeros((n, 6)), np.zeros((n, 6))
+        self._e, self._de, self._acc = np.zeros((n, 6)), np.zeros((n, 6)), np.zeros((n, 6))
+
+    def torque(self, t: float, q: NDArray, qd: NDArray, ref: Reference, nominal: NominalBatch,
+               out: NDArray) -> None:
+        e, de, s, acc, sw = self._e, self._de, self.s, self._acc, self.switching
+        np.subtract(ref.q, q, out=e)
+        np.subtract(ref.qd, qd, out=de)
+        np.multiply(self.kp, e, out=acc)
+        np.multiply(self.kv, de, out=sw)
+        acc += sw
+        acc += ref.qdd
+        nominal.inverse(acc, out=out)
+        np.multiply(self.lam, e, out=s)
+        s += de
+        np.divide(s, self.phi, out=sw)
+        np.clip(sw, -1.0, 1.0, out=sw)
+        sw *= self.k
+        out += sw
+
+    def signals(self, i: int) -> dict[str, Any]:
+        return {"s": self.s[i].copy(), "switching_nm": self.switching[i].copy()}
+
+
+class _PassivityCTC:
+    """``pbc_ctc``: PD-CTC plus ``μ·Ĉ(q, q̇)·s`` (``C·s`` by polarisation)."""
+
+    def __init__(self, laws: Sequence[PassivityCTCLaw], nominal: NominalBatch) -> None:
+        self.kp, self.kv, self.lam = (_stack(laws, x) for x in ("kp", "kv", "lam"))
+        self.mu = np.array([[law.mu] for law in laws])
+        self.any_mu = bool(np.any(self.mu != 0.0))
+        n = len(laws)
+        self.s = np.zeros((n, 6))
+        self._e, self._de, self._acc = np.zeros((n, 6)), np.zeros((n, 6)), np.zeros((n, 6))
+
+    def torque(self, t: float, q: NDArray, qd: NDArray, ref: Reference, nominal: NominalBatch,
+               out: NDArray) -> None:
+        e, de, acc, s = self._e, self._de, self._acc, self.s
+        np.subtract(ref.q, q, out=e)
+        np.subtract(ref.qd, qd, out=de)
+        np.multiply(self.kp, e, out=acc)
+        np.multiply(self.kv, de, out=s)
+        acc += s
+        acc += ref.qdd
+        nominal.inverse(acc, out=out)
+        np.multiply(self.lam, e, out=s)
+        s += de
+        if self.any_mu:                  # a run with μ = 0 adds 0·C·s = 0, as per run adds none
+            out += np.where(self.mu != 0.0, self.mu * nominal.coriolis(s), 0.0)
+
+    def signals(self, i: int) -> dict[str, Any]:
+        return {"s": self.s[i].copy()}
+
+
 def _same(law: Any) -> Hashable:
     return ()
 
@@ -363,6 +430,8 @@ BUILTIN_FORMS: dict[type, tuple[Callable[[Any], Hashable], Callable[..., Any]]] 
     PassivityBasedLaw: (_same, _PassivityBased),
     DisturbanceObserverLaw: (_same, _DisturbanceObserver),
     SlotineLiLaw: (_links, _SlotineLi),
+    SwitchingCTCLaw: (_same, _SwitchingCTC),
+    PassivityCTCLaw: (_same, _PassivityCTC),
 }
 """``{law class: (batch key of a law, batched form class)}`` of the built-in torque laws."""
 
