@@ -587,9 +587,12 @@ class _Base(OuterLoopLaw):
 class Swallows(_Base):
     """Ctrl-C, then the law catches every KeyboardInterrupt and never returns."""
     def compute(self, e, de, dt, out):
-        os.kill(os.getpid(), signal.SIGINT)
+        sent = False
         while True:
             try:
+                if not sent:
+                    sent = True
+                    os.kill(os.getpid(), signal.SIGINT)
                 time.sleep(0.05)
             except BaseException:
                 pass
@@ -615,26 +618,33 @@ class SwallowsOnce(_Base):
 
 
 class Twice(_Base):
-    """Ctrl-C caught, then a second Ctrl-C while the law is stuck."""
+    """Two Ctrl-C while the law catches every KeyboardInterrupt and never returns."""
     def compute(self, e, de, dt, out):
-        try:
-            os.kill(os.getpid(), signal.SIGINT)
-            time.sleep(1.0)
-        except KeyboardInterrupt:
-            pass
-        with open("second.txt", "w") as fh:
-            fh.write(repr(time.time()))
-        os.kill(os.getpid(), signal.SIGINT)
+        sent = 0
         while True:
             try:
+                if sent < 2:
+                    sent += 1
+                    if sent == 2:
+                        with open("second.txt", "w") as fh:
+                            fh.write(repr(time.time()))
+                    os.kill(os.getpid(), signal.SIGINT)
                 time.sleep(0.05)
             except BaseException:
                 pass
 
 
 class Terminal(_Base):
-    """Ctrl-C as a terminal sends it: to every process of the command (a pool worker)."""
+    """Ctrl-C as a terminal sends it, to every process of the command, from one pool worker
+    while the other waits for work."""
     def compute(self, e, de, dt, out):
+        try:
+            fd = os.open("sent", os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+        except FileExistsError:  # the other worker: a plain run, then it waits for work
+            np.multiply(100.0, e, out=out)
+            return out
+        os.close(fd)
+        time.sleep(3.0)
         os.killpg(os.getpgid(0), signal.SIGINT)
         time.sleep(30)
         return out

@@ -105,7 +105,7 @@ def _check_one_setting(rows: Sequence[Mapping[str, Any]], controller: str, x: st
     for f in RUN_SETTINGS:
         if f in (x, y):
             continue
-        values = sorted({str(r[f]) for r in rows})
+        values = sorted({str(r.get(f)) for r in rows})
         if len(values) > 1:
             shown = ", ".join(values[:4]) + (", ..." if len(values) > 4 else "")
             raise ValueError(
