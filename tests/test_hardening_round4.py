@@ -635,16 +635,26 @@ class Twice(_Base):
 
 
 class Terminal(_Base):
-    """Ctrl-C as a terminal sends it, to every process of the command, from one pool worker
-    while the other waits for work."""
+    """Ctrl-C at a pool worker waiting for work, then as a terminal sends it: to every process
+    of the command (whose leader is the sweep), from the other worker."""
     def compute(self, e, de, dt, out):
         try:
             fd = os.open("sent", os.O_CREAT | os.O_EXCL | os.O_WRONLY)
         except FileExistsError:  # the other worker: a plain run, then it waits for work
+            if not os.path.exists("other.pid"):
+                with open("other.pid.tmp", "w") as fh:
+                    fh.write(str(os.getpid()))
+                os.replace("other.pid.tmp", "other.pid")
             np.multiply(100.0, e, out=out)
             return out
         os.close(fd)
-        time.sleep(3.0)
+        end = time.monotonic() + 60
+        while not os.path.exists("other.pid") and time.monotonic() < end:
+            time.sleep(0.05)
+        time.sleep(1.0)  # its run is done: it waits on the pool's queue
+        with open("other.pid") as fh:
+            os.kill(int(fh.read()), signal.SIGINT)
+        time.sleep(1.5)  # long enough for a worker's traceback
         os.killpg(os.getpgid(0), signal.SIGINT)
         time.sleep(30)
         return out
@@ -825,3 +835,22 @@ def test_a_killed_pool_worker_leaves_no_leaked_semaphore_warning(tmp_path):
     assert proc.returncode == 0, proc.stderr
     assert (tmp_path / "started").exists()
     assert "leaked" not in proc.stderr and proc.stderr == "", proc.stderr
+
+
+def test_a_pool_worker_given_ctrl_c_prints_nothing_and_waits_for_its_parent(tmp_path):
+    """Ctrl-C reaches every process of the command; 95cac65's idle pool workers died of it
+    with a KeyboardInterrupt traceback each. Now the parent alone handles it."""
+    code = ("import os, signal, sys, time\n"
+            "from concurrent.futures import ProcessPoolExecutor\n"
+            "from pumactl.sweep.backends import pool_context, worker_init\n"
+            "ex = ProcessPoolExecutor(1, mp_context=pool_context(None), "
+            "initializer=worker_init, initargs=(os.getpid(),))\n"
+            "pid = ex.submit(os.getpid).result()\n"
+            "os.kill(pid, signal.SIGINT)\n"
+            "time.sleep(1.5)\n"
+            "assert [p.is_alive() for p in ex._processes.values()] == [True]\n"
+            "assert ex.submit(os.getpid).result() == pid\n"
+            "ex.shutdown(wait=True)\n")
+    proc = fresh(tmp_path, code=code)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stderr == ""
