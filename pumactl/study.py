@@ -72,7 +72,7 @@ from pumactl.controllers.registry import (
 from pumactl.draws import TEST_SEEDS, TRAIN_SEEDS, held_out_set
 from pumactl.draws import scenario_spec as drawn_spec
 from pumactl.gain_structure import GAIN_STRUCTURES, expand
-from pumactl.io import atomic_write_text, locked_dir
+from pumactl.io import atomic_write_text, locked_dir, read_regular_text
 from pumactl.tune import (
     INFEASIBLE,
     TRAINING_SCENARIOS,
@@ -86,6 +86,8 @@ from pumactl.tune import (
 __all__ = ["FULL", "QUICK", "REVIEWER_LAWS", "STUDY_CONTROLLERS", "held_out_set", "step_cost",
            "study", "verdict"]
 
+MAX_TABLE_BYTES: int = 1 << 30
+"""Largest tune table (``runs.csv``) a study reads back for its profile [bytes]."""
 REVIEWER_LAWS: tuple[str, ...] = ("smc_ctc", "adaptive_ctc", "pbc_ctc", "dob")
 """The torque laws built for load and disturbance that a study pits against the FLC by
 default, each in the form that contains a tuned PD-CTC (issue 28; at one parameter point it
@@ -165,8 +167,8 @@ def _check_budget(out: Path, new: Mapping[str, Any]) -> None:
     """A ``study.json`` of another budget or settings is not replaced silently."""
     path = out / "study.json"
     try:
-        old = json.loads(path.read_text(encoding="utf-8"))["settings"]
-    except (OSError, ValueError, KeyError, TypeError):
+        old = json.loads(read_regular_text(path, "study file", limit=MAX_TABLE_BYTES))["settings"]
+    except (ValueError, KeyError, TypeError):
         return
     diff = [f"{k}: {old.get(k)!r} -> {v!r}" for k, v in new.items() if old.get(k) != v]
     if diff:
@@ -582,10 +584,10 @@ def _profile(out: Path, clock: _Clock, wall_s: float, tuned: Mapping[Any, Any]
     for (c, g) in tuned:
         path = out / f"tune_{c}_{g}" / "runs.csv"
         if path.exists():
-            with open(path, newline="") as fh:
-                for r in csv.DictReader(fh):
-                    n_runs += 1
-                    sim_s += float(r.get("wall_s") or 0.0)
+            text = read_regular_text(path, "tune table", limit=MAX_TABLE_BYTES)
+            for r in csv.DictReader(text.splitlines()):
+                n_runs += 1
+                sim_s += float(r.get("wall_s") or 0.0)
     stages = {k: round(v, 2) for k, v in clock.stages.items()}
     tuning = clock.stages.get("tuning (summed over the laws)", 0.0)
     return {"wall_time_s": round(wall_s, 2), "stages_s": stages,

@@ -82,7 +82,7 @@ from pumactl.config import DEFAULT_DURATION_S, DEFAULT_HOLD_S
 from pumactl.constraints import Constraints, check_runs, loop_damping
 from pumactl.controllers.registry import ControllerEntry, PerJointParamsError, get_controller
 from pumactl.gain_structure import GAIN_STRUCTURES, assemble, expand, flatten
-from pumactl.io import atomic_write_text, locked_dir
+from pumactl.io import atomic_write_text, locked_dir, read_regular_text
 from pumactl.scenarios import PAPER_SCENARIOS
 
 __all__ = [
@@ -732,8 +732,9 @@ def _check_settings(out: Path, settings: dict[str, Any], trials: int, overwrite:
     path = out / "tune_settings.json"
     if path.exists():
         try:
-            old = json.loads(path.read_text(encoding="utf-8"))
-        except (OSError, ValueError):
+            # a regular file of bounded size; as json.dumps wrote it (NaN and all)
+            old = json.loads(read_regular_text(path, "tune settings"))
+        except ValueError:
             old = None
         if old != settings:
             if not overwrite:
@@ -754,8 +755,8 @@ def _check_budget(out: Path, trials: int, overwrite: bool) -> None:
     if overwrite or not path.is_file():
         return
     try:
-        old = json.loads(path.read_text(encoding="utf-8")).get("trials")
-    except (OSError, ValueError, AttributeError):
+        old = json.loads(read_regular_text(path, "best parameters")).get("trials")
+    except (ValueError, AttributeError):
         return
     if isinstance(old, int) and old != trials:
         raise ValueError(f"{path} holds the best of {old} trials, this tune asks for {trials}; "

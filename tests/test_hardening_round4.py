@@ -854,3 +854,13 @@ def test_a_pool_worker_given_ctrl_c_prints_nothing_and_waits_for_its_parent(tmp_
     proc = fresh(tmp_path, code=code)
     assert proc.returncode == 0, proc.stderr
     assert proc.stderr == ""
+
+
+def test_a_fifo_among_a_tunes_own_files_does_not_block_its_resume(tmp_path):
+    """(A fresh process with a time limit: 95cac65 blocked reading tune_settings.json.)"""
+    (tmp_path / "o").mkdir()
+    _fifo(tmp_path / "o", "tune_settings.json")
+    proc = fresh(tmp_path, "tune", "--controller", "pd", "--trials", "2", *TINY,
+                 "--backend", "serial", "--out", "o", timeout=120)
+    assert proc.returncode == 2
+    assert "holds a tune with other settings" in one_line(proc)
