@@ -864,3 +864,13 @@ def test_a_fifo_among_a_tunes_own_files_does_not_block_its_resume(tmp_path):
                  "--backend", "serial", "--out", "o", timeout=120)
     assert proc.returncode == 2
     assert "holds a tune with other settings" in one_line(proc)
+
+
+def test_a_refused_sweep_leaves_no_files(tmp_path):
+    """(95cac65: `sweep --fis garbage` left sweep.csv and sweep.json behind.)"""
+    (tmp_path / "g.fis").write_text("garbage\n")
+    proc = fresh(tmp_path, "sweep", "--controllers", "flc", "--fis", "g.fis", "--payload", "0",
+                 "--disturbance", "0", *TINY, "--backend", "serial", "--out", "o")
+    assert proc.returncode == 2
+    assert "g.fis:1: is not a .fis file" in one_line(proc)
+    assert not (tmp_path / "o").exists()
