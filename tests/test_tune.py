@@ -207,7 +207,8 @@ def test_bad_tune_input_is_one_line_and_exit_2(capsys, tmp_path, argv, match):
 
 @pytest.mark.parametrize("content, match", [
     ({"controller": "pd", "params": {"kp": 10.0, "ki": 5.0}}, "unknown parameter 'ki'"),
-    ({"controller": "pd", "params": {"kp": 1e7}}, "outside its declared range"),
+    # the law's rule, as for --kp (issue 30: a value outside the search range runs)
+    ({"controller": "pd", "params": {"kp": -10.0}}, "kp must be >= 0 on every joint"),
     ({"controller": "flc", "params": {"e_scale": 0.5}}, "made for controller 'flc'"),
 ])
 def test_bad_params_files_for_simulate_are_one_line_and_exit_2(capsys, tmp_path, content,
