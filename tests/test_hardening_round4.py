@@ -587,9 +587,12 @@ class _Base(OuterLoopLaw):
 class Swallows(_Base):
     """Ctrl-C, then the law catches every KeyboardInterrupt and never returns."""
     def compute(self, e, de, dt, out):
-        os.kill(os.getpid(), signal.SIGINT)
+        sent = False
         while True:
             try:
+                if not sent:
+                    sent = True
+                    os.kill(os.getpid(), signal.SIGINT)
                 time.sleep(0.05)
             except BaseException:
                 pass
@@ -615,26 +618,43 @@ class SwallowsOnce(_Base):
 
 
 class Twice(_Base):
-    """Ctrl-C caught, then a second Ctrl-C while the law is stuck."""
+    """Two Ctrl-C while the law catches every KeyboardInterrupt and never returns."""
     def compute(self, e, de, dt, out):
-        try:
-            os.kill(os.getpid(), signal.SIGINT)
-            time.sleep(1.0)
-        except KeyboardInterrupt:
-            pass
-        with open("second.txt", "w") as fh:
-            fh.write(repr(time.time()))
-        os.kill(os.getpid(), signal.SIGINT)
+        sent = 0
         while True:
             try:
+                if sent < 2:
+                    sent += 1
+                    if sent == 2:
+                        with open("second.txt", "w") as fh:
+                            fh.write(repr(time.time()))
+                    os.kill(os.getpid(), signal.SIGINT)
                 time.sleep(0.05)
             except BaseException:
                 pass
 
 
 class Terminal(_Base):
-    """Ctrl-C as a terminal sends it: to every process of the command (a pool worker)."""
+    """Ctrl-C at a pool worker waiting for work, then as a terminal sends it: to every process
+    of the command (whose leader is the sweep), from the other worker."""
     def compute(self, e, de, dt, out):
+        try:
+            fd = os.open("sent", os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+        except FileExistsError:  # the other worker: a plain run, then it waits for work
+            if not os.path.exists("other.pid"):
+                with open("other.pid.tmp", "w") as fh:
+                    fh.write(str(os.getpid()))
+                os.replace("other.pid.tmp", "other.pid")
+            np.multiply(100.0, e, out=out)
+            return out
+        os.close(fd)
+        end = time.monotonic() + 60
+        while not os.path.exists("other.pid") and time.monotonic() < end:
+            time.sleep(0.05)
+        time.sleep(1.0)  # its run is done: it waits on the pool's queue
+        with open("other.pid") as fh:
+            os.kill(int(fh.read()), signal.SIGINT)
+        time.sleep(1.5)  # long enough for a worker's traceback
         os.killpg(os.getpgid(0), signal.SIGINT)
         time.sleep(30)
         return out
@@ -815,3 +835,42 @@ def test_a_killed_pool_worker_leaves_no_leaked_semaphore_warning(tmp_path):
     assert proc.returncode == 0, proc.stderr
     assert (tmp_path / "started").exists()
     assert "leaked" not in proc.stderr and proc.stderr == "", proc.stderr
+
+
+def test_a_pool_worker_given_ctrl_c_prints_nothing_and_waits_for_its_parent(tmp_path):
+    """Ctrl-C reaches every process of the command; 95cac65's idle pool workers died of it
+    with a KeyboardInterrupt traceback each. Now the parent alone handles it."""
+    code = ("import os, signal, sys, time\n"
+            "from concurrent.futures import ProcessPoolExecutor\n"
+            "from pumactl.sweep.backends import pool_context, worker_init\n"
+            "ex = ProcessPoolExecutor(1, mp_context=pool_context(None), "
+            "initializer=worker_init, initargs=(os.getpid(),))\n"
+            "pid = ex.submit(os.getpid).result()\n"
+            "os.kill(pid, signal.SIGINT)\n"
+            "time.sleep(1.5)\n"
+            "assert [p.is_alive() for p in ex._processes.values()] == [True]\n"
+            "assert ex.submit(os.getpid).result() == pid\n"
+            "ex.shutdown(wait=True)\n")
+    proc = fresh(tmp_path, code=code)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stderr == ""
+
+
+def test_a_fifo_among_a_tunes_own_files_does_not_block_its_resume(tmp_path):
+    """(A fresh process with a time limit: 95cac65 blocked reading tune_settings.json.)"""
+    (tmp_path / "o").mkdir()
+    _fifo(tmp_path / "o", "tune_settings.json")
+    proc = fresh(tmp_path, "tune", "--controller", "pd", "--trials", "2", *TINY,
+                 "--backend", "serial", "--out", "o", timeout=120)
+    assert proc.returncode == 2
+    assert "holds a tune with other settings" in one_line(proc)
+
+
+def test_a_refused_sweep_leaves_no_files(tmp_path):
+    """(95cac65: `sweep --fis garbage` left sweep.csv and sweep.json behind.)"""
+    (tmp_path / "g.fis").write_text("garbage\n")
+    proc = fresh(tmp_path, "sweep", "--controllers", "flc", "--fis", "g.fis", "--payload", "0",
+                 "--disturbance", "0", *TINY, "--backend", "serial", "--out", "o")
+    assert proc.returncode == 2
+    assert "g.fis:1: is not a .fis file" in one_line(proc)
+    assert not (tmp_path / "o").exists()
