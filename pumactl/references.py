@@ -29,10 +29,13 @@ Poses are in the base frame [m] (see :mod:`pumactl.kinematics`).
 
 from __future__ import annotations
 
+import csv
+import json
 import math
 from abc import ABC, abstractmethod
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, ClassVar
 
 import mujoco
@@ -812,51 +815,254 @@ def _pose_at(p: ArrayLike, rot: NDArray[np.float64]) -> NDArray[np.float64]:
 def line_to(q0: ArrayLike, target: ArrayLike, duration_s: float, *,
             tool_m: ArrayLike | None = None, branch: str | None = None) -> CartesianPolyline:
     """A straight Cartesian line (``ctraj``-like) from the tool at ``q0`` [rad] to the pose
-    ``target`` (4, 4) [m] in ``duration_s``, on ``q0``'s branch unless one is named."""
-    q = vector("q0", q0, scalar_ok=False)
-    tool = kin.tool_offset(tool_m)
-    return CartesianPolyline(poses=[kin.fkine(q, tool), target], durations_s=[duration_s],
-                             tool_m=tuple(tool),
-                             branch=kin.branch_of(q) if branch is None else branch,
-                             label="line")
-
-
-def waypoints_from_csv(path: Any) -> NDArray[np.float64]:
-    """Joint via points from a CSV file: one row of 6 angles in **degrees** per via point; a
-    header row and lines starting with ``#`` are skipped. Returns (m, 6) [rad].
+    ``target`` (4, 4) [m] in ``duration_s``, on ``q0``'s branch unless one is named.
 
     Raises:
-        ValueError: naming the file and the line that is not 6 numbers, or an empty file.
+        IKError: the line leaves the reach, the ranges or the speed limits, or ``q0`` does
+            not lie on the named branch (the line would start elsewhere than ``q0``).
     """
-    import csv
-    from pathlib import Path
+    q = vector("q0", q0, scalar_ok=False)
+    tool = kin.tool_offset(tool_m)
+    br = kin.branch_of(q) if branch is None else branch
+    _check_start(q, br, tool, CartesianPolyline.kind)
+    return CartesianPolyline(poses=[kin.fkine(q, tool), target], durations_s=[duration_s],
+                             tool_m=tuple(tool), branch=br, label="line")
 
-    p = Path(path)
-    text = read_regular_text(p, "waypoints file")  # a regular file of bounded size only
-    rows: list[list[float]] = []
+
+def _check_start(q0: NDArray[np.float64], branch: str, tool: NDArray[np.float64],
+                 kind: str) -> None:
+    """Refuse a straight-line path from ``q0`` on ``branch`` whose joint path would not start
+    at ``q0`` (to whole turns): on another branch than ``q0``'s, the plant would be asked to
+    jump at ``t = 0``."""
+    br = kin.parse_branch(branch)
+    gap = np.abs(_wrap(kin.ik_solve(kin.fkine(q0, tool)[None], br, tool)[0] - q0))
+    if gap.max() > START_TOL_RAD:
+        j = int(np.argmax(gap))
+        raise kin.IKError(
+            f"{kind} reference on branch {br!r}: the start q0 lies on branch "
+            f"{kin.branch_of(q0)!r} ({params.JOINT_NAMES[j]} would jump "
+            f"{math.degrees(gap[j]):.1f} deg at t = 0); a straight line keeps one branch: "
+            f"start on {br!r}, name q0's branch or interpolate in joint space")
+
+
+def _wrap(x: Any) -> Any:
+    """Angles [rad] wrapped to [−π, π)."""
+    return np.remainder(np.asarray(x) + np.pi, 2.0 * np.pi) - np.pi
+
+
+START_TOL_RAD: float = 1e-6
+"""How far [rad] a Cartesian reference's first joint angles may lie from ``q0`` (to whole
+turns) before :func:`line_to` and :func:`pose_waypoints` refuse it."""
+
+
+def ik_near(target: ArrayLike, branch: str, q_near: ArrayLike,
+            tool_m: ArrayLike | None = None) -> NDArray[np.float64]:
+    """The closed-form solution of ``target`` (4, 4) [m] on ``branch`` with each joint on the
+    turn nearest ``q_near`` [rad] inside the joint ranges: what keeps a joint-space move from
+    ``q_near`` short (q6's range spans more than one turn).
+
+    Raises:
+        IKError: out of reach, or a joint has no turn inside its range (naming it).
+    """
+    t = kin.homogeneous("target", target)
+    near = vector("q_near", q_near, scalar_ok=False)
+    q = kin.ik_solve(t[None], branch, tool_m)[0]
+    lim = params.JOINT_LIMITS_RAD
+    out = np.empty(6)
+    for j in range(6):
+        k = np.round((near[j] - q[j]) / (2.0 * np.pi))
+        cands = q[j] + 2.0 * np.pi * (k + np.array([-1.0, 0.0, 1.0]))
+        cands = cands[(cands >= lim[j, 0]) & (cands <= lim[j, 1])]
+        if cands.size == 0:
+            raise kin.IKError(
+                f"pose {kin.describe_pose(t)} on branch {kin.parse_branch(branch)!r} needs "
+                f"{params.JOINT_NAMES[j]} = {math.degrees(_wrap(q[j])):.1f} deg, outside "
+                f"its range [{math.degrees(lim[j, 0]):.0f}, {math.degrees(lim[j, 1]):.0f}] deg")
+        out[j] = cands[np.argmin(np.abs(cands - near[j]))]
+    return out
+
+
+def joint_move_to(q0: ArrayLike, target: ArrayLike, duration_s: float, *,
+                  tool_m: ArrayLike | None = None, branch: str | None = None) -> JointMove:
+    """A move from ``q0`` [rad] to the pose ``target`` (4, 4) [m] interpolated in joint space
+    (``jtraj``): the goal is the target's closed-form solution on ``q0``'s branch (or the one
+    named), each joint on the turn nearest ``q0`` (:func:`ik_near`). The tool leaves the
+    straight line; the joints do not change branch."""
+    q = vector("q0", q0, scalar_ok=False)
+    br = kin.branch_of(q) if branch is None else branch
+    return JointMove(q0=tuple(q), qf=tuple(ik_near(target, br, q, tool_m)), move_s=duration_s)
+
+
+INTERPOLATIONS: tuple[str, ...] = ("joint", "line")
+"""How a move to a pose is interpolated: ``joint`` (``jtraj`` between the IK solutions, or
+``mstraj`` through them) or ``line`` (the tool on straight lines, ``ctraj``)."""
+
+
+def pose_waypoints(q0: ArrayLike, rows: list[tuple[Any, Any]], *, interp: str = "line",
+                   duration_s: float = 5.0, tool_m: ArrayLike | None = None,
+                   branch: str | None = None, blend_s: float = DEFAULT_BLEND_S) -> Reference:
+    """A reference through Cartesian via poses of the tool, from ``q0`` [rad].
+
+    Args:
+        rows: ``(xyz_mm, rpy_deg)`` per via pose (:func:`poses_from_file`); ``rpy_deg`` ``None``
+            keeps the orientation before it (the first: the tool's at ``q0``).
+        interp: ``line``: straight lines between the poses (:class:`CartesianPolyline`, at
+            rest at each, ``duration_s`` split evenly); ``joint``: each pose's IK solution on
+            the branch, each joint on the turn nearest the previous via point (branch
+            continuity), then :class:`MultiSegment` through them at the joint speed limits
+            with blends of ``blend_s``.
+        branch: the IK branch; default ``q0``'s (:func:`pumactl.kinematics.branch_of`).
+
+    Raises:
+        IKError: a pose out of reach or outside the ranges (naming it), or, for ``line``,
+            a segment too fast or ``q0`` off the branch.
+    """
+    if interp not in INTERPOLATIONS:
+        raise ValueError(f"interp must be one of {', '.join(INTERPOLATIONS)}, got {interp!r}")
+    q = vector("q0", q0, scalar_ok=False)
+    tool = kin.tool_offset(tool_m)
+    br = kin.branch_of(q) if branch is None else kin.parse_branch(branch)
+    if not rows:
+        raise ValueError("pose waypoints: no via poses")
+    rot = kin.fkine(q, tool)[:3, :3]
+    poses = []
+    for xyz_mm, rpy_deg in rows:
+        if rpy_deg is not None:
+            rot = _rotation_deg(*rpy_deg)
+        poses.append(_pose_at(np.asarray(xyz_mm, dtype=np.float64) * 1e-3, rot))
+    if interp == "line":
+        _check_start(q, br, tool, CartesianPolyline.kind)
+        return CartesianPolyline(poses=[kin.fkine(q, tool), *poses],
+                                 durations_s=[duration_s / len(poses)] * len(poses),
+                                 tool_m=tuple(tool), branch=br, label="waypoints")
+    via, prev = [], q
+    for i, p in enumerate(poses):
+        try:
+            prev = ik_near(p, br, prev, tool)
+        except kin.IKError as exc:
+            raise kin.IKError(f"via pose {i + 1}: {exc}", reason=exc.reason) from None
+        via.append(prev)
+    return MultiSegment(q0=tuple(q), waypoints=np.array(via), blend_s=blend_s)
+
+
+MAX_WAYPOINTS_FILE_BYTES: int = 4 * 2**20
+"""Largest via-point file read [bytes] (a via point is a line of about 50)."""
+
+
+def _text_file(path: Any, what: str) -> str:
+    """The UTF-8 text of a regular file of at most :data:`MAX_WAYPOINTS_FILE_BYTES`."""
+    return read_regular_text(path, what, limit=MAX_WAYPOINTS_FILE_BYTES)
+
+
+def _csv_rows(text: str, where: str, counts: tuple[int, ...], what: str, finite: str
+              ) -> list[tuple[int, list[float]]]:
+    """``(line number, numbers)`` of each data row of a CSV text: a header row (first line,
+    not numbers) and lines starting with ``#`` are skipped; every other row has as many finite
+    numbers as one of ``counts`` (``what`` and ``finite`` say what a row is, for messages)."""
+    rows: list[tuple[int, list[float]]] = []
     for n, cells in enumerate(csv.reader(text.splitlines()), start=1):
-        if not cells or cells[0].lstrip().startswith("#"):
+        if not cells or not "".join(cells).strip() or cells[0].lstrip().startswith("#"):
             continue
         try:
             vals = [float(c) for c in cells]
         except ValueError:
             if not rows and n == 1:
                 continue  # a header
-            raise ValueError(f"waypoints file {p}, line {n}: expected 6 angles in degrees, "
-                             f"got {','.join(cells)!r}") from None
-        if len(vals) != 6 or not all(math.isfinite(v) for v in vals):
-            raise ValueError(f"waypoints file {p}, line {n}: expected 6 finite angles in "
-                             f"degrees, got {','.join(cells)!r}")
-        lim = np.degrees(params.JOINT_LIMITS_RAD)
+            raise ValueError(f"{where}, line {n}: expected {what}, got "
+                             f"{','.join(cells)!r}") from None
+        if len(vals) not in counts or not all(math.isfinite(v) for v in vals):
+            raise ValueError(f"{where}, line {n}: expected {finite}, got "
+                             f"{','.join(cells)!r}")
+        rows.append((n, vals))
+    return rows
+
+
+def waypoints_from_csv(path: Any) -> NDArray[np.float64]:
+    """Joint via points from a CSV file: one row of 6 angles in **degrees** per via point; a
+    header row and lines starting with ``#`` are skipped. Returns (m, 6) [rad]. The file must
+    be a regular file of at most :data:`MAX_WAYPOINTS_FILE_BYTES`.
+
+    Raises:
+        ValueError: naming the file and the line that is not 6 numbers, or an empty file.
+    """
+    text = _text_file(path, "waypoints file")
+    rows = _csv_rows(text, f"waypoints file {path}", (6,), "6 angles in degrees",
+                     "6 finite angles in degrees")
+    if not rows:
+        raise ValueError(f"waypoints file {path} has no via points (rows of 6 angles in "
+                         "degrees)")
+    lim = np.degrees(params.JOINT_LIMITS_RAD)
+    for n, vals in rows:
         for j, v in enumerate(vals):  # as --to refuses a pose the arm cannot reach
             if not lim[j, 0] <= v <= lim[j, 1]:
-                raise ValueError(f"waypoints file {p}, line {n}: {params.JOINT_NAMES[j]} = "
+                raise ValueError(f"waypoints file {path}, line {n}: {params.JOINT_NAMES[j]} = "
                                  f"{v:g} deg lies outside its range [{lim[j, 0]:.0f}, "
                                  f"{lim[j, 1]:.0f}] deg")
-        rows.append(vals)
-    if not rows:
-        raise ValueError(f"waypoints file {p} has no via points (rows of 6 angles in degrees)")
-    return np.radians(np.array(rows))
+    return np.radians(np.array([r for _, r in rows]))
+
+
+POSE_KEYS: tuple[str, ...] = ("x", "y", "z", "roll", "pitch", "yaw")
+"""The fields of a via pose in a JSON pose file: position [mm], roll-pitch-yaw [deg]."""
+
+
+def poses_from_file(path: Any) -> list[tuple[list[float], list[float] | None]]:
+    """Cartesian via poses of the tool from a file, in the base frame, **mm and degrees**.
+
+    * ``.json``: a list (or ``{"poses": [...]}``) whose items are ``[x, y, z]``,
+      ``[x, y, z, roll, pitch, yaw]`` or objects with the keys of :data:`POSE_KEYS`
+      (``roll``, ``pitch``, ``yaw`` together or not at all);
+    * anything else is CSV: rows ``X,Y,Z`` or ``X,Y,Z,ROLL,PITCH,YAW``; a header row and lines
+      starting with ``#`` are skipped.
+
+    A pose without an orientation keeps the one before it. The file must be a regular file of
+    at most :data:`MAX_WAYPOINTS_FILE_BYTES`.
+
+    Returns:
+        ``(xyz_mm, rpy_deg or None)`` per via pose.
+
+    Raises:
+        ValueError: naming the file and the line or item that is not a pose, or no poses.
+    """
+    what = f"pose waypoints file {path}"
+    out: list[tuple[list[float], list[float] | None]] = []
+    if Path(path).suffix.lower() == ".json":
+        try:
+            data = json.loads(_text_file(path, "pose waypoints file"),
+                              parse_constant=lambda c: float("nan"))
+        except (json.JSONDecodeError, RecursionError) as exc:
+            raise ValueError(f"{what} is not valid JSON ({type(exc).__name__})") from None
+        if isinstance(data, Mapping) and set(data) == {"poses"}:
+            data = data["poses"]
+        if not isinstance(data, list):
+            raise ValueError(f"{what}: expected a list of poses (or {{\"poses\": [...]}}), "
+                             f"got {type(data).__name__}")
+        for i, item in enumerate(data):
+            if isinstance(item, Mapping):
+                extra = sorted(set(item) - set(POSE_KEYS))
+                if extra or not {"x", "y", "z"} <= set(item) or (
+                        0 < len({"roll", "pitch", "yaw"} & set(item)) < 3):
+                    raise ValueError(f"{what}, item {i}: expected the keys x, y, z [mm] and "
+                                     f"optionally roll, pitch, yaw [deg], got "
+                                     f"{short_repr(dict(item))}")
+                item = [item[k] for k in POSE_KEYS if k in item]
+            ok = isinstance(item, list) and len(item) in (3, 6) and all(
+                isinstance(v, (int, float)) and not isinstance(v, bool)
+                and math.isfinite(v) for v in item)
+            if not ok:
+                raise ValueError(f"{what}, item {i}: expected [x, y, z] [mm] or [x, y, z, "
+                                 f"roll, pitch, yaw] [mm, deg] (finite numbers), got "
+                                 f"{short_repr(item)}")
+            vals = [float(v) for v in item]
+            out.append((vals[:3], vals[3:] or None))
+    else:
+        for _, vals in _csv_rows(_text_file(path, "pose waypoints file"), what, (3, 6),
+                                 "X,Y,Z [mm] or X,Y,Z,ROLL,PITCH,YAW [mm, deg]",
+                                 "3 or 6 finite numbers X,Y,Z[,ROLL,PITCH,YAW] [mm, deg]"):
+            out.append((vals[:3], vals[3:] or None))
+    if not out:
+        raise ValueError(f"{what} has no poses (rows X,Y,Z[,ROLL,PITCH,YAW] in mm and "
+                         "degrees)")
+    return out
 
 
 PICK_MM: tuple[float, float, float] = (550.0, -100.0, -100.0)
