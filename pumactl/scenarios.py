@@ -269,6 +269,12 @@ SCENARIOS: dict[str, Callable[[], Scenario]] = {
 
 PAPER_SCENARIOS: tuple[str, ...] = ("nominal", "disturbance", "payload", "disturbance+payload")
 
+DEFAULT_SCENARIOS: dict[str, str] = {"simulate": "nominal", "video": "disturbance+payload",
+                                     "view": "disturbance+payload"}
+"""The scenario each command runs when none is named: ``simulate`` the paper's nominal plant
+(its default run); ``video`` and ``view`` the paper's hardest case, where the laws differ most
+visibly. Each says which it took when it was not named."""
+
 
 def get_scenario(name: str | Scenario) -> Scenario:
     """A scenario by name (or the scenario itself).

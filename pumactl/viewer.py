@@ -429,6 +429,20 @@ def _keys_panel(keys: dict[int, tuple[str, str]]) -> tuple[str, str]:
     return "\n".join(k for k, _ in keys.values()), "\n".join(w for _, w in keys.values())
 
 
+def overall_in_degrees(result: Any) -> dict[str, float]:
+    """A run's overall metrics (:func:`pumactl.metrics.compute_metrics`) with every angle in
+    degrees, as the viewer's live lines and the tables have them: ``rms_error_rad`` as
+    ``rms_error_deg``, ``iae_rad_s`` as ``iae_deg_s``, …; torques [N·m] and fractions as
+    they are."""
+    out = {}
+    for key, value in result.metrics()["overall"].items():
+        if key.endswith("_rad") or key.endswith("_rad_s"):
+            key = key.replace("_rad", "_deg")
+            value = math.degrees(value)
+        out[key] = value
+    return out
+
+
 def _say(out: TextIO | None, text: str) -> None:
     if out is not None:
         print(text, file=out, flush=True)
@@ -440,7 +454,7 @@ def run_live(loop: LiveLoop, *, rate: float = 1.0, once: bool = False,
 
     Prints one status line per simulated second and one per key to ``out``; with ``once``,
     when the run reached its end, also ``view: run complete: {...}``: the run's overall
-    metrics (:func:`pumactl.metrics.compute_metrics`) as one JSON object.
+    metrics in degrees as the live lines (:func:`overall_in_degrees`) as one JSON object.
 
     Returns:
         The simulated time reached [s].
@@ -491,7 +505,7 @@ def run_live(loop: LiveLoop, *, rate: float = 1.0, once: bool = False,
     finally:
         viewer.close()
     if once and loop.finished and not loop.diverged:
-        _say(out, f"view: run complete: {json.dumps(loop.result().metrics()['overall'])}")
+        _say(out, f"view: run complete: {json.dumps(overall_in_degrees(loop.result()))}")
     _say(out, f"view: closed at t = {loop.t:.3f} s")
     return loop.t
 

@@ -47,6 +47,7 @@ import math
 import os
 import re
 import sys
+import warnings
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
@@ -73,8 +74,8 @@ KINDS: tuple[str, ...] = ("outer", "torque")
 __all__ = [
     "BUILTIN", "EXTRA_COLOURS", "PAPER_CONTROLLERS", "REGISTRY", "ControllerEntry", "Nesting",
     "PerJointParamsError", "Tunable",
-    "colour", "controller_names", "get_controller", "is_plugin_name", "label", "make_law",
-    "nesting_map", "nesting_pairs",
+    "colour", "controller_names", "file_stem", "get_controller", "is_plugin_name", "label",
+    "make_law", "nesting_map", "nesting_pairs",
 ]
 
 _PLUGIN_RE = re.compile(r"^[A-Za-z_][\w]*(\.[A-Za-z_][\w]*)*:[A-Za-z_][\w]*$")
@@ -380,6 +381,8 @@ def _flc(e_scale: Any = None, de_scale: Any = None, u_scale: Any = None, kp: Any
                              "not both")
         fis = fis_system(fis)
         if all(v is None for v in (e_scale, de_scale, u_scale, kp, kv)):
+            if fis.scales == NORMALISED_SCALES:
+                _warn_normalised(fis.path)
             return FuzzyLaw(*fis.scales, n_points=n, engine=engine, fis=fis)
     rt = PAPER_RULE_TABLE if rule_table is None else rule_table
     e = DEFAULT_E_SCALE_RAD if e_scale is None else e_scale
@@ -392,6 +395,23 @@ def _flc(e_scale: Any = None, de_scale: Any = None, u_scale: Any = None, kp: Any
                                     DEFAULT_KV if kv is None else kv, e,
                                     rule_table=rt, n_points=n, engine=engine, fis=fis)
     return FuzzyLaw(e, de_scale, u_scale, rule_table=rt, n_points=n, engine=engine, fis=fis)
+
+
+NORMALISED_SCALES: tuple[float, float, float] = (1.0, 1.0, 1.0)
+"""The half-widths of a ``.fis`` file on normalised ranges ([-1, 1] for e, ė and u), as MATLAB
+users write them with the gains outside the FIS."""
+
+
+def _warn_normalised(path: str) -> None:
+    """Say that a ``.fis`` file on normalised ranges, with no scalings or gains, runs an FLC
+    whose output scale is 1 rad/s², and how to give it the built-in's."""
+    warnings.warn(
+        f"fis {path}: its ranges are normalised to [-1, 1] and no scalings or gains were "
+        f"given, so the FLC's output scale S_u is 1 rad/s^2 (the built-in's: "
+        f"{_defaults_flc()['u_scale']:.4g}) and it will barely track; give the gains outside "
+        f"the FIS (--kp {DEFAULT_KP:g} --kv {DEFAULT_KV:g}: the built-in's, or kp/kv in "
+        "--params) or the scalings (--e-scale with de_scale, u_scale in --params)",
+        UserWarning, stacklevel=3)
 
 
 def _fpid(e_scale: Any = None, de_scale: Any = None, u_scale: Any = None, kp: Any = None,
@@ -651,6 +671,23 @@ PAPER_CONTROLLERS: tuple[str, ...] = ("pd", "pid", "flc")
 def controller_names() -> list[str]:
     """Names of the built-in controllers, in display order."""
     return list(BUILTIN)
+
+
+def file_stem(name: str) -> str:
+    """A controller's name as a file or folder name may hold it, on every OS: a plugin's
+    ``package.module:ClassName`` with its colon (which Windows and macOS's Finder refuse) as
+    ``-``, ``my_pdg-MyPDG``; a built-in's name as it is. Distinct names stay distinct (a
+    module or class name has no ``-``).
+
+    Raises:
+        ValueError: ``name`` is neither a built-in's name nor a plugin path.
+    """
+    if name in BUILTIN:
+        return name
+    if not is_plugin_name(name):
+        raise ValueError(f"unknown controller {short_repr(name)}; valid: {', '.join(BUILTIN)}, "
+                         "or package.module:ClassName for your own law")
+    return name.replace(":", "-")
 
 
 def is_plugin_name(name: Any) -> bool:

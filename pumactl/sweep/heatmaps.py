@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from pumactl.controllers.registry import REGISTRY
+from pumactl.controllers.registry import REGISTRY, file_stem
 from pumactl.controllers.registry import label as controller_label
 from pumactl.metrics import METRIC_KEYS
 from pumactl.sweep.spec import COLUMNS, SAMPLE_FIELDS, SPEC_FIELDS, STR_FIELDS
@@ -285,7 +285,9 @@ def write_scatters(table: str | Path | Sequence[Mapping[str, Any]], out_dir: str
 
 def heatmap_path(out_dir: str | Path, controller: str, *, x: str = "payload_kg",
                  y: str = "disturbance_scale", metric: str = "rms_error_rad") -> Path:
-    """``out_dir/heatmap_<metric>_<x>_<y>_<controller>.png``, built from known names only.
+    """``out_dir/heatmap_<metric>_<x>_<y>_<controller>.png``, built from known names only;
+    a plugin's ``package.module:ClassName`` is written ``package.module-ClassName``
+    (:func:`~pumactl.controllers.registry.file_stem`: no colon, which Windows refuses).
 
     Raises:
         ValueError: ``controller`` is not a registered controller, ``x``/``y`` not spec
@@ -301,4 +303,4 @@ def heatmap_path(out_dir: str | Path, controller: str, *, x: str = "payload_kg",
                              f"{', ...' if len(valid) > 8 else ''}; got {value!r}")
         parts.append(known[0])  # the registry's string, not the caller's
     ctrl, x_, y_, m = parts
-    return Path(out_dir) / f"heatmap_{m}_{x_}_{y_}_{ctrl}.png"
+    return Path(out_dir) / f"heatmap_{m}_{x_}_{y_}_{file_stem(ctrl)}.png"

@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from pumactl.controllers.registry import label
+from pumactl.controllers.registry import file_stem, label
 from pumactl.io import OutputExistsError, atomic_write_text, json_text, read_json_file
 from pumactl.report_html import (
     Section,
@@ -155,10 +155,10 @@ def sweep_report(out: str | Path, rows: Sequence[Mapping[str, Any]], figures: Se
 
 
 def _drawn(figures: Sequence[Path], controllers: Sequence[str]) -> list[str]:
-    """The controller of each figure (its file name ends in ``_<controller>.png``)."""
+    """The controller of each figure (its file name ends in ``_<file_stem(controller)>.png``)."""
     out = []
     for p in figures:
         name = Path(p).name
-        match = [c for c in controllers if name.endswith(f"_{c}.png")]
+        match = [c for c in controllers if name.endswith(f"_{file_stem(c)}.png")]
         out.append(max(match, key=len) if match else name)
     return out
