@@ -19,7 +19,7 @@ import pytest
 
 HELP_DIR = Path(__file__).parent / "data" / "cli_help"
 COMMANDS = ["simulate", "bench", "reproduce", "video", "view", "surface", "sweep", "tune",
-            "study", "perf"]
+            "study", "perf", "ik", "fk"]
 
 # One fresh interpreter prints every help text (argparse wraps to COLUMNS: fixed here).
 _SCRIPT = r"""

@@ -129,7 +129,47 @@ def add_gains(p: argparse.ArgumentParser) -> None:
     g.add_argument("--fis", metavar="FILE.fis",
                    help="the fuzzy system from a MATLAB Fuzzy Logic Toolbox .fis file (flc, "
                         "fpid): inputs e, de, output u; its range half-widths are the "
-                        "default scalings")
+                        "default scalings (a file on normalised [-1, 1] ranges: give the "
+                        "gains too, e.g. --kp 100 --kv 20 for the built-in's)")
+    g.add_argument("--set", type=assignment, action="append", dest="set_params",
+                   metavar="NAME=VALUE",
+                   help="set any parameter the law declares (may be repeated); VALUE a "
+                        "number, 6 comma-separated numbers (per joint), a JSON value or a "
+                        "word. Applies to every chosen law that has NAME, an error if none "
+                        "has. The laws' parameters: " + law_params_help())
+
+
+def assignment(text: str) -> tuple[str, Any]:
+    """``"kd=5"`` -> ``("kd", 5)``: the value a JSON value (``5``, ``[1, 2]``, ``null``,
+    ``"x"``), else comma-separated numbers (one, or 6 per joint), else the word as given."""
+    import json
+    import math
+
+    name, eq, value = text.partition("=")
+    name, value = name.strip(), value.strip()
+    if not eq or not name.isidentifier() or not value:
+        raise argparse.ArgumentTypeError(f"expected NAME=VALUE (e.g. kd=5 or kp=1,2,3,4,5,6), "
+                                         f"got {text!r}")
+    try:
+        parsed = json.loads(value, parse_constant=lambda c: math.nan)
+    except ValueError:
+        try:
+            parsed = floats(value)
+        except argparse.ArgumentTypeError:
+            parsed = value
+    numbers = parsed if isinstance(parsed, list) else [parsed]
+    if any(isinstance(v, float) and not math.isfinite(v) for v in numbers):
+        raise argparse.ArgumentTypeError(f"{name}: expected finite numbers, got {value!r}")
+    return name, parsed
+
+
+def law_params_help() -> str:
+    """``"pd: kp, kv; pid: kp, kv, ki, integral_limit; ..."``: each built-in law's declared
+    parameters (its factory's keywords), for ``--help``."""
+    from pumactl.controllers.registry import BUILTIN
+
+    return "; ".join(f"{k}: {', '.join(v.accepted_params() or ('any',))}"
+                     for k, v in BUILTIN.items())
 
 
 def number_list(text: str) -> list[float]:
@@ -184,6 +224,28 @@ def pose_mm_deg(text: str) -> list[float]:
     return _numbers(text, (3, 6), "X,Y,Z [mm] or X,Y,Z,ROLL,PITCH,YAW [mm, deg]")
 
 
+JOINTS_PREFIX = "q="
+"""What marks joint angles in ``--to`` (``q=0,-90,90,0,0,0``, degrees), beside a pose."""
+
+
+def target(text: str) -> tuple[str, list[float]]:
+    """``--to``'s value: ``("pose", [X, Y, Z(, R, P, Y)])`` [mm, deg] from ``X,Y,Z[,R,P,Y]``,
+    or ``("joints", q)`` [rad] from a named pose (``qr``) or ``q=DEG,...``."""
+    from pumactl.model import POSES
+
+    text = text.strip()
+    if text in POSES:
+        return "joints", degrees6(text)
+    if text.lower().startswith(JOINTS_PREFIX):
+        return "joints", degrees6(text[len(JOINTS_PREFIX):])
+    try:
+        return "pose", pose_mm_deg(text)
+    except argparse.ArgumentTypeError:
+        raise argparse.ArgumentTypeError(
+            f"expected X,Y,Z [mm], X,Y,Z,ROLL,PITCH,YAW [mm, deg], a named pose "
+            f"({', '.join(POSES)}) or q=DEG,... (6 joint angles), got {text!r}") from None
+
+
 def xyz_mm(text: str) -> list[float]:
     return _numbers(text, (3,), "X,Y,Z [mm]")
 
@@ -214,6 +276,11 @@ DISTURBANCE_SCALE_MAX = 5.0
 """Largest --disturbance-scale accepted (50 × the paper's tau_d)."""
 
 
+INTERPOLATIONS = ("joint", "line")
+"""What --interp takes (:data:`pumactl.references.INTERPOLATIONS`, repeated here: this module
+loads no numpy)."""
+
+
 def add_scenario_options(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group(
         "scenario and pose", "change the chosen scenario's plant and the move (degrees here)")
@@ -239,9 +306,15 @@ def add_scenario_options(p: argparse.ArgumentParser) -> None:
         "tool-space reference", "instead of jtraj(q0, qf): a path of the tool (base frame: "
         "x forward, z up, origin on the joint-1 axis at shoulder height; mm and degrees), "
         "followed through closed-form IK; or joint via points")
-    g.add_argument("--to", type=pose_mm_deg, metavar="X,Y,Z[,R,P,Y]",
-                   help="move the tool in a straight line from q0 to this pose [mm, deg "
-                        "roll-pitch-yaw; default the start's orientation] in --duration")
+    g.add_argument("--to", type=target, metavar="X,Y,Z[,R,P,Y]|POSE|q=DEG,...",
+                   help="move from q0 to this tool pose [mm, deg roll-pitch-yaw; default the "
+                        "start's orientation], a named pose (qz, qr, qs, qn, qf) or joint "
+                        "angles q=DEG,... in --duration")
+    g.add_argument("--interp", choices=INTERPOLATIONS, metavar="joint|line",
+                   help="how --to and --pose-waypoints move: line (the tool on straight "
+                        "lines, ctraj) or joint (jtraj to the IK solution on the branch, "
+                        "mstraj through the via poses' solutions); default line to a pose, "
+                        "joint to joint angles")
     g.add_argument("--path", metavar="KIND[:K=V,...]",
                    help="follow a tool path: circle[:r=,x=,y=,z=,plane=,laps=,start=,roll=,"
                         "pitch=,yaw=] or square[:side=,x=,y=,z=,plane=,...] (mm, deg; default "
@@ -250,14 +323,21 @@ def add_scenario_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--waypoints", type=Path, metavar="FILE.csv",
                    help="through joint via points (rows of 6 angles in degrees) at the PUMA's "
                         "joint speed limits with blends (mstraj-like), from q0")
+    g.add_argument("--pose-waypoints", type=Path, metavar="FILE.csv|FILE.json",
+                   help="through Cartesian via poses of the tool from q0 (rows X,Y,Z[,R,P,Y] "
+                        "in mm and degrees; JSON: a list of those or of objects with x, y, z, "
+                        "roll, pitch, yaw), followed through IK on one branch: straight lines "
+                        "in --duration, or with --interp joint mstraj through their solutions")
     g.add_argument("--blend", type=float, metavar="S",
-                   help="blend time at the via points of --waypoints [s] (default 0.5)")
+                   help="blend time at the via points of --waypoints or --pose-waypoints "
+                        "--interp joint [s] (default 0.5)")
     g.add_argument("--tool", type=xyz_mm, metavar="X,Y,Z",
                    help="tool point in the flange frame [mm] whose path --to/--path give and "
                         "whose errors (mm, deg) are reported (default the flange)")
     g.add_argument("--branch", metavar="NAME",
-                   help="IK branch of --to/--path: lun ... rdf or left-up-noflip ... (default "
-                        "q0's for --to, luf for --path)")
+                   help="IK branch of --to/--path/--pose-waypoints: lun ... rdf or "
+                        "left-up-noflip ... (default q0's for --to and --pose-waypoints, luf "
+                        "for --path)")
 
 
 def controller_name(text: str) -> str:

@@ -13,6 +13,8 @@ import argparse
 from pumactl import __version__
 from pumactl.cli import (
     bench,
+    fk,
+    ik,
     options,
     perf,
     reproduce,
@@ -25,7 +27,7 @@ from pumactl.cli import (
     view,
 )
 
-COMMANDS = (simulate, bench, reproduce, video, view, surface, sweep, tune, study, perf)
+COMMANDS = (simulate, bench, reproduce, video, view, surface, sweep, tune, study, perf, ik, fk)
 """The command modules in the order of ``pumactl --help``."""
 
 

@@ -82,6 +82,33 @@ def scenario(args: argparse.Namespace, name: str) -> Any:
         + "; ".join(notes) + "."))
 
 
+def scenario_name(args: argparse.Namespace) -> str:
+    """``--scenario``, or the command's default (:data:`~pumactl.scenarios.DEFAULT_SCENARIOS`;
+    :func:`scenario_note` then says it was taken: simulate's differs from video's and view's)."""
+    from pumactl.scenarios import DEFAULT_SCENARIOS
+
+    if args.scenario is None:
+        args.scenario = DEFAULT_SCENARIOS[args.command]
+        args.scenario_defaulted = True
+    return args.scenario
+
+
+def scenario_note(args: argparse.Namespace) -> str:
+    """``" (the default of video; simulate defaults to nominal; --scenario NAME to choose)"``
+    when :func:`scenario_name` took the command's default, else ``""``."""
+    from pumactl.scenarios import DEFAULT_SCENARIOS
+
+    if not getattr(args, "scenario_defaulted", False):
+        return ""
+    others: dict[str, list[str]] = {}
+    for command, name in DEFAULT_SCENARIOS.items():
+        if name != args.scenario:
+            others.setdefault(name, []).append(command)
+    said = "; ".join(f"{' and '.join(cs)} default{'s' if len(cs) == 1 else ''} to {name}"
+                     for name, cs in others.items())
+    return f" (the default of {args.command}; {said}; --scenario NAME to choose)"
+
+
 def _path_grasps(args: argparse.Namespace) -> bool:
     """Does --path name a path that grasps (``pick-and-place``)?"""
     from pumactl.references import GRASPING_PATHS
@@ -147,10 +174,11 @@ def _params_files(args: argparse.Namespace, controllers: Sequence[str]
 
 def gains(args: argparse.Namespace, controllers: Sequence[str] | None = None
            ) -> dict[str, dict[str, Any]]:
-    """Parameters per controller from ``--params`` files and the gain flags.
+    """Parameters per controller from ``--params`` files, the gain flags and ``--set``.
 
-    The gain flags (``--kp``, ``--kv``, ``--ki``, ``--e-scale``) apply to every selected
-    controller that has that parameter; a flag that none of them has is a usage error.
+    The gain flags (``--kp``, ``--kv``, ``--ki``, ``--e-scale``) and each ``--set NAME=VALUE``
+    apply to every selected controller that has that parameter; one that none of them has is
+    a usage error. Later wins: a file's value, then a flag's or ``--set``'s.
     """
     from pumactl.controllers.registry import get_controller
 
@@ -171,12 +199,37 @@ def gains(args: argparse.Namespace, controllers: Sequence[str] | None = None
                                f"{', '.join(controllers)}")
         for c in takers:
             per.setdefault(c, {})[key] = value
+    _set_params(args, controllers, per)
     for c, values in per.items():
         try:
             get_controller(c).check_params(values, source="parameters")
         except ValueError as exc:
             raise usage(args, one_line(exc)) from None
     return per
+
+
+def _set_params(args: argparse.Namespace, controllers: Sequence[str],
+                per: dict[str, dict[str, Any]]) -> None:
+    """``--set NAME=VALUE``: into ``per`` for every controller that declares ``NAME``; a name
+    no chosen controller declares, or one a gain flag also sets, is a usage error."""
+    from pumactl.controllers.registry import get_controller
+
+    flags = {key: flag for key, flag in _GAIN_FLAGS if getattr(args, key, None) is not None}
+    for name, value in getattr(args, "set_params", None) or []:
+        if name in flags:
+            raise usage(args, f"--set {name}= and {flags[name]} both set {name!r}: give one")
+        takers = []
+        for c in controllers:
+            accepted = get_controller(c).accepted_params()
+            if accepted is None or name in accepted:
+                takers.append(c)
+        if not takers:
+            declared = "; ".join(f"{c}: {', '.join(get_controller(c).accepted_params() or ())}"
+                                 for c in controllers)
+            raise usage(args, f"--set {name}=: no chosen controller has a parameter {name!r} "
+                               f"(theirs: {declared})")
+        for c in takers:
+            per.setdefault(c, {})[name] = value
 
 
 def config(args: argparse.Namespace) -> Any:
@@ -211,26 +264,34 @@ def config(args: argparse.Namespace) -> Any:
 
 
 def _reference(args: argparse.Namespace, kw: dict[str, Any]) -> dict[str, Any]:
-    """The RunConfig fields of --to/--path/--waypoints/--tool/--branch (and checks that they
-    do not clash with --q0/--qf); pops q0/qf from ``kw`` where the reference sets them."""
+    """The RunConfig fields of --to/--interp/--path/--waypoints/--pose-waypoints/--tool/
+    --branch (and checks that they do not clash with --q0/--qf); pops q0/qf from ``kw`` where
+    the reference sets them."""
     import numpy as np
 
     from pumactl import kinematics, references
     from pumactl.model import POSES
 
-    to, path, wp = (getattr(args, n, None) for n in ("to", "path", "waypoints"))
-    tool_mm, branch, blend = (getattr(args, n, None) for n in ("tool", "branch", "blend"))
-    given = [f for f, v in (("--to", to), ("--path", path), ("--waypoints", wp)) if v is not None]
+    to, path, wp, pwp = (getattr(args, n, None)
+                         for n in ("to", "path", "waypoints", "pose_waypoints"))
+    tool_mm, branch, blend, interp = (getattr(args, n, None)
+                                      for n in ("tool", "branch", "blend", "interp"))
+    given = [f for f, v in (("--to", to), ("--path", path), ("--waypoints", wp),
+                            ("--pose-waypoints", pwp)) if v is not None]
     out: dict[str, Any] = {}
     if tool_mm is not None:
         out["tool_m"] = tuple(np.array(tool_mm) * 1e-3)
     if len(given) > 1:
-        raise usage(args, f"give one of --to, --path and --waypoints, not {' and '.join(given)}")
+        raise usage(args, f"give one of --to, --path, --waypoints and --pose-waypoints, not "
+                           f"{' and '.join(given)}")
     if not given:
-        for flag, v in (("--branch", branch), ("--blend", blend)):
+        for flag, v in (("--branch", branch), ("--blend", blend), ("--interp", interp)):
             if v is not None:
-                raise usage(args, f"{flag} needs --to, --path or --waypoints")
+                raise usage(args, f"{flag} needs --to, --path, --waypoints or "
+                                   "--pose-waypoints")
         return out
+    if interp is not None and given[0] not in ("--to", "--pose-waypoints"):
+        raise usage(args, f"--interp applies to --to and --pose-waypoints, not {given[0]}")
     for flag, name in (("--qf", "qf"), ("--q0", "q0")):
         if name in kw and (name == "qf" or given[0] == "--path"):
             raise usage(args, f"{flag} and {given[0]} clash: {given[0]} sets the "
@@ -241,28 +302,75 @@ def _reference(args: argparse.Namespace, kw: dict[str, Any]) -> dict[str, Any]:
             branch = kinematics.parse_branch(branch)
         tool = out.get("tool_m")
         if to is not None:
-            start = np.array(POSES["qn"] if q0 is None else q0)
-            rpy = (np.radians(to[3:]) if len(to) == 6
-                   else kinematics.xyz_rpy(kinematics.fkine(start, tool))[1])
-            target = kinematics.pose_from_xyz_rpy(np.array(to[:3]) * 1e-3, rpy_rad=rpy)
-            ref = references.line_to(start, target, kw["duration_s"], tool_m=tool,
-                                     branch=branch)
+            ref = _move_to(args, to, np.array(POSES["qn"] if q0 is None else q0), kw, tool,
+                           branch)
+            if ref is None:  # in joint space: the paper's jtraj to the goal
+                return out
         elif path is not None:
+            if interp is not None:
+                raise usage(args, "--interp applies to --to and --pose-waypoints")
             ref = references.parse_path(path, kw["duration_s"], tool_m=tool, branch=branch)
+        elif pwp is not None:
+            ref = references.pose_waypoints(
+                np.array(POSES["qn"] if q0 is None else q0), references.poses_from_file(pwp),
+                interp=interp or "line", duration_s=kw["duration_s"], tool_m=tool,
+                branch=branch,
+                blend_s=references.DEFAULT_BLEND_S if blend is None else blend)
+            if blend is not None and (interp or "line") == "line":
+                raise usage(args, "--blend applies to --waypoints and --pose-waypoints "
+                                   "--interp joint, not straight lines")
         else:
             if branch is not None:
-                raise usage(args, "--branch applies to --to and --path, not --waypoints")
+                raise usage(args, "--branch applies to --to, --path and --pose-waypoints, "
+                                   "not --waypoints")
             ref = references.MultiSegment(
                 q0=np.array(POSES["qz"] if q0 is None else q0),
                 waypoints=references.waypoints_from_csv(wp),
                 blend_s=references.DEFAULT_BLEND_S if blend is None else blend)
-        if blend is not None and wp is None:
-            raise usage(args, "--blend applies to --waypoints only")
+        if blend is not None and wp is None and pwp is None:
+            raise usage(args, "--blend applies to --waypoints and --pose-waypoints only")
     except ValueError as exc:  # IKError is a ValueError
         raise usage(args, f"{given[0]}: {one_line(exc)}") from None
     out["reference"] = ref
     out["tool_m"] = ref.tool_m if hasattr(ref, "tool_m") else out.get("tool_m", (0, 0, 0))
     return out
+
+
+def _move_to(args: argparse.Namespace, to: tuple[str, list[float]], start: Any,
+             kw: dict[str, Any], tool: Any, branch: str | None) -> Any:
+    """``--to``: the reference of a move from ``start`` [rad] to a pose or joint angles, in a
+    straight line (a :class:`~pumactl.references.CartesianPolyline`) or in joint space
+    (``None``, with ``kw``'s q0 and qf set: the paper's jtraj; the goal of a pose is its IK
+    solution on the branch, each joint on the turn nearest the start)."""
+    import numpy as np
+
+    from pumactl import kinematics, references
+
+    kind, values = to
+    interp = getattr(args, "interp", None) or ("line" if kind == "pose" else "joint")
+    if kind == "joints":
+        goal = np.array(values)
+        if interp == "joint":
+            if branch is not None:
+                raise usage(args, "--branch applies to a pose: --to with joint angles and "
+                                   "--interp joint moves the joints to them")
+            kw["q0"], kw["qf"] = tuple(start), tuple(goal)
+            return None
+        target = kinematics.fkine(goal, tool)
+        on = kinematics.branch_of(goal)
+        if branch is not None and branch != on:
+            raise usage(args, f"--branch {branch}: the joint angles of --to lie on branch "
+                               f"{on!r}")
+        return references.line_to(start, target, kw["duration_s"], tool_m=tool, branch=on)
+    rpy = (np.radians(values[3:]) if len(values) == 6
+           else kinematics.xyz_rpy(kinematics.fkine(start, tool))[1])
+    target = kinematics.pose_from_xyz_rpy(np.array(values[:3]) * 1e-3, rpy_rad=rpy)
+    if interp == "joint":
+        move = references.joint_move_to(start, target, kw["duration_s"], tool_m=tool,
+                                        branch=branch)
+        kw["q0"], kw["qf"] = move.q0, move.qf
+        return None
+    return references.line_to(start, target, kw["duration_s"], tool_m=tool, branch=branch)
 
 
 def constraints(args: argparse.Namespace) -> Any:

@@ -14,7 +14,7 @@ from pumactl.cli.errors import EXIT_OK, UsageError, usage
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     """Add ``pumactl simulate`` and its options to ``sub``."""
-    from pumactl.scenarios import SCENARIOS
+    from pumactl.scenarios import DEFAULT_SCENARIOS, SCENARIOS
 
     ctrl_help = options.controller_help()
 
@@ -27,8 +27,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help=f"controller (default pd). {ctrl_help}; or "
                         "package.module:ClassName for your own OuterLoopLaw or TorqueLaw "
                         "(its keyword parameters through --params)")
-    p.add_argument("--scenario", choices=list(SCENARIOS), default="nominal", metavar="NAME",
-                   help="what the plant carries and what disturbs it (default nominal); one "
+    p.add_argument("--scenario", choices=list(SCENARIOS), default=None, metavar="NAME",
+                   help="what the plant carries and what disturbs it (default "
+                        f"{DEFAULT_SCENARIOS['simulate']}); one "
                         f"of: {', '.join(SCENARIOS)}")
     options.add_timing(p)
     options.add_scenario_options(p)
@@ -65,7 +66,7 @@ def run(args: argparse.Namespace) -> int:
         raise usage(args, f"--decimate must be an integer >= 1, got {args.decimate}")
     if args.decimate > 1 and args.out is None:
         raise usage(args, "--decimate needs --out DIR (it thins the saved log)")
-    scenario = settings.scenario(args, args.scenario)
+    scenario = settings.scenario(args, settings.scenario_name(args))
     from pumactl.replay import OUTPUT_NAMES as REPLAY_FILES
 
     outputs = ["run.npz", "run.csv", "run.json", "tracking.png", "tool_path.png",
@@ -98,6 +99,8 @@ def run(args: argparse.Namespace) -> int:
         output.print_json(args, report)
     else:
         print(output.metrics_table(report))
+        if settings.scenario_note(args):
+            print(f"scenario {args.scenario}{settings.scenario_note(args)}")
         for kind, path in files.items():
             print(f"wrote {kind}: {path}")
     return EXIT_OK

@@ -15,7 +15,7 @@ from pumactl.cli.errors import EXIT_OK, UsageError
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     """Add ``pumactl video`` and its options to ``sub``."""
-    from pumactl.scenarios import SCENARIOS
+    from pumactl.scenarios import DEFAULT_SCENARIOS, SCENARIOS
 
     p = sub.add_parser(
         "video", help="an MP4 of a run (or of all three controllers side by side)",
@@ -27,8 +27,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                         "--compare")
     p.add_argument("--compare", action="store_true",
                    help="render PD-CTC, PID-CTC and FLC side by side")
-    p.add_argument("--scenario", choices=list(SCENARIOS), default="disturbance+payload",
-                   metavar="NAME", help="scenario (default disturbance+payload)")
+    p.add_argument("--scenario", choices=list(SCENARIOS), default=None,
+                   metavar="NAME", help=f"scenario (default {DEFAULT_SCENARIOS['video']})")
     options.add_timing(p)
     options.add_scenario_options(p)
     options.add_gains(p)
@@ -67,6 +67,7 @@ def run(args: argparse.Namespace) -> int:
     from pumactl.sim.serial import simulate
 
     config = settings.config(args)
+    settings.scenario_name(args)
     controllers = list(PAPER_CONTROLLERS) if args.compare else \
         [settings.controller(args, args.controller)]
     params = settings.gains(args, controllers)
@@ -97,7 +98,8 @@ def run(args: argparse.Namespace) -> int:
     def say(msg: str) -> None:  # one line per slow stage; the frames get a bar on a terminal
         print(f"pumactl video: {msg}", file=sys.stderr, flush=True)
 
-    say(f"simulating {', '.join(label(c) for c in controllers)} in {args.scenario}")
+    say(f"simulating {', '.join(label(c) for c in controllers)} in {args.scenario}"
+        f"{settings.scenario_note(args)}")
     runs = [simulate(c, scenario, config, gains=params.get(c)) for c in controllers]
     n_frames = len(render.frame_times(runs[0].time_s, args.fps))
     say(f"rendering {n_frames} frames of {len(runs)} panel{'s' if len(runs) > 1 else ''} "
@@ -118,7 +120,10 @@ def run(args: argparse.Namespace) -> int:
 
 def video_name(controller: str, scenario: str, compare: bool) -> str:
     """``pumactl video``'s default file name: ``compare_SCENARIO.mp4`` or
-    ``CONTROLLER_SCENARIO.mp4`` (characters other than letters, digits, ``.+-`` become
-    ``_``, e.g. for ``package.module:ClassName``)."""
-    stem = f"compare_{scenario}" if compare else f"{controller}_{scenario}"
+    ``CONTROLLER_SCENARIO.mp4`` (a plugin's colon as ``-``:
+    :func:`~pumactl.controllers.registry.file_stem`; other characters than letters, digits,
+    ``.+-`` as ``_``)."""
+    from pumactl.controllers.registry import file_stem
+
+    stem = f"compare_{scenario}" if compare else f"{file_stem(controller)}_{scenario}"
     return re.sub(r"[^\w.+-]", "_", stem) + ".mp4"

@@ -13,7 +13,7 @@ from pumactl.cli.errors import EXIT_OK, one_line, usage
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     """Add ``pumactl view`` and its options to ``sub``."""
-    from pumactl.scenarios import SCENARIOS
+    from pumactl.scenarios import DEFAULT_SCENARIOS, SCENARIOS
 
     ctrl_help = options.controller_help()
 
@@ -35,10 +35,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help=f"controller to start with (default pd; C switches to the next "
                         f"built-in). {ctrl_help}; or package.module:ClassName for your own "
                         "OuterLoopLaw or TorqueLaw")
-    p.add_argument("--scenario", choices=list(SCENARIOS), default="disturbance+payload",
+    p.add_argument("--scenario", choices=list(SCENARIOS), default=None,
                    metavar="NAME",
                    help="what the plant carries and what disturbs it at the start (default "
-                        "disturbance+payload; F and P toggle); one of: "
+                        f"{DEFAULT_SCENARIOS['view']}; F and P toggle); one of: "
                         f"{', '.join(SCENARIOS)}")
     options.add_timing(p)
     options.add_scenario_options(p)
@@ -82,10 +82,12 @@ def run(args: argparse.Namespace) -> int:
     # the gain flags go to every controller C can switch to that has the parameter
     controller = settings.controller(args, args.controller)
     gains = settings.gains(args, list(BUILTIN) + ([] if controller in BUILTIN else [controller]))
-    loop = viewer.LiveLoop(controller, settings.scenario(args, args.scenario),
+    loop = viewer.LiveLoop(controller, settings.scenario(args, settings.scenario_name(args)),
                            duration_s=config.duration_s, hold_s=config.hold_s,
                            dt_s=config.dt_s, control_every=config.control_every, gains=gains,
                            q0=config.q0, qf=config.qf, hardware=config.hardware,
                            reference=config.reference)
+    if settings.scenario_note(args):
+        print(f"view: scenario {args.scenario}{settings.scenario_note(args)}", flush=True)
     viewer.run_live(loop, rate=args.rate, once=args.once)
     return EXIT_OK
