@@ -1,11 +1,12 @@
-"""Regenerate the CLI synopsis in README.md from pumactl's argument parser.
+"""Regenerate the CLI synopsis in docs/cli.md (linked from the README's "The `pumactl`
+command") from pumactl's argument parser.
 
-    .venv/bin/python scripts/update_readme.py          # rewrite the block in README.md
-    .venv/bin/python scripts/update_readme.py --check  # exit 1 if README.md is out of date
+    .venv/bin/python scripts/update_readme.py          # rewrite the block in docs/cli.md
+    .venv/bin/python scripts/update_readme.py --check  # exit 1 if docs/cli.md is out of date
 
 The synopsis is the fenced block between ``<!-- cli-synopsis:start -->`` and
 ``<!-- cli-synopsis:end -->``: one entry per sub-command, every option with its metavar or
-choices, wrapped at 96 columns. ``tests/test_readme.py`` fails when the README's block differs
+choices, wrapped at 96 columns. ``tests/test_readme.py`` fails when the page's block differs
 from what this script generates, so a change to the command line must come with a rerun of
 this script.
 """
@@ -17,7 +18,9 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-README = ROOT / "README.md"
+README = ROOT / "docs" / "cli.md"
+"""The page that holds the synopsis (it moved there from README.md to keep the README short;
+the name of this script stayed)."""
 START = "<!-- cli-synopsis:start -->"
 END = "<!-- cli-synopsis:end -->"
 WIDTH = 96
@@ -76,26 +79,26 @@ def block(text: str) -> str:
 
 
 def current(readme: str) -> str:
-    """The README's synopsis block, markers included."""
+    """The page's synopsis block, markers included."""
     try:
         i = readme.index(START)
         j = readme.index(END, i) + len(END)
     except ValueError:
-        raise SystemExit(f"README.md has no {START} … {END} block") from None
+        raise SystemExit(f"docs/cli.md has no {START} … {END} block") from None
     return readme[i:j]
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description="Regenerate the CLI synopsis in README.md.")
+    p = argparse.ArgumentParser(description="Regenerate the CLI synopsis in docs/cli.md.")
     p.add_argument("--check", action="store_true",
-                   help="only check; exit 1 if README.md's synopsis is out of date")
+                   help="only check; exit 1 if docs/cli.md's synopsis is out of date")
     args = p.parse_args(argv)
     readme = README.read_text(encoding="utf-8")
     old = current(readme)
     new = block(synopsis())
     if args.check:
         if old != new:
-            print("README.md's CLI synopsis is out of date: run "
+            print("docs/cli.md's CLI synopsis is out of date: run "
                   "`.venv/bin/python scripts/update_readme.py`", file=sys.stderr)
             return 1
         return 0
@@ -103,7 +106,7 @@ def main(argv: list[str] | None = None) -> int:
         from pumactl.io import atomic_write_text
 
         atomic_write_text(README, readme.replace(old, new))
-        print("README.md: CLI synopsis updated")
+        print("docs/cli.md: CLI synopsis updated")
     return 0
 
 

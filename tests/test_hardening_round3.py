@@ -83,7 +83,7 @@ def test_a_plugin_in_sweep_works_in_a_fresh_process(tmp_path, random):
                  "--out", "x", "--json", *extra)
     assert proc.returncode == 0, proc.stderr
     doc = json.loads(proc.stdout)
-    assert any("examples.my_pd:MyPD" in p for p in doc["heatmaps"])
+    assert any(p.endswith("_examples.my_pd-MyPD.png") for p in doc["heatmaps"])  # no colon
 
 
 @pytest.mark.parametrize("command", [

@@ -28,6 +28,10 @@ ROOT = Path(__file__).resolve().parents[1]
 README = (ROOT / "README.md").read_text(encoding="utf-8")
 CONTROLLERS_DOC = (ROOT / "docs" / "controllers.md").read_text(encoding="utf-8")
 SPEED_DOC = (ROOT / "docs" / "speed.md").read_text(encoding="utf-8")
+CLI_DOC = (ROOT / "docs" / "cli.md").read_text(encoding="utf-8")
+"""The README's "The `pumactl` command" in full: the synopsis, exit statuses, --json keys."""
+MODEL_DOC = (ROOT / "docs" / "model.md").read_text(encoding="utf-8")
+"""The README's model card in full."""
 DEG = 180.0 / math.pi
 
 
@@ -40,8 +44,8 @@ def _script(name: str):
 
 def test_cli_synopsis_is_the_one_generated_from_the_parser():
     update = _script("update_readme")
-    assert update.current(README) == update.block(update.synopsis()), (
-        "README.md's CLI synopsis is out of date: run "
+    assert update.current(CLI_DOC) == update.block(update.synopsis()), (
+        "docs/cli.md's CLI synopsis is out of date: run "
         "`.venv/bin/python scripts/update_readme.py`")
 
 
@@ -49,7 +53,7 @@ def test_synopsis_names_every_option_of_every_command():
     from pumactl.cli import build_parser
 
     update = _script("update_readme")
-    text = update.current(README)
+    text = update.current(CLI_DOC)
     for name, sub in update._subcommands(build_parser()).items():
         assert f"pumactl {name}" in text
         entry = text.split(f"pumactl {name}", 1)[1].split("\npumactl ", 1)[0]
@@ -60,7 +64,7 @@ def test_synopsis_names_every_option_of_every_command():
 
 
 def test_exit_statuses_are_listed_including_130():
-    section = README.split("## The `pumactl` command", 1)[1]
+    section = CLI_DOC
     sentence = section.split("Exit status:", 1)[1].split("Output files", 1)[0]
     for code, what in (("0", "success"), ("2", "bad usage"), ("1", "a failed run"),
                        ("130", "interrupted")):
@@ -152,7 +156,7 @@ def test_disturbance_vector_quoted_in_the_model_card():
 
     ours = dynamics.paper_disturbance()
     quoted = "[" + ", ".join(f"{x:.4f}".replace("-", "−") for x in ours) + "]"
-    assert quoted in " ".join(README.split())
+    assert quoted in " ".join(MODEL_DOC.split())
 
 
 def test_perf_targets_quoted_in_the_readme_are_the_code_s():
@@ -169,7 +173,7 @@ def test_perf_targets_quoted_in_the_readme_are_the_code_s():
 
 
 def _model_card_row(name: str) -> str:
-    return next(line for line in README.splitlines() if line.startswith(f"| {name} |"))
+    return next(line for line in MODEL_DOC.splitlines() if line.startswith(f"| {name} |"))
 
 
 def _num(x: float) -> str:
@@ -195,7 +199,7 @@ def test_combined_payload_numbers_in_the_model_card():
     m6, z6 = params.MASS_KG[5], params.COM_M[5][2]
     mass = m6 + params.PAYLOAD_MASS_KG
     z = (m6 * z6 + params.PAYLOAD_MASS_KG * params.PAYLOAD_POS_M[2]) / mass
-    text = " ".join(README.split())
+    text = " ".join(MODEL_DOC.split())
     assert f"(`combine`: {mass:.2f} kg with the COM at z = {z:.6f} m)" in text
     assert f"The difference is {m6:.2f} kg at the flange." in text
 
@@ -206,7 +210,18 @@ def test_friction_constant_b_in_the_model_card():
     m = load_model(scene=False, friction=True)
     dmax, timeconst = m.dof_solimp[0][1], m.dof_solref[0][0]
     b = 2.0 / (dmax * timeconst)
-    assert f"`b = 2/(dmax·timeconst) = {b:.1f} s⁻¹`" in README
+    assert f"`b = 2/(dmax·timeconst) = {b:.1f} s⁻¹`" in MODEL_DOC
+
+
+def test_the_readme_is_short_and_says_how_long_reproduce_takes():
+    """The README stays within 450 lines (maintainers' material lives in docs/), and its quick
+    start gives reproduce's time with where it was measured."""
+    assert len(README.splitlines()) <= 450
+    quick = README.split("## Quick start", 1)[1].split("\n## ", 1)[0]
+    said = " ".join(quick.split())
+    assert re.search(r"`reproduce` takes \*\*[\d.]+ s of CPU time\*\*: \*\*\d+ min \d+ s\*\* "
+                     r"wall", said), said
+    assert "[docs/speed.md](docs/speed.md)" in quick and "5 min 52 s" in SPEED_DOC
 
 
 def test_every_docs_page_the_readme_links_exists_and_links_back():

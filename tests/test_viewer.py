@@ -162,6 +162,9 @@ def test_live_view_opens_a_window_that_draws_the_arm_and_time_advances(display,
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_viewer_env(display),
         cwd=tmp_path)
     try:
+        first = proc.stdout.readline()  # no --scenario: which one it took, said once
+        assert first == ("view: scenario disturbance+payload (the default of view; simulate "
+                         "defaults to nominal; --scenario NAME to choose)\n"), first
         line = proc.stdout.readline()  # "view: t = 1.000 s ..." once a simulated second passed
         assert line.startswith("view: t = 1.000 s"), (line, proc.stderr.read()
                                                        if proc.poll() is not None else "")
