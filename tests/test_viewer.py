@@ -54,7 +54,9 @@ def test_keys_pause_restart_switch_controller_and_toggle_disturbance_and_payload
     assert loop.handle_key(ord("C")) == "controller FLC"
     assert loop.handle_key(ord("C")) == "controller Fuzzy PID"
     assert loop.handle_key(ord("C")) == "controller PD+g"
-    for label in ("SMC", "Adaptive", "Passivity-based", "CTC + DOB", "OSC", "Cartesian PD+g"):
+    for label in ("SMC", "Adaptive", "Passivity-based", "CTC + DOB", "OSC", "Cartesian PD+g",
+                  "SMC (CTC + switching)", "Passivity-based (PD-CTC + C·s)",
+                  "Adaptive (PD-CTC + Slotine-Li)"):
         assert loop.handle_key(ord("C")) == f"controller {label}"
     assert loop.handle_key(ord("C")) == "controller PD-CTC"  # round again
     assert loop.handle_key(ord("F")) == "disturbance on"
