@@ -13,8 +13,9 @@ definitions are applied by the tuner (a trial that breaks one is infeasible) and
   while it barely constrains the arm. The default controllers on the ``puma`` profile use
   at most 0.66 % (joint 1) and 0.15 % on the wrist. ``chatter_nm`` optionally bounds the
   overall RMS chatter over the joints [N·m] as the first study did (1.0); default off.
-* **damping**: the damping ratio ζ of the linearised nominal loop (:func:`loop_damping`)
-  must be ≥ ``damping_min`` (default 0.3, a step overshoot ≤ 37 %). The first study's tuned
+* **damping**: the damping ratio ζ of the linearised nominal loop (:func:`loop_damping`;
+  for a torque law the numeric rule of :mod:`pumactl.damping`) must be ≥ ``damping_min``
+  (default 0.3, a step overshoot ≤ 37 %). The first study's tuned
   PD had ζ = 0.076 (poles −7.0 ± 91.8j): it rang, and a slightly better-scoring trial failed
   a held-out scenario at 1.5°. ζ is a property of the parameters, not of a run, so on the
   test set it is the same for every run of one parameter set.
@@ -226,16 +227,26 @@ def loop_damping(controller: str, params: Mapping[str, Any] | None = None,
     (``Kv/(2·√Kp)`` for a PD joint with complex poles, 1 for real stable poles, negative if
     unstable).
 
+    A law without the outer-loop interface (a torque law: SMC, PBC, the adaptive law, the
+    observer, the task-space laws, a torque-law plugin) has no such closed form: its ζ is the
+    numeric rule's (:func:`pumactl.damping.closed_loop_damping`: the closed loop with the
+    law's own states on the nominal plant, linearised at three points of the move), which for
+    the computed-torque laws equals this closed form to 1e-6 (tested).
+
     Returns:
-        ``{"zeta": min over joints, "zeta_per_joint": [6], "gains": {...}}``, or ``None`` if
-        the law has no outer-loop interface to probe.
+        ``{"zeta": min over joints, "zeta_per_joint": [6], "gains": {...}}``, or for a
+        torque law ``{"zeta", "zeta_per_joint": None (its loop couples the joints),
+        "numeric": closed_loop_damping's result}``.
     """
     from pumactl.controllers.registry import get_controller
 
     law = get_controller(controller).make(**dict(params or {}))
     gains = linearised_gains(law, dt)
     if gains is None:
-        return None
+        from pumactl.damping import closed_loop_damping  # it builds and walks the loop
+
+        numeric = closed_loop_damping(controller, params)
+        return {"zeta": numeric["zeta"], "zeta_per_joint": None, "numeric": numeric}
     zetas = [_damping_of(float(gains["kp"][j]), float(gains["kv"][j]), float(gains["ki"][j]))
              for j in range(6)]
     return {"zeta": float(min(zetas)), "zeta_per_joint": zetas,

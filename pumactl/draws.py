@@ -9,6 +9,13 @@ tuning on a sample of the test distribution, not on a handful of hand-picked cas
   torque (the paper's ``tau_d`` is 10 %);
 * a fresh run seed (noise disturbance) and sensor-noise seed of the hardware profile.
 
+The test set draws every scenario independently. The training set is **stratified** by
+disturbance kind (:func:`random_training_set`): its kinds come in blocks of the four, each
+block a random permutation, so every training set of four or more scenarios holds every kind
+(the ``random:8`` draw of seed 0 had held no noise scenario, 4 constant, 1 step, 3 sine,
+while noise is a quarter of the test set); everything else of a scenario is drawn as for the
+test set.
+
 The two sets are independent streams (``SeedSequence([seed, stream, i])``: 7919 for the test
 set, 4099 for training) and their seeds are **disjoint by construction**: every test seed lies
 in ``[1, 2**62)``, every training seed in ``[2**62, 2**63 − 1)`` (0 is the seed of the
@@ -26,7 +33,7 @@ from typing import Any
 import numpy as np
 
 __all__ = ["DISTURBANCE_KINDS", "TEST_SEEDS", "TRAIN_SEEDS", "draw_scenarios", "held_out_set",
-           "random_training_set", "scenario_spec"]
+           "random_training_set", "scenario_spec", "stratified_kinds"]
 
 DISTURBANCE_KINDS = ("constant", "step", "sine", "noise")
 TEST_SEEDS: tuple[int, int] = (1, 2**62)
@@ -43,15 +50,31 @@ def _count(name: str, n: Any) -> int:
     return int(n)
 
 
-def draw_scenarios(n: int, seed: int, stream: int, seeds: tuple[int, int]
-                   ) -> list[dict[str, Any]]:
+def stratified_kinds(n: int, seed: int, stream: int) -> list[str]:
+    """``n`` disturbance kinds in blocks of :data:`DISTURBANCE_KINDS`, each block a random
+    permutation (``SeedSequence([seed, stream, n, 1])``): every block of four holds each
+    kind once, so any ``n ≥ 4`` holds every kind and the counts differ by at most one."""
+    rng = np.random.default_rng(np.random.SeedSequence([int(seed), stream, int(n), 1]))
+    order: list[int] = []
+    while len(order) < n:
+        order += [int(j) for j in rng.permutation(len(DISTURBANCE_KINDS))]
+    return [DISTURBANCE_KINDS[j] for j in order[:n]]
+
+
+def draw_scenarios(n: int, seed: int, stream: int, seeds: tuple[int, int], *,
+                   stratified: bool = False) -> list[dict[str, Any]]:
     """``n`` scenarios of the distribution above, scenario ``i`` from
-    ``SeedSequence([seed, stream, i])``, run and noise seeds unique and in ``seeds``."""
+    ``SeedSequence([seed, stream, i])``, run and noise seeds unique and in ``seeds``; with
+    ``stratified`` the disturbance kinds from :func:`stratified_kinds` (the rest of each
+    scenario drawn as without)."""
     out = []
     used: set[int] = set()
+    kinds = stratified_kinds(n, seed, stream) if stratified else None
     for i in range(n):
         rng = np.random.default_rng(np.random.SeedSequence([int(seed), stream, i]))
         kind = DISTURBANCE_KINDS[int(rng.integers(0, len(DISTURBANCE_KINDS)))]
+        if kinds is not None:  # drawn above all the same: the rest of the draw is unchanged
+            kind = kinds[i]
         amp = float(rng.uniform(0.0, 0.5))
         drawn: list[int] = []
         while len(drawn) < 2:
@@ -80,9 +103,10 @@ def held_out_set(n: int, seed: int = 0) -> list[dict[str, Any]]:
 
 
 def random_training_set(n: int, seed: int = 0) -> list[dict[str, Any]]:
-    """The tuner's ``n`` random training scenarios (seeds in :data:`TRAIN_SEEDS`)."""
+    """The tuner's ``n`` random training scenarios (seeds in :data:`TRAIN_SEEDS`), stratified
+    by disturbance kind (:func:`stratified_kinds`)."""
     return draw_scenarios(_count("random training size", n), seed, _TRAIN_STREAM,
-                          TRAIN_SEEDS)
+                          TRAIN_SEEDS, stratified=True)
 
 
 def hardware_with_noise_seed(hardware: Any, noise_seed: int) -> str:

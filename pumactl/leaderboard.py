@@ -7,11 +7,13 @@ the study's folder from :mod:`pumactl.report_html`'s page parts, one table per s
 The page shows numbers only from ``study.json`` (nothing is recomputed): median with its
 95 % distribution-free interval, p90, gross failures (> 1°) and diverged runs, the share of
 test runs breaking the chatter and saturation bounds, the damping bound (a property of the
-parameter set; "not defined" for a torque law without a linearised loop), the test runs'
-chatter (worst joint, share of its torque limit), the compute time per control step
+parameter set, one numeric rule for every law: :func:`pumactl.damping.closed_loop_damping`),
+the test runs' chatter (worst joint, share of its torque limit), the compute time per control step
 (:func:`pumactl.study.step_cost`) and the FLC's win rate against the law with its Holm
-interval, and the law's textbook source (its registry entry's ``source``). A study run with
-``--tasks`` adds a table per tool-space task
+interval (the constrained table: a run that breaks a training constraint loses) and the
+decision, the held-out median's spread over the law's tunes, and the law's textbook
+source (its registry entry's ``source``). A study run with ``--tasks`` adds a table per
+tool-space task
 (:func:`task_rows`: the laws ranked by the tuned parameters' RMS position error at the
 tool, with their default parameters' beside them).
 """
@@ -33,7 +35,7 @@ LEADERBOARD_FILE = "leaderboard.html"
 COLUMNS = ("rank", "law", "median [deg]", "95 % interval [deg]", "p90 [deg]",
            "gross / diverged", "runs breaking chatter / saturation / speed", "ζ bound",
            "chatter, median (max) [% of limit]", "compute [µs/step]", "FLC wins [Holm interval]",
-           "source")
+           "median over the tunes, min–max [deg]", "source")
 
 
 def _deg(x: float | None) -> str:
@@ -55,14 +57,16 @@ def leaderboard_rows(data: Mapping[str, Any], gains: str) -> list[dict[str, Any]
         v = c["test_violations"]["tuned"]
         flc = None
         if name != "flc" and "flc" in st["controllers"]:
-            pw = st["pairwise"]["tuned"]
+            pw = st.get("pairwise_constrained", st["pairwise"])["tuned"]
             w = pw.get(f"flc_vs_{name}")
             if w is not None:
-                flc = {"win_rate": w["win_rate"], "ci_holm": list(w["ci_holm"])}
+                flc = {"win_rate": w["win_rate"], "ci_holm": list(w["ci_holm"]),
+                       "decision": w["decision"]}
             else:
                 w = pw[f"{name}_vs_flc"]
                 flc = {"win_rate": 1.0 - w["win_rate"],
-                       "ci_holm": [1.0 - w["ci_holm"][1], 1.0 - w["ci_holm"][0]]}
+                       "ci_holm": [1.0 - w["ci_holm"][1], 1.0 - w["ci_holm"][0]],
+                       "decision": w["decision"]}
         rows.append({
             "controller": name, "label": c["label"],
             "median_rms_error_rad": c["test"]["median_rms_error_rad"],
@@ -74,7 +78,7 @@ def leaderboard_rows(data: Mapping[str, Any], gains: str) -> list[dict[str, Any]
             "damping_violation": v["damping"], "zeta": c.get("damping"),
             "chatter_share": c.get("test_chatter_share") or {"median": None, "max": None},
             "compute_us_per_step": c.get("compute_us_per_step"),
-            "flc_win": flc, "source": c.get("source") or "—",
+            "flc_win": flc, "source": c.get("source") or "—", "spread": c.get("spread"),
         })
     rows.sort(key=lambda r: (r["median_rms_error_rad"], r["p90_rms_error_rad"],
                              r["controller"]))
@@ -83,27 +87,47 @@ def leaderboard_rows(data: Mapping[str, Any], gains: str) -> list[dict[str, Any]
     return rows
 
 
+def _spread(row: Mapping[str, Any]) -> str:
+    """The held-out median's spread over the law's tunes, ``lo–hi (n tunes)``."""
+    sp = row.get("spread")
+    if not sp:
+        return "—"
+    lo, hi = sp["test_median_rms_error_rad"]
+    return f"{_deg(lo)}–{_deg(hi)} ({sp['n']} tune{'s' if sp['n'] != 1 else ''})"
+
+
+def _flc_decision(row: Mapping[str, Any]) -> str:
+    """The FLC-against-the-law decision for the table: who wins, equivalent, or none."""
+    d = row["flc_win"].get("decision")
+    if d is None:
+        return ""
+    if d == "flc":
+        return ", FLC better"
+    if d == row["controller"]:
+        return f", {row['label']} better"
+    return ", equivalent" if d == "equivalent" else ", no significant difference"
+
+
 def leaderboard_markdown(data: Mapping[str, Any], gains: str) -> str:
     """The leaderboard of one structure as a Markdown pipe table (degrees, percent)."""
     lines = ["| " + " | ".join(COLUMNS) + " |", "|" + "---|" * len(COLUMNS)]
     for r in leaderboard_rows(data, gains):
         ci = r["median_ci_rad"]
-        zeta = ("not defined" if r["damping_violation"] is None else
-                f"ζ {r['zeta']:.2f}: " + ("broken" if r["damping_violation"] else "met"))
+        zeta = f"ζ {r['zeta']:.2f}: " + ("broken" if r["damping_violation"] else "met")
         ch = r["chatter_share"]
         chatter = "—" if ch["median"] is None else \
             f"{100 * ch['median']:.3g} ({100 * ch['max']:.3g})"
         cost = r["compute_us_per_step"]
         flc = "—" if r["flc_win"] is None else (
             f"{_pct(r['flc_win']['win_rate'])} [{_pct(r['flc_win']['ci_holm'][0])}, "
-            f"{_pct(r['flc_win']['ci_holm'][1])}]")
+            f"{_pct(r['flc_win']['ci_holm'][1])}]" + _flc_decision(r))
         lines.append("| " + " | ".join([
             str(r["rank"]), r["label"], _deg(r["median_rms_error_rad"]),
             "—" if ci is None else f"{_deg(ci[0])}–{_deg(ci[1])}",
             _deg(r["p90_rms_error_rad"]), f"{r['gross_failures']} / {r['diverged']}",
             f"{_pct(r['chatter_violations'])} / {_pct(r['saturation_violations'])} / "
             f"{_pct(r['speed_violations'])}", zeta,
-            chatter, "—" if cost is None else f"{cost:.0f}", flc,
+            chatter, "—" if cost is None else f"{cost:.0f}", flc, _spread(r),
             " ".join(str(r["source"]).replace("|", "/").split())]) + " |")
     return "\n".join(lines)
 
@@ -200,15 +224,20 @@ def write_leaderboard(out_dir: str | Path, data: Mapping[str, Any],
     sections += _task_sections(data)
     sections.append(Section("Columns", paragraph(
         "Median and p90 of the per-scenario RMS error (all joints) [deg]; the median's 95 % "
-        "interval is distribution-free (order statistics, SciPy's `quantile_test`); gross: RMS > "
-        "1°, diverged runs count as ∞. Chatter / saturation / speed: share of the test runs "
-        "breaking the training bounds (speed: joint speeds above the puma profile's limits in more"
-        " than 1 % of the samples). ζ bound: damping ratio of the linearised nominal loop, a "
-        "property of the parameter set; not defined for torque laws. Chatter: each run's worst "
-        "joint's torque chatter as a share of that joint's torque limit, median (max) over the "
-        "test runs. Compute: steady-state wall time per control step of a serial 1.5 s nominal run"
-        " on puma hardware (plant step, hardware model, the law's step, logging), measured on the "
-        "machine the study ran on. FLC wins: share of test scenarios in which the FLC's error is "
-        "smaller, with the Holm-adjusted interval of the study's pairwise family.")))
+        "interval is distribution-free (order statistics, SciPy's `quantile_test`); gross: RMS"
+        " > 1°, diverged runs count as ∞. Chatter / saturation / speed: share of the test runs"
+        " breaking the training bounds (speed: joint speeds above the puma profile's limits in"
+        " more than 1 % of the samples). ζ bound: damping ratio of the closed loop on the "
+        "nominal plant, linearised numerically at three points of the move (the law's own "
+        "states included), a property of the parameter set, the same rule for every law. "
+        "Chatter: each run's worst joint's torque chatter as a share of that joint's torque "
+        "limit, median (max) over the test runs. Compute: steady-state wall time per control "
+        "step of a serial 1.5 s nominal run on puma hardware (plant step, hardware model, the "
+        "law's step, logging), measured on the machine the study ran on. FLC wins: share of "
+        "test scenarios in which the FLC's error is smaller by more than the tie margin "
+        "(within it: a tie, one half), a run that breaks a training constraint losing, with "
+        "the Holm-adjusted interval of the study's pairwise family and the decision "
+        "(equivalent: two one-sided tests within the margin, Holm). Median over the tunes: the"
+        " held-out median's range over the law's tunes from different seeds.")))
     return write_report(out_dir, title, sections, lead=lead, info=info,
                         filename=LEADERBOARD_FILE)

@@ -1,7 +1,11 @@
 """Statistics of a held-out comparison: quantiles, paired win rates, intervals, effect sizes.
 
-A *win* of controller A over B on a test scenario is ``rms_A < rms_B`` (a tie counts one
-half). For every pair of controllers of a family (:func:`pairwise`):
+A *win* of controller A over B on a test scenario is ``rms_A`` smaller than ``rms_B`` by
+more than the **tie margin** ``m`` (:data:`TIE_MARGIN`, default 1 %): a paired comparison
+with ``|ln(rms_A/rms_B)| ≤ ln(1 + m)`` is a **tie** and counts one half (``m = 0``: a tie only
+at equality). With ``broken`` given (:func:`pairwise`), a run that breaks a training
+constraint **loses** to one that does not, whatever its error (both broken, or neither: by
+error). For every pair of controllers of a family (:func:`pairwise`):
 
 * **win rate** (the mean of the scores) with its **Wilson score interval**
   (:func:`wilson_interval`; ties count one half of a success). Unlike a percentile bootstrap
@@ -14,6 +18,12 @@ half). For every pair of controllers of a family (:func:`pairwise`):
   p-values, and each pair's interval at the level of its Holm step, ``1 − α/(m − r)`` for the
   pair of rank ``r`` (0-based, ascending p) among ``m``. A pair is decided (A or B better
   more often than not) only where its Holm-adjusted p is below α.
+* **equivalence** (:func:`equivalence_p`): two one-sided sign tests (TOST) on the paired log
+  ratio ``r = ln(rms_A/rms_B)`` against the margin ``±ln(1 + m)``: ``H₀⁻: median(r) ≤ −δ``
+  and ``H₀⁺: median(r) ≥ δ``; ``p = max(p⁻, p⁺)``; Holm over the family as for the
+  difference. A pair is ``"equivalent"`` where the Holm-adjusted equivalence p is below α —
+  a positive finding, said apart from ``"no significant difference"`` (which only says the
+  data did not decide).
 * **effect size**: the paired median ratio ``median(rms_A / rms_B)`` (< 1: A's errors are
   smaller) with its BCa bootstrap interval (``scipy.stats.bootstrap``, ``method="BCa"``,
   fixed seed) — how much better, not only how often.
@@ -32,14 +42,39 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["BOOTSTRAP_RESAMPLES", "DIVERGED_RAD", "bootstrap_ci", "holm", "holm_levels",
-           "median_ratio", "pairwise", "ranked", "summary", "wilson_interval", "win_rate",
+__all__ = ["BOOTSTRAP_RESAMPLES", "DIVERGED_RAD", "EQUIVALENT", "NO_DIFFERENCE", "TIE_MARGIN",
+           "bootstrap_ci", "equivalence_p", "holm", "holm_levels", "median_ratio", "pairwise",
+           "ranked", "summary", "tie_log_margin", "wilson_interval", "win_rate",
            "win_scores"]
 
 BOOTSTRAP_RESAMPLES = 9999
 """Bootstrap resamples of every interval."""
 DIVERGED_RAD = 1e3
 """RMS error [rad] a diverged run counts as in ratios and rankings (worse than any run)."""
+TIE_MARGIN = 0.01
+"""Default practical margin: two RMS errors within 1 % of each other (``|ln(a/b)| ≤
+ln 1.01``) are a tie, and the equivalence test's margin."""
+EQUIVALENT = "equivalent"
+"""A pair's decision when the equivalence test (TOST, Holm) holds."""
+NO_DIFFERENCE = "no significant difference"
+"""A pair's decision when neither a difference nor equivalence is significant."""
+
+
+def tie_log_margin(margin: float) -> float:
+    """``ln(1 + margin)``, the tie margin on the log ratio.
+
+    Raises:
+        ValueError: ``margin`` not a finite number in [0, 1).
+    """
+    if isinstance(margin, bool) or not isinstance(margin, (int, float, np.floating)) or \
+            not (math.isfinite(margin) and 0.0 <= margin < 1.0):
+        raise ValueError(f"tie margin must be a number in [0, 1) (a fraction: 0.01 is 1 %), "
+                         f"got {margin!r}")
+    return math.log1p(float(margin))
+
+
+def _log_ratio(x: NDArray[np.float64], y: NDArray[np.float64]) -> NDArray[np.float64]:
+    return np.log(np.maximum(x, 1e-300)) - np.log(np.maximum(y, 1e-300))
 
 
 def ranked(a: ArrayLike) -> NDArray[np.float64]:
@@ -48,11 +83,17 @@ def ranked(a: ArrayLike) -> NDArray[np.float64]:
     return np.where(np.isfinite(x), x, DIVERGED_RAD)
 
 
-def win_scores(a: ArrayLike, b: ArrayLike) -> NDArray[np.float64]:
-    """Per scenario: 1 where ``a < b``, 0.5 where equal, 0 where ``a > b``.
+def win_scores(a: ArrayLike, b: ArrayLike, margin: float = 0.0,
+               broken_a: ArrayLike | None = None, broken_b: ArrayLike | None = None
+               ) -> NDArray[np.float64]:
+    """Per scenario: 1 where A wins, 0.5 for a tie, 0 where A loses. By error: A wins where
+    ``a < b`` and ``|ln(a/b)| > ln(1 + margin)`` (``margin = 0``: ``a < b``), a tie where the
+    two are within the margin. With ``broken_a``/``broken_b`` (booleans per scenario: the run
+    breaks a training constraint), a broken run loses to an unbroken one whatever the
+    errors; two broken runs are compared by error.
 
     Raises:
-        ValueError: different lengths, empty, or non-finite values.
+        ValueError: different lengths, empty, non-finite values or a bad margin.
     """
     x = np.asarray(a, dtype=np.float64)
     y = np.asarray(b, dtype=np.float64)
@@ -61,7 +102,44 @@ def win_scores(a: ArrayLike, b: ArrayLike) -> NDArray[np.float64]:
                          f"{y.shape}")
     if not (np.all(np.isfinite(x)) and np.all(np.isfinite(y))):
         raise ValueError("a and b must be finite (drop failed runs first)")
-    return np.where(x < y, 1.0, np.where(x == y, 0.5, 0.0))
+    delta = tie_log_margin(margin)
+    if delta == 0.0:
+        scores = np.where(x < y, 1.0, np.where(x == y, 0.5, 0.0))
+    else:
+        r = _log_ratio(x, y)
+        scores = np.where(np.abs(r) <= delta, 0.5, np.where(r < 0, 1.0, 0.0))
+    if broken_a is not None or broken_b is not None:
+        ba = np.zeros(x.shape, bool) if broken_a is None else np.asarray(broken_a, bool)
+        bb = np.zeros(x.shape, bool) if broken_b is None else np.asarray(broken_b, bool)
+        if ba.shape != x.shape or bb.shape != x.shape:
+            raise ValueError(f"broken flags must have the shape {x.shape} of the errors")
+        scores = np.where(ba & ~bb, 0.0, np.where(bb & ~ba, 1.0, scores))
+    return scores
+
+
+def equivalence_p(a: ArrayLike, b: ArrayLike, margin: float = TIE_MARGIN) -> float:
+    """One-sided-test p of equivalence (TOST) of A and B: sign tests on ``r = ln(a/b)``
+    (diverged runs at :data:`DIVERGED_RAD`) of ``H₀⁻: median(r) ≤ −δ`` (counting ``r > −δ``
+    against ``r < −δ``) and ``H₀⁺: median(r) ≥ δ`` (``r < δ`` against ``r > δ``), ``δ =
+    ln(1 + margin)``, values on a bound dropped; ``max(p⁻, p⁺)``. 1 for ``margin = 0``
+    (nothing is equivalent within no margin)."""
+    from scipy import stats
+
+    delta = tie_log_margin(margin)
+    x, y = ranked(a), ranked(b)
+    if x.shape != y.shape or x.ndim != 1 or x.size == 0:
+        raise ValueError(f"a and b must be 1-D of one non-zero length, got {x.shape} and "
+                         f"{y.shape}")
+    if delta == 0.0:
+        return 1.0
+    r = _log_ratio(x, y)
+    ps = []
+    for above, below in ((np.sum(r > -delta), np.sum(r < -delta)),
+                         (np.sum(r < delta), np.sum(r > delta))):
+        n = int(above + below)
+        ps.append(1.0 if n == 0 else
+                  float(stats.binomtest(int(above), n, 0.5, alternative="greater").pvalue))
+    return max(ps)
 
 
 def wilson_interval(successes: float, n: int, confidence: float = 0.95) -> tuple[float, float]:
@@ -169,17 +247,19 @@ def median_ratio(a: ArrayLike, b: ArrayLike, *, confidence: float = 0.95,
     if x.shape != y.shape or x.ndim != 1 or x.size == 0:
         raise ValueError(f"a and b must be 1-D of one non-zero length, got {x.shape} and "
                          f"{y.shape}")
-    with np.errstate(divide="ignore"):
-        r = np.log(np.maximum(x, 1e-300)) - np.log(np.maximum(y, 1e-300))
+    r = _log_ratio(x, y)
     lo, hi = bootstrap_ci(r, _median, confidence=confidence, seed=seed)
     return {"median_ratio": float(np.exp(np.median(r))), "ci": [math.exp(lo), math.exp(hi)],
             "confidence": confidence}
 
 
-def win_rate(a: ArrayLike, b: ArrayLike, *, confidence: float = 0.95) -> dict[str, Any]:
+def win_rate(a: ArrayLike, b: ArrayLike, *, confidence: float = 0.95, margin: float = 0.0,
+             broken_a: ArrayLike | None = None, broken_b: ArrayLike | None = None
+             ) -> dict[str, Any]:
     """``{"win_rate", "ci": [lo, hi] (Wilson), "wins", "ties", "losses", "n", "p"}`` of A
-    over B (diverged runs ranked last, see the module docstring)."""
-    scores = win_scores(ranked(a), ranked(b))
+    over B (diverged runs ranked last, ties within ``margin``, broken runs losing: see
+    :func:`win_scores`)."""
+    scores = win_scores(ranked(a), ranked(b), margin, broken_a, broken_b)
     n = int(scores.size)
     lo, hi = wilson_interval(float(scores.sum()), n, confidence)
     return {"win_rate": float(np.mean(scores)), "ci": [lo, hi], "confidence": confidence,
@@ -187,32 +267,53 @@ def win_rate(a: ArrayLike, b: ArrayLike, *, confidence: float = 0.95) -> dict[st
             "losses": int(np.sum(scores == 0.0)), "n": n, "p": sign_test_p(scores)}
 
 
-def pairwise(results: Mapping[str, ArrayLike], *, alpha: float = 0.05, seed: int = 0
+def pairwise(results: Mapping[str, ArrayLike], *, alpha: float = 0.05, seed: int = 0,
+             margin: float = TIE_MARGIN, broken: Mapping[str, ArrayLike] | None = None
              ) -> dict[str, dict[str, Any]]:
     """Every pair ``A_vs_B`` (A before B in ``results``' order) of one family: the win rate of
-    A over B with its Wilson interval, sign-test p, Holm-adjusted p and the interval at the
-    pair's Holm level (``ci_holm``, ``holm_level``), the paired median ratio A/B with its BCa
-    interval, and ``decision`` (``"A"``/``"B"`` where the Holm-adjusted p is below ``alpha``
-    and A wins more/less than half, else ``"no difference"``)."""
+    A over B (ties within ``margin``; with ``broken``, a law's per-scenario flags of runs
+    that break a training constraint, such a run loses: :func:`win_scores`) with its Wilson
+    interval, sign-test p, Holm-adjusted p and the interval at the pair's Holm level
+    (``ci_holm``, ``holm_level``), the equivalence test's p (:func:`equivalence_p`) and its
+    Holm-adjusted ``p_equivalence_holm``, the paired median ratio A/B with its BCa interval,
+    and ``decision``: ``"A"``/``"B"`` where the Holm-adjusted p is below ``alpha`` and A
+    wins more/less than half (and the pair is not equivalent), :data:`EQUIVALENT` where the
+    Holm-adjusted equivalence p is below ``alpha``, else :data:`NO_DIFFERENCE`.
+
+    Raises:
+        ValueError: a bad margin, or ``broken`` missing a law of ``results``.
+    """
+    tie_log_margin(margin)
+    if broken is not None and set(broken) != set(results):
+        raise ValueError(f"broken must flag the runs of every law: {sorted(results)}, got "
+                         f"{sorted(broken)}")
     names = list(results)
     out: dict[str, dict[str, Any]] = {}
     for i, a in enumerate(names):
         for b in names[i + 1:]:
-            w = win_rate(results[a], results[b], confidence=1.0 - alpha)
+            w = win_rate(results[a], results[b], confidence=1.0 - alpha, margin=margin,
+                         broken_a=None if broken is None else broken[a],
+                         broken_b=None if broken is None else broken[b])
+            w["p_equivalence"] = equivalence_p(results[a], results[b], margin)
             w["median_ratio"] = median_ratio(results[a], results[b], seed=seed)
             out[f"{a}_vs_{b}"] = w
     if not out:
         return out
     keys = list(out)
     ps = [out[k]["p"] for k in keys]
-    for k, p_adj, level in zip(keys, holm(ps), holm_levels(ps, alpha), strict=True):
+    eq = holm([out[k]["p_equivalence"] for k in keys])
+    for k, p_adj, level, p_eq in zip(keys, holm(ps), holm_levels(ps, alpha), eq,
+                                     strict=True):
         w = out[k]
         w["p_holm"] = p_adj
+        w["p_equivalence_holm"] = p_eq
         w["holm_level"] = level
         w["ci_holm"] = list(wilson_interval(w["win_rate"] * w["n"], w["n"], level))
+        w["tie_margin"] = margin
         a, b = k.split("_vs_", 1)
         decided = p_adj < alpha and w["win_rate"] != 0.5
-        w["decision"] = (a if w["win_rate"] > 0.5 else b) if decided else "no difference"
+        w["decision"] = (EQUIVALENT if p_eq < alpha else
+                         (a if w["win_rate"] > 0.5 else b) if decided else NO_DIFFERENCE)
     return out
 
 

@@ -69,6 +69,7 @@ from pumactl.controllers.registry import (
     nesting_map,
     nesting_pairs,
 )
+from pumactl.damping import closed_loop_damping
 from pumactl.draws import TEST_SEEDS, TRAIN_SEEDS, held_out_set
 from pumactl.draws import scenario_spec as drawn_spec
 from pumactl.gain_structure import GAIN_STRUCTURES, expand
@@ -83,7 +84,8 @@ from pumactl.tune import (
     tune,
 )
 
-__all__ = ["FULL", "QUICK", "REVIEWER_LAWS", "STUDY_CONTROLLERS", "held_out_set", "step_cost",
+__all__ = ["FULL", "QUICK", "REVIEWER_LAWS", "STUDY_CONTROLLERS", "damping", "held_out_set",
+           "step_cost",
            "study", "verdict"]
 
 MAX_TABLE_BYTES: int = 1 << 30
@@ -103,15 +105,15 @@ of the load or the disturbance) and the task-space laws osc and cpd are not stud
 ``controllers`` adds them."""
 
 FULL: dict[str, Any] = {"trials_base": TRIALS_BASE, "trials_per_param": TRIALS_PER_PARAM,
-                        "test_size": 400, "train": "random:8"}
+                        "test_size": 400, "train": "random:8", "tune_seeds": 3}
 """Budget of the default study: trials per law ``base + per_param × search parameters`` (the
 tuner's own default, :func:`pumactl.tune.default_trials`), held-out test scenarios, training
-set."""
+set, tunes per law: seeds ``seed``, ``seed + 1``, …, each with its own training draw)."""
 QUICK: dict[str, Any] = {"trials_base": 6, "trials_per_param": 2, "test_size": 12,
-                         "train": "random:2"}
+                         "train": "random:2", "tune_seeds": 1}
 """Budget of ``--quick``, a smoke run (same code path, far too small a budget to mean
 anything; 12 test scenarios since the four reviewer's laws joined, to stay near 2 min on two
-cores)."""
+cores; one tune per law, so that it stays near 2 min: repeated tunes triple the tuning)."""
 
 GROSS_FAILURE_RAD = math.radians(1.0)
 """A test run whose RMS error exceeds 1° counts as a gross failure."""
@@ -183,7 +185,9 @@ def study(out_dir: str | Path, *, quick: bool = False, trials: int | None = None
           constraints: Constraints | None = None, duration_s: float = DEFAULT_DURATION_S,
           hold_s: float = DEFAULT_HOLD_S, backend: str = "batch", workers: int | None = None,
           progress: Callable[[str], None] | None = None,
-          overwrite: bool = False, tasks: Sequence[str] = ()) -> dict[str, Any]:
+          overwrite: bool = False, tasks: Sequence[str] = (),
+          tie_margin: float = stats.TIE_MARGIN, tune_seeds: int | None = None
+          ) -> dict[str, Any]:
     """Run (or resume) the study; write its files to ``out_dir``; return ``study.json``'s data.
 
     Args:
@@ -207,6 +211,13 @@ def study(out_dir: str | Path, *, quick: bool = False, trials: int | None = None
             parameters (:mod:`pumactl.tasks`: ``pick-and-place``, ``circle-at-speed``);
             reported under ``tasks`` in study.json, in index.md and on the leaderboard.
             Default none: the study's output is as without them.
+        tie_margin: the practical margin (a fraction, default :data:`pumactl.stats.TIE_MARGIN`,
+            1 %): two test runs' RMS errors within it are a tie, and it is the equivalence
+            test's margin (:func:`pumactl.stats.pairwise`).
+        tune_seeds: tunes per law and structure (default the budget's: 3, ``--quick`` 1),
+            tune ``k`` from seed ``seed + k`` with its own training draw; tune 0 is the one
+            the tables show, the others give the spread and the per-seed decisions
+            (:func:`_seed_decisions`).
 
     Raises:
         ValueError: bad arguments (naming them), or ``out_dir`` holds a study with another
@@ -231,6 +242,13 @@ def study(out_dir: str | Path, *, quick: bool = False, trials: int | None = None
     if len(controllers) < 2:
         raise ValueError("a study compares at least two controllers")
     constraints = Constraints() if constraints is None else constraints
+    stats.tie_log_margin(tie_margin)
+    tie_margin = float(tie_margin)
+    if tune_seeds is not None:
+        budget["tune_seeds"] = tune_seeds
+    n_seeds = budget["tune_seeds"]
+    if isinstance(n_seeds, bool) or not isinstance(n_seeds, int) or n_seeds < 1:
+        raise ValueError(f"tune_seeds must be an integer >= 1, got {n_seeds!r}")
     task_names = _task_names(tasks)
     say = progress or (lambda msg: None)
     out = Path(out_dir)
@@ -254,26 +272,32 @@ def study(out_dir: str | Path, *, quick: bool = False, trials: int | None = None
                                 "test_size": budget["test_size"], "seed": seed,
                                 "train": training.label, "gains": gains,
                                 "controllers": controllers, "constraints": constraints.to_dict(),
-                                "duration_s": duration_s, "hold_s": hold_s})
+                                "duration_s": duration_s, "hold_s": hold_s,
+                                "tie_margin": tie_margin, "tune_seeds": n_seeds})
 
-        jobs = [{"controller": c, "gains": g, "trials": n_trials(c, g), "seed": seed,
+        jobs = [{"controller": c, "gains": g, "trials": n_trials(c, g), "seed": seed + k,
+                 "tune_index": k, "folder": tune_folder(c, g, k),
+                 "variants": VARIANTS if k == 0 else ("tuned",),
                  "train": training, "constraints": constraints, "out": str(out),
                  "scenarios": scenarios, "duration_s": duration_s, "hold_s": hold_s,
                  "backend": backend, "overwrite": overwrite,
-                 "verbose": progress is not None} for g in gains for c in controllers]
+                 "verbose": progress is not None}
+                for k in range(n_seeds) for g in gains for c in controllers]
         n_proc = _job_processes(backend, workers, len(controllers))
         for job in jobs:
             job["workers"] = 1 if n_proc > 1 else workers
-        say(f"{len(jobs)} laws x structures to tune ({training.label} training) and test on "
+        say(f"{len(jobs)} laws x structures x tune seeds to tune ({training.label} training) "
+            "and test on "
             f"{len(scenarios)} held-out scenarios x {len(VARIANTS)} parameter sets"
             + (f", {n_proc} at a time in their own processes (one core each)" if n_proc > 1
                else ""))
         t0 = time.perf_counter()
-        done = _run_jobs(jobs, n_proc, say)
+        every = _run_jobs(jobs, n_proc, say)
+        done = {(c, g): d for (c, g, k), d in every.items() if k == 0}
         clock.add("tuning, test and paper-scenario runs", time.perf_counter() - t0)
         for key in ("tuning", "test runs", "paper-scenario runs"):
             clock.add(f"{key} (summed over the laws)",
-                      sum(d["seconds"][key] for d in done.values()))
+                      sum(d["seconds"][key] for d in every.values()))
 
         tuned = {k: d["tuned"] for k, d in done.items()}
         params: dict[tuple[str, str, str], dict[str, Any]] = {}
@@ -287,18 +311,23 @@ def study(out_dir: str | Path, *, quick: bool = False, trials: int | None = None
                 test_rows[(c, g, v)] = d["test_rows"][v]
                 if v in d["paper"]:
                     paper[(c, g, v)] = d["paper"][v]
-        _merge_tables(out, "test_runs.csv", [d["test_csv"] for d in done.values()])
-        _merge_tables(out, "paper_runs.csv", [d["paper_csv"] for d in done.values()])
+        _merge_tables(out, "test_runs.csv", [d["test_csv"] for d in every.values()])
+        _merge_tables(out, "paper_runs.csv", [d["paper_csv"] for d in every.values()
+                                              if d["paper_csv"]])
+        seeds = {key: {"seed": d["tuned"].summary["seed"], "tuned": d["tuned"],
+                       "params": d["params"]["tuned"], "test_rows": d["test_rows"]["tuned"],
+                       "folder": d["folder"]} for key, d in every.items()}
 
         t0 = time.perf_counter()
         data = _report(out, tuned, params, tight_info, test_rows, paper, scenarios, controllers,
                        gains, training, constraints, seed, budget, n_trials, duration_s, hold_s,
-                       quick)
+                       quick, tie_margin, seeds)
         clock.add("statistics and figures", time.perf_counter() - t0)
         if task_names:
             _tasks_stage(data, params, task_names, hold_s, clock, say)
         data["wall_time_s"] = time.perf_counter() - t_start
-        data["profile"] = _profile(out, clock, data["wall_time_s"], tuned)
+        data["profile"] = _profile(out, clock, data["wall_time_s"],
+                                   [d["folder"] for d in every.values()])
         atomic_write_text(out / "profile.json", json.dumps(data["profile"], indent=1))
         atomic_write_text(out / "study.json", json.dumps(data, indent=1))
         md = index_markdown(data)
@@ -338,11 +367,12 @@ def _job_processes(backend: str, workers: int | None, n_jobs: int) -> int:
 
 
 def _chains(jobs: list[dict[str, Any]]) -> list[list[dict[str, Any]]]:
-    """The jobs of each law in one chain, its structures from the poorest to the richest
-    (``scalar``, ``groups``, ``joint``): :func:`_law_chain` runs them in that order."""
-    by_law: dict[str, list[dict[str, Any]]] = {}
+    """The jobs of each law and tune seed in one chain, its structures from the poorest to
+    the richest (``scalar``, ``groups``, ``joint``): :func:`_law_chain` runs them in that
+    order."""
+    by_law: dict[tuple[str, int], list[dict[str, Any]]] = {}
     for job in jobs:
-        by_law.setdefault(job["controller"], []).append(job)
+        by_law.setdefault((job["controller"], job.get("tune_index", 0)), []).append(job)
     rank = {g: i for i, g in enumerate(GAIN_STRUCTURES)}
     return [sorted(chain, key=lambda j: rank[j["gains"]]) for chain in by_law.values()]
 
@@ -381,7 +411,7 @@ def _nested_starts(law: str, done: Mapping[tuple[str, str], Mapping[str, Any]]
 
 
 def _run_jobs(jobs: list[dict[str, Any]], n_proc: int, say: Callable[[str], None]
-              ) -> dict[tuple[str, str], dict[str, Any]]:
+              ) -> dict[tuple[str, str, int], dict[str, Any]]:
     """Every law's chain of :func:`_law_job` (:func:`_law_chain`), ``n_proc`` laws at a time in
     a process pool (in this process when 1), longest first, a law's chain only once the chains
     of the laws it contains (:func:`~pumactl.controllers.registry.nesting_pairs`) are done,
@@ -389,34 +419,44 @@ def _run_jobs(jobs: list[dict[str, Any]], n_proc: int, say: Callable[[str], None
     interrupted job stops the others."""
     order = sorted(_chains(jobs), key=lambda ch: -sum(j["trials"] for j in ch) * JOB_COST.get(
         get_controller(ch[0]["controller"]).kind, JOB_COST["torque"]))
-    studied = [ch[0]["controller"] for ch in order]
-    needs = {c: {b for a, b in nesting_pairs(studied) if a == c} for c in studied}
-    done: dict[tuple[str, str], dict[str, Any]] = {}
+    # a chain is one law's tunes of one tune seed; it waits for the chains of the same seed
+    # of the laws it contains
+    studied = [(ch[0]["controller"], ch[0].get("tune_index", 0)) for ch in order]
+    laws = list(dict.fromkeys(c for c, _ in studied))
+    needs = {(c, k): {(b, k) for a, b in nesting_pairs(laws) if a == c} for c, k in studied}
+    done: dict[tuple[str, str, int], dict[str, Any]] = {}
 
     def finished(d: dict[str, Any]) -> None:
-        c, g = d["key"]
-        done[(c, g)] = d
+        c, g, k = d["key"]
+        done[(c, g, k)] = d
         r = d["tuned"]
-        say(f"done {label(c)} ({g}) in {sum(d['seconds'].values()):.0f} s "
+        tag = f", tune {k}" if k else ""
+        say(f"done {label(c)} ({g}{tag}) in {sum(d['seconds'].values()):.0f} s "
             f"({len(done)}/{len(jobs)}): training objective {r.objective:.4g} rad (default "
             f"{_objective(r.default_objective, 'rad')}), tuning {d['seconds']['tuning']:.0f} s, "
             f"test runs {d['seconds']['test runs']:.0f} s")
 
     def names(chain: Sequence[Mapping[str, Any]]) -> str:
-        return (f"{label(chain[0]['controller'])}, "
+        k = chain[0].get("tune_index", 0)
+        return (f"{label(chain[0]['controller'])}{f' (tune {k})' if k else ''}, "
                 + " then ".join(f"{j['gains']} gains ({j['trials']} trials)" for j in chain))
 
-    dependents = {c: sum(c in n for n in needs.values()) for c in studied}
+    dependents = {ck: sum(ck in n for n in needs.values()) for ck in studied}
+
+    def chain_key(ch: Sequence[Mapping[str, Any]]) -> tuple[str, int]:
+        return ch[0]["controller"], ch[0].get("tune_index", 0)
 
     def ready(waiting: list[list[dict[str, Any]]]) -> list[list[dict[str, Any]]]:
         """The chains whose contained laws are all done, those other laws wait for first,
         then longest first, with their nested start points, removed from ``waiting``."""
-        finished_laws = {c for c, _ in done}
-        go = sorted((ch for ch in waiting if needs[ch[0]["controller"]] <= finished_laws),
-                    key=lambda ch: -dependents[ch[0]["controller"]])
+        finished_laws = {(c, k) for c, _, k in done}
+        go = sorted((ch for ch in waiting if needs[chain_key(ch)] <= finished_laws),
+                    key=lambda ch: -dependents[chain_key(ch)])
         for ch in go:
             waiting.remove(ch)
-        return [[{**j, "nested_starts": _nested_starts(j["controller"], done)} for j in ch]
+        return [[{**j, "nested_starts": _nested_starts(
+                    j["controller"], {(c, g): d for (c, g, k), d in done.items()
+                                      if k == j.get("tune_index", 0)})} for j in ch]
                 for ch in go]
 
     waiting = list(order)
@@ -460,7 +500,8 @@ def _run_jobs(jobs: list[dict[str, Any]], n_proc: int, say: Callable[[str], None
                 for proc in list(getattr(ex, "_processes", {}).values()):
                     proc.kill()
             ex.shutdown(wait=True, cancel_futures=True)
-    return {(j["controller"], j["gains"]): done[(j["controller"], j["gains"])] for j in jobs}
+    keys = [(j["controller"], j["gains"], j.get("tune_index", 0)) for j in jobs]
+    return {key: done[key] for key in keys}
 
 
 def _tune_progress(name: str, done: int, total: int, best: float) -> None:
@@ -480,8 +521,9 @@ def _law_job(job: Mapping[str, Any]) -> dict[str, Any]:
     from pumactl.sweep import run_sweep
 
     c, g = job["controller"], job["gains"]
+    k = job.get("tune_index", 0)
     out = Path(job["out"])
-    folder = out / f"tune_{c}_{g}"
+    folder = out / job.get("folder", tune_folder(c, g, k))
     seconds = {"tuning": 0.0, "test runs": 0.0, "paper-scenario runs": 0.0}
     every = max(1, job["trials"] // 10)
     last = {"n": 0}
@@ -501,6 +543,7 @@ def _law_job(job: Mapping[str, Any]) -> dict[str, Any]:
     seconds["tuning"] = time.perf_counter() - t0
     tight, info = _tight_params(result, job["constraints"], g)
     params = {"default": {}, "tuned": result.params, "tight": tight}
+    params = {v: p for v, p in params.items() if v in job.get("variants", VARIANTS)}
 
     t0 = time.perf_counter()
     scenarios = job["scenarios"]
@@ -518,18 +561,27 @@ def _law_job(job: Mapping[str, Any]) -> dict[str, Any]:
     t0 = time.perf_counter()
     paper_specs = {(v, s): scenario_spec(s, c, hardware="puma", params=p,
                                          duration_s=job["duration_s"], hold_s=job["hold_s"])
-                   for v, p in params.items() if v != "tight" for s in TRAINING_SCENARIOS}
+                   for v, p in params.items() if v != "tight" and k == 0
+                   for s in TRAINING_SCENARIOS}
     paper_csv = folder / "paper_runs.csv"
     paper_rows = run_sweep(list(dict.fromkeys(paper_specs.values())), paper_csv,
-                           backend=job["backend"], workers=job["workers"], progress=False)
+                           backend=job["backend"], workers=job["workers"],
+                           progress=False) if paper_specs else []
     paper_by_key = {r["key"]: r for r in paper_rows}
     paper = {v: {s: float(paper_by_key[sp.key()]["rms_error_rad"])
                  for (vv, s), sp in paper_specs.items() if vv == v}
-             for v in params if v != "tight"}
+             for v in params if v != "tight" and k == 0}
     seconds["paper-scenario runs"] = time.perf_counter() - t0
-    return {"key": (c, g), "tuned": result, "tight_info": info, "params": params,
+    return {"key": (c, g, k), "tuned": result, "tight_info": info, "params": params,
             "test_rows": test_rows, "paper": paper, "seconds": seconds,
-            "test_csv": str(test_csv), "paper_csv": str(paper_csv)}
+            "test_csv": str(test_csv), "paper_csv": str(paper_csv) if paper_specs else "",
+            "folder": str(folder)}
+
+
+def tune_folder(controller: str, gains: str, tune_index: int = 0) -> str:
+    """The folder of one tune in a study: ``tune_<c>_<g>`` for the first tune seed (as a
+    study of one tune has it), ``tune_<c>_<g>_s<k>`` for tune ``k``."""
+    return f"tune_{controller}_{gains}" + (f"_s{tune_index}" if tune_index else "")
 
 
 def _merge_tables(out: Path, name: str, parts: Sequence[str]) -> None:
@@ -572,7 +624,7 @@ def _tasks_stage(data: dict[str, Any], params: Mapping[Any, Any], task_names: Se
     clock.add("tool-space tasks", time.perf_counter() - t0)
 
 
-def _profile(out: Path, clock: _Clock, wall_s: float, tuned: Mapping[Any, Any]
+def _profile(out: Path, clock: _Clock, wall_s: float, folders: Sequence[str]
              ) -> dict[str, Any]:
     """Where the time went: the stages' wall time and, for the tunes, the simulation time the
     runs' rows record (``wall_s`` of each new run) against the rest (sampler, constraints,
@@ -581,8 +633,8 @@ def _profile(out: Path, clock: _Clock, wall_s: float, tuned: Mapping[Any, Any]
     n_runs = 0
     import csv
 
-    for (c, g) in tuned:
-        path = out / f"tune_{c}_{g}" / "runs.csv"
+    for folder in folders:
+        path = Path(folder) / "runs.csv"
         if path.exists():
             text = read_regular_text(path, "tune table", limit=MAX_TABLE_BYTES)
             for r in csv.DictReader(text.splitlines()):
@@ -599,17 +651,15 @@ def _profile(out: Path, clock: _Clock, wall_s: float, tuned: Mapping[Any, Any]
 
 
 def _violation_shares(rows: Sequence[Mapping[str, Any]], constraints: Constraints,
-                      damping: float | None) -> dict[str, float]:
+                      damping: float) -> dict[str, float]:
     from pumactl.hardware import PUMA_TORQUE_LIMITS_NM
 
     check = check_runs(rows, constraints, PUMA_TORQUE_LIMITS_NM, damping)
     n = max(len(rows), 1)
     shares = {v: sum(v in b for b in check["per_run"]) / n for v in VIOLATIONS
               if v != "damping"}
-    # ζ is a property of the parameter set: every run breaks it or none does; a law without a
-    # linearised loop (a torque law) has no ζ: None, "not defined", not a pass
-    shares["damping"] = None if damping is None else \
-        (1.0 if "damping" in check["violations"] else 0.0)
+    # ζ is a property of the parameter set: every run breaks it or none does
+    shares["damping"] = 1.0 if "damping" in check["violations"] else 0.0
     shares["any"] = 1.0 if shares["damping"] else sum(bool(b) for b in check["per_run"]) / n
     return shares
 
@@ -660,7 +710,9 @@ def _report(out: Path, tuned: Mapping[Any, Any], params: Mapping[Any, Any],
             controllers: Sequence[str], gains: Sequence[str], training: Any,
             constraints: Constraints, seed: int, budget: Mapping[str, Any],
             n_trials: Callable[[str, str], int], duration_s: float, hold_s: float,
-            quick: bool) -> dict[str, Any]:
+            quick: bool, tie_margin: float = stats.TIE_MARGIN,
+            seeds: Mapping[tuple[str, str, int], Mapping[str, Any]] | None = None
+            ) -> dict[str, Any]:
     from pumactl import plots
     from pumactl.hardware import PUMA_TORQUE_LIMITS_NM
 
@@ -669,9 +721,14 @@ def _report(out: Path, tuned: Mapping[Any, Any], params: Mapping[Any, Any],
     for g in gains:
         rms = {(c, v): _rms(test_rows[(c, g, v)]) for c in controllers for v in VARIANTS}
         entries: dict[str, Any] = {}
+        broken: dict[tuple[str, str], np.ndarray] = {}
+        damp_tuned: dict[str, float] = {}
         for c in controllers:
             r = tuned[(c, g)]
-            damp = {v: loop_damping(c, params[(c, g, v)]) for v in VARIANTS}
+            damp = {v: damping(c, params[(c, g, v)]) for v in VARIANTS}
+            damp_tuned[c] = damp["tuned"]["zeta"]
+            for v in VARIANTS:
+                broken[(c, v)] = _broken(test_rows[(c, g, v)], constraints, damp[v]["zeta"])
             shares = run_chatter_shares(test_rows[(c, g, "tuned")], PUMA_TORQUE_LIMITS_NM)
             entries[c] = {
                 "label": label(c), "source": get_controller(c).source,
@@ -682,7 +739,8 @@ def _report(out: Path, tuned: Mapping[Any, Any], params: Mapping[Any, Any],
                 "train_objective": r.objective,
                 "default_train_objective": r.default_objective,
                 "train_feasible": r.feasible,
-                "damping": None if damp["tuned"] is None else damp["tuned"]["zeta"],
+                "damping": damp["tuned"]["zeta"],
+                "damping_detail": damp["tuned"],
                 "tight_params": params[(c, g, "tight")], "tight": tight_info[(c, g)],
                 "paper_scenarios_rms_error_rad": paper[(c, g, "tuned")],
                 "paper_scenarios_default_rms_error_rad": paper[(c, g, "default")],
@@ -690,8 +748,7 @@ def _report(out: Path, tuned: Mapping[Any, Any], params: Mapping[Any, Any],
                    for key, v in (("test", "tuned"), ("test_default", "default"),
                                   ("test_tight", "tight"))},
                 "test_violations": {
-                    v: _violation_shares(test_rows[(c, g, v)], constraints,
-                                         None if damp[v] is None else damp[v]["zeta"])
+                    v: _violation_shares(test_rows[(c, g, v)], constraints, damp[v]["zeta"])
                     for v in VARIANTS},
                 "test_median_ci_rad": _median_ci(rms[(c, "tuned")]),
                 "test_chatter_share": {
@@ -701,7 +758,11 @@ def _report(out: Path, tuned: Mapping[Any, Any], params: Mapping[Any, Any],
                                                  repeats=1 if quick else 3),
             }
         pairwise = {v: stats.pairwise({c: rms[(c, v)] for c in controllers}, alpha=ALPHA,
-                                      seed=seed) for v in VARIANTS}
+                                      seed=seed, margin=tie_margin) for v in VARIANTS}
+        constrained = {v: stats.pairwise({c: rms[(c, v)] for c in controllers}, alpha=ALPHA,
+                                         seed=seed, margin=tie_margin,
+                                         broken={c: broken[(c, v)] for c in controllers})
+                       for v in VARIANTS}
         by_class: dict[str, dict[str, Any]] = {}
         others = [c for c in controllers if c != "flc"]
         for axis in ("load", "disturbance", "model error"):
@@ -713,7 +774,9 @@ def _report(out: Path, tuned: Mapping[Any, Any], params: Mapping[Any, Any],
                 if "flc" in controllers:
                     for b in others:
                         w = stats.win_rate(rms[("flc", "tuned")][idx], rms[(b, "tuned")][idx],
-                                           confidence=1.0 - ALPHA)
+                                           confidence=1.0 - ALPHA, margin=tie_margin,
+                                           broken_a=broken[("flc", "tuned")][idx],
+                                           broken_b=broken[(b, "tuned")][idx])
                         row[f"flc_vs_{b}_win_rate"] = w["win_rate"]
                         row[f"flc_vs_{b}_p"] = w["p"]
                 by_class[f"{axis}: {cls}"] = row
@@ -741,7 +804,10 @@ def _report(out: Path, tuned: Mapping[Any, Any], params: Mapping[Any, Any],
             {c: rms[(c, "default")] for c in controllers}, out / f"test_rms_error_{g}.png",
             title=f"Held-out test set ({len(scenarios)} scenarios, {g} gains): RMS error "
                   "per scenario", overwrite=True)
-        structures[g] = {"controllers": entries, "pairwise": pairwise, "by_class": by_class,
+        per_seed = _per_seed(g, controllers, seeds, constraints, tie_margin, seed, entries,
+                             constrained["tuned"], {c: damp_tuned[c] for c in controllers})
+        structures[g] = {"controllers": entries, "pairwise": pairwise,
+                         "pairwise_constrained": constrained, **per_seed, "by_class": by_class,
                          "flc_beats_all_in": flc_classes,
                          "files": {"pareto": f"pareto_{g}.png",
                                    "test_rms_error": f"test_rms_error_{g}.png",
@@ -759,6 +825,8 @@ def _report(out: Path, tuned: Mapping[Any, Any], params: Mapping[Any, Any],
             "duration_s": duration_s, "hold_s": hold_s, "hardware": "puma",
             "constraints": constraints.to_dict(), "tight_factor": TIGHT_FACTOR,
             "alpha": ALPHA, "gross_failure_rad": GROSS_FAILURE_RAD,
+            "tie_margin": tie_margin,
+            "tune_seeds": 1 if seeds is None else 1 + max(k for (_, _, k) in seeds),
             "paper_scenarios": list(TRAINING_SCENARIOS),
         },
         "seed_ranges": {"train": list(TRAIN_SEEDS), "test": list(TEST_SEEDS)},
@@ -799,6 +867,86 @@ def nesting_table(tuned: Mapping[tuple[str, str], Any], controllers: Sequence[st
                        if not p["holds"]]}
 
 
+UNSETTLED = "unsettled"
+"""A pair's decision in the verdict when its tunes from different seeds disagree."""
+
+
+def _per_seed(g: str, controllers: Sequence[str],
+              seeds: Mapping[tuple[str, str, int], Mapping[str, Any]] | None,
+              constraints: Constraints, tie_margin: float, seed: int,
+              entries: dict[str, Any], first: Mapping[str, Any],
+              first_damping: Mapping[str, float]) -> dict[str, Any]:
+    """The repeated tunes of one structure: per law its tunes (seed, training draw,
+    objective, converged, held-out median, ζ) and their spread, added to ``entries``; the
+    constrained pairwise table of tune ``k`` of every law (``pairwise_per_seed``, tune 0's is
+    ``first``) and per pair the per-seed decisions with the one they all agree on, else
+    :data:`UNSETTLED` (``seed_decisions``)."""
+    n = 1 if seeds is None else 1 + max(k for (_, gg, k) in seeds if gg == g)
+    tables = [dict(first)]
+    rms_k: dict[int, dict[str, np.ndarray]] = {}
+    for k in range(n):
+        if seeds is None:
+            break
+        rms_k[k] = {c: _rms(seeds[(c, g, k)]["test_rows"]) for c in controllers}
+        zeta = {c: first_damping[c] if k == 0 else
+                damping(c, seeds[(c, g, k)]["params"])["zeta"] for c in controllers}
+        for c in controllers:
+            t = seeds[(c, g, k)]
+            r = t["tuned"]
+            entries[c].setdefault("tunes", []).append({
+                "tune": k, "seed": t["seed"], "folder": Path(t["folder"]).name,
+                "train_objective": r.objective, "train_feasible": r.feasible,
+                "converged": r.summary["converged"],
+                "training_scenarios": [{key: sc.get(key) for key in ("name", "seed",
+                                                                     "noise_seed", "kind")}
+                                       for sc in r.summary["training_scenarios"]],
+                "test_median_rms_error_rad": float(np.median(stats.ranked(rms_k[k][c]))),
+                "damping": zeta[c], "params": t["params"]})
+        if k > 0:
+            broken = {c: _broken(seeds[(c, g, k)]["test_rows"], constraints, zeta[c])
+                      for c in controllers}
+            tables.append(stats.pairwise(rms_k[k], alpha=ALPHA, seed=seed, margin=tie_margin,
+                                         broken=broken))
+    for c in controllers:
+        tunes = entries[c].get("tunes") or [{
+            "tune": 0, "train_objective": entries[c]["train_objective"],
+            "test_median_rms_error_rad": entries[c]["test"]["median_rms_error_rad"]}]
+        entries[c]["tunes"] = tunes
+        obj = [t["train_objective"] for t in tunes]
+        med = [t["test_median_rms_error_rad"] for t in tunes]
+        entries[c]["spread"] = {"n": len(tunes), "train_objective_rad": [min(obj), max(obj)],
+                                "test_median_rms_error_rad": [min(med), max(med)]}
+    decisions = {}
+    for key in first:
+        per = [t[key]["decision"] for t in tables]
+        decisions[key] = {"per_seed": per,
+                          "decision": per[0] if len(set(per)) == 1 else UNSETTLED}
+    return {"pairwise_per_seed": tables, "seed_decisions": decisions}
+
+
+def damping(controller: str, params: Mapping[str, Any]) -> dict[str, Any]:
+    """The damping ratio of a law with its parameters by the one rule for every law
+    (:func:`pumactl.damping.closed_loop_damping`: the closed loop linearised numerically on
+    the nominal plant at three points of the paper's move), with ``closed_form`` beside it
+    where the law has one (the computed-torque laws, :func:`pumactl.constraints.loop_damping`:
+    their check, equal to 1e-6; ``None`` for a torque law)."""
+    d = closed_loop_damping(controller, params)
+    closed = loop_damping(controller, params)
+    return {**d, "closed_form": None if closed is None or "numeric" in closed
+            else closed["zeta"]}
+
+
+def _broken(rows: Sequence[Mapping[str, Any]], constraints: Constraints, zeta: float
+            ) -> np.ndarray:
+    """Per test run: whether it breaks a training constraint (diverged, chatter, saturation,
+    or the parameter set's ζ below the bound: then every run)."""
+    from pumactl.hardware import PUMA_TORQUE_LIMITS_NM
+
+    check = check_runs(rows, constraints, PUMA_TORQUE_LIMITS_NM, zeta)
+    low = "damping" in check["violations"]
+    return np.array([low or bool(b) for b in check["per_run"]], dtype=bool)
+
+
 def _median_ci(values: np.ndarray, confidence: float = 0.95) -> list[float] | None:
     """Distribution-free interval of the median [rad] (SciPy's ``quantile_test``: order
     statistics, exact binomial coverage; a diverged run counts as +inf); ``None`` when the
@@ -825,7 +973,7 @@ def _flc_classes(by_class: dict[str, dict[str, Any]], others: Sequence[str]
         row[f"flc_vs_{b}_p_holm"] = p_adj
         wr = row[f"flc_vs_{b}_win_rate"]
         row[f"flc_vs_{b}_decision"] = (("flc" if wr > 0.5 else b) if p_adj < ALPHA and
-                                       wr != 0.5 else "no difference")
+                                       wr != 0.5 else stats.NO_DIFFERENCE)
     classes = [cls for cls in by_class
                if all(by_class[cls][f"flc_vs_{b}_decision"] == "flc" for b in others)]
     return {"classes": classes, "opponents": list(others), "family_size": len(keys),
@@ -862,14 +1010,35 @@ def _pair(p: Mapping[str, Any], a: str, b: str) -> dict[str, Any]:
 
 
 def _claim(data: Mapping[str, Any], g: str, variant: str = "tuned") -> bool | None:
-    """Whether the FLC beats every computed-torque law (Holm-significant), or ``None`` when
-    the study has no FLC or no CTC."""
+    """Whether the FLC beats every computed-torque law (Holm-significant, a test run that
+    breaks a training constraint counted as a loss: the stricter of the two tables), or
+    ``None`` when the study has no FLC or no CTC."""
     ctrl = data["settings"]["controllers"]
     ctcs = [c for c in ("pd", "pid") if c in ctrl]
     if "flc" not in ctrl or not ctcs:
         return None
-    p = data["structures"][g]["pairwise"][variant]
+    st = data["structures"][g]
+    if variant == "tuned" and "seed_decisions" in st:
+        return all(_seed_decision(st, "flc", b) == "flc" for b in ctcs)
+    p = st["pairwise_constrained"][variant]
     return all(_pair(p, "flc", b)["decision"] == "flc" for b in ctcs)
+
+
+def _seed_decision(st: Mapping[str, Any], a: str, b: str, per_seed: bool = False) -> Any:
+    """The pair's decision all tune seeds agree on (else :data:`UNSETTLED`), or with
+    ``per_seed`` the list of each seed's decision."""
+    sd = st["seed_decisions"]
+    entry = sd[f"{a}_vs_{b}"] if f"{a}_vs_{b}" in sd else sd[f"{b}_vs_{a}"]
+    return entry["per_seed"] if per_seed else entry["decision"]
+
+
+def _decision_word(decision: str, b: str) -> str:
+    """A pair's decision against law ``b``, from the FLC's side, in words."""
+    if decision == "flc":
+        return "the FLC wins"
+    if decision == b:
+        return f"{label(b)} wins"
+    return decision
 
 
 def structure_verdict(data: Mapping[str, Any], g: str) -> str:
@@ -888,8 +1057,10 @@ def structure_verdict(data: Mapping[str, Any], g: str) -> str:
         + f"; the best median is {label(best)}'s.")
     if "flc" in names:
         others = [n for n in names if n != "flc"]
-        vs = {b: _pair(st["pairwise"]["tuned"], "flc", b) for b in others}
-        decision = {b: vs[b]["decision"] for b in others}
+        vs = {b: _pair(st["pairwise_constrained"]["tuned"], "flc", b) for b in others}
+        by_error = {b: _pair(st["pairwise"]["tuned"], "flc", b)["decision"] for b in others}
+        first = {b: vs[b]["decision"] for b in others}
+        decision = {b: _seed_decision(st, "flc", b) for b in others}
         bits = []
         for b in others:
             w = vs[b]
@@ -899,7 +1070,27 @@ def structure_verdict(data: Mapping[str, Any], g: str) -> str:
                 f"{100 * w['holm_level']:.1f} % interval {_pct(w['ci_holm'][0])}–"
                 f"{_pct(w['ci_holm'][1])}; median error ratio FLC/{label(b)} "
                 f"{mr['median_ratio']:.2f}, 95 % BCa {mr['ci'][0]:.2f}–{mr['ci'][1]:.2f})")
-        parts.append("The tuned FLC tracks better than tuned " + "; than ".join(bits) + ".")
+        parts.append(
+            f"Counting a test run that breaks a training constraint as a loss (two broken runs "
+            f"by error) and two RMS errors within {100 * s['tie_margin']:g} % of each other as "
+            "a tie, the tuned FLC tracks better than tuned " + "; than ".join(bits) + ".")
+        changed = [f"{label(b)} ({_decision_word(by_error[b], b)} by error alone)"
+                   for b in others if by_error[b] != first[b]]
+        if changed:
+            parts.append("Counting constraint breakers as losses changes the decision against "
+                         + ", ".join(changed) + "; the verdict uses the stricter table.")
+        n_tunes = len(c["flc"]["tunes"])
+        if n_tunes > 1:
+            unsettled = [f"{label(b)} (per tune: "
+                         + ", ".join(_decision_word(d, b)
+                                     for d in _seed_decision(st, "flc", b, per_seed=True))
+                         + ")" for b in others if decision[b] == UNSETTLED]
+            parts.append(f"Each law was tuned {n_tunes} times (seeds "
+                         + ", ".join(str(t["seed"]) for t in c["flc"]["tunes"])
+                         + ", each its own training draw); a decision below is the one the "
+                         "tables of every tune agree on"
+                         + (", else unsettled: " + "; ".join(unsettled) if unsettled else
+                            " (they agree for every opponent)") + ".")
         claim = _claim(data, g)
         if claim:
             parts.append("So the paper's claim holds here: the FLC beats both computed-torque "
@@ -912,13 +1103,19 @@ def structure_verdict(data: Mapping[str, Any], g: str) -> str:
                             ": the FLC does not beat both computed-torque laws significantly."))
         beaten = [label(b) for b in others if decision[b] == "flc"]
         lost = [label(b) for b in others if decision[b] == b]
-        tied = [label(b) for b in others if decision[b] not in ("flc", b)]
+        equivalent = [label(b) for b in others if decision[b] == stats.EQUIVALENT]
+        tied = [label(b) for b in others if decision[b] == stats.NO_DIFFERENCE]
+        unsure = [label(b) for b in others if decision[b] == UNSETTLED]
         fc = st.get("flc_beats_all_in")
         parts.append(
             "Over the whole test set (Holm-significant) the FLC beats "
             + (", ".join(beaten) if beaten else "none of the other laws")
             + (f"; {', '.join(lost)} beat{'s' if len(lost) == 1 else ''} it" if lost else "")
-            + (f"; no significant difference from {', '.join(tied)}" if tied else "")
+            + (f"; equivalent (two one-sided tests, within ±{100 * s['tie_margin']:g} %, Holm) "
+               f"to {', '.join(equivalent)}" if equivalent else "")
+            + (f"; no significant difference from {', '.join(tied)} (neither a difference nor "
+               "equivalence shown)" if tied else "")
+            + (f"; unsettled between tunes against {', '.join(unsure)}" if unsure else "")
             + (" — every other law of the study." if len(beaten) == len(others) else ".")
             + " A held-out class of scenarios in which the FLC beats every one of them "
             f"(sign test per class and law, Holm over the {fc['family_size']} class × law "
@@ -935,8 +1132,16 @@ def structure_verdict(data: Mapping[str, Any], g: str) -> str:
                     f"saturation, {_pct(v.get('speed'))} over the speed limits, "
                     f"{c[n]['test']['gross_failures']} gross failures (> 1°), "
                     f"{c[n]['test']['diverged']} diverged"
-                    + (", ζ below the bound" if v["damping"] else
-                       ", ζ not defined" if v["damping"] is None else ""))
+                    + f", ζ {c[n]['damping']:.2f}"
+                    + (" (below the bound: every run breaks it)" if v["damping"] else ""))
+    if any(c[n]["spread"]["n"] > 1 for n in names):
+        parts.append("Spread over each law's tunes (training objective; held-out median): "
+                     + "; ".join(
+                         f"{label(n)} {_deg(c[n]['spread']['train_objective_rad'][0])}–"
+                         f"{_deg(c[n]['spread']['train_objective_rad'][1])}; "
+                         f"{_deg(c[n]['spread']['test_median_rms_error_rad'][0])}–"
+                         f"{_deg(c[n]['spread']['test_median_rms_error_rad'][1])}"
+                         for n in names) + ".")
     infeasible = [label(n) for n in names if not c[n]["train_feasible"]]
     unconverged = [label(n) for n in names if not c[n]["converged"]]
     if infeasible:
@@ -994,6 +1199,22 @@ def verdict(data: Mapping[str, Any]) -> str:
     return " ".join(parts)
 
 
+def _decision_cell(decision: str) -> str:
+    """A pair's decision in a table: the winner's label, "equivalent", "unsettled" or
+    "none"."""
+    if decision == stats.NO_DIFFERENCE:
+        return "none"
+    return decision if decision in (stats.EQUIVALENT, UNSETTLED) else label(decision)
+
+
+def _spread_cell(spread: Mapping[str, Any]) -> str:
+    """A law's spread over its tunes: ``lo–hi / lo–hi (n tunes)`` [deg]."""
+    o, m = spread["train_objective_rad"], spread["test_median_rms_error_rad"]
+    return (f"{math.degrees(o[0]):.4g}–{math.degrees(o[1]):.4g} / "
+            f"{math.degrees(m[0]):.4g}–{math.degrees(m[1]):.4g} ({spread['n']} "
+            f"tune{'s' if spread['n'] != 1 else ''})")
+
+
 def index_markdown(data: Mapping[str, Any]) -> str:
     """``index.md``: the tables, the verdict and links to every figure and file."""
     deg = 180.0 / math.pi
@@ -1033,12 +1254,12 @@ def index_markdown(data: Mapping[str, Any]) -> str:
                   "(default) [deg] | paper's four, mean [deg] | ζ | test median [deg] | "
                   "test p90 [deg] | gross / diverged | test runs breaking chatter / "
                   "saturation / speed | test median, default [deg] | test median, tight "
-                  "[deg] |",
-                  "|---|---|---|---|---|---|---|---|---|---|---|"]
+                  "[deg] | tunes: training objective / test median, min–max [deg] |",
+                  "|---|---|---|---|---|---|---|---|---|---|---|---|"]
         for c in st["controllers"].values():
             v = c["test_violations"]["tuned"]
             paper = c["paper_scenarios_rms_error_rad"]
-            zeta = "not defined" if c["damping"] is None else f"{c['damping']:.2f}"
+            zeta = f"{c['damping']:.2f}"
             lines.append(
                 f"| {c['label']} | {c['trials']} ({c['sampler']}, "
                 f"{'yes' if c['converged'] else 'no'}) | {c['train_objective'] * deg:.4g}"
@@ -1051,7 +1272,8 @@ def index_markdown(data: Mapping[str, Any]) -> str:
                 f"{c['test']['gross_failures']} / {c['test']['diverged']} | "
                 f"{_pct(v['chatter'])} / {_pct(v['saturation'])} / {_pct(v.get('speed'))} | "
                 f"{c['test_default']['median_rms_error_rad'] * deg:.4g} | "
-                f"{c['test_tight']['median_rms_error_rad'] * deg:.4g} |")
+                f"{c['test_tight']['median_rms_error_rad'] * deg:.4g} | "
+                f"{_spread_cell(c['spread'])} |")
         lines += ["", "Tuned parameters (per joint j1–j6):", ""]
         for n, c in st["controllers"].items():
             ps = ", ".join(f"{k} = " + (f"{v:.4g}" if np.ndim(v) == 0 else
@@ -1062,21 +1284,35 @@ def index_markdown(data: Mapping[str, Any]) -> str:
                          f"(tune_{n}_{g}/best_params.json), [convergence]"
                          f"(tune_{n}_{g}/convergence.png))")
         lines += ["", f"## {g} gains: pairwise (A beats B: share of test scenarios where A's "
-                  "RMS error is smaller)", "",
-                  "| A vs B | tuned: win rate [Holm interval] | median ratio A/B [95 % BCa] | "
-                  "Holm p | decision | default | tight bound |", "|---|---|---|---|---|---|---|"]
+                  f"RMS error is smaller by more than {100 * s['tie_margin']:g} %; within it a "
+                  "tie, one half)", "",
+                  "Constrained: a test run that breaks a training constraint loses (two "
+                  "broken runs by error); the verdict uses it. Equivalent: two one-sided "
+                  f"sign tests on the paired log ratio within ±{100 * s['tie_margin']:g} %, "
+                  "Holm.", "",
+                  "| A vs B | tuned, constrained: win rate [Holm interval] | decision | "
+                  "tuned, by error: win rate | decision | median ratio A/B [95 % BCa] | "
+                  "Holm p (difference / equivalence) | default | tight bound | per tune "
+                  "(constrained) → verdict |",
+                  "|---|---|---|---|---|---|---|---|---|---|"]
         for key, w in st["pairwise"]["tuned"].items():
             a, b = key.split("_vs_", 1)
             mr = w["median_ratio"]
+            k = st["pairwise_constrained"]["tuned"][key]
             d = st["pairwise"]["default"][key]
             t = st["pairwise"]["tight"][key]
             lines.append(
-                f"| {label(a)} vs {label(b)} | {_pct(w['win_rate'])} [{_pct(w['ci_holm'][0])}, "
-                f"{_pct(w['ci_holm'][1])}] | {mr['median_ratio']:.3g} [{mr['ci'][0]:.3g}, "
-                f"{mr['ci'][1]:.3g}] | {w['p_holm']:.2g} | "
-                f"{label(w['decision']) if w['decision'] != 'no difference' else 'none'} | "
+                f"| {label(a)} vs {label(b)} | {_pct(k['win_rate'])} "
+                f"[{_pct(k['ci_holm'][0])}, {_pct(k['ci_holm'][1])}] | "
+                f"{_decision_cell(k['decision'])} | "
+                f"{_pct(w['win_rate'])} [{_pct(w['ci_holm'][0])}, {_pct(w['ci_holm'][1])}] | "
+                f"{_decision_cell(w['decision'])} | "
+                f"{mr['median_ratio']:.3g} [{mr['ci'][0]:.3g}, {mr['ci'][1]:.3g}] | "
+                f"{w['p_holm']:.2g} / {w['p_equivalence_holm']:.2g} | "
                 f"{_pct(d['win_rate'])} [{_pct(d['ci_holm'][0])}, {_pct(d['ci_holm'][1])}] | "
-                f"{_pct(t['win_rate'])} [{_pct(t['ci_holm'][0])}, {_pct(t['ci_holm'][1])}] |")
+                f"{_pct(t['win_rate'])} [{_pct(t['ci_holm'][0])}, {_pct(t['ci_holm'][1])}] | "
+                + ", ".join(_decision_cell(x) for x in st["seed_decisions"][key]["per_seed"])
+                + f" → {_decision_cell(st['seed_decisions'][key]['decision'])} |")
         others = [n for n in names if n != "flc"]
         lines += ["", f"## {g} gains: by scenario class (median test RMS error [deg], tuned)",
                   "", "| class | n | " + " | ".join(label(n) for n in names)

@@ -30,6 +30,7 @@ LAYERS: list[tuple[str, tuple[str, ...]]] = [
     ("experiments", ("pumactl.sweep", "pumactl.tune", "pumactl.study", "pumactl.reproduce",
                      "pumactl.matrix", "pumactl.perf", "pumactl.viewer",
                      "pumactl.gain_structure", "pumactl.constraints", "pumactl.draws",
+                     "pumactl.damping",
                      "pumactl.leaderboard", "pumactl.tasks")),
     # the public import paths users know; nothing inside pumactl but the CLI imports them
     ("api", ("pumactl.simulate", "pumactl.batch", "pumactl.fuzzy")),

@@ -212,7 +212,8 @@ def study_page(tmp_path_factory: pytest.TempPathFactory) -> Path:
     from pumactl.study import study
 
     out = tmp_path_factory.mktemp("study")
-    study(out, trials=2, test_size=3, duration_s=0.2, hold_s=0.1, backend="serial")
+    study(out, trials=2, test_size=3, duration_s=0.2, hold_s=0.1, backend="serial",
+          tune_seeds=1)
     return out / "index.html"
 
 
@@ -297,39 +298,47 @@ def test_study_leaderboard_ranks_every_law_by_its_held_out_median(study_page) ->
             f"{c['test']['gross_failures']} / {c['test']['diverged']}"
         cost = c["compute_us_per_step"]
         assert cost > 0 and row[col["compute [µs/step]"]] == f"{cost:.0f}"
-        # torque laws have no linearised loop: ζ is "not defined", never a pass
-        if c["damping"] is None:
-            assert c["test_violations"]["tuned"]["damping"] is None
-            assert row[col["ζ bound"]] == "not defined"
-        else:
-            assert row[col["ζ bound"]].startswith(f"ζ {c['damping']:.2f}")
+        # one numeric damping rule for every law, torque laws too: always a ζ
+        assert row[col["ζ bound"]].startswith(f"ζ {c['damping']:.2f}")
+        assert c["test_violations"]["tuned"]["damping"] in (0.0, 1.0)
     assert medians == sorted(medians)  # rank order
-    assert entries["smc_ctc"]["damping"] is None and entries["pd"]["damping"] is not None
+    assert all(math.isfinite(entries[n]["damping"]) for n in ("smc_ctc", "pd"))
     # the verdict answers the class question for every law, from the study's numbers
     fc = data["structures"]["groups"]["flc_beats_all_in"]
     assert fc["opponents"] == [n for n in entries if n != "flc"]
     assert "A held-out class of scenarios in which the FLC beats every one of them" in \
         data["verdict"]
-    # the whole-test-set sentence sorts every other law by its Holm decision against the FLC
+    # the whole-test-set sentence sorts every other law by its decision against the FLC: the
+    # constrained table's (a constraint breaker loses), the one all tune seeds agree on
     from pumactl.controllers.registry import label
-    from pumactl.study import _pair
+    from pumactl.study import UNSETTLED, _seed_decision
 
-    pw = data["structures"]["groups"]["pairwise"]["tuned"]
+    st = data["structures"]["groups"]
     head = "Over the whole test set (Holm-significant) the FLC beats "
-    sentence = data["structures"]["groups"]["verdict"].split(head)[1].split(
+    sentence = st["verdict"].split(head)[1].split(
         " A held-out class")[0].rstrip(".").replace(" — every other law of the study", "")
-    said = {"beaten": [], "lost": [], "tied": []}
+    said: dict[str, list[str]] = {"beaten": [], "lost": [], "equivalent": [], "tied": [],
+                                  "unsettled": []}
+    prefixes = {"equivalent": "equivalent (two one-sided tests, within ±1 %, Holm) to ",
+                "tied": "no significant difference from ",
+                "unsettled": "unsettled between tunes against "}
     for i, part in enumerate(sentence.split("; ")):
         if i == 0:
             said["beaten"] = [] if part == "none of the other laws" else part.split(", ")
-        elif part.startswith("no significant difference from "):
-            said["tied"] = part.removeprefix("no significant difference from ").split(", ")
+            continue
+        for group, prefix in prefixes.items():
+            if part.startswith(prefix):
+                said[group] = part.removeprefix(prefix).removesuffix(
+                    " (neither a difference nor equivalence shown)").split(", ")
+                break
         else:
             said["lost"] = part.removesuffix(" beats it").removesuffix(" beat it").split(", ")
-    want = {"beaten": [], "lost": [], "tied": []}
+    want: dict[str, list[str]] = {k: [] for k in said}
     for b in fc["opponents"]:
-        d = _pair(pw, "flc", b)["decision"]
-        want["beaten" if d == "flc" else "lost" if d == b else "tied"].append(label(b))
+        d = _seed_decision(st, "flc", b)
+        want["beaten" if d == "flc" else "lost" if d == b else "equivalent"
+             if d == "equivalent" else "unsettled" if d == UNSETTLED else "tied"].append(
+            label(b))
     assert said == want
 
 

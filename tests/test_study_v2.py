@@ -210,7 +210,7 @@ def test_median_ratio_and_pairwise_decisions():
     noise = b * rng.lognormal(0.0, 0.5, 200)
     fam = stats.pairwise({"a": a, "b": b, "c": noise}, seed=1)
     assert fam["a_vs_b"]["decision"] == "a"
-    assert fam["b_vs_c"]["decision"] == "no difference"
+    assert fam["b_vs_c"]["decision"] == stats.NO_DIFFERENCE
     assert all(f["ci_holm"][0] <= f["ci"][0] and f["ci_holm"][1] >= f["ci"][1]
                for f in fam.values())  # Holm's intervals are at least as wide
     # a diverged run loses to any finished run and counts at DIVERGED_RAD in the ratio
@@ -352,7 +352,7 @@ def test_a_study_of_several_structures_never_reports_a_richer_one_worse_on_train
         [["scalar", "groups", "joint"]] * 2
     data = study(tmp_path, trials=3, test_size=2, duration_s=0.3, hold_s=0.1,
                  train="random:1", controllers=("pd", "flc"), gains=("groups", "scalar"),
-                 backend="serial")
+                 backend="serial", tune_seeds=1)
     for c in ("pd", "flc"):
         rich = data["structures"]["groups"]["controllers"][c]
         poor = data["structures"]["scalar"]["controllers"][c]

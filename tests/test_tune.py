@@ -123,6 +123,7 @@ def test_test_set_seeds_are_disjoint_from_training_and_from_each_other():
 
 def test_a_small_study_writes_its_files_with_disjoint_seeds(tmp_path):
     data = study(tmp_path, trials=3, test_size=6, duration_s=0.3, hold_s=0.1, train="random:2",
+                 tune_seeds=1,
                  gains=("scalar", "groups"), backend="serial",
                  controllers=("pd", "pid", "flc", "fpid"))
     on_disk = json.loads((tmp_path / "study.json").read_text())
@@ -146,6 +147,17 @@ def test_a_small_study_writes_its_files_with_disjoint_seeds(tmp_path):
             assert entry["train_objective"] <= entry["default_train_objective"] or \
                 not best["constraints"]["feasible"]
         assert len(st["pairwise"]["tuned"]) == 6  # the family Holm corrects over
+        assert on_disk["settings"]["tie_margin"] == 0.01
+        assert all(math.isfinite(st["controllers"][c]["damping"]) for c in st["controllers"])
+        for key, w in st["pairwise"]["tuned"].items():
+            k = st["pairwise_constrained"]["tuned"][key]
+            assert w["tie_margin"] == k["tie_margin"] == 0.01
+            a, b = key.split("_vs_")
+            clean = all(st["controllers"][n]["test_violations"]["tuned"]["any"] == 0
+                        for n in (a, b))
+            if clean:  # nobody broke a constraint: the two tables agree
+                assert (k["wins"], k["ties"], k["losses"]) == (w["wins"], w["ties"],
+                                                               w["losses"])
         for key in ("pd_vs_flc", "pid_vs_flc", "flc_vs_fpid"):
             w = st["pairwise"]["tuned"][key]
             assert 0 <= w["ci_holm"][0] <= w["win_rate"] <= w["ci_holm"][1] <= 1
@@ -308,7 +320,7 @@ def test_a_study_run_law_by_law_in_processes_equals_one_run_in_this_process(tmp_
     # thread each; workers=1 runs them one after the other here: the same study, number for
     # number, and DIR/test_runs.csv holds every law's test runs
     kw = dict(trials=3, test_size=4, duration_s=0.3, hold_s=0.1, train="random:2",
-              controllers=("pd", "smc", "flc"), backend="batch")
+              controllers=("pd", "smc", "flc"), backend="batch", tune_seeds=2)
     pooled = study(tmp_path / "pool", workers=2, **kw)
     here = study(tmp_path / "here", workers=1, **kw)
     assert _sans_timing(pooled) == _sans_timing(here)
@@ -319,7 +331,11 @@ def test_a_study_run_law_by_law_in_processes_equals_one_run_in_this_process(tmp_
         assert sorted({r["controller"] for r in rows}) == ["flc", "pd", "smc"]
         per_law = sum(len((tmp_path / d / f"tune_{c}_groups" / "test_runs.csv").read_text()
                           .splitlines()) - 1 for c in ("pd", "smc", "flc"))
-        assert len(rows) == per_law <= 3 * 3 * 4  # default, tuned, tight (equal ones once)
+        # the second tune seed runs its tuned parameters only
+        seed_1 = sum(len((tmp_path / d / f"tune_{c}_groups_s1" / "test_runs.csv").read_text()
+                         .splitlines()) - 1 for c in ("pd", "smc", "flc"))
+        assert per_law <= 3 * 3 * 4  # default, tuned, tight (equal ones once)
+        assert len(rows) <= per_law + seed_1 and seed_1 == 3 * 4
 
 
 def test_a_killed_pooled_study_leaves_no_process_and_resumes_to_the_same_study(tmp_path):
@@ -328,7 +344,7 @@ def test_a_killed_pooled_study_leaves_no_process_and_resumes_to_the_same_study(t
     def cmd(out):
         return [sys.executable, "-m", "pumactl", "study", "--out", str(out), "--trials", "6",
                 "--test-size", "4", "--train", "random:2", "--duration", "0.3", "--hold",
-                "0.1", "--controllers", "pd,smc,flc", "--workers", "2"]
+                "0.1", "--controllers", "pd,smc,flc", "--workers", "2", "--tune-seeds", "1"]
 
     subprocess.run(cmd(tmp_path / "ref"), check=True, capture_output=True, timeout=300)
     killed = tmp_path / "killed"

@@ -16,6 +16,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     """Add ``pumactl study`` and its options to ``sub``."""
     from pumactl.constraints import CHATTER_SHARE, DAMPING_MIN, SATURATION_BOUND
     from pumactl.gain_structure import GAIN_STRUCTURES
+    from pumactl.stats import TIE_MARGIN
     from pumactl.study import FULL, QUICK, STUDY_CONTROLLERS
 
     p = sub.add_parser(
@@ -53,6 +54,15 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--trials", type=int, metavar="N", help="trials per controller")
     p.add_argument("--test-size", type=int, metavar="N", help="held-out test scenarios")
     p.add_argument("--seed", type=int, default=0, help="seed of tunes and test set (default 0)")
+    p.add_argument("--tune-seeds", type=int, metavar="N",
+                   help=f"tunes per law, from seeds SEED, SEED+1, ..., each with its own "
+                        f"training draw; a pair's verdict is the decision all agree on, else "
+                        f"unsettled (default {FULL['tune_seeds']}; --quick "
+                        f"{QUICK['tune_seeds']})")
+    p.add_argument("--tie-margin", type=float, default=TIE_MARGIN, metavar="F",
+                   help=f"two test runs' RMS errors within this fraction of each other are a "
+                        f"tie, and the equivalence tests' margin (default {TIE_MARGIN:g}: "
+                        f"1 %%; 0: ties only at equality)")
     p.add_argument("--chatter-share", type=options.bound_or_off, default=CHATTER_SHARE, metavar="F",
                    help=f"as for tune (default {CHATTER_SHARE:g})")
     p.add_argument("--chatter-bound", type=options.bound_or_off, default=None, metavar="NM",
@@ -81,13 +91,16 @@ def run(args: argparse.Namespace) -> int:
     from pumactl.tune import parse_train
 
     settings.check_timing(args)
-    for opt, value in (("--trials", args.trials), ("--test-size", args.test_size)):
+    for opt, value in (("--trials", args.trials), ("--test-size", args.test_size),
+                       ("--tune-seeds", args.tune_seeds)):
         if value is not None and value < 1:
             raise usage(args, f"{opt} must be >= 1, got {value}")
     if args.seed < 0:
         raise usage(args, f"--seed must be >= 0, got {args.seed}")
     if args.workers is not None and args.workers < 1:
         raise usage(args, f"--workers must be >= 1, got {args.workers}")
+    if not (0.0 <= args.tie_margin < 1.0):
+        raise usage(args, f"--tie-margin must be a fraction in [0, 1), got {args.tie_margin:g}")
     constraints = settings.constraints(args)
     if args.train is not None:
         try:
@@ -99,7 +112,8 @@ def run(args: argparse.Namespace) -> int:
                  controllers=args.controllers, constraints=constraints,
                  duration_s=args.duration, hold_s=args.hold,
                  backend=args.backend, workers=args.workers, overwrite=args.overwrite,
-                 tasks=args.tasks, progress=None if args.json else
+                 tasks=args.tasks, tune_seeds=args.tune_seeds, tie_margin=args.tie_margin,
+                 progress=None if args.json else
                  (lambda msg: print(f"pumactl study: {msg}", file=sys.stderr)))
     if args.json:
         output.print_json(args, data)

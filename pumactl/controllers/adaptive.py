@@ -95,6 +95,9 @@ class SlotineLiLaw(TorqueLaw):
 
     name = "adaptive"
     label = "Adaptive (Slotine-Li)"
+    held_states = ("theta_hat",)
+    """States the numeric damping rule holds (:mod:`pumactl.damping`): the parameter
+    estimate, which adapts far slower than the loop it serves."""
 
     def __init__(self, lam: ArrayLike = DEFAULT_SL_LAMBDA, kd: ArrayLike = DEFAULT_SL_KD,
                  gamma_m: float = DEFAULT_GAMMA_M, gamma_c: float = DEFAULT_GAMMA_C,
