@@ -73,8 +73,9 @@ def test_every_builtin_law_has_a_finite_damping_ratio(name):
         assert d["closed_form"] is None
 
 
-def test_the_adaptive_laws_estimate_is_held():
-    d = closed_loop_damping("adaptive", {})
+@pytest.mark.parametrize("name", ["adaptive", "adaptive_ctc"])
+def test_the_adaptive_laws_estimate_is_held(name):
+    d = closed_loop_damping(name, {})
     assert not any(s.startswith("theta_hat") for s in d["law_states"])
 
 

@@ -222,6 +222,8 @@ class AdaptiveCTCLaw(PassivityCTCLaw):
 
     name = "adaptive_ctc"
     label = "Adaptive (PD-CTC + Slotine-Li)"
+    held_states = ("theta_hat",)
+    """States the numeric damping rule holds (:mod:`pumactl.damping`): the estimate."""
 
     def __init__(self, kp: ArrayLike = DEFAULT_KP, kv: ArrayLike = DEFAULT_KV,
                  lam: ArrayLike = DEFAULT_PC_LAMBDA, mu: float = DEFAULT_PC_MU,
