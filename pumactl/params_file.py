@@ -9,10 +9,13 @@ Two shapes are accepted:
   (refused when the command runs several: then name the controller as above).
 
 Values are numbers or lists of 6 numbers (per joint), by the controller's registry names
-(``kp``, ``kv``, ``ki``, ``e_scale``, ``de_scale``, ``u_scale``...). Every key is checked against
-the controller's parameters; the values are then checked by the law as the gain flags are
-(one rule for ``--ki 0`` and ``{"ki": 0}``: the law's own, e.g. gains >= 0). A start point of a
-search (``tune --start-from``) is also checked against the declared tunable ranges.
+(``kp``, ``kv``, ``ki``, ``e_scale``, ``de_scale``, ``u_scale``...) or, for a law with natural
+coordinates (:mod:`pumactl.controllers.coordinates`: pd, pid, flc, fpid, dob, osc), by those
+(``wn``, ``zeta``, ``wi`` and the raw tunables the law keeps, e.g. ``{"wn": 30, "zeta": 0.7}``
+for pd), turned into the law's keywords first; not both for one law. Every key is checked
+against the controller's parameters; the values are then checked by the law as the gain flags
+are (one rule for ``--ki 0`` and ``{"ki": 0}``: the law's own, e.g. gains >= 0). A start point
+of a search (``tune --start-from``) is also checked against the declared tunable ranges.
 """
 
 from __future__ import annotations
@@ -22,10 +25,11 @@ from pathlib import Path
 from typing import Any
 
 from pumactl._validate import has_non_number, short_repr
+from pumactl.controllers import coordinates
 from pumactl.controllers.registry import get_controller
 from pumactl.io import read_json_file
 
-__all__ = ["check_params", "load_params", "read_params_json"]
+__all__ = ["check_params", "from_natural", "load_params", "read_params_json"]
 
 
 def read_params_json(path: str | Path) -> Any:
@@ -64,6 +68,38 @@ def check_params(controller: str, params: Mapping[str, Any], *, source: str = "p
     return out
 
 
+def from_natural(controller: str, params: Mapping[str, Any], *, source: str = "params"
+                 ) -> dict[str, Any]:
+    """``params`` with natural coordinates (``wn``, ``zeta``, ``wi`` and the kept raw tunables)
+    replaced by the law's keywords (:func:`~pumactl.controllers.coordinates.to_law`); other
+    keys as they are; unchanged when it names no natural coordinate.
+
+    Raises:
+        ValueError: natural and raw gains for the same law, a missing or non-numeric
+            coordinate (names the file and the key).
+    """
+    if not coordinates.is_natural(controller, params):
+        return dict(params)
+    co = coordinates.coordinates_of(controller)
+    entry = get_controller(controller)
+    kept = set(co.kept)
+    raw = sorted(t.name for t in entry.tunable if t.name in params and t.name not in kept)
+    if raw:
+        raise ValueError(f"{source}: give either natural coordinates ({', '.join(co.names)}) "
+                         f"or the raw gains ({', '.join(raw)}) for controller {entry.name!r}, "
+                         "not both")
+    for key in co.names:
+        if key in params and has_non_number(params[key]):
+            raise ValueError(f"{source}: {key} = {short_repr(params[key])} must be a number or "
+                             "a list of 6 numbers (not a boolean or a string)")
+    try:
+        law = coordinates.to_law(entry.name, params)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{source}: natural coordinates of {entry.name!r}: {exc}") from None
+    rest = {k: v for k, v in params.items() if k not in co.names}
+    return {**rest, **law}
+
+
 def load_params(path: str | Path, controllers: Sequence[str], *, bounds: bool = False
                 ) -> tuple[str, dict[str, Any]]:
     """Read a parameter file for a command that runs ``controllers``; with ``bounds``, every
@@ -99,4 +135,5 @@ def load_params(path: str | Path, controllers: Sequence[str], *, bounds: bool = 
                              f"{len(names)} controllers ({', '.join(names)}); write "
                              '{"controller": NAME, "params": {...}} instead')
         target, values = names[0], data
-    return target, check_params(target, values, source=src, bounds=bounds)
+    return target, check_params(target, from_natural(target, values, source=src), source=src,
+                                bounds=bounds)

@@ -136,8 +136,6 @@ def _classes(scenario: Mapping[str, Any]) -> dict[str, str]:
 def _tight_params(result: Any, constraints: Constraints, gains: str
                   ) -> tuple[dict[str, Any], dict[str, Any]]:
     """The best trial that also meets the tight chatter bound (the defaults if none does)."""
-    from pumactl.gain_structure import assemble
-
     tight = constraints.tighter(TIGHT_FACTOR)
     best = None
     for row in result.trials:
@@ -146,11 +144,10 @@ def _tight_params(result: Any, constraints: Constraints, gains: str
             (tight.chatter_nm is None or (row["torque_chatter_nm"] or 0.0) <= tight.chatter_nm)
         if ok and (best is None or row["objective"] < best["objective"]):
             best = row
-    entry = get_controller(result.controller)
     if best is None:
         return {}, {"trial": None, "objective": None, "feasible": False}
-    search = {sp.name: float(best[sp.name]) for sp in expand(entry.tunable, gains)}
-    return (assemble(search, entry.tunable, gains),
+    # the trial's law keywords as the tune built them (its search coordinates may be natural)
+    return (dict(best["law_params"]),
             {"trial": best["trial"], "objective": best["objective"], "feasible": True,
              "chatter_share": best["chatter_share"]})
 

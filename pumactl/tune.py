@@ -80,15 +80,18 @@ import numpy as np
 from pumactl import draws
 from pumactl.config import DEFAULT_DURATION_S, DEFAULT_HOLD_S
 from pumactl.constraints import Constraints, check_runs, loop_damping
+from pumactl.controllers import coordinates
 from pumactl.controllers.registry import ControllerEntry, PerJointParamsError, get_controller
 from pumactl.gain_structure import GAIN_STRUCTURES, assemble, expand, flatten
 from pumactl.io import atomic_write_text, locked_dir, read_regular_text
+from pumactl.ipop import IpopSearch
 from pumactl.scenarios import PAPER_SCENARIOS
 
 __all__ = [
-    "DIVERGED", "INFEASIBLE", "RULED_OUT", "TPE_MAX_PARAMS", "TRAINING_SCENARIOS", "Training",
-    "TuneResult", "choose_sampler", "converged", "default_trials", "near_bound", "parse_train",
-    "penalty", "probe_law", "scenario_spec", "training_specs", "tune",
+    "COORDS", "DIVERGED", "INFEASIBLE", "RULED_OUT", "TPE_MAX_PARAMS", "TRAINING_SCENARIOS",
+    "TRIAL_CAP_FACTOR", "SearchSpace", "Training", "TuneResult", "choose_sampler", "converged",
+    "default_trials", "near_bound", "parse_train", "penalty", "probe_law", "scenario_spec",
+    "search_space", "training_specs", "tune",
 ]
 
 INFEASIBLE: float = 10.0
@@ -114,7 +117,14 @@ NEAR_BOUND = 0.1
 """A tuned value within this share of its range (log space for a log-scale tunable) of a
 bound is reported as *near a bound*: the range, not the objective, may have stopped it."""
 CONVERGED_GAIN = 0.01
-"""The search has converged when its last quarter improved the best by less than this."""
+"""A TPE or one-run CMA-ES search has converged when its last quarter improved the best by less
+than this (an IPOP search has its own rule, :mod:`pumactl.ipop`)."""
+TRIAL_CAP_FACTOR = 4
+"""An IPOP search's default trial cap: this many times :func:`default_trials` (it stops
+earlier when its stopping rule holds)."""
+COORDS: tuple[str, ...] = ("auto", "natural", "raw")
+"""``coords`` of :func:`tune`: ``natural`` (:mod:`pumactl.controllers.coordinates`), ``raw``
+(the law's declared tunables) or ``auto`` (natural where the law has them)."""
 
 _SCENARIO_SPECS: dict[str, dict[str, Any]] = {
     "nominal": {},
@@ -135,8 +145,67 @@ def default_trials(n_params: int) -> int:
 
 
 def choose_sampler(n_params: int) -> str:
-    """``"tpe"`` for up to :data:`TPE_MAX_PARAMS` search parameters, else ``"cmaes"``."""
-    return "tpe" if n_params <= TPE_MAX_PARAMS else "cmaes"
+    """``"tpe"`` for up to :data:`TPE_MAX_PARAMS` search parameters, else ``"ipop"`` (CMA-ES
+    with restarts of growing population, :mod:`pumactl.ipop`). ``"cmaes"``, one CMA-ES run of
+    a fixed budget (Optuna's sampler), is chosen only by name."""
+    return "tpe" if n_params <= TPE_MAX_PARAMS else "ipop"
+
+
+@dataclass(frozen=True)
+class SearchSpace:
+    """What a tune searches: ``tunables`` (the law's declared ones for ``coords="raw"``, its
+    natural coordinates otherwise) under the gain structure ``gains``."""
+
+    controller: str
+    coords: str
+    tunables: tuple[Any, ...]
+    gains: str
+
+    @property
+    def params(self) -> list[Any]:
+        """The search parameters (:func:`~pumactl.gain_structure.expand`)."""
+        return expand(self.tunables, self.gains)
+
+    def law(self, values: Mapping[str, float]) -> dict[str, Any]:
+        """The law's keywords from the search values."""
+        per = assemble(values, self.tunables, self.gains)
+        return per if self.coords == "raw" else coordinates.to_law(self.controller, per)
+
+    def values(self, law_params: Mapping[str, Any]) -> dict[str, float]:
+        """The search values of the law's keywords (a group's joints averaged as
+        :func:`~pumactl.gain_structure.flatten` does, in the search's coordinates)."""
+        per = law_params if self.coords == "raw" else \
+            coordinates.from_law(self.controller, law_params)
+        return flatten(per, self.tunables, self.gains)
+
+    def natural(self, law_params: Mapping[str, Any]) -> dict[str, Any] | None:
+        """The law's keywords in natural coordinates (``None`` for a law without them)."""
+        if coordinates.coordinates_of(self.controller) is None:
+            return None
+        try:
+            return coordinates.from_law(self.controller, law_params)
+        except ValueError:
+            return None
+
+
+def search_space(entry: ControllerEntry, gains: str, coords: str = "auto",
+                 zeta_min: float | None = None) -> SearchSpace:
+    """The :class:`SearchSpace` of ``entry`` (``zeta_min``: the damping bound, ζ's lower edge
+    in natural coordinates).
+
+    Raises:
+        ValueError: an unknown ``coords``, or ``natural`` for a law without them.
+    """
+    if coords not in COORDS:
+        raise ValueError(f"coords must be one of {', '.join(COORDS)}, got {coords!r}")
+    has = coordinates.coordinates_of(entry.name) is not None
+    if coords == "natural" and not has:
+        raise ValueError(f"coords 'natural': controller {entry.name!r} has none; laws that "
+                         f"have them: {', '.join(coordinates.COORDINATES)}")
+    if coords == "raw" or not has:
+        return SearchSpace(entry.name, "raw", tuple(entry.tunable), gains)
+    return SearchSpace(entry.name, "natural",
+                       coordinates.natural_tunables(entry.name, zeta_min), gains)
 
 
 def cma_popsize(n_params: int) -> int:
@@ -393,22 +462,32 @@ def converged(objectives: Sequence[float], gain: float = CONVERGED_GAIN) -> bool
 
 
 def _settings(entry: ControllerEntry, seed: int, hardware: str, train: Training,
-              scenarios: Sequence[str], gains: str, sampler: str, duration_s: float,
+              scenarios: Sequence[str], space: SearchSpace, sampler: str, duration_s: float,
               hold_s: float, constraints: Constraints, batch: int) -> dict[str, Any]:
-    return {"controller": entry.name, "seed": seed, "hardware": hardware,
-            "train": train.label, "scenarios": list(scenarios), "gains": gains,
-            "sampler": sampler, "duration_s": duration_s, "hold_s": hold_s,
-            "constraints": constraints.to_dict(), "batch": batch,
-            "tunable": [[t.name, t.low, t.high, t.log] for t in entry.tunable]}
+    out = {"controller": entry.name, "seed": seed, "hardware": hardware,
+           "train": train.label, "scenarios": list(scenarios), "gains": space.gains,
+           "sampler": sampler, "duration_s": duration_s, "hold_s": hold_s,
+           "constraints": constraints.to_dict(), "batch": batch,
+           "tunable": [[t.name, t.low, t.high, t.log] for t in space.tunables]}
+    if space.coords != "raw":  # a raw tune's settings as before: its folder still resumes
+        out["coords"] = space.coords
+    return out
 
 
-def first_params(entry: ControllerEntry, gains: str) -> dict[str, float]:
+def first_params(entry: ControllerEntry, gains: str | SearchSpace) -> dict[str, float]:
     """Trial 0's search values: the registry's defaults (a tunable they leave unset at its
-    upper bound)."""
+    upper bound), in the search's coordinates, a value outside its range moved to the nearer
+    edge (in natural coordinates a default ζ below the damping bound is raised to it)."""
+    space = gains if isinstance(gains, SearchSpace) else \
+        SearchSpace(entry.name, "raw", tuple(entry.tunable), gains)
     defaults = entry.default_params()
     base = {t.name: (defaults[t.name] if defaults.get(t.name) is not None else t.high)
             for t in entry.tunable}
-    return flatten(base, entry.tunable, gains)
+    values = space.values(base)
+    if space.coords == "raw":
+        return values
+    return {sp.name: min(max(values[sp.name], sp.tunable.low), sp.tunable.high)
+            for sp in space.params}
 
 
 def tune(controller: str, *, trials: int | None = None, seed: int = 0, out_dir: str | Path,
@@ -419,13 +498,15 @@ def tune(controller: str, *, trials: int | None = None, seed: int = 0, out_dir: 
          backend: str = "batch", workers: int | None = None, batch: int = DEFAULT_BATCH,
          progress: Callable[[int, int, float], None] | None = None,
          overwrite: bool = False,
-         start_from: Sequence[Mapping[str, Any]] = ()) -> TuneResult:
+         start_from: Sequence[Mapping[str, Any]] = (), coords: str = "auto") -> TuneResult:
     """Tune ``controller`` (see the module docstring) and write the outputs to ``out_dir``.
 
     Args:
         controller: a registry name or ``package.module:ClassName`` with declared tunables.
         trials: number of completed trials, ≥ 1 (trial 0 is the default parameters);
-            ``None``: :func:`default_trials` of the search's dimension.
+            ``None``: :func:`default_trials` of the search's dimension. For the ``ipop``
+            sampler the trial cap (``None``: :data:`TRIAL_CAP_FACTOR` × that); the search
+            stops earlier when its stopping rule holds.
         seed: seed of the search and of a random training set, ≥ 0.
         out_dir: output folder; an existing tune there is resumed when the settings match.
         hardware: hardware profile of the training runs (default ``puma``).
@@ -434,7 +515,8 @@ def tune(controller: str, *, trials: int | None = None, seed: int = 0, out_dir: 
             :func:`scenario_spec`).
         gains: gain structure, ``scalar``, ``groups`` or ``joint``.
         constraints: the bounds (default :class:`~pumactl.constraints.Constraints()`).
-        sampler: ``auto`` (:func:`choose_sampler`), ``tpe`` or ``cmaes``.
+        sampler: ``auto`` (:func:`choose_sampler`), ``tpe``, ``ipop`` (restarts) or
+            ``cmaes`` (one run).
         duration_s, hold_s: the move and hold of each run [s].
         backend, workers: how the runs are executed (see :func:`pumactl.sweep.run_sweep`).
         batch: TPE trials proposed per round (their runs execute together); CMA-ES rounds
@@ -449,6 +531,7 @@ def tune(controller: str, *, trials: int | None = None, seed: int = 0, out_dir: 
             are those of a tune without them) but count for the best: a ``groups`` tune
             started from the ``scalar`` best is never worse than it. Not part of the
             settings: adding one to a finished tune evaluates only it.
+        coords: ``auto``, ``natural`` or ``raw`` (:data:`COORDS`): the coordinates searched.
 
     Returns:
         A :class:`TuneResult`.
@@ -468,19 +551,20 @@ def tune(controller: str, *, trials: int | None = None, seed: int = 0, out_dir: 
                          "class a 'tunable' attribute, e.g. [(\"kp\", 1.0, 1e4)]")
     if gains not in GAIN_STRUCTURES:
         raise ValueError(f"gains must be one of {', '.join(GAIN_STRUCTURES)}, got {gains!r}")
-    space = expand(entry.tunable, gains)
-    if trials is None:
-        trials = default_trials(len(space))
-    trials = _check_int("trials", trials, 1)
-    seed = _check_int("seed", seed, 0)
-    batch = _check_int("batch", batch, 1)
     constraints = Constraints() if constraints is None else constraints
     if not isinstance(constraints, Constraints):
         raise ValueError(f"constraints must be a Constraints, got {type(constraints).__name__}")
-    train = parse_train(train)
+    sspace = search_space(entry, gains, coords, constraints.damping_min)
+    space = sspace.params
     kind = choose_sampler(len(space)) if sampler == "auto" else sampler
-    if kind not in ("tpe", "cmaes"):
-        raise ValueError(f"sampler must be auto, tpe or cmaes, got {sampler!r}")
+    if kind not in ("tpe", "cmaes", "ipop"):
+        raise ValueError(f"sampler must be auto, tpe, ipop or cmaes, got {sampler!r}")
+    if trials is None:
+        trials = default_trials(len(space)) * (TRIAL_CAP_FACTOR if kind == "ipop" else 1)
+    trials = _check_int("trials", trials, 1)
+    seed = _check_int("seed", seed, 0)
+    batch = _check_int("batch", batch, 1)
+    train = parse_train(train)
     scenarios = list(scenarios)
     if train.kind == "paper" and not scenarios:
         raise ValueError("scenarios must name at least one training scenario")
@@ -489,19 +573,20 @@ def tune(controller: str, *, trials: int | None = None, seed: int = 0, out_dir: 
     hw = _hardware_name(hardware)
     limit = _torque_limit(hw)
     train_set = training_set(train, scenarios, seed)
-    starts = start_points(entry, start_from, gains)
+    starts = start_points(entry, start_from, sspace)
     # the law built once as the trials build it, before anything is written or simulated: a
     # constructor that takes scalars only fails here, with what to do, not inside a run
-    probe_law(entry, gains)
+    probe_law(entry, sspace)
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise ValueError(f"output directory {str(out)!r} exists and is not a directory")
     made_dir = not out.exists()
     out.mkdir(parents=True, exist_ok=True)
     popsize = cma_popsize(len(space))
-    round_size = popsize if kind == "cmaes" else batch
+    round_size = popsize if kind in ("cmaes", "ipop") else batch
     settings = _settings(entry, seed, hw, train, scenarios if train.kind == "paper" else [],
-                         gains, kind, float(duration_s), float(hold_s), constraints, round_size)
+                         sspace, kind, float(duration_s), float(hold_s), constraints,
+                         round_size)
     # one tune per folder: a second one (an --overwrite above all) must not delete the
     # study.log and runs.csv of a tune that is running
     with locked_dir(out, "tune"):
@@ -511,7 +596,7 @@ def tune(controller: str, *, trials: int | None = None, seed: int = 0, out_dir: 
             _check_settings(out, settings, trials, overwrite)
             _check_budget(out, trials, overwrite)
             _open_study(out, f"tune-{entry.name}", overwrite)  # a damaged record: say so now
-            return _tune(entry, out, settings, trials, seed, space, train_set, hw, limit,
+            return _tune(entry, out, settings, trials, seed, sspace, train_set, hw, limit,
                          constraints, kind, popsize, round_size, duration_s, hold_s, backend,
                          workers, progress, recorded, starts)
         except Exception:
@@ -527,7 +612,7 @@ _START_FILES: tuple[str, ...] = ("tune_settings.json", "study.log", "runs.csv")
 """What a tune writes before its first trial completes (see :func:`_undo_failed_start`)."""
 
 
-def probe_law(entry: ControllerEntry, gains: str) -> None:
+def probe_law(entry: ControllerEntry, gains: str | SearchSpace) -> None:
     """Build ``entry``'s law once from trial 0's parameters as the structure ``gains`` passes
     them (a number per tunable for ``scalar``, six otherwise).
 
@@ -536,7 +621,10 @@ def probe_law(entry: ControllerEntry, gains: str) -> None:
             (a plugin taking scalars only) under ``groups`` or ``joint``, a message naming
             the controller, the tunables, the structure, what was passed and what to do.
     """
-    params = assemble(first_params(entry, gains), entry.tunable, gains)
+    space = gains if isinstance(gains, SearchSpace) else \
+        SearchSpace(entry.name, "raw", tuple(entry.tunable), gains)
+    gains = space.gains
+    params = space.law(first_params(entry, space))
     try:
         entry.make(**params)
     except PerJointParamsError as exc:
@@ -566,7 +654,7 @@ def _undo_failed_start(out: Path, created: Sequence[str], made_dir: bool) -> Non
 
 
 def _tune(entry: ControllerEntry, out: Path, settings: dict[str, Any], trials: int, seed: int,
-          space: list[Any], train_set: list[dict[str, Any]], hw: str, limit: Any,
+          sspace: SearchSpace, train_set: list[dict[str, Any]], hw: str, limit: Any,
           constraints: Constraints, kind: str, popsize: int, round_size: int,
           duration_s: float, hold_s: float, backend: str, workers: int | None,
           progress: Callable[[int, int, float], None] | None,
@@ -576,10 +664,10 @@ def _tune(entry: ControllerEntry, out: Path, settings: dict[str, Any], trials: i
     each trial it records; ``starts``: the search values of :func:`start_points`)."""
     from pumactl.sweep import run_sweep
 
-    gains = settings["gains"]
+    space = sspace.params
     distributions = _distributions(space)
 
-    first = first_params(entry, gains)
+    first = first_params(entry, sspace)
     study = _open_study(out, f"tune-{entry.name}")
     runs_csv = out / "runs.csv"
 
@@ -594,19 +682,56 @@ def _tune(entry: ControllerEntry, out: Path, settings: dict[str, Any], trials: i
 
     def evaluated(values: list[dict[str, float]]) -> list[dict[str, Any]]:
         """:func:`evaluate` of each set of search values: the law built as the structure
-        passes it, its damping checked first, the training runs only of those it leaves."""
-        law_params = [assemble(v, entry.tunable, gains) for v in values]
-        damping = [_damping(entry.name, p) for p in law_params]
-        run_now = [i for i, d in enumerate(damping) if not _damping_rules_out(d, constraints)]
+        passes it, its declared ranges (natural coordinates map into them or not) and its
+        damping checked first, the training runs only of those they leave."""
+        law_params = [sspace.law(v) for v in values]
+        excess = [range_excess(entry, p) for p in law_params]
+        damping = [None if x else _damping(entry.name, p)
+                   for p, x in zip(law_params, excess, strict=True)]
+        run_now = [i for i, d in enumerate(damping)
+                   if not excess[i] and not _damping_rules_out(d, constraints)]
         results: list[list[dict[str, Any]]] = [[] for _ in values]
         for i, rows in zip(run_now, rows_for([law_params[i] for i in run_now]), strict=True):
             results[i] = rows
-        return [evaluate(rows, constraints, limit, d)
-                for rows, d in zip(results, damping, strict=True)]
+        return [_out_of_range(x) if x else evaluate(rows, constraints, limit, d)
+                for rows, d, x in zip(results, damping, excess, strict=True)]
 
     import optuna
 
-    while True:
+    def record_trials(todo: Sequence[tuple[int, dict[str, float], dict[str, Any]]],
+                      extra: Mapping[int, dict[str, Any]] | None = None) -> None:
+        for (index, params, attrs), ev in zip(todo, evaluated([p for _, p, _ in todo]),
+                                              strict=True):
+            study.add_trial(optuna.trial.create_trial(
+                params=params, distributions=distributions, value=ev["objective"],
+                system_attrs=attrs,
+                user_attrs={"index": index, **(extra or {}).get(index, {}),
+                            "eval": {k: ev.get(k) for k in _EVAL_KEYS}}))
+            if recorded is not None:
+                recorded.append(index)
+
+    search = None
+    if kind == "ipop":
+        search = IpopSearch(np.array([_unit(first[sp.name], sp.tunable) for sp in space]),
+                            seed, popsize, trials)
+        while True:
+            record = _record(study)
+            if 0 not in record:
+                record_trials([(0, dict(first), {})], {0: {"restart": None}})
+                continue
+            pending = search.advance({i: t.value for i, t in record.items()})
+            if pending is None:
+                break
+            r = len(search.restarts) - 1
+            todo = [(i, {sp.name: _from_unit(float(x[k]), sp.tunable)
+                         for k, sp in enumerate(space)}, {})
+                    for i, x in pending if i not in record]
+            record_trials(todo, {i: {"restart": r} for i, _, _ in todo})
+            if progress is not None:
+                comp = list(_record(study).values())
+                progress(len(comp), trials, min(t.value for t in comp))
+        trials = search.trials
+    while kind != "ipop":
         record = _record(study)  # index -> completed trial, first occurrence
         if len(record) >= trials and all(i in record for i in range(trials)):
             break
@@ -625,15 +750,7 @@ def _tune(entry: ControllerEntry, out: Path, settings: dict[str, Any], trials: i
             trial = proposer.ask(distributions)
             attrs = proposer._storage.get_trial(trial._trial_id).system_attrs
             asked.append((index, dict(trial.params), dict(attrs)))
-        todo = [a for a in asked if a[0] not in record]
-        for (index, params, attrs), ev in zip(todo, evaluated([p for _, p, _ in todo]),
-                                              strict=True):
-            study.add_trial(optuna.trial.create_trial(
-                params=params, distributions=distributions, value=ev["objective"],
-                system_attrs=attrs,
-                user_attrs={"index": index, "eval": {k: ev.get(k) for k in _EVAL_KEYS}}))
-            if recorded is not None:
-                recorded.append(index)
+        record_trials([a for a in asked if a[0] not in record])
         if progress is not None:
             comp = list(_record(study).values())
             progress(min(len(comp), trials), trials, min(t.value for t in comp))
@@ -652,7 +769,49 @@ def _tune(entry: ControllerEntry, out: Path, settings: dict[str, Any], trials: i
                             for k_ in _EVAL_KEYS}}))
     recorded_starts = _start_trials(study)
     chosen = [next(t for t in recorded_starts if t.params == dict(v)) for v in starts]
-    return _finish(study, entry, out, settings, trials, first, train_set, space, chosen)
+    return _finish(study, entry, out, settings, trials, first, train_set, sspace, chosen,
+                   search)
+
+
+def _unit(x: float, t: Any) -> float:
+    """``x`` in the unit interval of tunable ``t``'s range (log space for a log scale)."""
+    if t.log:
+        return (math.log(x) - math.log(t.low)) / (math.log(t.high) - math.log(t.low))
+    return (x - t.low) / (t.high - t.low)
+
+
+def _from_unit(u: float, t: Any) -> float:
+    """The value of tunable ``t`` at ``u`` ∈ [0, 1] of its range (the inverse of
+    :func:`_unit`, kept inside the range against rounding)."""
+    x = math.exp(math.log(t.low) + u * (math.log(t.high) - math.log(t.low))) if t.log else \
+        t.low + u * (t.high - t.low)
+    return min(max(x, t.low), t.high)
+
+
+def range_excess(entry: ControllerEntry, params: Mapping[str, Any]) -> float:
+    """How far the law's keywords lie outside the declared ranges of its tunables: the sum
+    over tunables and joints of the distance beyond the bound (in log units, ln(x/bound), for a
+    log-scale tunable; relative to the range otherwise); 0 when all lie inside."""
+    total = 0.0
+    for t in entry.tunable:
+        x = np.asarray(params[t.name], dtype=np.float64)
+        if t.log:
+            lx = np.log(np.maximum(x, 1e-300))
+            total += float(np.sum(np.maximum(math.log(t.low) - lx, 0.0)
+                                  + np.maximum(lx - math.log(t.high), 0.0)))
+        else:
+            total += float(np.sum(np.maximum(t.low - x, 0.0) + np.maximum(x - t.high, 0.0))
+                           / (t.high - t.low))
+    return total
+
+
+def _out_of_range(excess: float) -> dict[str, Any]:
+    """The record of a trial whose natural coordinates map outside a declared range: not
+    simulated, ranked like a trial the damping bound rules out (``RULED_OUT`` + excess)."""
+    return {"per_scenario_rms_error_rad": [], "torque_chatter_nm": None, "chatter_share": None,
+            "saturation_fraction": None, "speed_limit_fraction": None, "damping": None,
+            "diverged": False, "violation": "range", "objective": penalty(excess, simulated=False),
+            "feasible": False}
 
 
 def _damping(controller: str, params: Mapping[str, Any]) -> float | None:
@@ -673,9 +832,9 @@ _EVAL_KEYS: tuple[str, ...] = ("feasible", "torque_chatter_nm", "chatter_share",
 
 
 def start_points(entry: ControllerEntry, start_from: Sequence[Mapping[str, Any]],
-                 gains: str) -> list[dict[str, float]]:
-    """The search values of each of ``start_from`` (law keywords) under ``gains``
-    (:func:`~pumactl.gain_structure.flatten`).
+                 gains: str | SearchSpace) -> list[dict[str, float]]:
+    """The search values of each of ``start_from`` (law keywords) under ``gains`` (a
+    structure, raw coordinates, or a :class:`SearchSpace`; :meth:`SearchSpace.values`).
 
     Raises:
         ValueError: not a list of dicts, a tunable missing or not 1 or 6 finite numbers, or a
@@ -685,20 +844,27 @@ def start_points(entry: ControllerEntry, start_from: Sequence[Mapping[str, Any]]
         raise ValueError(f"start_from must be a list of parameter dicts, got "
                          f"{type(start_from).__name__}")
     out = []
-    space = {sp.name: sp for sp in expand(entry.tunable, gains)}
+    sspace = gains if isinstance(gains, SearchSpace) else \
+        SearchSpace(entry.name, "raw", tuple(entry.tunable), gains)
+    raw = SearchSpace(entry.name, "raw", tuple(entry.tunable), sspace.gains)
     for i, p in enumerate(start_from):
         if not isinstance(p, Mapping):
             raise ValueError(f"start_from[{i}] must be a dict of {entry.name}'s parameters, "
                              f"got {type(p).__name__}")
-        try:
-            values = flatten(p, entry.tunable, gains)
-        except ValueError as exc:
-            raise ValueError(f"start_from[{i}] for {entry.name}: {exc}") from None
-        for name, x in values.items():
-            t = space[name].tunable
-            if not t.low <= x <= t.high:
-                raise ValueError(f"start_from[{i}] for {entry.name}: {name} = {x!r} lies outside "
-                                 f"its declared range [{t.low:g}, {t.high:g}]")
+        # the law's own keywords against their declared ranges first, then (natural
+        # coordinates) the point in the search's box, e.g. a ζ below the damping bound
+        for space in ((raw, sspace) if sspace.coords != "raw" else (raw,)):
+            try:
+                values = space.values(p)
+            except ValueError as exc:
+                raise ValueError(f"start_from[{i}] for {entry.name}: {exc}") from None
+            ranges = {sp.name: sp.tunable for sp in space.params}
+            for name, x in values.items():
+                t = ranges[name]
+                if not t.low <= x <= t.high:
+                    raise ValueError(f"start_from[{i}] for {entry.name}: {name} = {x!r} lies "
+                                     f"outside its {'declared ' if space is raw else ''}range "
+                                     f"[{t.low:g}, {t.high:g}]")
         out.append(values)
     return out
 
@@ -755,7 +921,8 @@ def _check_budget(out: Path, trials: int, overwrite: bool) -> None:
     if overwrite or not path.is_file():
         return
     try:
-        old = json.loads(read_regular_text(path, "best parameters")).get("trials")
+        data = json.loads(read_regular_text(path, "best parameters"))
+        old = data.get("trial_cap", data.get("trials"))
     except (ValueError, AttributeError):
         return
     if isinstance(old, int) and old != trials:
@@ -801,11 +968,14 @@ def recompute_objective(controller: str, params: Mapping[str, Any],
 
 def _finish(study: Any, entry: ControllerEntry, out: Path, settings: dict[str, Any],
             trials: int, first: dict[str, float], train_set: list[dict[str, Any]],
-            space: Sequence[Any], starts: Sequence[Any] = ()) -> TuneResult:
+            sspace: SearchSpace, starts: Sequence[Any] = (),
+            search: IpopSearch | None = None) -> TuneResult:
     """Best trial (of the search's and the ``starts``' trials), ``best_params.json``,
     ``trials.csv`` and the convergence figure; the run's settings (hardware, scenarios,
-    timing, bounds) are those of :func:`_settings`."""
+    timing, bounds) are those of :func:`_settings`; ``search``: an IPOP search's state (its
+    stopping rule decides ``converged``, its restarts are the evidence)."""
     hw, gains = settings["hardware"], settings["gains"]
+    space = sspace.params
     duration_s, hold_s = settings["duration_s"], settings["hold_s"]
     search_trials = _complete(study)[:trials]
     comp = [*search_trials, *starts]
@@ -820,7 +990,8 @@ def _finish(study: Any, entry: ControllerEntry, out: Path, settings: dict[str, A
                                          "damping")},
                "violation": ev.get("violation") or "",
                "per_scenario_rms_error_rad": ev.get("per_scenario_rms_error_rad"),
-               "start_point": bool(t.user_attrs.get("start_point"))}
+               "start_point": bool(t.user_attrs.get("start_point")),
+               "restart": t.user_attrs.get("restart"), "law_params": sspace.law(t.params)}
         table.append(row)
         if row["feasible"] and (best is None or t.value < best[1].value):
             best = (row, t)
@@ -829,8 +1000,9 @@ def _finish(study: Any, entry: ControllerEntry, out: Path, settings: dict[str, A
         t = min(comp, key=lambda t: t.value)
         best = (table[comp.index(t)], t)
     best_row, best_trial = best
+    ipop = search
     search = dict(best_trial.params)
-    params = assemble(search, entry.tunable, gains)
+    params = sspace.law(search)
     names = [s["name"] for s in train_set]
     rms = recompute_objective(entry.name, params, train_set, hardware=hw,
                               duration_s=duration_s, hold_s=hold_s)
@@ -838,6 +1010,7 @@ def _finish(study: Any, entry: ControllerEntry, out: Path, settings: dict[str, A
     damping = loop_damping(entry.name, params)
     summary = {
         "controller": entry.name, "params": params, "search_params": search,
+        "natural_params": sspace.natural(params), "coords": sspace.coords,
         "objective": objective,
         "objective_unit": "rad (mean over the training scenarios of the overall RMS error)",
         "per_scenario_rms_error_rad": dict(zip(names, rms, strict=True)),
@@ -852,7 +1025,9 @@ def _finish(study: Any, entry: ControllerEntry, out: Path, settings: dict[str, A
         "gains": gains, "train": settings["train"], "sampler": settings["sampler"],
         "trials": len(search_trials), "best_trial": best_row["trial"],
         "seed": settings["seed"],
-        "converged": converged([r["objective"] for r in table[:len(search_trials)]]),
+        "converged": ipop.summary()["converged"] if ipop is not None else
+        converged([r["objective"] for r in table[:len(search_trials)]]),
+        **({"trial_cap": ipop.cap, "search": ipop.summary()} if ipop is not None else {}),
         "start_points": [{"trial": r["trial"], "search_params": dict(t.params),
                           "objective": r["objective"], "feasible": r["feasible"]}
                          for r, t in zip(table[len(search_trials):], starts, strict=True)],
@@ -885,14 +1060,20 @@ def _finish(study: Any, entry: ControllerEntry, out: Path, settings: dict[str, A
 def _trials_csv(table: list[dict[str, Any]], names: list[str]) -> str:
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
+    # an IPOP search's trials say their restart (trial 0 and start points: empty); other
+    # tunes' tables are as before
+    restarts = any(r.get("restart") is not None for r in table)
     header = ["trial", *names, "objective_rad", "feasible", "torque_chatter_nm",
               "chatter_share", "saturation_fraction", "speed_limit_fraction", "damping",
-              "violation", "per_scenario_rms_error_rad", "start_point"]
+              "violation", "per_scenario_rms_error_rad", "start_point",
+              *(["restart"] if restarts else [])]
     w.writerow(header)
     for r in table:
         w.writerow([r["trial"], *[repr(float(r[n])) for n in names], repr(float(r["objective"])),
                     int(r["feasible"]), repr(r["torque_chatter_nm"]), repr(r["chatter_share"]),
                     repr(r["saturation_fraction"]), repr(r["speed_limit_fraction"]),
                     repr(r["damping"]), r["violation"],
-                    json.dumps(r["per_scenario_rms_error_rad"]), int(r["start_point"])])
+                    json.dumps(r["per_scenario_rms_error_rad"]), int(r["start_point"]),
+                    *([("" if r.get("restart") is None else r["restart"])] if restarts
+                      else [])])
     return buf.getvalue()

@@ -32,6 +32,7 @@ from pumactl.tune import (
     parse_train,
     penalty,
     recompute_objective,
+    search_space,
     tune,
 )
 
@@ -248,7 +249,7 @@ def test_cmaes_tune_resumed_in_two_steps_equals_one_straight_run(tmp_path):
     b = tune("pd", trials=9, seed=2, gains="groups", sampler="cmaes", out_dir=tmp_path / "b",
              overwrite=True, **FAST)  # overwrite: another budget (the 4 trials are resumed)
     assert a.summary["sampler"] == "cmaes" and a.trials == b.trials
-    assert len({json.dumps(t["kp__arm"]) for t in a.trials}) == 9  # CMA-ES really proposed
+    assert len({json.dumps(t["wn__arm"]) for t in a.trials}) == 9  # CMA-ES really proposed
 
 
 def test_groups_tune_writes_per_joint_params_that_simulate_accepts(tmp_path, capsys):
@@ -256,12 +257,15 @@ def test_groups_tune_writes_per_joint_params_that_simulate_accepts(tmp_path, cap
              hold_s=0.1, hardware="ideal", backend="serial",
              constraints=Constraints(damping_min=None))
     best = json.loads((tmp_path / "best_params.json").read_text())
+    # searched in natural coordinates (ωn, ζ per group), the law's gains from them
     assert best["gains"] == "groups" and set(best["search_params"]) == {
-        "kp__arm", "kp__wrist", "kv__arm", "kv__wrist"}
-    kp = best["params"]["kp"]
-    assert len(kp) == 6 and kp[:3] == [best["search_params"]["kp__arm"]] * 3
-    assert kp[3:] == [best["search_params"]["kp__wrist"]] * 3
-    assert r.trials[0]["kp__arm"] == r.trials[0]["kp__wrist"] == 100.0  # trial 0: defaults
+        "wn__arm", "wn__wrist", "zeta__arm", "zeta__wrist"}
+    kp, sp = best["params"]["kp"], best["search_params"]
+    assert len(kp) == 6 and kp[:3] == [sp["wn__arm"] ** 2] * 3
+    assert kp[3:] == [sp["wn__wrist"] ** 2] * 3
+    assert best["params"]["kv"][3:] == [2 * sp["zeta__wrist"] * sp["wn__wrist"]] * 3
+    assert r.trials[0]["wn__arm"] == r.trials[0]["wn__wrist"] == 10.0  # trial 0: defaults
+    assert r.trials[0]["law_params"] == {"kp": [100.0] * 6, "kv": [20.0] * 6}
     rms = []
     for scen in best["scenarios"]:
         code, out, err = run_cli(capsys, "simulate", "--controller", "pd", "--scenario", scen,
@@ -318,7 +322,9 @@ def test_a_start_point_is_an_extra_trial_after_the_search_and_does_not_steer_it(
         [{k: v for k, v in t.items() if k != "start_point"} for t in plain.trials]
     (extra,) = [t for t in r.trials if t["start_point"]]
     assert extra["trial"] == 4  # after the budget's trials 0..3
-    assert extra["kp__arm"] == extra["kp__wrist"] == 2500.0  # scalar -> groups: exact
+    assert extra["wn__arm"] == extra["wn__wrist"] == 50.0  # scalar -> groups: exact
+    assert extra["zeta__arm"] == extra["zeta__wrist"] == 1.0
+    assert extra["law_params"] == {"kp": [2500.0] * 6, "kv": [100.0] * 6}
     rms = recompute_objective("pd", start, r.summary["training_scenarios"], hardware="ideal",
                               duration_s=FAST["duration_s"], hold_s=FAST["hold_s"])
     assert extra["feasible"] and extra["objective"] == pytest.approx(float(np.mean(rms)), rel=1e-9)
@@ -359,8 +365,8 @@ def test_a_study_of_several_structures_never_reports_a_richer_one_worse_on_train
         assert rich["train_objective"] <= poor["train_objective"]
         best = json.loads((tmp_path / f"tune_{c}_groups" / "best_params.json").read_text())
         assert len(best["start_points"]) == 1
-        assert best["start_points"][0]["search_params"] == flatten(
-            poor["params"], get_controller(c).tunable, "groups")
+        assert best["start_points"][0]["search_params"] == search_space(
+            get_controller(c), "groups", "auto", 0.3).values(poor["params"])
 
 
 def test_tune_cli_start_from_a_scalar_tunes_best_params(tmp_path, capsys):
@@ -376,9 +382,8 @@ def test_tune_cli_start_from_a_scalar_tunes_best_params(tmp_path, capsys):
     g = json.loads((tmp_path / "g" / "best_params.json").read_text())
     s = json.loads(best.read_text())
     assert g["objective"] <= s["objective"]
-    assert g["start_points"][0]["search_params"] == flatten(s["params"],
-                                                            get_controller("pd").tunable,
-                                                            "groups")
+    assert g["start_points"][0]["search_params"] == search_space(
+        get_controller("pd"), "groups", "auto", None).values(s["params"])
     bad = tmp_path / "bad.json"
     bad.write_text(json.dumps({"kp": 1e9, "kv": 20.0}))
     code, _, err = run_cli(capsys, *args, "--start-from", str(bad), "--out", str(tmp_path / "b"))

@@ -1,0 +1,220 @@
+"""The tuner's search: natural coordinates (the damping bound as a box bound), IPOP-CMA-ES
+restarts with their stopping rule, resume by replay, and ``--params`` in either coordinates."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from pumactl.constraints import linearised_gains, loop_damping
+from pumactl.controllers import coordinates
+from pumactl.controllers.registry import get_controller
+from pumactl.ipop import RESTART_GAIN, IpopSearch
+from pumactl.params_file import from_natural, load_params
+from pumactl.tune import first_params, search_space, tune
+
+FAST = {"duration_s": 0.3, "hold_s": 0.1, "hardware": "ideal", "backend": "serial"}
+LAWS = ("pd", "pid", "flc", "fpid")
+KEPT = {"pid": {"integral_limit": 0.5}, "flc": {"e_scale": 0.2},
+        "fpid": {"e_scale": 0.2, "integral_limit": 0.5}}
+
+
+def _natural(law, rng):
+    v = {"wn": float(np.exp(rng.uniform(np.log(2.0), np.log(500.0)))),
+         "zeta": float(rng.uniform(0.31, 0.99))}
+    if coordinates.COORDINATES[law].loop == "pid":
+        v["wi"] = float(np.exp(rng.uniform(np.log(0.05), np.log(50.0))))
+    return {**v, **KEPT.get(law, {})}
+
+
+@pytest.mark.parametrize("law", LAWS)
+def test_the_placed_loop_is_the_one_the_damping_check_probes(law):
+    """The law built from (ωn, ζ[, ωi]) has the small-signal gains of s² + 2ζωn·s + ωn² (times
+    s + ωi), probed from the law itself; its damping is ζ."""
+    rng = np.random.default_rng(1)
+    for _ in range(5):
+        nat = _natural(law, rng)
+        params = coordinates.to_law(law, nat)
+        g = linearised_gains(get_controller(law).make(**params))
+        wn, z, wi = nat["wn"], nat["zeta"], nat.get("wi", 0.0)
+        want = np.polymul([1.0, 2 * z * wn, wn * wn], [1.0, wi]) if "wi" in nat else \
+            np.array([1.0, 2 * z * wn, wn * wn])
+        got = [1.0, g["kv"][0], g["kp"][0], *([g["ki"][0]] if "wi" in nat else [])]
+        np.testing.assert_allclose(got, want, rtol=5e-6)
+        assert loop_damping(law, params)["zeta"] == pytest.approx(z, rel=2e-6)
+
+
+@pytest.mark.parametrize("law", [*LAWS, "dob", "osc"])
+def test_natural_coordinates_round_trip_per_joint(law):
+    rng = np.random.default_rng(2)
+    names = coordinates.COORDINATES[law].names
+    nat = {k: [_natural(law, rng).get(k, 40.0) for _ in range(6)] for k in names}
+    if law == "osc":
+        nat["wn"] = [min(w, 99.0) for w in nat["wn"]]
+    back = coordinates.from_law(law, coordinates.to_law(law, nat))
+    for k in names:
+        np.testing.assert_allclose(back[k], nat[k], rtol=1e-9)
+
+
+def test_an_overdamped_pid_maps_back_to_the_same_gains():
+    # (s + 1)(s + 10)(s + 20): three real roots, the slowest the integral's corner
+    raw = {"kp": 230.0, "kv": 31.0, "ki": 200.0, "integral_limit": 1.0}
+    nat = coordinates.from_law("pid", raw)
+    assert nat["wi"] == pytest.approx(1.0) and nat["wn"] == pytest.approx(math.sqrt(200.0))
+    assert nat["zeta"] == pytest.approx(30.0 / (2 * math.sqrt(200.0)))
+    for k, v in coordinates.to_law("pid", nat).items():
+        assert v == pytest.approx(raw[k], rel=1e-9)
+    with pytest.raises(ValueError, match="not a stable loop"):
+        coordinates.from_law("pid", {"kp": 1.0, "kv": 1.0, "ki": 100.0, "integral_limit": 1})
+
+
+def test_the_damping_bound_is_the_lower_edge_of_zetas_range():
+    entry = get_controller("pid")
+    sp = search_space(entry, "groups", "auto", 0.3)
+    zeta = {p.name: p.tunable for p in sp.params if p.name.startswith("zeta")}
+    assert set(zeta) == {"zeta__arm", "zeta__wrist"}
+    assert all(t.low == 0.3 * (1 + coordinates.ZETA_EDGE_MARGIN) and not t.log
+               for t in zeta.values())
+    # on the edge, every joint of the built law passes the numeric check
+    for law in LAWS:
+        s = search_space(get_controller(law), "scalar", "auto", 0.3)
+        low = {p.name: (p.tunable.low if p.name == "zeta" else
+                        {"wn": 1.0, "wi": 0.01}.get(p.name, p.tunable.high))
+               for p in s.params}
+        assert loop_damping(law, s.law(low))["zeta"] >= 0.3
+    assert search_space(get_controller("smc"), "groups").coords == "raw"
+    with pytest.raises(ValueError, match="has none"):
+        search_space(get_controller("smc"), "groups", "natural")
+
+
+def test_trial_zero_is_the_defaults_in_natural_coordinates():
+    entry = get_controller("pd")
+    sp = search_space(entry, "groups", "auto", 0.3)
+    first = first_params(entry, sp)
+    assert first == {"wn__arm": 10.0, "wn__wrist": 10.0, "zeta__arm": 1.0, "zeta__wrist": 1.0}
+    assert sp.law(first) == {"kp": [100.0] * 6, "kv": [20.0] * 6}
+
+
+def _sphere(x):
+    return float(0.01 + np.sum((np.asarray(x) - 0.3) ** 2))
+
+
+def _drive(search, f, values, stop_after=None):
+    proposed = []
+    while True:
+        pending = search.advance(values)
+        if pending is None:
+            return proposed
+        for i, x in pending:
+            if i not in values:
+                proposed.append((i, x.copy()))
+                values[i] = f(x)
+        if stop_after is not None and len(values) >= stop_after:
+            return proposed
+
+
+def test_ipop_restarts_double_the_population_until_a_restart_gains_under_half_a_percent():
+    s = IpopSearch(np.full(3, 0.9), seed=4, popsize=6, cap=5000)
+    values = {0: _sphere(np.full(3, 0.9))}
+    _drive(s, _sphere, values)
+    summ = s.summary()
+    rs = summ["restarts"]
+    assert summ["converged"] and summ["stop"] == "converged" and len(rs) >= 2
+    assert [r["popsize"] for r in rs] == [6 * 2 ** k for k in range(len(rs))]
+    last = rs[-1]
+    assert (last["best_before"] - s.best) / last["best_before"] < RESTART_GAIN
+    for r in rs[1:-1]:  # every earlier restart after the first did gain 0.5 % or more
+        assert (r["best_before"] - min(r["best"], r["best_before"])) / r["best_before"] >= \
+            RESTART_GAIN
+    assert s.best == min(values.values()) == pytest.approx(0.01, rel=1e-3)
+    assert s.trials == len(values) == last["last_trial"] + 1
+    # consecutive restarts: each starts where the one before it ended
+    assert all(b["first_trial"] == a["last_trial"] + 1
+               for a, b in zip(rs[:-1], rs[1:], strict=True))
+
+
+def test_ipop_replayed_from_a_partial_record_proposes_the_same_trials():
+    f = _sphere
+    a = IpopSearch(np.full(4, 0.8), seed=1, popsize=8, cap=400)
+    va = {0: f(np.full(4, 0.8))}
+    pa = _drive(a, f, va)
+    b = IpopSearch(np.full(4, 0.8), seed=1, popsize=8, cap=400)
+    vb = {0: va[0]}
+    _drive(b, f, vb, stop_after=131)  # "killed" mid-generation
+    part = {i: v for i, v in vb.items() if i < 125}  # a torn record: some of a round lost
+    c = IpopSearch(np.full(4, 0.8), seed=1, popsize=8, cap=400)
+    pc = _drive(c, f, part)
+    assert {i for i, _ in pc} == set(range(125, len(va)))
+    assert all(np.array_equal(x, dict(pa)[i]) for i, x in pc)
+    assert c.summary() == a.summary()
+    # the cap cuts the search short, unconverged, without changing the trials before it
+    d = IpopSearch(np.full(4, 0.8), seed=1, popsize=8, cap=50)
+    vd = {0: va[0]}
+    pd_ = _drive(d, f, vd)
+    assert d.summary()["stop"] == "cap" and not d.summary()["converged"] and d.trials == 50
+    assert all(np.array_equal(x, dict(pa)[i]) for i, x in pd_)
+
+
+def test_an_ipop_tune_records_restarts_both_coordinates_and_resumes(tmp_path):
+    kw = dict(seed=3, gains="groups", out_dir=tmp_path / "a", **FAST)
+    a = tune("pd", trials=30, **kw)
+    s = a.summary
+    assert s["sampler"] == "ipop" and s["coords"] == "natural" and s["trial_cap"] == 30
+    assert s["trials"] == 30 and s["converged"] is False and s["search"]["stop"] == "cap"
+    assert s["search"]["restarts"][0]["popsize"] == 8
+    # both coordinates, consistent with each other
+    nat, raw = s["natural_params"], s["params"]
+    np.testing.assert_allclose(np.square(nat["wn"]), raw["kp"], rtol=1e-12)
+    np.testing.assert_allclose(2 * np.multiply(nat["zeta"], nat["wn"]), raw["kv"], rtol=1e-12)
+    assert all(z >= 0.3 for z in nat["zeta"])
+    # every trial meets the damping bound by its box: none ruled out by it
+    assert not any("damping" in (t["violation"] or "") for t in a.trials)
+    # a tune stopped at a smaller cap, then resumed with a larger one, equals a straight run
+    kb = dict(kw, out_dir=tmp_path / "b")
+    tune("pd", trials=12, **kb)
+    b = tune("pd", trials=30, overwrite=True, **kb)
+    assert (tmp_path / "a" / "trials.csv").read_text() == \
+        (tmp_path / "b" / "trials.csv").read_text()
+    assert b.summary["search"] == s["search"]
+    # the same cap again reads the record: nothing new is run
+    again = tune("pd", trials=30, **kb)
+    assert again.summary == b.summary
+
+
+def test_params_files_take_either_coordinates(tmp_path):
+    nat = {"wn": [30.0] * 3 + [60.0] * 3, "zeta": 0.8}
+    p = tmp_path / "p.json"
+    p.write_text(json.dumps({"controller": "pd", "params": nat}))
+    assert load_params(p, ["pd"]) == ("pd", {"kp": [900.0] * 3 + [3600.0] * 3,
+                                             "kv": [48.0] * 3 + [96.0] * 3})
+    law, params = load_params(p, ["pd"])
+    q = tmp_path / "q.json"
+    q.write_text(json.dumps(params))
+    assert load_params(q, ["pd"]) == (law, params)
+    with pytest.raises(ValueError, match=r"p\.json: give either natural .* or the raw gains"):
+        from_natural("pd", {"wn": 3.0, "zeta": 0.5, "kp": 9.0}, source=str(p))
+    with pytest.raises(ValueError, match="missing parameter 'e_scale'"):
+        from_natural("flc", {"wn": 3.0, "zeta": 0.5})
+    r = tmp_path / "r.json"
+    r.write_text(json.dumps({"wn": 2000.0, "zeta": 0.5}))  # kp = 4e6 > its range
+    with pytest.raises(ValueError, match=r"kp = 4000000.0 is outside its declared range"):
+        load_params(r, ["pd"])
+
+
+def test_a_natural_point_mapping_outside_a_declared_range_is_ruled_out_unsimulated():
+    # flc: S_u = ωn²·S_e/f_x and S_de = S_u·f_y/(2ζωn); at ωn = 1000 rad/s, ζ = 0.5 and
+    # S_e = 10 rad, S_u = 6.6e6 rad/s² > 1e6 and S_de = 1e4 rad/s > 1e3
+    from pumactl.tune import RULED_OUT, _out_of_range, range_excess
+
+    entry = get_controller("flc")
+    params = coordinates.to_law("flc", {"wn": 1000.0, "zeta": 0.5, "e_scale": 10.0})
+    x = range_excess(entry, params)
+    assert x == pytest.approx(math.log(params["u_scale"] / 1e6)
+                              + math.log(params["de_scale"] / 1e3), rel=1e-12)
+    ev = _out_of_range(x)
+    assert ev["objective"] == RULED_OUT + x and not ev["feasible"] and ev["violation"] == "range"
+    assert range_excess(entry, coordinates.to_law("flc", {"wn": 10.0, "zeta": 0.5,
+                                                          "e_scale": 1.0})) == 0.0
