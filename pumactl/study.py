@@ -72,13 +72,15 @@ from pumactl.controllers.registry import (
 from pumactl.damping import closed_loop_damping
 from pumactl.draws import TEST_SEEDS, TRAIN_SEEDS, held_out_set
 from pumactl.draws import scenario_spec as drawn_spec
-from pumactl.gain_structure import GAIN_STRUCTURES, expand
+from pumactl.gain_structure import GAIN_STRUCTURES
 from pumactl.io import atomic_write_text, locked_dir, read_regular_text
 from pumactl.tune import (
     INFEASIBLE,
     TRAINING_SCENARIOS,
+    TRIAL_CAP_FACTOR,
     TRIALS_BASE,
     TRIALS_PER_PARAM,
+    default_budget,
     parse_train,
     scenario_spec,
     tune,
@@ -105,12 +107,14 @@ of the load or the disturbance) and the task-space laws osc and cpd are not stud
 ``controllers`` adds them."""
 
 FULL: dict[str, Any] = {"trials_base": TRIALS_BASE, "trials_per_param": TRIALS_PER_PARAM,
-                        "test_size": 400, "train": "random:8", "tune_seeds": 3}
-"""Budget of the default study: trials per law ``base + per_param × search parameters`` (the
-tuner's own default, :func:`pumactl.tune.default_trials`), held-out test scenarios, training
-set, tunes per law: seeds ``seed``, ``seed + 1``, …, each with its own training draw)."""
-QUICK: dict[str, Any] = {"trials_base": 6, "trials_per_param": 2, "test_size": 12,
-                         "train": "random:2", "tune_seeds": 1}
+                        "cap_factor": TRIAL_CAP_FACTOR, "test_size": 400, "train": "random:8",
+                        "tune_seeds": 3}
+"""Budget of the default study: trials per law ``base + per_param × search parameters``, times
+``cap_factor`` as a cap for a search with restarts (the tuner's own default,
+:func:`pumactl.tune.default_budget`), held-out test scenarios, training set, tunes per law:
+seeds ``seed``, ``seed + 1``, …, each with its own training draw)."""
+QUICK: dict[str, Any] = {"trials_base": 6, "trials_per_param": 2, "cap_factor": 1,
+                         "test_size": 12, "train": "random:2", "tune_seeds": 1}
 """Budget of ``--quick``, a smoke run (same code path, far too small a budget to mean
 anything; 12 test scenarios since the four reviewer's laws joined, to stay near 2 min on two
 cores; one tune per law, so that it stays near 2 min: repeated tunes triple the tuning)."""
@@ -260,8 +264,9 @@ def study(out_dir: str | Path, *, quick: bool = False, trials: int | None = None
         def n_trials(c: str, g: str) -> int:
             if trials is not None:
                 return trials
-            return budget["trials_base"] + budget["trials_per_param"] * len(
-                expand(get_controller(c).tunable, g))
+            return default_budget(c, g, base=budget["trials_base"],
+                                  per_param=budget["trials_per_param"],
+                                  cap_factor=budget["cap_factor"])
 
         if not overwrite:
             _check_budget(out, {"trials": {g: {c: n_trials(c, g) for c in controllers}
@@ -816,7 +821,8 @@ def _report(out: Path, tuned: Mapping[Any, Any], params: Mapping[Any, Any],
             "quick": quick, "gains": list(gains), "controllers": list(controllers),
             "trials": {g: {c: n_trials(c, g) for c in controllers} for g in gains},
             "budget_rule": f"{budget['trials_base']} + {budget['trials_per_param']} per search "
-                           "parameter",
+                           "parameter" + (f", × {budget['cap_factor']} as the cap of a search "
+                                          "with restarts" if budget["cap_factor"] > 1 else ""),
             "start_from_poorer_structures": len(gains) > 1,
             "test_size": budget["test_size"], "seed": seed, "train": training.label,
             "duration_s": duration_s, "hold_s": hold_s, "hardware": "puma",

@@ -32,12 +32,27 @@ zero, a trial just under the damping bound beat every simulated one that broke a
 bound: the fuzzy PID's search hugged ζ = 0.297 from below for 640 trials and never simulated
 a feasible point.)
 
+**Coordinates** (:func:`search_space`, :mod:`pumactl.controllers.coordinates`): a law whose
+small-signal loop is second or third order (pd, pid, flc, fpid, dob, osc) is searched in its
+natural coordinates per group, ``wn`` (ωn), ``zeta`` (ζ) and for PID-type laws ``wi`` (ωi,
+``(s² + 2ζωn·s + ωn²)(s + ωi)``), the rest of its tunables (the FLC's ``e_scale``, the clamp,
+the observer's ``k_o``) as they are; ζ's range starts at the damping bound, so that bound is a
+box bound and no trial breaks it. A point whose law keywords fall outside their declared ranges
+(possible for the fuzzy scalings) is not simulated and ranks like one the damping bound rules
+out (``violation`` ``range``). ``coords="raw"`` searches the declared tunables as before (a law
+without natural coordinates always is).
+
 **Search** (:func:`choose_sampler`): Optuna's multivariate TPE for up to
-:data:`TPE_MAX_PARAMS` search parameters, Optuna's ``CmaEsSampler`` (the ``cmaes`` package,
-started at the defaults) above. **Budget**: ``trials`` or, by default,
-:func:`default_trials` = 40 + 70 per search parameter. **Convergence**: the search has
-converged when the best objective of the last quarter of the trials improved the best before
-it by less than 1 % (:func:`converged`); ``best_params.json`` says whether it did.
+:data:`TPE_MAX_PARAMS` search parameters; above, **IPOP-CMA-ES** (:mod:`pumactl.ipop`: the
+``cmaes`` package's CMA, started at the defaults, restarted with a doubled population when a
+restart stalls, until a restart after the first improves the best before it by < 0.5 %:
+``converged``) under a trial cap; ``sampler="cmaes"`` is one Optuna CMA-ES run of a fixed
+budget. **Budget** (:func:`default_budget`): ``trials`` or, by default, 40 + 70 per search
+parameter (:func:`default_trials`), times :data:`TRIAL_CAP_FACTOR` as the IPOP search's cap.
+**Convergence** of a TPE or one-run CMA-ES search: the best objective of the last quarter of
+the trials improved the best before it by less than 1 % (:func:`converged`);
+``best_params.json`` says whether it did, and for IPOP the restarts (population, trials, best
+before and after: the evidence) under ``search``.
 
 **Reproducible and resumable**: the record of completed trials lives in ``DIR/study.log``
 (Optuna's journal storage) and every closed-loop run in ``DIR/runs.csv`` (the sweep table,
@@ -45,9 +60,11 @@ keyed by the run's parameters). Trials are proposed in rounds whose runs go to t
 once (TPE: ``batch`` trials, default 8; CMA-ES: trial 0 alone, then one generation per round);
 round ``r`` is proposed by an in-memory Optuna study holding only the completed rounds before
 it (CMA-ES's state travels in their system attributes), trial ``k`` by a sampler seeded with
-``(seed, k)``. So the same command and seed give the same trials, and a tune killed at any
-moment and started again with the same command proposes the interrupted round again, records
-only its missing trials, and reads every run already in ``runs.csv`` instead of repeating it.
+``(seed, k)``; an IPOP search replays its restarts from the recorded objectives (restart
+``r`` seeded with ``(seed, r)``, its trials tagged with ``r``). So the same command and seed
+give the same trials, and a tune killed at any moment and started again with the same command
+proposes the interrupted round again, records only its missing trials, and reads every run
+already in ``runs.csv`` instead of repeating it.
 Trial 0 is the registry's default parameters (a tunable the defaults leave unset, such as
 PID-CTC's clamp, at its upper bound: the loosest), so the tuned controller is never worse than
 its default on the training objective — the defaults as the structure can hold them: where
@@ -56,7 +73,8 @@ mean (:func:`pumactl.gain_structure.flatten`), so a ``scalar`` tune's trial 0 ma
 the default law.
 
 Outputs in ``DIR``: ``best_params.json`` (``{"controller", "params" (per joint unless
-scalar), "objective", "constraints", "gains", "train", "converged", "near_bound", ...}``; the
+scalar), "natural_params", "search_params", "coords", "objective", "constraints", "gains",
+"train", "converged", "near_bound", "trial_cap" and "search" (IPOP), ...}``; the
 objective is recomputed with the serial loop, so ``pumactl simulate --params
 best_params.json`` on a paper training scenario gives its term exactly), ``trials.csv`` (one row
 per completed trial) and ``convergence.png`` (best feasible objective against trial).
@@ -90,8 +108,8 @@ from pumactl.scenarios import PAPER_SCENARIOS
 __all__ = [
     "COORDS", "DIVERGED", "INFEASIBLE", "RULED_OUT", "TPE_MAX_PARAMS", "TRAINING_SCENARIOS",
     "TRIAL_CAP_FACTOR", "SearchSpace", "Training", "TuneResult", "choose_sampler", "converged",
-    "default_trials", "near_bound", "parse_train", "penalty", "probe_law", "scenario_spec",
-    "search_space", "training_specs", "tune",
+    "default_budget", "default_trials", "near_bound", "parse_train", "penalty", "probe_law",
+    "scenario_spec", "search_space", "training_specs", "tune",
 ]
 
 INFEASIBLE: float = 10.0
@@ -142,6 +160,26 @@ move, 2.5 s, as the named ``step`` scenario does)."""
 def default_trials(n_params: int) -> int:
     """The default budget for ``n_params`` search parameters (see :data:`TRIALS_BASE`)."""
     return TRIALS_BASE + TRIALS_PER_PARAM * int(n_params)
+
+
+def default_budget(controller: str, gains: str, *, sampler: str = "auto",
+                   base: int = TRIALS_BASE, per_param: int = TRIALS_PER_PARAM,
+                   cap_factor: int = TRIAL_CAP_FACTOR) -> int:
+    """The trials a tune of ``controller`` under ``gains`` runs by default: ``base +
+    per_param × (search parameters)``, times ``cap_factor`` for the ``ipop`` sampler (then a
+    cap: it stops when its rule holds). Natural coordinates have as many search parameters as
+    the raw ones, so the count does not depend on ``coords``. What ``tune(trials=None)``
+    uses; the CLI and the study ask it instead of repeating the rule.
+
+    Raises:
+        ValueError: an unknown controller, structure or sampler.
+    """
+    entry = get_controller(controller)
+    n = len(expand(entry.tunable, gains))
+    kind = choose_sampler(n) if sampler == "auto" else sampler
+    if kind not in ("tpe", "cmaes", "ipop"):
+        raise ValueError(f"sampler must be auto, tpe, ipop or cmaes, got {sampler!r}")
+    return (int(base) + int(per_param) * n) * (int(cap_factor) if kind == "ipop" else 1)
 
 
 def choose_sampler(n_params: int) -> str:
@@ -560,7 +598,7 @@ def tune(controller: str, *, trials: int | None = None, seed: int = 0, out_dir: 
     if kind not in ("tpe", "cmaes", "ipop"):
         raise ValueError(f"sampler must be auto, tpe, ipop or cmaes, got {sampler!r}")
     if trials is None:
-        trials = default_trials(len(space)) * (TRIAL_CAP_FACTOR if kind == "ipop" else 1)
+        trials = default_budget(entry.name, gains, sampler=kind)
     trials = _check_int("trials", trials, 1)
     seed = _check_int("seed", seed, 0)
     batch = _check_int("batch", batch, 1)
