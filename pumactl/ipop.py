@@ -133,21 +133,25 @@ class IpopSearch:
             if v < self.best:
                 self.best, self.best_trial = v, i
         rs.generation_bests.append(rs.best)
-        if len(gen) < rs.popsize or self.next_index >= self.cap:
+        if len(gen) < rs.popsize:  # cut by the cap: not a generation CMA can be told
             rs.end = self.stopped = "cap"
             return
         rs.cma.tell([(x, v) for _, x, v in gen])
         w = self.window(rs.popsize)
         g = rs.generation_bests
         stalled = len(g) > w and g[-1 - w] > 0 and (g[-1 - w] - g[-1]) / g[-1 - w] < STALL_GAIN
-        if not (stalled or rs.cma.should_stop()):
-            return
-        rs.end = "stall" if stalled else "should_stop"
-        if rs.number >= 1 and rs.best_before > 0 and \
-                (rs.best_before - self.best) / rs.best_before < RESTART_GAIN:
-            self.stopped = "converged"
-            return
-        self._new_restart(self.best)
+        if stalled or rs.cma.should_stop():
+            rs.end = "stall" if stalled else "should_stop"
+            if rs.number >= 1 and rs.best_before > 0 and \
+                    (rs.best_before - self.best) / rs.best_before < RESTART_GAIN:
+                self.stopped = "converged"
+                return
+            if self.next_index < self.cap:
+                self._new_restart(self.best)
+                return
+        if self.next_index >= self.cap:
+            rs.end = rs.end or "cap"
+            self.stopped = "cap"
 
     @property
     def trials(self) -> int:

@@ -738,6 +738,10 @@ def _report(out: Path, tuned: Mapping[Any, Any], params: Mapping[Any, Any],
                 "search_params": r.summary["search_params"],
                 "trials": r.summary["trials"], "sampler": r.summary["sampler"],
                 "converged": r.summary["converged"], "near_bound": r.summary["near_bound"],
+                # an IPOP search's evidence: per restart its population, trials and best
+                "natural_params": r.summary.get("natural_params"),
+                "restarts": (r.summary.get("search") or {}).get("restarts"),
+                "trial_cap": r.summary.get("trial_cap"),
                 "train_objective": r.objective,
                 "default_train_objective": r.default_objective,
                 "train_feasible": r.feasible,
@@ -1152,7 +1156,8 @@ def structure_verdict(data: Mapping[str, Any], g: str) -> str:
                      "least-violating trial is tested).")
     if unconverged:
         parts.append("The search had not converged for " + ", ".join(unconverged) + " (its "
-                     "last quarter still improved the best by 1 % or more).")
+                     "last quarter still improved the best by 1 % or more, or, restarted, it "
+                     "reached the trial cap before a restart gained < 0.5 %).")
     parts.append(
         f"On the test set the tuned laws break the training constraints (chatter ≤ "
         f"{100 * cons['chatter_share']:g} % of each joint's torque limit, saturation ≤ "

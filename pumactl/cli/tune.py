@@ -21,14 +21,24 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
     from pumactl.constraints import CHATTER_SHARE, DAMPING_MIN, SATURATION_BOUND
     from pumactl.gain_structure import GAIN_STRUCTURES
-    from pumactl.tune import DEFAULT_BATCH, TPE_MAX_PARAMS, TRIALS_BASE, TRIALS_PER_PARAM
+    from pumactl.tune import (
+        COORDS,
+        DEFAULT_BATCH,
+        TPE_MAX_PARAMS,
+        TRIAL_CAP_FACTOR,
+        TRIALS_BASE,
+        TRIALS_PER_PARAM,
+    )
 
     p = sub.add_parser(
         "tune", help="tune one controller's parameters with Optuna (resumable)",
         description="Tune the parameters the registry declares tunable for a controller "
                     "(log scale, within the declared bounds; --gains: one value for all "
-                    "joints, one per group arm j1-j3 / wrist j4-j6, or one per joint) with "
-                    f"Optuna (TPE up to {TPE_MAX_PARAMS} search parameters, CMA-ES above), to "
+                    "joints, one per group arm j1-j3 / wrist j4-j6, or one per joint; pd, pid, "
+                    "flc, fpid, dob and osc in natural coordinates wn, zeta [, wi], the "
+                    "damping bound as zeta's lower edge) with Optuna (TPE up to "
+                    f"{TPE_MAX_PARAMS} search parameters, CMA-ES with restarts of growing "
+                    "population above, until a restart gains < 0.5 %), to "
                     "minimise the mean over the training scenarios of the overall RMS "
                     "tracking error [rad], subject to: no divergence, each joint's torque "
                     "chatter <= --chatter-share of its torque limit, damping ratio of the "
@@ -51,10 +61,18 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                         "disjoint from it; random:N+paper adds the paper's four)")
     p.add_argument("--trials", type=int, metavar="N",
                    help=f"completed trials, >= 1 (trial 0 is the defaults; default "
-                        f"{TRIALS_BASE} + {TRIALS_PER_PARAM} per search parameter)")
-    p.add_argument("--sampler", choices=["auto", "tpe", "cmaes"], default="auto",
+                        f"{TRIALS_BASE} + {TRIALS_PER_PARAM} per search parameter; for ipop "
+                        f"the cap, default {TRIAL_CAP_FACTOR} x that: it stops when its "
+                        "restarts converge)")
+    p.add_argument("--sampler", choices=["auto", "tpe", "ipop", "cmaes"], default="auto",
                    help=f"search (default auto: tpe up to {TPE_MAX_PARAMS} search "
-                        "parameters, cmaes above)")
+                        "parameters, ipop above: CMA-ES restarted with a doubled population "
+                        "until a restart improves the best by < 0.5 %%; cmaes: one CMA-ES run "
+                        "of --trials)")
+    p.add_argument("--coords", choices=list(COORDS), default="auto",
+                   help="search coordinates (default auto: natural where the law has them, "
+                        "wn and zeta per group and wi for PID-type laws, the damping bound as "
+                        "zeta's lower edge; raw: the declared tunables)")
     p.add_argument("--seed", type=int, default=0, help="seed of the search (default 0)")
     p.add_argument("--start-from", type=Path, action="append", metavar="FILE.json",
                    dest="start_from", default=[],
@@ -128,12 +146,9 @@ def run(args: argparse.Namespace) -> int:
         hardware = get_hardware(args.hardware)
     except ValueError as exc:
         raise usage(args, f"--hardware: {one_line(exc)}") from None
-    from pumactl.controllers.registry import get_controller
-    from pumactl.gain_structure import expand
-    from pumactl.tune import default_trials
+    from pumactl.tune import default_budget
 
-    n = args.trials or default_trials(len(expand(get_controller(args.controller).tunable,
-                                                 args.gains)))
+    n = args.trials or default_budget(args.controller, args.gains, sampler=args.sampler)
     from pumactl.params_file import load_params
 
     starts = []
@@ -150,7 +165,7 @@ def run(args: argparse.Namespace) -> int:
                       duration_s=args.duration, hold_s=args.hold, backend=args.backend,
                       workers=args.workers, batch=args.batch, overwrite=args.overwrite,
                       progress=lambda d, n, b: bar.update_to(d, f"best {math.degrees(b):.4g} deg"),
-                      start_from=starts)
+                      start_from=starts, coords=args.coords)
     finally:
         bar.close()
     if args.json:
@@ -171,9 +186,15 @@ def run(args: argparse.Namespace) -> int:
         # degrees, as the convergence plot; best_params.json keeps radians
         default = f"{math.degrees(result.default_objective):.6g} deg" \
             if result.summary["default_feasible"] else "infeasible"
+        search = s.get("search")
+        restarts = "" if search is None else (
+            f" ({len(search['restarts'])} restarts, best per restart: " + ", ".join(
+                f"{math.degrees(r['best']):.4g}" for r in search["restarts"])
+            + " deg; " + (f"stopped at the cap of {n} trials" if search["stop"] == "cap"
+                          else "the last gained < 0.5 %") + ")")
         print(f"objective (mean RMS error) {math.degrees(result.objective):.6g} deg "
               f"(defaults: {default}); feasible: {feasible}; converged: "
-              f"{'yes' if s['converged'] else 'no'}"
+              f"{'yes' if s['converged'] else 'no'}{restarts}"
               + (f"; near a bound: {', '.join(s['near_bound'])}" if s["near_bound"] else ""))
         if result.summary["best_trial"] == 0:
             print(f"no trial beat the defaults (trial 0): the defaults are reported; more "
