@@ -218,3 +218,27 @@ def test_a_natural_point_mapping_outside_a_declared_range_is_ruled_out_unsimulat
     assert ev["objective"] == RULED_OUT + x and not ev["feasible"] and ev["violation"] == "range"
     assert range_excess(entry, coordinates.to_law("flc", {"wn": 10.0, "zeta": 0.5,
                                                           "e_scale": 1.0})) == 0.0
+
+
+def test_simulate_takes_natural_params_and_tune_refuses_natural_for_a_law_without(
+        tmp_path, capsys):
+    from conftest import run_cli
+
+    nat, raw = tmp_path / "nat.json", tmp_path / "raw.json"
+    nat.write_text(json.dumps({"wn": 40.0, "zeta": 0.7}))
+    raw.write_text(json.dumps({"kp": 1600.0, "kv": 56.0}))  # ωn², 2ζωn
+    assert coordinates.to_law("pd", {"wn": 40.0, "zeta": 0.7}) == json.loads(raw.read_text())
+    outs = []
+    for f in (nat, raw):
+        code, out, err = run_cli(capsys, "simulate", "--controller", "pd", "--scenario",
+                                 "nominal", "--params", str(f), "--duration", "0.2", "--hold",
+                                 "0", "--json")
+        assert code == 0, err
+        doc = json.loads(out)
+        assert doc["params"]["kp"] in (1600.0, [1600.0] * 6)
+        outs.append(doc["overall"]["rms_error_rad"])
+    assert outs[0] == outs[1]
+    code, _, err = run_cli(capsys, "tune", "--controller", "smc", "--coords", "natural",
+                           "--trials", "1", "--out", str(tmp_path / "t"))
+    assert code == 2 and "coords 'natural'" in err and "smc" in err
+    assert "\n" not in err.strip()
