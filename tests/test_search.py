@@ -201,7 +201,7 @@ def test_params_files_take_either_coordinates(tmp_path):
     r = tmp_path / "r.json"
     r.write_text(json.dumps({"wn": 2000.0, "zeta": 0.5}))  # kp = 4e6 > its range
     with pytest.raises(ValueError, match=r"kp = 4000000.0 is outside its declared range"):
-        load_params(r, ["pd"])
+        load_params(r, ["pd"], bounds=True)
 
 
 def test_a_natural_point_mapping_outside_a_declared_range_is_ruled_out_unsimulated():
