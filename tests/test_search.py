@@ -242,3 +242,14 @@ def test_simulate_takes_natural_params_and_tune_refuses_natural_for_a_law_withou
                            "--trials", "1", "--out", str(tmp_path / "t"))
     assert code == 2 and "coords 'natural'" in err and "smc" in err
     assert "\n" not in err.strip()
+
+
+def test_the_default_budget_is_the_rule_and_a_cap_four_times_it_for_ipop():
+    from pumactl.study import FULL
+    from pumactl.tune import TRIAL_CAP_FACTOR, default_budget
+
+    assert default_budget("pd", "scalar") == 40 + 70 * 2  # TPE: the rule itself
+    assert default_budget("pd", "groups") == (40 + 70 * 4) * TRIAL_CAP_FACTOR == 1280
+    assert default_budget("pd", "groups", sampler="cmaes") == 320
+    assert default_budget("flc", "groups") == (40 + 70 * 6) * 4
+    assert FULL["cap_factor"] == TRIAL_CAP_FACTOR
