@@ -356,20 +356,20 @@ def test_a_study_of_several_structures_never_reports_a_richer_one_worse_on_train
             for c in ("pd", "flc")]
     assert [[j["gains"] for j in ch] for ch in _chains(jobs)] == \
         [["scalar", "groups", "joint"]] * 2
-    # the guarantee is about feasible bests: 0.3 s moves saturate and chatter in every trial
-    # of these 3, so those two bounds are lifted here (the least-violating trial, reported when
-    # none is feasible, has no such guarantee)
+    # the guarantee is about feasible bests: 0.3 s moves saturate, chatter and hit the speed
+    # limit in every trial of these 3, so those bounds are lifted here (the least-violating
+    # trial, reported when none is feasible, has no such guarantee)
     data = study(tmp_path, trials=3, test_size=2, duration_s=0.3, hold_s=0.1,
                  train="random:1", controllers=("pd", "flc"), gains=("groups", "scalar"),
                  backend="serial", tune_seeds=1,
-                 constraints=Constraints(chatter_share=1.0, saturation=1.0))
+                 constraints=Constraints(chatter_share=1.0, saturation=1.0, speed=1.0))
     for c in ("pd", "flc"):
         rich = data["structures"]["groups"]["controllers"][c]
         poor = data["structures"]["scalar"]["controllers"][c]
+        assert rich["train_feasible"] and poor["train_feasible"]
         assert rich["train_objective"] <= poor["train_objective"]
         best = json.loads((tmp_path / f"tune_{c}_groups" / "best_params.json").read_text())
         assert len(best["start_points"]) == 1
-        assert rich["train_feasible"] and poor["train_feasible"]
         assert best["start_points"][0]["search_params"] == search_space(
             get_controller(c), "groups", "auto", 0.3).values(poor["params"])
 
