@@ -185,7 +185,10 @@ SLOW_LIST = Path(__file__).parent / "slow_tests.txt"
 
 def slow_ids() -> set[str]:
     """Test ids and whole modules (``tests/test_x.py``) of ``tests/slow_tests.txt`` (made by
-    ``scripts/slow_tests.py`` from measured durations)."""
+    ``scripts/slow_tests.py`` from measured durations); none where there is no list (a copy
+    of this file elsewhere, as tests/test_ci_skips.py makes)."""
+    if not SLOW_LIST.is_file():
+        return set()
     lines = SLOW_LIST.read_text(encoding="utf-8").splitlines()
     return {line.strip() for line in lines if line.strip() and not line.startswith("#")}
 

@@ -168,8 +168,10 @@ def test_a_study_hands_each_contained_laws_tuned_params_to_the_laws_that_contain
     and index.md list both pairs with both numbers."""
     import json
 
+    from pumactl.constraints import DAMPING_MIN
     from pumactl.gain_structure import flatten
     from pumactl.study import study
+    from pumactl.tune import search_space
 
     data = study(tmp_path, trials=3, test_size=2, duration_s=0.3, hold_s=0.1,
                  train="random:1", controllers=("smc_ctc", "pd", "dob"), gains=("groups",),
@@ -186,7 +188,13 @@ def test_a_study_hands_each_contained_laws_tuned_params_to_the_laws_that_contain
         best = json.loads((tmp_path / f"tune_{p['law']}_groups" / "best_params.json")
                           .read_text())
         entry = get_controller(p["law"])
-        want = flatten(nesting_map(p["law"], "pd", pd_params), entry.tunable, "groups")
+        mapped = nesting_map(p["law"], "pd", pd_params)
+        # the search records a start point in its own coordinates (natural for dob: ωn, ζ)
+        space = search_space(entry, "groups", zeta_min=DAMPING_MIN)
+        want = space.values(mapped)
+        assert space.coords == ("natural" if p["law"] == "dob" else "raw")
+        if space.coords == "raw":
+            assert want == flatten(mapped, entry.tunable, "groups")
         assert [s["search_params"] for s in best["start_points"]] == [want]
     assert nest["broken"] == []
     md = (tmp_path / "index.md").read_text(encoding="utf-8")
