@@ -154,7 +154,12 @@ def test_the_lockstep_loop_switches_the_plant_as_the_serial_loop(task, hardware)
         # mj_inverse's by ~1e-16 per step: ~1e-12 rad after 7800 steps, 7.4e-12 seen in a
         # fresh CI venv on puma hardware (the loop's gains amplify it); a plant switched one
         # step early or late is off by ~1e-5 rad (the 2 kg weight moment over one step)
-        np.testing.assert_allclose(o.result.q, serial.q, rtol=0, atol=1e-10)
+        # pdg runs on its batched form (issue 27): its gravity term is a closed-form sum over
+        # the chain, not mj_rne's, so it rounds apart per step by ~1e-16 N·m more; on puma
+        # hardware over this 7.8 s task that reaches 4.9e-10 rad (measured, deterministic;
+        # torques still within 3e-14 N·m), hence its own bound
+        atol_q = 2e-9 if c == "pdg" else 1e-10
+        np.testing.assert_allclose(o.result.q, serial.q, rtol=0, atol=atol_q)
         np.testing.assert_allclose(o.result.tau, serial.tau, rtol=0, atol=1e-9)
     np.testing.assert_allclose(out[-1].result.q, simulate("pd", "nominal", cfg).q, rtol=0,
                                atol=1e-10)  # the same rounding: 2.4e-12 seen on puma
