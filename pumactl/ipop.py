@@ -7,8 +7,10 @@ population size"), started at ``x0`` (trial 0, the defaults) with step ``sigma0`
 improved by less than :data:`STALL_GAIN` (relative) over its last ``W`` generations,
 ``W = max(STALL_MIN_GENERATIONS, ⌈STALL_TRIALS_PER_PARAM·n/λ_r⌉)`` (about
 ``STALL_TRIALS_PER_PARAM·n`` trials). The search **converges** when a restart after the
-first ends having improved the best of all trials before it by less than
-:data:`RESTART_GAIN` (relative); it stops unconverged at the trial cap.
+first ends having found the best of all trials before it again (its own best within
+:data:`RESTART_GAIN`, relative, of that best) and improved it by less than
+:data:`RESTART_GAIN`; a restart that stalls far above the best confirms nothing. It stops
+unconverged at the trial cap.
 
 Optuna's own ``CmaEsSampler(restart_strategy="ipop")`` is not used: Optuna 4.4 made the
 argument fall back to ``None`` (restarts moved to OptunaHub), and it restarted only on
@@ -34,7 +36,8 @@ __all__ = ["RESTART_GAIN", "SIGMA0", "STALL_GAIN", "STALL_MIN_GENERATIONS",
            "STALL_TRIALS_PER_PARAM", "IpopSearch"]
 
 RESTART_GAIN: float = 0.005
-"""Converged when the last restart improved the best before it by less than this (0.5 %)."""
+"""Converged when the last restart came within this (0.5 %) of the best before it and
+improved it by less than this."""
 STALL_GAIN: float = 0.001
 """A restart stalls when its best improved by less than this (0.1 %) over its window."""
 STALL_TRIALS_PER_PARAM: int = 20
@@ -142,8 +145,12 @@ class IpopSearch:
         stalled = len(g) > w and g[-1 - w] > 0 and (g[-1 - w] - g[-1]) / g[-1 - w] < STALL_GAIN
         if stalled or rs.cma.should_stop():
             rs.end = "stall" if stalled else "should_stop"
+            # converged: a restart after the first found the best again (its own best within
+            # RESTART_GAIN of the best before it) without improving it by RESTART_GAIN; a
+            # restart that stalled far above the best confirms nothing
             if rs.number >= 1 and rs.best_before > 0 and \
-                    (rs.best_before - self.best) / rs.best_before < RESTART_GAIN:
+                    (rs.best_before - self.best) / rs.best_before < RESTART_GAIN and \
+                    rs.best <= rs.best_before * (1.0 + RESTART_GAIN):
                 self.stopped = "converged"
                 return
             if self.next_index < self.cap:

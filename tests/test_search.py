@@ -126,9 +126,11 @@ def test_ipop_restarts_double_the_population_until_a_restart_gains_under_half_a_
     assert [r["popsize"] for r in rs] == [6 * 2 ** k for k in range(len(rs))]
     last = rs[-1]
     assert (last["best_before"] - s.best) / last["best_before"] < RESTART_GAIN
-    for r in rs[1:-1]:  # every earlier restart after the first did gain 0.5 % or more
-        assert (r["best_before"] - min(r["best"], r["best_before"])) / r["best_before"] >= \
-            RESTART_GAIN
+    assert last["best"] <= last["best_before"] * (1 + RESTART_GAIN)  # it found the best again
+    for r in rs[1:-1]:  # every earlier restart after the first gained 0.5 % or more, or
+        # stalled more than 0.5 % above the best before it (confirming nothing)
+        gained = (r["best_before"] - min(r["best"], r["best_before"])) / r["best_before"]
+        assert gained >= RESTART_GAIN or r["best"] > r["best_before"] * (1 + RESTART_GAIN)
     assert s.best == min(values.values()) == pytest.approx(0.01, rel=1e-3)
     assert s.trials == len(values) == last["last_trial"] + 1
     # consecutive restarts: each starts where the one before it ended
@@ -253,3 +255,16 @@ def test_the_default_budget_is_the_rule_and_a_cap_four_times_it_for_ipop():
     assert default_budget("pd", "groups", sampler="cmaes") == 320
     assert default_budget("flc", "groups") == (40 + 70 * 6) * 4
     assert FULL["cap_factor"] == TRIAL_CAP_FACTOR
+
+
+def test_a_restart_that_stalls_far_above_the_best_does_not_count_as_convergence():
+    # trial 0 (the defaults) is far better than anything the restarts can reach: each restart
+    # improves nothing (gain 0 < 0.5 %) but ends ~1e4 above the best, so none confirms it and
+    # the search runs to its cap (the rule before counted restart 1 as convergence)
+    s = IpopSearch(np.full(3, 0.9), seed=4, popsize=6, cap=400)
+    values = {0: 1e-4}
+    _drive(s, lambda x: 1.0 + _sphere(x), values)
+    summ = s.summary()
+    assert summ["stop"] == "cap" and not summ["converged"]
+    assert len(summ["restarts"]) >= 2
+    assert all(r["best"] > 1.0 for r in summ["restarts"][1:])
