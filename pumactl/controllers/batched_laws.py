@@ -47,7 +47,7 @@ from pumactl.controllers.nominal_batch import NominalBatch
 from pumactl.controllers.passivity import PassivityCTCLaw
 from pumactl.controllers.pdg import PDGravityLaw
 from pumactl.controllers.smc import SlidingModeLaw
-from pumactl.controllers.switching import SwitchingCTCLaw
+from pumactl.controllers.switching import SwitchingCTCLaw, pd_ctc_acceleration
 from pumactl.controllers.taskspace import (
     SINGULAR_DAMPING,
     SINGULAR_SIGMA,
@@ -365,16 +365,9 @@ class _SwitchingCTC:
 
     def torque(self, t: float, q: NDArray, qd: NDArray, ref: Reference, nominal: NominalBatch,
                out: NDArray) -> None:
-        e, de, s, acc, sw = self._e, self._de, self.s, self._acc, self.switching
-        np.subtract(ref.q, q, out=e)
-        np.subtract(ref.qd, qd, out=de)
-        np.multiply(self.kp, e, out=acc)
-        np.multiply(self.kv, de, out=sw)
-        acc += sw
-        acc += ref.qdd
+        s, acc, sw = self.s, self._acc, self.switching
+        pd_ctc_acceleration(q, qd, ref, self.kp, self.kv, self.lam, self._e, self._de, acc, s)
         nominal.inverse(acc, out=out)
-        np.multiply(self.lam, e, out=s)
-        s += de
         np.divide(s, self.phi, out=sw)
         np.clip(sw, -1.0, 1.0, out=sw)
         sw *= self.k
@@ -397,16 +390,10 @@ class _PassivityCTC:
 
     def torque(self, t: float, q: NDArray, qd: NDArray, ref: Reference, nominal: NominalBatch,
                out: NDArray) -> None:
-        e, de, acc, s = self._e, self._de, self._acc, self.s
-        np.subtract(ref.q, q, out=e)
-        np.subtract(ref.qd, qd, out=de)
-        np.multiply(self.kp, e, out=acc)
-        np.multiply(self.kv, de, out=s)
-        acc += s
-        acc += ref.qdd
-        nominal.inverse(acc, out=out)
-        np.multiply(self.lam, e, out=s)
-        s += de
+        s = self.s
+        pd_ctc_acceleration(q, qd, ref, self.kp, self.kv, self.lam, self._e, self._de,
+                            self._acc, s)
+        nominal.inverse(self._acc, out=out)
         if self.any_mu:                  # a run with μ = 0 adds 0·C·s = 0, as per run adds none
             out += np.where(self.mu != 0.0, self.mu * nominal.coriolis(s), 0.0)
 

@@ -81,6 +81,7 @@ from numpy.typing import ArrayLike, NDArray
 from pumactl._validate import finite_float, vector
 from pumactl.controllers.adaptive import parse_links
 from pumactl.controllers.linear import DEFAULT_KP, DEFAULT_KV
+from pumactl.controllers.switching import pd_ctc_acceleration
 from pumactl.controllers.torque import NominalModel, Reference, TorqueLaw
 from pumactl.regressor import N_LINK_PARAMS, regressor_for
 
@@ -176,16 +177,9 @@ class PassivityCTCLaw(TorqueLaw):
     def _ctc(self, q: NDArray[np.float64], qd: NDArray[np.float64], ref: Reference,
              model: NominalModel, out: NDArray[np.float64]) -> None:
         """PD-CTC into ``out`` and ``s`` into :attr:`s` (``e``, ``ė`` left in the buffers)."""
-        e, de, acc, s = self._e, self._de, self._acc, self.s
-        np.subtract(ref.q, q, out=e)
-        np.subtract(ref.qd, qd, out=de)
-        np.multiply(self.kp, e, out=acc)
-        np.multiply(self.kv, de, out=s)           # (s reused as Kv·ė)
-        acc += s
-        acc += ref.qdd                            # q̈_d + Kp·e + Kv·ė
-        out[:] = model.inverse(q, qd, acc)        # M̂·acc + N̂: PD-CTC
-        np.multiply(self.lam, e, out=s)
-        s += de                                   # s = ė + Λe
+        pd_ctc_acceleration(q, qd, ref, self.kp, self.kv, self.lam, self._e, self._de,
+                            self._acc, self.s)
+        out[:] = model.inverse(q, qd, self._acc)  # M̂·acc + N̂: PD-CTC
 
     def torque(self, t: float, q: NDArray[np.float64], qd: NDArray[np.float64],
                ref: Reference, model: NominalModel,

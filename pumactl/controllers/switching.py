@@ -43,7 +43,8 @@ from pumactl._validate import vector
 from pumactl.controllers.linear import DEFAULT_KP, DEFAULT_KV
 from pumactl.controllers.torque import NominalModel, Reference, TorqueLaw
 
-__all__ = ["DEFAULT_SW_K_NM", "DEFAULT_SW_LAMBDA", "DEFAULT_SW_PHI", "SwitchingCTCLaw"]
+__all__ = ["DEFAULT_SW_K_NM", "DEFAULT_SW_LAMBDA", "DEFAULT_SW_PHI", "SwitchingCTCLaw",
+           "pd_ctc_acceleration"]
 
 DEFAULT_SW_LAMBDA: float = 10.0
 """Default sliding-surface slope Λ [1/s]."""
@@ -51,6 +52,26 @@ DEFAULT_SW_K_NM: float = 5.0
 """Default switching torque K [N·m] per joint."""
 DEFAULT_SW_PHI: float = 0.05
 """Default boundary-layer width φ [rad/s]."""
+
+
+def pd_ctc_acceleration(q: NDArray[np.float64], qd: NDArray[np.float64], ref: Reference,
+                        kp: NDArray[np.float64], kv: NDArray[np.float64],
+                        lam: NDArray[np.float64], e: NDArray[np.float64],
+                        de: NDArray[np.float64], acc: NDArray[np.float64],
+                        s: NDArray[np.float64]) -> None:
+    """What the laws that contain PD-CTC share, into the given buffers: ``e = q_d − q``,
+    ``ė = q̇_d − q̇``, PD-CTC's acceleration ``acc = q̈_d + Kp·e + Kv·ė`` (its torque is then
+    ``M̂·acc + N̂``) and the sliding variable ``s = ė + Λe``. Elementwise, so one run's (6,)
+    arrays and a batch's (n, 6) give the same numbers run by run (smc_ctc and pbc_ctc, per run
+    and batched)."""
+    np.subtract(ref.q, q, out=e)
+    np.subtract(ref.qd, qd, out=de)
+    np.multiply(kp, e, out=acc)
+    np.multiply(kv, de, out=s)                    # (s reused as Kv·ė)
+    acc += s
+    acc += ref.qdd                                # q̈_d + Kp·e + Kv·ė
+    np.multiply(lam, e, out=s)
+    s += de                                       # s = ė + Λe
 
 
 class SwitchingCTCLaw(TorqueLaw):
@@ -94,16 +115,9 @@ class SwitchingCTCLaw(TorqueLaw):
     def torque(self, t: float, q: NDArray[np.float64], qd: NDArray[np.float64],
                ref: Reference, model: NominalModel,
                out: NDArray[np.float64]) -> NDArray[np.float64]:
-        e, de, s, acc, sw = self._e, self._de, self.s, self._acc, self.switching
-        np.subtract(ref.q, q, out=e)
-        np.subtract(ref.qd, qd, out=de)
-        np.multiply(self.kp, e, out=acc)
-        np.multiply(self.kv, de, out=sw)              # (sw reused as Kv·ė)
-        acc += sw
-        acc += ref.qdd                                # q̈_d + Kp·e + Kv·ė
+        s, acc, sw = self.s, self._acc, self.switching
+        pd_ctc_acceleration(q, qd, ref, self.kp, self.kv, self.lam, self._e, self._de, acc, s)
         out[:] = model.inverse(q, qd, acc)            # M̂·acc + N̂: PD-CTC
-        np.multiply(self.lam, e, out=s)
-        s += de                                       # s = ė + Λe
         np.divide(s, self.phi, out=sw)
         np.clip(sw, -1.0, 1.0, out=sw)
         sw *= self.k                                  # K·sat(s/φ) [N·m]
