@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import json
 import os
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -27,6 +29,24 @@ def run_cli(capsys, *argv: str) -> tuple[int, str, str]:
     code = main(list(argv))
     out, err = capsys.readouterr()
     return code, out, err
+
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def fresh_cli(*args: str, cwd: Path = ROOT, timeout: float = 300) -> subprocess.CompletedProcess:
+    """``pumactl ARGS`` in a fresh process (``python -m pumactl``, the checkout first on the
+    path): nothing an earlier test loaded can help it pass."""
+    return subprocess.run([sys.executable, "-m", "pumactl", *args], capture_output=True,
+                          text=True, cwd=cwd, timeout=timeout,
+                          env={**os.environ, "PYTHONPATH": str(ROOT)})
+
+
+def fresh_report(*args: str, timeout: float = 300) -> dict:
+    """``pumactl simulate ARGS --json`` in a fresh process: its one JSON document."""
+    p = fresh_cli("simulate", *args, "--json", timeout=timeout)
+    assert p.returncode == 0, p.stderr
+    return json.loads(p.stdout)
 
 
 def load_json(name: str) -> dict:

@@ -4,15 +4,14 @@
 
 from __future__ import annotations
 
+import functools
 import json
 import math
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import fresh_cli
 
 from pumactl import kinematics as kin
 from pumactl.model import pose
@@ -21,13 +20,7 @@ ROOT = Path(__file__).resolve().parents[1]
 DATA = Path(__file__).parent / "data"
 IK_REF = json.loads((DATA / "ik_branches_reference.json").read_text())["cases"]
 FK_REF = json.loads((DATA / "kinematics_reference.json").read_text())
-
-
-def cli(*args: str) -> subprocess.CompletedProcess:
-    """``pumactl ARGS`` in a fresh process."""
-    return subprocess.run([sys.executable, "-m", "pumactl", *args], capture_output=True,
-                          text=True, cwd=ROOT, timeout=120,
-                          env={**os.environ, "PYTHONPATH": str(ROOT)})
+cli = functools.partial(fresh_cli, timeout=120)
 
 
 def _deg(q) -> str:

@@ -6,12 +6,11 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
+from conftest import fresh_cli as cli
+from conftest import fresh_report as report
 
 from pumactl.controllers.registry import BUILTIN, file_stem
 
@@ -19,19 +18,6 @@ ROOT = Path(__file__).resolve().parents[1]
 DATA = Path(__file__).parent / "data"
 SHORT = ("--duration", "0.4", "--hold", "0.1")
 PLUGIN = "examples.my_ctc:MyCTC"
-
-
-def cli(*args: str, cwd: Path = ROOT) -> subprocess.CompletedProcess:
-    """``pumactl ARGS`` in a fresh process."""
-    return subprocess.run([sys.executable, "-m", "pumactl", *args], capture_output=True,
-                          text=True, cwd=cwd, timeout=300,
-                          env={**os.environ, "PYTHONPATH": str(ROOT)})
-
-
-def report(*args: str) -> dict:
-    p = cli("simulate", *args, "--json")
-    assert p.returncode == 0, p.stderr
-    return json.loads(p.stdout)
 
 
 # ------------------------------------------------------------------------------ --set

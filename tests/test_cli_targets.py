@@ -3,15 +3,15 @@
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import os
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import fresh_cli, fresh_report
 
 from pumactl import kinematics as kin
 from pumactl import references
@@ -21,19 +21,8 @@ from pumactl.references import from_dict
 
 ROOT = Path(__file__).resolve().parents[1]
 SHORT = ("--duration", "1.5", "--hold", "0.1")
-
-
-def cli(*args: str) -> subprocess.CompletedProcess:
-    """``pumactl ARGS`` in a fresh process."""
-    return subprocess.run([sys.executable, "-m", "pumactl", *args], capture_output=True,
-                          text=True, cwd=ROOT, timeout=240,
-                          env={**os.environ, "PYTHONPATH": str(ROOT)})
-
-
-def report(*args: str) -> dict:
-    p = cli("simulate", *args, "--json")
-    assert p.returncode == 0, p.stderr
-    return json.loads(p.stdout)
+cli = functools.partial(fresh_cli, timeout=240)
+report = functools.partial(fresh_report, timeout=240)
 
 
 def _wrapped(a, b) -> float:
