@@ -64,6 +64,7 @@ from pumactl.config import DEFAULT_DURATION_S, DEFAULT_HOLD_S
 from pumactl.constraints import Constraints, check_runs, loop_damping, run_chatter_shares
 from pumactl.controllers.registry import (
     BUILTIN,
+    file_stem,
     get_controller,
     label,
     nesting_map,
@@ -582,8 +583,10 @@ def _law_job(job: Mapping[str, Any]) -> dict[str, Any]:
 
 def tune_folder(controller: str, gains: str, tune_index: int = 0) -> str:
     """The folder of one tune in a study: ``tune_<c>_<g>`` for the first tune seed (as a
-    study of one tune has it), ``tune_<c>_<g>_s<k>`` for tune ``k``."""
-    return f"tune_{controller}_{gains}" + (f"_s{tune_index}" if tune_index else "")
+    study of one tune has it), ``tune_<c>_<g>_s<k>`` for tune ``k``; ``<c>`` is the law's
+    :func:`~pumactl.controllers.registry.file_stem` (a plugin's colon as ``-``)."""
+    return (f"tune_{file_stem(controller)}_{gains}"
+            + (f"_s{tune_index}" if tune_index else ""))
 
 
 def _merge_tables(out: Path, name: str, parts: Sequence[str]) -> None:
@@ -817,7 +820,7 @@ def _report(out: Path, tuned: Mapping[Any, Any], params: Mapping[Any, Any],
                          "flc_beats_all_in": flc_classes,
                          "files": {"pareto": f"pareto_{g}.png",
                                    "test_rms_error": f"test_rms_error_{g}.png",
-                                   **{f"tune_{c}": f"tune_{c}_{g}/best_params.json"
+                                   **{f"tune_{c}": f"{tune_folder(c, g)}/best_params.json"
                                       for c in controllers}}}
     data = {
         "structures": structures,
@@ -1289,8 +1292,8 @@ def index_markdown(data: Mapping[str, Any]) -> str:
                            for k, v in c["params"].items())
             near = f"; near a bound: {', '.join(c['near_bound'])}" if c["near_bound"] else ""
             lines.append(f"- {c['label']}: {ps}{near} ([best_params.json]"
-                         f"(tune_{n}_{g}/best_params.json), [convergence]"
-                         f"(tune_{n}_{g}/convergence.png))")
+                         f"({tune_folder(n, g)}/best_params.json), [convergence]"
+                         f"({tune_folder(n, g)}/convergence.png))")
         lines += ["", f"## {g} gains: pairwise (A beats B: share of test scenarios where A's "
                   f"RMS error is smaller by more than {100 * s['tie_margin']:g} %; within it a "
                   "tie, one half)", "",

@@ -270,3 +270,16 @@ def test_the_test_set_is_still_drawn_independently():
     from pumactl.draws import _TEST_STREAM, TEST_SEEDS, draw_scenarios
 
     assert held_out_set(40, 3) == draw_scenarios(40, 3, _TEST_STREAM, TEST_SEEDS)
+
+
+def test_a_plugins_tune_folder_has_no_colon():
+    """A plugin's ``package.module:ClassName`` names its study folders without the colon that
+    Windows refuses, as its heat maps and videos do; distinct laws keep distinct folders."""
+    from pumactl.study import tune_folder
+
+    assert tune_folder("examples.my_pdg:MyPDG", "groups") == "tune_examples.my_pdg-MyPDG_groups"
+    assert tune_folder("examples.my_pdg:MyPDG", "groups", 2) == \
+        "tune_examples.my_pdg-MyPDG_groups_s2"
+    assert tune_folder("pd", "scalar", 1) == "tune_pd_scalar_s1"
+    with pytest.raises(ValueError, match="unknown controller"):
+        tune_folder("no_such_law", "groups")

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import re
 from pathlib import Path
 
 from pumactl.cli import options, output, settings
@@ -121,11 +120,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run ``pumactl tune`` with the parsed ``args``; its exit status."""
+    from pumactl.controllers.registry import file_stem
     from pumactl.tune import parse_train, tune
 
     args.controller = settings.controller(args, args.controller)
     if args.out is None:  # as bench and study have theirs
-        args.out = Path("out") / re.sub(r"[^\w.+-]", "_", f"tune_{args.controller}")
+        args.out = Path("out") / f"tune_{file_stem(args.controller)}"
     settings.check_timing(args)
     if args.trials is not None and args.trials < 1:
         raise usage(args, f"--trials must be >= 1, got {args.trials}")
