@@ -50,7 +50,7 @@ from pumactl.model import PAYLOAD_BODY, Payload, load_model
 from pumactl.scenarios import ConstantDisturbance, get_scenario
 from pumactl.sim.result import SimResult
 from pumactl.sim.setup import configure_plant, prepare
-from pumactl.sim.step import ControlStep, law_kernel
+from pumactl.sim.step import ControlStep, applied_buffer, law_kernel
 
 __all__ = ["KEYS", "LiveLoop", "ViewerError", "replay", "run_live"]
 
@@ -207,7 +207,8 @@ class LiveLoop:
                                  control_period_s=cfg.ctrl_dt_s)
         self.law.reset(self.view)
         kernel = law_kernel(self.law, self.view, setup.ref, setup.qdd_ref, setup.time_s)
-        self.control = ControlStep(kernel, self.hw, cfg.ctrl_dt_s)
+        self.control = ControlStep(kernel, self.hw, cfg.ctrl_dt_s,
+                                   last_applied=applied_buffer(self.view, self.law))
         self.tau = np.zeros(6)
         self._state = np.zeros((2, 6))
         n_rows = self.n_steps + 1

@@ -69,6 +69,10 @@ LAWS = {
     "cpd": lambda i: CartesianPDLaw(kp=[3000.0 + 100 * i, 1200.0, 1700.0, 61.0, 18.0, 21.0]),
     "pbc": lambda i: PassivityBasedLaw(lam=8.0 + 0.5 * i),
     "dob": lambda i: DisturbanceObserverLaw(k_o=10.0 + 5 * (i % 4), kp=100.0 + 5 * i),
+    "dob_commanded": lambda i: DisturbanceObserverLaw(k_o=10.0 + 5 * (i % 4), kp=100.0 + 5 * i,
+                                                      observer_input="commanded"),
+    "dob_mixed": lambda i: DisturbanceObserverLaw(  # two batched groups (the batch key)
+        k_o=30.0, observer_input=("applied", "commanded")[i % 2]),
     "smc_ctc": lambda i: SwitchingCTCLaw(k=5.0 + 3 * i, phi=1.0 + 0.2 * i, lam=8.0 + i),
     "pbc_ctc": lambda i: PassivityCTCLaw(mu=(0.0, 0.5, 1.0)[i % 3], lam=9.0 + 0.5 * i),
     "adaptive": lambda i: SlotineLiLaw(gamma_m=20.0 + 10 * (i % 3),

@@ -23,7 +23,7 @@ law            what the batched form takes from the batch
 ``cpd``        as ``osc``, and gravity
 ``pbc``        ``M``, bias, ``C(q, q̇)·s`` (polarisation: one forward of ``2·n``
                simulations)
-``dob``        ``M``, bias, gravity and ``C(q, q̇)ᵀ·q̇`` (closed form)
+``dob``        ``M``, bias, gravity and ``C(q, q̇)ᵀ·q̇`` (closed form); ``applied``
 ``adaptive``   the Slotine–Li regressor per run (Pinocchio, compiled), the rest stacked
 ``smc_ctc``    ``M``, bias (``inverse``)
 ``pbc_ctc``    ``M``, bias, ``C(q, q̇)·s`` (polarisation)
@@ -237,7 +237,9 @@ class _CartesianPD(_TaskSpace):
 
 
 class _DisturbanceObserver:
-    """``dob``: computed torque minus the momentum observer's ``d̂``."""
+    """``dob``: computed torque minus the momentum observer's ``d̂``, fed the batch's
+    ``applied`` torque (``observer_input = "applied"``, one per batch: the batch key) or the
+    command, as the per-run law."""
 
     def __init__(self, laws: Sequence[DisturbanceObserverLaw], nominal: NominalBatch) -> None:
         self.kp, self.kv, self.k_o = (_stack(laws, x) for x in ("kp", "kv", "k_o"))
@@ -246,7 +248,9 @@ class _DisturbanceObserver:
         self._integral = np.zeros((n, 6))
         self._p0: NDArray[np.float64] | None = None
         self._acc, self._tmp = np.zeros((n, 6)), np.zeros((n, 6))
+        self._beta = np.zeros((n, 6))
         self._dt = nominal.control_period_s
+        self._applied = laws[0].observer_input == "applied"
 
     def torque(self, t: float, q: NDArray, qd: NDArray, ref: Reference, nominal: NominalBatch,
                out: NDArray) -> None:
@@ -255,6 +259,12 @@ class _DisturbanceObserver:
         beta = nominal.coriolis_t_qd() - nominal.gravity()       # Cᵀq̇ − g
         if self._p0 is None:
             self._p0 = p
+        elif self._applied:                                      # the last period, received
+            tmp[:] = nominal.applied
+            tmp += self._beta
+            tmp += self.d_hat
+            tmp *= self._dt
+            self._integral += tmp
         np.subtract(p, self._p0, out=tmp)
         tmp -= self._integral
         np.multiply(self.k_o, tmp, out=self.d_hat)
@@ -266,6 +276,9 @@ class _DisturbanceObserver:
         acc += ref.qdd
         nominal.inverse(acc, out=out)
         out -= self.d_hat
+        if self._applied:
+            self._beta[:] = beta
+            return
         tmp[:] = out
         tmp += beta
         tmp += self.d_hat
@@ -409,13 +422,17 @@ def _links(law: SlotineLiLaw) -> Hashable:
     return tuple(law.links)
 
 
+def _observer_input(law: DisturbanceObserverLaw) -> Hashable:
+    return law.observer_input
+
+
 BUILTIN_FORMS: dict[type, tuple[Callable[[Any], Hashable], Callable[..., Any]]] = {
     PDGravityLaw: (_same, _PDGravity),
     SlidingModeLaw: (_same, _SlidingMode),
     OperationalSpaceLaw: (_same, _OperationalSpace),
     CartesianPDLaw: (_same, _CartesianPD),
     PassivityBasedLaw: (_same, _PassivityBased),
-    DisturbanceObserverLaw: (_same, _DisturbanceObserver),
+    DisturbanceObserverLaw: (_observer_input, _DisturbanceObserver),
     SlotineLiLaw: (_links, _SlotineLi),
     SwitchingCTCLaw: (_same, _SwitchingCTC),
     PassivityCTCLaw: (_same, _PassivityCTC),

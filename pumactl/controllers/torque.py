@@ -16,7 +16,11 @@ Conventions:
 * a disturbance ``tau_d`` is *added* to the plant's generalised forces: the plant is
   ``M(q)·q̈ + c(q, q̇) + g(q) = tau + tau_d``;
 * the law runs every control period (``model.control_period_s``) and its torque is held in
-  between (zero-order hold), then delayed and saturated by the hardware's torque path.
+  between (zero-order hold), then delayed and saturated by the hardware's torque path;
+* what the plant received over the last period (after that path: the motor-current
+  measurement of a real arm) is ``model.applied`` [N·m] (6,) during the call, ``None`` when
+  no loop reports it; reading it is optional (the disturbance observer does:
+  :mod:`pumactl.controllers.dob`).
 
 **Batched form** (optional; the lockstep loop's fast path). A law class may also implement
 the classmethod :meth:`TorqueLaw.batched`: given the laws of ``n`` runs (one class, equal
@@ -29,7 +33,8 @@ measured state, as arrays over runs), it returns an object whose
 the batch, ``out`` (n, 6) receives ``tau`` [N·m]. Its state (an integral, an estimate) is
 held in arrays inside that object, starting as :meth:`TorqueLaw.reset` leaves a law; what the
 per-run step does not pass but a law may need is on the batch (``nominal.applied``: the
-torque applied over the last period; ``nominal.view(i)``: run ``i``'s
+torque applied over the last period, as :attr:`NominalModel.applied` per run;
+``nominal.view(i)``: run ``i``'s
 :class:`NominalModel`). If the law reports :meth:`TorqueLaw.signals`, the object must also
 have ``signals(i)``: run ``i``'s signals, the same keys and shapes. The batched form must
 give the per-run numbers (the built-in laws: ≤ 1e-10 rad on every sample, tested). A law
@@ -99,6 +104,15 @@ class NominalModel:
         self.data = mujoco.MjData(model) if data is None else data
         self.control_period_s = float(control_period_s)
         """The run's control period [s]: the time between two calls of the law."""
+        self.applied: NDArray[np.float64] | None = None
+        """The torque the plant received over the last control period [N·m] (6,),
+        read-only: the command after the hardware's torque path (delayed, saturated) — what
+        a real arm's motor-current measurement gives; zero before the first step. Set by
+        the loop that runs the law (serial, lockstep, viewer) and current during each
+        ``torque`` call; ``None`` where no loop reports it (a law called on its own, e.g.
+        the damping linearisation on the ideal nominal loop, where the plant receives the
+        command itself). A law may read it; none has to (the ``torque`` signature is
+        unchanged)."""
         site = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, FLANGE_SITE)
         self._site = int(site)
         self._jac = np.zeros((6, 6))

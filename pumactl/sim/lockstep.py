@@ -818,10 +818,14 @@ class _Lockstep:
         every = cfg.control_every
         torque_kernels: list[tuple[int, Callable]] = []
         self.signal_logs: dict[int, SignalLog] = {}
+        applied_prev = np.zeros((n, 6))  # the torque applied over the last control period
+        applied_ro = applied_prev.view()
+        applied_ro.flags.writeable = False
         for p, law in self.torque_laws:
             nominal = self.runs[p].nominal
             view = NominalModel(nominal, mujoco.MjData(nominal),
                                 control_period_s=cfg.ctrl_dt_s)
+            view.applied = applied_ro[p]  # as the serial loop's (a row of the batch's)
             law.reset(view)
             log = None
             if p in self.keep and logs_signals(law):
@@ -829,9 +833,6 @@ class _Lockstep:
             torque_kernels.append((p, law_kernel(law, view, ref_rows, qdd_rows, time_s, log)))
         has_ctc = len(torque_kernels) < n
         # batched torque laws: one NominalBatch and one batched form per group
-        applied_prev = np.zeros((n, 6))  # the torque applied over the last control period
-        applied_ro = applied_prev.view()
-        applied_ro.flags.writeable = False
         ref_ro = ref_rows.view()
         ref_ro.flags.writeable = False
         qdd_ro = qdd_rows.view()
@@ -862,6 +863,7 @@ class _Lockstep:
             check = None if own_module else _batched_output_check(laws[0], sl)
             batched_torque.append((sl, nb, form.torque, check))
         need_mb = has_ctc
+        keep_applied = bool(batched_torque or torque_kernels)
         # kept runs' logs
         k_state = np.empty((n_rows, 2, len(keep), 6)) if keep.size else None
         k_meas = np.empty((n_rows, 2, len(keep), 6)) if keep.size and not ideal else None
@@ -885,7 +887,7 @@ class _Lockstep:
         def law_step(k: int, src: NDArray[np.float64], out: NDArray[np.float64]) -> None:
             """The batch's step kernel: every run's command for sample ``k`` from the
             measured ``src`` (2, n, 6) into ``out`` (n, 6)."""
-            if batched_torque:
+            if keep_applied:
                 np.copyto(applied_prev, tau)
             if need_mb:
                 sub(ref[k], src, err)

@@ -43,7 +43,7 @@ from pumactl.sim.guards import (
 )
 from pumactl.sim.result import SimResult
 from pumactl.sim.setup import Setup, prepare
-from pumactl.sim.step import ControlStep, SignalLog, law_kernel
+from pumactl.sim.step import ControlStep, SignalLog, applied_buffer, law_kernel
 
 
 def simulate(
@@ -148,7 +148,8 @@ def _simulate(setup: Setup, data: mujoco.MjData, model: NominalModel, law: Torqu
         mujoco.mj_forward(setup.plant, data)
         kernel = law_kernel(law, model, setup.ref, setup.qdd_ref, time_s, signals,
                             rows=(setup.ref_rows, setup.qdd_rows))
-        control = ControlStep(kernel, hw, cfg.ctrl_dt_s)
+        control = ControlStep(kernel, hw, cfg.ctrl_dt_s,
+                              last_applied=applied_buffer(model, law))
         extra_logs: dict[str, Any] = {}
         meas = log_cmd = None
         if not control.ideal:

@@ -39,7 +39,7 @@ from pumactl.controllers.torque import (
 )
 from pumactl.hardware import HardwareProfile, Sensor, TorquePath
 
-__all__ = ["ControlStep", "SignalLog", "law_kernel"]
+__all__ = ["ControlStep", "SignalLog", "applied_buffer", "calls_torque", "law_kernel"]
 
 
 class ControlStep:
@@ -53,6 +53,10 @@ class ControlStep:
         ctrl_dt_s: the control period [s] (the sensor's velocity estimate needs it).
         n: runs in lockstep, or ``None`` for one run.
         seeds: per-run sensor-noise seeds (lockstep only; default the profile's).
+        last_applied: a buffer ((6,) or (n, 6)) that receives, at each control step before
+            the law runs, the torque applied over the last control period [N·m] (what
+            ``applied`` holds on entry: zero before the first step), for the law's
+            :attr:`~pumactl.controllers.torque.NominalModel.applied`; ``None``: not kept.
 
     Attributes:
         run: ``run(k, state, applied)``: one control step from the true ``state`` ((2, 6)
@@ -64,12 +68,23 @@ class ControlStep:
     """
 
     def __init__(self, kernel: StepKernel, hardware: HardwareProfile, ctrl_dt_s: float, *,
-                 n: int | None = None, seeds: Sequence[int] | None = None) -> None:
+                 n: int | None = None, seeds: Sequence[int] | None = None,
+                 last_applied: NDArray[np.float64] | None = None) -> None:
         self.ideal = hardware.is_ideal
         self.meas: NDArray[np.float64] | None = None
         self.cmd: NDArray[np.float64] | None = None
+        if self.ideal and last_applied is not None:
+            last, inner = last_applied, kernel
+
+            def ideal_run(k: int, state: NDArray[np.float64],
+                          applied: NDArray[np.float64]) -> None:
+                last[...] = applied  # the law writes into ``applied`` itself: keep it first
+                inner(k, state, applied)
+
+            self.run: StepKernel = ideal_run
+            return
         if self.ideal:
-            self.run: StepKernel = kernel
+            self.run = kernel
             return
         shape = (6,) if n is None else (n, 6)
         if n is None:
@@ -81,10 +96,20 @@ class ControlStep:
         cmd = self.cmd = np.zeros(shape)
         measure, apply = sensor.measure, path.apply
 
-        def run(k: int, state: NDArray[np.float64], applied: NDArray[np.float64]) -> None:
-            measure(state[0], state[1], meas)
-            kernel(k, meas, cmd)
-            apply(cmd, applied)
+        if last_applied is None:
+
+            def run(k: int, state: NDArray[np.float64], applied: NDArray[np.float64]) -> None:
+                measure(state[0], state[1], meas)
+                kernel(k, meas, cmd)
+                apply(cmd, applied)
+        else:
+            last = last_applied
+
+            def run(k: int, state: NDArray[np.float64], applied: NDArray[np.float64]) -> None:
+                last[...] = applied
+                measure(state[0], state[1], meas)
+                kernel(k, meas, cmd)
+                apply(cmd, applied)
 
         self.run = run
 
@@ -154,6 +179,25 @@ def _signal_value(law: Any, name: Any, value: Any) -> NDArray[np.float64]:
     return arr.reshape(-1)
 
 
+def calls_torque(law: Any) -> bool:
+    """Whether :func:`law_kernel` runs ``law`` through its ``torque`` method (every torque
+    law but plain computed torque, whose prebound kernel reads no ``model.applied``)."""
+    return not (isinstance(law, ComputedTorque) and type(law).torque is ComputedTorque.torque)
+
+
+def applied_buffer(model: NominalModel, law: Any) -> NDArray[np.float64] | None:
+    """A (6,) buffer for :class:`ControlStep`'s ``last_applied``, shown read-only to ``law``
+    as ``model.applied``; ``None`` (and ``model.applied`` left alone) for a law that cannot
+    read it (:func:`calls_torque`)."""
+    if not calls_torque(law):
+        return None
+    buf = np.zeros(6)
+    view = buf.view()
+    view.flags.writeable = False
+    model.applied = view
+    return buf
+
+
 def law_kernel(law: TorqueLaw, model: NominalModel, ref: NDArray[np.float64],
                qdd_d: NDArray[np.float64], time_s: NDArray[np.float64],
                signals: SignalLog | None = None,
@@ -179,7 +223,7 @@ def law_kernel(law: TorqueLaw, model: NominalModel, ref: NDArray[np.float64],
             (:func:`~pumactl.sim.setup.reference_rows`), cheaper to index; computed torque
             takes them when given.
     """
-    if isinstance(law, ComputedTorque) and type(law).torque is ComputedTorque.torque:
+    if not calls_torque(law):
         if rows is not None:
             return law.step_kernel(model, *rows)
         return law.step_kernel(model, ref, qdd_d)
