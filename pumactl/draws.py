@@ -32,6 +32,8 @@ from typing import Any
 
 import numpy as np
 
+from pumactl.config import DEFAULT_DT_S
+
 __all__ = ["DISTURBANCE_KINDS", "TEST_SEEDS", "TRAIN_SEEDS", "draw_scenarios", "held_out_set",
            "random_training_set", "scenario_spec", "stratified_kinds"]
 
@@ -122,12 +124,13 @@ def hardware_with_noise_seed(hardware: Any, noise_seed: int) -> str:
 
 
 def scenario_spec(controller: str, scenario: Mapping[str, Any], params: Mapping[str, Any],
-                  *, hardware: Any = "puma", duration_s: float, hold_s: float) -> Any:
+                  *, hardware: Any = "puma", duration_s: float, hold_s: float,
+                  dt_s: float = DEFAULT_DT_S) -> Any:
     """The :class:`~pumactl.sweep.RunSpec` of a drawn scenario on ``hardware`` with the
-    scenario's sensor-noise seed."""
+    scenario's sensor-noise seed (``dt_s``: its physics step, :attr:`RunSpec.dt_s`)."""
     from pumactl.sweep import RunSpec
 
     fields = {k: v for k, v in scenario.items() if k not in ("kind", "noise_seed", "name")}
     return RunSpec(controller, **fields, duration_s=duration_s, hold_s=hold_s,
                    hardware=hardware_with_noise_seed(hardware, int(scenario["noise_seed"])),
-                   params=dict(params))
+                   params=dict(params), dt_s=dt_s)

@@ -59,8 +59,8 @@ from typing import Any
 
 import numpy as np
 
-from pumactl import stats
-from pumactl.config import DEFAULT_DURATION_S, DEFAULT_HOLD_S
+from pumactl import stats, step_check
+from pumactl.config import DEFAULT_DT_S, DEFAULT_DURATION_S, DEFAULT_HOLD_S
 from pumactl.constraints import Constraints, check_runs, loop_damping, run_chatter_shares
 from pumactl.controllers.registry import (
     BUILTIN,
@@ -188,7 +188,9 @@ def study(out_dir: str | Path, *, quick: bool = False, trials: int | None = None
           hold_s: float = DEFAULT_HOLD_S, backend: str = "batch", workers: int | None = None,
           progress: Callable[[str], None] | None = None,
           overwrite: bool = False, tasks: Sequence[str] = (),
-          tie_margin: float = stats.TIE_MARGIN, tune_seeds: int | None = None
+          tie_margin: float = stats.TIE_MARGIN, tune_seeds: int | None = None,
+          dt_s: float = DEFAULT_DT_S, step_check_size: int | None = None,
+          step_check_factor: int = step_check.FACTOR
           ) -> dict[str, Any]:
     """Run (or resume) the study; write its files to ``out_dir``; return ``study.json``'s data.
 
@@ -220,6 +222,12 @@ def study(out_dir: str | Path, *, quick: bool = False, trials: int | None = None
             tune ``k`` from seed ``seed + k`` with its own training draw; tune 0 is the one
             the tables show, the others give the spread and the per-seed decisions
             (:func:`_seed_decisions`).
+        dt_s: the physics step of every run [s] (1 ms, or a whole fraction of it: the
+            controller still runs every 1 ms; :attr:`pumactl.sweep.RunSpec.dt_s`).
+        step_check_size, step_check_factor: the physics-step check
+            (:mod:`pumactl.step_check`): the first ``step_check_size`` test scenarios
+            (default 40, ``--quick`` 4; 0: no check) again at ``dt_s / step_check_factor``
+            (default 4).
 
     Raises:
         ValueError: bad arguments (naming them), or ``out_dir`` holds a study with another
@@ -252,6 +260,13 @@ def study(out_dir: str | Path, *, quick: bool = False, trials: int | None = None
     if isinstance(n_seeds, bool) or not isinstance(n_seeds, int) or n_seeds < 1:
         raise ValueError(f"tune_seeds must be an integer >= 1, got {n_seeds!r}")
     task_names = _task_names(tasks)
+    from pumactl.sweep.spec import physics_step  # (the sweep: imported where it is used)
+
+    dt_s = physics_step(dt_s)
+    check_size, check_factor = step_check.check_settings(
+        min(step_check.QUICK_SIZE if quick else step_check.SIZE, budget["test_size"])
+        if step_check_size is None else step_check_size, step_check_factor, dt_s,
+        budget["test_size"])
     say = progress or (lambda msg: None)
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
@@ -276,14 +291,16 @@ def study(out_dir: str | Path, *, quick: bool = False, trials: int | None = None
                                 "train": training.label, "gains": gains,
                                 "controllers": controllers, "constraints": constraints.to_dict(),
                                 "duration_s": duration_s, "hold_s": hold_s,
-                                "tie_margin": tie_margin, "tune_seeds": n_seeds})
+                                "tie_margin": tie_margin, "tune_seeds": n_seeds,
+                                # a 1 ms study's settings as before: its folder still resumes
+                                **({"dt_s": dt_s} if dt_s != DEFAULT_DT_S else {})})
 
         jobs = [{"controller": c, "gains": g, "trials": n_trials(c, g), "seed": seed + k,
                  "tune_index": k, "folder": tune_folder(c, g, k),
                  "variants": VARIANTS if k == 0 else ("tuned",),
                  "train": training, "constraints": constraints, "out": str(out),
                  "scenarios": scenarios, "duration_s": duration_s, "hold_s": hold_s,
-                 "backend": backend, "overwrite": overwrite,
+                 "dt_s": dt_s, "backend": backend, "overwrite": overwrite,
                  "verbose": progress is not None}
                 for k in range(n_seeds) for g in gains for c in controllers]
         n_proc = _job_processes(backend, workers, len(controllers))
@@ -326,6 +343,18 @@ def study(out_dir: str | Path, *, quick: bool = False, trials: int | None = None
                        gains, training, constraints, seed, budget, n_trials, duration_s, hold_s,
                        quick, tie_margin, seeds)
         clock.add("statistics and figures", time.perf_counter() - t0)
+        data["settings"]["dt_s"] = dt_s
+        if check_size:
+            t0 = time.perf_counter()
+            data["physics_step_check"] = step_check.physics_step_check(
+                out, params=params, test_rows=test_rows,
+                zeta={(c, g): data["structures"][g]["controllers"][c]["damping"]
+                      for c in controllers for g in gains},
+                scenarios=scenarios, controllers=controllers, gains=gains,
+                constraints=constraints, size=check_size, factor=check_factor, dt_s=dt_s,
+                duration_s=duration_s, hold_s=hold_s, alpha=ALPHA, seed=seed,
+                margin=tie_margin, backend=backend, workers=workers, broken=_broken, say=say)
+            clock.add("physics-step check", time.perf_counter() - t0)
         if task_names:
             _tasks_stage(data, params, task_names, hold_s, clock, say)
         data["wall_time_s"] = time.perf_counter() - t_start
@@ -537,9 +566,10 @@ def _law_job(job: Mapping[str, Any]) -> dict[str, Any]:
             _tune_progress(f"{c} ({g})", done, total, best)
 
     t0 = time.perf_counter()
+    dt_s = job.get("dt_s", DEFAULT_DT_S)
     result = tune(c, trials=job["trials"], seed=job["seed"], gains=g, train=job["train"],
                   constraints=job["constraints"], out_dir=folder,
-                  duration_s=job["duration_s"], hold_s=job["hold_s"],
+                  duration_s=job["duration_s"], hold_s=job["hold_s"], dt_s=dt_s,
                   backend=job["backend"], workers=job["workers"],
                   overwrite=job["overwrite"], progress=tick,
                   start_from=job.get("start_from", ()))
@@ -551,7 +581,7 @@ def _law_job(job: Mapping[str, Any]) -> dict[str, Any]:
     t0 = time.perf_counter()
     scenarios = job["scenarios"]
     specs = {(v, i): drawn_spec(c, sc, p, hardware="puma", duration_s=job["duration_s"],
-                                hold_s=job["hold_s"])
+                                hold_s=job["hold_s"], dt_s=dt_s)
              for v, p in params.items() for i, sc in enumerate(scenarios)}
     test_csv = folder / "test_runs.csv"
     rows = run_sweep(list(dict.fromkeys(specs.values())), test_csv, backend=job["backend"],
@@ -563,7 +593,8 @@ def _law_job(job: Mapping[str, Any]) -> dict[str, Any]:
 
     t0 = time.perf_counter()
     paper_specs = {(v, s): scenario_spec(s, c, hardware="puma", params=p,
-                                         duration_s=job["duration_s"], hold_s=job["hold_s"])
+                                         duration_s=job["duration_s"], hold_s=job["hold_s"],
+                                         dt_s=dt_s)
                    for v, p in params.items() if v != "tight" and k == 0
                    for s in TRAINING_SCENARIOS}
     paper_csv = folder / "paper_runs.csv"
@@ -1243,6 +1274,11 @@ def index_markdown(data: Mapping[str, Any]) -> str:
               f"{s['hardware']} hardware, {s['test_size']} held-out test scenarios; "
               f"{s['duration_s']:g} s move + {s['hold_s']:g} s hold. Errors in degrees "
               "(study.json holds radians).", "", "## Verdict", "", data["verdict"], ""]
+    check = data.get("physics_step_check")
+    if check and check["flagged"]:
+        lines += ["**The physics-step check is flagged** (a median moved by more than "
+                  f"{100 * check['threshold']:g} % or a decision changed at a "
+                  f"{check['factor']}× finer step: see *Physics step checked* below).", ""]
     nest = data.get("nesting") or {}
     if nest.get("pairs"):
         lines += ["## Nesting: no law tunes worse than a law it contains", "",
@@ -1342,6 +1378,8 @@ def index_markdown(data: Mapping[str, Any]) -> str:
                   "step: [leaderboard.html](leaderboard.html).", "",
                   f"![Pareto, {g} gains]({st['files']['pareto']})", "",
                   f"![Test RMS, {g} gains]({st['files']['test_rms_error']})", ""]
+    if data.get("physics_step_check"):
+        lines += step_check.step_check_markdown(data["physics_step_check"])
     if data.get("tasks"):
         from pumactl.tasks import tasks_markdown
 

@@ -96,7 +96,7 @@ from typing import Any
 import numpy as np
 
 from pumactl import draws
-from pumactl.config import DEFAULT_DURATION_S, DEFAULT_HOLD_S
+from pumactl.config import DEFAULT_DT_S, DEFAULT_DURATION_S, DEFAULT_HOLD_S
 from pumactl.constraints import Constraints, check_runs, loop_damping
 from pumactl.controllers import coordinates
 from pumactl.controllers.registry import ControllerEntry, PerJointParamsError, get_controller
@@ -289,8 +289,10 @@ def parse_train(value: Any) -> Training:
 
 def scenario_spec(name: str, controller: str, *, hardware: str = "puma",
                   params: Mapping[str, Any] | None = None,
-                  duration_s: float = DEFAULT_DURATION_S, hold_s: float = DEFAULT_HOLD_S) -> Any:
-    """The :class:`~pumactl.sweep.RunSpec` of a named training scenario.
+                  duration_s: float = DEFAULT_DURATION_S, hold_s: float = DEFAULT_HOLD_S,
+                  dt_s: float = DEFAULT_DT_S) -> Any:
+    """The :class:`~pumactl.sweep.RunSpec` of a named training scenario (``dt_s``: its
+    physics step, :attr:`~pumactl.sweep.RunSpec.dt_s`).
 
     Raises:
         ValueError: a scenario that has no spec form (lists the valid ones).
@@ -301,7 +303,7 @@ def scenario_spec(name: str, controller: str, *, hardware: str = "puma",
         raise ValueError(f"scenario {name!r} cannot be a training scenario; valid: "
                          f"{', '.join(_SCENARIO_SPECS)}")
     return RunSpec(controller, **_SCENARIO_SPECS[name], duration_s=duration_s, hold_s=hold_s,
-                   hardware=hardware, params=dict(params or {}))
+                   hardware=hardware, params=dict(params or {}), dt_s=dt_s)
 
 
 def training_set(train: Training, scenarios: Sequence[str], seed: int
@@ -317,20 +319,20 @@ def training_set(train: Training, scenarios: Sequence[str], seed: int
 
 
 def _spec(controller: str, scenario: Mapping[str, Any], params: Mapping[str, Any], *,
-          hardware: str, duration_s: float, hold_s: float) -> Any:
+          hardware: str, duration_s: float, hold_s: float, dt_s: float = DEFAULT_DT_S) -> Any:
     if "noise_seed" in scenario:
         return draws.scenario_spec(controller, scenario, params, hardware=hardware,
-                                   duration_s=duration_s, hold_s=hold_s)
+                                   duration_s=duration_s, hold_s=hold_s, dt_s=dt_s)
     return scenario_spec(scenario["name"], controller, hardware=hardware, params=params,
-                         duration_s=duration_s, hold_s=hold_s)
+                         duration_s=duration_s, hold_s=hold_s, dt_s=dt_s)
 
 
 def training_specs(controller: str, params: Mapping[str, Any],
                    scenarios: Sequence[str | Mapping[str, Any]], *, hardware: str,
-                   duration_s: float, hold_s: float) -> list[Any]:
+                   duration_s: float, hold_s: float, dt_s: float = DEFAULT_DT_S) -> list[Any]:
     """One spec per training scenario (a name or a :func:`training_set` entry)."""
     return [_spec(controller, {"name": s} if isinstance(s, str) else s, params,
-                  hardware=hardware, duration_s=duration_s, hold_s=hold_s)
+                  hardware=hardware, duration_s=duration_s, hold_s=hold_s, dt_s=dt_s)
             for s in scenarios]
 
 
@@ -536,7 +538,8 @@ def tune(controller: str, *, trials: int | None = None, seed: int = 0, out_dir: 
          backend: str = "batch", workers: int | None = None, batch: int = DEFAULT_BATCH,
          progress: Callable[[int, int, float], None] | None = None,
          overwrite: bool = False,
-         start_from: Sequence[Mapping[str, Any]] = (), coords: str = "auto") -> TuneResult:
+         start_from: Sequence[Mapping[str, Any]] = (), coords: str = "auto",
+         dt_s: float = DEFAULT_DT_S) -> TuneResult:
     """Tune ``controller`` (see the module docstring) and write the outputs to ``out_dir``.
 
     Args:
@@ -556,6 +559,8 @@ def tune(controller: str, *, trials: int | None = None, seed: int = 0, out_dir: 
         sampler: ``auto`` (:func:`choose_sampler`), ``tpe``, ``ipop`` (restarts) or
             ``cmaes`` (one run).
         duration_s, hold_s: the move and hold of each run [s].
+        dt_s: the physics step of each run [s] (:attr:`pumactl.sweep.RunSpec.dt_s`: 1 ms or
+            a whole fraction of it; the controller still runs every 1 ms).
         backend, workers: how the runs are executed (see :func:`pumactl.sweep.run_sweep`).
         batch: TPE trials proposed per round (their runs execute together); CMA-ES rounds
             are its generations.
@@ -625,6 +630,11 @@ def tune(controller: str, *, trials: int | None = None, seed: int = 0, out_dir: 
     settings = _settings(entry, seed, hw, train, scenarios if train.kind == "paper" else [],
                          sspace, kind, float(duration_s), float(hold_s), constraints,
                          round_size)
+    from pumactl.sweep.spec import physics_step  # (the sweep: imported where it is used)
+
+    dt_s = physics_step(dt_s)
+    if dt_s != DEFAULT_DT_S:  # a 1 ms tune's settings as before: its folder still resumes
+        settings["dt_s"] = dt_s
     # one tune per folder: a second one (an --overwrite above all) must not delete the
     # study.log and runs.csv of a tune that is running
     with locked_dir(out, "tune"):
@@ -711,7 +721,8 @@ def _tune(entry: ControllerEntry, out: Path, settings: dict[str, Any], trials: i
 
     def rows_for(param_sets: list[dict[str, Any]]) -> list[list[dict[str, Any]]]:
         specs = [training_specs(entry.name, p, train_set, hardware=hw, duration_s=duration_s,
-                                hold_s=hold_s) for p in param_sets]
+                                hold_s=hold_s, dt_s=settings.get("dt_s", DEFAULT_DT_S))
+                 for p in param_sets]
         flat = [s for group in specs for s in group]
         rows = run_sweep(flat, runs_csv, backend=backend, workers=workers,
                          progress=False) if flat else []
@@ -978,24 +989,27 @@ def _diff(old: Any, new: dict[str, Any]) -> str:
 
 def recompute_objective(controller: str, params: Mapping[str, Any],
                         scenarios: Sequence[str | Mapping[str, Any]], *, hardware: str,
-                        duration_s: float, hold_s: float) -> list[float]:
+                        duration_s: float, hold_s: float, dt_s: float = DEFAULT_DT_S
+                        ) -> list[float]:
     """Each training scenario's overall RMS error [rad] from the serial engine: a named
     scenario through ``simulate()`` (what ``pumactl simulate --params`` runs), a drawn one
     through :func:`pumactl.sweep.run_one`."""
     from pumactl.sim.guards import SimulationDiverged
     from pumactl.sim.serial import simulate
     from pumactl.sweep import run_one, spec_hardware
+    from pumactl.sweep.spec import spec_control_every
 
     out = []
     for s in scenarios:
         sc = {"name": s} if isinstance(s, str) else s
         spec = _spec(controller, sc, params, hardware=hardware, duration_s=duration_s,
-                     hold_s=hold_s)
+                     hold_s=hold_s, dt_s=dt_s)
         if "noise_seed" in sc:
             out.append(float(run_one(spec)["rms_error_rad"]))
             continue
         try:
             r = simulate(controller, sc["name"], duration_s=duration_s, hold_s=hold_s,
+                         dt_s=spec.dt_s, control_every=spec_control_every(spec),
                          hardware=spec_hardware(spec), gains=dict(params))
         except SimulationDiverged:
             out.append(math.nan)
@@ -1043,7 +1057,8 @@ def _finish(study: Any, entry: ControllerEntry, out: Path, settings: dict[str, A
     params = sspace.law(search)
     names = [s["name"] for s in train_set]
     rms = recompute_objective(entry.name, params, train_set, hardware=hw,
-                              duration_s=duration_s, hold_s=hold_s)
+                              duration_s=duration_s, hold_s=hold_s,
+                              dt_s=settings.get("dt_s", DEFAULT_DT_S))
     objective = float(np.mean(rms))
     damping = loop_damping(entry.name, params)
     summary = {

@@ -32,7 +32,7 @@ LAYERS: list[tuple[str, tuple[str, ...]]] = [
                      "pumactl.matrix", "pumactl.perf", "pumactl.viewer",
                      "pumactl.gain_structure", "pumactl.constraints", "pumactl.draws",
                      "pumactl.damping",
-                     "pumactl.leaderboard", "pumactl.tasks")),
+                     "pumactl.leaderboard", "pumactl.tasks", "pumactl.step_check")),
     # the public import paths users know; nothing inside pumactl but the CLI imports them
     ("api", ("pumactl.simulate", "pumactl.batch", "pumactl.fuzzy")),
     ("cli", ("pumactl.cli", "pumactl.__main__")),

@@ -17,6 +17,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     from pumactl.constraints import CHATTER_SHARE, DAMPING_MIN, SATURATION_BOUND
     from pumactl.gain_structure import GAIN_STRUCTURES
     from pumactl.stats import TIE_MARGIN
+    from pumactl.step_check import FACTOR, QUICK_SIZE, SIZE
     from pumactl.study import FULL, QUICK, STUDY_CONTROLLERS
 
     p = sub.add_parser(
@@ -77,6 +78,18 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                         "(a 2 kg payload held from the grasp to the release), circle-at-speed "
                         "(default none)")
     options.add_move(p)
+    p.add_argument("--physics-step-ms", type=float, default=1.0, metavar="MS",
+                   help="physics step of every run [ms]: 1 (default) or a whole fraction of "
+                        "the 1 ms control period (0.5, 0.25, ...: the controller still runs "
+                        "every 1 ms)")
+    p.add_argument("--step-check-size", type=int, metavar="N",
+                   help=f"the physics-step check: the first N test scenarios again at a "
+                        f"finer step, each law's median and the pairwise decisions compared, "
+                        f"a change > 1 %% or a changed decision flagged (default {SIZE}; "
+                        f"--quick {QUICK_SIZE}; 0: no check)")
+    p.add_argument("--step-check-factor", type=int, default=FACTOR, metavar="K",
+                   help=f"the check's physics step is the study's divided by K (default "
+                        f"{FACTOR})")
     options.add_execution(p)
     p.add_argument("--overwrite", action="store_true",
                    help="replace a study (and its tunes) done in DIR with another budget or "
@@ -101,6 +114,7 @@ def run(args: argparse.Namespace) -> int:
         raise usage(args, f"--workers must be >= 1, got {args.workers}")
     if not (0.0 <= args.tie_margin < 1.0):
         raise usage(args, f"--tie-margin must be a fraction in [0, 1), got {args.tie_margin:g}")
+    dt_s, check = _step_options(args)
     constraints = settings.constraints(args)
     if args.train is not None:
         try:
@@ -113,6 +127,7 @@ def run(args: argparse.Namespace) -> int:
                  duration_s=args.duration, hold_s=args.hold,
                  backend=args.backend, workers=args.workers, overwrite=args.overwrite,
                  tasks=args.tasks, tune_seeds=args.tune_seeds, tie_margin=args.tie_margin,
+                 dt_s=dt_s, step_check_size=check[0], step_check_factor=check[1],
                  progress=None if args.json else
                  (lambda msg: print(f"pumactl study: {msg}", file=sys.stderr)))
     if args.json:
@@ -122,3 +137,30 @@ def run(args: argparse.Namespace) -> int:
         print(f"wrote {args.out / 'study.json'}; open {args.out / 'index.html'} in a browser "
               f"(or read {args.out / 'index.md'}) ({data['wall_time_s']:.0f} s)")
     return EXIT_OK
+
+
+def _step_options(args: argparse.Namespace) -> tuple[float, tuple[int | None, int]]:
+    """``--physics-step-ms``, ``--step-check-size``, ``--step-check-factor`` checked (one
+    error line naming the option, exit 2): ``(dt_s, (size, factor))``."""
+    from pumactl.step_check import check_settings
+    from pumactl.study import FULL, QUICK
+    from pumactl.sweep.spec import physics_step
+
+    try:
+        dt_s = physics_step(args.physics_step_ms / 1000.0, "the physics step")
+    except ValueError as exc:
+        raise usage(args, f"--physics-step-ms {args.physics_step_ms:g}: {one_line(exc)}"
+                    ) from None
+    test_size = args.test_size or (QUICK if args.quick else FULL)["test_size"]
+    size = args.step_check_size
+    if size is not None and size < 0:
+        raise usage(args, f"--step-check-size must be >= 0, got {size}")
+    if size is not None and size > test_size:
+        raise usage(args, f"--step-check-size {size} is more than the {test_size} test "
+                          "scenarios (--test-size)")
+    try:
+        check_settings(0 if size is None else size, args.step_check_factor, dt_s, test_size)
+    except ValueError as exc:
+        raise usage(args, f"--step-check-factor {args.step_check_factor}: {one_line(exc)}"
+                    ) from None
+    return dt_s, (size, args.step_check_factor)

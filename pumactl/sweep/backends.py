@@ -29,7 +29,7 @@ from pumactl.provenance import usable_cores
 from pumactl.sim.guards import check_run_memory
 from pumactl.sweep.batched import ray_chunks, run_batch_chunk, sweep_backend
 from pumactl.sweep.runs import check_laws, run_one
-from pumactl.sweep.spec import DT_S, RunSpec
+from pumactl.sweep.spec import RunSpec
 from pumactl.sweep.store import ResultsWriter, read_results
 
 BACKENDS: tuple[str, ...] = ("batch", "process", "serial", "ray")
@@ -334,7 +334,7 @@ def run_sweep(specs: Iterable[RunSpec], out_csv: str | Path, *, backend: str = "
         if not isinstance(s, RunSpec):
             raise ValueError(f"specs[{i}] must be a RunSpec, got {type(s).__name__}")
     if specs:
-        longest = max(round((s.duration_s + s.hold_s) / DT_S) for s in specs)
+        longest = max(round((s.duration_s + s.hold_s) / s.dt_s) for s in specs)
         at_once = 1 if backend != "process" else min(
             len(specs), int(workers) if workers is not None else usable_cores())
         check_run_memory(longest, at_once, "the longest run of the sweep")

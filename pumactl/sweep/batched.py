@@ -39,7 +39,7 @@ from pumactl.sim.lockstep import (
 )
 from pumactl.sim.setup import plant_model, prepare
 from pumactl.sweep.runs import run_one, spec_gains, spec_hardware, spec_nominal, spec_scenario
-from pumactl.sweep.spec import COLUMNS, DT_S, RunSpec
+from pumactl.sweep.spec import COLUMNS, RunSpec, spec_control_every
 
 __all__ = [
     "DEFAULT_MAX_BATCH", "PER_RUN_LAW_NOTE", "SERIAL_FRICTION_NOTE", "batch_inputs",
@@ -59,7 +59,7 @@ SERIAL_FRICTION_NOTE = ("serial loop: the nominal model has friction (mj_inverse
 def _group_key(spec: Any) -> tuple:
     """Specs with equal keys share a batch: timing, and the hardware profile up to its noise
     seed (each run of a batch draws its own sensor noise from its own seed)."""
-    return (spec.duration_s, spec.hold_s, _hardware_sans_seed(spec.hardware))
+    return (spec.duration_s, spec.hold_s, _hardware_sans_seed(spec.hardware), spec.dt_s)
 
 
 def _hardware_sans_seed(hardware: str) -> str:
@@ -162,7 +162,7 @@ class _InputCache:
     def inputs(self, spec: Any, cfg: RunConfig) -> tuple[BatchRun, Any]:
         scen = spec_scenario(spec)
         pkey = (spec.payload_kg, spec.payload_x_m, spec.payload_y_m, spec.payload_z_m,
-                _hardware_sans_seed(spec.hardware))
+                _hardware_sans_seed(spec.hardware), spec.dt_s)  # (the plant's timestep)
         plant = self.plants.get(pkey)
         if plant is None:
             # every plant with a payload body (massless when there is none): one layout,
@@ -204,11 +204,11 @@ def batch_inputs(specs: Sequence[Any]) -> tuple[RunConfig, list[BatchRun]]:
 
     Raises:
         ValueError: no specs, or specs that cannot share a batch (says which field of which
-            spec differs: ``duration_s``, ``hold_s`` or ``hardware``).
+            spec differs: ``duration_s``, ``hold_s``, ``hardware`` or ``dt_s``).
     """
     specs = _checked(specs)
     for i, s in enumerate(specs):
-        for name, a, b in zip(("duration_s", "hold_s", "hardware"), _group_key(s),
+        for name, a, b in zip(("duration_s", "hold_s", "hardware", "dt_s"), _group_key(s),
                               _group_key(specs[0]), strict=True):
             if a != b:
                 raise ValueError(f"specs cannot share a batch: specs[{i}] has {name} = {a}, "
@@ -219,8 +219,8 @@ def batch_inputs(specs: Sequence[Any]) -> tuple[RunConfig, list[BatchRun]]:
 
 
 def _spec_config(spec: Any) -> RunConfig:
-    return RunConfig(duration_s=spec.duration_s, hold_s=spec.hold_s, dt_s=DT_S,
-                     hardware=spec_hardware(spec))
+    return RunConfig(duration_s=spec.duration_s, hold_s=spec.hold_s, dt_s=spec.dt_s,
+                     control_every=spec_control_every(spec), hardware=spec_hardware(spec))
 
 
 def _row(spec: Any, status: str, message: str, metrics: dict | None,

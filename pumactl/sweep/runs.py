@@ -37,6 +37,7 @@ from pumactl.sweep.spec import (
     PAPER_DISTURBANCE_SCALE,
     SINE_FREQUENCY_HZ,
     RunSpec,
+    spec_control_every,
 )
 
 # --------------------------------------------------------------------------------------------
@@ -100,6 +101,32 @@ def simulation_inputs(spec: RunSpec) -> tuple[Any, Any, dict[str, Any]]:
     return spec_scenario(spec), spec_nominal(spec), spec_gains(spec)
 
 
+class HeldDisturbance(Disturbance):
+    """``inner``'s torques on the grid of ``period_s`` [s], each held over the finer steps in
+    between: a spec with a finer physics step is disturbed as on the 1 ms grid (a noise
+    disturbance's realisation is drawn per grid point: on a finer grid it would be another
+    one), so only the plant's integration changes.
+
+    Args:
+        inner: the disturbance.
+        period_s: the grid it is evaluated on [s] (:data:`~pumactl.sweep.spec.DT_S`).
+    """
+
+    def __init__(self, inner: Disturbance, period_s: float) -> None:
+        self.inner, self.period_s = inner, float(period_s)
+        self.kind = inner.kind
+
+    def torques(self, time_s: NDArray[np.float64]) -> NDArray[np.float64]:
+        idx = np.floor(np.asarray(time_s) / self.period_s + 1e-6).astype(np.intp)
+        if not len(idx):
+            return np.zeros((0, 6))
+        coarse = np.arange(int(idx.max()) + 1) * self.period_s
+        return self.inner.torques(coarse)[idx]
+
+    def describe(self) -> dict:
+        return {**self.inner.describe(), "held_s": self.period_s}
+
+
 def spec_nominal(spec: RunSpec, *, visual: bool = True) -> Any:
     """The controller's nominal ``MjModel`` of ``spec``: no payload, no friction, every
     link's mass and inertia scaled by ``1 + mass_error`` (a fresh model each call;
@@ -132,11 +159,14 @@ def spec_scenario(spec: RunSpec) -> Any:
                                       * np.abs(tau_d), NOISE_BANDWIDTH_HZ, spec.seed))
     pos = np.array([spec.payload_x_m, spec.payload_y_m, spec.payload_z_m])
     payload = Payload(spec.payload_kg, pos) if spec.payload_kg > 0.0 else None
+    disturbance = _sum_disturbance(parts)
+    if parts and spec.dt_s != DT_S:
+        disturbance = HeldDisturbance(disturbance, DT_S)
     return Scenario(
         name="sweep",
         description=(f"sweep run {spec.key()}: payload {spec.payload_kg:g} kg, disturbance "
                      f"{spec.disturbance_scale:g}, noise {spec.noise_scale:g} of peak torque"),
-        payload=payload, disturbance=_sum_disturbance(parts))
+        payload=payload, disturbance=disturbance)
 
 
 def spec_hardware(spec: RunSpec) -> Any:
@@ -162,8 +192,9 @@ def run_one(spec: RunSpec) -> dict[str, Any]:
     scen, nominal, gains = simulation_inputs(spec)
     try:
         result = simulate(spec.controller, scen, duration_s=spec.duration_s,
-                          hold_s=spec.hold_s, dt_s=DT_S, gains=gains, nominal=nominal,
-                          hardware=spec_hardware(spec))
+                          hold_s=spec.hold_s, dt_s=spec.dt_s,
+                          control_every=spec_control_every(spec), gains=gains,
+                          nominal=nominal, hardware=spec_hardware(spec))
         m = result.metrics()
     except SimulationDiverged as exc:
         row.update(status="diverged", message=one_line(exc, MESSAGE_CHARS))  # metrics stay NaN

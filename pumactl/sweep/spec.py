@@ -32,7 +32,10 @@ SINE_FREQUENCY_HZ: float = 1.0
 """Frequency of a ``sine`` disturbance [Hz] (as the named ``sine`` scenario)."""
 
 DT_S: float = DEFAULT_DT_S
-"""Physics and control step of every sweep run [s] (the model's timestep)."""
+"""Control period of every sweep run [s], and its default physics step (the model's
+timestep): a spec's ``dt_s`` may be a whole fraction of it (:data:`MAX_SUBSTEPS` at most)."""
+MAX_SUBSTEPS: int = 100
+"""Most physics steps per control period of a spec (``dt_s`` ≥ 10 µs)."""
 
 RANGES: dict[str, tuple[float, float]] = {
     "payload_kg": (0.0, 10.0),
@@ -74,6 +77,28 @@ def _check_range(name: str, value: Any) -> float:
     return x + 0.0  # -0.0 -> 0.0, so that equal runs have equal keys
 
 
+def physics_step(value: Any, name: str = "dt_s") -> float:
+    """``value`` [s] checked as a spec's physics step: ``DT_S / n`` for a whole ``n`` in
+    ``[1, MAX_SUBSTEPS]`` (the control period stays :data:`DT_S`); returned as exactly
+    ``DT_S / n`` (so that equal steps have equal keys), or ``ValueError`` naming ``name``."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.number)):
+        raise ValueError(f"{name} must be a real number [s], got {value!r}")
+    x = float(value)
+    if not (math.isfinite(x) and x > 0):
+        raise ValueError(f"{name} must be > 0 s, got {value!r}")
+    n = round(DT_S / x)
+    if not 1 <= n <= MAX_SUBSTEPS or abs(DT_S / x - n) > 1e-6 * n:
+        raise ValueError(f"{name} = {x:g} s must divide the control period {DT_S:g} s "
+                         f"({DT_S:g} s / n for a whole n in 1..{MAX_SUBSTEPS}: 0.001, "
+                         f"0.0005, 0.00025, ...)")
+    return DT_S if n == 1 else DT_S / n
+
+
+def spec_control_every(spec: Any) -> int:
+    """Physics steps per control period of ``spec`` (``DT_S / spec.dt_s``)."""
+    return int(round(DT_S / spec.dt_s))
+
+
 def _whole_steps(name: str, value: float) -> None:
     n = value / DT_S
     if abs(n - round(n)) > 1e-6 * max(1.0, n):
@@ -107,6 +132,12 @@ class RunSpec:
             constant) or ``sine`` (1 Hz, the torque as amplitude).
         payload_x_m, payload_y_m, payload_z_m: where the payload sits in the link-6 frame
             [m], each in [−0.2, 0.2]; default the paper's ``[0, 0, 0.1]``.
+        dt_s: the physics step [s] (the plant's timestep): :data:`DT_S` (1 ms, default) or a
+            whole fraction ``DT_S / n`` of it (``n`` ≤ :data:`MAX_SUBSTEPS`). The controller
+            still runs every :data:`DT_S` (``control_every = n``: :func:`spec_control_every`)
+            and a disturbance is still the 1 ms grid's, held over the ``n`` steps
+            (:func:`~pumactl.sweep.runs.spec_scenario`), so a finer ``dt_s`` changes the
+            plant's integration only.
     """
 
     controller: str = "pd"
@@ -124,6 +155,7 @@ class RunSpec:
     payload_x_m: float = 0.0
     payload_y_m: float = 0.0
     payload_z_m: float = 0.1
+    dt_s: float = DT_S
 
     def __post_init__(self) -> None:
         if self.disturbance_kind not in DISTURBANCE_KINDS:
@@ -142,6 +174,7 @@ class RunSpec:
                 or not 0 <= seed <= SEED_MAX:
             raise ValueError(f"seed must be an integer in [0, 2**63 - 1], got {seed!r}")
         object.__setattr__(self, "seed", int(seed))
+        object.__setattr__(self, "dt_s", physics_step(self.dt_s))
         _whole_steps("duration_s", self.duration_s)
         _whole_steps("hold_s", self.hold_s)
 
@@ -182,7 +215,7 @@ DISTURBANCE_KINDS: tuple[str, ...] = ("constant", "step", "sine")
 
 _LATER_DEFAULTS: dict[str, Any] = {
     "hardware": "ideal", "params": "", "disturbance_kind": "constant",
-    "payload_x_m": 0.0, "payload_y_m": 0.0, "payload_z_m": 0.1,
+    "payload_x_m": 0.0, "payload_y_m": 0.0, "payload_z_m": 0.1, "dt_s": DT_S,
 }
 """Fields added after the first sweep tables: left out of the key at these values."""
 
