@@ -85,7 +85,7 @@ def add_timing(p: argparse.ArgumentParser, hardware: bool = True) -> None:
 def add_execution(p: argparse.ArgumentParser, backend_help: str = "see sweep --help",
                    ray_address: bool = False) -> None:
     """Where the runs of a many-run command (sweep, tune, study) execute: ``--backend``,
-    ``--workers`` and, for the sweep, Ray's ``--address``."""
+    ``--workers`` and, for the sweep and the study, Ray's ``--address``."""
     from pumactl.sweep import BACKENDS
 
     p.add_argument("--backend", choices=list(BACKENDS), default="batch",
@@ -95,7 +95,8 @@ def add_execution(p: argparse.ArgumentParser, backend_help: str = "see sweep --h
                         "usable core)")
     if ray_address:
         p.add_argument("--address", metavar="ADDR",
-                       help="Ray cluster address (default: start a local Ray)")
+                       help="Ray cluster address: auto, HOST:PORT, ray://HOST:10001 or local "
+                            "(default: $RAY_ADDRESS, else start a local Ray)")
 
 
 def add_hardware(p: argparse.ArgumentParser) -> None:

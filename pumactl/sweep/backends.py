@@ -183,7 +183,7 @@ def _kill_workers(ex: ProcessPoolExecutor) -> None:
             pass
 
 
-def _import_ray() -> Any:
+def import_ray() -> Any:
     try:
         import ray
     except ImportError:
@@ -202,7 +202,7 @@ def _ray_address(address: str | None) -> str | None:
     return address if address is not None else (os.environ.get("RAY_ADDRESS") or None)
 
 
-def _check_ray_address(address: str | None) -> None:
+def check_ray_address(address: str | None, name: str = "address") -> None:
     """Fail fast, in one line, where ``ray.init`` would hang or fail deep inside.
 
     ``ray://host:port`` needs Ray's client (``pip install 'ray[client]'``, in the
@@ -213,74 +213,136 @@ def _check_ray_address(address: str | None) -> None:
     where = _ray_address(address)
     if where is None or where in ("auto", "local"):
         return
-    source = "address" if address is not None else "RAY_ADDRESS"
-    target = where
-    if where.startswith("ray://"):
-        if importlib.util.find_spec("grpc") is None:
-            raise ImportError(f"{source}={where!r} needs Ray's client, which is not "
-                              "installed: pip install 'pumactl[ray]' (or pip install "
-                              "'ray[client]')")
-        target = where[len("ray://"):]
-    host, sep, port = target.rpartition(":")
+    source = name if address is not None else "RAY_ADDRESS"
+    client = where.startswith("ray://")
+    host, sep, port = where[len("ray://") if client else 0:].rpartition(":")
     if not sep or not port.isdigit() or not host:
-        raise ValueError(f"{source} must be 'auto', 'host:port' or 'ray://host:port', "
-                         f"got {where!r}")
+        raise ValueError(f"{source} must be 'auto', 'local', 'host:port' or "
+                         f"'ray://host:port', got {where!r}")
+    if client and importlib.util.find_spec("grpc") is None:
+        raise ImportError(f"{source}={where!r} needs Ray's client, which is not "
+                          "installed: pip install 'pumactl[ray]' (or pip install "
+                          "'ray[client]')")
     try:
         socket.create_connection((host.strip("[]"), int(port)),
                                  timeout=RAY_CONNECT_TIMEOUT_S).close()
     except OSError as exc:
         raise RuntimeError(f"cannot reach the Ray cluster at {source}={where!r} within "
-                           f"{RAY_CONNECT_TIMEOUT_S:g} s ({exc}); check the address, or "
-                           "unset RAY_ADDRESS to start a local Ray") from None
+                           f"{RAY_CONNECT_TIMEOUT_S:g} s ({exc}); expected the address of "
+                           "a running Ray head: check it, or "
+                           + ("leave it out" if address is not None else "unset RAY_ADDRESS")
+                           + " to start a local Ray") from None
 
 
-def _run_ray(todo: list[RunSpec], emit: Callable[[dict], None], workers: int | None,
-             address: str | None, ray_init: Mapping[str, Any] | None) -> None:
-    ray = _import_ray()
+RAY_MAX_RETRIES: int = 2
+"""How often Ray reruns a task whose worker or node died (a run is deterministic, so redoing
+it is safe; an exception raised by the task itself is not retried)."""
+RAY_KILL_ONCE_ENV: str = "PUMACTL_RAY_KILL_ONCE"
+"""Fault injection for the tests of the retries: with this variable set to a directory in the
+Ray workers' environment, the first :func:`ray_task` of each kind (``tune``, ``chunk``: its
+key's prefix) to start leaves a marker file of that name there, holding its key, and kills
+its own worker process; its retry, and every other task, finds the marker and runs. Unset
+(always, outside those tests): no effect."""
+
+
+def ray_task(key: str, fn: Callable[..., Any], *args: Any) -> Any:
+    """The body of every Ray task of pumactl (a sweep's chunk, a study's tune): ``fn(*args)``
+    (a module-level function, pickled by name). ``key`` (``kind:what``) names the task for
+    :data:`RAY_KILL_ONCE_ENV`."""
+    folder = os.environ.get(RAY_KILL_ONCE_ENV)
+    if folder:
+        marker = os.path.join(folder, key.partition(":")[0] or "task")
+        try:
+            fd = os.open(marker, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
+        except FileExistsError:
+            pass  # a retry, or not the first of its kind: run
+        else:
+            os.write(fd, key.encode())
+            os.close(fd)
+            os._exit(1)  # a dead worker, as a crash or the OOM killer leaves it
+    return fn(*args)
+
+
+def ray_remote(ray: Any) -> Any:
+    """:func:`ray_task` as a Ray remote function: one CPU, :data:`RAY_MAX_RETRIES` retries."""
+    return ray.remote(num_cpus=1, max_retries=RAY_MAX_RETRIES)(ray_task)
+
+
+def _chunk_key(chunk: list[RunSpec]) -> str:
+    return "chunk:" + ",".join(s.key() for s in chunk)
+
+
+@contextlib.contextmanager
+def ray_session(address: str | None, workers: int | None = None,
+                ray_init: Mapping[str, Any] | None = None) -> Iterator[Any]:
+    """The ``ray`` module, joined to the cluster at ``address`` for the body and shut down
+    after it; if Ray is already initialised in this process it is used as is and left
+    running. ``address`` ``None`` (and no ``RAY_ADDRESS``) or ``"local"`` starts a local Ray
+    with ``workers`` CPUs (default every core). The callers check ``address`` first
+    (:func:`check_ray_address`), before they write anything.
+
+    Raises:
+        ImportError: Ray is not installed (says how to install it).
+    """
+    ray = import_ray()
     started = False
     if not ray.is_initialized():
         kwargs: dict[str, Any] = {"include_dashboard": False}
-        if _ray_address(address) is None and workers is not None:
+        if _ray_address(address) in (None, "local") and workers is not None:
             kwargs["num_cpus"] = workers
         kwargs.update(ray_init or {})
         ray.init(address=address, **kwargs)
         started = True
-    pending: dict[Any, RunSpec] = {}
     try:
-        # A run is deterministic, so redoing one whose worker or node died is safe; an
-        # exception raised by the run itself is not retried. Each task is a chunk of specs
-        # run as one batch on one core.
-
-        remote = ray.remote(num_cpus=1, max_retries=2)(run_batch_chunk)
-        cpus = int(ray.cluster_resources().get("CPU", 1)) or 1
-        window = 2 * max(cpus, 1)
-        chunks = iter(ray_chunks(todo, cpus))
-        for chunk in itertools.islice(chunks, window):
-            pending[remote.remote(chunk)] = chunk
-        while pending:
-            done, _ = ray.wait(list(pending), num_returns=1)
-            for ref in done:
-                chunk = pending.pop(ref)
-                try:
-                    rows = ray.get(ref)
-                except Exception as exc:
-                    raise RuntimeError(f"a chunk of {len(chunk)} runs (first {chunk[0].key()})"
-                                       f" failed: {exc}") from exc
-                for row in rows:
-                    emit(row)
-                nxt = next(chunks, None)
-                if nxt is not None:
-                    pending[remote.remote(nxt)] = nxt
-    except BaseException:
-        for ref in pending:  # best effort: do not leave work running on the cluster
-            try:
-                ray.cancel(ref, force=True)
-            except Exception:  # noqa: BLE001
-                pass
-        raise
+        yield ray
     finally:
         if started:
             ray.shutdown()
+
+
+def _run_ray(todo: list[RunSpec], emit: Callable[[dict], None], workers: int | None,
+             address: str | None, ray_init: Mapping[str, Any] | None) -> None:
+    with ray_session(address, workers, ray_init) as ray:
+        pending: dict[Any, list[RunSpec]] = {}
+        try:
+            # Each task is a chunk of specs run as one batch on one core; a chunk whose
+            # worker died is run again (RAY_MAX_RETRIES), its rows written once, here.
+            remote = ray_remote(ray)
+            cpus = int(ray.cluster_resources().get("CPU", 1)) or 1
+            window = 2 * max(cpus, 1)
+            chunks = iter(ray_chunks(todo, cpus))
+
+            def submit(chunk: list[RunSpec]) -> None:
+                pending[remote.remote(_chunk_key(chunk), run_batch_chunk, chunk)] = chunk
+
+            for chunk in itertools.islice(chunks, window):
+                submit(chunk)
+            while pending:
+                done, _ = ray.wait(list(pending), num_returns=1)
+                for ref in done:
+                    chunk = pending.pop(ref)
+                    try:
+                        rows = ray.get(ref)
+                    except Exception as exc:
+                        raise RuntimeError(f"a chunk of {len(chunk)} runs (first "
+                                           f"{chunk[0].key()}) failed: {exc}") from exc
+                    for row in rows:
+                        emit(row)
+                    nxt = next(chunks, None)
+                    if nxt is not None:
+                        submit(nxt)
+        except BaseException:
+            ray_cancel(ray, pending)
+            raise
+
+
+def ray_cancel(ray: Any, refs: Iterable[Any]) -> None:
+    """Best effort: cancel the tasks of ``refs`` (do not leave work running on the cluster)."""
+    for ref in refs:
+        try:
+            ray.cancel(ref, force=True)
+        except Exception:  # noqa: BLE001
+            pass
 
 
 def run_sweep(specs: Iterable[RunSpec], out_csv: str | Path, *, backend: str = "batch",
@@ -328,7 +390,7 @@ def run_sweep(specs: Iterable[RunSpec], out_csv: str | Path, *, backend: str = "
     if address is not None and (not isinstance(address, str) or not address):
         raise ValueError(f"address must be a non-empty string or None, got {address!r}")
     if backend == "ray":
-        _import_ray()  # fail before touching the file
+        import_ray()  # fail before touching the file
     specs = list(specs)
     for i, s in enumerate(specs):
         if not isinstance(s, RunSpec):
@@ -339,9 +401,9 @@ def run_sweep(specs: Iterable[RunSpec], out_csv: str | Path, *, backend: str = "
             len(specs), int(workers) if workers is not None else usable_cores())
         check_run_memory(longest, at_once, "the longest run of the sweep")
     if backend == "ray":
-        ray = _import_ray()
+        ray = import_ray()
         if not ray.is_initialized():
-            _check_ray_address(address)  # before touching the file
+            check_ray_address(address)  # before touching the file
     check_laws(specs)  # bad parameters: refused before the table is created
     path = Path(out_csv)
     keys = [s.key() for s in specs]
