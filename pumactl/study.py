@@ -35,11 +35,13 @@ controller tracks best, and when?*
 Each law and structure is one job (:func:`_law_job`: its tune, then its test and
 paper-scenario runs), a law's structures one chain (:func:`_law_chain`); with the ``batch``
 backend the chains run one per usable core in a process pool, longest first, each on one
-thread (:func:`_job_processes` says why), else one after the other; the numbers do not
-depend on it (tested). Everything is resumable: each job lives in
-``DIR/tune_<controller>_<gains>/`` (its tune, ``test_runs.csv``, ``paper_runs.csv``, keyed by
-the run's parameters), merged into ``DIR/test_runs.csv`` and ``DIR/paper_runs.csv``; a killed
-study rerun with the same command continues where it stopped.
+thread (:func:`_job_processes` says why), with ``ray`` each chain's tunes a task on a Ray
+cluster and the test runs chunks of tasks, every file written here (:mod:`pumactl.study_ray`),
+else one after the other; the numbers do not depend on it (tested). Everything is
+resumable: each job lives in ``DIR/tune_<controller>_<gains>/`` (its tune,
+``test_runs.csv``, ``paper_runs.csv``, keyed by the run's parameters), merged into
+``DIR/test_runs.csv`` and ``DIR/paper_runs.csv``; a killed study rerun with the same command
+continues where it stopped.
 
 Outputs: ``DIR/study.json``, ``DIR/index.md``, ``DIR/index.html``, ``DIR/leaderboard.html``
 (:mod:`pumactl.leaderboard`: the laws ranked by held-out median), ``DIR/pareto_<gains>.png``,
@@ -186,7 +188,7 @@ def study(out_dir: str | Path, *, quick: bool = False, trials: int | None = None
           train: str | None = None, controllers: Sequence[str] = STUDY_CONTROLLERS,
           constraints: Constraints | None = None, duration_s: float = DEFAULT_DURATION_S,
           hold_s: float = DEFAULT_HOLD_S, backend: str = "batch", workers: int | None = None,
-          progress: Callable[[str], None] | None = None,
+          address: str | None = None, progress: Callable[[str], None] | None = None,
           overwrite: bool = False, tasks: Sequence[str] = (),
           tie_margin: float = stats.TIE_MARGIN, tune_seeds: int | None = None,
           dt_s: float = DEFAULT_DT_S, step_check_size: int | None = None,
@@ -206,7 +208,12 @@ def study(out_dir: str | Path, *, quick: bool = False, trials: int | None = None
             too).
         constraints: the bounds (default :class:`~pumactl.constraints.Constraints()`).
         duration_s, hold_s: the move and hold of every run [s].
-        backend, workers: how runs execute (:func:`pumactl.sweep.run_sweep`).
+        backend, workers: how runs execute (:func:`pumactl.sweep.run_sweep`); ``ray``: each
+            chain of tunes a Ray task, the test runs chunks of tasks, every file written
+            here (:mod:`pumactl.study_ray`).
+        address: the Ray cluster for ``backend="ray"`` (as :func:`pumactl.sweep.run_sweep`'s:
+            ``auto``, ``host:port``, ``ray://host:10001``, ``local``; default
+            ``$RAY_ADDRESS`` or a local Ray of ``workers`` CPUs).
         progress: called with a short message at each stage.
         overwrite: replace a study (and its tunes) done with other settings or another
             budget; without it such a folder is refused (a rerun of the same study
@@ -232,8 +239,11 @@ def study(out_dir: str | Path, *, quick: bool = False, trials: int | None = None
     Raises:
         ValueError: bad arguments (naming them), or ``out_dir`` holds a study with another
             budget or settings (and not ``overwrite``).
+        ImportError: ``backend="ray"`` without Ray installed (says how to install it).
+        RuntimeError: ``address`` does not answer.
     """
     t_start = time.perf_counter()
+    _check_execution(backend, address)
     clock = _Clock()
     budget = dict(QUICK if quick else FULL)
     if test_size is not None:
@@ -312,7 +322,7 @@ def study(out_dir: str | Path, *, quick: bool = False, trials: int | None = None
             + (f", {n_proc} at a time in their own processes (one core each)" if n_proc > 1
                else ""))
         t0 = time.perf_counter()
-        every = _run_jobs(jobs, n_proc, say)
+        every = _run_jobs(jobs, n_proc, say, address=address, workers=workers)
         done = {(c, g): d for (c, g, k), d in every.items() if k == 0}
         clock.add("tuning, test and paper-scenario runs", time.perf_counter() - t0)
         for key in ("tuning", "test runs", "paper-scenario runs"):
@@ -442,12 +452,36 @@ def _nested_starts(law: str, done: Mapping[tuple[str, str], Mapping[str, Any]]
     return out
 
 
-def _run_jobs(jobs: list[dict[str, Any]], n_proc: int, say: Callable[[str], None]
+def _check_execution(backend: str, address: str | None) -> None:
+    """``backend`` and ``address`` checked before any file is written (Ray: installed, and
+    the address well formed and answering, :func:`pumactl.sweep.backends.check_ray_address`).
+
+    Raises:
+        ValueError: an unknown backend (lists the valid ones), an address without
+            ``backend="ray"`` or malformed.
+        ImportError: ``backend="ray"`` without Ray.
+        RuntimeError: the address does not answer.
+    """
+    from pumactl.sweep.backends import BACKENDS, check_ray_address, import_ray
+
+    if backend not in BACKENDS:
+        raise ValueError(f"backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
+    if address is not None and backend != "ray":
+        raise ValueError(f"address is for backend='ray', not {backend!r}")
+    if address is not None and (not isinstance(address, str) or not address):
+        raise ValueError(f"address must be a non-empty string or None, got {address!r}")
+    if backend == "ray" and not import_ray().is_initialized():
+        check_ray_address(address)
+
+
+def _run_jobs(jobs: list[dict[str, Any]], n_proc: int, say: Callable[[str], None], *,
+              address: str | None = None, workers: int | None = None
               ) -> dict[tuple[str, str, int], dict[str, Any]]:
     """Every law's chain of :func:`_law_job` (:func:`_law_chain`), ``n_proc`` laws at a time in
-    a process pool (in this process when 1), longest first, a law's chain only once the chains
-    of the laws it contains (:func:`~pumactl.controllers.registry.nesting_pairs`) are done,
-    so it starts from their tuned parameters (:func:`_nested_starts`); a failed or
+    a process pool (in this process when 1; with the ``ray`` backend each chain's tunes a Ray
+    task, :func:`pumactl.study_ray.run_chains`), longest first, a law's chain only once the
+    chains of the laws it contains (:func:`~pumactl.controllers.registry.nesting_pairs`) are
+    done, so it starts from their tuned parameters (:func:`_nested_starts`); a failed or
     interrupted job stops the others."""
     order = sorted(_chains(jobs), key=lambda ch: -sum(j["trials"] for j in ch) * JOB_COST.get(
         get_controller(ch[0]["controller"]).kind, JOB_COST["torque"]))
@@ -492,7 +526,12 @@ def _run_jobs(jobs: list[dict[str, Any]], n_proc: int, say: Callable[[str], None
                 for ch in go]
 
     waiting = list(order)
-    if n_proc <= 1:
+    if jobs and jobs[0]["backend"] == "ray":
+        from pumactl.study_ray import run_chains
+
+        run_chains(lambda: ready(waiting), _tune_chain, _test_job, finished, names, say,
+                   address=address, workers=workers)
+    elif n_proc <= 1:
         while waiting:
             for chain in ready(waiting):
                 say(f"tuning {names(chain)}, each then its test runs")
@@ -550,13 +589,26 @@ def _law_job(job: Mapping[str, Any]) -> dict[str, Any]:
     and its default and tuned on the paper's four (``tune_<c>_<g>/paper_runs.csv``).
     Resumable: each table keeps what is done. Module-level and plain in, plain out, so that a
     pool process can run it."""
-    from pumactl.sweep import run_sweep
+    return _test_job(job, _tune_job(job))
 
+
+def _tune_chain(chain: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
+    """:func:`_law_chain`'s tunes alone (:func:`_tune_job` per structure, each given the
+    poorer ones' tuned parameters): what a Ray task runs (:mod:`pumactl.study_ray`), the
+    test runs left to the driver (:func:`_test_job`)."""
+    done: list[dict[str, Any]] = []
+    for job in chain:
+        starts = [*job.get("nested_starts", ()), *(d["params"]["tuned"] for d in done)]
+        done.append(_tune_job({**job, "start_from": starts}))
+    return done
+
+
+def _tune_job(job: Mapping[str, Any]) -> dict[str, Any]:
+    """The first half of :func:`_law_job`: the tune in ``job``'s folder and its parameter
+    sets (default, tuned, tight)."""
     c, g = job["controller"], job["gains"]
     k = job.get("tune_index", 0)
-    out = Path(job["out"])
-    folder = out / job.get("folder", tune_folder(c, g, k))
-    seconds = {"tuning": 0.0, "test runs": 0.0, "paper-scenario runs": 0.0}
+    folder = Path(job["out"]) / job.get("folder", tune_folder(c, g, k))
     every = max(1, job["trials"] // 10)
     last = {"n": 0}
 
@@ -573,11 +625,25 @@ def _law_job(job: Mapping[str, Any]) -> dict[str, Any]:
                   backend=job["backend"], workers=job["workers"],
                   overwrite=job["overwrite"], progress=tick,
                   start_from=job.get("start_from", ()))
-    seconds["tuning"] = time.perf_counter() - t0
     tight, info = _tight_params(result, job["constraints"], g)
     params = {"default": {}, "tuned": result.params, "tight": tight}
     params = {v: p for v, p in params.items() if v in job.get("variants", VARIANTS)}
+    return {"tuned": result, "tight_info": info, "params": params,
+            "tuning_s": time.perf_counter() - t0}
 
+
+def _test_job(job: Mapping[str, Any], tuned: Mapping[str, Any]) -> dict[str, Any]:
+    """The second half of :func:`_law_job`: the test and paper-scenario runs of the parameter
+    sets of ``tuned`` (:func:`_tune_job`'s record) through :func:`pumactl.sweep.run_sweep`
+    with ``job``'s backend; the job's record."""
+    from pumactl.sweep import run_sweep
+
+    c, g = job["controller"], job["gains"]
+    k = job.get("tune_index", 0)
+    folder = Path(job["out"]) / job.get("folder", tune_folder(c, g, k))
+    result, info, params = tuned["tuned"], tuned["tight_info"], tuned["params"]
+    dt_s = job.get("dt_s", DEFAULT_DT_S)
+    seconds = {"tuning": tuned["tuning_s"], "test runs": 0.0, "paper-scenario runs": 0.0}
     t0 = time.perf_counter()
     scenarios = job["scenarios"]
     specs = {(v, i): drawn_spec(c, sc, p, hardware="puma", duration_s=job["duration_s"],

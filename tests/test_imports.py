@@ -28,7 +28,7 @@ LAYERS: list[tuple[str, tuple[str, ...]]] = [
                  "pumactl.report_html")),
     ("sim", ("pumactl.sim",)),
     ("experiments", ("pumactl.sweep", "pumactl.ipop", "pumactl.tune", "pumactl.study",
-                     "pumactl.reproduce",
+                     "pumactl.study_ray", "pumactl.reproduce",
                      "pumactl.matrix", "pumactl.perf", "pumactl.viewer",
                      "pumactl.gain_structure", "pumactl.constraints", "pumactl.draws",
                      "pumactl.damping",

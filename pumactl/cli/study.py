@@ -90,7 +90,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--step-check-factor", type=int, default=FACTOR, metavar="K",
                    help=f"the check's physics step is the study's divided by K (default "
                         f"{FACTOR})")
-    options.add_execution(p)
+    options.add_execution(p, "ray: each law's tunes a Ray task and the test runs chunks "
+                          "of tasks on the cluster at --address, every file written here; pip "
+                          "install 'pumactl[ray]'; see sweep --help for the others",
+                          ray_address=True)
     p.add_argument("--overwrite", action="store_true",
                    help="replace a study (and its tunes) done in DIR with another budget or "
                         "other settings (default: refuse; the same command resumes)")
@@ -115,6 +118,7 @@ def run(args: argparse.Namespace) -> int:
     if not (0.0 <= args.tie_margin < 1.0):
         raise usage(args, f"--tie-margin must be a fraction in [0, 1), got {args.tie_margin:g}")
     dt_s, check = _step_options(args)
+    _check_ray(args)
     constraints = settings.constraints(args)
     if args.train is not None:
         try:
@@ -125,7 +129,8 @@ def run(args: argparse.Namespace) -> int:
                  seed=args.seed, gains=args.gains, train=args.train,
                  controllers=args.controllers, constraints=constraints,
                  duration_s=args.duration, hold_s=args.hold,
-                 backend=args.backend, workers=args.workers, overwrite=args.overwrite,
+                 backend=args.backend, workers=args.workers, address=args.address,
+                 overwrite=args.overwrite,
                  tasks=args.tasks, tune_seeds=args.tune_seeds, tie_margin=args.tie_margin,
                  dt_s=dt_s, step_check_size=check[0], step_check_factor=check[1],
                  progress=None if args.json else
@@ -164,3 +169,24 @@ def _step_options(args: argparse.Namespace) -> tuple[float, tuple[int | None, in
         raise usage(args, f"--step-check-factor {args.step_check_factor}: {one_line(exc)}"
                     ) from None
     return dt_s, (size, args.step_check_factor)
+
+
+def _check_ray(args: argparse.Namespace) -> None:
+    """``--backend ray`` and ``--address`` checked before anything is written: Ray installed,
+    the address well formed and answering (:func:`pumactl.sweep.backends.check_ray_address`;
+    ``$RAY_ADDRESS`` when ``--address`` is not given); each a usage error naming the option."""
+    from pumactl.sweep.backends import check_ray_address, import_ray
+
+    if args.address is not None and args.backend != "ray":
+        raise usage(args, f"--address is for --backend ray, not --backend {args.backend}")
+    if args.backend != "ray":
+        return
+    try:
+        import_ray()
+    except ImportError:
+        raise usage(args, "--backend ray needs Ray, which is not installed: pip install "
+                          "'pumactl[ray]' (or pip install ray); or use --backend batch") from None
+    try:
+        check_ray_address(args.address, "--address")
+    except (ValueError, RuntimeError, ImportError) as exc:
+        raise usage(args, one_line(exc)) from None
