@@ -284,7 +284,7 @@ def study(out_dir: str | Path, *, quick: bool = False, trials: int | None = None
     out.mkdir(parents=True, exist_ok=True)
     # one study per folder: a second one is refused before any work (exit 2), not when its
     # tunes find their folders locked
-    with locked_dir(out, "study"):
+    with locked_dir(out, "study"), _cluster(backend, address, workers):
         scenarios = held_out_set(budget["test_size"], seed)
 
         def n_trials(c: str, g: str) -> int:
@@ -472,6 +472,19 @@ def _check_execution(backend: str, address: str | None) -> None:
         raise ValueError(f"address must be a non-empty string or None, got {address!r}")
     if backend == "ray" and not import_ray().is_initialized():
         check_ray_address(address)
+
+
+def _cluster(backend: str, address: str | None, workers: int | None) -> Any:
+    """For ``backend="ray"`` the Ray cluster the whole study runs on, joined once and left
+    at the end (:func:`pumactl.sweep.backends.ray_session`), so every run of the study sent
+    with the ``ray`` backend (:func:`pumactl.sweep.run_sweep`) goes to it; else nothing."""
+    import contextlib
+
+    if backend != "ray":
+        return contextlib.nullcontext()
+    from pumactl.sweep.backends import ray_session
+
+    return ray_session(address, workers)
 
 
 def _run_jobs(jobs: list[dict[str, Any]], n_proc: int, say: Callable[[str], None], *,
