@@ -1,7 +1,7 @@
 """The study on a Ray cluster (:mod:`pumactl.study_ray`): a two-node local cluster
 (``ray.cluster_utils.Cluster``, one CPU per node) runs the same study as the local ``batch``
 backend, number for number and row for row; a worker killed in a tune task and in a chunk of
-test runs is retried without losing or doubling a row; bad ``--backend``/``--address`` and a
+test or paper-scenario runs is retried without losing or doubling a row; bad ``--backend``/``--address`` and a
 missing Ray are one-line usage errors (exit 2).
 
 The Ray tests share one cluster per module and carry the ``xdist_group("ray")`` mark: under
