@@ -1,8 +1,8 @@
 """The study on a Ray cluster (:mod:`pumactl.study_ray`): a two-node local cluster
 (``ray.cluster_utils.Cluster``, one CPU per node) runs the same study as the local ``batch``
 backend, number for number and row for row; a worker killed in a tune task and in a chunk of
-test or paper-scenario runs is retried without losing or doubling a row; bad ``--backend``/``--address`` and a
-missing Ray are one-line usage errors (exit 2).
+test or paper-scenario runs is retried without losing or doubling a row; bad ``--backend``
+or ``--address`` and a missing Ray are one-line usage errors (exit 2).
 
 The Ray tests share one cluster per module and carry the ``xdist_group("ray")`` mark: under
 pytest-xdist (``--dist loadgroup``) they run in one worker, so two Ray clusters never start at
@@ -31,7 +31,7 @@ ray_group = pytest.mark.xdist_group("ray")
 # tight variant, the paper-scenario runs, a random training draw.
 KW = dict(trials=2, test_size=2, duration_s=0.2, hold_s=0.1, train="random:1",
           controllers=("pd", "dob"), tune_seeds=1)
-TIMING = ("wall_time_s", "profile", "compute_us_per_step")
+TIMING = ("wall_time_s", "profile", "compute_us_per_step", "seconds")  # wall times
 TABLES = ("test_runs.csv", "paper_runs.csv")
 TUNE_TABLES = ("test_runs.csv", "paper_runs.csv", "runs.csv")
 SAME_BYTES = ("trials.csv", "best_params.json", "tune_settings.json")
@@ -55,10 +55,13 @@ def rows_by_key(path: Path) -> dict[str, dict]:
 
 def assert_same_study(a: Path, b: Path) -> None:
     """The study in ``b`` is the one in ``a``: study.json sans timing, every table's rows
-    (by key, any order), each tune's trials, best parameters and settings byte for byte."""
+    (by key, any order; the physics-step check's too), each tune's trials, best parameters
+    and settings byte for byte."""
     assert sans_timing(json.loads((a / "study.json").read_text())) == \
         sans_timing(json.loads((b / "study.json").read_text()))
-    for name in TABLES:
+    tables = sorted(p.name for p in a.glob("*.csv"))  # test, paper, step-check runs
+    assert tables == sorted(p.name for p in b.glob("*.csv")) and set(TABLES) <= set(tables)
+    for name in tables:
         assert rows_by_key(a / name) == rows_by_key(b / name), name
     tunes = sorted(p.name for p in a.glob("tune_*"))
     assert tunes == sorted(p.name for p in b.glob("tune_*")) and tunes
