@@ -309,7 +309,7 @@ def test_tune_has_a_default_folder_reports_degrees_and_says_when_the_defaults_wo
 def _sans_timing(x):
     if isinstance(x, dict):
         return {k: _sans_timing(v) for k, v in x.items()
-                if k not in ("wall_time_s", "profile", "compute_us_per_step")}
+                if k not in ("wall_time_s", "profile", "compute_us_per_step", "seconds")}
     if isinstance(x, list):
         return [_sans_timing(v) for v in x]
     return x
