@@ -710,22 +710,37 @@ def _tune(entry: ControllerEntry, out: Path, settings: dict[str, Any], trials: i
           starts: Sequence[Mapping[str, float]] = ()) -> TuneResult:
     """The body of :func:`tune`, under its folder lock (appends to ``recorded`` the index of
     each trial it records; ``starts``: the search values of :func:`start_points`)."""
-    from pumactl.sweep import run_sweep
+    from pumactl.sweep import SweepTable
 
+    # runs.csv held open for the whole tune and read once (each round's rows are those
+    # run_sweep would read back, from memory: SweepTable), not read through twice a round
+    with SweepTable(out / "runs.csv", backend=backend, workers=workers,
+                    progress=False) as table:
+        return _search(entry, out, settings, trials, seed, sspace, train_set, hw, limit,
+                       constraints, kind, popsize, round_size, duration_s, hold_s, table,
+                       progress, recorded, starts)
+
+
+def _search(entry: ControllerEntry, out: Path, settings: dict[str, Any], trials: int,
+            seed: int, sspace: SearchSpace, train_set: list[dict[str, Any]], hw: str,
+            limit: Any, constraints: Constraints, kind: str, popsize: int, round_size: int,
+            duration_s: float, hold_s: float, table: Any,
+            progress: Callable[[int, int, float], None] | None,
+            recorded: list[int] | None, starts: Sequence[Mapping[str, float]]) -> TuneResult:
+    """:func:`_tune`'s search, its runs on ``table`` (a
+    :class:`~pumactl.sweep.SweepTable` over ``DIR/runs.csv``)."""
     space = sspace.params
     distributions = _distributions(space)
 
     first = first_params(entry, sspace)
     study = _open_study(out, f"tune-{entry.name}")
-    runs_csv = out / "runs.csv"
 
     def rows_for(param_sets: list[dict[str, Any]]) -> list[list[dict[str, Any]]]:
         specs = [training_specs(entry.name, p, train_set, hardware=hw, duration_s=duration_s,
                                 hold_s=hold_s, dt_s=settings.get("dt_s", DEFAULT_DT_S))
                  for p in param_sets]
         flat = [s for group in specs for s in group]
-        rows = run_sweep(flat, runs_csv, backend=backend, workers=workers,
-                         progress=False) if flat else []
+        rows = table.run(flat) if flat else []
         by_key = {r["key"]: r for r in rows}
         return [[by_key[s.key()] for s in group] for group in specs]
 

@@ -3,11 +3,13 @@ starts, the file is synced when the sweep ends, and unreadable rows are skipped 
 
 from __future__ import annotations
 
+import math
 import os
 
 import pytest
 
 from pumactl import sweep
+from pumactl.sim.guards import SimulationDiverged
 from pumactl.sweep import COLUMNS, grid, read_results, run_sweep
 
 TINY = {"duration_s": 0.3, "hold_s": 0.1}
@@ -100,3 +102,43 @@ def test_a_resumed_sweep_with_progress_says_how_many_runs_are_done_and_to_go(tmp
     run_sweep(specs + specs[:1], path, backend="serial", progress=True)  # a duplicate too
     err = capsys.readouterr().err
     assert f"{path}: 2 run(s) already done, 1 to go" in err
+
+
+
+def _same(a, b):
+    """Rows equal field by field, NaN equal to NaN (a diverged row's metrics)."""
+    return a.keys() == b.keys() and all(
+        a[k] == b[k] or (isinstance(a[k], float) and math.isnan(a[k]) and math.isnan(b[k]))
+        for k in a)
+
+
+def test_a_sweep_table_reads_its_file_once_and_returns_what_a_reader_of_it_gets(
+        tmp_path, monkeypatch):
+    path = tmp_path / "runs.csv"
+    run_sweep(grid(["pd"], payload_kg=[0.0, 1.0], **TINY), path, backend="serial",
+              progress=False)  # two rows already there
+    real = sweep.runs.simulate
+
+    def simulate(controller, scen, **kwargs):  # the 3 kg run diverges: NaN metrics
+        if scen.payload is not None and scen.payload.mass_kg == 3.0:
+            raise SimulationDiverged("simulation diverged at t = 0.1 s:\njoint j2 non-finite")
+        return real(controller, scen, **kwargs)
+
+    monkeypatch.setattr(sweep.runs, "simulate", simulate)
+    scans = []
+    real_scan = sweep.store._scan
+    monkeypatch.setattr(sweep.store, "_scan", lambda *a: scans.append(1) or real_scan(*a))
+    second = grid(["pd"], payload_kg=[1.0, 2.0], **TINY)
+    third = grid(["pd"], payload_kg=[0.0, 2.0, 3.0], **TINY)
+    with sweep.SweepTable(path, backend="serial", progress=False) as table:
+        got_second, got_third = table.run(second), table.run(third)
+        got_second[0]["rms_error_rad"] = -1.0  # a caller's edit stays its own
+        again = table.run(second)
+    assert len(scans) == 1  # read once; run_sweep reads the file twice per call
+    monkeypatch.setattr(sweep.store, "_scan", real_scan)
+    on_disk = {r["key"]: r for r in read_results(path)}
+    assert len(on_disk) == 4 and on_disk[third[2].key()]["status"] == "diverged"
+    for specs, rows in ((second, again), (third, got_third)):
+        assert [r["key"] for r in rows] == [s.key() for s in specs]
+        assert all(_same(r, on_disk[r["key"]]) for r in rows)
+    assert got_third[2]["message"] == "simulation diverged at t = 0.1 s: joint j2 non-finite"

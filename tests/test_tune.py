@@ -36,6 +36,45 @@ def test_same_command_and_seed_give_identical_best_params(tmp_path):
     assert c.trials[1] != a.trials[1]  # another seed proposes other trials
 
 
+class _RunSweepEachRound:
+    """The tuner's runs as before :class:`pumactl.sweep.SweepTable`: one ``run_sweep`` per
+    round, the whole runs.csv read through (twice) each time."""
+
+    def __init__(self, path, *, backend, workers, progress):
+        self.path, self.backend, self.workers = path, backend, workers
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return None
+
+    def run(self, specs):
+        from pumactl.sweep import run_sweep
+
+        return run_sweep(specs, self.path, backend=self.backend, workers=self.workers,
+                         progress=False)
+
+
+@pytest.mark.parametrize("controller, gains, trials", [("pd", "groups", 17),  # ipop
+                                                       ("pd", "scalar", 10),  # tpe
+                                                       ("smc_ctc", "groups", 17)])
+def test_the_runs_table_read_once_gives_the_trials_of_one_read_per_round(
+        tmp_path, monkeypatch, controller, gains, trials):
+    import pumactl.sweep
+
+    kw = {**FAST, "backend": "batch", "workers": 1, "hardware": "puma", "train": "random:2",
+          "gains": gains, "trials": trials, "seed": 1, "batch": 4}
+    tune(controller, out_dir=tmp_path / "once", **kw)
+    monkeypatch.setattr(pumactl.sweep, "SweepTable", _RunSweepEachRound)
+    tune(controller, out_dir=tmp_path / "each", **kw)
+    for name in ("trials.csv", "best_params.json"):
+        assert (tmp_path / "once" / name).read_bytes() == (tmp_path / "each" / name).read_bytes()
+    text = (tmp_path / "once" / "trials.csv").read_text()
+    assert text.count("\n") == trials + 1 and "restart" in text.splitlines()[0] \
+        or gains == "scalar"
+
+
 @pytest.mark.parametrize("controller", ["pd", "pid", "flc", "fpid"])
 def test_tuned_objective_is_never_worse_than_the_default(tmp_path, controller):
     r = tune(controller, trials=5, seed=0, out_dir=tmp_path, **FAST)

@@ -63,7 +63,7 @@ The subpackage: :mod:`~pumactl.sweep.spec` (what a run is), :mod:`~pumactl.sweep
 from __future__ import annotations
 
 from pumactl import params  # noqa: F401  (re-exported: sweep.params)
-from pumactl.sweep.backends import BACKENDS, run_sweep
+from pumactl.sweep.backends import BACKENDS, SweepTable, run_sweep
 from pumactl.sweep.heatmaps import (
     heatmap,
     heatmap_path,
@@ -100,7 +100,8 @@ from pumactl.sweep.spec import (  # noqa: F401
 from pumactl.sweep.store import ResultsWriter, read_results  # noqa: F401
 
 __all__ = [
-    "BACKENDS", "COLUMNS", "RANGES", "SAMPLE_FIELDS", "RunSpec", "grid", "heatmap",
+    "BACKENDS", "COLUMNS", "RANGES", "SAMPLE_FIELDS", "RunSpec", "SweepTable", "grid",
+    "heatmap",
     "heatmap_path",
     "check_laws", "random_sample", "read_results", "run_one", "run_sweep", "simulation_inputs",
     "write_heatmaps", "write_scatters", "scatter_path",

@@ -30,7 +30,7 @@ from pumactl.sim.guards import check_run_memory
 from pumactl.sweep.batched import ray_chunks, run_batch_chunk, sweep_backend
 from pumactl.sweep.runs import check_laws, run_one
 from pumactl.sweep.spec import RunSpec
-from pumactl.sweep.store import ResultsWriter, read_results
+from pumactl.sweep.store import ResultsWriter
 
 BACKENDS: tuple[str, ...] = ("batch", "process", "serial", "ray")
 """Valid ``backend`` names of :func:`run_sweep` (the first is the default)."""
@@ -348,7 +348,8 @@ def ray_cancel(ray: Any, refs: Iterable[Any]) -> None:
 def run_sweep(specs: Iterable[RunSpec], out_csv: str | Path, *, backend: str = "batch",
               workers: int | None = None, address: str | None = None,
               progress: bool = True, start_method: str | None = None,
-              ray_init: Mapping[str, Any] | None = None) -> list[dict[str, Any]]:
+              ray_init: Mapping[str, Any] | None = None,
+              _table: SweepTable | None = None) -> list[dict[str, Any]]:
     """Run every spec not yet in ``out_csv`` and append its row there as it finishes.
 
     Args:
@@ -369,6 +370,9 @@ def run_sweep(specs: Iterable[RunSpec], out_csv: str | Path, *, backend: str = "
             available, else ``"spawn"``; ``"fork"`` starts faster but is unsafe in a process
             that has threads).
         ray_init: extra keywords for ``ray.init`` (e.g. ``runtime_env``).
+        _table: the :class:`SweepTable` whose open table ``out_csv`` is (its
+            :meth:`~SweepTable.run`), kept open after the call; ``None``: opened and
+            closed here.
 
     Returns:
         The rows of all ``specs`` (finished now or before), typed as by
@@ -407,7 +411,7 @@ def run_sweep(specs: Iterable[RunSpec], out_csv: str | Path, *, backend: str = "
     check_laws(specs)  # bad parameters: refused before the table is created
     path = Path(out_csv)
     keys = [s.key() for s in specs]
-    writer = ResultsWriter(path)
+    writer = ResultsWriter(path) if _table is None else _table.writer()
     try:
         done = writer.keys
         todo, queued = [], set()
@@ -419,10 +423,62 @@ def run_sweep(specs: Iterable[RunSpec], out_csv: str | Path, *, backend: str = "
         if todo:
             _dispatch(todo, writer, backend, n_workers, workers, address, start_method,
                       ray_init, progress, skipped=len(set(keys)) - len(todo))
+    except BaseException:
+        if _table is not None:
+            _table.close()
+        raise
     finally:
-        writer.close()
-    by_key = {row["key"]: row for row in read_results(path)}
-    return [by_key[k] for k in dict.fromkeys(keys) if k in by_key]
+        if _table is None:
+            writer.close()
+    if _table is not None:
+        writer.sync()
+    # the rows as a reader of the table gets them, from the writer's memory (every row
+    # read on opening or written since): the table is not read a second time
+    by_key = writer.rows  # copies: a caller's edit never reaches a later call's rows
+    return [dict(by_key[k]) for k in dict.fromkeys(keys) if k in by_key]
+
+
+class SweepTable:
+    """A results table held open (and locked) across many :meth:`run` calls, each what
+    :func:`run_sweep` does with the same arguments, the table's lines checked once.
+
+    :func:`run_sweep` checks every line of ``out_csv`` when it opens it, so a caller that
+    sweeps round after round into one growing table, as the tuner does, pays for the whole
+    table each round (~0.5 ms of CPU a row under load: 5 s a round at 10 000 rows, late in
+    a 1280-trial tune, more than the round's runs). A ``SweepTable`` opens the table at its
+    first :meth:`run` (after that call's checks, as :func:`run_sweep`) and keeps it open,
+    and every row by key as :func:`read_results` types it
+    (:class:`~pumactl.sweep.store.ResultsWriter`'s ``rows``), so each :meth:`run` returns
+    what :func:`run_sweep` would, bit for bit. A context manager; :meth:`close` syncs
+    and releases the table (a failed :meth:`run` closes it too).
+    """
+
+    def __init__(self, out_csv: str | Path, **sweep_args: Any) -> None:
+        self.path = Path(out_csv)
+        self.sweep_args = sweep_args  # run_sweep's keywords: backend, workers, ...
+        self._writer: ResultsWriter | None = None
+
+    def __enter__(self) -> SweepTable:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def writer(self) -> ResultsWriter:
+        """The open table (opened on the first call)."""
+        if self._writer is None:
+            self._writer = ResultsWriter(self.path)
+        return self._writer
+
+    def close(self) -> None:
+        """``fsync`` and close the table; a later :meth:`run` opens it again."""
+        if self._writer is not None:
+            writer, self._writer = self._writer, None
+            writer.close()
+
+    def run(self, specs: Iterable[RunSpec]) -> list[dict[str, Any]]:
+        """:func:`run_sweep` of ``specs`` on the open table."""
+        return run_sweep(specs, self.path, **self.sweep_args, _table=self)
 
 
 def _dispatch(todo: list[RunSpec], writer: ResultsWriter, backend: str, n_workers: int,

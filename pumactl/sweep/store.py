@@ -41,6 +41,14 @@ def _parse(col: str, text: str) -> Any:
     return math.nan if text == "" else float(text)
 
 
+def typed_row(row: Mapping[str, Any]) -> dict[str, Any]:
+    """``row`` as :func:`read_results` would read it back once written: every column
+    through the writer's text (:func:`_format`) and the reader's type (:func:`_parse`), so
+    a row kept in memory is the row a reader of the table gets, bit for bit (``repr`` of a
+    float reads back exactly; an empty metric is NaN; the message cut to one line)."""
+    return {c: _parse(c, _format(c, row[c])) for c in COLUMNS}
+
+
 def _line(row: Mapping[str, Any]) -> str:
     buf = io.StringIO()
     csv.writer(buf, lineterminator="\n").writerow([_format(c, row[c]) for c in COLUMNS])
@@ -252,7 +260,9 @@ class ResultsWriter:
     incomplete last line left by an interruption is cut off; every other line that is not
     a valid row is appended to ``NAME.rejected`` (kept for the user to inspect) and the
     table is rewritten without it (atomically), so its run is redone. One warning line
-    says what was moved. ``keys`` are the keys already done.
+    says what was moved. ``keys`` are the keys already done; ``rows`` every row by key,
+    typed as :func:`read_results` reads them: those read on opening and each one written
+    since (:func:`typed_row`), so a caller need not read the table back.
 
     Raises:
         ValueError: the file is not a sweep table of this version (names line 1).
@@ -279,7 +289,8 @@ class ResultsWriter:
         except BaseException:
             self.fh.close()
             raise
-        self.keys = {row["key"] for row in scan.rows}
+        self.rows: dict[str, dict[str, Any]] = {row["key"]: row for row in scan.rows}
+        self.keys = set(self.rows)
 
     def _open(self) -> Any:
         fh = _open_append(self.path, "sweep table")
@@ -316,6 +327,14 @@ class ResultsWriter:
     def write(self, row: Mapping[str, Any]) -> None:
         self.fh.write(_line(row).encode())
         self.fh.flush()
+        typed = typed_row(row)
+        self.rows[typed["key"]] = typed
+        self.keys.add(typed["key"])
+
+    def sync(self) -> None:
+        """Flush and ``fsync`` what was written (the table stays open and locked)."""
+        self.fh.flush()
+        os.fsync(self.fh.fileno())
 
     def close(self) -> None:
         try:
