@@ -63,7 +63,7 @@ def test_the_runs_table_read_once_gives_the_trials_of_one_read_per_round(
         tmp_path, monkeypatch, controller, gains, trials):
     import pumactl.sweep
 
-    kw = {**FAST, "backend": "batch", "workers": 1, "hardware": "puma", "train": "random:2",
+    kw = {**FAST, "backend": "batch", "workers": 1, "hardware": "puma", "train": "random:4",
           "gains": gains, "trials": trials, "seed": 1, "batch": 4}
     tune(controller, out_dir=tmp_path / "once", **kw)
     monkeypatch.setattr(pumactl.sweep, "SweepTable", _RunSweepEachRound)
