@@ -25,14 +25,19 @@ from pumactl.controllers.adaptive import PassivityBasedLaw, SlotineLiLaw
 from pumactl.controllers.batched_laws import builtin_form, damped_inverse_batch, rotation_vectors
 from pumactl.controllers.dob import DisturbanceObserverLaw
 from pumactl.controllers.nominal_batch import NominalBatch, batchable_nominal
-from pumactl.controllers.passivity import PassivityCTCLaw
+from pumactl.controllers.passivity import (
+    AdaptiveCTCLaw,
+    PassivityCTCLaw,
+    project_consistent,
+    project_consistent_batch,
+)
 from pumactl.controllers.pdg import PDGravityLaw
 from pumactl.controllers.smc import SlidingModeLaw
 from pumactl.controllers.switching import SwitchingCTCLaw
 from pumactl.controllers.taskspace import CartesianPDLaw, OperationalSpaceLaw, damped_inverse
 from pumactl.controllers.torque import NominalModel, TorqueLaw, batched_form
 from pumactl.hardware import get_hardware
-from pumactl.regressor import RigidBodyRegressor
+from pumactl.regressor import RigidBodyRegressor, point_mass_params
 from pumactl.scenarios import ConstantDisturbance, Payload, Scenario, StepDisturbance
 from pumactl.sim.serial import simulate
 from pumactl.sim.setup import disturbance_torques, grasp_plants, prepare
@@ -77,6 +82,13 @@ LAWS = {
     "pbc_ctc": lambda i: PassivityCTCLaw(mu=(0.0, 0.5, 1.0)[i % 3], lam=9.0 + 0.5 * i),
     "adaptive": lambda i: SlotineLiLaw(gamma_m=20.0 + 10 * (i % 3),
                                        links=(6,) if i % 5 else (4, 5, 6)),
+    # every 4th run without adaptation (pbc_ctc exactly), every 7th without the projection,
+    # every 5th adapting links 4-6
+    "adaptive_ctc": lambda i: AdaptiveCTCLaw(
+        mu=(1.0, 0.5, 0.0)[i % 3], lam=9.0 + 0.5 * i,
+        gamma_m=0.0 if i % 4 == 3 else 50.0 + 20 * (i % 3),
+        gamma_c=0.0 if i % 4 == 3 else 5.0, gamma_i=0.0 if i % 4 == 3 else 0.5,
+        links=(6,) if i % 5 else (4, 5, 6), project=i % 7 != 6),
 }
 
 
@@ -164,7 +176,7 @@ def test_the_per_run_reference_of_these_tests_is_the_serial_loop() -> None:
 
 def _forwarded(models, q, qd):
     """The position-stage fields of each state, as the lockstep loop binds them."""
-    names = ("xaxis", "xanchor", "xipos", "ximat", "site_xpos", "site_xmat")
+    names = ("xaxis", "xanchor", "xipos", "ximat", "xmat", "site_xpos", "site_xmat")
     rows = []
     for m, qi, qdi in zip(models, q, qd, strict=True):
         b = mjbatch.Batch(m, 1, 1)
@@ -180,11 +192,13 @@ def _forwarded(models, q, qd):
 def test_the_chain_quantities_equal_mujocos_and_pinocchios() -> None:
     models = [_nominal(0.0), _nominal(0.2), _nominal(-0.1)] * 2
     rng = np.random.default_rng(7)
-    q, qd, w = (rng.uniform(-3.0, 3.0, (6, 6)) for _ in range(3))
+    q, qd, w, qdd = (rng.uniform(-3.0, 3.0, (6, 6)) for _ in range(4))
     nb = NominalBatch(models, 0.001, np.zeros((6, 6, 6)), np.zeros((6, 6)),
                       _forwarded(models, q, qd), np.zeros((6, 6)))
     nb.begin(q, qd)
     p, r = nb.flange_pose()
+    y_all = nb.slotine_li((1, 2, 3, 4, 5, 6), w, qdd)
+    y_46 = nb.slotine_li((4, 6), w, qdd)
     for i, m in enumerate(models):
         view, reg = NominalModel(m), RigidBodyRegressor(m)
         np.testing.assert_allclose(nb.gravity()[i], view.gravity(q[i]), rtol=0, atol=1e-12)
@@ -195,6 +209,9 @@ def test_the_chain_quantities_equal_mujocos_and_pinocchios() -> None:
                                    rtol=0, atol=1e-12)
         np.testing.assert_allclose(nb.coriolis(w)[i], reg.coriolis(q[i], qd[i]) @ w[i],
                                    rtol=0, atol=1e-12)
+        y = reg.slotine_li(q[i], qd[i], w[i], qdd[i])            # Pinocchio's, 3 calls
+        np.testing.assert_allclose(y_all[i], y, rtol=0, atol=1e-12 * np.abs(y).max())
+        np.testing.assert_array_equal(y_46[i], y_all[i][:, np.r_[30:40, 50:60]])
         pose = view.flange_pose(q[i])
         np.testing.assert_array_equal(p[i], pose[0])
         np.testing.assert_array_equal(r[i], pose[1])
@@ -217,6 +234,28 @@ def test_the_batched_damped_inverse_and_rotation_vectors_equal_the_per_run_ones(
         m = Rotation.from_rotvec(rv).as_matrix()
         np.testing.assert_allclose(rotation_vectors(m), Rotation.from_matrix(m).as_rotvec(),
                                    rtol=0, atol=1e-14)
+
+
+def test_the_batched_projection_equals_the_per_run_one() -> None:
+    """``project_consistent_batch`` against ``project_consistent`` row by row: consistent
+    parameters unchanged (the same values), inconsistent ones projected, rows not selected
+    left as they are."""
+    rng = np.random.default_rng(11)
+    theta = np.stack([point_mass_params(rng.uniform(0.1, 5.0), rng.normal(0, 0.1, 3))
+                      for _ in range(40)])
+    theta[1::2] += rng.normal(0.0, 0.05, (20, 10))        # half of them made inconsistent
+    theta[::5, 0] *= -1.0                                   # some with a negative mass
+    got = project_consistent_batch(theta)
+    changed = 0
+    for i in range(40):
+        want = project_consistent(theta[i])
+        np.testing.assert_allclose(got[i], want, rtol=0, atol=1e-14)
+        changed += not np.array_equal(want, theta[i])
+    assert 10 < changed < 40
+    rows = np.arange(40) % 3 == 0
+    some = project_consistent_batch(theta, rows)
+    np.testing.assert_array_equal(some[~rows], theta[~rows])
+    np.testing.assert_array_equal(some[rows], got[rows])
 
 
 def test_a_nominal_model_with_friction_keeps_the_per_run_path() -> None:

@@ -44,7 +44,11 @@ from scipy.spatial.transform import Rotation
 from pumactl.controllers.adaptive import PassivityBasedLaw, SlotineLiLaw
 from pumactl.controllers.dob import DisturbanceObserverLaw
 from pumactl.controllers.nominal_batch import NominalBatch
-from pumactl.controllers.passivity import PassivityCTCLaw
+from pumactl.controllers.passivity import (
+    AdaptiveCTCLaw,
+    PassivityCTCLaw,
+    project_consistent_batch,
+)
 from pumactl.controllers.pdg import PDGravityLaw
 from pumactl.controllers.smc import SlidingModeLaw
 from pumactl.controllers.switching import SwitchingCTCLaw, pd_ctc_acceleration
@@ -55,7 +59,7 @@ from pumactl.controllers.taskspace import (
     OperationalSpaceLaw,
 )
 from pumactl.controllers.torque import Reference, TorqueLaw
-from pumactl.regressor import regressor_for
+from pumactl.regressor import N_LINK_PARAMS, regressor_for
 
 __all__ = ["BUILTIN_FORMS", "builtin_form", "damped_inverse_batch", "rotation_vectors"]
 
@@ -319,44 +323,62 @@ class _PassivityBased:
         return {"s": self.s[i].copy()}
 
 
+def _thetas(nominal: NominalBatch) -> NDArray[np.float64]:
+    """The nominal parameters ``θ₀`` (n, 60) of the runs (Pinocchio's, as the per-run laws
+    take them; one regressor per distinct nominal model)."""
+    regs: dict[int, Any] = {}
+    rows = []
+    for m in nominal.models:
+        if id(m) not in regs:
+            regs[id(m)] = regressor_for(m, None)
+        rows.append(regs[id(m)].theta)
+    return np.stack(rows)
+
+
+def _gammas(laws: Sequence[Any], links: Sequence[int]) -> NDArray[np.float64]:
+    """Each run's diagonal Γ over its adapted parameters (n, 10·len(links)), as the laws build
+    it: mass, 3 first moments, 6 inertias per link."""
+    return np.stack([np.tile([law.gamma_m] + [law.gamma_c] * 3 + [law.gamma_i] * 6,
+                             len(links)) for law in laws])
+
+
+def _adapted(links: Sequence[int]) -> NDArray[np.intp]:
+    return np.concatenate([np.arange(N_LINK_PARAMS * (j - 1), N_LINK_PARAMS * j)
+                           for j in links])
+
+
 class _SlotineLi(_PassivityBased):
-    """``adaptive``: the per-run regressor ``Y`` (Pinocchio, one call per run), the torque
-    ``Y·â + J_m ⊙ q̈_r + K_D·s`` and the update ``â += T·Γ·Yᵀ·s`` stacked."""
+    """``adaptive``: ``τ = Y·â + J_m ⊙ q̈_r + K_D·s`` and ``â += T·Γ·Yₐᵀ·s``. ``Y·â`` is
+    ``Y·θ₀ + Yₐ·(âₐ − θ₀ₐ)`` (``â`` differs from the nominal ``θ₀`` only in the adapted
+    entries), and ``Y·θ₀ + J_m ⊙ q̈_r = M̂·q̈_r + Ĉ·q̇_r + ĝ`` is ``pbc``'s torque without
+    ``K_D·s`` (``inverse(q̈_r)`` and ``Ĉ·s`` by polarisation); the adapted links' columns
+    ``Yₐ`` in closed form (:meth:`NominalBatch.slotine_li`) — the per-run law's numbers
+    up to round-off, without a regressor call per run."""
 
     def __init__(self, laws: Sequence[SlotineLiLaw], nominal: NominalBatch) -> None:
         super().__init__(laws, nominal)
         n = len(laws)
-        regs: dict[int, Any] = {}
-        self.regs = []
-        for m in nominal.models:
-            if id(m) not in regs:
-                regs[id(m)] = regressor_for(m, None)
-            self.regs.append(regs[id(m)])
-        self.theta_hat = np.stack([r.theta for r in self.regs])            # (n, 60)
+        self.theta_hat = _thetas(nominal)                                   # (n, 60)
         self.m6_nominal = self.theta_hat[:, 50].copy()
-        self.armature = np.stack([r.armature for r in self.regs])
-        # Γ and the adapted parameters' indices from the public parameters, as the law
-        # builds them: 10 per adapted link (mass, 3 first moments, 6 inertias)
-        links = laws[0].links
-        self.gamma = np.stack([np.tile([law.gamma_m] + [law.gamma_c] * 3 + [law.gamma_i] * 6,
-                                       len(links)) for law in laws])
-        self.idx = np.concatenate([np.arange(10 * (j - 1), 10 * j) for j in links])
+        self.links = tuple(laws[0].links)
+        self.idx = _adapted(self.links)
+        self.theta0_a = self.theta_hat[:, self.idx].copy()
+        self.gamma = _gammas(laws, self.links)
         self.dt = nominal.control_period_s
         self._qr_d = np.zeros((n, 6))
-        self._y = np.zeros((n, 6, 60))
 
     def torque(self, t: float, q: NDArray, qd: NDArray, ref: Reference, nominal: NominalBatch,
                out: NDArray) -> None:
         self._errors(q, qd, ref)
-        s, qr_d, qr_dd, y = self.s, self._qr_d, self._qr_dd, self._y
+        s, qr_d, qr_dd = self.s, self._qr_d, self._qr_dd
         np.multiply(self.lam, self._e, out=qr_d)
         qr_d += ref.qd                                            # q̇_r = q̇_d + Λe
-        for i, reg in enumerate(self.regs):
-            y[i] = reg.slotine_li(q[i], qd[i], qr_d[i], qr_dd[i])
-        np.einsum("nij,nj->ni", y, self.theta_hat, out=out)
-        out += self.armature * qr_dd
+        ya = nominal.slotine_li(self.links, qr_d, qr_dd)
+        nominal.inverse(qr_dd, out=out)
+        out += nominal.coriolis(s)
+        out += np.einsum("nij,nj->ni", ya, self.theta_hat[:, self.idx] - self.theta0_a)
         out += self.kd * s
-        step = np.einsum("nij,ni->nj", y[:, :, self.idx], s)
+        step = np.einsum("nij,ni->nj", ya, s)
         step *= self.gamma
         step *= self.dt
         self.theta_hat[:, self.idx] += step
@@ -414,6 +436,58 @@ class _PassivityCTC:
         return {"s": self.s[i].copy()}
 
 
+class _AdaptiveCTC(_PassivityCTC):
+    """``adaptive_ctc``: ``pbc_ctc`` plus ``Y·(â − θ₀) = Yₐ·(âₐ − θ₀ₐ)``, ``â`` by the
+    normalised gradient ``âₐ += T·Γ·Yₐᵀ·s / m²`` (``m² = 1 + T·Σ_c γ_c·‖Yₐ[:, c]‖²``) and
+    the projection of each adapted link onto ``J ⪰ 0``; ``Yₐ`` in closed form
+    (:meth:`NominalBatch.slotine_li`), the projection as :func:`project_consistent`, on all
+    runs at once (one ``eigh`` of (n, 4, 4) per link)."""
+
+    def __init__(self, laws: Sequence[AdaptiveCTCLaw], nominal: NominalBatch) -> None:
+        super().__init__(laws, nominal)
+        n = len(laws)
+        self.theta_hat = _thetas(nominal)
+        self.theta0 = self.theta_hat.copy()
+        self.links = tuple(laws[0].links)
+        self.project = bool(laws[0].project)
+        self.idx = _adapted(self.links)
+        self.theta0_a = self.theta0[:, self.idx].copy()
+        self.gamma = _gammas(laws, self.links)
+        self.adapts = self.gamma.max(axis=1) != 0.0     # Γ = 0: pbc_ctc exactly, as per run
+        self.any_adapts = bool(self.adapts.any())
+        self.dt = nominal.control_period_s
+        self._qr_d, self._qr_dd = np.zeros((n, 6)), np.zeros((n, 6))
+
+    def torque(self, t: float, q: NDArray, qd: NDArray, ref: Reference, nominal: NominalBatch,
+               out: NDArray) -> None:
+        super().torque(t, q, qd, ref, nominal, out)
+        if not self.any_adapts:
+            return
+        qr_d, qr_dd, s, dt = self._qr_d, self._qr_dd, self.s, self.dt
+        np.multiply(self.lam, self._e, out=qr_d)
+        qr_d += ref.qd                                            # q̇_r = q̇_d + Λe
+        np.multiply(self.lam, self._de, out=qr_dd)
+        qr_dd += ref.qdd                                          # q̈_r = q̈_d + Λė
+        ya = nominal.slotine_li(self.links, qr_d, qr_dd)
+        corr = np.einsum("nij,nj->ni", ya, self.theta_hat[:, self.idx] - self.theta0_a)
+        out += np.where(self.adapts[:, None], corr, 0.0)
+        m2 = 1.0 + dt * np.einsum("nc,nc->n", np.einsum("nic,nic->nc", ya, ya), self.gamma)
+        step = np.einsum("nij,ni->nj", ya, s)
+        step *= self.gamma
+        step *= (dt / m2)[:, None]
+        step[~self.adapts] = 0.0
+        theta = self.theta_hat
+        theta[:, self.idx] += step
+        if self.project:
+            for j in self.links:
+                blk = slice(N_LINK_PARAMS * (j - 1), N_LINK_PARAMS * j)
+                theta[:, blk] = project_consistent_batch(theta[:, blk], self.adapts)
+
+    def signals(self, i: int) -> dict[str, Any]:
+        return {"payload_kg": float(self.theta_hat[i, 50] - self.theta0[i, 50]),
+                "theta_link6": self.theta_hat[i, 50:60].copy(), "s": self.s[i].copy()}
+
+
 def _same(law: Any) -> Hashable:
     return ()
 
@@ -426,6 +500,10 @@ def _observer_input(law: DisturbanceObserverLaw) -> Hashable:
     return law.observer_input
 
 
+def _adaptive_ctc_key(law: AdaptiveCTCLaw) -> Hashable:
+    return (tuple(law.links), law.project)
+
+
 BUILTIN_FORMS: dict[type, tuple[Callable[[Any], Hashable], Callable[..., Any]]] = {
     PDGravityLaw: (_same, _PDGravity),
     SlidingModeLaw: (_same, _SlidingMode),
@@ -436,6 +514,7 @@ BUILTIN_FORMS: dict[type, tuple[Callable[[Any], Hashable], Callable[..., Any]]] 
     SlotineLiLaw: (_links, _SlotineLi),
     SwitchingCTCLaw: (_same, _SwitchingCTC),
     PassivityCTCLaw: (_same, _PassivityCTC),
+    AdaptiveCTCLaw: (_adaptive_ctc_key, _AdaptiveCTC),
 }
 """``{law class: (batch key of a law, batched form class)}`` of the built-in torque laws."""
 

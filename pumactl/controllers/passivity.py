@@ -87,7 +87,7 @@ from pumactl.regressor import N_LINK_PARAMS, regressor_for
 
 __all__ = ["DEFAULT_PC_GAMMA_C", "DEFAULT_PC_GAMMA_I", "DEFAULT_PC_GAMMA_M",
            "DEFAULT_PC_LAMBDA", "DEFAULT_PC_MU", "AdaptiveCTCLaw", "PassivityCTCLaw",
-           "project_consistent", "pseudo_inertia"]
+           "project_consistent", "project_consistent_batch", "pseudo_inertia"]
 
 DEFAULT_PC_LAMBDA: float = 10.0
 """Default Λ [1/s]."""
@@ -137,6 +137,40 @@ def project_consistent(theta10: ArrayLike) -> NDArray[np.float64]:
     if np.all(w >= -_EIG_TOL):
         return theta10.copy()
     return _params_of((v * np.maximum(w, 0.0)) @ v.T)
+
+
+def project_consistent_batch(theta10: NDArray[np.float64],
+                             rows: NDArray[np.bool_] | None = None) -> NDArray[np.float64]:
+    """:func:`project_consistent` of each of ``theta10``
+    (n, 10) (one link's parameters per run), for the ``rows`` selected (default all; the
+    others returned as they are): the same operations on (n, 4, 4) pseudo-inertias — one
+    ``eigh`` for all, a row whose eigenvalues are all ``≥ −tol`` returned unchanged, the others
+    rebuilt from the eigenvalues clipped at 0."""
+    out = theta10.copy()
+    m, hx, hy, hz, ixx, ixy, iyy, ixz, iyz, izz = theta10.T
+    half = 0.5 * (ixx + iyy + izz)
+    j = np.empty((len(theta10), 4, 4))
+    j[:, 0, 0], j[:, 1, 1], j[:, 2, 2] = half - ixx, half - iyy, half - izz
+    j[:, 0, 1] = j[:, 1, 0] = -ixy
+    j[:, 0, 2] = j[:, 2, 0] = -ixz
+    j[:, 1, 2] = j[:, 2, 1] = -iyz
+    j[:, :3, 3] = j[:, 3, :3] = np.stack((hx, hy, hz), axis=1)
+    j[:, 3, 3] = m
+    bad = ~np.isfinite(j).all(axis=(1, 2))
+    j[bad] = 0.0                       # a diverged run's NaN: eigh would raise; kept as it is
+    w, v = np.linalg.eigh(j)
+    fix = (w < -_EIG_TOL).any(axis=1) & ~bad
+    if rows is not None:
+        fix &= rows
+    if fix.any():
+        vf = v[fix]
+        jf = (vf * np.maximum(w[fix], 0.0)[:, None, :]) @ np.swapaxes(vf, 1, 2)
+        sigma = jf[:, :3, :3]
+        tr = sigma[:, 0, 0] + sigma[:, 1, 1] + sigma[:, 2, 2]
+        out[fix] = np.stack((jf[:, 3, 3], jf[:, 0, 3], jf[:, 1, 3], jf[:, 2, 3],
+                             tr - sigma[:, 0, 0], -sigma[:, 0, 1], tr - sigma[:, 1, 1],
+                             -sigma[:, 0, 2], -sigma[:, 1, 2], tr - sigma[:, 2, 2]), axis=1)
+    return out
 
 
 class PassivityCTCLaw(TorqueLaw):

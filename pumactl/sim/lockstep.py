@@ -518,9 +518,10 @@ so two parts only contend for it (smc per run, before its batched form, 64 runs:
 per-run ones is never split. A torque law on its batched form counts as batched."""
 
 
-_BATCH_FIELDS = ("xaxis", "xanchor", "xipos", "ximat", "site_xpos", "site_xmat")
+_BATCH_FIELDS = ("xaxis", "xanchor", "xipos", "ximat", "xmat", "site_xpos", "site_xmat")
 """The position-stage fields a :class:`~pumactl.controllers.nominal_batch.NominalBatch`
-reads (joint axes and anchors, body centres of mass and inertia frames, the flange site)."""
+reads (joint axes and anchors, body centres of mass, inertia and body frames, the flange
+site)."""
 
 
 class _RunSignals:
@@ -1027,7 +1028,8 @@ class _Lockstep:
         m = sl.stop - sl.start
         nominal = self.runs[sl.start].nominal
         count = {"xaxis": nominal.njnt, "xanchor": nominal.njnt, "xipos": nominal.nbody,
-                 "ximat": nominal.nbody, "site_xpos": nominal.nsite, "site_xmat": nominal.nsite}
+                 "ximat": nominal.nbody, "xmat": nominal.nbody, "site_xpos": nominal.nsite,
+                 "site_xmat": nominal.nsite}
         # the nominal's rows of each field (a plant may have more bodies after them)
         bound = {name: [(s.batch.bind(name), (loc, slice(0, count[name])), rows)
                         for s, loc, rows in parts]
