@@ -176,7 +176,8 @@ def test_the_per_run_reference_of_these_tests_is_the_serial_loop() -> None:
 
 def _forwarded(models, q, qd):
     """The position-stage fields of each state, as the lockstep loop binds them."""
-    names = ("xaxis", "xanchor", "xipos", "ximat", "xmat", "site_xpos", "site_xmat")
+    names = ("xaxis", "xanchor", "xipos", "ximat", "xmat", "subtree_com", "site_xpos",
+             "site_xmat")
     rows = []
     for m, qi, qdi in zip(models, q, qd, strict=True):
         b = mjbatch.Batch(m, 1, 1)
@@ -209,6 +210,13 @@ def test_the_chain_quantities_equal_mujocos_and_pinocchios() -> None:
                                    rtol=0, atol=1e-12)
         np.testing.assert_allclose(nb.coriolis(w)[i], reg.coriolis(q[i], qd[i]) @ w[i],
                                    rtol=0, atol=1e-12)
+        bias = []  # the polarisation on the nominal model itself (its probe copy switches
+        for v in (qd[i] + w[i], qd[i] - w[i]):  # off contacts, passive forces, ...): the same
+            d = mujoco.MjData(m)
+            d.qpos[:], d.qvel[:] = q[i], v
+            mujoco.mj_forward(m, d)
+            bias.append(d.qfrc_bias.copy())
+        np.testing.assert_array_equal(nb.coriolis(w)[i], (bias[0] - bias[1]) * 0.25)
         y = reg.slotine_li(q[i], qd[i], w[i], qdd[i])            # Pinocchio's, 3 calls
         np.testing.assert_allclose(y_all[i], y, rtol=0, atol=1e-12 * np.abs(y).max())
         np.testing.assert_array_equal(y_46[i], y_all[i][:, np.r_[30:40, 50:60]])

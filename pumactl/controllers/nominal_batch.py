@@ -11,11 +11,12 @@ leading run axis:
   stage) or, where the nominal model has the plant's dynamics on ideal hardware, the plant's
   own step; ``inverse(q̈) = M·q̈ + bias`` (``mj_inverse`` of a nominal model without damping
   or friction loss, which is the only kind a batched law is given);
-* ``gravity(q)``, the flange's pose, Jacobian ``J(q)`` and ``J̇(q, q̇)·q̇``, and
-  ``C(q, q̇)ᵀ·q̇``: closed-form sums over the serial chain (:class:`SerialChain`) of the
+* ``gravity(q)``, the flange's pose, Jacobian ``J(q)`` and ``J̇(q, q̇)·q̇``,
+  ``C(q, q̇)ᵀ·q̇`` and the adapted links' columns of the Slotine–Li regressor
+  ``Y(q, q̇, w, a)``: closed-form sums over the serial chain (:class:`SerialChain`) of the
   position-stage fields of the same MuJoCo data (joint axes and anchors, body centres of
-  mass and frames, the flange site) — exact expressions of the rigid-body quantities, equal
-  to MuJoCo's and Pinocchio's up to round-off (tested ≤ 1e-9);
+  mass and frames, subtree centres of mass, the flange site) — exact expressions of the
+  rigid-body quantities, equal to MuJoCo's and Pinocchio's up to round-off (tested ≤ 1e-9);
 * ``C(q, q̇)·w`` for any ``w`` (the Christoffel ``C``): by polarisation of two bias
   evaluations, ``C(q, q̇)·w = ¼·[bias(q, q̇ + w) − bias(q, q̇ − w)]`` — the velocity part of
   the bias is the quadratic form ``C(q, v)·v``, whose symmetric bilinear form is ``C(q, v)·w``
@@ -34,6 +35,7 @@ Conventions as in :mod:`pumactl.controllers.torque` (world frame, ``q`` [rad], `
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Sequence
 from typing import Any
 
@@ -74,7 +76,10 @@ class SerialChain:
 
     * gravity (the holding torque) ``g_i = −a_i · ((F_i − m_i·p_i) × g)``, with ``m_i`` and
       ``F_i`` the mass and first moment ``Σ m_b·c_b`` of the bodies distal to joint ``i``
-      and ``g`` the gravity vector [m/s²];
+      and ``g`` the gravity vector [m/s²]: ``F_i − m_i·p_i = m_i·(c_i − p_i)`` with ``c_i``
+      MuJoCo's ``subtree_com`` of joint ``i``'s body (its subtree holds exactly those
+      bodies);
+    * the Slotine–Li regressor's columns of any links (:meth:`slotine_li`);
     * the flange Jacobian ``J_i = [a_i × (p_s − p_i); a_i]`` and
       ``J̇·q̇ = Σ_i [ȧ_i × (p_s − p_i) + a_i × (ṗ_s − ṗ_i); ȧ_i]·q̇_i`` with
       ``ȧ_i = ω_{i−1} × a_i``;
@@ -140,25 +145,37 @@ class SerialChain:
         self.gravity_vec = np.asarray(model.opt.gravity, dtype=np.float64).copy()
         self.joint_upto = (np.arange(6)[None, :] <= self.link[:, None]).astype(np.float64)
         self.site_upto = (np.arange(6) <= self.site_link).astype(np.float64)
+        jb = self.joint_bodies
+        self.joint_body_rows: slice | NDArray[np.intp] = (
+            slice(int(jb[0]), int(jb[0]) + 6) if np.array_equal(jb, np.arange(jb[0], jb[0] + 6))
+            else jb)
+        """The joint bodies' rows of a per-body field (a slice where they are consecutive)."""
+        # per state (n, 6): the mass [kg] of the subtree of each joint's body, times g_z
+        # [m/s²] (the holding torque's factor, see gravity_subtree)
+        self.subtree_mass = np.stack([np.asarray(m.body_subtreemass[jb], dtype=np.float64)
+                                      for m in models])
+        self.gz_subtree_mass = self.gravity_vec[2] * self.subtree_mass
 
     # The methods take and return vectors component-first, (3, n, k): one NumPy call per
     # component expression instead of np.cross's axis juggling (a batch step's cost is its
     # number of NumPy calls).
 
-    def gravity(self, axis: NDArray, anchor: NDArray, com: NDArray) -> NDArray[np.float64]:
-        """``g(q)`` [N·m] (n, 6) from joint axes and anchors (3, n, 6) and the moving bodies'
-        centres of mass (3, n, nb): ``g_i = −(g × a_i)·(F_i − m_i·p_i)``."""
-        # (einsum, not matmul: BLAS's summation order may depend on the batch's width, and
-        # a run's numbers must not depend on its neighbours)
-        first = np.einsum("cnb,bi->cni", com * self.mass, self.distal_t)  # F_i
-        first -= self.distal_mass * anchor
+    def gravity_subtree(self, axis: NDArray, anchor: NDArray, subtree_com: NDArray
+                        ) -> NDArray[np.float64]:
+        """``g(q)`` [N·m] (n, 6) from joint axes and anchors (n, 6, 3) and the centres of mass
+        of the joint bodies' subtrees (n, 6, 3), MuJoCo's ``subtree_com`` (every body distal
+        to joint ``i`` is in the subtree of its body, in a chain): ``F_i − m_i·p_i =
+        M_i·(c_i − p_i)`` with ``M_i`` the subtree's mass — a handful of NumPy calls, no
+        sum over the bodies."""
+        d = subtree_com - anchor
         gv = self.gravity_vec
         if gv[0] == 0.0 and gv[1] == 0.0:                          # g along z: g_z·(a × d)_z
-            out = axis[1] * first[0]
-            out -= axis[0] * first[1]
-            out *= gv[2]
+            out = axis[:, :, 1] * d[:, :, 0]
+            out -= axis[:, :, 0] * d[:, :, 1]
+            out *= self.gz_subtree_mass
             return out
-        return -_dot(_cross_const(gv, axis), first)
+        first = np.moveaxis(d * self.subtree_mass[:, :, None], 2, 0)
+        return -_dot(_cross_const(gv, np.moveaxis(axis, 2, 0)), first)
 
     def velocities(self, axis: NDArray, anchor: NDArray, qd: NDArray
                    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -417,7 +434,10 @@ class NominalBatch:
         """``g(q)`` [N·m] (n, 6): the torque that holds each arm at rest at ``q``."""
         hit = self._cache.get("gravity")
         if hit is None:
-            hit = self._cache["gravity"] = self.chain.gravity(*self._kin(), self._com())
+            rows = self.chain.joint_body_rows
+            hit = self._cache["gravity"] = self.chain.gravity_subtree(
+                self._field("xaxis"), self._field("xanchor"),
+                self._field("subtree_com")[:, rows])
         return hit
 
     def _velocities(self) -> tuple[NDArray, NDArray]:
@@ -498,11 +518,33 @@ class NominalBatch:
         return self._distinct
 
 
+_PROBE_DISABLED = 0
+for _flag in ("mjDSBL_CONSTRAINT", "mjDSBL_CONTACT", "mjDSBL_PASSIVE", "mjDSBL_ACTUATION",
+              "mjDSBL_SENSOR"):
+    _PROBE_DISABLED |= int(getattr(mujoco.mjtDisableBit, _flag, 0))
+"""What a bias evaluation switches off in its copy of a nominal model: contacts and
+constraints (the position stage's collision and constraint set-up), passive forces,
+actuation and sensors — none of them enters ``qfrc_bias`` (the recursive Newton–Euler's
+``C(q, q̇)·q̇ + g(q)``), which stays the same bit for bit (tested), at ~15 % less time per
+``forward``."""
+
+
+def _probe_model(model: mujoco.MjModel) -> mujoco.MjModel:
+    """A copy of ``model`` for bias evaluations (see :data:`_PROBE_DISABLED`)."""
+    out = copy.copy(model)
+    out.opt.disableflags |= _PROBE_DISABLED
+    return out
+
+
 class _Probe:
     """``2·n`` simulations of the runs' nominal models for bias evaluations at ``q̇ ± w``."""
 
     def __init__(self, models: Sequence[mujoco.MjModel], nthread: int) -> None:
-        twice = [m for m in models for _ in (0, 1)]
+        copies: dict[int, mujoco.MjModel] = {}
+        for m in models:
+            if id(m) not in copies:
+                copies[id(m)] = _probe_model(m)
+        twice = [copies[id(m)] for m in models for _ in (0, 1)]
         self.batch = mjbatch.Batch(twice[0], len(twice), max(1, min(nthread, len(twice))))
         if any(m is not twice[0] for m in twice):
             self.batch.set_models(twice)
