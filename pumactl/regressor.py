@@ -28,6 +28,16 @@ Conventions:
       Y(q, v, w, a) = Y_rnea(q, 0, a) + ¼·[Y_rnea(q, v + w, 0) − Y_rnea(q, v − w, 0)]
 
   (gravity cancels in the difference): three regressor calls, exact up to round-off.
+  For many states at once (:meth:`RigidBodyRegressor.slotine_li_many`, the batched adaptive
+  laws) the same ``Y`` in two calls: ``Y_rnea`` is ``Y_a(a) + Q(v) + Y_g(g)``, linear in the
+  acceleration and in the gravity ``g``, quadratic in the velocity, so on two copies of the
+  model with gravity ``±2g``
+
+      Y(q, v, w, a) = ¼·[Y_rnea^{2g}(q, v + w, 2a) − Y_rnea^{−2g}(q, v − w, −2a)]
+
+  (the acceleration and gravity terms add up, the quadratic ones polarise; the factors 2 and
+  ¼ are exact in binary floating point). Equal to the three-call form to ~1e-15 relative
+  (tested).
   Checked in ``tests/test_regressor.py``: ``Y(q, q̇, q̇, q̈)·θ + armature·q̈ = mj_inverse`` and
   ``C`` equal to Pinocchio's ``computeCoriolisMatrix``, both to 1e-9, ``Ṁ − 2C`` skew to
   1e-9.
@@ -102,6 +112,7 @@ class RigidBodyRegressor:
         self._zero = np.zeros(self.nv)
         self._vp = np.zeros(self.nv)
         self._vm = np.zeros(self.nv)
+        self._twice: Any = None  # the models with gravity ±2g of slotine_li_many
 
     def rnea_regressor(self, q: ArrayLike, v: ArrayLike, a: ArrayLike) -> NDArray[np.float64]:
         """``Y_rnea`` (nv, 10·nv): ``Y_rnea·θ = M(q)·a + C(q, v)·v + g(q)`` (no armature)."""
@@ -132,6 +143,32 @@ class RigidBodyRegressor:
         plus *= 0.25
         y += plus
         return y
+
+    def slotine_li_many(self, q: NDArray[np.float64], qd: NDArray[np.float64],
+                        qr_d: NDArray[np.float64], qr_dd: NDArray[np.float64],
+                        out: NDArray[np.float64]) -> None:
+        """:meth:`slotine_li` of ``m`` states (each argument (m, nv)) into ``out``
+        (m, nv, 10·nv): two regressor calls per state, on copies of the model with gravity
+        ``±2g`` (see the module notes), the combinations done once for all states."""
+        pin = self._pin
+        if self._twice is None:
+            g = np.asarray(self.model.gravity.linear, dtype=np.float64)
+            models = []
+            for sign in (2.0, -2.0):
+                m = pin.Model(self.model)
+                m.gravity = pin.Motion(sign * g, np.zeros(3))
+                models.append((m, m.createData()))
+            self._twice = tuple(models)
+        (mp, dp), (mm, dm) = self._twice
+        vp, vm = qd + qr_d, qd - qr_d
+        ap = 2.0 * qr_dd
+        am = -ap
+        regressor = pin.computeJointTorqueRegressor
+        for i in range(len(q)):
+            row = out[i]
+            row[...] = regressor(mp, dp, q[i], vp[i], ap[i])
+            row -= regressor(mm, dm, q[i], vm[i], am[i])
+        out *= 0.25
 
     def rigid_bias(self, q: ArrayLike, qd: ArrayLike) -> NDArray[np.float64]:
         """``C(q, q̇)·q̇ + g(q)`` [N·m] (nv,) of the model's own ``θ`` (``nonLinearEffects``)."""

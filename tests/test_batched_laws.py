@@ -176,8 +176,7 @@ def test_the_per_run_reference_of_these_tests_is_the_serial_loop() -> None:
 
 def _forwarded(models, q, qd):
     """The position-stage fields of each state, as the lockstep loop binds them."""
-    names = ("xaxis", "xanchor", "xipos", "ximat", "xmat", "subtree_com", "site_xpos",
-             "site_xmat")
+    names = ("xaxis", "xanchor", "xipos", "ximat", "subtree_com", "site_xpos", "site_xmat")
     rows = []
     for m, qi, qdi in zip(models, q, qd, strict=True):
         b = mjbatch.Batch(m, 1, 1)
@@ -198,8 +197,7 @@ def test_the_chain_quantities_equal_mujocos_and_pinocchios() -> None:
                       _forwarded(models, q, qd), np.zeros((6, 6)))
     nb.begin(q, qd)
     p, r = nb.flange_pose()
-    y_all = nb.slotine_li((1, 2, 3, 4, 5, 6), w, qdd)
-    y_46 = nb.slotine_li((4, 6), w, qdd)
+    y_two = np.empty((6, 6, 60))
     for i, m in enumerate(models):
         view, reg = NominalModel(m), RigidBodyRegressor(m)
         np.testing.assert_allclose(nb.gravity()[i], view.gravity(q[i]), rtol=0, atol=1e-12)
@@ -217,9 +215,9 @@ def test_the_chain_quantities_equal_mujocos_and_pinocchios() -> None:
             mujoco.mj_forward(m, d)
             bias.append(d.qfrc_bias.copy())
         np.testing.assert_array_equal(nb.coriolis(w)[i], (bias[0] - bias[1]) * 0.25)
-        y = reg.slotine_li(q[i], qd[i], w[i], qdd[i])            # Pinocchio's, 3 calls
-        np.testing.assert_allclose(y_all[i], y, rtol=0, atol=1e-12 * np.abs(y).max())
-        np.testing.assert_array_equal(y_46[i], y_all[i][:, np.r_[30:40, 50:60]])
+        y = reg.slotine_li(q[i], qd[i], w[i], qdd[i])            # three regressor calls
+        reg.slotine_li_many(q[i:i + 1], qd[i:i + 1], w[i:i + 1], qdd[i:i + 1], y_two[i:i + 1])
+        np.testing.assert_allclose(y_two[i], y, rtol=0, atol=1e-14 * np.abs(y).max())
         pose = view.flange_pose(q[i])
         np.testing.assert_array_equal(p[i], pose[0])
         np.testing.assert_array_equal(r[i], pose[1])

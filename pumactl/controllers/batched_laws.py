@@ -24,12 +24,14 @@ law            what the batched form takes from the batch
 ``pbc``        ``M``, bias, ``C(q, q̇)·s`` (polarisation: one forward of ``2·n``
                simulations)
 ``dob``        ``M``, bias, gravity and ``C(q, q̇)ᵀ·q̇`` (closed form); ``applied``
-``adaptive``   the Slotine–Li regressor per run (Pinocchio, compiled), the rest stacked
+``adaptive``   the Slotine–Li regressor per run (Pinocchio, compiled; two calls per run
+               instead of three, :meth:`~pumactl.regressor.RigidBodyRegressor.
+               slotine_li_many`), the rest stacked
 ``smc_ctc``    ``M``, bias (``inverse``)
 ``pbc_ctc``    ``M``, bias, ``C(q, q̇)·s`` (polarisation)
+``adaptive_    as ``pbc_ctc``, and the regressor as ``adaptive``; the normalisation and
+ctc``          the projection (one ``eigh`` of (n, 4, 4) per adapted link) stacked
 =============  =======================================================================
-
-``adaptive_ctc`` (normalised, projected) has no batched form yet: it runs per run.
 """
 
 from __future__ import annotations
@@ -323,16 +325,38 @@ class _PassivityBased:
         return {"s": self.s[i].copy()}
 
 
-def _thetas(nominal: NominalBatch) -> NDArray[np.float64]:
-    """The nominal parameters ``θ₀`` (n, 60) of the runs (Pinocchio's, as the per-run laws
-    take them; one regressor per distinct nominal model)."""
-    regs: dict[int, Any] = {}
-    rows = []
-    for m in nominal.models:
-        if id(m) not in regs:
-            regs[id(m)] = regressor_for(m, None)
-        rows.append(regs[id(m)].theta)
-    return np.stack(rows)
+class _Regressors:
+    """The runs' Slotine–Li regressors (one :class:`~pumactl.regressor.RigidBodyRegressor`
+    per distinct nominal model, as the per-run laws build them): ``θ₀`` and the armature
+    stacked (n, ...), and ``Y`` of every run (n, 6, 60) by
+    :meth:`~pumactl.regressor.RigidBodyRegressor.slotine_li_many` (two compiled regressor
+    calls per run instead of the per-run law's three)."""
+
+    def __init__(self, nominal: NominalBatch) -> None:
+        regs: dict[int, Any] = {}
+        rows: dict[int, list[int]] = {}
+        for i, m in enumerate(nominal.models):
+            if id(m) not in regs:
+                regs[id(m)] = regressor_for(m, None)
+            rows.setdefault(id(m), []).append(i)
+        per_run = [regs[id(m)] for m in nominal.models]
+        self.theta = np.stack([r.theta for r in per_run])                  # (n, 60)
+        self.armature = np.stack([r.armature for r in per_run])            # (n, 6)
+        self.groups = [(regs[k], np.array(ix, dtype=np.intp)) for k, ix in rows.items()]
+        self.y = np.zeros((nominal.n, 6, 60))
+
+    def __call__(self, q: NDArray, qd: NDArray, qr_d: NDArray, qr_dd: NDArray
+                 ) -> NDArray[np.float64]:
+        """``Y(q, q̇, q̇_r, q̈_r)`` (n, 6, 60) of every run (a buffer, valid until the next
+        call)."""
+        if len(self.groups) == 1:
+            self.groups[0][0].slotine_li_many(q, qd, qr_d, qr_dd, self.y)
+            return self.y
+        for reg, ix in self.groups:
+            part = np.empty((len(ix), 6, 60))
+            reg.slotine_li_many(q[ix], qd[ix], qr_d[ix], qr_dd[ix], part)
+            self.y[ix] = part
+        return self.y
 
 
 def _gammas(laws: Sequence[Any], links: Sequence[int]) -> NDArray[np.float64]:
@@ -348,22 +372,20 @@ def _adapted(links: Sequence[int]) -> NDArray[np.intp]:
 
 
 class _SlotineLi(_PassivityBased):
-    """``adaptive``: ``τ = Y·â + J_m ⊙ q̈_r + K_D·s`` and ``â += T·Γ·Yₐᵀ·s``. ``Y·â`` is
-    ``Y·θ₀ + Yₐ·(âₐ − θ₀ₐ)`` (``â`` differs from the nominal ``θ₀`` only in the adapted
-    entries), and ``Y·θ₀ + J_m ⊙ q̈_r = M̂·q̈_r + Ĉ·q̇_r + ĝ`` is ``pbc``'s torque without
-    ``K_D·s`` (``inverse(q̈_r)`` and ``Ĉ·s`` by polarisation); the adapted links' columns
-    ``Yₐ`` in closed form (:meth:`NominalBatch.slotine_li`) — the per-run law's numbers
-    up to round-off, without a regressor call per run."""
+    """``adaptive``: the regressor ``Y`` of every run (compiled, two calls per run:
+    :class:`_Regressors`), the torque ``Y·â + J_m ⊙ q̈_r + K_D·s`` and the update
+    ``â += T·Γ·Yₐᵀ·s`` stacked."""
 
     def __init__(self, laws: Sequence[SlotineLiLaw], nominal: NominalBatch) -> None:
         super().__init__(laws, nominal)
         n = len(laws)
-        self.theta_hat = _thetas(nominal)                                   # (n, 60)
+        self.regs = _Regressors(nominal)
+        self.theta_hat = self.regs.theta.copy()                             # (n, 60)
         self.m6_nominal = self.theta_hat[:, 50].copy()
+        self.armature = self.regs.armature
         self.links = tuple(laws[0].links)
-        self.idx = _adapted(self.links)
-        self.theta0_a = self.theta_hat[:, self.idx].copy()
         self.gamma = _gammas(laws, self.links)
+        self.idx = _adapted(self.links)
         self.dt = nominal.control_period_s
         self._qr_d = np.zeros((n, 6))
 
@@ -373,12 +395,11 @@ class _SlotineLi(_PassivityBased):
         s, qr_d, qr_dd = self.s, self._qr_d, self._qr_dd
         np.multiply(self.lam, self._e, out=qr_d)
         qr_d += ref.qd                                            # q̇_r = q̇_d + Λe
-        ya = nominal.slotine_li(self.links, qr_d, qr_dd)
-        nominal.inverse(qr_dd, out=out)
-        out += nominal.coriolis(s)
-        out += np.einsum("nij,nj->ni", ya, self.theta_hat[:, self.idx] - self.theta0_a)
+        y = self.regs(q, qd, qr_d, qr_dd)
+        np.einsum("nij,nj->ni", y, self.theta_hat, out=out)
+        out += self.armature * qr_dd
         out += self.kd * s
-        step = np.einsum("nij,ni->nj", ya, s)
+        step = np.einsum("nij,ni->nj", y[:, :, self.idx], s)
         step *= self.gamma
         step *= self.dt
         self.theta_hat[:, self.idx] += step
@@ -437,21 +458,21 @@ class _PassivityCTC:
 
 
 class _AdaptiveCTC(_PassivityCTC):
-    """``adaptive_ctc``: ``pbc_ctc`` plus ``Y·(â − θ₀) = Yₐ·(âₐ − θ₀ₐ)``, ``â`` by the
-    normalised gradient ``âₐ += T·Γ·Yₐᵀ·s / m²`` (``m² = 1 + T·Σ_c γ_c·‖Yₐ[:, c]‖²``) and
-    the projection of each adapted link onto ``J ⪰ 0``; ``Yₐ`` in closed form
-    (:meth:`NominalBatch.slotine_li`), the projection as :func:`project_consistent`, on all
-    runs at once (one ``eigh`` of (n, 4, 4) per link)."""
+    """``adaptive_ctc``: ``pbc_ctc`` plus ``Y·(â − θ₀)``, ``â`` by the normalised gradient
+    ``âₐ += T·Γ·Yₐᵀ·s / m²`` (``m² = 1 + T·Σ_c γ_c·‖Yₐ[:, c]‖²``) and the projection of each
+    adapted link onto ``J ⪰ 0``; ``Y`` of every run by :class:`_Regressors`, the projection
+    as :func:`~pumactl.controllers.passivity.project_consistent` on all runs at once (one
+    ``eigh`` of (n, 4, 4) per link)."""
 
     def __init__(self, laws: Sequence[AdaptiveCTCLaw], nominal: NominalBatch) -> None:
         super().__init__(laws, nominal)
         n = len(laws)
-        self.theta_hat = _thetas(nominal)
-        self.theta0 = self.theta_hat.copy()
+        self.regs = _Regressors(nominal)
+        self.theta0 = self.regs.theta
+        self.theta_hat = self.theta0.copy()
         self.links = tuple(laws[0].links)
         self.project = bool(laws[0].project)
         self.idx = _adapted(self.links)
-        self.theta0_a = self.theta0[:, self.idx].copy()
         self.gamma = _gammas(laws, self.links)
         self.adapts = self.gamma.max(axis=1) != 0.0     # Γ = 0: pbc_ctc exactly, as per run
         self.any_adapts = bool(self.adapts.any())
@@ -468,8 +489,9 @@ class _AdaptiveCTC(_PassivityCTC):
         qr_d += ref.qd                                            # q̇_r = q̇_d + Λe
         np.multiply(self.lam, self._de, out=qr_dd)
         qr_dd += ref.qdd                                          # q̈_r = q̈_d + Λė
-        ya = nominal.slotine_li(self.links, qr_d, qr_dd)
-        corr = np.einsum("nij,nj->ni", ya, self.theta_hat[:, self.idx] - self.theta0_a)
+        y = self.regs(q, qd, qr_d, qr_dd)
+        corr = np.einsum("nij,nj->ni", y, self.theta_hat - self.theta0)
+        ya = y[:, :, self.idx]
         out += np.where(self.adapts[:, None], corr, 0.0)
         m2 = 1.0 + dt * np.einsum("nc,nc->n", np.einsum("nic,nic->nc", ya, ya), self.gamma)
         step = np.einsum("nij,ni->nj", ya, s)

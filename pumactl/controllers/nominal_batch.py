@@ -11,9 +11,8 @@ leading run axis:
   stage) or, where the nominal model has the plant's dynamics on ideal hardware, the plant's
   own step; ``inverse(q̈) = M·q̈ + bias`` (``mj_inverse`` of a nominal model without damping
   or friction loss, which is the only kind a batched law is given);
-* ``gravity(q)``, the flange's pose, Jacobian ``J(q)`` and ``J̇(q, q̇)·q̇``,
-  ``C(q, q̇)ᵀ·q̇`` and the adapted links' columns of the Slotine–Li regressor
-  ``Y(q, q̇, w, a)``: closed-form sums over the serial chain (:class:`SerialChain`) of the
+* ``gravity(q)``, the flange's pose, Jacobian ``J(q)`` and ``J̇(q, q̇)·q̇``, and
+  ``C(q, q̇)ᵀ·q̇``: closed-form sums over the serial chain (:class:`SerialChain`) of the
   position-stage fields of the same MuJoCo data (joint axes and anchors, body centres of
   mass and frames, subtree centres of mass, the flange site) — exact expressions of the
   rigid-body quantities, equal to MuJoCo's and Pinocchio's up to round-off (tested ≤ 1e-9);
@@ -79,7 +78,6 @@ class SerialChain:
       and ``g`` the gravity vector [m/s²]: ``F_i − m_i·p_i = m_i·(c_i − p_i)`` with ``c_i``
       MuJoCo's ``subtree_com`` of joint ``i``'s body (its subtree holds exactly those
       bodies);
-    * the Slotine–Li regressor's columns of any links (:meth:`slotine_li`);
     * the flange Jacobian ``J_i = [a_i × (p_s − p_i); a_i]`` and
       ``J̇·q̇ = Σ_i [ȧ_i × (p_s − p_i) + a_i × (ṗ_s − ṗ_i); ȧ_i]·q̇_i`` with
       ``ȧ_i = ω_{i−1} × a_i``;
@@ -235,89 +233,6 @@ class SerialChain:
         total = _cross(p_sub, v_par) + _cross(g_sub, w_par) \
             - _cross(anchor, _cross(p_sub, w_par))
         return _dot(axis, total)
-
-
-    def slotine_li(self, links: Sequence[int], axis: NDArray, anchor: NDArray,
-                   rot: NDArray, qd: NDArray, w: NDArray, a: NDArray) -> NDArray[np.float64]:
-        """The columns of the adapted ``links`` (1-based) of the Slotine–Li regressor
-        ``Y(q, q̇, w, a)`` (n, 6, 10·len(links)), in :mod:`pumactl.regressor`'s parameter
-        order and frames (each link's body frame, inertia about its origin), from the joint
-        axes and anchors (3, n, 6), the links' body frames ``rot`` (n, 6, 3, 3) (world ←
-        body) and ``q̇``, ``w`` [rad/s], ``a`` [rad/s²] (n, 6).
-
-        The regressor's own definition, per link: ``Y_rnea(q, 0, a) + ¼[Y_rnea(q, q̇ + w, 0)
-        − Y_rnea(q, q̇ − w, 0)]`` (Pinocchio's three calls, :meth:`~pumactl.regressor.
-        RigidBodyRegressor.slotine_li`), each ``Y_rnea`` the Newton–Euler wrench of link ``k``
-        alone, linear in its parameters ``π = (m, h, I_o)`` (``h = m·c``, ``I_o`` about the
-        link origin ``o``, link frame, written ``x̄ = Rᵀx``):
-        ``F̄ = m·ā + ᾱ × h + ω̄ × (ω̄ × h)``, ``N̄ = I_o·ᾱ + ω̄ × (I_o·ω̄) + h × ā``, and joint
-        ``i ≤ k`` takes ``τ_i = ū_i·N̄ + ȳ_i·F̄`` (``u_i`` its axis, ``y_i = u_i × (o − p_i)``);
-        ``ω``, ``α`` the link's angular velocity and acceleration and ``ā`` the acceleration
-        of ``o`` minus gravity. At ``(0, a)``: ``ω = 0``, ``α = Σ u_i·a_i``,
-        ``a_o = Σ y_i·a_i``; at ``(u, 0)`` the velocity products of the chain
-        (``α = Σ (ω_{i−1} × u_i)·u_i``, ``a_o`` from the link's origin velocity
-        ``v⁰ + ω × o``, see :meth:`velocities`), quadratic in ``u``, whose two evaluations
-        enter as ``¼·(Q(q̇ + w) − Q(q̇ − w))``."""
-        n = qd.shape[0]
-        u = np.stack((qd + w, qd - w))[None]                       # (1, 2, n, 6)
-        ax, an = axis[:, None], anchor[:, None]                    # (3, 1, n, 6)
-        au = ax * u
-        omega = np.cumsum(au, axis=3)                              # ω_j(u)
-        v0 = np.cumsum(_cross(an, au), axis=3)                     # v⁰_j(u)
-        om_par, v0_par = _shift(omega), _shift(v0)
-        adot_u = _cross(om_par, ax) * u                            # ȧ_i·u_i
-        alpha = np.cumsum(adot_u, axis=3)                          # α_j(u)
-        pdot = v0_par + _cross(om_par, an)                         # ṗ_i
-        v0dot = np.cumsum(_cross(pdot, au) + _cross(an, adot_u), axis=3)
-        out = np.zeros((n, 6, N_LINK * len(links)))
-        for c, link in enumerate(links):
-            k = link - 1
-            o = anchor[:, :, k]                                    # (3, n)
-            om, al = omega[:, :, :, k], alpha[:, :, :, k]          # (3, 2, n)
-            acc = v0dot[:, :, :, k] + _cross(al, o[:, None]) \
-                + _cross(om, v0[:, :, :, k] + _cross(om, o[:, None]))
-            ui = axis[:, :, :k + 1]                                # (3, n, k+1)
-            yi = _cross(ui, o[:, :, None] - anchor[:, :, :k + 1])
-            qa = a[:, :k + 1]
-            a_o = np.einsum("cni,ni->cn", yi, qa) - self.gravity_vec[:, None]
-            a_o += 0.25 * (acc[:, 0] - acc[:, 1])
-            al_e = np.einsum("cni,ni->cn", ui, qa)
-            al_e += 0.25 * (al[:, 0] - al[:, 1])
-            r = rot[:, k]                                          # (n, 3, 3)
-            ab = np.einsum("nij,in->jn", r, a_o)                   # ā (3, n)
-            lb = np.einsum("nij,in->jn", r, al_e)                  # ᾱ
-            wb = np.einsum("nij,isn->jsn", r, om)                  # ω̄± (3, 2, n)
-            ub = np.einsum("nij,ink->jnk", r, ui)                  # ū_i (3, n, k+1)
-            yb = np.einsum("nij,ink->jnk", r, yi)                  # ȳ_i
-            blk = out[:, :k + 1, N_LINK * c:N_LINK * (c + 1)]      # (n, k+1, 10)
-            blk[:, :, 0] = _dot(yb, ab[:, :, None])
-            h = _cross(yb, lb[:, :, None]) - _cross(ub, ab[:, :, None])
-            z = _cross(ub[:, None], wb[:, :, :, None])             # ū × ω̄± (3, 2, n, k+1)
-            for sgn, s in ((0.25, 0), (-0.25, 1)):
-                wsk = wb[:, s, :, None]                            # (3, n, 1)
-                h += sgn * (_dot(yb, wsk) * wsk - _dot(wsk, wsk) * yb)
-            blk[:, :, 1:4] = h.transpose(1, 2, 0)
-            # ū·(I·ᾱ) + ū·(ω̄ × I·ω̄) = Σ_ab I_ab·c_ab, c_ab = ū_a·ᾱ_b + (ū × ω̄)_a·ω̄_b
-            cab = ub[:, None] * lb[None, :, :, None]               # (3, 3, n, k+1)
-            cab += 0.25 * (z[:, 0][:, None] * wb[None, :, 0, :, None]
-                           - z[:, 1][:, None] * wb[None, :, 1, :, None])
-            for col, (i, j) in enumerate(_INERTIA_ENTRIES):
-                blk[:, :, 4 + col] = cab[i, j] if i == j else cab[i, j] + cab[j, i]
-        return out
-
-
-N_LINK = 10
-"""Inertial parameters per link (:data:`pumactl.regressor.N_LINK_PARAMS`)."""
-_INERTIA_ENTRIES = ((0, 0), (0, 1), (1, 1), (0, 2), (1, 2), (2, 2))
-"""``I_xx, I_xy, I_yy, I_xz, I_yz, I_zz``: the inertia entries of a link's parameters."""
-
-
-def _shift(x: NDArray) -> NDArray[np.float64]:
-    """``x`` moved one joint along its last axis (``out[..., i] = x[..., i − 1]``, 0 first):
-    a joint's parent link."""
-    out = np.zeros_like(x)
-    out[..., 1:] = x[..., :-1]
-    return out
 
 
 def _cross(a: NDArray, b: NDArray) -> NDArray[np.float64]:
@@ -488,16 +403,6 @@ class NominalBatch:
         if self._probe is None:
             self._probe = _Probe(self.models, self._nthread)
         return self._probe.coriolis(self.q, self.qd, w)
-
-    def slotine_li(self, links: Sequence[int], w: NDArray[np.float64],
-                   a: NDArray[np.float64]) -> NDArray[np.float64]:
-        """The adapted ``links``' (1-based) columns (n, 6, 10·len(links)) of the Slotine–Li
-        regressor ``Y(q, q̇, w, a)`` (``Y·θ = M(q)·a + C(q, q̇)·w + g(q)``, Christoffel
-        ``C``, no motor inertia; :meth:`~pumactl.regressor.RigidBodyRegressor.slotine_li`'s
-        columns ``10·(k−1) … 10·k − 1`` of each link ``k``), in closed form on the chain
-        (:meth:`SerialChain.slotine_li`) for ``w`` [rad/s] and ``a`` [rad/s²] (n, 6)."""
-        rot = self._field("xmat")[:, self.chain.joint_bodies].reshape(self.n, 6, 3, 3)
-        return self.chain.slotine_li(links, *self._kin(), rot, self.qd, w, a)
 
     def view(self, i: int) -> NominalModel:
         """Run ``i``'s :class:`NominalModel` (the per-run law's view; one per model)."""

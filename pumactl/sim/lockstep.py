@@ -518,11 +518,11 @@ so two parts only contend for it (smc per run, before its batched form, 64 runs:
 per-run ones is never split. A torque law on its batched form counts as batched."""
 
 
-_BATCH_FIELDS = ("xaxis", "xanchor", "xipos", "ximat", "xmat", "subtree_com", "site_xpos",
+_BATCH_FIELDS = ("xaxis", "xanchor", "xipos", "ximat", "subtree_com", "site_xpos",
                  "site_xmat")
 """The position-stage fields a :class:`~pumactl.controllers.nominal_batch.NominalBatch`
-reads (joint axes and anchors, body centres of mass, inertia and body frames, subtree
-centres of mass, the flange site)."""
+reads (joint axes and anchors, body centres of mass and inertia frames, subtree centres of
+mass, the flange site)."""
 
 
 class _RunSignals:
@@ -1029,7 +1029,7 @@ class _Lockstep:
         m = sl.stop - sl.start
         nominal = self.runs[sl.start].nominal
         count = {"xaxis": nominal.njnt, "xanchor": nominal.njnt, "xipos": nominal.nbody,
-                 "ximat": nominal.nbody, "xmat": nominal.nbody, "subtree_com": nominal.nbody,
+                 "ximat": nominal.nbody, "subtree_com": nominal.nbody,
                  "site_xpos": nominal.nsite,
                  "site_xmat": nominal.nsite}
         # the nominal's rows of each field (a plant may have more bodies after them)
