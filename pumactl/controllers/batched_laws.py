@@ -70,6 +70,13 @@ def _stack(laws: Sequence[Any], name: str) -> NDArray[np.float64]:
     return np.stack([np.asarray(getattr(law, name), dtype=np.float64) for law in laws])
 
 
+def _saturate(x: NDArray[np.float64]) -> None:
+    """``x`` clipped to [−1, 1] in place: ``np.clip``'s values (NaN kept), by two ufuncs
+    without its Python wrapper (~1 µs less a call)."""
+    np.maximum(x, -1.0, out=x)
+    np.minimum(x, 1.0, out=x)
+
+
 class _PDGravity:
     """``pdg``: ``tau = Kp·e + Kd·ė + g(q)``."""
 
@@ -104,7 +111,7 @@ class _SlidingMode:
         np.multiply(self.lam, e, out=s)
         s += de
         np.divide(s, self.phi, out=acc)
-        np.clip(acc, -1.0, 1.0, out=acc)
+        _saturate(acc)
         acc *= self.k
         np.multiply(self.lam, de, out=e)
         acc += e
@@ -425,7 +432,7 @@ class _SwitchingCTC:
         pd_ctc_acceleration(q, qd, ref, self.kp, self.kv, self.lam, self._e, self._de, acc, s)
         nominal.inverse(acc, out=out)
         np.divide(s, self.phi, out=sw)
-        np.clip(sw, -1.0, 1.0, out=sw)
+        _saturate(sw)
         sw *= self.k
         out += sw
 

@@ -139,6 +139,14 @@ def project_consistent(theta10: ArrayLike) -> NDArray[np.float64]:
     return _params_of((v * np.maximum(w, 0.0)) @ v.T)
 
 
+_OFF_DIAGONAL = np.array([5, 7, 8])       # I_xy, I_xz, I_yz in a link's 10 parameters
+_DIAGONAL = np.array([4, 6, 9])           # I_xx, I_yy, I_zz
+_J_FROM_EXT = np.array([7, 4, 5, 1,       # J row by row from (m, h, −I_xy, −I_xz, −I_yz,
+                        4, 8, 6, 2,       # ½tr − I_xx, ½tr − I_yy, ½tr − I_zz)
+                        5, 6, 9, 3,
+                        1, 2, 3, 0])
+
+
 def project_consistent_batch(theta10: NDArray[np.float64],
                              rows: NDArray[np.bool_] | None = None) -> NDArray[np.float64]:
     """:func:`project_consistent` of each of ``theta10``
@@ -147,17 +155,19 @@ def project_consistent_batch(theta10: NDArray[np.float64],
     ``eigh`` for all, a row whose eigenvalues are all ``≥ −tol`` returned unchanged, the others
     rebuilt from the eigenvalues clipped at 0."""
     out = theta10.copy()
-    m, hx, hy, hz, ixx, ixy, iyy, ixz, iyz, izz = theta10.T
-    half = 0.5 * (ixx + iyy + izz)
-    j = np.empty((len(theta10), 4, 4))
-    j[:, 0, 0], j[:, 1, 1], j[:, 2, 2] = half - ixx, half - iyy, half - izz
-    j[:, 0, 1] = j[:, 1, 0] = -ixy
-    j[:, 0, 2] = j[:, 2, 0] = -ixz
-    j[:, 1, 2] = j[:, 2, 1] = -iyz
-    j[:, :3, 3] = j[:, 3, :3] = np.stack((hx, hy, hz), axis=1)
-    j[:, 3, 3] = m
+    n = len(theta10)
+    # J's distinct entries as pseudo_inertia computes them, then J by one gather
+    half = theta10[:, 4] + theta10[:, 6]
+    half += theta10[:, 9]
+    half *= 0.5                                          # ½·tr(I)
+    ext = np.empty((n, 10))
+    ext[:, :4] = theta10[:, :4]                          # m, h
+    np.negative(theta10[:, _OFF_DIAGONAL], out=ext[:, 4:7])
+    np.subtract(half[:, None], theta10[:, _DIAGONAL], out=ext[:, 7:])
+    j = ext.take(_J_FROM_EXT, axis=1).reshape(n, 4, 4)
     bad = ~np.isfinite(j).all(axis=(1, 2))
-    j[bad] = 0.0                       # a diverged run's NaN: eigh would raise; kept as it is
+    if bad.any():
+        j[bad] = 0.0                   # a diverged run's NaN: eigh would raise; kept as it is
     w, v = np.linalg.eigh(j)
     fix = (w < -_EIG_TOL).any(axis=1) & ~bad
     if rows is not None:
