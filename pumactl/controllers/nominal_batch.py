@@ -210,7 +210,7 @@ class SerialChain:
         wq = qd * self.site_upto
         adot = _cross(self._parent(omega), axis) * wq                # ȧ_i·q̇_i
         r = site_pos[:, :, None] - anchor                            # p_s − p_i
-        v_site = v0[:, :, ks] + _cross(omega[:, :, ks], site_pos)    # ṗ_s
+        v_site = v0[:, :, ks] + _cross(omega.take(ks, axis=2), site_pos)   # ṗ_s
         rel = v_site[:, :, None] - v0 - _cross(omega, anchor)        # ṗ_s − ṗ_i
         lin = _cross(adot, r) + _cross(axis * wq, rel)
         out = np.empty((axis.shape[1], 6))
@@ -221,12 +221,13 @@ class SerialChain:
     def coriolis_t_qd(self, axis: NDArray, anchor: NDArray, com: NDArray, rot: NDArray,
                       omega: NDArray, v0: NDArray) -> NDArray[np.float64]:
         """``C(q, q̇)ᵀ·q̇`` [N·m] (n, 6), Christoffel ``C``; ``com`` (3, n, nb), ``rot``
-        (n, nb, 3, 3) the moving bodies' inertia frames, ``omega``, ``v0`` from
-        :meth:`velocities`."""
-        w_b = omega[:, :, self.link]                                 # (3, n, nb)
-        p_b = (v0[:, :, self.link] + _cross(w_b, com)) * self.mass  # linear momentum
-        local = np.einsum("nbjk,jnb->knb", rot, w_b) * self.inertia_t
-        g_b = _cross(com, p_b) + np.einsum("nbjk,knb->jnb", rot, local)
+        (3, 3, n, nb) the moving bodies' inertia frames (``rot[j, k]``: row ``j``, column
+        ``k``), ``omega``, ``v0`` from :meth:`velocities`."""
+        # (take, not fancy indexing: a contiguous result, which einsum reads ~4× faster)
+        w_b = omega.take(self.link, axis=2)                          # (3, n, nb)
+        p_b = (v0.take(self.link, axis=2) + _cross(w_b, com)) * self.mass  # momentum
+        local = np.einsum("jknb,jnb->knb", rot, w_b) * self.inertia_t
+        g_b = _cross(com, p_b) + np.einsum("jknb,knb->jnb", rot, local)
         p_sub = np.einsum("cnb,bi->cni", p_b, self.distal_t)       # (3, n, 6)
         g_sub = np.einsum("cnb,bi->cni", g_b, self.distal_t)
         w_par, v_par = self._parent(omega), self._parent(v0)
@@ -332,7 +333,7 @@ class NominalBatch:
         if hit is None:
             f = self._field(name)
             if rows is not None:
-                f = f[:, rows]
+                f = f.take(rows, axis=1) if isinstance(rows, np.ndarray) else f[:, rows]
             axes = (f.ndim - 1, *range(f.ndim - 1))
             hit = self._cache[key] = np.ascontiguousarray(f.transpose(axes))
         return hit
@@ -399,7 +400,8 @@ class NominalBatch:
             b = self.chain.bodies
             hit = self._cache["ctqd"] = self.chain.coriolis_t_qd(
                 *self._kin(), self._com(),
-                self._field("ximat")[:, b].reshape(self.n, -1, 3, 3), *self._velocities())
+                np.ascontiguousarray(self._field("ximat").take(b, axis=1).reshape(
+                    self.n, -1, 3, 3).transpose(2, 3, 0, 1)), *self._velocities())
         return hit
 
     def coriolis(self, w: NDArray[np.float64]) -> NDArray[np.float64]:
