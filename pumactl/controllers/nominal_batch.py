@@ -45,9 +45,16 @@ from numpy.typing import NDArray
 
 from pumactl.controllers.torque import FLANGE_SITE, NominalModel
 
-__all__ = ["NominalBatch", "SerialChain", "batchable_nominal"]
+__all__ = ["BATCH_FIELDS", "NominalBatch", "SerialChain", "batchable_nominal"]
 
 _STAGE_VEL = int(mujoco.mjtStage.mjSTAGE_VEL)
+
+
+BATCH_FIELDS = ("xaxis", "xanchor", "xipos", "ximat", "subtree_com", "site_xpos",
+                "site_xmat")
+"""The position-stage fields of MuJoCo data a :class:`NominalBatch` reads (joint axes and
+anchors, body centres of mass and inertia frames, subtree centres of mass, the flange site):
+the lockstep loop binds them on the batches that hold its runs' nominal state."""
 
 
 def batchable_nominal(model: mujoco.MjModel) -> bool:

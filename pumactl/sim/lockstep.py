@@ -70,7 +70,7 @@ from pumactl.config import RunConfig
 from pumactl.controllers.base import LawOutputError, OuterLoopLaw
 from pumactl.controllers.batched_laws import builtin_form
 from pumactl.controllers.ctc import ComputedTorque, checked_kernel
-from pumactl.controllers.nominal_batch import NominalBatch, batchable_nominal
+from pumactl.controllers.nominal_batch import BATCH_FIELDS, NominalBatch, batchable_nominal
 from pumactl.controllers.torque import (
     NominalModel,
     Reference,
@@ -516,13 +516,6 @@ batched form, a user law without a batched kernel) hold the GIL through their Py
 so two parts only contend for it (smc per run, before its batched form, 64 runs: 0.074 →
 0.095 s; adaptive, 16 runs: 0.136 → 0.178 s): a batch with fewer batched-kernel runs than
 per-run ones is never split. A torque law on its batched form counts as batched."""
-
-
-_BATCH_FIELDS = ("xaxis", "xanchor", "xipos", "ximat", "subtree_com", "site_xpos",
-                 "site_xmat")
-"""The position-stage fields a :class:`~pumactl.controllers.nominal_batch.NominalBatch`
-reads (joint axes and anchors, body centres of mass and inertia frames, subtree centres of
-mass, the flange site)."""
 
 
 class _RunSignals:
@@ -1018,10 +1011,11 @@ class _Lockstep:
         return outcomes
 
     def _group_fields(self, sl: slice) -> Callable[[str], NDArray[np.float64]]:
-        """``fields(name)``: the MuJoCo data field ``name`` (one of :data:`_BATCH_FIELDS`) of
-        the runs ``sl`` at their current state, from the batches that hold it (the nominal
-        batch, or the plant's own for a run that takes its dynamics from its plant); the
-        fields are bound here, before the first forward."""
+        """``fields(name)``: the MuJoCo data field ``name`` (one of
+        :data:`~pumactl.controllers.nominal_batch.BATCH_FIELDS`) of the runs ``sl`` at their
+        current state, from the batches that hold it (the nominal batch, or the plant's own
+        for a run that takes its dynamics from its plant); the fields are bound here, before
+        the first forward."""
         parts: list[tuple[_Sims, Any, NDArray[np.intp]]] = []
         for s in (*self.nominals, *(p for p in self.plants if p.own_dynamics)):
             local = np.flatnonzero((s.global_ix >= sl.start) & (s.global_ix < sl.stop))
@@ -1036,7 +1030,7 @@ class _Lockstep:
         # the nominal's rows of each field (a plant may have more bodies after them)
         bound = {name: [(s.batch.bind(name), (loc, slice(0, count[name])), rows)
                         for s, loc, rows in parts]
-                 for name in _BATCH_FIELDS}
+                 for name in BATCH_FIELDS}
         whole = (len(parts) == 1 and parts[0][2].size == m
                  and np.array_equal(parts[0][2], np.arange(m)))
 
