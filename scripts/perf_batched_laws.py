@@ -22,7 +22,7 @@ import pumactl.controllers.batched_laws as forms
 from pumactl.sweep import RunSpec
 from pumactl.sweep.batched import run_batch
 
-LAWS = ("pd", "pdg", "smc", "osc", "cpd", "pbc", "dob", "adaptive")
+LAWS = ("pd", "pdg", "smc", "osc", "cpd", "pbc", "dob", "adaptive", "adaptive_ctc")
 N_RUNS, STEPS = 64, 1000
 
 

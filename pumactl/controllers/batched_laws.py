@@ -24,14 +24,15 @@ law            what the batched form takes from the batch
 ``pbc``        ``M``, bias, ``C(q, q̇)·s`` (polarisation: one forward of ``2·n``
                simulations)
 ``dob``        ``M``, bias, gravity and ``C(q, q̇)ᵀ·q̇`` (closed form); ``applied``
-``adaptive``   the Slotine–Li regressor per run (Pinocchio, compiled; two calls per run
-               instead of three, :meth:`~pumactl.regressor.RigidBodyRegressor.
-               slotine_li_many`), the rest stacked
+``adaptive``   the Slotine–Li regressor per run (Pinocchio, compiled), the rest stacked
 ``smc_ctc``    ``M``, bias (``inverse``)
 ``pbc_ctc``    ``M``, bias, ``C(q, q̇)·s`` (polarisation)
 ``adaptive_    as ``pbc_ctc``, and the regressor as ``adaptive``; the normalisation and
 ctc``          the projection (one ``eigh`` of (n, 4, 4) per adapted link) stacked
 =============  =======================================================================
+
+The regressor of ``adaptive`` and ``adaptive_ctc`` is two compiled calls per run instead of
+the per-run law's three (:meth:`~pumactl.regressor.RigidBodyRegressor.slotine_li_many`).
 """
 
 from __future__ import annotations
@@ -129,7 +130,12 @@ def damped_inverse_batch(j: NDArray[np.float64], sigma: float = SINGULAR_SIGMA,
     Where the damping is zero — every singular value ≥ ``sigma``, known without an SVD from
     ``σ_min ≥ 1/‖J⁻¹‖_F`` — that inverse is ``J⁻¹`` itself, taken by LU
     (``np.linalg.inv``; the same matrix up to round-off, ~10× cheaper than the SVD); the
-    other matrices go through the SVD as the per-run function does."""
+    other matrices through the eigen-decomposition of ``JᵀJ = V·diag(s²)·Vᵀ`` (``eigh``,
+    ~1.7× cheaper than the SVD of ``J``): with ``J = U·S·Vᵀ``, the per-run
+    ``V·diag(s/(s² + λ²))·Uᵀ`` is ``V·diag(1/(s² + λ²))·Vᵀ·Jᵀ`` (``Uᵀ = S⁻¹·Vᵀ·Jᵀ``; at
+    ``s = 0``, ``λ² = damping²`` keeps it finite) — the same matrix up to round-off (the
+    damping bounds ``1/(s² + λ²)`` by ``1/damping²`` where ``s`` is small, so squaring ``J``
+    costs no accuracy there; ≤ 1e-9 from the per-run SVD, tested)."""
     # each matrix's path depends on itself only (a run's numbers never depend on its
     # neighbours): LU where it is invertible and no singular value is below sigma, the SVD
     # where one may be, NaN where the matrix is not finite (a diverged run)
@@ -147,10 +153,12 @@ def damped_inverse_batch(j: NDArray[np.float64], sigma: float = SINGULAR_SIGMA,
     rows = np.flatnonzero(finite & np.isnan(out[:, 0, 0]))
     if not rows.size:
         return out
-    u, sv, vt = np.linalg.svd(j[rows])
-    lam2 = np.where(sv < sigma, damping**2 * (1.0 - (sv / sigma) ** 2), 0.0)
-    out[rows] = (np.swapaxes(vt, 1, 2) * (sv / (sv**2 + lam2))[:, None, :]
-                 ) @ np.swapaxes(u, 1, 2)
+    jr = j[rows]
+    jt = np.swapaxes(jr, 1, 2)
+    s2, v = np.linalg.eigh(jt @ jr)
+    np.maximum(s2, 0.0, out=s2)                   # round-off below 0: s = 0
+    lam2 = np.where(s2 < sigma**2, damping**2 * (1.0 - s2 / sigma**2), 0.0)
+    out[rows] = ((v / (s2 + lam2)[:, None, :]) @ np.swapaxes(v, 1, 2)) @ jt
     return out
 
 

@@ -885,8 +885,7 @@ class _Lockstep:
             if keep_applied:
                 np.copyto(applied_prev, tau)
             if need_mb:
-                if kernels:
-                    sub(ref[k], src, err)
+                sub(ref[k], src, err)
                 for sl, kern in kernels:
                     kern(err[:, sl], u[sl])
                 for s, mm, bb in zip(nominals, nom_m, nom_bias, strict=True):
