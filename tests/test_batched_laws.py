@@ -24,7 +24,7 @@ from pumactl.config import RunConfig
 from pumactl.controllers.adaptive import PassivityBasedLaw, SlotineLiLaw
 from pumactl.controllers.batched_laws import builtin_form, damped_inverse_batch, rotation_vectors
 from pumactl.controllers.dob import DisturbanceObserverLaw
-from pumactl.controllers.nominal_batch import NominalBatch, batchable_nominal
+from pumactl.controllers.nominal_batch import BATCH_FIELDS, NominalBatch, batchable_nominal
 from pumactl.controllers.passivity import (
     AdaptiveCTCLaw,
     PassivityCTCLaw,
@@ -176,7 +176,7 @@ def test_the_per_run_reference_of_these_tests_is_the_serial_loop() -> None:
 
 def _forwarded(models, q, qd):
     """The position-stage fields of each state, as the lockstep loop binds them."""
-    names = ("xaxis", "xanchor", "xipos", "ximat", "subtree_com", "site_xpos", "site_xmat")
+    names = BATCH_FIELDS
     rows = []
     for m, qi, qdi in zip(models, q, qd, strict=True):
         b = mjbatch.Batch(m, 1, 1)

@@ -51,9 +51,10 @@ _STAGE_VEL = int(mujoco.mjtStage.mjSTAGE_VEL)
 
 
 BATCH_FIELDS = ("xaxis", "xanchor", "xipos", "ximat", "subtree_com", "site_xpos",
-                "site_xmat")
-"""The position-stage fields of MuJoCo data a :class:`NominalBatch` reads (joint axes and
-anchors, body centres of mass and inertia frames, subtree centres of mass, the flange site):
+                "site_xmat", "cinert", "cvel", "cdof_dot")
+"""The fields of MuJoCo data a :class:`NominalBatch` reads, all of the position and velocity
+stages (joint axes and anchors, body centres of mass and inertia frames, subtree centres of
+mass, the flange site; com-based body inertias and velocities and the joints' ``cdof_dot``):
 the lockstep loop binds them on the batches that hold its runs' nominal state."""
 
 
@@ -88,13 +89,14 @@ class SerialChain:
     * the flange Jacobian ``J_i = [a_i × (p_s − p_i); a_i]`` and
       ``J̇·q̇ = Σ_i [ȧ_i × (p_s − p_i) + a_i × (ṗ_s − ṗ_i); ȧ_i]·q̇_i`` with
       ``ȧ_i = ω_{i−1} × a_i``;
-    * ``C(q, q̇)ᵀ·q̇ = ∂T/∂q`` (``Ṁ = C + Cᵀ``; ``T = ½q̇ᵀMq̇``): rotating the bodies distal
-      to joint ``i`` about its axis gives
-      ``(Cᵀq̇)_i = a_i · [P_i × v⁰_{i−1} + G_i × ω_{i−1} − p_i × (P_i × ω_{i−1})]``, with
-      ``P_i`` the linear momentum of the distal bodies, ``G_i`` their angular momentum about
-      the world origin, and ``ω_{i−1}``, ``v⁰_{i−1}`` the angular velocity of joint ``i``'s
-      parent link and the velocity of the world origin moving with it (the motor inertia is
-      constant and drops out).
+    * ``C(q, q̇)ᵀ·q̇ = ∂T/∂q`` (``Ṁ = C + Cᵀ``; ``T = ½q̇ᵀMq̇ = ½Σ_b v_bᵀI_b v_b``, spatial
+      velocities and inertias in one fixed frame): turning the bodies distal to joint ``i``
+      about its axis ``S_i`` by ``δ`` moves their velocities by ``δ·S_i ×ₘ (v_b − v_{λ(i)})``
+      and their inertias by ``δ·(S_i ×* I_b − I_b·S_i ×ₘ)``, so
+      ``∂T/∂q_i = −Σ_b (I_b v_b)·(S_i ×ₘ v_{λ(i)}) = (v_{λ(i)} ×ₘ S_i)·H_i`` with ``H_i``
+      the spatial momentum of those bodies and ``λ(i)`` the parent link — MuJoCo's
+      ``cdof_dot_i · H_i`` in its com-based frame (``cinert``, ``cvel``, ``cdof_dot``; the
+      motor inertia is constant and drops out).
 
     The structure comes from the first model; the masses and inertias of every model (one
     per state, of that structure) are stacked, so the states may be of different models
@@ -225,22 +227,33 @@ class SerialChain:
         out[:, 3:] = adot.sum(axis=2).T
         return out
 
-    def coriolis_t_qd(self, axis: NDArray, anchor: NDArray, com: NDArray, rot: NDArray,
-                      omega: NDArray, v0: NDArray) -> NDArray[np.float64]:
-        """``C(q, q̇)ᵀ·q̇`` [N·m] (n, 6), Christoffel ``C``; ``com`` (3, n, nb), ``rot``
-        (3, 3, n, nb) the moving bodies' inertia frames (``rot[j, k]``: row ``j``, column
-        ``k``), ``omega``, ``v0`` from :meth:`velocities`."""
-        # (take, not fancy indexing: a contiguous result, which einsum reads ~4× faster)
-        w_b = omega.take(self.link, axis=2)                          # (3, n, nb)
-        p_b = (v0.take(self.link, axis=2) + _cross(w_b, com)) * self.mass  # momentum
-        local = np.einsum("jknb,jnb->knb", rot, w_b) * self.inertia_t
-        g_b = _cross(com, p_b) + np.einsum("jknb,knb->jnb", rot, local)
-        p_sub = np.einsum("cnb,bi->cni", p_b, self.distal_t)       # (3, n, 6)
-        g_sub = np.einsum("cnb,bi->cni", g_b, self.distal_t)
-        w_par, v_par = self._parent(omega), self._parent(v0)
-        total = _cross(p_sub, v_par) + _cross(g_sub, w_par) \
-            - _cross(anchor, _cross(p_sub, w_par))
-        return _dot(axis, total)
+    def coriolis_t_qd(self, cinert: NDArray, cvel: NDArray, cdof_dot: NDArray
+                      ) -> NDArray[np.float64]:
+        """``C(q, q̇)ᵀ·q̇`` [N·m] (n, 6), Christoffel ``C``, from MuJoCo's com-based
+        quantities: the moving bodies' inertias ``cinert`` (n, nb, 10) and velocities
+        ``cvel`` (n, nb, 6), and the joints' ``cdof_dot`` (n, 6, 6) (``= v_{λ(i)} ×ₘ S_i``,
+        the parent link's velocity crossed with the joint's motion axis):
+        ``(Cᵀq̇)_i = cdof_dot_i · H_i``, ``H_i = Σ_b I_b·v_b`` the spatial momentum of the
+        bodies distal to joint ``i`` (see the class notes). Four einsums."""
+        inertia = np.einsum("nbk,kij->nbij", cinert, _SPATIAL_INERTIA)   # exact: ± one entry
+        momentum = np.einsum("nbij,nbj->nbi", inertia, cvel)
+        sub = np.einsum("nbc,bi->nic", momentum, self.distal_t)          # H_i
+        return np.einsum("nic,nic->ni", cdof_dot, sub)
+
+
+_SPATIAL_INERTIA = np.zeros((10, 6, 6))
+"""``I[r, c] = Σ_k cinert[k]·_SPATIAL_INERTIA[k, r, c]``: MuJoCo's com-based inertia
+``(I_xx, I_yy, I_zz, I_xy, I_xz, I_yz, m·c, m)`` as the 6×6 spatial inertia of
+``mju_mulInertVec`` (motion ``[ω; v]`` to momentum ``[L; p]``); every entry is one parameter
+or its negative."""
+for _k, _r, _c, _sgn in (
+        (0, 0, 0, 1), (3, 0, 1, 1), (4, 0, 2, 1), (8, 0, 4, -1), (7, 0, 5, 1),
+        (3, 1, 0, 1), (1, 1, 1, 1), (5, 1, 2, 1), (8, 1, 3, 1), (6, 1, 5, -1),
+        (4, 2, 0, 1), (5, 2, 1, 1), (2, 2, 2, 1), (7, 2, 3, -1), (6, 2, 4, 1),
+        (8, 3, 1, 1), (7, 3, 2, -1), (9, 3, 3, 1),
+        (8, 4, 0, -1), (6, 4, 2, 1), (9, 4, 4, 1),
+        (7, 5, 0, 1), (6, 5, 1, -1), (9, 5, 5, 1)):
+    _SPATIAL_INERTIA[_k, _r, _c] = _sgn
 
 
 _LEVI_CIVITA = np.zeros((3, 3, 3))
@@ -406,9 +419,8 @@ class NominalBatch:
         if hit is None:
             b = self.chain.bodies
             hit = self._cache["ctqd"] = self.chain.coriolis_t_qd(
-                *self._kin(), self._com(),
-                np.ascontiguousarray(self._field("ximat").take(b, axis=1).reshape(
-                    self.n, -1, 3, 3).transpose(2, 3, 0, 1)), *self._velocities())
+                self._field("cinert").take(b, axis=1), self._field("cvel").take(b, axis=1),
+                self._field("cdof_dot"))
         return hit
 
     def coriolis(self, w: NDArray[np.float64]) -> NDArray[np.float64]:

@@ -1023,7 +1023,8 @@ class _Lockstep:
         m = sl.stop - sl.start
         nominal = self.runs[sl.start].nominal
         count = {"xaxis": nominal.njnt, "xanchor": nominal.njnt, "xipos": nominal.nbody,
-                 "ximat": nominal.nbody, "subtree_com": nominal.nbody,
+                 "ximat": nominal.nbody, "subtree_com": nominal.nbody, "cinert": nominal.nbody,
+                 "cvel": nominal.nbody, "cdof_dot": nominal.nv,
                  "site_xpos": nominal.nsite,
                  "site_xmat": nominal.nsite}
         # the nominal's rows of each field (a plant may have more bodies after them)
