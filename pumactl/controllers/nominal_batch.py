@@ -86,9 +86,10 @@ class SerialChain:
       and ``g`` the gravity vector [m/s²]: ``F_i − m_i·p_i = m_i·(c_i − p_i)`` with ``c_i``
       MuJoCo's ``subtree_com`` of joint ``i``'s body (its subtree holds exactly those
       bodies);
-    * the flange Jacobian ``J_i = [a_i × (p_s − p_i); a_i]`` and
-      ``J̇·q̇ = Σ_i [ȧ_i × (p_s − p_i) + a_i × (ṗ_s − ṗ_i); ȧ_i]·q̇_i`` with
-      ``ȧ_i = ω_{i−1} × a_i``;
+    * the flange Jacobian ``J_i = [a_i × (p_s − p_i); a_i]`` and ``J̇·q̇``, the flange's
+      acceleration at ``q̈ = 0``, from the flange link's spatial acceleration
+      ``Σ_i Ṡ_i·q̇_i`` (MuJoCo's ``cdof_dot``, ``Ṡ_i = v_{λ(i)} ×ₘ S_i``) and velocity
+      (:meth:`jacobian_dot_qd`);
     * ``C(q, q̇)ᵀ·q̇ = ∂T/∂q`` (``Ṁ = C + Cᵀ``; ``T = ½q̇ᵀMq̇ = ½Σ_b v_bᵀI_b v_b``, spatial
       velocities and inertias in one fixed frame): turning the bodies distal to joint ``i``
       about its axis ``S_i`` by ``δ`` moves their velocities by ``δ·S_i ×ₘ (v_b − v_{λ(i)})``
@@ -131,6 +132,11 @@ class SerialChain:
         self.site = int(site)
         """The flange site's id (-1: none; then no Jacobian)."""
         self.site_link = int(link[int(model.site_bodyid[site])]) if site >= 0 else -1
+        self.site_body = int(model.site_bodyid[site]) if site >= 0 else -1
+        """The flange site's body."""
+        self.site_root = int(model.body_rootid[self.site_body]) if site >= 0 else -1
+        """The root of that body's tree: the origin of its com-based quantities is this
+        body's ``subtree_com``."""
         moving = np.flatnonzero(link >= 0)
         self.bodies = moving
         """The ids of the bodies that move (with joint ``link[b]``)."""
@@ -184,21 +190,6 @@ class SerialChain:
         first = np.moveaxis(d * self.subtree_mass[:, :, None], 2, 0)
         return -_dot(_cross_const(gv, np.moveaxis(axis, 2, 0)), first)
 
-    def velocities(self, axis: NDArray, anchor: NDArray, qd: NDArray
-                   ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """``(ω, v⁰)`` (3, n, 6) each: link ``i``'s angular velocity [rad/s] and the velocity
-        [m/s] of the world origin moving with it."""
-        aq = axis * qd
-        omega = np.cumsum(aq, axis=2)
-        v0 = np.cumsum(_cross(anchor, aq), axis=2)
-        return omega, v0
-
-    @staticmethod
-    def _parent(x: NDArray) -> NDArray[np.float64]:
-        out = np.zeros_like(x)
-        out[:, :, 1:] = x[:, :, :-1]
-        return out
-
     def jacobian(self, axis: NDArray, anchor: NDArray, site_pos: NDArray
                  ) -> NDArray[np.float64]:
         """The flange Jacobian (n, 6, 6) (rows: linear [m/s per rad/s], angular) from axes
@@ -212,19 +203,22 @@ class SerialChain:
             out *= self.site_upto
         return out
 
-    def jacobian_dot_qd(self, axis: NDArray, anchor: NDArray, site_pos: NDArray,
-                        qd: NDArray, omega: NDArray, v0: NDArray) -> NDArray[np.float64]:
-        """``J̇(q, q̇)·q̇`` (n, 6) [m/s², rad/s²] of the flange."""
-        ks = self.site_link
-        wq = qd * self.site_upto
-        adot = _cross(self._parent(omega), axis) * wq                # ȧ_i·q̇_i
-        r = site_pos[:, :, None] - anchor                            # p_s − p_i
-        v_site = v0[:, :, ks] + _cross(omega.take(ks, axis=2), site_pos)   # ṗ_s
-        rel = v_site[:, :, None] - v0 - _cross(omega, anchor)        # ṗ_s − ṗ_i
-        lin = _cross(adot, r) + _cross(axis * wq, rel)
-        out = np.empty((axis.shape[1], 6))
-        out[:, :3] = lin.sum(axis=2).T
-        out[:, 3:] = adot.sum(axis=2).T
+    def jacobian_dot_qd(self, site_pos: NDArray, qd: NDArray, cvel: NDArray,
+                        cdof_dot: NDArray, origin: NDArray) -> NDArray[np.float64]:
+        """``J̇(q, q̇)·q̇`` (n, 6) [m/s², rad/s²] of the flange (its acceleration at ``q̈ = 0``)
+        from MuJoCo's com-based quantities: the flange link's spatial acceleration
+        ``A = Σ_{i ≤ k} cdof_dot_i·q̇_i`` (``Ṡ_i = cdof_dot_i``), its velocity
+        ``(ω, v) = cvel`` (n, 6), both about the com-based frame's ``origin`` (n, 3), and the
+        site at ``site_pos`` (n, 3): ``[A_v + A_ω × r + ω × (v + ω × r); A_ω]``,
+        ``r = p_s − origin``. Every array (n, ...) [x, y, z] last."""
+        acc = np.einsum("nic,ni->nc", cdof_dot, qd * self.site_upto)
+        r = site_pos - origin
+        w = cvel[:, :3]
+        v_site = cvel[:, 3:] + _cross_last(w, r)
+        out = np.empty((len(qd), 6))
+        out[:, 3:] = acc[:, :3]
+        out[:, :3] = acc[:, 3:] + _cross_last(acc[:, :3], r)
+        out[:, :3] += _cross_last(w, v_site)
         return out
 
     def coriolis_t_qd(self, cinert: NDArray, cvel: NDArray, cdof_dot: NDArray
@@ -267,6 +261,11 @@ def _cross(a: NDArray, b: NDArray) -> NDArray[np.float64]:
     ±1 and the zero terms exact, then one rounded difference), ~20 % cheaper than the six
     products, three differences and a stack (a batch step's cost is its NumPy calls)."""
     return np.einsum("ijk,j...,k...->i...", _LEVI_CIVITA, a, b)
+
+
+def _cross_last(a: NDArray, b: NDArray) -> NDArray[np.float64]:
+    """``a × b`` of vectors (..., 3) (components last), as :func:`_cross`."""
+    return np.einsum("ijk,...j,...k->...i", _LEVI_CIVITA, a, b)
 
 
 def _cross_const(c: NDArray, b: NDArray) -> NDArray[np.float64]:
@@ -381,12 +380,6 @@ class NominalBatch:
                 self._field("subtree_com")[:, rows])
         return hit
 
-    def _velocities(self) -> tuple[NDArray, NDArray]:
-        hit = self._cache.get("vel")
-        if hit is None:
-            hit = self._cache["vel"] = self.chain.velocities(*self._kin(), self.qd)
-        return hit
-
     def flange_pose(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """The flange's position [m] (n, 3) and rotation matrices (n, 3, 3), world frame."""
         s = self._site()
@@ -409,8 +402,12 @@ class NominalBatch:
         """``J̇(q, q̇)·q̇`` (n, 6) [m/s², rad/s²]: the flange's acceleration at ``q̈ = 0``."""
         hit = self._cache.get("jdot_qd")
         if hit is None:
+            s = self._site()
+            body, root = self.chain.site_body, self.chain.site_root
             hit = self._cache["jdot_qd"] = self.chain.jacobian_dot_qd(
-                *self._kin(), self._site_pos(), self.qd, *self._velocities())
+                self._field("site_xpos").take(s, axis=1), self.qd,
+                self._field("cvel").take(body, axis=1), self._field("cdof_dot"),
+                self._field("subtree_com").take(root, axis=1))
         return hit
 
     def coriolis_t_qd(self) -> NDArray[np.float64]:
