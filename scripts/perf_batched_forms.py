@@ -66,10 +66,15 @@ def main(argv: list[str]) -> int:
     bias = np.tile(data.qfrc_bias, (n, 1))
     ref = Reference(q_d[k], qd_d[k], qdd_d[k], float(cfg.time_s[k]))
     for name in laws:
-        batch = [make_law(name) for _ in range(n)]
+        try:
+            batch = [make_law(name) for _ in range(n)]
+        except ValueError as exc:
+            print(f"LAW {name!r}: {exc}", file=sys.stderr)
+            return 2
         hit = builtin_form(batch[0])
         if hit is None:
-            print(f"{name}: no built-in batched form", file=sys.stderr)
+            print(f"LAW {name!r} has no built-in batched form (a torque law of "
+                  f"{', '.join(LAWS)} was expected)", file=sys.stderr)
             return 2
         nb = NominalBatch([model] * n, cfg.ctrl_dt_s, m3, bias, lambda f: bound[f],
                           np.zeros((n, 6)))
