@@ -388,32 +388,55 @@ class CartesianReference(Reference):
         off = np.array(self.tool_m)
         jac = np.zeros((6, mdl.nv))
         jdot = np.zeros((6, mdl.nv))
-        qd = np.empty_like(q)
-        qdd = np.empty_like(q)
+        n = len(q)
+        jacs = np.empty((n, 6, 6))
+        jdots = np.empty((n, 6, 6))
+        points = np.empty((n, 3))
         with pooled_data(mdl) as data:
             data.qvel[:] = 0.0
-            for k in range(len(q)):
+            # two passes, each linear solve batched over the samples (one LAPACK gesv per
+            # sample either way, so the numbers are those of a solve per sample; a Python
+            # solve per sample cost ~10x the MuJoCo calls): the Jacobians, then q̇, then J̇
+            for k in range(n):
                 data.qpos[:6] = q[k]
                 mujoco.mj_kinematics(mdl, data)
                 mujoco.mj_comPos(mdl, data)
-                point = data.site_xpos[site] + data.site_xmat[site].reshape(3, 3) @ off
-                mujoco.mj_jac(mdl, data, jac[:3], jac[3:], point, body)
-                try:
-                    qd[k] = np.linalg.solve(jac[:, :6], twist[k])
-                    data.qvel[:6] = qd[k]
-                    mujoco.mj_comVel(mdl, data)
-                    mujoco.mj_jacDot(mdl, data, jdot[:3], jdot[3:], point, body)
-                    qdd[k] = np.linalg.solve(jac[:, :6], dtwist[k] - jdot[:, :6] @ qd[k])
-                except np.linalg.LinAlgError:  # numpy says only "Singular matrix"
-                    why = (f"the tool's Jacobian is singular at q = "
-                           f"{np.round(np.degrees(q[k]), 1).tolist()} deg"
-                           f"{_near_singularity(q[k])}: no joint rates move the tool along "
-                           "the path there; start or pass away from a singular pose (the "
-                           "wrist at q5 = 0, the arm stretched out or the wrist centre above "
-                           "the shoulder)")
-                    raise kin.IKError(f"{self.kind} reference: {why}", reason=why,
-                                      index=k) from None
+                points[k] = data.site_xpos[site] + data.site_xmat[site].reshape(3, 3) @ off
+                mujoco.mj_jac(mdl, data, jac[:3], jac[3:], points[k], body)
+                jacs[k] = jac[:, :6]
+            qd = self._solve(jacs, twist, q)
+            for k in range(n):
+                data.qpos[:6] = q[k]
+                data.qvel[:6] = qd[k]
+                mujoco.mj_kinematics(mdl, data)
+                mujoco.mj_comPos(mdl, data)
+                mujoco.mj_comVel(mdl, data)
+                mujoco.mj_jacDot(mdl, data, jdot[:3], jdot[3:], points[k], body)
+                jdots[k] = jdot[:, :6]
+        qdd = self._solve(jacs, dtwist - (jdots @ qd[:, :, None])[:, :, 0], q)
         return qd, qdd
+
+    def _solve(self, jacs: NDArray[np.float64], rhs: NDArray[np.float64],
+               q: NDArray[np.float64]) -> NDArray[np.float64]:
+        """``J_k⁻¹·rhs_k`` for every sample ``k``, or :class:`~pumactl.kinematics.IKError`
+        naming the first sample whose Jacobian is singular."""
+        try:
+            return np.linalg.solve(jacs, rhs[:, :, None])[:, :, 0]
+        except np.linalg.LinAlgError:  # numpy says only "Singular matrix": find which
+            pass
+        for k in range(len(jacs)):
+            try:
+                np.linalg.solve(jacs[k], rhs[k])
+            except np.linalg.LinAlgError:
+                why = (f"the tool's Jacobian is singular at q = "
+                       f"{np.round(np.degrees(q[k]), 1).tolist()} deg"
+                       f"{_near_singularity(q[k])}: no joint rates move the tool along "
+                       "the path there; start or pass away from a singular pose (the "
+                       "wrist at q5 = 0, the arm stretched out or the wrist centre above "
+                       "the shoulder)")
+                raise kin.IKError(f"{self.kind} reference: {why}", reason=why,
+                                  index=k) from None
+        raise AssertionError("a batched solve failed where no single one did")
 
     def sample(self, time_s: ArrayLike) -> tuple[NDArray, NDArray, NDArray]:
         t = _times(time_s)
