@@ -19,7 +19,8 @@ LAYERS: list[tuple[str, tuple[str, ...]]] = [
                      "pumactl.io", "pumactl.provenance", "pumactl.sigterm", "pumactl.stats",
                      "pumactl.trajectory", "pumactl.metrics")),
     ("model", ("pumactl.dynamics", "pumactl.model", "pumactl.hardware", "pumactl.config",
-               "pumactl.kinematics", "pumactl.references", "pumactl.regressor")),
+               "pumactl.kinematics", "pumactl.references", "pumactl.moves",
+               "pumactl.regressor")),
     ("controllers", ("pumactl.controllers",)),
     ("scenarios", ("pumactl.scenarios", "pumactl.params_file")),
     # drawing knows nothing of the closed loop: it draws the arrays and results it is given

@@ -73,10 +73,12 @@ from pumactl.sweep.heatmaps import (
 )
 from pumactl.sweep.runs import (  # noqa: F401
     check_laws,
+    disturbance_amplitude,
     run_one,
     simulation_inputs,
     spec_hardware,
     spec_nominal,
+    spec_reference,
     spec_scenario,
 )
 from pumactl.sweep.spec import (  # noqa: F401

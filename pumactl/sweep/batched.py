@@ -1,13 +1,13 @@
 """Sweep specs in, sweep rows out: :func:`run_batch` and the sweep's batch and Ray backends.
 
-Specs that share a timing and a hardware profile share batches of at most
+Specs that share a timing, a hardware profile and a move share batches of at most
 :data:`DEFAULT_MAX_BATCH` runs; models and laws are built once per distinct payload, mass error
 and controller parameters; rows have the columns and meaning of
 :func:`pumactl.sweep.run_one`'s.
 
 :func:`run_batch` is the sweep's entry point: :class:`~pumactl.sweep.RunSpec` in, rows with
 the columns of :func:`pumactl.sweep.run_one` out, in the order given. Specs that cannot share
-a batch (different duration, hold or hardware profile) are split into separate batches
+a batch (different duration, hold, hardware profile or move) are split into separate batches
 automatically (never mixed); a batch holds at most ``max_batch`` runs. A spec whose nominal
 model has friction runs on the serial loop (``mj_inverse``'s friction loss is a soft
 constraint that ``qfrc_bias`` lacks) and its row's ``message`` says so.
@@ -38,7 +38,14 @@ from pumactl.sim.lockstep import (
     simulate_batch,
 )
 from pumactl.sim.setup import plant_model, prepare
-from pumactl.sweep.runs import run_one, spec_gains, spec_hardware, spec_nominal, spec_scenario
+from pumactl.sweep.runs import (
+    run_one,
+    spec_gains,
+    spec_hardware,
+    spec_nominal,
+    spec_reference,
+    spec_scenario,
+)
 from pumactl.sweep.spec import COLUMNS, RunSpec, spec_control_every
 
 __all__ = [
@@ -57,9 +64,11 @@ SERIAL_FRICTION_NOTE = ("serial loop: the nominal model has friction (mj_inverse
 
 
 def _group_key(spec: Any) -> tuple:
-    """Specs with equal keys share a batch: timing, and the hardware profile up to its noise
-    seed (each run of a batch draws its own sensor noise from its own seed)."""
-    return (spec.duration_s, spec.hold_s, _hardware_sans_seed(spec.hardware), spec.dt_s)
+    """Specs with equal keys share a batch: timing, the hardware profile up to its noise
+    seed (each run of a batch draws its own sensor noise from its own seed), the physics
+    step and the move (the lockstep loop follows one reference for all its runs)."""
+    return (spec.duration_s, spec.hold_s, _hardware_sans_seed(spec.hardware), spec.dt_s,
+            spec.move)
 
 
 def _hardware_sans_seed(hardware: str) -> str:
@@ -97,7 +106,7 @@ def run_batch(specs: Sequence[Any], *, nthread: int | None = None,
               emit: Callable[[dict[str, Any]], None] | None = None) -> list[dict[str, Any]]:
     """Run sweep specs on the lockstep loop; rows as :func:`pumactl.sweep.run_one`'s.
 
-    Specs of equal ``(duration_s, hold_s, hardware)`` share batches of at most
+    Specs of equal ``(duration_s, hold_s, hardware, move)`` share batches of at most
     ``max_batch`` runs; others go to separate batches (never mixed). A row's ``wall_s`` is its
     batch's wall time divided by the batch's runs. Its ``message`` is ``""`` for a batched run
     that finished, the divergence for one that did not, and says so when the run took
@@ -151,12 +160,13 @@ def run_batch(specs: Sequence[Any], *, nthread: int | None = None,
 
 class _InputCache:
     """Models and laws shared by equal specs of one :func:`run_batch` call: a plant per
-    payload, a nominal per mass error, a law per (controller, params, gain scale). The
-    batch never edits a model, and stacked kernels keep their state apart from the law."""
+    payload, a nominal per mass error (scalar or per link), a law per (controller, params,
+    gain scale). The batch never edits a model, and stacked kernels keep their state apart
+    from the law."""
 
     def __init__(self) -> None:
         self.plants: dict[tuple, mujoco.MjModel] = {}
-        self.nominals: dict[float, mujoco.MjModel] = {}
+        self.nominals: dict[tuple[float, str], mujoco.MjModel] = {}
         self.laws: dict[tuple, OuterLoopLaw | TorqueLaw] = {}
 
     def inputs(self, spec: Any, cfg: RunConfig) -> tuple[BatchRun, Any]:
@@ -169,10 +179,11 @@ class _InputCache:
             # one mujoco.batch for all plants
             plant = _lean(plant_model(scen, cfg, visual=False, payload_body=True))
             self.plants[pkey] = plant
-        nominal = self.nominals.get(spec.mass_error)
+        nkey = (spec.mass_error, spec.link_mass_errors)
+        nominal = self.nominals.get(nkey)
         if nominal is None:
             nominal = _lean(spec_nominal(spec, visual=False))
-            self.nominals[spec.mass_error] = nominal
+            self.nominals[nkey] = nominal
         setup = prepare(scen, cfg, plant=plant, nominal=nominal)  # the serial loop's set-up
         lkey = (spec.controller, spec.params, spec.gain_scale)
         law = self.laws.get(lkey)
@@ -204,11 +215,12 @@ def batch_inputs(specs: Sequence[Any]) -> tuple[RunConfig, list[BatchRun]]:
 
     Raises:
         ValueError: no specs, or specs that cannot share a batch (says which field of which
-            spec differs: ``duration_s``, ``hold_s``, ``hardware`` or ``dt_s``).
+            spec differs: ``duration_s``, ``hold_s``, ``hardware``, ``dt_s`` or ``move``).
     """
     specs = _checked(specs)
     for i, s in enumerate(specs):
-        for name, a, b in zip(("duration_s", "hold_s", "hardware", "dt_s"), _group_key(s),
+        for name, a, b in zip(("duration_s", "hold_s", "hardware", "dt_s", "move"),
+                              _group_key(s),
                               _group_key(specs[0]), strict=True):
             if a != b:
                 raise ValueError(f"specs cannot share a batch: specs[{i}] has {name} = {a}, "
@@ -219,8 +231,10 @@ def batch_inputs(specs: Sequence[Any]) -> tuple[RunConfig, list[BatchRun]]:
 
 
 def _spec_config(spec: Any) -> RunConfig:
-    return RunConfig(duration_s=spec.duration_s, hold_s=spec.hold_s, dt_s=spec.dt_s,
-                     control_every=spec_control_every(spec), hardware=spec_hardware(spec))
+    ref = spec_reference(spec)  # a move sets the duration (the spec's, checked)
+    timing = {"duration_s": spec.duration_s} if ref is None else {"reference": ref}
+    return RunConfig(hold_s=spec.hold_s, dt_s=spec.dt_s, control_every=spec_control_every(spec),
+                     hardware=spec_hardware(spec), **timing)
 
 
 def _row(spec: Any, status: str, message: str, metrics: dict | None,

@@ -14,11 +14,11 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
-from pumactl import params
+from pumactl import moves, params
 from pumactl._validate import one_line
 from pumactl.controllers.registry import get_controller
 from pumactl.dynamics import Payload
-from pumactl.hardware import get_hardware
+from pumactl.hardware import PUMA_TORQUE_LIMITS_NM, get_hardware
 from pumactl.model import LINK_BODIES, load_model
 from pumactl.scenarios import (
     ConstantDisturbance,
@@ -128,12 +128,18 @@ class HeldDisturbance(Disturbance):
 
 
 def spec_nominal(spec: RunSpec, *, visual: bool = True) -> Any:
-    """The controller's nominal ``MjModel`` of ``spec``: no payload, no friction, every
-    link's mass and inertia scaled by ``1 + mass_error`` (a fresh model each call;
-    ``visual``: see :func:`pumactl.model.load_model`)."""
+    """The controller's nominal ``MjModel`` of ``spec``: no payload, no friction, link
+    ``i``'s mass and inertia scaled by ``1 + e_i`` (``e_i`` from ``link_mass_errors``, else
+    ``mass_error`` for every link; a fresh model each call; ``visual``: see
+    :func:`pumactl.model.load_model`)."""
     nominal = load_model(scene=False, visual=visual)
-    if spec.mass_error != 0.0:
-        ids = [nominal.body(b).id for b in LINK_BODIES]
+    ids = [nominal.body(b).id for b in LINK_BODIES]
+    if spec.link_mass_errors:
+        factors = 1.0 + np.array(json.loads(spec.link_mass_errors))
+        nominal.body_mass[ids] *= factors
+        nominal.body_inertia[ids] *= factors[:, None]
+        mujoco.mj_setConst(nominal, mujoco.MjData(nominal))
+    elif spec.mass_error != 0.0:
         factor = 1.0 + spec.mass_error
         nominal.body_mass[ids] *= factor
         nominal.body_inertia[ids] *= factor
@@ -141,13 +147,31 @@ def spec_nominal(spec: RunSpec, *, visual: bool = True) -> Any:
     return nominal
 
 
+def disturbance_amplitude(spec: RunSpec, scale: float) -> NDArray[np.float64]:
+    """The disturbance torque per joint [N·m] of size ``scale`` (``disturbance_scale`` or
+    ``noise_scale``) in ``spec``'s direction: ``(scale / 0.1)·tau_d`` for the paper's
+    (``disturbance_direction`` ``""``), else ``(scale / 0.1)·‖tau_d ⊘ τ_lim‖·(u ⊙ τ_lim)``
+    (see :class:`~pumactl.sweep.RunSpec`)."""
+    tau_d = np.asarray(params.PAPER_DISTURBANCE_NM, dtype=np.float64)
+    if not spec.disturbance_direction:
+        return scale / PAPER_DISTURBANCE_SCALE * tau_d
+    u = np.array(json.loads(spec.disturbance_direction))
+    size = float(np.linalg.norm(tau_d / PUMA_TORQUE_LIMITS_NM))
+    return scale / PAPER_DISTURBANCE_SCALE * size * (u * PUMA_TORQUE_LIMITS_NM)
+
+
+def spec_reference(spec: RunSpec) -> Any:
+    """The :class:`~pumactl.references.Reference` of ``spec``'s ``move`` (built once per
+    process, :func:`pumactl.moves.move_reference`), or ``None`` for the paper's move."""
+    return moves.move_reference(spec.move) if spec.move else None
+
+
 def spec_scenario(spec: RunSpec) -> Any:
     """The :class:`~pumactl.scenarios.Scenario` of ``spec``: the plant's payload and the
     disturbance (its nominal model is friction-free and payload-free)."""
-    tau_d = np.asarray(params.PAPER_DISTURBANCE_NM, dtype=np.float64)
     parts = []
     if spec.disturbance_scale > 0.0:
-        amp = spec.disturbance_scale / PAPER_DISTURBANCE_SCALE * tau_d
+        amp = disturbance_amplitude(spec, spec.disturbance_scale)
         if spec.disturbance_kind == "step":
             parts.append(StepDisturbance(amp, 0.5 * spec.duration_s))
         elif spec.disturbance_kind == "sine":
@@ -155,8 +179,8 @@ def spec_scenario(spec: RunSpec) -> Any:
         else:
             parts.append(ConstantDisturbance(amp))
     if spec.noise_scale > 0.0:
-        parts.append(NoiseDisturbance(spec.noise_scale / PAPER_DISTURBANCE_SCALE
-                                      * np.abs(tau_d), NOISE_BANDWIDTH_HZ, spec.seed))
+        parts.append(NoiseDisturbance(np.abs(disturbance_amplitude(spec, spec.noise_scale)),
+                                      NOISE_BANDWIDTH_HZ, spec.seed))
     pos = np.array([spec.payload_x_m, spec.payload_y_m, spec.payload_z_m])
     payload = Payload(spec.payload_kg, pos) if spec.payload_kg > 0.0 else None
     disturbance = _sum_disturbance(parts)
@@ -191,10 +215,11 @@ def run_one(spec: RunSpec) -> dict[str, Any]:
     t0 = time.perf_counter()
     scen, nominal, gains = simulation_inputs(spec)
     try:
-        result = simulate(spec.controller, scen, duration_s=spec.duration_s,
-                          hold_s=spec.hold_s, dt_s=spec.dt_s,
+        ref = spec_reference(spec)  # a move sets the duration (the spec's, checked)
+        timing = {"duration_s": spec.duration_s} if ref is None else {"reference": ref}
+        result = simulate(spec.controller, scen, hold_s=spec.hold_s, dt_s=spec.dt_s,
                           control_every=spec_control_every(spec), gains=gains,
-                          nominal=nominal, hardware=spec_hardware(spec))
+                          nominal=nominal, hardware=spec_hardware(spec), **timing)
         m = result.metrics()
     except SimulationDiverged as exc:
         row.update(status="diverged", message=one_line(exc, MESSAGE_CHARS))  # metrics stay NaN

@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from pumactl import params
+from pumactl import moves, params
 from pumactl.config import DEFAULT_DT_S, DEFAULT_DURATION_S, DEFAULT_HOLD_S
 from pumactl.controllers.registry import get_controller
 from pumactl.hardware import HARDWARE, HardwareProfile, get_hardware
@@ -138,6 +138,24 @@ class RunSpec:
             and a disturbance is still the 1 ms grid's, held over the ``n`` steps
             (:func:`~pumactl.sweep.runs.spec_scenario`), so a finer ``dt_s`` changes the
             plant's integration only.
+        move: what the arm follows: ``""`` (default) the paper's ``jtraj(q0, qf)`` over
+            ``duration_s``; else a reference's plain data as canonical JSON
+            (:meth:`pumactl.references.Reference.to_dict`, e.g. a drawn move of
+            :func:`pumactl.moves.draw_move`: a ``joint`` move or a ``cartesian`` line),
+            which sets the start, the goal and the path; ``duration_s`` must then be its
+            duration.
+        link_mass_errors: ``""`` (default: every link's error is ``mass_error``) or six
+            relative errors, one per link (j1–j6), as canonical JSON, each in [−0.2, 0.2]:
+            link ``i``'s mass and inertia in the nominal model are ``1 + e_i`` times the
+            plant's. ``mass_error`` must then be 0.
+        disturbance_direction: ``""`` (default: the paper's ``tau_d`` direction) or six
+            numbers of unit Euclidean norm as canonical JSON: the direction ``u`` of the
+            disturbance in torque-limit-normalised coordinates. Its amplitude is then
+            ``(disturbance_scale / 0.1)·‖tau_d ⊘ τ_lim‖·(u ⊙ τ_lim)`` [N·m] (``τ_lim`` the
+            ``puma`` torque limits, ``⊘``/``⊙`` elementwise): the paper's disturbance has
+            the same limit-normalised size in its own direction, where this is exactly
+            ``(disturbance_scale / 0.1)·tau_d``. A noise disturbance's per-joint RMS is
+            the same vector's magnitude with ``noise_scale``.
     """
 
     controller: str = "pd"
@@ -156,6 +174,9 @@ class RunSpec:
     payload_y_m: float = 0.0
     payload_z_m: float = 0.1
     dt_s: float = DT_S
+    move: str = ""
+    link_mass_errors: str = ""
+    disturbance_direction: str = ""
 
     def __post_init__(self) -> None:
         if self.disturbance_kind not in DISTURBANCE_KINDS:
@@ -177,6 +198,13 @@ class RunSpec:
         object.__setattr__(self, "dt_s", physics_step(self.dt_s))
         _whole_steps("duration_s", self.duration_s)
         _whole_steps("hold_s", self.hold_s)
+        object.__setattr__(self, "move", move_field(self.move, self.duration_s))
+        object.__setattr__(self, "link_mass_errors", link_errors_field(self.link_mass_errors))
+        if self.link_mass_errors and self.mass_error != 0.0:
+            raise ValueError(f"mass_error must be 0 when link_mass_errors is given (one or "
+                             f"the other), got mass_error = {self.mass_error!r}")
+        object.__setattr__(self, "disturbance_direction",
+                           direction_field(self.disturbance_direction))
 
     def to_dict(self) -> dict[str, Any]:
         """The fields as a plain dict (JSON-ready). Every field holds a str, int or float
@@ -216,6 +244,7 @@ DISTURBANCE_KINDS: tuple[str, ...] = ("constant", "step", "sine")
 _LATER_DEFAULTS: dict[str, Any] = {
     "hardware": "ideal", "params": "", "disturbance_kind": "constant",
     "payload_x_m": 0.0, "payload_y_m": 0.0, "payload_z_m": 0.1, "dt_s": DT_S,
+    "move": "", "link_mass_errors": "", "disturbance_direction": "",
 }
 """Fields added after the first sweep tables: left out of the key at these values."""
 
@@ -254,10 +283,85 @@ def params_field(controller: str, value: Any) -> str:
     return json.dumps(plain, sort_keys=True, separators=(",", ":"))
 
 
+def _six_numbers(name: str, value: Any) -> list[float]:
+    if isinstance(value, str):
+        try:
+            value = json.loads(value)
+        except json.JSONDecodeError as exc:
+            raise ValueError(f"{name} must be six numbers as JSON, got {value[:80]!r}: "
+                             f"{exc.msg}") from None
+    try:
+        ok = not isinstance(value, (str, bytes, Mapping)) and len(value) == 6 and all(
+            not isinstance(v, (bool, np.bool_)) and isinstance(v, (int, float, np.number))
+            for v in value)
+    except TypeError:
+        ok = False
+    if not ok:
+        raise ValueError(f"{name} must be six numbers (one per joint or link), got "
+                         f"{str(value)[:80]!r}")
+    out = [float(v) + 0.0 for v in value]  # -0.0 -> 0.0
+    if not all(math.isfinite(v) for v in out):
+        raise ValueError(f"{name} must be finite, got {out}")
+    return out
+
+
+def _unset(value: Any) -> bool:
+    """``""`` or ``None`` (never compares an array elementwise)."""
+    return value is None or (isinstance(value, str) and value == "")
+
+
+def _json_list(values: Sequence[float]) -> str:
+    return json.dumps(list(values), separators=(",", ":"))
+
+
+def move_field(value: Any, duration_s: float) -> str:
+    """A spec's ``move``: ``""`` or a reference's plain data as canonical JSON
+    (:func:`pumactl.moves.move_text`), checked by building it (once per process) and
+    against ``duration_s``."""
+    if _unset(value) or (isinstance(value, Mapping) and not value):
+        return ""
+    text = moves.move_text(value)
+    ref = moves.move_reference(text)
+    if abs(ref.duration_s - duration_s) > 1e-9:
+        raise ValueError(f"duration_s must be the move's duration {ref.duration_s!r} s, got "
+                         f"{duration_s!r}")
+    return text
+
+
+def link_errors_field(value: Any) -> str:
+    """A spec's ``link_mass_errors``: ``""`` or six errors in ``RANGES['mass_error']``."""
+    if _unset(value):
+        return ""
+    errs = _six_numbers("link_mass_errors", value)
+    lo, hi = RANGES["mass_error"]
+    for i, e in enumerate(errs):
+        if not lo <= e <= hi:
+            raise ValueError(f"link_mass_errors[{i}] must be in [{lo:g}, {hi:g}], got {e!r}")
+    return _json_list(errs)
+
+
+DIRECTION_NORM_TOL: float = 1e-9
+"""How far from 1 the norm of a ``disturbance_direction`` may be."""
+
+
+def direction_field(value: Any) -> str:
+    """A spec's ``disturbance_direction``: ``""`` or six numbers of norm 1 (to
+    :data:`DIRECTION_NORM_TOL`)."""
+    if _unset(value):
+        return ""
+    u = _six_numbers("disturbance_direction", value)
+    norm = math.sqrt(sum(v * v for v in u))
+    if abs(norm - 1.0) > DIRECTION_NORM_TOL:
+        raise ValueError(f"disturbance_direction must have Euclidean norm 1, got norm "
+                         f"{norm!r}")
+    return _json_list(u)
+
+
 SPEC_FIELDS: tuple[str, ...] = tuple(f.name for f in fields(RunSpec))
 INT_FIELDS = frozenset({"seed"})
 STR_FIELDS = frozenset({"controller", "key", "status", "message", "hardware", "params",
-                         "disturbance_kind"})
+                         "disturbance_kind", "move", "link_mass_errors",
+                         "disturbance_direction"})
 
 COLUMNS: tuple[str, ...] = (
     *SPEC_FIELDS, "key", "status", "message", "wall_s", *METRIC_KEYS,
