@@ -22,8 +22,12 @@ controller tracks best, and when?*
    tuned after it and evaluates its tuned parameters, mapped (:func:`_nested_starts`), and
    ``study.json``'s ``nesting`` lists each such pair's two objectives, a broken one flagged.
 2. **Held-out test set** (:func:`pumactl.draws.held_out_set`): ``test_size`` scenarios:
-   payload 0–10 kg at a random flange offset, nominal-model mass error ±20 %, a constant,
-   step, sine or noise disturbance of 0–50 % of the peak torque, a fresh sensor-noise seed.
+   payload 0–10 kg at a random flange offset, per-link nominal-model mass errors ±20 %, a
+   constant, step, sine or noise disturbance of 0–50 % of the paper's size in a drawn
+   direction scaled to the torque limits, a drawn move (a ``jtraj`` or a tool-space line, start
+   and goal in the joint ranges less 10 %, 0.4–1.6 × ``duration_s``), a fresh sensor-noise
+   seed; classes by load, disturbance kind, model error, move speed and move family
+   (:data:`CLASS_AXES`).
 3. **Evaluation**: every controller with its default, tuned and tight parameters on every
    test scenario, **every run checked against the same constraints** (the share of runs
    violating each is reported; ζ is a property of a parameter set).
@@ -73,10 +77,12 @@ from pumactl.controllers.registry import (
     nesting_pairs,
 )
 from pumactl.damping import closed_loop_damping
-from pumactl.draws import TEST_SEEDS, TRAIN_SEEDS, held_out_set
+from pumactl.draws import TEST_SEEDS, TRAIN_SEEDS, distribution, held_out_set
 from pumactl.draws import scenario_spec as drawn_spec
 from pumactl.gain_structure import GAIN_STRUCTURES
 from pumactl.io import atomic_write_text, locked_dir, read_regular_text
+from pumactl.moves import quintic_speed_ratio, speed_class
+from pumactl.params import Q_GOAL_RAD, Q_ZERO_RAD
 from pumactl.tune import (
     INFEASIBLE,
     TRAINING_SCENARIOS,
@@ -116,11 +122,15 @@ FULL: dict[str, Any] = {"trials_base": TRIALS_BASE, "trials_per_param": TRIALS_P
 ``cap_factor`` as a cap for a search with restarts (the tuner's own default,
 :func:`pumactl.tune.default_budget`), held-out test scenarios, training set, tunes per law:
 seeds ``seed``, ``seed + 1``, …, each with its own training draw)."""
-QUICK: dict[str, Any] = {"trials_base": 6, "trials_per_param": 2, "cap_factor": 1,
-                         "test_size": 12, "train": "random:2", "tune_seeds": 1}
+QUICK: dict[str, Any] = {"trials_base": 4, "trials_per_param": 1, "cap_factor": 1,
+                         "test_size": 6, "train": "random:4", "tune_seeds": 1}
 """Budget of ``--quick``, a smoke run (same code path, far too small a budget to mean
-anything; 12 test scenarios since the four reviewer's laws joined, to stay near 2 min on two
-cores; one tune per law, so that it stays near 2 min: repeated tunes triple the tuning)."""
+anything; one tune per law, so that it stays near 2 min: repeated tunes triple the tuning).
+Since the moves are drawn (issue 29, item 6) every test and training scenario is a lockstep
+batch of its own (a batch follows one reference over one duration), and a training set holds
+at least four scenarios (every disturbance kind and move family): 6 + 2 trials per search
+parameter, 12 test scenarios and ``random:2`` took twice as long as before, so the budget is
+4 + 1, 6 and ``random:4``."""
 
 GROSS_FAILURE_RAD = math.radians(1.0)
 """A test run whose RMS error exceeds 1° counts as a gross failure."""
@@ -131,12 +141,29 @@ VIOLATIONS = ("diverged", "chatter", "saturation", "speed", "damping")
 ALPHA = 0.05
 
 
-def _classes(scenario: Mapping[str, Any]) -> dict[str, str]:
+CLASS_AXES: tuple[str, ...] = ("load", "disturbance", "model error", "move speed",
+                               "move family")
+"""The axes of the held-out classes (:func:`_classes`), in the order the tables show them."""
+
+
+def _classes(scenario: Mapping[str, Any], duration_s: float = DEFAULT_DURATION_S
+             ) -> dict[str, str]:
+    """A held-out scenario's class on each axis. Model error: the RMS over the six links of
+    their mass/inertia errors (a scalar ``mass_error`` is every link's); move speed: the
+    drawn move's class (:func:`pumactl.moves.speed_class` of its peak joint speed over the
+    limits: slow < 0.3 ≤ medium < 0.6 ≤ fast); a scenario without a drawn move runs the
+    paper's (``q0 → qf`` in ``duration_s``: 0.39 at 5 s, medium)."""
+    errs = np.asarray(scenario.get("link_mass_errors") or
+                      [scenario.get("mass_error", 0.0)] * 6, dtype=np.float64)
+    speed = scenario.get("speed_class") or speed_class(quintic_speed_ratio(
+        Q_ZERO_RAD, Q_GOAL_RAD, duration_s))
     return {
         "load": "payload ≥ 5 kg" if scenario["payload_kg"] >= 5.0 else "payload < 5 kg",
         "disturbance": f"{scenario['kind']} disturbance",
-        "model error": ("mass error ≥ 10 %" if abs(scenario["mass_error"]) >= 0.1
+        "model error": ("mass error ≥ 10 %" if float(np.sqrt(np.mean(errs ** 2))) >= 0.1
                         else "mass error < 10 %"),
+        "move speed": f"{speed} move",
+        "move family": f"{scenario.get('move_family', 'joint')} move",
     }
 
 
@@ -285,7 +312,7 @@ def study(out_dir: str | Path, *, quick: bool = False, trials: int | None = None
     # one study per folder: a second one is refused before any work (exit 2), not when its
     # tunes find their folders locked
     with locked_dir(out, "study"), _cluster(backend, address, workers):
-        scenarios = held_out_set(budget["test_size"], seed)
+        scenarios = held_out_set(budget["test_size"], seed, duration_s)
 
         def n_trials(c: str, g: str) -> int:
             if trials is not None:
@@ -832,7 +859,7 @@ def _report(out: Path, tuned: Mapping[Any, Any], params: Mapping[Any, Any],
     from pumactl.hardware import PUMA_TORQUE_LIMITS_NM
 
     structures: dict[str, Any] = {}
-    labels = [_classes(s) for s in scenarios]
+    labels = [_classes(s, duration_s) for s in scenarios]
     for g in gains:
         rms = {(c, v): _rms(test_rows[(c, g, v)]) for c in controllers for v in VARIANTS}
         entries: dict[str, Any] = {}
@@ -884,7 +911,7 @@ def _report(out: Path, tuned: Mapping[Any, Any], params: Mapping[Any, Any],
                        for v in VARIANTS}
         by_class: dict[str, dict[str, Any]] = {}
         others = [c for c in controllers if c != "flc"]
-        for axis in ("load", "disturbance", "model error"):
+        for axis in CLASS_AXES:
             for cls in sorted({lab[axis] for lab in labels}):
                 idx = np.array([lab[axis] == cls for lab in labels])
                 row: dict[str, Any] = {"n": int(idx.sum())}
@@ -950,6 +977,7 @@ def _report(out: Path, tuned: Mapping[Any, Any], params: Mapping[Any, Any],
             "paper_scenarios": list(TRAINING_SCENARIOS),
         },
         "seed_ranges": {"train": list(TRAIN_SEEDS), "test": list(TEST_SEEDS)},
+        "distribution": distribution(duration_s),
         "training_scenarios": tuned[(controllers[0], gains[0])].summary["training_scenarios"],
         "test_seeds": {"run_seeds": [int(s["seed"]) for s in scenarios],
                        "noise_seeds": [int(s["noise_seed"]) for s in scenarios]},

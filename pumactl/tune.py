@@ -282,9 +282,13 @@ def parse_train(value: Any) -> Training:
     with_paper = n_text.endswith("+paper")
     n_text = n_text[: -len("+paper")] if with_paper else n_text
     if head == "random" and n_text.isdigit() and int(n_text) >= 1:
+        if int(n_text) < draws.MIN_TRAINING_SIZE:
+            raise ValueError(f"train must be 'paper', 'random:N' or 'random:N+paper' with N >= "
+                             f"{draws.MIN_TRAINING_SIZE} (every disturbance kind and move family "
+                             f"in every training set), got {value!r}")
         return Training("random", int(n_text), with_paper)
-    raise ValueError(f"train must be 'paper', 'random:N' or 'random:N+paper' with N >= 1, got "
-                     f"{value!r}")
+    raise ValueError(f"train must be 'paper', 'random:N' or 'random:N+paper' with N >= "
+                     f"{draws.MIN_TRAINING_SIZE}, got {value!r}")
 
 
 def scenario_spec(name: str, controller: str, *, hardware: str = "puma",
@@ -306,15 +310,16 @@ def scenario_spec(name: str, controller: str, *, hardware: str = "puma",
                    hardware=hardware, params=dict(params or {}), dt_s=dt_s)
 
 
-def training_set(train: Training, scenarios: Sequence[str], seed: int
-                 ) -> list[dict[str, Any]]:
+def training_set(train: Training, scenarios: Sequence[str], seed: int,
+                 duration_s: float = DEFAULT_DURATION_S) -> list[dict[str, Any]]:
     """The training scenarios: ``{"name"}`` for a named one, a drawn scenario (with
-    ``noise_seed``) and ``"name": "random-i"`` for a random one."""
+    ``noise_seed``; its move of ``U(0.4, 1.6)·duration_s``) and ``"name": "random-i"`` for a
+    random one."""
     named = [{"name": s} for s in (scenarios if train.kind == "paper" else
                                    (PAPER_SCENARIOS if train.with_paper else ()))]
     drawn = [] if train.kind == "paper" else [
         {"name": f"random-{i}", **sc}
-        for i, sc in enumerate(draws.random_training_set(train.n, seed))]
+        for i, sc in enumerate(draws.random_training_set(train.n, seed, duration_s))]
     return named + drawn
 
 
@@ -615,7 +620,7 @@ def tune(controller: str, *, trials: int | None = None, seed: int = 0, out_dir: 
         scenario_spec(s, entry.name)  # validates the name
     hw = _hardware_name(hardware)
     limit = _torque_limit(hw)
-    train_set = training_set(train, scenarios, seed)
+    train_set = training_set(train, scenarios, seed, duration_s)
     starts = start_points(entry, start_from, sspace)
     # the law built once as the trials build it, before anything is written or simulated: a
     # constructor that takes scalars only fails here, with what to do, not inside a run

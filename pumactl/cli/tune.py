@@ -56,8 +56,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                         "joints; groups: arm and wrist; joint: one per joint)")
     p.add_argument("--train", default="paper", metavar="paper|random:N",
                    help="training set: paper (the --scenarios, default the paper's four) or "
-                        "random:N (N scenarios drawn like the study's test set, seeds "
-                        "disjoint from it; random:N+paper adds the paper's four)")
+                        "random:N (N >= 4 scenarios drawn like the study's test set, each "
+                        "disturbance kind and move family in every set, seeds disjoint from "
+                        "it; random:N+paper adds the paper's four)")
     p.add_argument("--trials", type=int, metavar="N",
                    help=f"completed trials, >= 1 (trial 0 is the defaults; default "
                         f"{TRIALS_BASE} + {TRIALS_PER_PARAM} per search parameter; for ipop "
