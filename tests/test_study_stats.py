@@ -126,9 +126,11 @@ def test_equivalence_is_two_one_sided_sign_tests_and_holm_corrected():
 
 def test_default_pd_ctc_and_default_smc_are_the_same_law_and_tie(tmp_path):
     """Inside its boundary layer the default SMC is PD-CTC: on the quick study's 12 test
-    scenarios (the paper's move) 10 paired runs agree to < 1e-6 relative (float noise, which
-    ties only at equality scored as wins and losses), two leave the layer (a large
-    disturbance) and differ by ~40 %. Now the 10 are ties and the pair is equivalent."""
+    scenarios (drawn moves and disturbance directions) 10 paired runs agree to < 1e-6
+    relative (float noise, which ties only at equality scored as wins and losses), two leave
+    the layer (a large disturbance) and differ by 26 % and 160 % in log ratio (~40 % on the
+    paper's move before the moves were drawn). Now the 10 are ties and the pair is
+    equivalent."""
     from pumactl.sweep import run_sweep
 
     scenarios = held_out_set(12, seed=0)
@@ -140,7 +142,7 @@ def test_default_pd_ctc_and_default_smc_are_the_same_law_and_tie(tmp_path):
         rms[c] = np.array([float(by_key[s.key()]["rms_error_rad"]) for s in specs])
     r = np.log(rms["pd"] / rms["smc"])
     same = np.abs(r) < 1e-6
-    assert same.sum() == 10 and np.all(np.abs(r[~same]) > 0.3)
+    assert same.sum() == 10 and np.all(np.abs(r[~same]) > 0.2)
     strict = stats.pairwise(rms, margin=0.0)["pd_vs_smc"]
     assert strict["ties"] < 12 - 2  # at float equality the same law "wins" and "loses"
     p = stats.pairwise(rms)["pd_vs_smc"]
@@ -190,7 +192,7 @@ def test_a_study_tunes_every_law_from_several_seeds_and_settles_a_pair_only_if_a
     from pumactl.study import UNSETTLED, study
 
     data = study(tmp_path, trials=2, test_size=4, duration_s=0.3, hold_s=0.1,
-                 train="random:2", gains=("scalar",), backend="serial",
+                 train="random:4", gains=("scalar",), backend="serial",
                  controllers=("pd", "flc"), tune_seeds=2, seed=5)
     assert data["settings"]["tune_seeds"] == 2
     st = data["structures"]["scalar"]
@@ -255,9 +257,11 @@ def test_every_training_set_of_four_or_more_holds_every_disturbance_kind(seed, n
     counts = Counter(s["kind"] for s in train)
     assert set(counts) == set(DISTURBANCE_KINDS)
     assert max(counts.values()) - min(counts.values()) <= 1
-    # only the kinds are stratified: every other draw is the unstratified one's
+    # only the kinds and move families are stratified: every other draw is the
+    # unstratified one's
     plain = draw_scenarios(n, seed, 4099, (2**62, 2**63 - 1))
-    skip = ("kind", "disturbance_scale", "disturbance_kind", "noise_scale")
+    skip = ("kind", "disturbance_scale", "disturbance_kind", "noise_scale", "move",
+            "move_family", "duration_s", "peak_speed_ratio", "speed_class")
     assert [{k: v for k, v in s.items() if k not in skip} for s in train] == \
         [{k: v for k, v in s.items() if k not in skip} for s in plain]
     for s in train:  # the amplitude goes to the kind's field, as in the test set

@@ -156,12 +156,13 @@ def test_test_set_seeds_are_disjoint_from_training_and_from_each_other():
     seeds = [s["seed"] for s in a] + [s["noise_seed"] for s in a]
     assert len(seeds) == len(set(seeds)) and min(seeds) >= 1
     assert {s["kind"] for s in a} == {"constant", "step", "sine", "noise"}
-    assert all(0 <= s["payload_kg"] <= 10 and abs(s["mass_error"]) <= 0.2 for s in a)
+    assert all(0 <= s["payload_kg"] <= 10 and max(map(abs, s["link_mass_errors"])) <= 0.2
+               for s in a)
     assert held_out_set(50, seed=0) == a and held_out_set(50, seed=1) != a
 
 
 def test_a_small_study_writes_its_files_with_disjoint_seeds(tmp_path):
-    data = study(tmp_path, trials=3, test_size=6, duration_s=0.3, hold_s=0.1, train="random:2",
+    data = study(tmp_path, trials=3, test_size=6, duration_s=0.3, hold_s=0.1, train="random:4",
                  tune_seeds=1,
                  gains=("scalar", "groups"), backend="serial",
                  controllers=("pd", "pid", "flc", "fpid"))
@@ -182,7 +183,7 @@ def test_a_small_study_writes_its_files_with_disjoint_seeds(tmp_path):
                                                               "diverged", "damping"}
             assert len(entry["paper_scenarios_rms_error_rad"]) == 4
             best = json.loads((tmp_path / f"tune_{c}_{g}" / "best_params.json").read_text())
-            assert best["gains"] == g and best["train"] == "random:2"
+            assert best["gains"] == g and best["train"] == "random:4"
             assert entry["train_objective"] <= entry["default_train_objective"] or \
                 not best["constraints"]["feasible"]
         assert len(st["pairwise"]["tuned"]) == 6  # the family Holm corrects over
@@ -358,7 +359,7 @@ def test_a_study_run_law_by_law_in_processes_equals_one_run_in_this_process(tmp_
     # the batch backend on two cores runs the laws two at a time in pool processes, one
     # thread each; workers=1 runs them one after the other here: the same study, number for
     # number, and DIR/test_runs.csv holds every law's test runs
-    kw = dict(trials=3, test_size=4, duration_s=0.3, hold_s=0.1, train="random:2",
+    kw = dict(trials=3, test_size=4, duration_s=0.3, hold_s=0.1, train="random:4",
               controllers=("pd", "smc", "flc"), backend="batch", tune_seeds=2)
     pooled = study(tmp_path / "pool", workers=2, **kw)
     here = study(tmp_path / "here", workers=1, **kw)
@@ -382,7 +383,7 @@ def test_a_killed_pooled_study_leaves_no_process_and_resumes_to_the_same_study(t
 
     def cmd(out):
         return [sys.executable, "-m", "pumactl", "study", "--out", str(out), "--trials", "6",
-                "--test-size", "4", "--train", "random:2", "--duration", "0.3", "--hold",
+                "--test-size", "4", "--train", "random:4", "--duration", "0.3", "--hold",
                 "0.1", "--controllers", "pd,smc,flc", "--workers", "2", "--tune-seeds", "1"]
 
     subprocess.run(cmd(tmp_path / "ref"), check=True, capture_output=True, timeout=300)
