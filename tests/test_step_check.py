@@ -43,7 +43,9 @@ def test_the_default_step_leaves_a_specs_key_as_before() -> None:
 
 
 def _noise_scenario() -> dict:
-    return next(s for s in held_out_set(12, 0) if s["kind"] == "noise")
+    # a short move (the held-out moves last 0.4-1.6 x the study's move length)
+    return next(s for s in held_out_set(12, 0, duration_s=SHORT["duration_s"])
+                if s["kind"] == "noise")
 
 
 def test_a_finer_step_spec_runs_at_dt_over_n_with_the_control_period_unchanged() -> None:
@@ -146,7 +148,7 @@ def test_the_checks_settings_are_checked() -> None:
 @pytest.mark.parametrize("argv,message", [
     (["--physics-step-ms", "0.3"], "--physics-step-ms 0.3: the physics step = 0.0003 s must "
                                    "divide the control period"),
-    (["--step-check-size", "13"], "--step-check-size 13 is more than the 12 test scenarios"),
+    (["--step-check-size", "7"], "--step-check-size 7 is more than the 6 test scenarios"),
     (["--step-check-factor", "1"], "--step-check-factor 1:"),
     (["--physics-step-ms", "0.25", "--step-check-factor", "40"], "must divide the control"),
 ])
@@ -161,7 +163,7 @@ def test_a_tiny_study_writes_its_check_to_study_json_and_index_md(tmp_path) -> N
     from pumactl.study import study
 
     data = study(tmp_path, trials=2, test_size=2, duration_s=0.3, hold_s=0.1,
-                 train="random:1", controllers=("pd", "dob"), gains=("groups",),
+                 train="random:4", controllers=("pd", "dob"), gains=("groups",),
                  backend="batch", workers=1, tune_seeds=1, step_check_size=2)
     check = json.loads((tmp_path / "study.json").read_text())["physics_step_check"]
     assert check == json.loads(json.dumps(data["physics_step_check"]))

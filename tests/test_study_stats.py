@@ -205,7 +205,7 @@ def test_a_study_tunes_every_law_from_several_seeds_and_settles_a_pair_only_if_a
         # each tune its own training draw, disjoint from the other's and from the test set
         draws = [{x for sc in t["training_scenarios"] for x in (sc["seed"], sc["noise_seed"])}
                  for t in tunes]
-        assert len(draws[0]) == len(draws[1]) == 4
+        assert len(draws[0]) == len(draws[1]) == 8  # random:4, two seeds each
         assert not draws[0] & draws[1] and not (draws[0] | draws[1]) & test
         assert tunes[0]["train_objective"] == entry["train_objective"]
         obj = [t["train_objective"] for t in tunes]

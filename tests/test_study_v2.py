@@ -229,7 +229,7 @@ def test_convergence_check_is_the_last_quarters_relative_gain():
 
 def test_train_spec_and_random_training_seeds_disjoint_from_the_test_set():
     assert parse_train("random:8").label == "random:8"
-    assert parse_train("random:3+paper").with_paper
+    assert parse_train("random:5+paper").with_paper
     for bad in ("random", "random:0", "rand:3", "paper:2"):
         with pytest.raises(ValueError, match="train must be"):
             parse_train(bad)

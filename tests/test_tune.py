@@ -171,7 +171,7 @@ def test_a_small_study_writes_its_files_with_disjoint_seeds(tmp_path):
     assert "depend on the gain structure" in data["verdict"]
     train = {s[k] for s in on_disk["training_scenarios"] for k in ("seed", "noise_seed")}
     test = set(on_disk["test_seeds"]["run_seeds"]) | set(on_disk["test_seeds"]["noise_seeds"])
-    assert len(train) == 4 and not train & test and len(test) == 12
+    assert len(train) == 8 and not train & test and len(test) == 12  # random:4: 4 x 2 seeds
     for g in ("scalar", "groups"):
         st = on_disk["structures"][g]
         assert g in st["verdict"]
