@@ -29,7 +29,7 @@ ray_group = pytest.mark.xdist_group("ray")
 # The smallest study that still has what the Ray engine must get right: a law that contains
 # another (dob ⊃ pd: dob's tune waits for pd's and starts from its tuned parameters), the
 # tight variant, the paper-scenario runs, a random training draw.
-KW = dict(trials=2, test_size=2, duration_s=0.2, hold_s=0.1, train="random:1",
+KW = dict(trials=2, test_size=2, duration_s=0.2, hold_s=0.1, train="random:4",
           controllers=("pd", "dob"), tune_seeds=1)
 TIMING = ("wall_time_s", "profile", "compute_us_per_step", "seconds")  # wall times
 TABLES = ("test_runs.csv", "paper_runs.csv")
@@ -169,7 +169,7 @@ def cli(capsys, *args: str) -> tuple[int, str, str]:
 
 
 STUDY = ("study", "--trials", "2", "--test-size", "2", "--duration", "0.2", "--hold", "0.1",
-         "--controllers", "pd,flc", "--tune-seeds", "1", "--train", "random:1")
+         "--controllers", "pd,flc", "--tune-seeds", "1", "--train", "random:4")
 
 
 def assert_usage(code: int, err: str, *words: str) -> None:
