@@ -3,7 +3,7 @@ from the durations of a whole run.
 
 Usage::
 
-    .venv/bin/python -m pytest -q --durations=0 > durations.log
+    .venv/bin/python -m pytest -q -n 2 --dist loadgroup --durations=0 > durations.log
     .venv/bin/python scripts/slow_tests.py durations.log [--threshold S] [--module-setup S]
         [--keep]
 
@@ -42,6 +42,9 @@ def main() -> None:
         if not m:
             continue
         seconds, phase, nodeid = float(m.group(1)), m.group(2), m.group(3)
+        # pytest-xdist before 3.9 appended "@group" to the ids of --dist loadgroup
+        if "@" in nodeid and nodeid.rfind("@") > nodeid.rfind("]"):
+            nodeid = nodeid[:nodeid.rfind("@")]
         per_test[nodeid] += seconds
         if phase == "setup" and seconds >= args.module_setup:
             modules.add(nodeid.split("::")[0])

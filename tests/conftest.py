@@ -182,6 +182,12 @@ def kill_session(sid: int) -> None:
 _SKIPS: list[tuple[str, str]] = []  # (node id, reason) of every skip of this session
 
 
+def _count_skip(report) -> None:
+    reason = getattr(report, "pumactl_skip", None)
+    if reason is not None:
+        _SKIPS.append((report.nodeid, reason))
+
+
 def _reason(report) -> str:
     longrepr = report.longrepr
     if isinstance(longrepr, tuple) and len(longrepr) == 3:
@@ -191,8 +197,8 @@ def _reason(report) -> str:
 
 def _fail_skip(report) -> None:
     reason = _reason(report)
-    _SKIPS.append((report.nodeid, reason))
-    if in_ci():
+    report.pumactl_skip = reason  # a plain string: it travels with the report to xdist's
+    if in_ci():                   # controller, which counts it (_count_skip)
         report.outcome = "failed"
         report.longrepr = (f"skipped under CI=true, which counts as a failure (every test here "
                            f"tests pumactl itself): {reason}")
@@ -215,11 +221,46 @@ def slow_ids() -> set[str]:
 
 def pytest_collection_modifyitems(config, items):
     """Mark the tests of ``tests/slow_tests.txt`` ``slow``: ``-m "not slow"`` is the fast
-    subset for working sessions (the whole suite, CI's, runs them all)."""
+    subset for working sessions (the whole suite, CI's, runs them all). Group the tests that
+    share a module's fixture for pytest-xdist (:func:`xdist_group_of`)."""
     slow = slow_ids()
     for item in items:
         if item.nodeid in slow or item.nodeid.split("::")[0] in slow:
             item.add_marker(pytest.mark.slow)
+        group = xdist_group_of(item)
+        if group is not None:
+            item.add_marker(pytest.mark.xdist_group(group))
+
+
+# --------------------------------------------------------------------------- pytest-xdist
+
+SHARED_SCOPES = ("module", "class", "package")
+
+
+def pytest_configure(config):
+    # pytest-xdist declares its mark itself; a plain run without the plugin needs it too
+    config.addinivalue_line("markers", "xdist_group(name): pytest-xdist's --dist loadgroup "
+                            "runs the tests of one group in one worker, one after another")
+
+
+def xdist_group_of(item) -> str | None:
+    """The ``xdist_group`` the README's ``-n 2 --dist loadgroup`` puts ``item`` in: none
+    where the test carries its own mark (``xdist_group("ray")``: one Ray at a time on the
+    machine), its module's path where it uses a module-, class- or package-scoped fixture
+    (a reproduce run, a wheel build, a browser: made once per module, not once per worker
+    that gets one of its tests), else none (any worker, test by test).
+
+    A worker is a separate process with its own session, so a session-scoped fixture is
+    made once per worker: keep those cheap."""
+    if item.get_closest_marker("xdist_group") is not None:
+        return None
+    info = getattr(item, "_fixtureinfo", None)
+    if info is None:
+        return None
+    for defs in info.name2fixturedefs.values():
+        if defs and defs[-1].scope in SHARED_SCOPES:
+            return item.nodeid.split("::")[0]
+    return None
 
 
 @pytest.hookimpl(hookwrapper=True)
@@ -236,6 +277,16 @@ def pytest_make_collect_report(collector):
     report = outcome.get_result()
     if report.skipped:
         _fail_skip(report)
+
+
+def pytest_runtest_logreport(report):
+    """Count the skip where the summary is written: under pytest-xdist the report was made
+    (and a skip turned into a failure) in a worker, and its ``pumactl_skip`` came along."""
+    _count_skip(report)
+
+
+def pytest_collectreport(report):
+    _count_skip(report)
 
 
 def pytest_terminal_summary(terminalreporter, exitstatus, config):

@@ -19,11 +19,13 @@ ROOT = Path(__file__).resolve().parents[1]
 @pytest.fixture(scope="module")
 def wheel(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("wheel")
-    # build from a copy: setuptools writes build/ and *.egg-info into the source tree
+    # build from a copy: setuptools writes build/ and *.egg-info into the source tree. Leave
+    # out what tests write into the checkout meanwhile (another pytest-xdist worker): a file
+    # of Hypothesis's example database removed while it is copied fails the copy.
     src = tmp_path_factory.mktemp("src") / "pumactl"
     shutil.copytree(ROOT, src, ignore=shutil.ignore_patterns(
         ".git", ".venv", "build", "dist", "out", "test-artifacts", "__pycache__", "*.egg-info",
-        ".pytest_cache", ".ruff_cache", "*.mp4"))
+        ".pytest_cache", ".ruff_cache", ".hypothesis", "MUJOCO_LOG.TXT", "*.mp4"))
     # --no-deps: build only our wheel, with the build backend pyproject.toml asks for (pip's
     # isolated build, as `pip wheel .` / `pip install .` do for a user).
     subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps",

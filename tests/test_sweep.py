@@ -103,6 +103,7 @@ def test_process_pool_rows_equal_serial_rows_to_the_bit(tmp_path, serial_rows):
     assert all(r["status"] == "ok" for r in rows)
 
 
+@pytest.mark.xdist_group("ray")  # one Ray at a time on the machine (tests/conftest.py)
 def test_ray_rows_equal_local_batch_rows_to_the_bit(tmp_path, serial_rows, local_ray):
     """Ray ships chunks of specs, each run as a batch: its rows are the batch backend's
     (which equal the serial ones to round-off, see tests/test_batch.py)."""
@@ -114,6 +115,7 @@ def test_ray_rows_equal_local_batch_rows_to_the_bit(tmp_path, serial_rows, local
     assert local_ray.is_initialized()  # a Ray the caller started is left running
 
 
+@pytest.mark.xdist_group("ray")  # one Ray at a time on the machine (tests/conftest.py)
 def test_local_ray_keeps_its_files_in_the_tests_temporary_folders(local_ray, tmp_path):
     import os
     import tempfile
