@@ -20,10 +20,19 @@ pytestmark = pytest.mark.filterwarnings(
 
 
 @pytest.fixture(scope="module")
-def quick_run() -> tuple[dict, list[tuple[int, int]]]:
+def timed_quick_run() -> tuple[dict, list[tuple[int, int]], float]:
+    """The shared quick run, its progress calls and the wall time the call took [s]."""
+    import time
+
     calls: list[tuple[int, int]] = []
+    t0 = time.perf_counter()
     report = perf.run_perf(quick=True, progress=lambda done, total: calls.append((done, total)))
-    return report, calls
+    return report, calls, time.perf_counter() - t0
+
+
+@pytest.fixture(scope="module")
+def quick_run(timed_quick_run) -> tuple[dict, list[tuple[int, int]]]:
+    return timed_quick_run[:2]
 
 
 def _positive_finite(x: object) -> bool:
@@ -133,12 +142,8 @@ def test_ratios_and_real_time_factors_follow_from_the_timings(quick_run):
         assert rtf[key] * us[key] == pytest.approx(perf.DT_S * 1e6, rel=1e-9), key
 
 
-def test_benchmark_wall_time_is_the_time_the_call_took():
-    import time
-
-    t0 = time.perf_counter()
-    report = perf.run_perf(quick=True, repeats=1, steps=perf.MIN_STEPS)
-    elapsed = time.perf_counter() - t0
+def test_benchmark_wall_time_is_the_time_the_call_took(timed_quick_run):
+    report, _, elapsed = timed_quick_run
     assert 0.0 < report["wall_s"] <= elapsed
 
 
