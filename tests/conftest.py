@@ -238,9 +238,11 @@ SHARED_SCOPES = ("module", "class", "package")
 
 
 def pytest_configure(config):
-    # pytest-xdist declares its mark itself; a plain run without the plugin needs it too
-    config.addinivalue_line("markers", "xdist_group(name): pytest-xdist's --dist loadgroup "
-                            "runs the tests of one group in one worker, one after another")
+    # pytest-xdist declares its mark itself, pyproject.toml too; a copy of this file elsewhere
+    # (tests/test_parallel.py) run without the plugin needs it as well
+    if not any(line.startswith("xdist_group") for line in config.getini("markers")):
+        config.addinivalue_line("markers", "xdist_group(name): pytest-xdist's --dist "
+                                "loadgroup runs the tests of one group in one worker")
 
 
 def xdist_group_of(item) -> str | None:
