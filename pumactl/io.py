@@ -30,6 +30,12 @@ MAX_INPUT_BYTES: int = 16 * 2**20
 """Largest JSON input file read [bytes] (a parameter or hardware file is a few hundred)."""
 
 
+PROGRESS_LOG_EVERY_S: float = 5.0
+"""Where stderr is not a terminal (a log, CI, a pipe), a long command's progress is a line on
+stderr at most this often [s] (and one at the end) instead of a redrawn bar: a video's
+frames, a tune's or a bench's runs."""
+
+
 def _refuse_constant(name: str) -> Any:
     raise ValueError(f"non-finite number {name} is not allowed")
 

@@ -71,7 +71,7 @@ from pumactl.frames import (
     payload_geoms,
     resample,
 )
-from pumactl.io import clean_stale_partials, partial_name
+from pumactl.io import PROGRESS_LOG_EVERY_S, clean_stale_partials, partial_name
 from pumactl.kinematics import tool_errors
 from pumactl.model import PAYLOAD_BODY, Payload, load_model
 from pumactl.provenance import usable_cores
@@ -271,9 +271,6 @@ def _atomic_output(target: Path, overwrite: bool) -> Iterator[Path]:
         tmp.unlink(missing_ok=True)
 
 
-PROGRESS_LOG_EVERY_S: float = 5.0
-"""With ``progress=True`` and stderr not a terminal (a log, CI, a pipe): a progress line on
-stderr at most this often [s], and one when the frames are done."""
 
 
 def _log_lines(total: int | None, desc: str

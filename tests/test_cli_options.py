@@ -172,3 +172,44 @@ def test_heat_map_titles_say_mean_only_when_other_axes_vary(tmp_path, monkeypatc
 def test_view_refuses_bad_new_options_before_opening_a_window(capsys, argv, match):
     code, out, err = run_cli(capsys, "view", *argv)
     assert code == 2 and len(err.strip().splitlines()) == 1 and match in err, err
+
+
+def test_a_tune_or_bench_logging_to_a_file_gets_progress_lines_not_silence(monkeypatch):
+    """stderr not a terminal (a log, CI): tqdm draws nothing there, so the run bar writes a
+    line at most every PROGRESS_LOG_EVERY_S and one at the end, with its unit and label;
+    --json (disable) writes nothing."""
+    import io as _io
+
+    from pumactl import io as pio
+    from pumactl.cli import output
+
+    err = _io.StringIO()
+    monkeypatch.setattr("sys.stderr", err)
+    clock = iter([0.0, 1.0, 6.0, 6.5, 13.0, 14.0])
+    monkeypatch.setattr(output.time, "monotonic", lambda: next(clock))
+    assert pio.PROGRESS_LOG_EVERY_S == 5.0
+    bar = output.run_bar("tune", 40, unit="trial")        # start at t = 0
+    bar.update_to(8, "best 0.1 deg")                      # t = 1: too soon, no line
+    bar.update_to(16, "best 0.09 deg")                    # t = 6: a line
+    bar.update_to(24, "best 0.08 deg")                    # t = 6.5: too soon
+    bar.update_to(30, "best 0.07 deg")                    # t = 13: a line
+    bar.close()                                           # t = 14: the last state, once
+    assert err.getvalue().splitlines() == [
+        "tune: 16/40 trials (40 %), 6 s, best 0.09 deg",
+        "tune: 30/40 trials (75 %), 13 s, best 0.07 deg"]
+    err.truncate(0), err.seek(0)
+    clock = iter([0.0, 1.0, 2.0, 3.0])
+    bar = output.run_bar("bench", 3)
+    bar.update_to(3)                                      # the end: a line at once
+    bar.close()                                           # nothing new: no second line
+    assert err.getvalue().splitlines() == ["bench: 3/3 runs (100 %), 1 s"]
+    err.truncate(0), err.seek(0)
+    clock = iter([0.0, 100.0, 200.0])
+    bar = output.run_bar("tune", 3, disable=True)         # --json: silent
+    bar.update_to(3)
+    bar.close()
+    assert err.getvalue() == ""
+    clock = iter([0.0, 100.0])
+    bar = output.run_bar("tune", 3)                       # refused before a trial ran:
+    bar.close()                                           # no "0/3" line before the error
+    assert err.getvalue() == ""

@@ -158,7 +158,7 @@ def run(args: argparse.Namespace) -> int:
             starts.append(load_params(path, [args.controller], bounds=True)[1])
         except ValueError as exc:
             raise usage(args, f"--start-from: {one_line(exc)}") from None
-    bar = output.run_bar("tune", n, disable=args.json)
+    bar = output.run_bar("tune", n, disable=args.json, unit="trial")
     try:
         result = tune(args.controller, trials=n, seed=args.seed, out_dir=args.out,
                       hardware=hardware, train=train, scenarios=args.scenarios,
