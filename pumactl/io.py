@@ -36,6 +36,41 @@ stderr at most this often [s] (and one at the end) instead of a redrawn bar: a v
 frames, a tune's or a bench's runs."""
 
 
+class ProgressLines:
+    """Progress as lines on stderr, for where stderr is not a terminal: ``desc: done/total
+    units (p %), t s[, label]`` (``desc: done units, t s`` when the total is unknown) at most
+    every :data:`PROGRESS_LOG_EVERY_S`, at once when the last of ``total`` is done, and at
+    :meth:`close` if something was done since the last line; never a line for nothing done."""
+
+    def __init__(self, desc: str, total: int | None, units: str) -> None:
+        self.desc, self.total, self.units = desc, total, units
+        self.start = time.monotonic()
+        self.next = self.start + PROGRESS_LOG_EVERY_S
+        self.done, self.label, self.logged = 0, "", 0
+
+    def update(self, done: int, label: str = "") -> None:
+        self.done, self.label = done, label
+        now = time.monotonic()
+        if now >= self.next or (self.total and done >= self.total):
+            self._line(now)
+
+    def close(self) -> None:
+        self._line(time.monotonic())
+
+    def _line(self, now: float) -> None:
+        if self.done == self.logged:
+            return
+        self.logged = self.done
+        import sys  # here: the module's other users write no progress
+
+        of = f"/{self.total}" if self.total else ""
+        pct = f" ({100 * self.done / self.total:.0f} %)" if self.total else ""
+        label = f", {self.label}" if self.label else ""
+        print(f"{self.desc}: {self.done}{of} {self.units}{pct}, {now - self.start:.0f} s{label}",
+              file=sys.stderr, flush=True)
+        self.next = now + PROGRESS_LOG_EVERY_S
+
+
 def _refuse_constant(name: str) -> Any:
     raise ValueError(f"non-finite number {name} is not allowed")
 

@@ -71,7 +71,12 @@ from pumactl.frames import (
     payload_geoms,
     resample,
 )
-from pumactl.io import PROGRESS_LOG_EVERY_S, clean_stale_partials, partial_name
+from pumactl.io import (  # the interval: re-exported, as render defined it before io did
+    PROGRESS_LOG_EVERY_S,  # noqa: F401
+    ProgressLines,
+    clean_stale_partials,
+    partial_name,
+)
 from pumactl.kinematics import tool_errors
 from pumactl.model import PAYLOAD_BODY, Payload, load_model
 from pumactl.provenance import usable_cores
@@ -273,30 +278,11 @@ def _atomic_output(target: Path, overwrite: bool) -> Iterator[Path]:
 
 
 
-def _log_lines(total: int | None, desc: str
-               ) -> tuple[Callable[[int], None], Callable[[], None]]:
-    """(step, close) writing ``desc: done/total frames (p %), t s`` lines to stderr every
-    :data:`PROGRESS_LOG_EVERY_S` and at the last frame."""
-    start = time.monotonic()
-    state = {"next": start + PROGRESS_LOG_EVERY_S, "last": -1}
-
-    def step(done: int) -> None:
-        now = time.monotonic()
-        if now >= state["next"] or (total and done >= total and state["last"] != done):
-            state["last"] = done
-            of = f"/{total}" if total else ""
-            pct = f" ({100 * done / total:.0f} %)" if total else ""
-            print(f"{desc}: {done}{of} frames{pct}, {now - start:.0f} s", file=sys.stderr,
-                  flush=True)
-            state["next"] = now + PROGRESS_LOG_EVERY_S
-
-    return step, (lambda: None)
-
-
 def _progress(progress: ProgressArg, total: int | None, desc: str
               ) -> tuple[Callable[[int], None], Callable[[], None]]:
     """(step(done), close()) for a progress spec: None/False, True (a tqdm bar on a
-    terminal, else a log line every :data:`PROGRESS_LOG_EVERY_S`) or a callback.
+    terminal, else :class:`~pumactl.io.ProgressLines`, a line every
+    :data:`~pumactl.io.PROGRESS_LOG_EVERY_S`) or a callback.
 
     A callback gets ``(done, total)``, with ``total = 0`` when the frame count is unknown.
     """
@@ -304,7 +290,7 @@ def _progress(progress: ProgressArg, total: int | None, desc: str
         return (lambda done: None), (lambda: None)
     if progress is True:
         if not (hasattr(sys.stderr, "isatty") and sys.stderr.isatty()):
-            return _log_lines(total, desc)
+            return ProgressLines(desc, total, "frames").update, (lambda: None)
         from tqdm import tqdm
         bar = tqdm(total=total, unit="frame", desc=desc, leave=False)
         return (lambda done: bar.update(done - bar.n)), bar.close

@@ -186,7 +186,7 @@ def test_a_tune_or_bench_logging_to_a_file_gets_progress_lines_not_silence(monke
     err = _io.StringIO()
     monkeypatch.setattr("sys.stderr", err)
     clock = iter([0.0, 1.0, 6.0, 6.5, 13.0, 14.0])
-    monkeypatch.setattr(output.time, "monotonic", lambda: next(clock))
+    monkeypatch.setattr(pio.time, "monotonic", lambda: next(clock))
     assert pio.PROGRESS_LOG_EVERY_S == 5.0
     bar = output.run_bar("tune", 40, unit="trial")        # start at t = 0
     bar.update_to(8, "best 0.1 deg")                      # t = 1: too soon, no line

@@ -8,7 +8,6 @@ from __future__ import annotations
 import argparse
 import contextlib
 import sys
-import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -118,46 +117,28 @@ class _Bar:
 
 class _RunBar:
     """Progress over runs (or trials: ``unit``) on stderr: a tqdm bar on a terminal; where
-    stderr is not one (a log, CI, a pipe) a line ``desc: done/total runs (p %), t s, label``
-    at most every
-    :data:`~pumactl.io.PROGRESS_LOG_EVERY_S` and one at the end; nothing for ``--json``
-    (``disable``)."""
+    stderr is not one (a log, CI, a pipe) :class:`~pumactl.io.ProgressLines`; nothing for
+    ``--json`` (``disable``)."""
 
     def __init__(self, desc: str, total: int, disable: bool, unit: str = "run") -> None:
         from tqdm import tqdm
 
-        from pumactl.io import PROGRESS_LOG_EVERY_S
+        from pumactl.io import ProgressLines
 
-        self.desc, self.total, self.unit = desc, total, unit
-        self.every_s = PROGRESS_LOG_EVERY_S
-        self.lines = not disable and not (hasattr(sys.stderr, "isatty") and sys.stderr.isatty())
-        self.start = time.monotonic()
-        self.next = self.start + self.every_s
-        self.done, self.label, self.logged = 0, "", -1
+        terminal = hasattr(sys.stderr, "isatty") and sys.stderr.isatty()
+        self.lines = None if disable or terminal else ProgressLines(desc, total, f"{unit}s")
         self.bar = tqdm(total=total, desc=desc, unit=unit, file=sys.stderr,
                         disable=True if disable or self.lines else None)
 
     def update_to(self, done: int, label: str = "") -> None:
         self.bar.set_postfix_str(label, refresh=False)
         self.bar.update(done - self.bar.n)
-        self.done, self.label = done, label
-        now = time.monotonic()
-        if self.lines and (now >= self.next or done >= self.total):
-            self._line(now)
-
-    def _line(self, now: float) -> None:
-        if self.done in (self.logged, 0):  # nothing new, or nothing done (an error at start)
-            return
-        self.logged = self.done
-        pct = f" ({100 * self.done / self.total:.0f} %)" if self.total else ""
-        label = f", {self.label}" if self.label else ""
-        print(f"{self.desc}: {self.done}/{self.total} {self.unit}s{pct}, {now - self.start:.0f} s"
-              f"{label}", file=sys.stderr, flush=True)
-        self.next = now + self.every_s
+        if self.lines:
+            self.lines.update(done, label)
 
     def close(self) -> None:
         if self.lines:
-            self._line(time.monotonic())
+            self.lines.close()
         self.bar.close()
 
 
