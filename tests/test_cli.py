@@ -155,32 +155,6 @@ def test_bench_writes_three_result_files_with_one_row_per_pair(tmp_path, capsys)
     assert code == 2 and "--overwrite" in err
 
 
-def test_reproduce_on_a_short_run_writes_every_figure_and_the_index(tmp_path, capsys):
-    from pumactl.reproduce import output_names
-
-    out_dir = tmp_path / "paper"
-    code, out, err = run(capsys, "reproduce", "--out", str(out_dir), "--duration", "0.3",
-                         "--hold", "0.1")
-    assert code == 0, err
-    names = output_names(video=True)
-    for name in names:
-        path = out_dir / name
-        assert path.is_file() and path.stat().st_size > 0, name
-    index = (out_dir / "index.md").read_text()
-    for name in names:
-        if name != "index.md" and not name.startswith("replay/"):  # index.html's scripts
-            assert f"({name})" in index or name in ("verdict.md", "table1_rules.png",
-                                                    "results.csv", "results.json",
-                                                    "results.md"), name
-    assert "claim" in (out_dir / "verdict.md").read_text()
-    assert "Fig. 14" in (out_dir / "fig14_disturbance.md").read_text()
-    assert not list(out_dir.glob("*.partial*"))
-    before = (out_dir / "index.md").read_bytes()
-    code, _, err = run(capsys, "reproduce", "--out", str(out_dir), "--duration", "0.3")
-    assert code == 2 and "already exists" in err
-    assert (out_dir / "index.md").read_bytes() == before
-
-
 def test_video_command_writes_a_decodable_mp4(tmp_path, capsys):
     import imageio_ffmpeg
     import numpy as np

@@ -13,6 +13,7 @@ import os
 from pathlib import Path
 
 import pytest
+from conftest import run_cli
 from conftest import wait_for as _wait
 
 from pumactl import report_html
@@ -78,11 +79,43 @@ def test_provenance_names_versions_machine_and_command() -> None:
 
 @pytest.fixture(scope="module")
 def report(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    from pumactl.reproduce import reproduce
+    """``pumactl reproduce`` on a short move, video included (the command, in this process):
+    the page the browser opens and the files the command's own test checks. One run for
+    both (it was one here and one in tests/test_cli.py)."""
+    import contextlib
+    import io
 
-    out = tmp_path_factory.mktemp("paper")
-    reproduce(out, duration_s=0.4, hold_s=0.2, overwrite=True)
+    from pumactl.cli import main
+
+    out = tmp_path_factory.mktemp("paper") / "paper"
+    err = io.StringIO()
+    with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(err):
+        code = main(["reproduce", "--out", str(out), "--duration", "0.4", "--hold", "0.2"])
+    assert code == 0, err.getvalue()
     return out / "index.html"
+
+
+def test_reproduce_on_a_short_run_writes_every_figure_and_the_index(report, capsys) -> None:
+    from pumactl.reproduce import output_names
+
+    out_dir = report.parent
+    names = output_names(video=True)
+    for name in names:
+        path = out_dir / name
+        assert path.is_file() and path.stat().st_size > 0, name
+    index = (out_dir / "index.md").read_text()
+    for name in names:
+        if name != "index.md" and not name.startswith("replay/"):  # index.html's scripts
+            assert f"({name})" in index or name in ("verdict.md", "table1_rules.png",
+                                                    "results.csv", "results.json",
+                                                    "results.md"), name
+    assert "claim" in (out_dir / "verdict.md").read_text()
+    assert "Fig. 14" in (out_dir / "fig14_disturbance.md").read_text()
+    assert not list(out_dir.glob("*.partial*"))
+    before = (out_dir / "index.md").read_bytes()
+    code, _, err = run_cli(capsys, "reproduce", "--out", str(out_dir), "--duration", "0.3")
+    assert code == 2 and "already exists" in err
+    assert (out_dir / "index.md").read_bytes() == before
 
 
 def test_reproduce_writes_a_page_that_references_only_its_own_files(report) -> None:
