@@ -313,8 +313,6 @@ def study(out_dir: str | Path, *, quick: bool = False, trials: int | None = None
     # one study per folder: a second one is refused before any work (exit 2), not when its
     # tunes find their folders locked
     with locked_dir(out, "study"), _cluster(backend, address, workers):
-        scenarios = held_out_set(budget["test_size"], seed, duration_s)
-
         def n_trials(c: str, g: str) -> int:
             if trials is not None:
                 return trials
@@ -332,6 +330,9 @@ def study(out_dir: str | Path, *, quick: bool = False, trials: int | None = None
                                 "tie_margin": tie_margin, "tune_seeds": n_seeds,
                                 # a 1 ms study's settings as before: its folder still resumes
                                 **({"dt_s": dt_s} if dt_s != DEFAULT_DT_S else {})})
+        # after the settings check: drawing the default 60 scenarios' moves (their IK and
+        # tool-space lines) is seconds of work that a refused rerun does not need
+        scenarios = held_out_set(budget["test_size"], seed, duration_s)
 
         jobs = [{"controller": c, "gains": g, "trials": n_trials(c, g), "seed": seed + k,
                  "tune_index": k, "folder": tune_folder(c, g, k),
