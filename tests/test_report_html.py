@@ -79,15 +79,22 @@ def test_provenance_names_versions_machine_and_command() -> None:
 
 @pytest.fixture(scope="module")
 def report(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """``pumactl reproduce`` on a short move, video included (the command, in this process):
-    the page the browser opens and the files the command's own test checks. One run for
-    both (it was one here and one in tests/test_cli.py)."""
+    """``pumactl reproduce`` on a short move, video included (the command, in this process),
+    into a folder that holds a study: the page the browser opens, the files the command's
+    own test checks and the leaderboard's link. One run for the three (it was one here, one
+    in tests/test_cli.py and a third without the video for the link)."""
     import contextlib
     import io
 
     from pumactl.cli import main
+    from pumactl.reproduce import STUDY_SUBFOLDER
 
     out = tmp_path_factory.mktemp("paper") / "paper"
+    # a study in its study subfolder, which the page links (a page without one links none:
+    # tests/test_reproduce.py::test_a_reproduction_without_a_study_links_no_leaderboard)
+    (out / STUDY_SUBFOLDER).mkdir(parents=True)
+    for name in ("leaderboard.html", "index.html"):
+        (out / STUDY_SUBFOLDER / name).write_text("<!DOCTYPE html><title>study</title>\n")
     err = io.StringIO()
     with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(err):
         code = main(["reproduce", "--out", str(out), "--duration", "0.4", "--hold", "0.2"])
@@ -128,19 +135,14 @@ def test_reproduce_writes_a_page_that_references_only_its_own_files(report) -> N
     for ref in refs:
         assert (report.parent / ref).is_file(), ref
     assert "<video" in page and "does not hold" in page and "Provenance" in page
-    assert "study/leaderboard.html" not in refs  # no study in its folder: no link
+    # the study's pages are the only ones outside the reproduction's own files
+    assert {r for r in refs if r.startswith("study/")} == {"study/leaderboard.html",
+                                                          "study/index.html"}
 
 
-def test_reproduce_links_the_leaderboard_of_a_study_in_its_study_subfolder(tmp_path) -> None:
-    from pumactl.reproduce import STUDY_SUBFOLDER, reproduce
-
-    study_dir = tmp_path / STUDY_SUBFOLDER
-    study_dir.mkdir()
-    for name in ("leaderboard.html", "index.html"):
-        (study_dir / name).write_text("<!DOCTYPE html><title>study</title>\n")
-    reproduce(tmp_path, duration_s=0.2, hold_s=0.1, video=False, overwrite=True)
-    page = (tmp_path / "index.html").read_text(encoding="utf-8")
-    report_html.check_self_contained(page, tmp_path)  # the links name existing files
+def test_reproduce_links_the_leaderboard_of_a_study_in_its_study_subfolder(report) -> None:
+    page = report.read_text(encoding="utf-8")
+    report_html.check_self_contained(page, report.parent)  # the links name existing files
     assert 'href="study/leaderboard.html"' in page and 'href="study/index.html"' in page
 
 

@@ -201,3 +201,13 @@ def test_the_reproductions_verdict_is_computed_from_its_rows(drawn):
     _, _, result = drawn
     assert result["verdict"] == rp.verdict(result["rows"])
     assert (result["out"] / "verdict.md").read_text().endswith(result["verdict"] + "\n")
+
+
+def test_a_reproduction_without_a_study_links_no_leaderboard(drawn):
+    """No study in its folder: no link to one (tests/test_report_html.py's reproduction,
+    whose folder holds a study, links it)."""
+    _, _, result = drawn
+    page = (result["out"] / "index.html").read_text(encoding="utf-8")
+    refs = set(re.findall(r'(?:src|href)="([^"#][^"]*)"', page))
+    assert "study/leaderboard.html" not in refs and "study/index.html" not in refs
+    assert "The study's leaderboard" not in page  # nor its section
