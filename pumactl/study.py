@@ -1080,10 +1080,11 @@ def damping(controller: str, params: Mapping[str, Any]) -> dict[str, Any]:
     the nominal plant at three points of the paper's move), with ``closed_form`` beside it
     where the law has one (the computed-torque laws, :func:`pumactl.constraints.loop_damping`:
     their check, equal to 1e-6; ``None`` for a torque law)."""
-    d = closed_loop_damping(controller, params)
     closed = loop_damping(controller, params)
-    return {**d, "closed_form": None if closed is None or "numeric" in closed
-            else closed["zeta"]}
+    if closed is not None and "numeric" in closed:  # a torque law: loop_damping's ζ is the
+        return {**closed["numeric"], "closed_form": None}  # numeric rule's, walked once
+    d = closed_loop_damping(controller, params)
+    return {**d, "closed_form": None if closed is None else closed["zeta"]}
 
 
 def _broken(rows: Sequence[Mapping[str, Any]], constraints: Constraints, zeta: float
