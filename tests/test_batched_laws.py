@@ -1,6 +1,6 @@
 """Batched torque laws: every built-in torque law's batched form (one call per control step
 for all runs of a lockstep batch) gives its per-run numbers — the serial loop's — to
-≤ 1e-10 rad on every sample of 10 mixed runs (gains, payloads held between grasp and
+≤ 1e-10 rad on every sample of 20 mixed runs (gains, payloads held between grasp and
 release, a constant payload, disturbances, nominal mass errors, noise seeds), on ideal and
 ``puma`` hardware; the closed-form chain quantities equal MuJoCo's and Pinocchio's; a
 plugin's batched form and the per-run path give the same numbers in a fresh process."""
@@ -44,10 +44,7 @@ from pumactl.sim.setup import disturbance_torques, grasp_plants, prepare
 
 ROOT = Path(__file__).resolve().parents[1]
 TOL_RAD = 1e-10
-N_RUNS = 10
-"""Runs in each law's batch: every scenario, nominal mass error and gain variant of ``LAWS``
-below occurs (scenario ``i % 5``, mass error ``i % 3``; adaptive_ctc's unadapted runs 3 and 7,
-its unprojected run 6, links 4-6 in runs 0 and 5), each scenario with two mass errors."""
+N_RUNS = 20
 
 
 def _nominal(mass_error: float) -> mujoco.MjModel:
