@@ -71,6 +71,7 @@ import numpy as np
 from pumactl import params
 from pumactl._validate import short_repr
 from pumactl.config import DEFAULT_DT_S, DEFAULT_DURATION_S, DEFAULT_HOLD_S
+from pumactl.controllers.batched_laws import task_kernel_error
 from pumactl.controllers.fuzzy import PAPER_RULE_TABLE, FuzzyEngine, SkfuzzyEngine
 from pumactl.controllers.fuzzy.engine import resolve_backend
 from pumactl.io import atomic_write_bytes
@@ -180,8 +181,9 @@ def machine_info() -> dict[str, Any]:
         ``cpu`` (model name from ``/proc/cpuinfo``, else :func:`platform.processor`),
         ``logical_cores`` (:func:`os.cpu_count`), ``usable_cores`` (the process's CPU
         affinity), ``python``, ``mujoco``, ``numpy``, ``fuzzy_backend`` (``"c"``: the
-        compiled feature kernel, or ``"numpy"``; what every fuzzy law here uses), ``os`` and
-        ``loadavg`` (1, 5, 15 min; ``None`` where the OS has none).
+        compiled feature kernel, or ``"numpy"``; what every fuzzy law here uses),
+        ``task_kernel`` (``"c"``: the batched task-space laws' compiled kernel, or
+        ``"numpy"``), ``os`` and ``loadavg`` (1, 5, 15 min; ``None`` where the OS has none).
     """
     return {
         "cpu": cpu_name(),
@@ -191,6 +193,7 @@ def machine_info() -> dict[str, Any]:
         "mujoco": mujoco.__version__,
         "numpy": np.__version__,
         "fuzzy_backend": _fuzzy_backend(),
+        "task_kernel": "numpy" if task_kernel_error() else "c",
         "os": platform.platform(),
         "loadavg": _loadavg(),
     }
@@ -688,7 +691,8 @@ def format_table(report: dict[str, Any]) -> str:
         f"machine: {m.get('cpu')} | {m.get('logical_cores')} logical cores "
         f"({m.get('usable_cores')} usable) | {m.get('os')} | {m.get('python')} | "
         f"MuJoCo {m.get('mujoco')} | NumPy {m.get('numpy')} | fuzzy engine "
-        f"{m.get('fuzzy_backend', 'n/a')} | load average "
+        f"{m.get('fuzzy_backend', 'n/a')} | task-space kernel "
+        f"{m.get('task_kernel', 'n/a')} | load average "
         f"{'/'.join(map(str, load0)) if load0 else 'n/a'} at start, "
         f"{'/'.join(map(str, load1)) if load1 else 'n/a'} at end",
     ]

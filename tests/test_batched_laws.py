@@ -21,8 +21,14 @@ from scipy.spatial.transform import Rotation
 
 from pumactl.batch import BatchRun, simulate_batch
 from pumactl.config import RunConfig
+from pumactl.controllers import batched_laws, nominal_batch
 from pumactl.controllers.adaptive import PassivityBasedLaw, SlotineLiLaw
-from pumactl.controllers.batched_laws import builtin_form, damped_inverse_batch, rotation_vectors
+from pumactl.controllers.batched_laws import (
+    builtin_form,
+    damped_inverse_batch,
+    damped_solve_batch,
+    rotation_vectors,
+)
 from pumactl.controllers.dob import DisturbanceObserverLaw
 from pumactl.controllers.nominal_batch import BATCH_FIELDS, NominalBatch, batchable_nominal
 from pumactl.controllers.passivity import (
@@ -34,8 +40,13 @@ from pumactl.controllers.passivity import (
 from pumactl.controllers.pdg import PDGravityLaw
 from pumactl.controllers.smc import SlidingModeLaw
 from pumactl.controllers.switching import SwitchingCTCLaw
-from pumactl.controllers.taskspace import CartesianPDLaw, OperationalSpaceLaw, damped_inverse
-from pumactl.controllers.torque import NominalModel, TorqueLaw, batched_form
+from pumactl.controllers.taskspace import (
+    CartesianPDLaw,
+    OperationalSpaceLaw,
+    damped_inverse,
+    pose_and_twist_errors,
+)
+from pumactl.controllers.torque import NominalModel, Reference, TorqueLaw, batched_form
 from pumactl.hardware import get_hardware
 from pumactl.regressor import RigidBodyRegressor, point_mass_params
 from pumactl.scenarios import ConstantDisturbance, Payload, Scenario, StepDisturbance
@@ -240,6 +251,98 @@ def test_the_batched_damped_inverse_and_rotation_vectors_equal_the_per_run_ones(
         m = Rotation.from_rotvec(rv).as_matrix()
         np.testing.assert_allclose(rotation_vectors(m), Rotation.from_matrix(m).as_rotvec(),
                                    rtol=0, atol=1e-14)
+
+
+needs_kernel = pytest.mark.skipif(nominal_batch.TASK_KERNEL is None,
+                                  reason="the compiled task-space kernel is not built")
+
+
+@needs_kernel
+def test_the_compiled_damped_solve_equals_the_per_run_damped_inverse() -> None:
+    """``D(J)·a`` in C (Gauss–Jordan where no singular value is below sigma, else the
+    one-sided Jacobi SVD, cold or warm-started) against the per-run SVD form; NaN for a
+    non-finite run, the others untouched by it."""
+    rng = np.random.default_rng(11)
+    j = rng.normal(size=(60, 6, 6))
+    j[1::4, :, 5] = j[1::4, :, 4] + 1e-3 * j[1::4, :, 3]   # one small singular value
+    j[2::4] *= 0.02                                          # several below sigma
+    j[3, :, 5] = j[3, :, 4]                                  # exactly singular
+    j[7, :, 4:] = 0.0                                        # rank 4
+    a = rng.normal(size=(60, 6))
+    want = np.stack([damped_inverse(j[i]) @ a[i] for i in range(60)])
+    scale = 1.0 + np.abs(want).max(axis=1, keepdims=True)
+    cold = damped_solve_batch(j, a)
+    np.testing.assert_allclose(cold / scale, want / scale, rtol=0, atol=1e-12)
+    warm = np.tile(np.eye(6), (60, 1, 1))
+    damped_solve_batch(j, a, warm=warm)                     # the V of each SVD kept
+    assert not np.array_equal(warm[1], np.eye(6)) and np.array_equal(warm[0], np.eye(6))
+    j2 = j + 1e-4 * rng.normal(size=j.shape)                # the next step's J
+    want2 = np.stack([damped_inverse(j2[i]) @ a[i] for i in range(60)])
+    warm[5] = 0.0                                           # no rotation: a cold start
+    got = damped_solve_batch(j2, a, warm=warm)
+    np.testing.assert_allclose(got / scale, want2 / scale, rtol=0, atol=1e-12)
+    orth = np.einsum("nki,nkj->nij", warm, warm)
+    np.testing.assert_allclose(orth, np.broadcast_to(np.eye(6), orth.shape), atol=1e-13)
+    j2[9, 2, 2] = np.nan
+    got9 = damped_solve_batch(j2, a)
+    assert np.isnan(got9[9]).all() and np.isfinite(np.delete(got9, 9, axis=0)).all()
+
+
+@needs_kernel
+def test_the_compiled_task_terms_equal_the_per_run_errors() -> None:
+    """``NominalBatch.task_errors`` (C) gives ``pose_and_twist_errors``' ``e``, ``ė`` and
+    ``J`` of every run, with the reference one per run or one for all (broadcast), and
+    angles past 90° (SciPy's rows)."""
+    models = [_nominal(0.0), _nominal(0.2), _nominal(-0.1)] * 3
+    rng = np.random.default_rng(5)
+    n = len(models)
+    q, qd = rng.uniform(-3.0, 3.0, (n, 6)), rng.uniform(-2.0, 2.0, (n, 6))
+    q_d = q + rng.normal(scale=0.05, size=(n, 6))
+    q_d[::4, 3] += 2.0                                       # angles past 90°
+    qd_d = rng.uniform(-2.0, 2.0, (n, 6))
+    nb = NominalBatch(models, 0.001, np.zeros((n, 6, 6)), np.zeros((n, 6)),
+                      _forwarded(models, q, qd), np.zeros((n, 6)))
+    views = [NominalModel(m) for m in models]
+    refs = [Reference(q_d[i], qd_d[i], np.zeros(6), 0.0) for i in range(n)]
+    nb.begin(q, qd)
+    poses = [views[i].flange_pose(q_d[i]) for i in range(n)]
+    xd_d = np.stack([views[i].jacobian(q_d[i]) @ qd_d[i] for i in range(n)])
+    e, de, jac = nb.task_errors(np.stack([p for p, _ in poses]),
+                                np.stack([r for _, r in poses]), xd_d)
+    assert nb.jacobian() is jac
+    wide = 0
+    for i in range(n):
+        pe, pde, pj, _ = pose_and_twist_errors(q[i], qd[i], refs[i], views[i])
+        wide += np.linalg.norm(pe[3:]) > np.pi / 2
+        np.testing.assert_allclose(jac[i], pj, rtol=0, atol=1e-14)
+        np.testing.assert_allclose(e[i], pe, rtol=0, atol=1e-13)
+        np.testing.assert_allclose(de[i], pde, rtol=0, atol=1e-13)
+    assert wide >= 2
+    nb.begin(q, qd)                                          # one reference for all runs
+    e1, de1, jac1 = nb.task_errors(poses[0][0], poses[0][1], xd_d[0])
+    for i in range(n):
+        p, r = views[i].flange_pose(q[i])
+        rv = Rotation.from_matrix(poses[0][1] @ r.T).as_rotvec()
+        np.testing.assert_allclose(e1[i], np.concatenate([poses[0][0] - p, rv]), rtol=0,
+                                   atol=1e-13)
+        np.testing.assert_allclose(de1[i], xd_d[0] - jac1[i] @ qd[i], rtol=0, atol=1e-13)
+
+
+@pytest.mark.parametrize("name", ["osc", "cpd"])
+def test_the_numpy_path_without_the_kernel_gives_the_per_run_numbers(name: str,
+                                                                     monkeypatch) -> None:
+    """Where the compiled kernel is not built (no C compiler at install) the task-space
+    forms run on NumPy: the same numbers, ≤ 1e-10 rad."""
+    monkeypatch.setattr(nominal_batch, "TASK_KERNEL", None)
+    monkeypatch.setattr(batched_laws, "_kernel", None)
+    cfg = _cfg("ideal")
+    every = range(8)
+    batched = simulate_batch(_runs(name, "ideal", cfg)[:8], cfg, keep=every)
+    reference = simulate_batch(_runs(name, "ideal", cfg, per_run)[:8], cfg, keep=every)
+    worst = max(float(np.max(np.abs(o.result.q - r.result.q)))
+                for o, r in zip(batched, reference, strict=True))
+    assert all(o.law_kernel == "batched" for o in batched)
+    assert worst <= TOL_RAD, worst
 
 
 def test_the_batched_projection_equals_the_per_run_one() -> None:

@@ -56,9 +56,10 @@ def test_wheel_contains_the_model_files_and_every_module(wheel: Path) -> None:
     for name in ("three.min.js", "three-LICENSE.txt", "replay.js"):
         path = ROOT / "pumactl" / "web" / name
         assert zipfile.ZipFile(wheel).read(f"pumactl/web/{name}") == path.read_bytes(), name
-    # the compiled fuzzy feature kernel (setup.py builds it; its C source stays out)
-    assert any(n.startswith("pumactl/controllers/fuzzy/_features.") and
-               n.endswith((".so", ".pyd")) for n in names), sorted(names)
+    # the compiled fuzzy feature and task-space kernels (setup.py builds them; their C
+    # sources stay out)
+    for stem in ("pumactl/controllers/fuzzy/_features.", "pumactl/controllers/_task_kernel."):
+        assert any(n.startswith(stem) and n.endswith((".so", ".pyd")) for n in names), stem
 
 
 def test_fresh_venv_with_only_the_wheel_loads_the_model(wheel: Path, tmp_path: Path) -> None:
@@ -85,6 +86,9 @@ def test_fresh_venv_with_only_the_wheel_loads_the_model(wheel: Path, tmp_path: P
         "from pumactl.controllers.fuzzy import _features, FuzzyEngine\n"
         "assert _features.__file__.startswith(" + repr(site) + "), _features.__file__\n"
         "assert FuzzyEngine().backend == 'c'\n"
+        "from pumactl.controllers import _task_kernel, batched_laws\n"
+        "assert _task_kernel.__file__.startswith(" + repr(site) + "), _task_kernel.__file__\n"
+        "assert batched_laws.task_kernel_error() is None\n"
         "import pathlib, tempfile\n"
         "from pumactl import replay\n"  # the installed replay writes its scripts from the wheel
         "d = pathlib.Path(tempfile.mkdtemp())\n"

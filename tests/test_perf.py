@@ -70,10 +70,13 @@ def test_machine_records_cpu_cores_versions_and_load(quick_run):
     for key in ("cpu", "python", "mujoco", "numpy", "os"):
         assert isinstance(machine[key], str) and machine[key], key
     assert isinstance(machine["logical_cores"], int) and machine["logical_cores"] >= 1
+    from pumactl.controllers.batched_laws import task_kernel_error
     from pumactl.controllers.fuzzy import FuzzyEngine
 
     assert machine["fuzzy_backend"] == FuzzyEngine().backend
     assert f"fuzzy engine {machine['fuzzy_backend']}" in perf.format_table(quick_run[0])
+    assert machine["task_kernel"] == ("numpy" if task_kernel_error() else "c")
+    assert f"task-space kernel {machine['task_kernel']}" in perf.format_table(quick_run[0])
     for key in ("loadavg", "loadavg_end"):
         assert machine[key] is None or len(machine[key]) == 3
 

@@ -46,7 +46,7 @@ from scipy.spatial.transform import Rotation
 
 from pumactl.controllers.adaptive import PassivityBasedLaw, SlotineLiLaw
 from pumactl.controllers.dob import DisturbanceObserverLaw
-from pumactl.controllers.nominal_batch import NominalBatch
+from pumactl.controllers.nominal_batch import TASK_KERNEL, NominalBatch
 from pumactl.controllers.passivity import (
     AdaptiveCTCLaw,
     PassivityCTCLaw,
@@ -64,7 +64,19 @@ from pumactl.controllers.taskspace import (
 from pumactl.controllers.torque import Reference, TorqueLaw
 from pumactl.regressor import N_LINK_PARAMS, regressor_for
 
-__all__ = ["BUILTIN_FORMS", "builtin_form", "damped_inverse_batch", "rotation_vectors"]
+__all__ = ["BUILTIN_FORMS", "builtin_form", "damped_inverse_batch", "damped_solve_batch",
+           "rotation_vectors", "task_kernel_error"]
+
+_kernel = TASK_KERNEL
+
+def task_kernel_error() -> str | None:
+    """Why the compiled task-space kernel (``_task_kernel.c``) is not used (``None``: it
+    is): ``osc``'s damped ``J⁻¹·a`` and ``osc``/``cpd``'s rotation vectors then run on
+    their NumPy forms, the same numbers up to round-off, slower."""
+    if _kernel is None:
+        return ("the compiled task-space kernel is not built; reinstall pumactl with a C "
+                "compiler present (pip install -e .)")
+    return None
 
 
 def _stack(laws: Sequence[Any], name: str) -> NDArray[np.float64]:
@@ -162,11 +174,44 @@ def damped_inverse_batch(j: NDArray[np.float64], sigma: float = SINGULAR_SIGMA,
     return out
 
 
+def damped_solve_batch(j: NDArray[np.float64], a: NDArray[np.float64],
+                       sigma: float = SINGULAR_SIGMA, damping: float = SINGULAR_DAMPING,
+                       warm: NDArray[np.float64] | None = None) -> NDArray[np.float64]:
+    """``D(J_i)·a_i`` (n, 6) for ``j`` (n, 6, 6) and ``a`` (n, 6), ``D`` the damped inverse
+    of :func:`damped_inverse_batch`: in the compiled kernel where it is built (per run:
+    ``J⁻¹·a`` by Gauss–Jordan where ``‖J⁻¹‖_F`` bounds every singular value above
+    ``sigma``, as the LU path, else a one-sided Jacobi SVD of ``J``; ~0.6 µs a run against
+    ~10 for NumPy's batched LAPACK calls near a singularity), else by
+    :func:`damped_inverse_batch`. The same numbers up to round-off (≤ 1e-12 relative,
+    tested); a run whose ``J`` or ``a`` is not finite gets NaN.
+
+    ``warm`` (n, 6, 6), C-contiguous, kept by the caller from step to step (start: the
+    identity): each run's SVD starts from its last ``V`` and leaves its new one there — at
+    one control step from the last ``J`` has barely moved, ~2 Jacobi sweeps instead of ~6;
+    the same SVD to the same tolerance (ignored on the NumPy path)."""
+    if _kernel is None:
+        return np.einsum("nij,nj->ni", damped_inverse_batch(j, sigma, damping), a)
+    out = np.empty(a.shape)
+    _kernel.damped_solve(np.ascontiguousarray(j, dtype=np.float64),
+                         np.ascontiguousarray(a, dtype=np.float64), out, float(sigma),
+                         float(damping), warm)
+    return out
+
+
 def rotation_vectors(r: NDArray[np.float64]) -> NDArray[np.float64]:
     """The rotation vectors [rad] (n, 3) of rotation matrices ``r`` (n, 3, 3) (what
     ``Rotation.from_matrix(r).as_rotvec()`` gives, up to round-off): ``θ/(2·sin θ)·(r₃₂ −
     r₂₃, r₁₃ − r₃₁, r₂₁ − r₁₂)`` with ``θ = atan2(sin θ, cos θ)``, for angles under 90°
-    (a tracking error); SciPy's for the others (where that form loses accuracy)."""
+    (a tracking error); SciPy's for the others (where that form loses accuracy). In the
+    compiled kernel where it is built (the same expressions per run, one call)."""
+    if _kernel is not None:
+        out = np.empty((len(r), 3))
+        wide_f = np.empty(len(r))
+        _kernel.rotvec(np.ascontiguousarray(r, dtype=np.float64), out, wide_f)
+        if wide_f.any():
+            wide = wide_f != 0.0
+            out[wide] = Rotation.from_matrix(r[wide]).as_rotvec()
+        return out
     v = np.stack((r[:, 2, 1] - r[:, 1, 2], r[:, 0, 2] - r[:, 2, 0], r[:, 1, 0] - r[:, 0, 1]),
                  axis=1)
     sin = 0.5 * np.sqrt(np.einsum("ni,ni->n", v, v))
@@ -220,6 +265,8 @@ class _TaskSpace:
                ) -> tuple[NDArray, NDArray, NDArray, Any]:
         """``(e, ė, J(q), ẍ_d)``."""
         p_d, r_d, xd_d, xdd_d = self._reference(ref, nominal)
+        if _kernel is not None:                  # the same expressions in one compiled call
+            return (*nominal.task_errors(p_d, r_d, xd_d), xdd_d)
         p, r = nominal.flange_pose()
         j = nominal.jacobian()
         e = np.empty((self.n, 6))
@@ -234,13 +281,13 @@ class _OperationalSpace(_TaskSpace):
 
     def __init__(self, laws: Sequence[OperationalSpaceLaw], nominal: NominalBatch) -> None:
         super().__init__(laws, nominal, with_accel=True)
+        self._warm = np.tile(np.eye(6), (self.n, 1, 1))   # each run's last SVD's V
 
     def torque(self, t: float, q: NDArray, qd: NDArray, ref: Reference, nominal: NominalBatch,
                out: NDArray) -> None:
         e, de, j, xdd_d = self.errors(qd, ref, nominal)
         a = xdd_d + self.gains2 * de + self.kp * e - nominal.jacobian_dot_qd()
-        qdd = np.einsum("nij,nj->ni", damped_inverse_batch(j), a)
-        nominal.inverse(qdd, out=out)
+        nominal.inverse(damped_solve_batch(j, a, warm=self._warm), out=out)
 
 
 class _CartesianPD(_TaskSpace):
@@ -381,9 +428,14 @@ def _gammas(laws: Sequence[Any], links: Sequence[int]) -> NDArray[np.float64]:
                              len(links)) for law in laws])
 
 
-def _adapted(links: Sequence[int]) -> NDArray[np.intp]:
-    return np.concatenate([np.arange(N_LINK_PARAMS * (j - 1), N_LINK_PARAMS * j)
-                           for j in links])
+def _adapted(links: Sequence[int]) -> NDArray[np.intp] | slice:
+    """The adapted parameters' columns: a slice where they are consecutive (links 6, or 4-6:
+    a view of ``Y`` and ``â`` instead of a gathered copy), else their indices."""
+    idx = np.concatenate([np.arange(N_LINK_PARAMS * (j - 1), N_LINK_PARAMS * j)
+                          for j in links])
+    if np.array_equal(idx, np.arange(idx[0], idx[0] + len(idx))):
+        return slice(int(idx[0]), int(idx[0]) + len(idx))
+    return idx
 
 
 class _SlotineLi(_PassivityBased):

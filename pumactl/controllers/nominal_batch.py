@@ -42,10 +42,16 @@ import mujoco
 import numpy as np
 from mujoco import batch as mjbatch
 from numpy.typing import NDArray
+from scipy.spatial.transform import Rotation
 
 from pumactl.controllers.torque import FLANGE_SITE, NominalModel
 
-__all__ = ["BATCH_FIELDS", "NominalBatch", "SerialChain", "batchable_nominal"]
+try:  # the optional compiled kernel of the task-space terms (setup.py; _task_kernel.c)
+    from pumactl.controllers import _task_kernel as TASK_KERNEL
+except ImportError:  # no C compiler at install: the NumPy forms (same numbers to round-off)
+    TASK_KERNEL = None
+
+__all__ = ["BATCH_FIELDS", "TASK_KERNEL", "NominalBatch", "SerialChain", "batchable_nominal"]
 
 _STAGE_VEL = int(mujoco.mjtStage.mjSTAGE_VEL)
 
@@ -399,16 +405,51 @@ class NominalBatch:
         return hit
 
     def jacobian_dot_qd(self) -> NDArray[np.float64]:
-        """``J̇(q, q̇)·q̇`` (n, 6) [m/s², rad/s²]: the flange's acceleration at ``q̈ = 0``."""
+        """``J̇(q, q̇)·q̇`` (n, 6) [m/s², rad/s²]: the flange's acceleration at ``q̈ = 0``
+        (:meth:`SerialChain.jacobian_dot_qd`; the same expressions per run in the compiled
+        kernel where it is built, one call instead of ~12)."""
         hit = self._cache.get("jdot_qd")
         if hit is None:
             s = self._site()
             body, root = self.chain.site_body, self.chain.site_root
-            hit = self._cache["jdot_qd"] = self.chain.jacobian_dot_qd(
-                self._field("site_xpos").take(s, axis=1), self.qd,
-                self._field("cvel").take(body, axis=1), self._field("cdof_dot"),
-                self._field("subtree_com").take(root, axis=1))
+            args = (self._field("site_xpos").take(s, axis=1), self.qd,
+                    self._field("cvel").take(body, axis=1), self._field("cdof_dot"),
+                    self._field("subtree_com").take(root, axis=1))
+            if TASK_KERNEL is None:
+                hit = self.chain.jacobian_dot_qd(*args)
+            else:
+                hit = np.empty((self.n, 6))
+                TASK_KERNEL.jdot_qd(*(np.ascontiguousarray(a) for a in args),
+                                    self.chain.site_upto, hit)
+            self._cache["jdot_qd"] = hit
         return hit
+
+    def task_errors(self, p_d: NDArray[np.float64], r_d: NDArray[np.float64],
+                    xd_d: NDArray[np.float64]
+                    ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+        """``(e, ė, J)`` of the task-space laws in the compiled kernel (needs
+        :data:`TASK_KERNEL`): the pose error ``e = [p_d − p; θ]`` (n, 6), ``θ`` the rotation
+        vector of ``R_d·Rᵀ`` [m; rad], the twist error ``ė = ẋ_d − J·q̇`` (n, 6) and the
+        flange Jacobian ``J`` (n, 6, 6) (cached as :meth:`jacobian`), from the reference's
+        pose ``p_d`` (3,) or (n, 3), ``R_d`` (3, 3) or (n, 3, 3) and twist ``ẋ_d`` (6,) or
+        (n, 6). The expressions of ``batched_laws.rotation_vectors`` and
+        :meth:`SerialChain.jacobian` per run; an angle past 90° by SciPy, as there."""
+        s = self._site()
+        pos = self._field("site_xpos").take(s, axis=1)
+        mat = self._field("site_xmat").take(s, axis=1)
+        j, e, de, wide = (np.empty((self.n, 6, 6)), np.empty((self.n, 6)),
+                          np.empty((self.n, 6)), np.empty(self.n))
+        c = np.ascontiguousarray
+        TASK_KERNEL.task_terms(c(self._field("xaxis")), c(self._field("xanchor")), pos, mat,
+                               c(self.qd), c(p_d), c(r_d), c(xd_d), self.chain.site_upto,
+                               j, e, de, wide)
+        if wide.any():
+            rows = wide != 0.0
+            r_rows = np.broadcast_to(r_d, (self.n, 3, 3))[rows]
+            e[rows, 3:] = Rotation.from_matrix(
+                r_rows @ np.swapaxes(mat[rows].reshape(-1, 3, 3), 1, 2)).as_rotvec()
+        self._cache["jac"] = j
+        return e, de, j
 
     def coriolis_t_qd(self) -> NDArray[np.float64]:
         """``C(q, q̇)ᵀ·q̇`` [N·m] (n, 6) with the Christoffel ``C`` (``= ∂T/∂q``)."""

@@ -1,0 +1,491 @@
+/*
+ * pumactl.controllers._task_kernel: the task-space laws' per-run 6x6 linear algebra in C,
+ * for their batched forms (batched_laws.py: osc's damped inverse, osc's and cpd's rotation
+ * vectors).
+ *
+ * NumPy's batched linear algebra on (n, 6, 6) costs ~4-10 us a matrix (gufunc loops that
+ * copy each matrix to Fortran order and query LAPACK workspaces), and the pose error is
+ * ~15 NumPy calls on (n, 3) arrays; the same work here is well under a microsecond a run.
+ * The numbers are those of the NumPy forms up to round-off (not bit for bit: another
+ * algorithm), tests/test_batched_laws.py compares them (<= 1e-12 on the matrices) and the
+ * laws' runs (batched = per-run <= 1e-10 rad).  Each run's numbers depend on its own inputs
+ * only (no blocking across runs).  Calls with n >= 8 runs release the GIL (the inputs are
+ * the caller's buffers, held exported for the call), so the two parts of a lockstep batch
+ * overlap on two cores.
+ *
+ * damped_solve(j, a, out, sigma, damping[, v]):  out_i = D(J_i) a_i for n runs, with D the
+ *   damped inverse of taskspace.damped_inverse: with J = U S V^T, D = V diag(s/(s^2 +
+ *   lam^2)) U^T, lam^2 = damping^2 (1 - (s/sigma)^2) for s < sigma, else 0.
+ *   j: (n, 6, 6), a: (n, 6), out: (n, 6); C-contiguous float64.
+ *   Where the Frobenius norm of J^-1 (Gauss-Jordan with partial pivoting) bounds every
+ *   singular value above sigma (s_min >= 1/|J^-1|_F), D = J^-1 and out = J^-1 a (as
+ *   damped_inverse_batch's LU path).  Otherwise a one-sided Jacobi SVD (Hestenes): plane
+ *   rotations from the right make the columns of B = J V orthogonal, so B = U S and
+ *   D a = V diag(1/(s^2 + lam^2)) B^T a, s^2 = |B_k|^2 (a zero column adds nothing, as
+ *   s/(s^2 + lam^2) = 0 at s = 0) -- J itself, not J^T J, so no accuracy is lost to
+ *   squaring.  A run whose J or a is not finite gets NaN.
+ *   v (n, 6, 6), optional, read and written: a warm start per run.  The SVD starts from
+ *   B = J V (V re-orthonormalised by modified Gram-Schmidt; the identity where it is no
+ *   rotation) and writes its final V back: at one control step from the last, J has barely
+ *   moved and the sweeps drop from ~6 to ~2; the result is the same SVD (converged to the
+ *   same tolerance), so the same D up to round-off.
+ *
+ * rotvec(r, out, wide):  the rotation vectors of n rotation matrices r (n, 3, 3) into out
+ *   (n, 3), as batched_laws.rotation_vectors: theta/(2 sin theta) (r32 - r23, r13 - r31,
+ *   r21 - r12), theta = atan2(sin, cos), 1 + theta^2/6 where sin < 1e-8; wide (n,) float64
+ *   gets 1.0 where cos theta < 0 (angles past 90 degrees, where this form loses accuracy:
+ *   the caller redoes those rows with SciPy), else 0.0.
+ *
+ * task_terms(axis, anchor, site_pos, site_mat, qd, p_d, r_d, xd_d, upto, j, e, de, wide):
+ *   osc's and cpd's per-run terms (taskspace.pose_and_twist_errors): the flange Jacobian
+ *   j_i = [a_k x (p_s - p_k); a_k] (column k; times upto_k, 0 past the flange's link), the
+ *   pose error e = [p_d - p; rotvec(R_d R^T)] and the twist error de = xd_d - J qd.
+ *   axis, anchor: (n, 6, 3) joint axes and anchors; site_pos (n, 3), site_mat (n, 9): the
+ *   flange's pose; qd (n, 6); the reference's p_d (3 or n*3), r_d (9 or n*9), xd_d (6 or
+ *   n*6): one for all runs, or one per run; upto (6,); out j (n, 6, 6), e (n, 6), de (n, 6),
+ *   wide (n,) as rotvec's.
+ *
+ * jdot_qd(site_pos, qd, cvel, cdof_dot, origin, upto, out):  J-dot(q, qd) qd (n, 6) of the
+ *   flange, as SerialChain.jacobian_dot_qd: A = sum_k cdof_dot_k qd_k upto_k, r = p_s -
+ *   origin, (w, v) = cvel: [A_v + A_w x r + w x (v + w x r); A_w].  site_pos (n, 3), qd
+ *   (n, 6), cvel (n, 6) of the flange's body, cdof_dot (n, 6, 6), origin (n, 3).
+ */
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+#include <math.h>
+#include <string.h>
+
+#define GIL_FREE_RUNS 8
+#define MAX_SWEEPS 60
+
+/* J^-1 of a 6x6 by Gauss-Jordan with partial pivoting; 0 if a pivot is exactly zero. */
+static int invert6(const double *j, double *inv) {
+    double a[6][12];
+    for (int r = 0; r < 6; ++r) {
+        for (int c = 0; c < 6; ++c) {
+            a[r][c] = j[6 * r + c];
+            a[r][6 + c] = (r == c) ? 1.0 : 0.0;
+        }
+    }
+    for (int c = 0; c < 6; ++c) {
+        int p = c;
+        double best = fabs(a[c][c]);
+        for (int r = c + 1; r < 6; ++r) {
+            if (fabs(a[r][c]) > best) {
+                best = fabs(a[r][c]);
+                p = r;
+            }
+        }
+        if (best == 0.0) return 0;
+        if (p != c) {
+            for (int k = 0; k < 12; ++k) {
+                double t = a[c][k];
+                a[c][k] = a[p][k];
+                a[p][k] = t;
+            }
+        }
+        double piv = 1.0 / a[c][c];
+        for (int k = 0; k < 12; ++k) a[c][k] *= piv;
+        for (int r = 0; r < 6; ++r) {
+            if (r == c) continue;
+            double f = a[r][c];
+            if (f == 0.0) continue;
+            for (int k = 0; k < 12; ++k) a[r][k] -= f * a[c][k];
+        }
+    }
+    for (int r = 0; r < 6; ++r)
+        for (int c = 0; c < 6; ++c) inv[6 * r + c] = a[r][6 + c];
+    return 1;
+}
+
+/* out = D(J) a by the one-sided Jacobi SVD (see the module notes). */
+static void damped_svd_solve(const double *j, const double *a, double *out, double sigma,
+                             double damping, double *v0) {
+    double b[6][6], v[6][6];   /* b[k][c]: column c of B = J V, row k; v[k][c] likewise */
+    if (v0 != NULL) {          /* warm start: V of the run's last SVD, re-orthonormalised */
+        for (int r = 0; r < 6; ++r)
+            for (int c = 0; c < 6; ++c) v[r][c] = v0[6 * r + c];
+        for (int c = 0; c < 6; ++c) {          /* modified Gram-Schmidt on the columns */
+            for (int p = 0; p < c; ++p) {
+                double d = 0.0;
+                for (int k = 0; k < 6; ++k) d += v[k][p] * v[k][c];
+                for (int k = 0; k < 6; ++k) v[k][c] -= d * v[k][p];
+            }
+            double nn = 0.0;
+            for (int k = 0; k < 6; ++k) nn += v[k][c] * v[k][c];
+            if (!(nn > 0.25) || !isfinite(nn)) goto cold;   /* not a rotation: start anew */
+            nn = 1.0 / sqrt(nn);
+            for (int k = 0; k < 6; ++k) v[k][c] *= nn;
+        }
+        for (int r = 0; r < 6; ++r)
+            for (int c = 0; c < 6; ++c) {
+                double acc = 0.0;
+                for (int k = 0; k < 6; ++k) acc += j[6 * r + k] * v[k][c];
+                b[r][c] = acc;
+            }
+    } else {
+    cold:
+        for (int r = 0; r < 6; ++r)
+            for (int c = 0; c < 6; ++c) {
+                b[r][c] = j[6 * r + c];
+                v[r][c] = (r == c) ? 1.0 : 0.0;
+            }
+    }
+    const double eps = 1e-15;
+    double nrm[6];             /* |B_c|^2, recomputed each sweep, updated by each rotation */
+    for (int sweep = 0; sweep < MAX_SWEEPS; ++sweep) {
+        int rotated = 0;
+        for (int c = 0; c < 6; ++c) {
+            double s2 = 0.0;
+            for (int k = 0; k < 6; ++k) s2 += b[k][c] * b[k][c];
+            nrm[c] = s2;
+        }
+        for (int p = 0; p < 5; ++p) {
+            for (int q = p + 1; q < 6; ++q) {
+                double alpha = nrm[p], beta = nrm[q], gamma = 0.0;
+                for (int k = 0; k < 6; ++k) gamma += b[k][p] * b[k][q];
+                if (gamma == 0.0 || fabs(gamma) <= eps * sqrt(alpha * beta)) continue;
+                rotated = 1;
+                double zeta = (beta - alpha) / (2.0 * gamma);
+                double t = (zeta >= 0.0 ? 1.0 : -1.0) / (fabs(zeta) + sqrt(1.0 + zeta * zeta));
+                double cs = 1.0 / sqrt(1.0 + t * t), sn = cs * t;
+                nrm[p] = alpha - t * gamma;
+                nrm[q] = beta + t * gamma;
+                for (int k = 0; k < 6; ++k) {
+                    double bp = b[k][p], bq = b[k][q];
+                    b[k][p] = cs * bp - sn * bq;
+                    b[k][q] = sn * bp + cs * bq;
+                    double vp = v[k][p], vq = v[k][q];
+                    v[k][p] = cs * vp - sn * vq;
+                    v[k][q] = sn * vp + cs * vq;
+                }
+            }
+        }
+        if (!rotated) break;
+    }
+    double w[6];               /* w_c = (B_c . a) / (s_c^2 + lam_c^2) */
+    for (int c = 0; c < 6; ++c) {
+        double s2 = 0.0, ba = 0.0;
+        for (int k = 0; k < 6; ++k) {
+            s2 += b[k][c] * b[k][c];
+            ba += b[k][c] * a[k];
+        }
+        double lam2 = (s2 < sigma * sigma) ? damping * damping * (1.0 - s2 / (sigma * sigma))
+                                           : 0.0;
+        double den = s2 + lam2;
+        w[c] = (den > 0.0) ? ba / den : 0.0;
+    }
+    for (int r = 0; r < 6; ++r) {
+        double acc = 0.0;
+        for (int c = 0; c < 6; ++c) acc += v[r][c] * w[c];
+        out[r] = acc;
+    }
+    if (v0 != NULL)
+        for (int r = 0; r < 6; ++r)
+            for (int c = 0; c < 6; ++c) v0[6 * r + c] = v[r][c];
+}
+
+static void damped_solve_one(const double *j, const double *a, double *out, double sigma,
+                             double damping, double *v0) {
+    for (int k = 0; k < 36; ++k) {
+        if (!isfinite(j[k])) goto nan;
+    }
+    for (int k = 0; k < 6; ++k) {
+        if (!isfinite(a[k])) goto nan;
+    }
+    double inv[36];
+    if (invert6(j, inv)) {
+        double norm2 = 0.0;
+        for (int k = 0; k < 36; ++k) norm2 += inv[k] * inv[k];
+        if (isfinite(norm2) && sqrt(norm2) * sigma < 1.0 - 1e-9) {
+            for (int r = 0; r < 6; ++r) {
+                double acc = 0.0;
+                for (int c = 0; c < 6; ++c) acc += inv[6 * r + c] * a[c];
+                out[r] = acc;
+            }
+            return;
+        }
+    }
+    damped_svd_solve(j, a, out, sigma, damping, v0);
+    return;
+nan:
+    for (int k = 0; k < 6; ++k) out[k] = NAN;
+}
+
+static void rotvec_one(const double *r, double *out, double *wide) {
+    double v0 = r[7] - r[5], v1 = r[2] - r[6], v2 = r[3] - r[1];
+    double sn = 0.5 * sqrt(v0 * v0 + v1 * v1 + v2 * v2);
+    double cs = 0.5 * ((r[0] + r[4] + r[8]) - 1.0);
+    double theta = atan2(sn, cs);
+    double factor = (sn < 1e-8) ? 1.0 + theta * theta / 6.0 : theta / sn;
+    double h = 0.5 * factor;
+    out[0] = v0 * h;
+    out[1] = v1 * h;
+    out[2] = v2 * h;
+    *wide = (cs < 0.0) ? 1.0 : 0.0;
+}
+
+
+static inline void cross3(const double *a, const double *b, double *out) {
+    out[0] = a[1] * b[2] - a[2] * b[1];
+    out[1] = a[2] * b[0] - a[0] * b[2];
+    out[2] = a[0] * b[1] - a[1] * b[0];
+}
+
+static void task_terms_one(const double *axis, const double *anchor, const double *ps,
+                           const double *rm, const double *qd, const double *pd,
+                           const double *rd, const double *xdd, const double *upto,
+                           double *j, double *e, double *de, double *wide) {
+    for (int k = 0; k < 6; ++k) {
+        double d[3] = {ps[0] - anchor[3 * k], ps[1] - anchor[3 * k + 1],
+                       ps[2] - anchor[3 * k + 2]};
+        double lin[3];
+        cross3(axis + 3 * k, d, lin);
+        for (int r = 0; r < 3; ++r) {
+            j[6 * r + k] = lin[r] * upto[k];
+            j[6 * (r + 3) + k] = axis[3 * k + r] * upto[k];
+        }
+    }
+    for (int r = 0; r < 3; ++r) e[r] = pd[r] - ps[r];
+    double m[9];               /* R_d R^T */
+    for (int a = 0; a < 3; ++a)
+        for (int b = 0; b < 3; ++b)
+            m[3 * a + b] = rd[3 * a] * rm[3 * b] + rd[3 * a + 1] * rm[3 * b + 1]
+                           + rd[3 * a + 2] * rm[3 * b + 2];
+    rotvec_one(m, e + 3, wide);
+    for (int r = 0; r < 6; ++r) {
+        double acc = 0.0;
+        for (int c = 0; c < 6; ++c) acc += j[6 * r + c] * qd[c];
+        de[r] = xdd[r] - acc;
+    }
+}
+
+static void jdot_qd_one(const double *ps, const double *qd, const double *cvel,
+                        const double *cdd, const double *origin, const double *upto,
+                        double *out) {
+    double acc[6] = {0.0, 0.0, 0.0, 0.0, 0.0, 0.0};
+    for (int k = 0; k < 6; ++k) {
+        double w = qd[k] * upto[k];
+        for (int c = 0; c < 6; ++c) acc[c] += cdd[6 * k + c] * w;
+    }
+    double r[3] = {ps[0] - origin[0], ps[1] - origin[1], ps[2] - origin[2]};
+    double wr[3], vs[3], awr[3], wvs[3];
+    cross3(cvel, r, wr);
+    for (int c = 0; c < 3; ++c) vs[c] = cvel[3 + c] + wr[c];
+    cross3(acc, r, awr);
+    cross3(cvel, vs, wvs);
+    for (int c = 0; c < 3; ++c) {
+        out[3 + c] = acc[c];
+        out[c] = (acc[3 + c] + awr[c]) + wvs[c];
+    }
+}
+
+static int get_buffer(PyObject *obj, Py_buffer *view, int writable, Py_ssize_t items,
+                      const char *name) {
+    int flags = PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0);
+    if (PyObject_GetBuffer(obj, view, flags) < 0) {
+        PyErr_Format(PyExc_ValueError, "%s must be a %sC-contiguous float64 array", name,
+                     writable ? "writable " : "");
+        return -1;
+    }
+    if (view->itemsize != 8 || view->format == NULL || strcmp(view->format, "d") != 0
+        || (items >= 0 && view->len != items * 8)) {
+        PyErr_Format(PyExc_ValueError, "%s must be float64 with %zd elements", name, items);
+        PyBuffer_Release(view);
+        return -1;
+    }
+    return 0;
+}
+
+static PyObject *damped_solve(PyObject *self, PyObject *args) {
+    PyObject *jo, *ao, *oo, *vo = Py_None;
+    double sigma, damping;
+    if (!PyArg_ParseTuple(args, "OOOdd|O", &jo, &ao, &oo, &sigma, &damping, &vo)) return NULL;
+    Py_buffer jb, ab, ob, vb;
+    int have_v = 0;
+    if (get_buffer(jo, &jb, 0, -1, "j") < 0) return NULL;
+    Py_ssize_t n = jb.len / (36 * 8);
+    if (jb.len != n * 36 * 8) {
+        PyErr_SetString(PyExc_ValueError, "j must hold n 6x6 matrices");
+        PyBuffer_Release(&jb);
+        return NULL;
+    }
+    if (get_buffer(ao, &ab, 0, 6 * n, "a") < 0) {
+        PyBuffer_Release(&jb);
+        return NULL;
+    }
+    if (get_buffer(oo, &ob, 1, 6 * n, "out") < 0) {
+        PyBuffer_Release(&jb);
+        PyBuffer_Release(&ab);
+        return NULL;
+    }
+    if (vo != Py_None) {
+        if (get_buffer(vo, &vb, 1, 36 * n, "v") < 0) {
+            PyBuffer_Release(&jb);
+            PyBuffer_Release(&ab);
+            PyBuffer_Release(&ob);
+            return NULL;
+        }
+        have_v = 1;
+    }
+    const double *j = (const double *)jb.buf, *a = (const double *)ab.buf;
+    double *out = (double *)ob.buf, *v = have_v ? (double *)vb.buf : NULL;
+    if (n >= GIL_FREE_RUNS) {
+        Py_BEGIN_ALLOW_THREADS
+        for (Py_ssize_t i = 0; i < n; ++i)
+            damped_solve_one(j + 36 * i, a + 6 * i, out + 6 * i, sigma, damping,
+                             v ? v + 36 * i : NULL);
+        Py_END_ALLOW_THREADS
+    } else {
+        for (Py_ssize_t i = 0; i < n; ++i)
+            damped_solve_one(j + 36 * i, a + 6 * i, out + 6 * i, sigma, damping,
+                             v ? v + 36 * i : NULL);
+    }
+    PyBuffer_Release(&jb);
+    PyBuffer_Release(&ab);
+    PyBuffer_Release(&ob);
+    if (have_v) PyBuffer_Release(&vb);
+    Py_RETURN_NONE;
+}
+
+static PyObject *rotvec(PyObject *self, PyObject *args) {
+    PyObject *ro, *oo, *wo;
+    if (!PyArg_ParseTuple(args, "OOO", &ro, &oo, &wo)) return NULL;
+    Py_buffer rb, ob, wb;
+    if (get_buffer(ro, &rb, 0, -1, "r") < 0) return NULL;
+    Py_ssize_t n = rb.len / (9 * 8);
+    if (rb.len != n * 9 * 8) {
+        PyErr_SetString(PyExc_ValueError, "r must hold n 3x3 matrices");
+        PyBuffer_Release(&rb);
+        return NULL;
+    }
+    if (get_buffer(oo, &ob, 1, 3 * n, "out") < 0) {
+        PyBuffer_Release(&rb);
+        return NULL;
+    }
+    if (get_buffer(wo, &wb, 1, n, "wide") < 0) {
+        PyBuffer_Release(&rb);
+        PyBuffer_Release(&ob);
+        return NULL;
+    }
+    const double *r = (const double *)rb.buf;
+    double *out = (double *)ob.buf, *wide = (double *)wb.buf;
+    for (Py_ssize_t i = 0; i < n; ++i) rotvec_one(r + 9 * i, out + 3 * i, wide + i);
+    PyBuffer_Release(&rb);
+    PyBuffer_Release(&ob);
+    PyBuffer_Release(&wb);
+    Py_RETURN_NONE;
+}
+
+
+/* The buffers of one call: each either n*k elements (per run) or k (one for all). */
+typedef struct {
+    Py_buffer view;
+    int have;
+    Py_ssize_t step;   /* elements between runs: k, or 0 for one shared */
+} Arg;
+
+static int get_arg(PyObject *obj, Arg *arg, int writable, Py_ssize_t n, Py_ssize_t k,
+                   int shared_ok, const char *name) {
+    if (get_buffer(obj, &arg->view, writable, -1, name) < 0) return -1;
+    arg->have = 1;
+    Py_ssize_t items = arg->view.len / 8;
+    if (items == n * k) {
+        arg->step = k;
+    } else if (shared_ok && items == k) {
+        arg->step = 0;
+    } else {
+        PyErr_Format(PyExc_ValueError, "%s must have %zd%s elements, got %zd", name, n * k,
+                     shared_ok ? " (or one run's)" : "", items);
+        return -1;
+    }
+    return 0;
+}
+
+static void release_args(Arg *args, int count) {
+    for (int i = 0; i < count; ++i)
+        if (args[i].have) PyBuffer_Release(&args[i].view);
+}
+
+static PyObject *task_terms(PyObject *self, PyObject *args) {
+    PyObject *o[13];
+    if (!PyArg_ParseTuple(args, "OOOOOOOOOOOOO", &o[0], &o[1], &o[2], &o[3], &o[4], &o[5],
+                          &o[6], &o[7], &o[8], &o[9], &o[10], &o[11], &o[12]))
+        return NULL;
+    static const char *names[13] = {"axis", "anchor", "site_pos", "site_mat", "qd", "p_d",
+                                    "r_d", "xd_d", "upto", "j", "e", "de", "wide"};
+    static const Py_ssize_t ks[13] = {18, 18, 3, 9, 6, 3, 9, 6, 6, 36, 6, 6, 1};
+    Arg a[13];
+    memset(a, 0, sizeof(a));
+    Py_buffer probe;
+    if (get_buffer(o[4], &probe, 0, -1, "qd") < 0) return NULL;
+    Py_ssize_t n = probe.len / (6 * 8);
+    PyBuffer_Release(&probe);
+    for (int i = 0; i < 13; ++i) {
+        int shared = (i >= 5 && i <= 8);
+        if (get_arg(o[i], &a[i], i >= 9, i == 8 ? 1 : n, ks[i], shared, names[i]) < 0) {
+            release_args(a, 13);
+            return NULL;
+        }
+    }
+    const double *in[9];
+    double *out[4];
+    for (int i = 0; i < 9; ++i) in[i] = (const double *)a[i].view.buf;
+    for (int i = 0; i < 4; ++i) out[i] = (double *)a[9 + i].view.buf;
+    for (Py_ssize_t r = 0; r < n; ++r)
+        task_terms_one(in[0] + 18 * r, in[1] + 18 * r, in[2] + 3 * r, in[3] + 9 * r,
+                       in[4] + 6 * r, in[5] + a[5].step * r, in[6] + a[6].step * r,
+                       in[7] + a[7].step * r, in[8], out[0] + 36 * r, out[1] + 6 * r,
+                       out[2] + 6 * r, out[3] + r);
+    release_args(a, 13);
+    Py_RETURN_NONE;
+}
+
+static PyObject *jdot_qd(PyObject *self, PyObject *args) {
+    PyObject *o[7];
+    if (!PyArg_ParseTuple(args, "OOOOOOO", &o[0], &o[1], &o[2], &o[3], &o[4], &o[5], &o[6]))
+        return NULL;
+    static const char *names[7] = {"site_pos", "qd", "cvel", "cdof_dot", "origin", "upto",
+                                   "out"};
+    static const Py_ssize_t ks[7] = {3, 6, 6, 36, 3, 6, 6};
+    Arg a[7];
+    memset(a, 0, sizeof(a));
+    Py_buffer probe;
+    if (get_buffer(o[1], &probe, 0, -1, "qd") < 0) return NULL;
+    Py_ssize_t n = probe.len / (6 * 8);
+    PyBuffer_Release(&probe);
+    for (int i = 0; i < 7; ++i) {
+        if (get_arg(o[i], &a[i], i == 6, i == 5 ? 1 : n, ks[i], 0, names[i]) < 0) {
+            release_args(a, 7);
+            return NULL;
+        }
+    }
+    const double *in[6];
+    for (int i = 0; i < 6; ++i) in[i] = (const double *)a[i].view.buf;
+    double *out = (double *)a[6].view.buf;
+    for (Py_ssize_t r = 0; r < n; ++r)
+        jdot_qd_one(in[0] + 3 * r, in[1] + 6 * r, in[2] + 6 * r, in[3] + 36 * r,
+                    in[4] + 3 * r, in[5], out + 6 * r);
+    release_args(a, 7);
+    Py_RETURN_NONE;
+}
+
+static PyMethodDef methods[] = {
+    {"damped_solve", damped_solve, METH_VARARGS,
+     "damped_solve(j, a, out, sigma, damping): out_i = D(J_i) a_i (the damped inverse)."},
+    {"rotvec", rotvec, METH_VARARGS,
+     "rotvec(r, out, wide): rotation vectors of rotation matrices; wide marks cos < 0."},
+    {"task_terms", task_terms, METH_VARARGS,
+     "task_terms(axis, anchor, site_pos, site_mat, qd, p_d, r_d, xd_d, upto, j, e, de, "
+     "wide): the flange Jacobian, pose and twist errors per run."},
+    {"jdot_qd", jdot_qd, METH_VARARGS,
+     "jdot_qd(site_pos, qd, cvel, cdof_dot, origin, upto, out): J-dot qd per run."},
+    {NULL, NULL, 0, NULL},
+};
+
+static struct PyModuleDef module = {
+    PyModuleDef_HEAD_INIT, "_task_kernel",
+    "The task-space laws' per-run 6x6 linear algebra in C (batched_laws.py).", -1, methods,
+};
+
+PyMODINIT_FUNC PyInit__task_kernel(void) { return PyModule_Create(&module); }
