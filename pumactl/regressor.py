@@ -163,11 +163,11 @@ class RigidBodyRegressor:
         vp, vm = qd + qr_d, qd - qr_d
         ap = 2.0 * qr_dd
         am = -ap
-        regressor = pin.computeJointTorqueRegressor
-        for i in range(len(q)):
-            row = out[i]
-            row[...] = regressor(mp, dp, q[i], vp[i], ap[i])
-            row -= regressor(mm, dm, q[i], vm[i], am[i])
+        regressor, subtract = pin.computeJointTorqueRegressor, np.subtract
+        # the rows by zip (no per-state indexing) and the difference written straight into
+        # out: the loop's Python cost, not Pinocchio's, is ~15 % of the call
+        for row, qi, vpi, api, vmi, ami in zip(out, q, vp, ap, vm, am, strict=True):
+            subtract(regressor(mp, dp, qi, vpi, api), regressor(mm, dm, qi, vmi, ami), out=row)
         out *= 0.25
 
     def rigid_bias(self, q: ArrayLike, qd: ArrayLike) -> NDArray[np.float64]:

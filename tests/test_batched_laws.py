@@ -209,6 +209,10 @@ def test_the_chain_quantities_equal_mujocos_and_pinocchios() -> None:
     nb.begin(q, qd)
     p, r = nb.flange_pose()
     y_two = np.empty((6, 6, 60))
+    y_c = None
+    if nominal_batch.TASK_KERNEL is not None:
+        y_c = np.empty((6, 6, 60))
+        nb.slotine_li(w, qdd, y_c)
     for i, m in enumerate(models):
         view, reg = NominalModel(m), RigidBodyRegressor(m)
         np.testing.assert_allclose(nb.gravity()[i], view.gravity(q[i]), rtol=0, atol=1e-12)
@@ -229,6 +233,8 @@ def test_the_chain_quantities_equal_mujocos_and_pinocchios() -> None:
         y = reg.slotine_li(q[i], qd[i], w[i], qdd[i])            # three regressor calls
         reg.slotine_li_many(q[i:i + 1], qd[i:i + 1], w[i:i + 1], qdd[i:i + 1], y_two[i:i + 1])
         np.testing.assert_allclose(y_two[i], y, rtol=0, atol=1e-14 * np.abs(y).max())
+        if y_c is not None:                                      # the compiled regressor
+            np.testing.assert_allclose(y_c[i], y, rtol=0, atol=2e-14 * np.abs(y).max())
         pose = view.flange_pose(q[i])
         np.testing.assert_array_equal(p[i], pose[0])
         np.testing.assert_array_equal(r[i], pose[1])
@@ -328,11 +334,11 @@ def test_the_compiled_task_terms_equal_the_per_run_errors() -> None:
         np.testing.assert_allclose(de1[i], xd_d[0] - jac1[i] @ qd[i], rtol=0, atol=1e-13)
 
 
-@pytest.mark.parametrize("name", ["osc", "cpd"])
+@pytest.mark.parametrize("name", ["osc", "cpd", "adaptive"])
 def test_the_numpy_path_without_the_kernel_gives_the_per_run_numbers(name: str,
                                                                      monkeypatch) -> None:
     """Where the compiled kernel is not built (no C compiler at install) the task-space
-    forms run on NumPy: the same numbers, ≤ 1e-10 rad."""
+    forms run on NumPy and the regressor on Pinocchio: the same numbers, ≤ 1e-10 rad."""
     monkeypatch.setattr(nominal_batch, "TASK_KERNEL", None)
     monkeypatch.setattr(batched_laws, "_kernel", None)
     cfg = _cfg("ideal")

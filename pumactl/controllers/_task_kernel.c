@@ -280,6 +280,126 @@ static void jdot_qd_one(const double *ps, const double *qd, const double *cvel,
     }
 }
 
+/* ---------------------------------------------------------------- the Slotine-Li regressor */
+
+/* Phi (6 x 10, rows [F; n], Pinocchio's parameter order m, mc_x, mc_y, mc_z, I_xx, I_xy,
+ * I_yy, I_xz, I_yz, I_zz about the body origin) of f = I A + V x* I V in body coordinates
+ * (Pinocchio's bodyRegressor): w, v the angular and linear velocity, al, a the angular and
+ * linear spatial acceleration.  F = m b + al x mc + w x (w x mc), n = mc x b + I al +
+ * w x (I w), b = a + w x v; written out per column (w x (w x e) = w (w.e) - e |w|^2). */
+static void body_regressor(const double *w, const double *v, const double *al,
+                           const double *a, double phi[6][10]) {
+    double b[3], wv[3];
+    cross3(w, v, wv);
+    for (int k = 0; k < 3; ++k) b[k] = a[k] + wv[k];
+    double ww = w[0] * w[0] + w[1] * w[1] + w[2] * w[2];
+    double w00 = w[0] * w[0], w11 = w[1] * w[1], w22 = w[2] * w[2];
+    double w01 = w[0] * w[1], w02 = w[0] * w[2], w12 = w[1] * w[2];
+    /* m */
+    phi[0][0] = b[0]; phi[1][0] = b[1]; phi[2][0] = b[2];
+    phi[3][0] = 0.0; phi[4][0] = 0.0; phi[5][0] = 0.0;
+    /* mc: F = ([al]x + w w^T - |w|^2 1) mc, n = -[b]x mc */
+    phi[0][1] = w00 - ww;     phi[0][2] = -al[2] + w01; phi[0][3] = al[1] + w02;
+    phi[1][1] = al[2] + w01;  phi[1][2] = w11 - ww;     phi[1][3] = -al[0] + w12;
+    phi[2][1] = -al[1] + w02; phi[2][2] = al[0] + w12;  phi[2][3] = w22 - ww;
+    phi[3][1] = 0.0;   phi[3][2] = b[2];  phi[3][3] = -b[1];
+    phi[4][1] = -b[2]; phi[4][2] = 0.0;   phi[4][3] = b[0];
+    phi[5][1] = b[1];  phi[5][2] = -b[0]; phi[5][3] = 0.0;
+    /* inertia: F = 0, n = E al + w x (E w) per entry */
+    for (int c = 4; c < 10; ++c) phi[0][c] = phi[1][c] = phi[2][c] = 0.0;
+    phi[3][4] = al[0];       phi[4][4] = w02;         phi[5][4] = -w01;        /* I_xx */
+    phi[3][5] = al[1] - w02; phi[4][5] = al[0] + w12; phi[5][5] = w00 - w11;   /* I_xy */
+    phi[3][6] = -w12;        phi[4][6] = al[1];       phi[5][6] = w01;         /* I_yy */
+    phi[3][7] = al[2] + w01; phi[4][7] = w22 - w00;   phi[5][7] = al[0] - w12; /* I_xz */
+    phi[3][8] = w11 - w22;   phi[4][8] = al[2] - w01; phi[5][8] = al[1] + w02; /* I_yz */
+    phi[3][9] = w12;         phi[4][9] = -w02;        phi[5][9] = al[2];       /* I_zz */
+}
+
+/* Phi of every body j for velocity u, acceleration acc and gravity grav (world), on the
+ * chain's world axes ax, anchors an, body origins o and rotations rot (row-major,
+ * world-from-body): the recursive Newton-Euler's forward pass in world coordinates at the
+ * world origin (S_j = (a_j, p_j x a_j), V_j = V_{j-1} + S_j u_j, A_j = A_{j-1} + S_j acc_j
+ * + (V_{j-1} x_m S_j) u_j, A_base = (0, -g)), each body's V and A then in its own frame. */
+static void rnea_phi(const double *ax, const double *an, const double *o, const double *rot,
+                     const double *u, const double *acc, const double *grav,
+                     double phi[6][6][10]) {
+    double vw[3] = {0.0, 0.0, 0.0}, vl[3] = {0.0, 0.0, 0.0};
+    double aw[3] = {0.0, 0.0, 0.0}, alin[3] = {-grav[0], -grav[1], -grav[2]};
+    for (int j = 0; j < 6; ++j) {
+        const double *a = ax + 3 * j, *p = an + 3 * j;
+        double l[3], wa[3], wl[3], va[3];
+        cross3(p, a, l);
+        cross3(vw, a, wa);
+        cross3(vw, l, wl);
+        cross3(vl, a, va);
+        for (int k = 0; k < 3; ++k) {
+            aw[k] += a[k] * acc[j] + wa[k] * u[j];
+            alin[k] += l[k] * acc[j] + (wl[k] + va[k]) * u[j];
+            vw[k] += a[k] * u[j];
+            vl[k] += l[k] * u[j];
+        }
+        const double *R = rot + 9 * j, *oj = o + 3 * j;
+        double wo[3], ao[3], lv[3], la[3], wb[3], vb[3], alb[3], ab[3];
+        cross3(vw, oj, wo);
+        cross3(aw, oj, ao);
+        for (int k = 0; k < 3; ++k) {
+            lv[k] = vl[k] + wo[k];
+            la[k] = alin[k] + ao[k];
+        }
+        for (int k = 0; k < 3; ++k) {
+            wb[k] = R[k] * vw[0] + R[3 + k] * vw[1] + R[6 + k] * vw[2];
+            vb[k] = R[k] * lv[0] + R[3 + k] * lv[1] + R[6 + k] * lv[2];
+            alb[k] = R[k] * aw[0] + R[3 + k] * aw[1] + R[6 + k] * aw[2];
+            ab[k] = R[k] * la[0] + R[3 + k] * la[1] + R[6 + k] * la[2];
+        }
+        body_regressor(wb, vb, alb, ab, phi[j]);
+    }
+}
+
+/* Y (6 x 60) = 1/4 [Y^{2g}(q, qd + w, 2a) - Y^{-2g}(q, qd - w, -2a)] (regressor.py's
+ * slotine_li_many): the two forward passes' Phi differenced, then projected once,
+ * Y[i, 10 j + c] = S_i^T Phi_j[:, c] for i <= j with S_i in body j's frame:
+ * (R^T (a_i x (o_j - p_i)); R^T a_i). */
+static void slotine_li_one(const double *ax, const double *an, const double *o,
+                           const double *rot, const double *qd, const double *w,
+                           const double *a, const double *g, double *y) {
+    double up[6], um[6], ap[6], am[6], gp[3], gm[3];
+    double phi_p[6][6][10], phi_m[6][6][10];
+    for (int k = 0; k < 6; ++k) {
+        up[k] = qd[k] + w[k];
+        um[k] = qd[k] - w[k];
+        ap[k] = 2.0 * a[k];
+        am[k] = -ap[k];
+    }
+    for (int k = 0; k < 3; ++k) {
+        gp[k] = 2.0 * g[k];
+        gm[k] = -gp[k];
+    }
+    rnea_phi(ax, an, o, rot, up, ap, gp, phi_p);
+    rnea_phi(ax, an, o, rot, um, am, gm, phi_m);
+    for (int j = 0; j < 6; ++j)
+        for (int r = 0; r < 6; ++r)
+            for (int c = 0; c < 10; ++c) phi_p[j][r][c] = 0.25 * (phi_p[j][r][c] - phi_m[j][r][c]);
+    for (int k = 0; k < 360; ++k) y[k] = 0.0;
+    for (int j = 0; j < 6; ++j) {
+        const double *R = rot + 9 * j, *oj = o + 3 * j;
+        for (int i = 0; i <= j; ++i) {
+            const double *ai = ax + 3 * i, *p = an + 3 * i;
+            double d[3] = {oj[0] - p[0], oj[1] - p[1], oj[2] - p[2]}, lw[3], sa[3], sl[3];
+            cross3(ai, d, lw);
+            for (int k = 0; k < 3; ++k) {
+                sa[k] = R[k] * ai[0] + R[3 + k] * ai[1] + R[6 + k] * ai[2];
+                sl[k] = R[k] * lw[0] + R[3 + k] * lw[1] + R[6 + k] * lw[2];
+            }
+            double *row = y + 60 * i + 10 * j;
+            double (*f)[10] = phi_p[j];
+            for (int c = 0; c < 10; ++c)
+                row[c] = sl[0] * f[0][c] + sl[1] * f[1][c] + sl[2] * f[2][c]
+                         + sa[0] * f[3][c] + sa[1] * f[4][c] + sa[2] * f[5][c];
+        }
+    }
+}
+
 static int get_buffer(PyObject *obj, Py_buffer *view, int writable, Py_ssize_t items,
                       const char *name) {
     int flags = PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0);
@@ -470,6 +590,44 @@ static PyObject *jdot_qd(PyObject *self, PyObject *args) {
     Py_RETURN_NONE;
 }
 
+static PyObject *slotine_li(PyObject *self, PyObject *args) {
+    PyObject *o[9];
+    if (!PyArg_ParseTuple(args, "OOOOOOOOO", &o[0], &o[1], &o[2], &o[3], &o[4], &o[5], &o[6],
+                          &o[7], &o[8]))
+        return NULL;
+    static const char *names[9] = {"axis", "anchor", "origin", "rot", "qd", "qr_d", "qr_dd",
+                                   "gravity", "out"};
+    static const Py_ssize_t ks[9] = {18, 18, 18, 54, 6, 6, 6, 3, 360};
+    Arg a[9];
+    memset(a, 0, sizeof(a));
+    Py_buffer probe;
+    if (get_buffer(o[4], &probe, 0, -1, "qd") < 0) return NULL;
+    Py_ssize_t n = probe.len / (6 * 8);
+    PyBuffer_Release(&probe);
+    for (int i = 0; i < 9; ++i) {
+        if (get_arg(o[i], &a[i], i == 8, i == 7 ? 1 : n, ks[i], 0, names[i]) < 0) {
+            release_args(a, 9);
+            return NULL;
+        }
+    }
+    const double *in[8];
+    for (int i = 0; i < 8; ++i) in[i] = (const double *)a[i].view.buf;
+    double *out = (double *)a[8].view.buf;
+    if (n >= GIL_FREE_RUNS) {
+        Py_BEGIN_ALLOW_THREADS
+        for (Py_ssize_t r = 0; r < n; ++r)
+            slotine_li_one(in[0] + 18 * r, in[1] + 18 * r, in[2] + 18 * r, in[3] + 54 * r,
+                           in[4] + 6 * r, in[5] + 6 * r, in[6] + 6 * r, in[7], out + 360 * r);
+        Py_END_ALLOW_THREADS
+    } else {
+        for (Py_ssize_t r = 0; r < n; ++r)
+            slotine_li_one(in[0] + 18 * r, in[1] + 18 * r, in[2] + 18 * r, in[3] + 54 * r,
+                           in[4] + 6 * r, in[5] + 6 * r, in[6] + 6 * r, in[7], out + 360 * r);
+    }
+    release_args(a, 9);
+    Py_RETURN_NONE;
+}
+
 static PyMethodDef methods[] = {
     {"damped_solve", damped_solve, METH_VARARGS,
      "damped_solve(j, a, out, sigma, damping): out_i = D(J_i) a_i (the damped inverse)."},
@@ -480,6 +638,9 @@ static PyMethodDef methods[] = {
      "wide): the flange Jacobian, pose and twist errors per run."},
     {"jdot_qd", jdot_qd, METH_VARARGS,
      "jdot_qd(site_pos, qd, cvel, cdof_dot, origin, upto, out): J-dot qd per run."},
+    {"slotine_li", slotine_li, METH_VARARGS,
+     "slotine_li(axis, anchor, origin, rot, qd, qr_d, qr_dd, gravity, out): the Slotine-Li "
+     "regressor Y (n, 6, 60) of a serial chain of hinges."},
     {NULL, NULL, 0, NULL},
 };
 

@@ -390,9 +390,10 @@ class _PassivityBased:
 class _Regressors:
     """The runs' Slotine–Li regressors (one :class:`~pumactl.regressor.RigidBodyRegressor`
     per distinct nominal model, as the per-run laws build them): ``θ₀`` and the armature
-    stacked (n, ...), and ``Y`` of every run (n, 6, 60) by
-    :meth:`~pumactl.regressor.RigidBodyRegressor.slotine_li_many` (two compiled regressor
-    calls per run instead of the per-run law's three)."""
+    stacked (n, ...), and ``Y`` of every run (n, 6, 60) — in the compiled kernel from the
+    batch's chain fields where it is built (:meth:`NominalBatch.slotine_li`, ~1 µs a run),
+    else by :meth:`~pumactl.regressor.RigidBodyRegressor.slotine_li_many` (two Pinocchio
+    calls per run instead of the per-run law's three); the same ``Y`` to ~1e-14 relative."""
 
     def __init__(self, nominal: NominalBatch) -> None:
         regs: dict[int, Any] = {}
@@ -406,11 +407,15 @@ class _Regressors:
         self.armature = np.stack([r.armature for r in per_run])            # (n, 6)
         self.groups = [(regs[k], np.array(ix, dtype=np.intp)) for k, ix in rows.items()]
         self.y = np.zeros((nominal.n, 6, 60))
+        self.compiled = _kernel is not None
 
-    def __call__(self, q: NDArray, qd: NDArray, qr_d: NDArray, qr_dd: NDArray
-                 ) -> NDArray[np.float64]:
+    def __call__(self, q: NDArray, qd: NDArray, qr_d: NDArray, qr_dd: NDArray,
+                 nominal: NominalBatch) -> NDArray[np.float64]:
         """``Y(q, q̇, q̇_r, q̈_r)`` (n, 6, 60) of every run (a buffer, valid until the next
         call)."""
+        if self.compiled:
+            nominal.slotine_li(qr_d, qr_dd, self.y)
+            return self.y
         if len(self.groups) == 1:
             self.groups[0][0].slotine_li_many(q, qd, qr_d, qr_dd, self.y)
             return self.y
@@ -462,7 +467,7 @@ class _SlotineLi(_PassivityBased):
         s, qr_d, qr_dd = self.s, self._qr_d, self._qr_dd
         np.multiply(self.lam, self._e, out=qr_d)
         qr_d += ref.qd                                            # q̇_r = q̇_d + Λe
-        y = self.regs(q, qd, qr_d, qr_dd)
+        y = self.regs(q, qd, qr_d, qr_dd, nominal)
         np.einsum("nij,nj->ni", y, self.theta_hat, out=out)
         out += self.armature * qr_dd
         out += self.kd * s
@@ -556,7 +561,7 @@ class _AdaptiveCTC(_PassivityCTC):
         qr_d += ref.qd                                            # q̇_r = q̇_d + Λe
         np.multiply(self.lam, self._de, out=qr_dd)
         qr_dd += ref.qdd                                          # q̈_r = q̈_d + Λė
-        y = self.regs(q, qd, qr_d, qr_dd)
+        y = self.regs(q, qd, qr_d, qr_dd, nominal)
         corr = np.einsum("nij,nj->ni", y, self.theta_hat - self.theta0)
         ya = y[:, :, self.idx]
         out += np.where(self.adapts[:, None], corr, 0.0)

@@ -1022,7 +1022,8 @@ class _Lockstep:
                 parts.append((s, _index(local), s.global_ix[local] - sl.start))
         m = sl.stop - sl.start
         nominal = self.runs[sl.start].nominal
-        count = {"xaxis": nominal.njnt, "xanchor": nominal.njnt, "xipos": nominal.nbody,
+        count = {"xaxis": nominal.njnt, "xanchor": nominal.njnt, "xmat": nominal.nbody,
+                 "xipos": nominal.nbody,
                  "ximat": nominal.nbody, "subtree_com": nominal.nbody, "cinert": nominal.nbody,
                  "cvel": nominal.nbody, "cdof_dot": nominal.nv,
                  "site_xpos": nominal.nsite,
