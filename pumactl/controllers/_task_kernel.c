@@ -1,17 +1,18 @@
 /*
- * pumactl.controllers._task_kernel: the task-space laws' per-run 6x6 linear algebra in C,
- * for their batched forms (batched_laws.py: osc's damped inverse, osc's and cpd's rotation
- * vectors).
+ * pumactl.controllers._task_kernel: the batched torque laws' per-run work in C
+ * (batched_laws.py, nominal_batch.py): osc's damped inverse, osc's and cpd's flange
+ * Jacobian, pose and twist errors and J-dot q-dot, and the Slotine-Li regressor of the
+ * adaptive laws.
  *
  * NumPy's batched linear algebra on (n, 6, 6) costs ~4-10 us a matrix (gufunc loops that
  * copy each matrix to Fortran order and query LAPACK workspaces), and the pose error is
- * ~15 NumPy calls on (n, 3) arrays; the same work here is well under a microsecond a run.
+ * ~15 NumPy calls on (n, 3) arrays; the same work here is ~0.5-4 us a run.
  * The numbers are those of the NumPy forms up to round-off (not bit for bit: another
  * algorithm), tests/test_batched_laws.py compares them (<= 1e-12 on the matrices) and the
  * laws' runs (batched = per-run <= 1e-10 rad).  Each run's numbers depend on its own inputs
- * only (no blocking across runs).  Calls with n >= 8 runs release the GIL (the inputs are
- * the caller's buffers, held exported for the call), so the two parts of a lockstep batch
- * overlap on two cores.
+ * only (no blocking across runs).  The calls release the GIL while they compute (damped_solve
+ * and slotine_li from n >= 8 runs; the buffers are the caller's, held exported for the
+ * call), so the two parts of a lockstep batch overlap on two cores.
  *
  * damped_solve(j, a, out, sigma, damping[, v]):  out_i = D(J_i) a_i for n runs, with D the
  *   damped inverse of taskspace.damped_inverse: with J = U S V^T, D = V diag(s/(s^2 +
@@ -49,6 +50,15 @@
  *   flange, as SerialChain.jacobian_dot_qd: A = sum_k cdof_dot_k qd_k upto_k, r = p_s -
  *   origin, (w, v) = cvel: [A_v + A_w x r + w x (v + w x r); A_w].  site_pos (n, 3), qd
  *   (n, 6), cvel (n, 6) of the flange's body, cdof_dot (n, 6, 6), origin (n, 3).
+ *
+ * slotine_li(axis, anchor, origin, rot, qd, qr_d, qr_dd, gravity, out):  the Slotine-Li
+ *   regressor Y(q, qd, qr_d, qr_dd) (n, 6, 60) of regressor.py (Pinocchio's parameters,
+ *   10 per link: m, m c, the inertia about the link frame's origin, in that frame; no
+ *   armature) as its slotine_li_many takes it, 1/4 [Y^{2g}(q, qd + qr_d, 2 qr_dd) -
+ *   Y^{-2g}(q, qd - qr_d, -2 qr_dd)], each Y a recursive Newton-Euler forward pass (see
+ *   rnea_phi) and Pinocchio's body regressor per link.  axis, anchor (n, 6, 3): the joints'
+ *   world axes and anchors; origin (n, 6, 3), rot (n, 6, 9): the link frames (the joints'
+ *   bodies, hinges at their origins: origin = anchor); gravity (3,) [m/s^2].
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
@@ -552,11 +562,13 @@ static PyObject *task_terms(PyObject *self, PyObject *args) {
     double *out[4];
     for (int i = 0; i < 9; ++i) in[i] = (const double *)a[i].view.buf;
     for (int i = 0; i < 4; ++i) out[i] = (double *)a[9 + i].view.buf;
+    Py_ssize_t st5 = a[5].step, st6 = a[6].step, st7 = a[7].step;
+    Py_BEGIN_ALLOW_THREADS
     for (Py_ssize_t r = 0; r < n; ++r)
         task_terms_one(in[0] + 18 * r, in[1] + 18 * r, in[2] + 3 * r, in[3] + 9 * r,
-                       in[4] + 6 * r, in[5] + a[5].step * r, in[6] + a[6].step * r,
-                       in[7] + a[7].step * r, in[8], out[0] + 36 * r, out[1] + 6 * r,
-                       out[2] + 6 * r, out[3] + r);
+                       in[4] + 6 * r, in[5] + st5 * r, in[6] + st6 * r, in[7] + st7 * r,
+                       in[8], out[0] + 36 * r, out[1] + 6 * r, out[2] + 6 * r, out[3] + r);
+    Py_END_ALLOW_THREADS
     release_args(a, 13);
     Py_RETURN_NONE;
 }
@@ -583,9 +595,11 @@ static PyObject *jdot_qd(PyObject *self, PyObject *args) {
     const double *in[6];
     for (int i = 0; i < 6; ++i) in[i] = (const double *)a[i].view.buf;
     double *out = (double *)a[6].view.buf;
+    Py_BEGIN_ALLOW_THREADS
     for (Py_ssize_t r = 0; r < n; ++r)
         jdot_qd_one(in[0] + 3 * r, in[1] + 6 * r, in[2] + 6 * r, in[3] + 36 * r,
                     in[4] + 3 * r, in[5], out + 6 * r);
+    Py_END_ALLOW_THREADS
     release_args(a, 7);
     Py_RETURN_NONE;
 }

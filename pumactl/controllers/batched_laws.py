@@ -19,19 +19,24 @@ law            what the batched form takes from the batch
 ``pdg``        gravity (closed form on the chain)
 ``smc``        ``M``, bias (``inverse``)
 ``osc``        flange pose, ``J``, ``J̇q̇`` (closed form); ``inverse``; the reference's
-               pose, ``J``, ``J̇q̇`` once per distinct nominal model (the per-run calls)
+               pose, ``J``, ``J̇q̇`` once per distinct nominal model (the per-run calls);
+               the errors and the damped ``J⁻¹·a`` per run in the compiled kernel
 ``cpd``        as ``osc``, and gravity
 ``pbc``        ``M``, bias, ``C(q, q̇)·s`` (polarisation: one forward of ``2·n``
                simulations)
 ``dob``        ``M``, bias, gravity and ``C(q, q̇)ᵀ·q̇`` (closed form); ``applied``
-``adaptive``   the Slotine–Li regressor per run (Pinocchio, compiled), the rest stacked
+``adaptive``   the Slotine–Li regressor (compiled kernel, or Pinocchio per run), the
+               rest stacked
 ``smc_ctc``    ``M``, bias (``inverse``)
 ``pbc_ctc``    ``M``, bias, ``C(q, q̇)·s`` (polarisation)
 ``adaptive_    as ``pbc_ctc``, and the regressor as ``adaptive``; the normalisation and
 ctc``          the projection (one ``eigh`` of (n, 4, 4) per adapted link) stacked
 =============  =======================================================================
 
-The regressor of ``adaptive`` and ``adaptive_ctc`` is two compiled calls per run instead of
+The compiled kernel (``_task_kernel.c``, optional, built by ``setup.py``;
+:func:`task_kernel_error`) does the per-run 6×6 work of ``osc`` and ``cpd`` and the
+Slotine–Li regressor of ``adaptive`` and ``adaptive_ctc`` in one call per step for all runs;
+without it the NumPy forms run, and the regressor is two Pinocchio calls per run instead of
 the per-run law's three (:meth:`~pumactl.regressor.RigidBodyRegressor.slotine_li_many`).
 """
 
@@ -40,6 +45,7 @@ from __future__ import annotations
 from collections.abc import Callable, Hashable, Sequence
 from typing import Any
 
+import mujoco
 import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
@@ -61,18 +67,20 @@ from pumactl.controllers.taskspace import (
     CartesianPDLaw,
     OperationalSpaceLaw,
 )
-from pumactl.controllers.torque import Reference, TorqueLaw
+from pumactl.controllers.torque import FLANGE_SITE, NominalModel, Reference, TorqueLaw
 from pumactl.regressor import N_LINK_PARAMS, regressor_for
 
 __all__ = ["BUILTIN_FORMS", "builtin_form", "damped_inverse_batch", "damped_solve_batch",
            "rotation_vectors", "task_kernel_error"]
 
-_kernel = TASK_KERNEL
+_kernel = TASK_KERNEL   # the optional compiled kernel (nominal_batch: None where not built)
+
 
 def task_kernel_error() -> str | None:
-    """Why the compiled task-space kernel (``_task_kernel.c``) is not used (``None``: it
-    is): ``osc``'s damped ``J⁻¹·a`` and ``osc``/``cpd``'s rotation vectors then run on
-    their NumPy forms, the same numbers up to round-off, slower."""
+    """Why the compiled kernel (``_task_kernel.c``) is not used (``None``: it is): ``osc``'s
+    damped ``J⁻¹·a``, ``osc``/``cpd``'s pose and twist errors and ``J̇q̇`` then run on their
+    NumPy forms and the adaptive laws' regressor on Pinocchio, the same numbers up to
+    round-off, slower."""
     if _kernel is None:
         return ("the compiled task-space kernel is not built; reinstall pumactl with a C "
                 "compiler present (pip install -e .)")
@@ -226,6 +234,31 @@ def rotation_vectors(r: NDArray[np.float64]) -> NDArray[np.float64]:
     return out
 
 
+def _flange_terms(view: NominalModel, ref: Reference, with_accel: bool
+                  ) -> tuple[NDArray, NDArray, NDArray, NDArray | None]:
+    """The flange's pose, ``J`` and (``with_accel``) ``J̇`` at the reference, as the per-run
+    law's ``view.flange_pose``, ``view.jacobian`` and ``view.jacobian_dot`` give them —
+    the same MuJoCo calls on the same state, bit for bit — in one pass of the kinematics
+    instead of three (the view's own data)."""
+    m, d = view.mjmodel, view.data
+    site = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, FLANGE_SITE)
+    if site < 0:
+        raise ValueError(f"the nominal model has no site {FLANGE_SITE!r}")
+    d.qpos[:] = ref.q
+    d.qvel[:] = ref.qd
+    mujoco.mj_kinematics(m, d)
+    mujoco.mj_comPos(m, d)
+    pose = d.site_xpos[site].copy(), d.site_xmat[site].reshape(3, 3).copy()
+    jac = np.empty((6, 6))
+    mujoco.mj_jacSite(m, d, jac[:3], jac[3:], site)
+    if not with_accel:
+        return (*pose, jac, None)
+    mujoco.mj_comVel(m, d)
+    jdot = np.empty((6, 6))
+    mujoco.mj_jacDot(m, d, jdot[:3], jdot[3:], d.site_xpos[site], int(m.site_bodyid[site]))
+    return (*pose, jac, jdot)
+
+
 class _TaskSpace:
     """The pose and twist errors of ``osc`` and ``cpd``: the reference's terms per distinct
     nominal model (the per-run calls), the measured ones from the batch."""
@@ -241,12 +274,11 @@ class _TaskSpace:
         groups = nominal.distinct()
         rows = []
         for view, _ in groups:
-            p_d, r_d = view.flange_pose(ref.q)
-            j_d = view.jacobian(ref.q)
+            p_d, r_d, j_d, jdot_d = _flange_terms(view, ref, self.with_accel)
             xd_d = j_d @ ref.qd
             xdd_d = None
-            if self.with_accel:
-                xdd_d = j_d @ ref.qdd + view.jacobian_dot(ref.q, ref.qd) @ ref.qd
+            if jdot_d is not None:
+                xdd_d = j_d @ ref.qdd + jdot_d @ ref.qd
             rows.append((p_d, r_d, xd_d, xdd_d))
         if len(groups) == 1:
             return rows[0]
