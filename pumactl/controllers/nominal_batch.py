@@ -22,6 +22,10 @@ leading run axis:
   (Christoffel symbols are symmetric in their two velocity indices); gravity cancels in the
   difference. The two evaluations are one ``forward`` of a second batch of ``2·n``
   simulations (built on first use);
+* where the optional compiled kernel is built (:data:`TASK_KERNEL`, ``_task_kernel.c``):
+  the task-space laws' pose and twist errors with ``J`` (:meth:`NominalBatch.task_errors`)
+  and the Slotine–Li regressor of every run (:meth:`NominalBatch.slotine_li`), from the
+  same fields, one call each; ``J̇·q̇`` there too;
 * :meth:`NominalBatch.view`: run ``i``'s own :class:`~pumactl.controllers.torque.NominalModel`
   (what the per-run law would get), for what has no batched form (e.g. terms of the
   reference, the same for every run of one nominal model).
