@@ -3,14 +3,27 @@
 Restart ``r`` runs the ``cmaes`` package's :class:`cmaes.CMA` with population
 ``λ_r = λ_0·2^r`` (Auger & Hansen 2005, "A restart CMA evolution strategy with increasing
 population size"), started at ``x0`` (trial 0, the defaults) with step ``sigma0``, seeded with
-``(seed, r)``. A restart ends when ``CMA.should_stop()`` holds or it **stalls**: its best
-improved by less than :data:`STALL_GAIN` (relative) over its last ``W`` generations,
-``W = max(STALL_MIN_GENERATIONS, ⌈STALL_TRIALS_PER_PARAM·n/λ_r⌉)`` (about
-``STALL_TRIALS_PER_PARAM·n`` trials). The search **converges** when a restart after the
-first ends having found the best of all trials before it again (its own best within
-:data:`RESTART_GAIN`, relative, of that best) and improved it by less than
-:data:`RESTART_GAIN`; a restart that stalls far above the best confirms nothing. It stops
-unconverged at the trial cap.
+``(seed, r)``. A restart ends when its distribution has **concentrated**, by Hansen's
+termination criteria ("The CMA Evolution Strategy: A Tutorial", arXiv:1604.00772, section
+B.3) with tolerances relative to the objective's scale, which varies from law to law:
+
+- **TolHistFun**: the range of the *generation bests* (each generation's best value, not
+  the best so far) over the last ``10 + ⌈30·n/λ_r⌉`` generations is at most
+  :data:`TOL_HIST_FUN` × |the restart's best|. While the distribution is wide its samples
+  scatter, so the generation bests do too, however long the best so far has stood still;
+- **TolX**: ``σ·max_i √C_ii`` (the largest standard deviation, in the unit box) is below
+  :data:`TOL_X`;
+- or ``CMA.should_stop()`` (the ``cmaes`` package's own tests: absolute 1e-12 tolerances,
+  no-effect axis/coordinate, condition of C above 1e14, divergence).
+
+An earlier rule ended a restart when its best so far had improved < 0.1 % over ~20 trials
+per parameter ("stall"): one lucky early sample then ended a restart whose distribution was
+still wide (pd ``groups``, seed 0: restart 0 after 19 generations).
+
+The search **converges** when a restart after the first ends having found the best of all
+trials before it again (its own best within :data:`RESTART_GAIN`, relative, of that best)
+and improved it by less than :data:`RESTART_GAIN`; a restart that ends far above the best
+confirms nothing. It stops unconverged at the trial cap.
 
 Optuna's own ``CmaEsSampler(restart_strategy="ipop")`` is not used: Optuna 4.4 made the
 argument fall back to ``None`` (restarts moved to OptunaHub), and it restarted only on
@@ -32,18 +45,18 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["RESTART_GAIN", "SIGMA0", "STALL_GAIN", "STALL_MIN_GENERATIONS",
-           "STALL_TRIALS_PER_PARAM", "IpopSearch"]
+__all__ = ["RESTART_GAIN", "SIGMA0", "TOL_HIST_FUN", "TOL_X", "IpopSearch", "history_length"]
 
 RESTART_GAIN: float = 0.005
 """Converged when the last restart came within this (0.5 %) of the best before it and
 improved it by less than this."""
-STALL_GAIN: float = 0.001
-"""A restart stalls when its best improved by less than this (0.1 %) over its window."""
-STALL_TRIALS_PER_PARAM: int = 20
-"""A restart's stall window, in trials per search parameter (rounded up to generations)."""
-STALL_MIN_GENERATIONS: int = 3
-"""The stall window's least number of generations."""
+TOL_HIST_FUN: float = 1e-3
+"""TolHistFun, relative: a restart ends when its generation bests of the last
+:func:`history_length` generations lie within this (0.1 %, a fifth of :data:`RESTART_GAIN`)
+of its best."""
+TOL_X: float = 1e-4
+"""TolX in the unit box: a restart ends when its largest standard deviation
+``σ·max √diag C`` is below this."""
 SIGMA0: float = 1.0 / 6.0
 """Initial step in the unit box (Optuna's CMA-ES default: a sixth of the range)."""
 
@@ -55,7 +68,7 @@ class _Restart:
     first_trial: int
     best_before: float
     cma: Any
-    generation_bests: list[float] = field(default_factory=list)
+    generation_bests: list[float] = field(default_factory=list)  # each generation's own best
     best: float = math.inf
     best_trial: int = -1
     last_trial: int = -1
@@ -101,9 +114,8 @@ class IpopSearch:
         self.restarts.append(_Restart(r, lam, self.next_index, best_before, cma))
 
     def window(self, popsize: int) -> int:
-        """A restart's stall window in generations for population ``popsize``."""
-        return max(STALL_MIN_GENERATIONS,
-                   math.ceil(STALL_TRIALS_PER_PARAM * self.n / popsize))
+        """TolHistFun's history in generations for population ``popsize``."""
+        return history_length(self.n, popsize)
 
     def advance(self, values: Mapping[int, float]) -> list[tuple[int, np.ndarray]] | None:
         """The next generation with a trial whose value is not in ``values`` (index →
@@ -135,19 +147,17 @@ class IpopSearch:
                 rs.best, rs.best_trial = v, i
             if v < self.best:
                 self.best, self.best_trial = v, i
-        rs.generation_bests.append(rs.best)
+        rs.generation_bests.append(min(v for _, _, v in gen))
         if len(gen) < rs.popsize:  # cut by the cap: not a generation CMA can be told
             rs.end = self.stopped = "cap"
             return
         rs.cma.tell([(x, v) for _, x, v in gen])
-        w = self.window(rs.popsize)
-        g = rs.generation_bests
-        stalled = len(g) > w and g[-1 - w] > 0 and (g[-1 - w] - g[-1]) / g[-1 - w] < STALL_GAIN
-        if stalled or rs.cma.should_stop():
-            rs.end = "stall" if stalled else "should_stop"
+        end = _concentrated(rs, self.window(rs.popsize))
+        if end:
+            rs.end = end
             # converged: a restart after the first found the best again (its own best within
             # RESTART_GAIN of the best before it) without improving it by RESTART_GAIN; a
-            # restart that stalled far above the best confirms nothing
+            # restart that ended far above the best confirms nothing
             if rs.number >= 1 and rs.best_before > 0 and \
                     (rs.best_before - self.best) / rs.best_before < RESTART_GAIN and \
                     rs.best <= rs.best_before * (1.0 + RESTART_GAIN):
@@ -170,7 +180,29 @@ class IpopSearch:
         best_before, end]}`` (the evidence of the stopping rule)."""
         return {"converged": self.stopped == "converged", "stop": self.stopped or "running",
                 "restarts": [r.summary() for r in self.restarts],
-                "rule": {"restart_gain": RESTART_GAIN, "stall_gain": STALL_GAIN,
-                         "stall_trials_per_param": STALL_TRIALS_PER_PARAM,
-                         "stall_min_generations": STALL_MIN_GENERATIONS, "sigma0": SIGMA0,
-                         "popsize0": self.popsize0, "cap": self.cap}}
+                "rule": {"restart_gain": RESTART_GAIN, "tol_hist_fun": TOL_HIST_FUN,
+                         "tol_x": TOL_X, "history": "10 + ceil(30 n / popsize) generations",
+                         "sigma0": SIGMA0, "popsize0": self.popsize0, "cap": self.cap}}
+
+
+def history_length(n: int, popsize: int) -> int:
+    """TolHistFun's history, ``10 + ⌈30·n/λ⌉`` generations (Hansen's tutorial, B.3)."""
+    return 10 + math.ceil(30 * int(n) / int(popsize))
+
+
+def _spread(cma: Any) -> float:
+    """``σ·max_i √C_ii``, the distribution's largest standard deviation (unit box). The
+    ``cmaes`` package keeps σ and C private (``_sigma``, ``_C``: cmaes 0.10–0.13)."""
+    return float(cma._sigma * math.sqrt(float(np.max(np.diag(cma._C)))))
+
+
+def _concentrated(rs: _Restart, history: int) -> str:
+    """How restart ``rs`` ends after its latest generation (already told): ``"tolhistfun"``,
+    ``"tolx"``, ``"should_stop"``, or ``""`` while its distribution has not concentrated."""
+    g = rs.generation_bests[-history:]
+    if len(rs.generation_bests) >= history and math.isfinite(rs.best) and \
+            max(g) - min(g) <= TOL_HIST_FUN * abs(rs.best):
+        return "tolhistfun"
+    if _spread(rs.cma) < TOL_X:
+        return "tolx"
+    return "should_stop" if rs.cma.should_stop() else ""

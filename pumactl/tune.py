@@ -45,7 +45,8 @@ without natural coordinates always is).
 **Search** (:func:`choose_sampler`): Optuna's multivariate TPE for up to
 :data:`TPE_MAX_PARAMS` search parameters; above, **IPOP-CMA-ES** (:mod:`pumactl.ipop`: the
 ``cmaes`` package's CMA, started at the defaults, restarted with a doubled population when a
-restart stalls, until a restart after the first improves the best before it by < 0.5 %:
+restart's distribution has concentrated (Hansen's TolHistFun and TolX), until a restart after
+the first finds the best before it again within 0.5 % and improves it by < 0.5 %:
 ``converged``) under a trial cap; ``sampler="cmaes"`` is one Optuna CMA-ES run of a fixed
 budget. **Budget** (:func:`default_budget`): ``trials`` or, by default, 40 + 70 per search
 parameter (:func:`default_trials`), times :data:`TRIAL_CAP_FACTOR` as the IPOP search's cap.
@@ -137,7 +138,7 @@ bound is reported as *near a bound*: the range, not the objective, may have stop
 CONVERGED_GAIN = 0.01
 """A TPE or one-run CMA-ES search has converged when its last quarter improved the best by less
 than this (an IPOP search has its own rule, :mod:`pumactl.ipop`)."""
-TRIAL_CAP_FACTOR = 4
+TRIAL_CAP_FACTOR = 10
 """An IPOP search's default trial cap: this many times :func:`default_trials` (it stops
 earlier when its stopping rule holds)."""
 COORDS: tuple[str, ...] = ("auto", "natural", "raw")
@@ -792,9 +793,15 @@ def _search(entry: ControllerEntry, out: Path, settings: dict[str, Any], trials:
             if pending is None:
                 break
             r = len(search.restarts) - 1
-            todo = [(i, {sp.name: _from_unit(float(x[k]), sp.tunable)
-                         for k, sp in enumerate(space)}, {})
-                    for i, x in pending if i not in record]
+            points = {i: {sp.name: _from_unit(float(x[k]), sp.tunable)
+                          for k, sp in enumerate(space)} for i, x in pending}
+            for i in points:  # a record made by another search (rule) must not be replayed
+                if i in record and record[i].params != points[i]:
+                    raise ValueError(
+                        f"{str(out)!r}: recorded trial {i} is not the point this search "
+                        f"proposes there (the record was made under another IPOP rule, "
+                        f"pumactl.ipop); tune into a new folder or pass --overwrite")
+            todo = [(i, points[i], {}) for i, _ in pending if i not in record]
             record_trials(todo, {i: {"restart": r} for i, _, _ in todo})
             if progress is not None:
                 comp = list(_record(study).values())

@@ -12,7 +12,7 @@ import pytest
 from pumactl.constraints import linearised_gains, loop_damping
 from pumactl.controllers import coordinates
 from pumactl.controllers.registry import get_controller
-from pumactl.ipop import RESTART_GAIN, IpopSearch
+from pumactl.ipop import RESTART_GAIN, TOL_HIST_FUN, TOL_X, IpopSearch, history_length
 from pumactl.params_file import from_natural, load_params
 from pumactl.tune import first_params, search_space, tune
 
@@ -246,14 +246,14 @@ def test_simulate_takes_natural_params_and_tune_refuses_natural_for_a_law_withou
     assert "\n" not in err.strip()
 
 
-def test_the_default_budget_is_the_rule_and_a_cap_four_times_it_for_ipop():
+def test_the_default_budget_is_the_rule_and_a_cap_ten_times_it_for_ipop():
     from pumactl.study import FULL
     from pumactl.tune import TRIAL_CAP_FACTOR, default_budget
 
     assert default_budget("pd", "scalar") == 40 + 70 * 2  # TPE: the rule itself
-    assert default_budget("pd", "groups") == (40 + 70 * 4) * TRIAL_CAP_FACTOR == 1280
+    assert default_budget("pd", "groups") == (40 + 70 * 4) * TRIAL_CAP_FACTOR == 3200
     assert default_budget("pd", "groups", sampler="cmaes") == 320
-    assert default_budget("flc", "groups") == (40 + 70 * 6) * 4
+    assert default_budget("flc", "groups") == (40 + 70 * 6) * 10
     assert FULL["cap_factor"] == TRIAL_CAP_FACTOR
 
 
@@ -268,3 +268,84 @@ def test_a_restart_that_stalls_far_above_the_best_does_not_count_as_convergence(
     assert summ["stop"] == "cap" and not summ["converged"]
     assert len(summ["restarts"]) >= 2
     assert all(r["best"] > 1.0 for r in summ["restarts"][1:])
+
+
+def _one_restart(f, n=3, popsize=6, seed=4, cap=20000, first=None):
+    """Drive an IPOP search on ``f`` until its first restart ends; its restart and the
+    generations' (unit point, value) lists, in order."""
+    x0 = np.full(n, 0.9)
+    s = IpopSearch(x0, seed=seed, popsize=popsize, cap=cap)
+    values = {0: f(x0) if first is None else first}
+    gens = []
+    while len(s.restarts) <= 1 and not s.stopped:
+        pending = s.advance(values)
+        if pending is None or len(s.restarts) > 1:
+            break
+        gens.append([(x.copy(), f(x)) for _, x in pending])
+        values.update({i: v for (i, _), (_, v) in zip(pending, gens[-1], strict=True)})
+    return s, s.restarts[0], gens
+
+
+def test_tolhistfun_is_ten_plus_thirty_n_over_lambda_generations_of_generation_bests():
+    assert history_length(4, 8) == 10 + 15 and history_length(4, 16) == 10 + 8
+    assert history_length(4, 32) == 10 + 4 and history_length(6, 9) == 10 + 20
+    # a flat objective: every generation's best is the same, so the restart ends exactly when
+    # the history is full, not before (TolHistFun), with its distribution still wide
+    s, rs, gens = _one_restart(lambda x: 0.25)
+    assert rs.end == "tolhistfun" and len(gens) == len(rs.generation_bests) == \
+        history_length(3, 6)
+    # on a quadratic bowl of height 1.01 it ends at the first generation whose last
+    # history_length generation bests lie within TOL_HIST_FUN of the restart's best,
+    # recomputed here (a bowl at 0.01 concentrates to TOL_X first: 1e-3 of 0.01 is small)
+    s, rs, gens = _one_restart(lambda x: 1.0 + _sphere(x))
+    h = history_length(3, 6)
+    gb = [min(v for _, v in g) for g in gens]
+    assert gb == rs.generation_bests
+
+    def holds(k):  # after generation k (0-based)
+        best = min(gb[:k + 1])
+        w = gb[max(0, k + 1 - h):k + 1]
+        return k + 1 >= h and max(w) - min(w) <= TOL_HIST_FUN * best
+
+    assert rs.end == "tolhistfun" and holds(len(gb) - 1)
+    assert not any(holds(k) for k in range(len(gb) - 1))
+    assert rs.best == pytest.approx(1.01, rel=TOL_HIST_FUN)  # concentrated at the optimum
+
+
+def test_a_stalled_incumbent_with_a_wide_distribution_does_not_end_the_restart():
+    # one lucky sample in the restart's first generation (trial 1 scores 1e-3) that nothing
+    # beats, while the samples of a wide distribution scatter between 1 and 4: the restart's
+    # best so far stands still from generation 1, so the old "stall" rule (best improved
+    # < 0.1 % over max(3, ⌈20·n/λ⌉) = 10 generations) ended it at generation 11; the
+    # distribution had not concentrated, so the restart must go on until it has
+    calls = []
+
+    def f(x):
+        calls.append(1)
+        return 1e-3 if len(calls) == 2 else 1.0 + float(np.sum(np.abs(np.asarray(x) - 0.4)))
+
+    s, rs, gens = _one_restart(f)
+    assert rs.best == 1e-3 and rs.best_trial == 1
+    best_so_far = np.minimum.accumulate([min(v for _, v in g) for g in gens])
+    old_w = max(3, math.ceil(20 * 3 / 6))
+    old_end = next(k + 1 for k in range(len(gens)) if k + 1 > old_w and
+                   (best_so_far[k - old_w] - best_so_far[k]) / best_so_far[k - old_w] < 1e-3)
+    assert old_end == old_w + 1 == 11
+    assert len(gens) > 3 * old_w  # the restart went on far past where "stall" ended it
+    wide = np.array([x for x, _ in gens[old_end - 1]])
+    last = np.array([x for x, _ in gens[-1]])
+    assert rs.end in ("tolhistfun", "tolx", "should_stop")
+    # it ended once its samples had concentrated: at the old end they spread over > 0.05 of
+    # the box, at its own end over < 100 TOL_X
+    assert np.max(np.ptp(last, axis=0)) < 100 * TOL_X < 0.05 < np.max(np.ptp(wide, axis=0))
+
+
+def test_tolx_ends_a_restart_whose_generation_bests_keep_falling():
+    # a cusp at the optimum (value 0): the generation bests keep falling by a factor, so
+    # their range is never within 0.1 % of the best; the distribution's spread σ·max√C_ii
+    # in the unit box falls below TOL_X and ends it ("tolx")
+    from pumactl.ipop import _spread
+
+    s, rs, gens = _one_restart(lambda x: float(np.sqrt(np.sum((np.asarray(x) - 0.3) ** 2))))
+    assert rs.end == "tolx" and _spread(rs.cma) < TOL_X
+    assert rs.best < 10 * TOL_X

@@ -67,7 +67,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--sampler", choices=["auto", "tpe", "ipop", "cmaes"], default="auto",
                    help=f"search (default auto: tpe up to {TPE_MAX_PARAMS} search "
                         "parameters, ipop above: CMA-ES restarted with a doubled population "
-                        "until a restart improves the best by < 0.5 %%; cmaes: one CMA-ES run "
+                        "until a converged restart finds the best again within 0.5 %% "
+                        "without improving it by 0.5 %%; cmaes: one CMA-ES run "
                         "of --trials)")
     p.add_argument("--coords", choices=list(COORDS), default="auto",
                    help="search coordinates (default auto: natural where the law has them, "
