@@ -39,7 +39,7 @@ exactly the trials an uninterrupted one does.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -117,11 +117,15 @@ class IpopSearch:
         """TolHistFun's history in generations for population ``popsize``."""
         return history_length(self.n, popsize)
 
-    def advance(self, values: Mapping[int, float]) -> list[tuple[int, np.ndarray]] | None:
+    def advance(self, values: Mapping[int, float],
+                check: Callable[[int, np.ndarray], None] | None = None
+                ) -> list[tuple[int, np.ndarray]] | None:
         """The next generation with a trial whose value is not in ``values`` (index →
         objective; trial 0's must be there), as ``(index, unit point)`` pairs (its trials
         already known included: the caller evaluates the missing ones); ``None`` once the
-        search has stopped (:attr:`stopped`)."""
+        search has stopped (:attr:`stopped`). ``check(index, unit point)`` is called for
+        every trial whose value is taken from ``values``, before it is told (the caller
+        raises there if its record holds another point at that index)."""
         if 0 not in values:
             raise ValueError("trial 0's objective is needed before the search starts")
         if not self.restarts:
@@ -130,8 +134,15 @@ class IpopSearch:
         while not self.stopped:
             if self.pending is None:
                 rs = self.restarts[-1]
+                if self.next_index >= self.cap:  # a cap of 1: trial 0 is all there is
+                    rs.end = self.stopped = "cap"
+                    break
                 size = min(rs.popsize, self.cap - self.next_index)
                 self.pending = [(self.next_index + k, rs.cma.ask()) for k in range(size)]
+            if check is not None:
+                for i, x in self.pending:
+                    if i in values:
+                        check(i, x)
             if any(i not in values for i, _ in self.pending):
                 return self.pending
             self._told([(i, x, float(values[i])) for i, x in self.pending])

@@ -789,19 +789,23 @@ def _search(entry: ControllerEntry, out: Path, settings: dict[str, Any], trials:
             if 0 not in record:
                 record_trials([(0, dict(first), {})], {0: {"restart": None}})
                 continue
-            pending = search.advance({i: t.value for i, t in record.items()})
-            if pending is None:
-                break
-            r = len(search.restarts) - 1
-            points = {i: {sp.name: _from_unit(float(x[k]), sp.tunable)
-                          for k, sp in enumerate(space)} for i, x in pending}
-            for i in points:  # a record made by another search (rule) must not be replayed
-                if i in record and record[i].params != points[i]:
+            def point(x: np.ndarray) -> dict[str, float]:
+                return {sp.name: _from_unit(float(x[k]), sp.tunable)
+                        for k, sp in enumerate(space)}
+
+            def check(i: int, x: np.ndarray, record: dict[int, Any] = record) -> None:
+                # a record made by another search (rule) must not be replayed into this one
+                if record[i].params != point(x):
                     raise ValueError(
                         f"{str(out)!r}: recorded trial {i} is not the point this search "
                         f"proposes there (the record was made under another IPOP rule, "
-                        f"pumactl.ipop); tune into a new folder or pass --overwrite")
-            todo = [(i, points[i], {}) for i, _ in pending if i not in record]
+                        f"pumactl.ipop); choose another --out or remove this folder")
+
+            pending = search.advance({i: t.value for i, t in record.items()}, check)
+            if pending is None:
+                break
+            r = len(search.restarts) - 1
+            todo = [(i, point(x), {}) for i, x in pending if i not in record]
             record_trials(todo, {i: {"restart": r} for i, _, _ in todo})
             if progress is not None:
                 comp = list(_record(study).values())

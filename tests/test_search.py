@@ -158,6 +158,10 @@ def test_ipop_replayed_from_a_partial_record_proposes_the_same_trials():
     pd_ = _drive(d, f, vd)
     assert d.summary()["stop"] == "cap" and not d.summary()["converged"] and d.trials == 50
     assert all(np.array_equal(x, dict(pa)[i]) for i, x in pd_)
+    # a cap of 1 is trial 0 alone: stopped at the cap before any restart's generation
+    e = IpopSearch(np.full(4, 0.8), seed=1, popsize=8, cap=1)
+    assert e.advance({0: va[0]}) is None and e.trials == 1
+    assert e.summary()["stop"] == "cap" and e.summary()["restarts"][0]["end"] == "cap"
 
 
 def test_an_ipop_tune_records_restarts_both_coordinates_and_resumes(tmp_path):
@@ -349,3 +353,19 @@ def test_tolx_ends_a_restart_whose_generation_bests_keep_falling():
     s, rs, gens = _one_restart(lambda x: float(np.sqrt(np.sum((np.asarray(x) - 0.3) ** 2))))
     assert rs.end == "tolx" and _spread(rs.cma) < TOL_X
     assert rs.best < 10 * TOL_X
+
+
+def test_a_record_made_under_another_ipop_rule_is_refused_not_replayed(tmp_path, monkeypatch):
+    import pumactl.ipop as ipop_mod
+
+    kw = dict(seed=3, gains="groups", out_dir=tmp_path / "a", **FAST)
+    tune("pd", trials=12, **kw)
+    # the same folder resumed by a search that proposes other points from trial 1 on (here:
+    # another initial step): its recorded objectives belong to other points, so the replay
+    # stops with what to do instead of telling CMA-ES values of points it did not propose
+    monkeypatch.setattr(ipop_mod, "SIGMA0", 0.3)
+    with pytest.raises(ValueError, match=r"recorded trial 1 is not the point this search "
+                                         r"proposes there .* remove this folder"):
+        tune("pd", trials=20, overwrite=True, **kw)
+    monkeypatch.undo()  # the rule that made the record resumes it
+    assert tune("pd", trials=20, overwrite=True, **kw).summary["trials"] == 20
