@@ -1301,7 +1301,7 @@ def structure_verdict(data: Mapping[str, Any], g: str) -> str:
     if unconverged:
         parts.append("The search had not converged for " + ", ".join(unconverged) + " (its "
                      "last quarter still improved the best by 1 % or more, or, restarted, it "
-                     "reached the trial cap before a restart gained < 0.5 %).")
+                     "reached the trial cap before a restart found the best again within 0.5 %).")
     parts.append(
         f"On the test set the tuned laws break the training constraints (chatter ≤ "
         f"{100 * cons['chatter_share']:g} % of each joint's torque limit, saturation ≤ "

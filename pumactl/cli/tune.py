@@ -37,7 +37,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                     "flc, fpid, dob and osc in natural coordinates wn, zeta [, wi], the "
                     "damping bound as zeta's lower edge) with Optuna (TPE up to "
                     f"{TPE_MAX_PARAMS} search parameters, CMA-ES with restarts of growing "
-                    "population above, until a restart gains < 0.5 %), to "
+                    "population above, until a restart re-finds the best within 0.5 %), to "
                     "minimise the mean over the training scenarios of the overall RMS "
                     "tracking error [rad], subject to: no divergence, each joint's torque "
                     "chatter <= --chatter-share of its torque limit, damping ratio of the "
@@ -190,10 +190,12 @@ def run(args: argparse.Namespace) -> int:
             if result.summary["default_feasible"] else "infeasible"
         search = s.get("search")
         restarts = "" if search is None else (
-            f" ({len(search['restarts'])} restarts, best per restart: " + ", ".join(
-                f"{math.degrees(r['best']):.4g}" for r in search["restarts"])
-            + " deg; " + (f"stopped at the cap of {n} trials" if search["stop"] == "cap"
-                          else "the last gained < 0.5 %") + ")")
+            f" ({len(search['restarts'])} restarts, best per restart and how it ended: "
+            + ", ".join(f"{math.degrees(r['best']):.4g} deg {r['end'] or 'running'}"
+                        for r in search["restarts"])
+            + "; " + (f"stopped at the cap of {n} trials" if search["stop"] == "cap"
+                      else "the last found the best again within 0.5 % and gained < 0.5 %")
+            + ")")
         print(f"objective (mean RMS error) {math.degrees(result.objective):.6g} deg "
               f"(defaults: {default}); feasible: {feasible}; converged: "
               f"{'yes' if s['converged'] else 'no'}{restarts}"
