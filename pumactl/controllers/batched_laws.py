@@ -71,7 +71,7 @@ from pumactl.controllers.torque import FLANGE_SITE, NominalModel, Reference, Tor
 from pumactl.regressor import N_LINK_PARAMS, regressor_for
 
 __all__ = ["BUILTIN_FORMS", "builtin_form", "damped_inverse_batch", "damped_solve_batch",
-           "rotation_vectors", "task_kernel_error"]
+           "per_run_reference", "rotation_vectors", "task_kernel_error"]
 
 _kernel = TASK_KERNEL   # the optional compiled kernel (nominal_batch: None where not built)
 
@@ -597,7 +597,11 @@ class _AdaptiveCTC(_PassivityCTC):
         corr = np.einsum("nij,nj->ni", y, self.theta_hat - self.theta0)
         ya = y[:, :, self.idx]
         out += np.where(self.adapts[:, None], corr, 0.0)
-        m2 = 1.0 + dt * np.einsum("nc,nc->n", np.einsum("nic,nic->nc", ya, ya), self.gamma)
+        # (C order: the (n, c) squares of the fancy-indexed ya are laid out column-first for
+        # n > 1, and einsum's sum over c would then group its terms differently from a run
+        # alone: the same numbers whatever the batch)
+        m2 = 1.0 + dt * np.einsum("nc,nc->n", np.ascontiguousarray(
+            np.einsum("nic,nic->nc", ya, ya)), self.gamma)
         step = np.einsum("nij,ni->nj", ya, s)
         step *= self.gamma
         step *= (dt / m2)[:, None]
@@ -651,3 +655,15 @@ def builtin_form(law: TorqueLaw) -> tuple[Hashable, Callable[..., Any]] | None:
     if hit is None:
         return None
     return hit[0](law), hit[1]
+
+
+def per_run_reference(law: TorqueLaw) -> bool:
+    """Whether ``law``'s built-in batched form takes one reference per run in one call
+    (``ref.q``, ``ref.qd``, ``ref.qdd`` of shape (n, 6) instead of (6,)), so that runs of
+    different moves share it: every joint-space form, which reads the reference only in
+    elementwise operations (``e = q_d − q``, ``q̈_d + …``; the same numbers whether a row
+    is broadcast or given per run). ``osc`` and ``cpd`` evaluate the reference's flange
+    pose and Jacobian once per distinct nominal model, and a plugin's form is written for
+    one reference: their runs share a call only when they follow one reference."""
+    hit = BUILTIN_FORMS.get(type(law))
+    return hit is not None and not issubclass(hit[1], _TaskSpace)

@@ -68,7 +68,7 @@ from numpy.typing import NDArray
 
 from pumactl.config import RunConfig
 from pumactl.controllers.base import LawOutputError, OuterLoopLaw
-from pumactl.controllers.batched_laws import builtin_form
+from pumactl.controllers.batched_laws import builtin_form, per_run_reference
 from pumactl.controllers.ctc import ComputedTorque, checked_kernel
 from pumactl.controllers.nominal_batch import BATCH_FIELDS, NominalBatch, batchable_nominal
 from pumactl.controllers.torque import (
@@ -133,6 +133,12 @@ class BatchRun:
             a payload held between grasp and release, as
             :attr:`~pumactl.sim.setup.Setup.plant_events` gives it. The batch switches the
             run's model (``set_models``) between two steps, as the serial loop does.
+        config: this run's own timing and move (``duration_s``, ``hold_s``, ``q0``/``qf``
+            or ``reference``), or ``None`` for the batch's config. Its ``dt_s``,
+            ``control_every`` and hardware profile (up to its noise seed, which the run
+            then uses unless ``noise_seed`` is given) must be the batch's: runs of
+            different moves, durations and holds share one batch, each following its own
+            reference for its own number of steps (see :func:`simulate_batch`).
     """
 
     plant: mujoco.MjModel
@@ -143,6 +149,7 @@ class BatchRun:
     scenario: dict[str, Any] = field(default_factory=dict)
     noise_seed: int | None = None
     plant_events: tuple[tuple[int, mujoco.MjModel], ...] = ()
+    config: RunConfig | None = None
 
 
 @dataclass
@@ -223,6 +230,11 @@ class _Sims:
         else:  # pragma: no cover
             self.qpos[...] = src[0, self.ix]
             self.qvel[...] = src[1, self.ix]
+
+    @property
+    def idle(self) -> bool:
+        """Every simulation is inactive (diverged or through): nothing to step."""
+        return self.ids is not None and self.ids.size == 0
 
     def deactivate(self, local: list[int]) -> None:
         n = self.batch.nsim
@@ -371,11 +383,49 @@ def _checked_batched(law: Any, kernel: Callable) -> Callable:
     return checked
 
 
-def _check_run_inputs(runs: Sequence[BatchRun], cfg: RunConfig) -> None:
-    n_rows = cfg.n_steps + 1
+def _hardware_sans_seed(cfg: RunConfig) -> dict[str, Any]:
+    data = cfg.hardware.to_dict()
+    data.pop("noise_seed", None)
+    return data
+
+
+def run_configs(runs: Sequence[BatchRun], cfg: RunConfig) -> list[RunConfig]:
+    """Each run's own :class:`~pumactl.config.RunConfig` (its ``config``, else ``cfg``),
+    checked to share ``cfg``'s physics step, control period and hardware profile up to the
+    noise seed; one clear error naming the run and the field otherwise."""
+    out: list[RunConfig] = []
+    shared = None
     for i, r in enumerate(runs):
+        own = getattr(r, "config", None)
+        if own is None:
+            out.append(cfg)
+            continue
+        if not isinstance(own, RunConfig):
+            raise ValueError(f"runs[{i}].config must be a RunConfig or None, got "
+                             f"{type(own).__name__}")
+        for name in ("dt_s", "control_every"):
+            if getattr(own, name) != getattr(cfg, name):
+                raise ValueError(
+                    f"runs[{i}].config has {name} = {getattr(own, name)!r}, the batch's "
+                    f"config {getattr(cfg, name)!r}; runs of one batch share the physics "
+                    "step and the control period (run them in separate batches)")
+        if own.hardware is not cfg.hardware:
+            shared = _hardware_sans_seed(cfg) if shared is None else shared
+            if json.dumps(_hardware_sans_seed(own), sort_keys=True, default=str) != \
+                    json.dumps(shared, sort_keys=True, default=str):
+                raise ValueError(
+                    f"runs[{i}].config has another hardware profile than the batch's "
+                    "config (they may differ only in noise_seed); run them in separate "
+                    "batches")
+        out.append(own)
+    return out
+
+
+def _check_run_inputs(runs: Sequence[BatchRun], cfgs: Sequence[RunConfig]) -> None:
+    for i, (r, cfg) in enumerate(zip(runs, cfgs, strict=True)):
         if not isinstance(r, BatchRun):
             raise ValueError(f"runs[{i}] must be a BatchRun, got {type(r).__name__}")
+        n_rows = cfg.n_steps + 1
         if not isinstance(r.plant, mujoco.MjModel) or not isinstance(r.nominal, mujoco.MjModel):
             raise ValueError(f"runs[{i}]: plant and nominal must be mujoco.MjModel")
         if r.plant.nv != 6 or r.nominal.nv != 6 or r.plant.nu != 6:
@@ -446,11 +496,21 @@ def simulate_batch(runs: Sequence[BatchRun], config: RunConfig | None = None, *,
                    nthread: int | None = None, keep: Sequence[int] = (),
                    progress: Callable[[int, int], None] | None = None,
                    plant_dynamics: bool = True) -> list[BatchOutcome]:
-    """Run ``runs`` in lockstep with the timing and hardware of ``config``.
+    """Run ``runs`` in lockstep with the physics step, control period and hardware of
+    ``config``.
+
+    Each run follows its own reference for its own number of steps: that of its
+    :attr:`BatchRun.config` (its move, duration and hold), or of ``config`` when it has
+    none. A run that has reached its last sample stops being stepped (as a diverged one
+    does) and its metrics are those of its own samples (its own steady-state window, its
+    own torque log), the numbers it gives alone bit for bit (tested): every run's
+    arithmetic is its own (the references are gathered per run, the metric sums of a block
+    taken over each run's own rows), never a shared reduction.
 
     Args:
         runs: the runs (at least one); see :class:`BatchRun`.
-        config: timing, start/goal and hardware profile shared by every run (default the
+        config: the physics step, control period and hardware profile shared by every run,
+            and the timing and move of a run without a config of its own (default the
             paper's run).
         nthread: MuJoCo batch threads (default every usable core); results do not depend
             on it.
@@ -476,15 +536,17 @@ def simulate_batch(runs: Sequence[BatchRun], config: RunConfig | None = None, *,
     runs = list(runs)
     if not runs:
         raise ValueError("runs must hold at least one BatchRun, got 0 (N must be >= 1)")
-    _check_run_inputs(runs, cfg)
+    cfgs = run_configs(runs, cfg)
+    _check_run_inputs(runs, cfgs)
     n_thr = resolve_nthread(nthread)
     keep_list = sorted({int(k) for k in keep})
     if keep_list and not (0 <= keep_list[0] and keep_list[-1] < len(runs)):
         raise ValueError(f"keep must hold run indices in [0, {len(runs)}), got {list(keep)}")
-    need = (cfg.n_steps + 1) * (8 * 6 * len(runs) + BYTES_PER_STEP * len(keep_list))
+    need = batch_bytes(cfgs, keep_list)
     have = available_memory_bytes()
     if have is not None and need > 0.8 * have:
-        raise ValueError(f"a batch of {len(runs)} runs of {cfg.n_steps} steps needs about "
+        longest = max(c.n_steps for c in cfgs)
+        raise ValueError(f"a batch of {len(runs)} runs of up to {longest} steps needs about "
                          f"{need / 1e9:.3g} GB for its torque log but {have / 1e9:.3g} GB is "
                          "available: run fewer at once (run_batch's max_batch) or shorter runs")
     if not isinstance(plant_dynamics, (bool, np.bool_)):
@@ -494,9 +556,29 @@ def simulate_batch(runs: Sequence[BatchRun], config: RunConfig | None = None, *,
     # ./MUJOCO_LOG.TXT; the handler is process-global, so it is set once for all parts
     with mujoco_warnings_collected():
         if len(parts) == 1:
-            return _Lockstep(runs, cfg, n_thr, keep_list, bool(plant_dynamics)).run(progress)
+            return _Lockstep(runs, cfg, n_thr, keep_list, bool(plant_dynamics),
+                             cfgs).run(progress)
         return _run_parts(runs, cfg, parts, max(1, n_thr // len(parts)), keep_list,
-                          bool(plant_dynamics), progress)
+                          bool(plant_dynamics), progress, cfgs)
+
+
+def batch_bytes(cfgs: Sequence[RunConfig], keep: Sequence[int] = ()) -> int:
+    """Bytes a lockstep batch of runs with these configs holds for its logs: the applied
+    torque log (``8·6`` bytes per sample, every run over the longest run's samples: the
+    log is one ``(rows, N, 6)`` array, written once per step for all runs), each distinct
+    reference (``q_d``, ``qd_d``, ``qdd_d``: ``8·18`` bytes per sample) and the full logs
+    of the runs in ``keep`` (:data:`~pumactl.sim.guards.BYTES_PER_STEP` per sample, over
+    the longest run's samples too)."""
+    rows = max(c.n_steps for c in cfgs) + 1
+    refs = len({_reference_key(c) for c in cfgs})
+    return rows * (8 * 6 * len(cfgs) + 8 * 18 * refs + BYTES_PER_STEP * len(keep))
+
+
+def _reference_key(cfg: RunConfig) -> tuple:
+    """What a run's reference samples depend on (:func:`~pumactl.sim.setup.reference_of`'s
+    cache key): runs with equal keys follow the same reference, sample for sample."""
+    return (cfg.q0_rad.tobytes(), cfg.qf_rad.tobytes(), cfg.duration_s, cfg.hold_s,
+            cfg.dt_s, cfg.reference)
 
 
 PARTS = 2
@@ -563,14 +645,17 @@ def _parts(n: int, nthread: int, n_batched: int | None = None) -> list[NDArray[n
 
 def _run_parts(runs: list[BatchRun], cfg: RunConfig, parts: list[NDArray[np.intp]],
                nthread: int, keep: list[int], plant_dynamics: bool,
-               progress: Callable[[int, int], None] | None) -> list[BatchOutcome]:
+               progress: Callable[[int, int], None] | None,
+               cfgs: list[RunConfig]) -> list[BatchOutcome]:
     """The parts' lockstep loops in worker threads; progress is reported, and an interrupt
     (``KeyboardInterrupt``, the CLI's SIGTERM exception) lands, in the calling thread."""
     keep_set = set(keep)
     steps = [
         _Lockstep([runs[i] for i in idx], cfg, nthread,
-                  [j for j, i in enumerate(idx) if int(i) in keep_set], plant_dynamics)
+                  [j for j, i in enumerate(idx) if int(i) in keep_set], plant_dynamics,
+                  [cfgs[i] for i in idx])
         for idx in parts]
+    total_steps = max(c.n_steps for c in cfgs)
     cancel = threading.Event()
     done = [0] * len(parts)
     results: list[list[BatchOutcome] | None] = [None] * len(parts)
@@ -579,8 +664,8 @@ def _run_parts(runs: list[BatchRun], cfg: RunConfig, parts: list[NDArray[np.intp
 
     def work(p: int) -> None:
         def report(k: int, total: int) -> None:
-            with changed:
-                done[p] = k
+            with changed:  # a part that is through counts as the longest run's end
+                done[p] = total_steps if k >= total else k
                 changed.notify()
         try:
             steps[p].cancel = cancel
@@ -606,7 +691,7 @@ def _run_parts(runs: list[BatchRun], cfg: RunConfig, parts: list[NDArray[np.intp
                 alive = any(t.is_alive() for t in threads)
             if progress is not None and low > shown and not cancel.is_set():
                 shown = low
-                progress(low, cfg.n_steps)
+                progress(min(low, total_steps), total_steps)
             if not alive:
                 break
     except BaseException:
@@ -630,8 +715,10 @@ class _Lockstep:
     group, so that every group's rows are one contiguous block)."""
 
     def __init__(self, runs: list[BatchRun], cfg: RunConfig, nthread: int,
-                 keep: list[int], plant_dynamics: bool = True) -> None:
+                 keep: list[int], plant_dynamics: bool = True,
+                 cfgs: list[RunConfig] | None = None) -> None:
         self.cfg = cfg
+        cfgs = [cfg] * len(runs) if cfgs is None else cfgs
         self.nthread = nthread
         self.cancel: threading.Event | None = None  # set: stop at the next block
         self._probe_cache: dict[tuple[int, int], bool] = {}
@@ -640,14 +727,19 @@ class _Lockstep:
         dt_ctrl = cfg.ctrl_dt_s
         # --- law kernel groups, contiguous in batch order
         keys = [kernel_key(r.law) for r in runs]
+        ref_keys = [_reference_key(c) for c in cfgs]
         order_keys: dict[Hashable, int] = {}
         group_of = []
         for i, k in enumerate(keys):
             gk = ("per-run", i) if k is None else k
+            if k is not None and k[0] == "torque" and not per_run_reference(
+                    outer_law(runs[i].law)):
+                gk = (k, ref_keys[i])  # its batched form follows one reference per call
             group_of.append(order_keys.setdefault(gk, len(order_keys)))
         self.order = np.array(sorted(range(n), key=lambda i: (group_of[i], i)), dtype=np.intp)
-        self.noise_seeds = [cfg.hardware.noise_seed if runs[i].noise_seed is None
-                            else int(runs[i].noise_seed) for i in self.order]
+        self.cfgs = [cfgs[i] for i in self.order]  # each run's own timing and move
+        self.noise_seeds = [self.cfgs[p].hardware.noise_seed if runs[i].noise_seed is None
+                            else int(runs[i].noise_seed) for p, i in enumerate(self.order)]
         self.position = np.empty(n, dtype=np.intp)
         self.position[self.order] = np.arange(n)
         batchable: dict[int, bool] = {}
@@ -743,21 +835,71 @@ class _Lockstep:
 
     # ------------------------------------------------------------------ the loop
 
+    def _references(self, n_rows: int) -> tuple[NDArray[np.float64], NDArray[np.float64],
+                                                 NDArray[np.intp]]:
+        """The distinct references of the runs, ``(ref (rows, 2, U, 6), qdd (rows, U, 6),
+        index (N,))``: reference ``index[p]`` is run ``p``'s, each over ``n_rows`` samples
+        (a shorter one's last sample repeated past its end, where its run is no longer
+        stepped and nothing reads it); read-only."""
+        index = np.empty(self.n, dtype=np.intp)
+        distinct: dict[tuple, int] = {}
+        first: list[RunConfig] = []
+        for p, c in enumerate(self.cfgs):
+            key = _reference_key(c)
+            u = distinct.get(key)
+            if u is None:
+                u = distinct[key] = len(first)
+                first.append(c)
+            index[p] = u
+        ref = np.empty((n_rows, 2, len(first), 6))
+        qdd = np.empty((n_rows, len(first), 6))
+        for u, c in enumerate(first):
+            _, _, _, rows, qdd_rows = reference_of(c, c.time_s, with_qdd=True)
+            m = len(rows)
+            ref[:m, :, u] = rows
+            ref[m:, :, u] = rows[-1]
+            qdd[:m, u] = qdd_rows
+            qdd[m:, u] = qdd_rows[-1]
+        ref.flags.writeable = False
+        qdd.flags.writeable = False
+        return ref, qdd, index
+
     def run(self, progress: Callable[[int, int], None] | None) -> list[BatchOutcome]:
         cfg, n = self.cfg, self.n
         hw = cfg.hardware
-        n_steps = cfg.n_steps
-        n_rows = n_steps + 1
-        time_s = cfg.time_s
-        q_d, qd_d, qdd_d, ref_rows, qdd_rows = reference_of(cfg, time_s, with_qdd=True)
-        ref = ref_rows[:, :, None, :]  # (rows, 2, 1, 6)
-        qdd = qdd_rows[:, None, :]
+        cfgs = self.cfgs
+        # every run's own samples: rows 0 .. ends[p] - 1 (its own n_steps + 1)
+        ends = np.array([c.n_steps + 1 for c in cfgs], dtype=np.intp)
+        n_rows = int(ends.max())
+        n_steps = n_rows - 1
+        time_s = cfgs[int(np.argmax(ends))].time_s  # k·dt_s: every run's is its prefix
+        same_length = bool(np.all(ends == n_rows))
+        ref_u, qdd_u, ref_ix = self._references(n_rows)
+        one_ref = ref_u.shape[2] == 1
+        if one_ref:  # one reference (the common case): broadcast its rows
+            ref = ref_u  # (rows, 2, 1, 6)
+            qdd = qdd_u  # (rows, 1, 6)
+            q_d_blk = ref_u[:, 0]  # (rows, 1, 6)
+        else:  # per run, gathered at each control step (elementwise: the same numbers)
+            ref_k = np.empty((2, n, 6))
+            qdd_k = np.empty((n, 6))
+            ref_k_ro, qdd_k_ro = ref_k.view(), qdd_k.view()
+            ref_k_ro.flags.writeable = False
+            qdd_k_ro.flags.writeable = False
+            q_d_blk = None
         dt_rows = np.diff(time_s)
-        window = min(STEADY_WINDOW_S, float(cfg.hold_s))
-        if window > 0:
-            steady_from = int(np.flatnonzero(time_s >= time_s[-1] - window - 1e-12)[0])
-        else:
-            steady_from = n_steps
+        steady = np.empty(n, dtype=np.intp)  # each run's first steady-state sample
+        for p, c in enumerate(cfgs):
+            window = min(STEADY_WINDOW_S, float(c.hold_s))
+            own_t = time_s[:ends[p]]
+            steady[p] = (int(np.flatnonzero(own_t >= own_t[-1] - window - 1e-12)[0])
+                         if window > 0 else ends[p] - 1)
+        # runs that reach their last sample before the longest: not stepped after it
+        ending: dict[int, list[int]] = {}
+        for p in range(n):
+            if ends[p] < n_rows:
+                ending.setdefault(int(ends[p]) - 1, []).append(p)
+        finished: set[int] = set()
 
         # disturbances: constant ones are written once, the others every step
         varying: list[tuple[_Sims, NDArray[np.intp], NDArray[np.float64]]] = []
@@ -773,7 +915,9 @@ class _Lockstep:
                     applied[local] = d[0]
                 else:
                     local_var.append(local)
-                    rows.append(d)
+                    full = np.zeros((n_rows, 6))  # past the run's end: never applied
+                    full[:len(d)] = d
+                    rows.append(full)
             if local_var:
                 varying.append((sims, np.array(local_var, dtype=np.intp),
                                 np.ascontiguousarray(np.stack(rows, axis=1))))
@@ -782,9 +926,10 @@ class _Lockstep:
         # before the first forward (a bound output field is filled from the next call on)
         group_fields = [self._group_fields(sl) for sl, _ in self.torque_groups]
 
-        # initial state: q0, at rest; forward once as the serial loop does
+        # initial state: each run's q0, at rest; forward once as the serial loop does
+        q0 = np.stack([c.q0_rad for c in cfgs])
         for sims in self.plants:
-            sims.batch.bind("qpos")[...] = cfg.q0_rad
+            sims.batch.bind("qpos")[...] = q0[sims.global_ix]
             # a persistent batch continues from the stages computed: stop before the
             # acceleration stage, which depends on the ctrl about to be written
             sims.batch.forward(None, _STAGE_VEL if sims.own_dynamics else _STAGE_ACC)
@@ -824,17 +969,18 @@ class _Lockstep:
             law.reset(view)
             log = None
             if p in self.keep and logs_signals(law):
-                log = self.signal_logs[p] = SignalLog(law, n_rows, every)
-            torque_kernels.append((p, law_kernel(law, view, ref_rows, qdd_rows, time_s, log)))
+                log = self.signal_logs[p] = SignalLog(law, int(ends[p]), every)
+            c = cfgs[p]
+            _, _, _, own_ref, own_qdd = reference_of(c, c.time_s, with_qdd=True)
+            torque_kernels.append((p, law_kernel(law, view, own_ref, own_qdd, c.time_s, log)))
         has_ctc = len(torque_kernels) < n
-        # batched torque laws: one NominalBatch and one batched form per group
-        ref_ro = ref_rows.view()
-        ref_ro.flags.writeable = False
-        qdd_ro = qdd_rows.view()
-        qdd_ro.flags.writeable = False
-        sample = Reference(ref_ro[0, 0], ref_ro[0, 1], qdd_ro[0], float(time_s[0]))
-        batched_torque: list[tuple[slice, NominalBatch, Any, Callable | None]] = []
-        batched_logs: list[SignalLog] = []
+        # batched torque laws: one NominalBatch and one batched form per group, each with
+        # its reference sample: one row for the group's runs if they follow one reference,
+        # else (a form that takes per-run references) their rows of the gathered one
+        samples: list[tuple[Reference, int | None, slice]] = []
+        batched_torque: list[tuple[slice, NominalBatch, Any, Callable | None,
+                                   Reference]] = []
+        batched_logs: list[tuple[SignalLog, int]] = []
         for (sl, laws), fields in zip(self.torque_groups, group_fields, strict=True):
             nb = NominalBatch([self.runs[p].nominal for p in range(sl.start, sl.stop)],
                               cfg.ctrl_dt_s, m3[sl], bias[sl], fields, applied_ro[sl],
@@ -852,12 +998,17 @@ class _Lockstep:
                         raise ValueError(f"torque law {type(laws[0]).__name__} reports "
                                          "signals(), so its batched form needs signals(i)")
                     log = self.signal_logs[p] = SignalLog(
-                        _RunSignals(laws[p - sl.start], form, p - sl.start), n_rows, every)
-                    batched_logs.append(log)
+                        _RunSignals(laws[p - sl.start], form, p - sl.start), int(ends[p]),
+                        every)
+                    batched_logs.append((log, int(ends[p]) - 1))
             own_module = str(type(laws[0]).__module__).startswith("pumactl.controllers.")
             check = None if own_module else _batched_output_check(laws[0], sl)
-            batched_torque.append((sl, nb, form.torque, check))
+            group_refs = np.unique(ref_ix[sl])
+            sample = Reference(ref_u[0, 0, 0], ref_u[0, 1, 0], qdd_u[0, 0], float(time_s[0]))
+            samples.append((sample, int(group_refs[0]) if group_refs.size == 1 else None, sl))
+            batched_torque.append((sl, nb, form.torque, check, sample))
         need_mb = has_ctc
+        gather = not one_ref and (has_ctc or any(r is None for _, r, _ in samples))
         keep_applied = bool(batched_torque or torque_kernels)
         # kept runs' logs
         k_state = np.empty((n_rows, 2, len(keep), 6)) if keep.size else None
@@ -871,24 +1022,32 @@ class _Lockstep:
         final_e = np.zeros((n, 6))
         speed_limit = hw.speed_limit_rad_s
         over_speed = np.zeros((n, 6))  # samples with |qd| above the speed limit
-        prev_abs = None
+        prev_abs = np.zeros((n, 6))  # |e| of the previous block's last row
         prev_state: NDArray[np.float64] | None = None  # (2, n, 6): the previous block's last
         failed: dict[int, str] = {}
         dense_index = self.dense_index
         kernels = self.kernels
         plants, nominals = self.plants, self.nominals
-        sub, add, einsum = np.subtract, np.add, np.einsum
+        sub, add, einsum, take = np.subtract, np.add, np.einsum, np.take
 
         def law_step(k: int, src: NDArray[np.float64], out: NDArray[np.float64]) -> None:
             """The batch's step kernel: every run's command for sample ``k`` from the
             measured ``src`` (2, n, 6) into ``out`` (n, 6)."""
             if keep_applied:
                 np.copyto(applied_prev, tau)
+            if gather:  # every run's own reference sample
+                take(ref_u[k], ref_ix, 1, ref_k)
+                take(qdd_u[k], ref_ix, 0, qdd_k)
             if need_mb:
-                sub(ref[k], src, err)
+                if one_ref:
+                    sub(ref[k], src, err)
+                else:
+                    sub(ref_k, src, err)
                 for sl, kern in kernels:
                     kern(err[:, sl], u[sl])
                 for s, mm, bb in zip(nominals, nom_m, nom_bias, strict=True):
+                    if s.idle:
+                        continue
                     s.write_state(src)
                     try:
                         s.batch.forward(s.ids, _STAGE_VEL)
@@ -898,14 +1057,20 @@ class _Lockstep:
                 for s, mm, bb in own_plants:
                     _gather(s, mm, bb, dense_index, m_dense, bias)
                 if kernels:
-                    add(qdd[k], u, acc)
+                    add(qdd[k] if one_ref else qdd_k, u, acc)
                     einsum("nij,nj->ni", m3, acc, out=out)  # M·(qdd_d + u), per run
                     add(out, bias, out)
             if batched_torque:
                 t = float(time_s[k])
-                row = ref_ro[k]
-                sample.q, sample.qd, sample.qdd, sample.t = row[0], row[1], qdd_ro[k], t
-                for sl, nb, torque, check in batched_torque:
+                for sample, r, sl in samples:
+                    if r is not None:  # the group's one reference
+                        sample.q, sample.qd, sample.qdd = ref_u[k, 0, r], ref_u[k, 1, r], \
+                            qdd_u[k, r]
+                    else:
+                        sample.q, sample.qd, sample.qdd = ref_k_ro[0, sl], ref_k_ro[1, sl], \
+                            qdd_k_ro[sl]
+                    sample.t = t
+                for sl, nb, torque, check, sample in batched_torque:
                     q_ro, qd_ro = src[0, sl], src[1, sl]
                     q_ro.flags.writeable = False
                     qd_ro.flags.writeable = False
@@ -913,10 +1078,11 @@ class _Lockstep:
                     r = torque(t, q_ro, qd_ro, sample, nb, out[sl])
                     if check is not None:
                         check(r, out[sl])
-                for log in batched_logs:
-                    log.record(k)
+                for log, last in batched_logs:
+                    if k <= last:
+                        log.record(k)
             for p, kern in torque_kernels:
-                if p not in failed:
+                if p not in failed and p not in finished:
                     kern(k, src[:, p], out[p])
 
         # the control step (measure -> law -> torque path), the serial loop's
@@ -952,48 +1118,65 @@ class _Lockstep:
                             k_cmd[k] = tau_cmd[keep]
                     if k == n_steps:
                         break  # the last sample: logged, never applied
+                    if ending and k in ending:  # runs at their last sample: stepped no more
+                        finished.update(ending[k])
+                        self._deactivate(ending[k])
                     for sims, local, rows_d in varying:
                         sims.batch.bind("qfrc_applied")[local] = rows_d[k]
                     if switches and k in switches:  # a plant changes (payload grasped)
                         for s, models in switches[k]:
                             s.batch.set_models(models)
                     for s in plants:
+                        if s.idle:
+                            continue
                         try:
                             s.batch.step(s.ids, 1, s.stage)
                         except mjbatch.SimulationError as exc:
                             self._fail_sims(s, exc, failed, time_s[k], "step")
-                # block: metrics and divergence checks
+                # block: metrics and divergence checks, each run over its own rows
                 rows = blk[: hi - lo]
-                e = q_d[lo:hi, None, :] - rows[:, 0]
-                add(sum_e2, np.sum(e * e, axis=0), sum_e2)
-                abs_e = np.abs(e)
-                np.maximum(max_abs, np.max(abs_e, axis=0), out=max_abs)
-                if prev_abs is not None:
-                    ext = np.concatenate([prev_abs[None], abs_e])
-                    d_t = dt_rows[lo - 1:hi - 1]
+                if one_ref:
+                    q_blk = q_d_blk[lo:hi]
                 else:
-                    ext = abs_e
-                    d_t = dt_rows[lo:hi - 1]
-                if len(ext) > 1:
-                    add(iae, np.sum(0.5 * (ext[1:] + ext[:-1]) * d_t[:, None, None], axis=0),
-                        iae)
-                if hi > steady_from:
-                    add(sum_ss, np.sum(e[max(steady_from - lo, 0):], axis=0), sum_ss)
-                if hi == n_rows:
-                    final_e[...] = e[-1]
-                if speed_limit is not None:
-                    add(over_speed, np.sum(np.abs(rows[:, 1]) > speed_limit, axis=0),
-                        over_speed)
-                self._check(rows, lo, hi, time_s, plant_qacc, plant_warn, prev_state, failed)
-                prev_abs = abs_e[-1].copy()
+                    q_blk = take(ref_u[lo:hi, 0], ref_ix, 1)
+                for cols, h, ss in self._block_groups(lo, hi, ends, steady, same_length):
+                    r = h - lo
+                    if isinstance(cols, slice):  # every run, over the whole block
+                        e = q_blk - rows[:, 0]
+                        spd = rows[:, 1]
+                    else:
+                        qb = q_blk[:r] if one_ref else q_blk[:r].take(cols, 1)
+                        e = qb - rows[:r, 0].take(cols, 1)
+                        spd = rows[:r, 1].take(cols, 1)
+                    sum_e2[cols] = add(sum_e2[cols], np.sum(e * e, axis=0))
+                    abs_e = np.abs(e)
+                    max_abs[cols] = np.maximum(max_abs[cols], np.max(abs_e, axis=0))
+                    if lo > 0:
+                        ext = np.concatenate([prev_abs[cols][None], abs_e])
+                        d_t = dt_rows[lo - 1:h - 1]
+                    else:
+                        ext = abs_e
+                        d_t = dt_rows[lo:h - 1]
+                    if len(ext) > 1:
+                        iae[cols] = add(iae[cols], np.sum(
+                            0.5 * (ext[1:] + ext[:-1]) * d_t[:, None, None], axis=0))
+                    if ss is not None:
+                        sum_ss[cols] = add(sum_ss[cols], np.sum(e[ss:], axis=0))
+                    final_e[cols] = e[-1]  # the last write is each run's last sample
+                    if speed_limit is not None:
+                        over_speed[cols] = add(over_speed[cols],
+                                               np.sum(np.abs(spd) > speed_limit, axis=0))
+                    prev_abs[cols] = abs_e[-1]
+                self._check(rows, lo, hi, ends, time_s, plant_qacc, plant_warn, prev_state,
+                            failed)
                 prev_state = rows[-1].copy()
                 if progress is not None:
                     progress(min(hi, n_steps), n_steps)
 
         with np.errstate(all="ignore"):  # diverged runs' rows hold inf/NaN; dropped below
             per_all = self._per_joint(sum_e2, max_abs, iae, sum_ss, final_e, tau_log,
-                                      limit, n_rows, steady_from, time_s)
-        per_all["speed_limit_fraction"] = over_speed / float(n_rows)
+                                      limit, ends, steady, time_s)
+        per_all["speed_limit_fraction"] = over_speed / ends[:, None].astype(np.float64)
         outcomes: list[BatchOutcome] = [None] * n  # type: ignore[list-item]
         for p in range(n):
             orig = int(self.order[p])
@@ -1005,9 +1188,32 @@ class _Lockstep:
         for j, p in enumerate(self.keep):
             orig = int(self.order[p])
             outcomes[orig].result = self._result(
-                self.runs[p], j, k_state, k_meas, k_cmd, tau_log[:, p], time_s, q_d, qd_d,
-                qdd_d, self.signal_logs.get(p))
+                self.runs[p], cfgs[p], j, k_state, k_meas, k_cmd, tau_log[:, p],
+                self.signal_logs.get(p))
         return outcomes
+
+    @staticmethod
+    def _block_groups(lo: int, hi: int, ends: NDArray[np.intp], steady: NDArray[np.intp],
+                      same_length: bool) -> list[tuple[slice | NDArray[np.intp], int,
+                                                       int | None]]:
+        """The runs of block ``[lo, hi)`` grouped by how much of it is theirs: ``(cols, h,
+        ss)``: the runs ``cols`` (batch positions; ``slice(None)``: every run) own rows
+        ``lo .. h - 1`` of it and their steady-state window starts at block row ``ss``
+        (``None``: not in this block). Runs past their end are in no group. One group of
+        every run over the whole block whenever their lengths and windows agree."""
+        if same_length and np.all(steady == steady[0]):
+            s0 = int(steady[0])
+            return [(slice(None), hi, max(s0 - lo, 0) if hi > s0 else None)]
+        h = np.minimum(ends, hi)
+        live = np.flatnonzero(h > lo)
+        groups: dict[tuple[int, int | None], list[int]] = {}
+        for p in live:
+            hp, sp = int(h[p]), int(steady[p])
+            groups.setdefault((hp, max(sp - lo, 0) if hp > sp else None), []).append(int(p))
+        if len(groups) == 1 and len(live) == len(ends):
+            (hp, ss), = groups
+            return [(slice(None), hp, ss)] if hp == hi else [(live, hp, ss)]
+        return [(np.array(ps, dtype=np.intp), hp, ss) for (hp, ss), ps in groups.items()]
 
     def _group_fields(self, sl: slice) -> Callable[[str], NDArray[np.float64]]:
         """``fields(name)``: the MuJoCo data field ``name`` (one of
@@ -1071,19 +1277,31 @@ class _Lockstep:
 
     def _per_joint(self, sum_e2: NDArray, max_abs: NDArray, iae: NDArray, sum_ss: NDArray,
                    final_e: NDArray, tau_log: NDArray, limit: NDArray | None,
-                   n_rows: int, steady_from: int, time_s: NDArray) -> dict[str, NDArray]:
-        """(N, 6) per-joint metrics from the streamed sums and the torque log."""
+                   ends: NDArray[np.intp], steady_from: NDArray[np.intp], time_s: NDArray
+                   ) -> dict[str, NDArray]:
+        """(N, 6) per-joint metrics from the streamed sums and the torque log, each run's
+        over its own ``ends[p]`` samples (the torque terms per group of equal length)."""
         n = self.n
-        n_samples = float(n_rows)
+        n_samples = ends[:, None].astype(np.float64)
         rms_e = np.sqrt(sum_e2 / n_samples)
-        steady = sum_ss / float(n_rows - steady_from)
-        rms_tau = np.sqrt(np.mean(tau_log**2, axis=0))
-        peak_tau = np.max(np.abs(tau_log), axis=0)
-        flat = tau_log.reshape(n_rows, n * 6)
-        sat = saturation_fraction(flat, None if limit is None else np.tile(limit, n)
-                                  ).reshape(n, 6)
-        dt_s = float(time_s[1] - time_s[0]) if n_rows > 1 else 1.0
-        chatter = torque_chatter(flat, dt_s).reshape(n, 6)
+        steady = sum_ss / (ends - steady_from)[:, None].astype(np.float64)
+        rms_tau, peak_tau = np.empty((n, 6)), np.empty((n, 6))
+        sat, chatter = np.empty((n, 6)), np.empty((n, 6))
+        for rows in np.unique(ends):
+            rows = int(rows)
+            cols: slice | NDArray[np.intp] = slice(None)
+            log = tau_log
+            if rows != len(tau_log) or not np.all(ends == rows):
+                cols = np.flatnonzero(ends == rows)
+                log = tau_log[:rows].take(cols, 1)
+            m = log.shape[1]
+            rms_tau[cols] = np.sqrt(np.mean(log**2, axis=0))
+            peak_tau[cols] = np.max(np.abs(log), axis=0)
+            flat = log.reshape(rows, m * 6)
+            sat[cols] = saturation_fraction(flat, None if limit is None else np.tile(limit, m)
+                                            ).reshape(m, 6)
+            dt_s = float(time_s[1] - time_s[0]) if rows > 1 else 1.0
+            chatter[cols] = torque_chatter(flat, dt_s).reshape(m, 6)
         return {"rms_error_rad": rms_e, "max_abs_error_rad": max_abs, "iae_rad_s": iae,
                 "steady_state_error_rad": steady, "final_error_rad": final_e,
                 "rms_torque_nm": rms_tau, "peak_torque_nm": peak_tau,
@@ -1107,9 +1325,12 @@ class _Lockstep:
                 if local:
                     s.deactivate(local)
 
-    def _check(self, rows: NDArray, lo: int, hi: int, time_s: NDArray, plant_qacc: list,
-               plant_warn: list, prev_state: NDArray | None, failed: dict[int, str]) -> None:
-        """Mark the runs whose block rows are non-finite or whose plant warned."""
+    def _check(self, rows: NDArray, lo: int, hi: int, ends: NDArray[np.intp],
+               time_s: NDArray, plant_qacc: list, plant_warn: list,
+               prev_state: NDArray | None, failed: dict[int, str]) -> None:
+        """Mark the runs whose block rows are non-finite or whose plant warned (a run that
+        is through is no longer stepped: its rows past its end repeat its last one, and its
+        message is from its own rows)."""
         bad_state = ~np.isfinite(rows).all(axis=(0, 1, 3))
         newly: list[int] = []
         for s, qacc, warn in zip(self.plants, plant_qacc, plant_warn, strict=True):
@@ -1125,27 +1346,31 @@ class _Lockstep:
                 prev = None
                 if prev_state is not None:
                     prev = (prev_state[0, p], prev_state[1, p], float(time_s[lo - 1]))
-                failed[p] = diverged_message(rows[:, 0, p], rows[:, 1, p], time_s[lo:hi],
-                                              qacc[local], warned, prev)
+                r = min(hi, int(ends[p])) - lo
+                failed[p] = diverged_message(rows[:r, 0, p], rows[:r, 1, p],
+                                              time_s[lo:lo + r], qacc[local], warned, prev)
                 newly.append(p)
         if newly:
             self._deactivate(newly)
 
-    def _result(self, run: BatchRun, j: int, k_state: NDArray, k_meas: NDArray | None,
-                k_cmd: NDArray | None, tau: NDArray, time_s: NDArray, q_d: NDArray,
-                qd_d: NDArray, qdd_d: NDArray, signals: SignalLog | None = None) -> SimResult:
-        cfg = self.cfg
-        dist = (np.zeros((len(time_s), 6)) if run.disturbance is None
+    def _result(self, run: BatchRun, cfg: RunConfig, j: int, k_state: NDArray,
+                k_meas: NDArray | None, k_cmd: NDArray | None, tau: NDArray,
+                signals: SignalLog | None = None) -> SimResult:
+        """The full logs of kept run ``j`` (its config ``cfg``), over its own samples."""
+        time_s = cfg.time_s
+        m = len(time_s)
+        q_d, qd_d, qdd_d, _ = reference_of(cfg, time_s)
+        dist = (np.zeros((m, 6)) if run.disturbance is None
                 else np.asarray(run.disturbance, dtype=np.float64))
         extra: dict[str, Any] = {}
         if k_meas is not None:
-            extra = {"tau_cmd": np.ascontiguousarray(k_cmd[:, j]),
-                     "q_meas": np.ascontiguousarray(k_meas[:, 0, j]),
-                     "qd_meas": np.ascontiguousarray(k_meas[:, 1, j])}
+            extra = {"tau_cmd": np.ascontiguousarray(k_cmd[:m, j]),
+                     "q_meas": np.ascontiguousarray(k_meas[:m, 0, j]),
+                     "qd_meas": np.ascontiguousarray(k_meas[:m, 1, j])}
         return SimResult(
-            time_s=time_s, q=np.ascontiguousarray(k_state[:, 0, j]),
-            qd=np.ascontiguousarray(k_state[:, 1, j]), q_d=q_d, qd_d=qd_d, qdd_d=qdd_d,
-            tau=np.ascontiguousarray(tau), disturbance=dist, controller=run.controller,
+            time_s=time_s, q=np.ascontiguousarray(k_state[:m, 0, j]),
+            qd=np.ascontiguousarray(k_state[:m, 1, j]), q_d=q_d, qd_d=qd_d, qdd_d=qdd_d,
+            tau=np.ascontiguousarray(tau[:m]), disturbance=dist, controller=run.controller,
             scenario=run.scenario, params=run.law.params(), duration_s=cfg.duration_s,
             hold_s=cfg.hold_s, dt_s=cfg.dt_s, control_every=cfg.control_every,
             hardware=cfg.hardware.to_dict(),

@@ -1,14 +1,18 @@
 """Sweep specs in, sweep rows out: :func:`run_batch` and the sweep's batch and Ray backends.
 
-Specs that share a timing, a hardware profile and a move share batches of at most
-:data:`DEFAULT_MAX_BATCH` runs; models and laws are built once per distinct payload, mass error
-and controller parameters; rows have the columns and meaning of
-:func:`pumactl.sweep.run_one`'s.
+Specs that share a physics step (and so a control period) and a hardware profile (up to its
+noise seed) share batches of at most :data:`DEFAULT_MAX_BATCH` runs, whatever their moves,
+durations and holds (each run of a lockstep batch follows its own reference for its own
+number of steps: :func:`~pumactl.sim.lockstep.simulate_batch`); models and laws are built once
+per distinct payload, mass error and controller parameters; rows have the columns and meaning
+of :func:`pumactl.sweep.run_one`'s.
 
 :func:`run_batch` is the sweep's entry point: :class:`~pumactl.sweep.RunSpec` in, rows with
 the columns of :func:`pumactl.sweep.run_one` out, in the order given. Specs that cannot share
-a batch (different duration, hold, hardware profile or move) are split into separate batches
-automatically (never mixed); a batch holds at most ``max_batch`` runs. A spec whose nominal
+a batch (a different physics step or hardware profile) are split into separate batches
+automatically (never mixed); a batch holds at most ``max_batch`` runs. So a tuner's
+generation (its trials on every training scenario, each with its own drawn move and
+duration) is one batch, and so is a chunk of a study's test runs. A spec whose nominal
 model has friction runs on the serial loop (``mj_inverse``'s friction loss is a soft
 constraint that ``qfrc_bias`` lacks) and its row's ``message`` says so.
 """
@@ -63,12 +67,16 @@ SERIAL_FRICTION_NOTE = ("serial loop: the nominal model has friction (mj_inverse
                         "loss has no batched form)")
 
 
+_GROUP_FIELDS = ("hardware", "dt_s")
+"""The spec fields that :func:`_group_key` compares (named in :func:`batch_inputs`' error)."""
+
+
 def _group_key(spec: Any) -> tuple:
-    """Specs with equal keys share a batch: timing, the hardware profile up to its noise
-    seed (each run of a batch draws its own sensor noise from its own seed), the physics
-    step and the move (the lockstep loop follows one reference for all its runs)."""
-    return (spec.duration_s, spec.hold_s, _hardware_sans_seed(spec.hardware), spec.dt_s,
-            spec.move)
+    """Specs with equal keys share a batch: the hardware profile up to its noise seed (each
+    run of a batch draws its own sensor noise from its own seed) and the physics step (and
+    with it the control period, :func:`~pumactl.sweep.spec.spec_control_every`). Duration,
+    hold and move are each run's own (the lockstep loop follows a reference per run)."""
+    return (_hardware_sans_seed(spec.hardware), spec.dt_s)
 
 
 def _hardware_sans_seed(hardware: str) -> str:
@@ -106,8 +114,9 @@ def run_batch(specs: Sequence[Any], *, nthread: int | None = None,
               emit: Callable[[dict[str, Any]], None] | None = None) -> list[dict[str, Any]]:
     """Run sweep specs on the lockstep loop; rows as :func:`pumactl.sweep.run_one`'s.
 
-    Specs of equal ``(duration_s, hold_s, hardware, move)`` share batches of at most
-    ``max_batch`` runs; others go to separate batches (never mixed). A row's ``wall_s`` is its
+    Specs of equal ``(hardware, dt_s)`` (the hardware up to its noise seed) share batches of
+    at most ``max_batch`` runs, whatever their moves, durations and holds; others go to
+    separate batches (never mixed). A row's ``wall_s`` is its
     batch's wall time divided by the batch's runs. Its ``message`` is ``""`` for a batched run
     that finished, the divergence for one that did not, and says so when the run took
     another path: :data:`PER_RUN_LAW_NOTE` (a user law without a batched kernel) or
@@ -192,10 +201,10 @@ class _InputCache:
             law = entry.make(**spec_gains(spec))
             if kernel_key(law) is None:  # per-run kernels carry state: never share
                 return BatchRun(plant, nominal, law, setup.disturbance, spec.controller,
-                                scen.describe(), _noise_seed(spec)), scen
+                                scen.describe(), _noise_seed(spec), config=cfg), scen
             self.laws[lkey] = law
         return BatchRun(plant, nominal, law, setup.disturbance, spec.controller,
-                        scen.describe(), _noise_seed(spec)), scen
+                        scen.describe(), _noise_seed(spec), config=cfg), scen
 
 
 def _lean(model: mujoco.MjModel) -> mujoco.MjModel:
@@ -213,21 +222,38 @@ def batch_inputs(specs: Sequence[Any]) -> tuple[RunConfig, list[BatchRun]]:
     """The :class:`~pumactl.config.RunConfig` and :class:`BatchRun` list of sweep specs that
     share one batch (for :func:`simulate_batch`, e.g. with ``keep`` for full logs).
 
+    Each run carries its own config (:attr:`~pumactl.sim.lockstep.BatchRun.config`: its
+    move, duration and hold); the returned config is ``specs[0]``'s.
+
     Raises:
         ValueError: no specs, or specs that cannot share a batch (says which field of which
-            spec differs: ``duration_s``, ``hold_s``, ``hardware``, ``dt_s`` or ``move``).
+            spec differs: ``hardware`` or ``dt_s``).
     """
     specs = _checked(specs)
     for i, s in enumerate(specs):
-        for name, a, b in zip(("duration_s", "hold_s", "hardware", "dt_s", "move"),
-                              _group_key(s),
-                              _group_key(specs[0]), strict=True):
+        for name, a, b in zip(_GROUP_FIELDS, _group_key(s), _group_key(specs[0]),
+                              strict=True):
             if a != b:
                 raise ValueError(f"specs cannot share a batch: specs[{i}] has {name} = {a}, "
                                  f"specs[0] {b} (run_batch splits them into batches)")
-    cfg = _spec_config(specs[0])
     cache = _InputCache()
-    return cfg, [cache.inputs(s, cfg)[0] for s in specs]
+    configs = _Configs()
+    return configs.of(specs[0]), [cache.inputs(s, configs.of(s))[0] for s in specs]
+
+
+class _Configs:
+    """The :class:`~pumactl.config.RunConfig` of each spec, one per distinct timing, move and
+    hardware profile (the same object for equal specs, so their runs share a reference)."""
+
+    def __init__(self) -> None:
+        self._by_key: dict[tuple, RunConfig] = {}
+
+    def of(self, spec: Any) -> RunConfig:
+        key = (spec.duration_s, spec.hold_s, spec.dt_s, spec.hardware, spec.move)
+        cfg = self._by_key.get(key)
+        if cfg is None:
+            cfg = self._by_key[key] = _spec_config(spec)
+        return cfg
 
 
 def _spec_config(spec: Any) -> RunConfig:
@@ -252,10 +278,11 @@ def _row(spec: Any, status: str, message: str, metrics: dict | None,
 def _run_chunk(specs: list[Any], nthread: int | None, cache: _InputCache,
                progress: Callable[[int, int], None]) -> list[dict[str, Any]]:
     t0 = time.perf_counter()
-    cfg = _spec_config(specs[0])
+    configs = _Configs()
+    cfg = configs.of(specs[0])
     runs, batched, serial = [], [], []
     for i, spec in enumerate(specs):
-        run, _ = cache.inputs(spec, cfg)
+        run, _ = cache.inputs(spec, configs.of(spec))
         if has_friction(run.nominal):
             serial.append(i)
         else:
