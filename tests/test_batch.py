@@ -331,13 +331,12 @@ def test_bad_arguments_name_themselves(kwargs, match):
 
 def test_specs_that_cannot_share_a_batch_are_split_by_run_batch_and_refused_below():
     a = RunSpec("pd", duration_s=0.3, hold_s=0.1)
-    b = RunSpec("pd", duration_s=0.4, hold_s=0.1)
+    b = RunSpec("pd", duration_s=0.4, hold_s=0.0)  # another duration and hold: one batch
     c = RunSpec("pd", duration_s=0.3, hold_s=0.1, hardware="puma")
     rows = run_batch([a, b, c])
     assert same_rows(rows, [run_batch([a])[0], run_batch([b])[0], run_batch([c])[0]])
-    with pytest.raises(ValueError, match="cannot share a batch: specs\\[1\\] has "
-                                         "duration_s = 0.4.*specs\\[0\\] 0.3"):
-        batch_inputs([a, b])
+    cfg, runs = batch_inputs([a, b])
+    assert [r.config.n_steps for r in runs] == [400, 400] and runs[1].config.hold_s == 0.0
     with pytest.raises(ValueError, match="cannot share a batch: specs\\[1\\] has hardware"):
         batch_inputs([a, c])
     cfg, runs = batch_inputs([a])

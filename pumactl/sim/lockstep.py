@@ -1,11 +1,24 @@
-"""The lockstep loop: N closed-loop runs of one timing stepped together on ``mujoco.batch``.
+"""The lockstep loop: N closed-loop runs of one physics step stepped together on ``mujoco.batch``.
 
 :func:`simulate_batch` takes :class:`BatchRun` (plant and nominal models, a law, a
-disturbance) and a :class:`~pumactl.config.RunConfig`, and returns a :class:`BatchOutcome`
-per run (status, message, metrics, optionally the full logs).
+disturbance, optionally its own :class:`~pumactl.config.RunConfig`) and the batch's
+:class:`~pumactl.config.RunConfig`, and returns a :class:`BatchOutcome` per run (status,
+message, metrics, optionally the full logs).
 
-:func:`simulate_batch` runs many closed loops of one timing (:class:`~pumactl.config.RunConfig`)
-side by side, one physics step of all of them per Python iteration:
+:func:`simulate_batch` runs many closed loops side by side, one physics step of all of them
+per Python iteration. They share the physics step ``dt_s``, the control period and the
+hardware profile (up to its noise seed: each run draws its own sensor noise); each follows
+its **own move** — its reference ``(q_d, qd_d, qdd_d)`` from its own start, goal, path,
+duration and hold (:attr:`BatchRun.config`) — for its own number of steps. A run that has
+reached its last sample is stepped no more (as a diverged one), and its metrics are over its
+own samples, so a run gives the numbers it gives alone bit for bit, whatever its neighbours'
+moves (tested: :mod:`tests.test_lockstep_mixed`): the outer loop's error ``q_d − q`` and
+``qdd_d`` are gathered per run from the distinct references (elementwise, no shared
+reduction); a joint-space torque law's batched form gets its runs' reference rows (its
+arithmetic on them is elementwise too), a task-space one (``osc``, ``cpd``) or a plugin's one
+call per reference; the block sums of the metrics are taken over each run's own rows. The
+cost: the law of a run that is through is still evaluated (on its last state) until the
+longest run of the batch ends.
 
 * the **plants** are :class:`mujoco.batch.Batch` simulations, each on its own model
   (``set_models``: payload, friction), one batch per model layout (a payload adds a body);
@@ -43,7 +56,8 @@ side by side, one physics step of all of them per Python iteration:
 * the **metrics** stream: error sums, maxima and the trapezoidal IAE are accumulated per
   block of :data:`~pumactl.sim.guards.CHECK_EVERY` steps, so no ``(steps, N, 6)`` state log is
   kept; only the applied torque log is (the torque chatter is a zero-phase filter over the
-  whole signal), ``8·(steps+1)·6`` bytes per run (288 kB for 6 s at 1 kHz). The keys and
+  whole signal), ``8·(steps+1)·6`` bytes per run over the longest run's steps (288 kB for
+  6 s at 1 kHz; :func:`batch_bytes`). The keys and
   definitions are those of :mod:`pumactl.metrics` (agreement ≤ 1e-9 relative, tested).
   Full logs (a :class:`~pumactl.sim.result.SimResult`) only for the runs asked for (``keep``).
 
