@@ -6,6 +6,7 @@ every run, and every metric of its row.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import mujoco
@@ -341,9 +342,13 @@ def test_specs_that_cannot_share_a_batch_are_split_by_run_batch_and_refused_belo
         batch_inputs([a, c])
     cfg, runs = batch_inputs([a])
     other = cfg.replace(dt_s=0.002, duration_s=0.3, hold_s=0.1)
+    with pytest.raises(ValueError, match=r"runs\[0\]\.config has dt_s = 0\.001, the batch's "
+                                         "config 0.002"):
+        simulate_batch(runs, other)
+    bare = [dataclasses.replace(r, config=None) for r in runs]  # the batch's config
     with pytest.raises(ValueError, match="plant timestep 0.001 s differs from the batch's "
                                          "dt_s = 0.002 s"):
-        simulate_batch(runs, other)
+        simulate_batch(bare, other)
 
 
 def test_a_bad_disturbance_shape_is_named():
