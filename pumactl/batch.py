@@ -1,7 +1,8 @@
 """The public API of runs in lockstep: ``from pumactl.batch import simulate_batch, run_batch``.
 
 The code lives in :mod:`pumactl.sim.lockstep` (the lockstep loop, :func:`simulate_batch`:
-N closed loops of one timing stepped together on ``mujoco.batch``) and
+N closed loops of one physics step, each on its own move, stepped together on
+``mujoco.batch``) and
 :mod:`pumactl.sweep.batched` (sweep specs in, rows out: :func:`run_batch`, the sweep's
 ``"batch"`` and Ray backends); this module names what a user calls.
 """

@@ -127,11 +127,13 @@ QUICK: dict[str, Any] = {"trials_base": 4, "trials_per_param": 1, "cap_factor": 
 """Budget of ``--quick``, a smoke run (same code path, far too small a budget to mean
 anything; one tune per law, since repeated tunes triple the tuning: 2 min 39 s quiet on the
 2-core machine, docs/tuning.md).
-Since the moves are drawn (issue 29, item 6) every test and training scenario is a lockstep
-batch of its own (a batch follows one reference over one duration), and a training set holds
-at least four scenarios (every disturbance kind and move family): 6 + 2 trials per search
-parameter, 12 test scenarios and ``random:2`` took twice as long as before, so the budget is
-4 + 1, 6 and ``random:4``."""
+When the moves were first drawn (issue 29, item 6) every test and training scenario was a
+lockstep batch of its own (a batch then followed one reference over one duration), and a
+training set holds at least four scenarios (every disturbance kind and move family): 6 + 2
+trials per search parameter, 12 test scenarios and ``random:2`` took twice as long as before,
+so the budget is 4 + 1, 6 and ``random:4``. A batch now holds runs of different moves and
+durations (:func:`pumactl.sim.lockstep.simulate_batch`): a generation over the training
+scenarios is one batch again, and so is a law's test set."""
 
 GROSS_FAILURE_RAD = math.radians(1.0)
 """A test run whose RMS error exceeds 1° counts as a gross failure."""

@@ -256,6 +256,10 @@ class TorqueLaw(ABC):
         ``torque(t, q, qd, ref, nominal, out)`` (and ``signals(i)`` for a law with signals),
         or ``None`` (default: no batched form, the laws run per run).
 
+        Its runs follow one reference: the lockstep loop calls a plugin's form once per
+        distinct reference of a batch (``ref.q``, ``ref.qd``, ``ref.qdd`` rows (6,)), so
+        runs of different moves get a form each.
+
         Args:
             laws: the runs' laws, one class, equal :meth:`batch_key`; read them, never edit.
             nominal: their :class:`~pumactl.controllers.nominal_batch.NominalBatch`.
