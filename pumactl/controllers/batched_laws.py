@@ -561,21 +561,6 @@ class _PassivityCTC:
         return {"s": self.s[i].copy()}
 
 
-def _row_dot(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
-    """``Σ_c a[n, c]·b[n, c]`` per row (n,), summed in one order whatever ``n``: that of
-    einsum over a column-first ``a`` of two or more rows (what the squares of the
-    fancy-indexed ``Yₐ`` are), a single row padded to two. A contiguous single row would take
-    einsum's other (blocked) sum, whose round-off differs, so a run's numbers would depend on
-    whether its batch holds other runs of its law (and the adaptation amplifies 1e-14 to
-    1e-6 over a run); as it is, a run gives the numbers of a batch of several, alone too."""
-    a = np.asfortranarray(a)
-    if len(a) == 1:
-        pad = np.empty((2, a.shape[1]), order="F")
-        pad[:] = a[0]
-        return np.einsum("nc,nc->n", pad, np.vstack([b, b]))[:1]
-    return np.einsum("nc,nc->n", a, b)
-
-
 class _AdaptiveCTC(_PassivityCTC):
     """``adaptive_ctc``: ``pbc_ctc`` plus ``Y·(â − θ₀)``, ``â`` by the normalised gradient
     ``âₐ += T·Γ·Yₐᵀ·s / m²`` (``m² = 1 + T·Σ_c γ_c·‖Yₐ[:, c]‖²``) and the projection of each
@@ -612,7 +597,7 @@ class _AdaptiveCTC(_PassivityCTC):
         corr = np.einsum("nij,nj->ni", y, self.theta_hat - self.theta0)
         ya = y[:, :, self.idx]
         out += np.where(self.adapts[:, None], corr, 0.0)
-        m2 = 1.0 + dt * _row_dot(np.einsum("nic,nic->nc", ya, ya), self.gamma)
+        m2 = 1.0 + dt * np.einsum("nc,nc->n", np.einsum("nic,nic->nc", ya, ya), self.gamma)
         step = np.einsum("nij,ni->nj", ya, s)
         step *= self.gamma
         step *= (dt / m2)[:, None]
