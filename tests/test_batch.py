@@ -6,6 +6,7 @@ every run, and every metric of its row.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import mujoco
@@ -331,20 +332,23 @@ def test_bad_arguments_name_themselves(kwargs, match):
 
 def test_specs_that_cannot_share_a_batch_are_split_by_run_batch_and_refused_below():
     a = RunSpec("pd", duration_s=0.3, hold_s=0.1)
-    b = RunSpec("pd", duration_s=0.4, hold_s=0.1)
+    b = RunSpec("pd", duration_s=0.4, hold_s=0.0)  # another duration and hold: one batch
     c = RunSpec("pd", duration_s=0.3, hold_s=0.1, hardware="puma")
     rows = run_batch([a, b, c])
     assert same_rows(rows, [run_batch([a])[0], run_batch([b])[0], run_batch([c])[0]])
-    with pytest.raises(ValueError, match="cannot share a batch: specs\\[1\\] has "
-                                         "duration_s = 0.4.*specs\\[0\\] 0.3"):
-        batch_inputs([a, b])
+    cfg, runs = batch_inputs([a, b])
+    assert [r.config.n_steps for r in runs] == [400, 400] and runs[1].config.hold_s == 0.0
     with pytest.raises(ValueError, match="cannot share a batch: specs\\[1\\] has hardware"):
         batch_inputs([a, c])
     cfg, runs = batch_inputs([a])
     other = cfg.replace(dt_s=0.002, duration_s=0.3, hold_s=0.1)
+    with pytest.raises(ValueError, match=r"runs\[0\]\.config has dt_s = 0\.001, the batch's "
+                                         "config 0.002"):
+        simulate_batch(runs, other)
+    bare = [dataclasses.replace(r, config=None) for r in runs]  # the batch's config
     with pytest.raises(ValueError, match="plant timestep 0.001 s differs from the batch's "
                                          "dt_s = 0.002 s"):
-        simulate_batch(runs, other)
+        simulate_batch(bare, other)
 
 
 def test_a_bad_disturbance_shape_is_named():
