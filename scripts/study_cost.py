@@ -50,9 +50,9 @@ def measure(law: str, n_test: int = 64) -> dict:
     marks: list[tuple[int, float, float]] = []
     real = pumactl.ipop.IpopSearch.advance
 
-    def advance(self, values):  # before each generation: after trial 0, after generation 1
-        marks.append((len(values), time.process_time(), time.perf_counter()))
-        return real(self, values)
+    def advance(self, values, check=None):  # before each generation: after trial 0, after
+        marks.append((len(values), time.process_time(), time.perf_counter()))  # generation 1
+        return real(self, values, check)
 
     pumactl.ipop.IpopSearch.advance = advance
     try:
