@@ -125,7 +125,7 @@ seeds ``seed``, ``seed + 1``, …, each with its own training draw)."""
 QUICK: dict[str, Any] = {"trials_base": 4, "trials_per_param": 1, "cap_factor": 1,
                          "test_size": 6, "train": "random:4", "tune_seeds": 1}
 """Budget of ``--quick``, a smoke run (same code path, far too small a budget to mean
-anything; one tune per law, since repeated tunes triple the tuning: 2 min 39 s quiet on the
+anything; one tune per law, since repeated tunes triple the tuning: 93 s quiet on the
 2-core machine, docs/tuning.md).
 When the moves were first drawn (issue 29, item 6) every test and training scenario was a
 lockstep batch of its own (a batch then followed one reference over one duration), and a
