@@ -60,13 +60,12 @@ __all__ = ["BATCH_FIELDS", "TASK_KERNEL", "NominalBatch", "SerialChain", "batcha
 _STAGE_VEL = int(mujoco.mjtStage.mjSTAGE_VEL)
 
 
-BATCH_FIELDS = ("xaxis", "xanchor", "xmat", "xipos", "ximat", "subtree_com", "site_xpos",
-                "site_xmat", "cinert", "cvel", "cdof_dot")
+BATCH_FIELDS = ("xaxis", "xanchor", "xmat", "subtree_com", "site_xpos", "site_xmat", "cinert",
+                "cvel", "cdof_dot")
 """The fields of MuJoCo data a :class:`NominalBatch` reads, all of the position and velocity
-stages (joint axes and anchors, body frames, body centres of mass and inertia frames,
-subtree centres of mass, the flange site; com-based body inertias and velocities and the
-joints' ``cdof_dot``): the lockstep loop binds them on the batches that hold its runs'
-nominal state."""
+stages (joint axes and anchors, body rotation matrices, subtree centres of mass, the flange
+site; com-based body inertias and velocities and the joints' ``cdof_dot``): the lockstep
+loop binds them on the batches that hold its runs' nominal state."""
 
 
 def batchable_nominal(model: mujoco.MjModel) -> bool:
@@ -377,9 +376,6 @@ class NominalBatch:
             hit = self._cache["site_pos"] = np.ascontiguousarray(
                 self._field("site_xpos")[:, self._site()].T)
         return hit
-
-    def _com(self) -> NDArray[np.float64]:
-        return self._first("xipos", self.chain.bodies)
 
     def gravity(self) -> NDArray[np.float64]:
         """``g(q)`` [N·m] (n, 6): the torque that holds each arm at rest at ``q``."""

@@ -1243,8 +1243,7 @@ class _Lockstep:
         m = sl.stop - sl.start
         nominal = self.runs[sl.start].nominal
         count = {"xaxis": nominal.njnt, "xanchor": nominal.njnt, "xmat": nominal.nbody,
-                 "xipos": nominal.nbody,
-                 "ximat": nominal.nbody, "subtree_com": nominal.nbody, "cinert": nominal.nbody,
+                 "subtree_com": nominal.nbody, "cinert": nominal.nbody,
                  "cvel": nominal.nbody, "cdof_dot": nominal.nv,
                  "site_xpos": nominal.nsite,
                  "site_xmat": nominal.nsite}
