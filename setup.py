@@ -39,9 +39,12 @@ setup(
     package_data={"pumactl.assets": ["*.xml"],
                   # the replay page's scripts: vendored three.js, its licence, the viewer
                   "pumactl": ["web/*.js", "web/*.txt"]},
+    # both kernels include pumactl/controllers/_buffer.h (their shared buffer check)
     ext_modules=[Extension("pumactl.controllers.fuzzy._features",
-                           ["pumactl/controllers/fuzzy/_features.c"], optional=True),
+                           ["pumactl/controllers/fuzzy/_features.c"], optional=True,
+                           depends=["pumactl/controllers/_buffer.h"]),
                  Extension("pumactl.controllers._task_kernel",
-                           ["pumactl/controllers/_task_kernel.c"], optional=True)],
+                           ["pumactl/controllers/_task_kernel.c"], optional=True,
+                           depends=["pumactl/controllers/_buffer.h"])],
     cmdclass={"build_ext": BuildExt},
 )

@@ -65,6 +65,8 @@
 #include <math.h>
 #include <string.h>
 
+#include "_buffer.h"
+
 #define GIL_FREE_RUNS 8
 #define MAX_SWEEPS 60
 
@@ -408,23 +410,6 @@ static void slotine_li_one(const double *ax, const double *an, const double *o,
                          + sa[0] * f[3][c] + sa[1] * f[4][c] + sa[2] * f[5][c];
         }
     }
-}
-
-static int get_buffer(PyObject *obj, Py_buffer *view, int writable, Py_ssize_t items,
-                      const char *name) {
-    int flags = PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0);
-    if (PyObject_GetBuffer(obj, view, flags) < 0) {
-        PyErr_Format(PyExc_ValueError, "%s must be a %sC-contiguous float64 array", name,
-                     writable ? "writable " : "");
-        return -1;
-    }
-    if (view->itemsize != 8 || view->format == NULL || strcmp(view->format, "d") != 0
-        || (items >= 0 && view->len != items * 8)) {
-        PyErr_Format(PyExc_ValueError, "%s must be float64 with %zd elements", name, items);
-        PyBuffer_Release(view);
-        return -1;
-    }
-    return 0;
 }
 
 static PyObject *damped_solve(PyObject *self, PyObject *args) {

@@ -30,6 +30,8 @@
 #include <Python.h>
 #include <math.h>
 
+#include "../_buffer.h"
+
 #define NF 51
 
 typedef struct {
@@ -126,23 +128,6 @@ static void compute(const Features *o) {
                 for (Py_ssize_t t = 0; t < cnt; ++t) f[r * n + j0 + t] = tile[r * TILE + t];
         }
     }
-}
-
-static int get_buffer(PyObject *obj, Py_buffer *view, int writable, Py_ssize_t items,
-                      const char *name) {
-    int flags = PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0);
-    if (PyObject_GetBuffer(obj, view, flags) < 0) {
-        PyErr_Format(PyExc_ValueError, "%s must be a %sC-contiguous float64 array", name,
-                     writable ? "writable " : "");
-        return -1;
-    }
-    if (view->itemsize != 8 || view->format == NULL || strcmp(view->format, "d") != 0
-        || view->len != items * 8) {
-        PyErr_Format(PyExc_ValueError, "%s must be float64 with %zd elements", name, items);
-        PyBuffer_Release(view);
-        return -1;
-    }
-    return 0;
 }
 
 static void Features_dealloc(Features *self) {
