@@ -61,9 +61,15 @@ def deferred(signum: int, frame: Any) -> bool:
     if not _since:
         _since.append(time.monotonic())
     if time.monotonic() - _since[0] < SIGTERM_DEFER_MAX_S and must_wait(frame):
-        retry = threading.Timer(RETRY_S, os.kill, (os.getpid(), signum))
-        retry.daemon = True
-        retry.start()
+        send_later(signum)
         return True
     _since.clear()
     return False
+
+
+def send_later(signum: int) -> None:
+    """Send signal ``signum`` to this process in :data:`RETRY_S`, from a daemon thread (sent
+    by the main thread to itself, its handler would run at once, where it was sent)."""
+    retry = threading.Timer(RETRY_S, os.kill, (os.getpid(), signum))
+    retry.daemon = True
+    retry.start()

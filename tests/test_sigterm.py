@@ -175,3 +175,54 @@ def test_sigterm_while_the_pool_starts_a_worker_leaves_no_traceback(tmp_path, en
     assert code == EXIT_TERMINATED
     assert err == ("pumactl sweep: terminated\n" if entry == "cli" else "")
     assert left == []
+
+
+# --------------------------------------------------------------------------------------------
+# 3. inside a callback Python cannot raise from (a __del__ or a weakref's)
+
+
+UNRAISABLE_DRIVER = """
+    import os
+    import signal
+    import sys
+    import time
+
+    from pumactl import cli
+    from pumactl.cli import parser
+
+    real = parser.build_parser
+
+
+    class Collected:
+        def __del__(self):
+            # the signal arrives while a finaliser runs: its handler's exception cannot be
+            # raised here, so it reaches sys.unraisablehook, which sends it again
+            os.kill(os.getpid(), getattr(signal, sys.argv[1]))
+            for _ in range(1000):  # Python runs the handler at one of these bytecodes
+                pass
+
+
+    def build_parser():
+        Collected()  # collected at once
+        time.sleep(10)  # the redelivered signal must end the command, here
+        return real()
+
+
+    parser.build_parser = build_parser  # where cli.main looks it up
+    sys.exit(cli.main(["sweep", "--controllers", "pd", "--payload-kg", "0",
+                       "--disturbance-scale", "0", "--duration", "0.05", "--hold", "0",
+                       "--backend", "serial", "--out", "out"]))
+"""
+
+
+@pytest.mark.parametrize("sig, code, line", [("SIGTERM", EXIT_TERMINATED, "terminated"),
+                                             ("SIGINT", 130, "interrupted")])
+def test_a_signal_inside_a_finaliser_ends_the_command_without_a_traceback(
+        tmp_path, sig, code, line):
+    # the hook that sends it again must not itself run the handler: an exception raised in
+    # sys.unraisablehook is printed as "Exception ignored in ..." with a traceback
+    got, out, err, left = run_driver(tmp_path, {"unraisable.py": UNRAISABLE_DRIVER},
+                                     "unraisable", sig)
+    assert "Traceback" not in err, err
+    assert (got, err) == (code, f"pumactl sweep: {line}\n")
+    assert left == []

@@ -130,16 +130,17 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     def unraisable(info: Any) -> None:
         # SIGTERM or Ctrl-C landed inside a callback Python cannot raise from (a weakref or
-        # __del__): re-arm and deliver it again, so it is raised where it can be.
-        import os
-
+        # __del__): re-arm and deliver it again, so it is raised where it can be. Sent from
+        # a timer thread, not here: a signal a thread sends itself is handled at its next
+        # bytecode, still inside this hook, where the handler's exception would be printed
+        # as "Exception ignored in sys.unraisablehook" with a traceback.
         if isinstance(info.exc_value, Terminated) and restore_sigterm is not None:
             signal.signal(signal.SIGTERM, _on_sigterm)
-            os.kill(os.getpid(), signal.SIGTERM)
+            sigterm.send_later(signal.SIGTERM)
             return
         if isinstance(info.exc_value, KeyboardInterrupt) and restore_sigint is not None:
             interrupt.redeliver = True
-            os.kill(os.getpid(), signal.SIGINT)
+            sigterm.send_later(signal.SIGINT)
             return
         hook(info)
 
