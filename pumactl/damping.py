@@ -15,12 +15,14 @@ the closed loop is linearised as a black box:
   momentum) are constants; buffers the step overwrites before it reads them are not states;
   a state that nothing else reads (an observer's integral at gain 0) is dropped; attributes
   a law names in its class attribute ``held_states`` (the adaptive law's estimate
-  ``theta_hat``) are held at their values, as the issue's rule asks;
+  ``theta_hat``) are held at their values, as the issue's rule asks (put back after every
+  evaluation of the loop);
 * **the points**: the law is run along the exact reference from its reset (so its states are
   what the nominal loop gives them) to :data:`POINTS` (fractions of the move: its start, a
   quarter and the middle), and at each point the continuous right-hand side
   ``ẋ = q̇, q̈ = M⁻¹(τ − n)``, ``σ̇ = (σ_{k+1} − σ_k)/T`` is differentiated by central
-  differences (the reference frozen at that sample);
+  differences (the reference frozen at that sample), less the columns of the law's
+  constants, which no part of the rule reads (see :func:`_jacobian`);
 * **the period**: a law's discrete step depends on its control period ``T`` (PID updates its
   integral before it uses it: ``Kp + Ki·T`` in place of ``Kp``). The Jacobian is taken at
   ``T`` and ``T/2`` (the latter at the states the ``T`` loop reached) and extrapolated to
@@ -74,6 +76,14 @@ def _laws(law: Any) -> Iterator[Any]:
     inner = getattr(law, "law", None)
     if isinstance(inner, OuterLoopLaw):
         yield inner
+
+
+def _held(law: Any) -> list[tuple[Any, str]]:
+    """``(owner, attribute)`` of the float ndarrays the law (and its outer-loop law) names in
+    ``held_states``."""
+    return [(obj, name) for obj in _laws(law)
+            for name in (getattr(type(obj), "held_states", ()) or ())
+            if isinstance(getattr(obj, name, None), np.ndarray)]
 
 
 def _candidates(law: Any) -> list[tuple[Any, str]]:
@@ -133,37 +143,79 @@ class _Loop:
 
     def map(self, t: float, x: NDArray, sigma: NDArray, ref: Any
             ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """``(ẋ, σ')`` from ``(x, σ)``; the law's states are restored afterwards."""
+        """``(ẋ, σ')`` from ``(x, σ)``; the law's states, and those it holds, are restored
+        afterwards (a held estimate the step moves would otherwise drift from one
+        evaluation of a Jacobian to the next, and the Jacobian depend on their order)."""
         saved = self.sigma()
+        held = [(o, n, np.array(getattr(o, n), copy=True)) for o, n in _held(self.law)]
         self.set_sigma(sigma)
         q, qd = x[:6], x[6:]
         tau = self.step(t, q, qd, ref)
         new = self.sigma()
         self.set_sigma(saved)
+        for o, n, value in held:
+            setattr(o, n, value)
         qdd = np.linalg.solve(self.plant.M(q), tau - self.plant.bias(q, qd))
         return np.concatenate([qd, qdd]), new
 
 
 def _jacobian(loop: _Loop, t: float, x: NDArray, ref: Any) -> NDArray[np.float64]:
     """``∂(ẋ, σ')/∂(x, σ)`` by central differences: the (12 + m, 12 + m) matrix whose
-    state rows are ``σ'`` (not yet a rate)."""
+    state rows are ``σ'`` (not yet a rate).
+
+    A law's constants (gains, a lookup table's entries: candidates the step leaves exactly
+    as they were, :func:`_constants`) get the identity row, and their columns are not
+    computed (zero): :func:`_kept_states` drops a state whose row is the identity, and
+    reads a column only of a state it keeps. Should a changing state's row be the identity
+    on the computed columns, the constants' columns are computed too, as that state may be
+    driven by a constant alone."""
     sigma = loop.sigma()
     z = np.concatenate([x, sigma])
     n = z.size
     steps = np.concatenate([np.full(12, _H_X),
                             _H_SIGMA * np.maximum(np.abs(sigma), 1.0)])
+    constant = np.concatenate([np.zeros(12, dtype=bool),
+                               _constants(loop, t, z, steps, ref)])
     jac = np.zeros((n, n))
-    for i in range(n):
+
+    def column(i: int) -> None:
         zp, zm = z.copy(), z.copy()
         zp[i] += steps[i]
         zm[i] -= steps[i]
         fp = np.concatenate(loop.map(t, zp[:12], zp[12:], ref))
         fm = np.concatenate(loop.map(t, zm[:12], zm[12:], ref))
         jac[:, i] = (fp - fm) / (2.0 * steps[i])
+
+    for i in np.flatnonzero(~constant):
+        column(int(i))
+    changing = np.flatnonzero(~constant[12:]) + 12
+    eye = np.eye(n)
+    if any(np.max(np.abs(jac[i] - eye[i])) <= _IDENTITY_TOL for i in changing):
+        for i in np.flatnonzero(constant):
+            column(int(i))
+    jac[constant] = eye[constant]
     return jac
 
 
-def _kept_states(jac: NDArray[np.float64], tol: float = 1e-7) -> list[int]:
+def _constants(loop: _Loop, t: float, z: NDArray[np.float64], steps: NDArray[np.float64],
+               ref: Any) -> NDArray[np.bool_]:
+    """Which law states one step leaves exactly as they were, at two points about ``z``
+    (every coordinate moved by its step, the signs drawn once, then all flipped: a state
+    with a kink at ``z``, an integral of ``max(0, e)`` at ``e = 0``, moves at one of them)."""
+    sign = np.where(np.random.default_rng(0).random(z.size) < 0.5, -1.0, 1.0)
+    same = np.ones(z.size - 12, dtype=bool)
+    for d in (sign, -sign):
+        zd = z + d * steps
+        _, new = loop.map(t, zd[:12], zd[12:], ref)
+        same &= new == zd[12:]
+    return same
+
+
+_IDENTITY_TOL = 1e-7
+"""A law state's ``σ'`` row within this of the identity: the step does not change it."""
+
+
+def _kept_states(jac: NDArray[np.float64], tol: float = _IDENTITY_TOL) -> list[int]:
     """The law states that are states of the loop: changed by the step (``σ'`` not ``σ``
     alone) and read by the plant or by another kept state, pruned to a fixed point."""
     m = jac.shape[0] - 12

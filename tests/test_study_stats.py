@@ -79,6 +79,75 @@ def test_the_adaptive_laws_estimate_is_held(name):
     assert not any(s.startswith("theta_hat") for s in d["law_states"])
 
 
+@pytest.mark.parametrize("name", ["adaptive", "adaptive_ctc"])
+def test_one_evaluation_of_the_loop_leaves_the_held_estimate_where_it_was(name):
+    # held means held for every evaluation of the Jacobian: the estimate a step moves is
+    # put back, so the columns do not depend on the order they are computed in
+    from pumactl import damping as dm
+    from pumactl.params import Q_GOAL_RAD, Q_ZERO_RAD
+    from pumactl.trajectory import jtraj
+
+    loop = dm._Loop(name, {}, 0.001, dm.load_model(scene=False, visual=False))
+    qr, qdr, qddr = jtraj(Q_ZERO_RAD, Q_GOAL_RAD, np.linspace(0.0, 5.0, 5001))
+    ref = (qr[300], qdr[300], qddr[300])
+    loop.step(0.0, qr[0], qdr[0], ref)
+    loop.freeze()
+    before = [np.array(getattr(o, n)) for o, n in dm._held(loop.law)]
+    assert before and before[0].size == 60
+    x = np.concatenate([qr[300] + 1e-3, qdr[300] - 2e-3])  # off the path: the estimate moves
+    loop.map(0.3, x, loop.sigma(), ref)
+    after = [np.array(getattr(o, n)) for o, n in dm._held(loop.law)]
+    assert all(np.array_equal(a, b) for a, b in zip(before, after, strict=True))
+    law_step = dm._Loop(name, {}, 0.001, dm.load_model(scene=False, visual=False))
+    law_step.step(0.0, qr[0], qdr[0], ref)
+    law_step.step(0.3, x[:6], x[6:], ref)  # a real step does move it
+    assert not np.array_equal(getattr(law_step.law, dm._held(law_step.law)[0][1]), before[0])
+
+
+@pytest.mark.parametrize("name, params", [("dob", {"kp": 900.0, "kv": 9.0, "k_o": 50.0}),
+                                          ("pid", {"kp": 400.0, "kv": 30.0, "ki": 900.0}),
+                                          ("adaptive_ctc", {"kp": 900.0, "kv": 20.0})])
+def test_the_jacobian_without_the_constants_columns_is_the_full_ones_where_read(name, params):
+    # the law's constants (gains, a table) are not differentiated: what the rule reads of
+    # the Jacobian — the kept states and their rows and columns — is the full one's bit for
+    # bit, and the constants' rows are the identity
+    from pumactl import damping as dm
+    from pumactl.params import Q_GOAL_RAD, Q_ZERO_RAD
+    from pumactl.trajectory import jtraj
+
+    loop = dm._Loop(name, params, 0.001, dm.load_model(scene=False, visual=False))
+    qr, qdr, qddr = jtraj(Q_ZERO_RAD, Q_GOAL_RAD, np.linspace(0.0, 5.0, 5001))
+    for k in range(1001):
+        loop.step(k * 0.001, qr[k], qdr[k], (qr[k], qdr[k], qddr[k]))
+        if not loop.slots:
+            loop.freeze()
+    x, ref = np.concatenate([qr[1000], qdr[1000]]), (qr[1000], qdr[1000], qddr[1000])
+    pruned = dm._jacobian(loop, 1.0, x, ref)
+    z = np.concatenate([x, loop.sigma()])
+    steps = np.concatenate([np.full(12, dm._H_X),
+                            dm._H_SIGMA * np.maximum(np.abs(loop.sigma()), 1.0)])
+    full = np.zeros_like(pruned)
+    for i in range(z.size):
+        zp, zm = z.copy(), z.copy()
+        zp[i] += steps[i]
+        zm[i] -= steps[i]
+        fp = np.concatenate(loop.map(1.0, zp[:12], zp[12:], ref))
+        fm = np.concatenate(loop.map(1.0, zm[:12], zm[12:], ref))
+        full[:, i] = (fp - fm) / (2.0 * steps[i])
+    keep = dm._kept_states(full)
+    assert dm._kept_states(pruned) == keep
+    if name != "adaptive_ctc":
+        assert keep  # the observer's integral, the PID's integrator
+    idx = list(range(12)) + [12 + i for i in keep]
+    assert np.array_equal(pruned[np.ix_(idx, idx)], full[np.ix_(idx, idx)])
+    constant = [12 + i for i in np.flatnonzero(dm._constants(loop, 1.0, z, steps, ref))]
+    assert len(constant) >= 12  # at least the gains
+    assert not set(constant) & {12 + i for i in keep}
+    for i in constant:
+        assert np.array_equal(pruned[i], np.eye(z.size)[i])
+        assert np.allclose(full[i], np.eye(z.size)[i], atol=1e-7)
+
+
 def test_damping_points_are_checked():
     with pytest.raises(ValueError, match="points"):
         closed_loop_damping("pd", {}, points=(0.0, 1.5))
