@@ -60,7 +60,6 @@ from typing import Any
 import mujoco
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.spatial.transform import Rotation
 
 from pumactl import params
 from pumactl._validate import finite_float, short_repr, vector
@@ -161,6 +160,7 @@ def pose_from_xyz_rpy(xyz_m: ArrayLike, *angles: Any, rpy_rad: ArrayLike | None 
         TypeError: angles passed by position, or both ``rpy_rad`` and ``rpy_deg``.
         ValueError: not 3 finite numbers (naming the argument).
     """
+    from scipy.spatial.transform import Rotation  # a slow import: here, not at the top
     if angles:
         raise TypeError("pose_from_xyz_rpy: pass the roll, pitch, yaw by name with their "
                         "unit, rpy_rad=(r, p, y) [rad] or rpy_deg=(r, p, y) [deg], not by "
@@ -182,6 +182,7 @@ def pose_from_xyz_rpy(xyz_m: ArrayLike, *angles: Any, rpy_rad: ArrayLike | None 
 def xyz_rpy(pose: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Position [m] and roll, pitch, yaw [rad] of a pose (inverse of
     :func:`pose_from_xyz_rpy`; pitch in [−π/2, π/2])."""
+    from scipy.spatial.transform import Rotation  # a slow import: here, not at the top
     t = np.asarray(pose, dtype=np.float64)
     with warnings.catch_warnings():  # gimbal lock: scipy warns and sets roll = 0
         warnings.simplefilter("ignore", UserWarning)
@@ -218,6 +219,7 @@ def pose_error(target: ArrayLike, pose: ArrayLike
                ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """The error of ``pose`` against ``target``, both (…, 4, 4): position ``p_d − p`` [m]
     and orientation as the rotation vector of ``R_d·Rᵀ`` [rad] (base frame), each (…, 3)."""
+    from scipy.spatial.transform import Rotation  # a slow import: here, not at the top
     td = np.asarray(target, dtype=np.float64)
     ta = np.asarray(pose, dtype=np.float64)
     dp = td[..., :3, 3] - ta[..., :3, 3]

@@ -51,7 +51,6 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.spatial.transform import Rotation, Slerp
 
 from pumactl import kinematics as kin
 from pumactl import params
@@ -186,6 +185,7 @@ def _line_joints(q0: NDArray[np.float64], p0: NDArray[np.float64], p1: NDArray[n
     path every 1 ms (closed-form IK, vectorised; continuous from ``q0``) and its peak-speed
     ratio by finite differences, or ``None`` if IK fails on it. The kept line is checked
     again, exactly, as a :class:`~pumactl.references.CartesianPolyline` (Jacobian rates)."""
+    from scipy.spatial.transform import Rotation, Slerp  # a slow import: here, not at the top
     t = np.linspace(0.0, t_s, max(2, int(math.ceil(t_s / refs.CHECK_DT_S)) + 1))
     s = np.clip(t / t_s, 0.0, 1.0)
     s = s * s * s * (10.0 + s * (-15.0 + 6.0 * s))
@@ -205,6 +205,7 @@ def _line_joints(q0: NDArray[np.float64], p0: NDArray[np.float64], p1: NDArray[n
 
 def _partway(p0: NDArray[np.float64], p1: NDArray[np.float64], c: float) -> NDArray[np.float64]:
     """The pose the fraction ``c`` of the way along the line (and slerp) from ``p0`` to ``p1``."""
+    from scipy.spatial.transform import Rotation, Slerp  # a slow import: here, not at the top
     out = np.eye(4)
     out[:3, 3] = p0[:3, 3] + c * (p1[:3, 3] - p0[:3, 3])
     slerp = Slerp([0.0, 1.0], Rotation.from_matrix(np.stack([p0[:3, :3], p1[:3, :3]])))

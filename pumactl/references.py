@@ -41,7 +41,6 @@ from typing import Any, ClassVar
 import mujoco
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.spatial.transform import Rotation
 
 from pumactl import kinematics as kin
 from pumactl import params
@@ -500,6 +499,7 @@ def _pose(name: str, value: ArrayLike) -> NDArray[np.float64]:
 def _slerp_terms(r0: NDArray[np.float64], r1: NDArray[np.float64]) -> NDArray[np.float64]:
     """The rotation vector ``ω`` of ``R1·R0ᵀ`` (base frame): ``R(s) = exp(s·ω)·R0`` is the
     slerp from ``R0`` to ``R1``."""
+    from scipy.spatial.transform import Rotation  # a slow import: here, not at the top
     return Rotation.from_matrix(r1 @ r0.T).as_rotvec()
 
 
@@ -557,6 +557,7 @@ class CartesianPolyline(CartesianReference):
         return self.grasp
 
     def task(self, time_s: ArrayLike) -> tuple[NDArray, NDArray, NDArray]:
+        from scipy.spatial.transform import Rotation  # a slow import: here, not at the top
         t = _times(time_s)
         arr, starts, omegas = self._arr
         k = np.clip(np.searchsorted(starts, t, side="right") - 1, 0, len(arr) - 2)

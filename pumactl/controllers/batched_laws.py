@@ -48,7 +48,6 @@ from typing import Any
 import mujoco
 import numpy as np
 from numpy.typing import NDArray
-from scipy.spatial.transform import Rotation
 
 from pumactl.controllers.adaptive import PassivityBasedLaw, SlotineLiLaw
 from pumactl.controllers.dob import DisturbanceObserverLaw
@@ -212,6 +211,7 @@ def rotation_vectors(r: NDArray[np.float64]) -> NDArray[np.float64]:
     r₂₃, r₁₃ − r₃₁, r₂₁ − r₁₂)`` with ``θ = atan2(sin θ, cos θ)``, for angles under 90°
     (a tracking error); SciPy's for the others (where that form loses accuracy). In the
     compiled kernel where it is built (the same expressions per run, one call)."""
+    from scipy.spatial.transform import Rotation  # a slow import: here, not at the top
     if _kernel is not None:
         out = np.empty((len(r), 3))
         wide_f = np.empty(len(r))

@@ -46,7 +46,6 @@ import mujoco
 import numpy as np
 from mujoco import batch as mjbatch
 from numpy.typing import NDArray
-from scipy.spatial.transform import Rotation
 
 from pumactl.controllers.torque import FLANGE_SITE, NominalModel
 
@@ -435,6 +434,7 @@ class NominalBatch:
         pose ``p_d`` (3,) or (n, 3), ``R_d`` (3, 3) or (n, 3, 3) and twist ``ẋ_d`` (6,) or
         (n, 6). The expressions of ``batched_laws.rotation_vectors`` and
         :meth:`SerialChain.jacobian` per run; an angle past 90° by SciPy, as there."""
+        from scipy.spatial.transform import Rotation  # a slow import: here, not at the top
         s = self._site()
         pos = self._field("site_xpos").take(s, axis=1)
         mat = self._field("site_xmat").take(s, axis=1)

@@ -30,7 +30,6 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.spatial.transform import Rotation
 
 from pumactl._validate import vector
 from pumactl.controllers.linear import DEFAULT_KP, DEFAULT_KV
@@ -53,6 +52,7 @@ def pose_and_twist_errors(q: NDArray[np.float64], qd: NDArray[np.float64], ref: 
                           ) -> tuple[NDArray[np.float64], NDArray[np.float64],
                                      NDArray[np.float64], NDArray[np.float64]]:
     """``(e, ė, J(q), J(q_d))``: the flange's pose and twist errors (module docstring)."""
+    from scipy.spatial.transform import Rotation  # a slow import: here, not at the top
     p, r = model.flange_pose(q)
     p_d, r_d = model.flange_pose(ref.q)
     j = model.jacobian(q)
