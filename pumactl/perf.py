@@ -97,7 +97,11 @@ DT_S = DEFAULT_DT_S
 ENGINE_CALLS = 2000
 """``FuzzyEngine.evaluate`` calls per round (500 with ``quick=True``)."""
 SKFUZZY_CALLS = 20
-"""Timed ``SkfuzzyEngine.evaluate`` calls in all (5 with ``quick=True``), spread over rounds."""
+"""Timed ``SkfuzzyEngine.evaluate`` calls in all (:data:`QUICK_SKFUZZY_CALLS` with
+``quick=True``), spread over rounds."""
+QUICK_SKFUZZY_CALLS = 3
+"""Timed ``SkfuzzyEngine.evaluate`` calls with ``quick=True`` (each ~0.8 s: the reference
+engine is kept only to show what the vectorised one saves)."""
 RENDER_LOG_S = 0.5
 """Length of the rendered log [s] per round (0.2 s with ``quick=True``); 30 frames/s."""
 RENDER_WIDTH, RENDER_HEIGHT = 640, 480
@@ -434,8 +438,8 @@ def run_perf(*, quick: bool = False, repeats: int | None = None, steps: int | No
     """Measure the loop, the engines and rendering side by side (see the module docstring).
 
     Args:
-        quick: fewer rounds (:data:`QUICK_REPEATS`), 500 engine calls per round, 5
-            scikit-fuzzy calls, a 0.2 s render log: a smoke run of a few seconds.
+        quick: fewer rounds (:data:`QUICK_REPEATS`), 500 engine calls per round, 3
+            scikit-fuzzy calls, a 0.2 s render log: a smoke run (about 20 s).
         repeats: round-robin rounds, ≥ 1 (default :data:`DEFAULT_REPEATS`, or
             :data:`QUICK_REPEATS` when quick). Each figure is the median over the rounds.
         steps: physics steps per timed run (floors and controllers), ≥ :data:`MIN_STEPS`
@@ -471,7 +475,7 @@ def run_perf(*, quick: bool = False, repeats: int | None = None, steps: int | No
     t_start = time.perf_counter()
     machine = machine_info()
     engine_calls = 500 if quick else ENGINE_CALLS
-    skfuzzy_calls = 5 if quick else SKFUZZY_CALLS
+    skfuzzy_calls = QUICK_SKFUZZY_CALLS if quick else SKFUZZY_CALLS
     batch_n = QUICK_BATCH_N if quick else BATCH_N
     batch_rounds = 1 if quick else min(BATCH_REPEATS, n_rounds)
     bench = _Bench(n_steps, engine_calls, 0.2 if quick else RENDER_LOG_S, batch_n=batch_n)
@@ -529,17 +533,25 @@ def _run_rounds(bench: _Bench, quick: bool, n_rounds: int, n_steps: int, batch_r
             run(0)
         tick()
     samples: dict[str, list[Any]] = {name: [] for name, _ in variants}
-    for r in range(n_rounds):
-        this_round = [v for v in variants if r < batch_rounds or v[0] not in batch_keys]
-        order = this_round[r % len(this_round):] + this_round[:r % len(this_round)]
-        for name, run in order:
-            gc.collect()
-            result = run(r)
-            if name == "flc_skfuzzy":
-                samples[name].extend(result)
-            elif result is not None:
-                samples[name].append(result)
-            tick()
+    # what the warm-up left alive (models, scikit-fuzzy's graphs) moved out of the collector's
+    # reach: the collection before each figure then sweeps only the garbage since, in ms
+    # instead of ~75 ms each
+    gc.collect()
+    gc.freeze()
+    try:
+        for r in range(n_rounds):
+            this_round = [v for v in variants if r < batch_rounds or v[0] not in batch_keys]
+            order = this_round[r % len(this_round):] + this_round[:r % len(this_round)]
+            for name, run in order:
+                gc.collect()
+                result = run(r)
+                if name == "flc_skfuzzy":
+                    samples[name].extend(result)
+                elif result is not None:
+                    samples[name].append(result)
+                tick()
+    finally:
+        gc.unfreeze()
 
     us: dict[str, float] = {
         "floor_step": _median(samples["floor_step"]),

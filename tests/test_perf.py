@@ -48,8 +48,8 @@ def test_quick_run_reports_every_documented_number(quick_run):
     for section in ("steady_us_per_step", "realtime_factor"):
         assert set(report[section]) == {"pd_ctc", "pid_ctc", "flc"}
         assert all(_positive_finite(v) for v in report[section].values()), section
-    assert report["flc_skfuzzy_calls"] == 5
-    assert len(report["samples"]["flc_skfuzzy"]) == 5
+    assert report["flc_skfuzzy_calls"] == perf.QUICK_SKFUZZY_CALLS
+    assert len(report["samples"]["flc_skfuzzy"]) == perf.QUICK_SKFUZZY_CALLS
     assert all(_positive_finite(v) for v in report["ratios"].values())
     assert set(report["ratios_per_round"]) <= set(report["ratios"])
     assert all(_positive_finite(v) for v in report["ratios_per_round"].values())

@@ -158,7 +158,9 @@ def test_test_set_seeds_are_disjoint_from_training_and_from_each_other():
     assert {s["kind"] for s in a} == {"constant", "step", "sine", "noise"}
     assert all(0 <= s["payload_kg"] <= 10 and max(map(abs, s["link_mass_errors"])) <= 0.2
                for s in a)
-    assert held_out_set(50, seed=0) == a and held_out_set(50, seed=1) != a
+    # the same seed the same draws (scenario i from its own SeedSequence, so also the first
+    # few of a longer set), another seed others
+    assert held_out_set(8, seed=0) == a[:8] and held_out_set(8, seed=1) != a[:8]
 
 
 def test_a_small_study_writes_its_files_with_disjoint_seeds(tmp_path):
