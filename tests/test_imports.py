@@ -6,6 +6,7 @@ the old circles hid."""
 from __future__ import annotations
 
 import ast
+import functools
 from pathlib import Path
 
 import pytest
@@ -106,7 +107,13 @@ def where(mods: dict[str, Path], mod: str, line: int) -> str:
 
 
 MODS = modules()
-GRAPH = imports(MODS)
+
+
+@functools.cache
+def graph() -> dict[str, dict[str, int]]:
+    """The import graph, parsed once by the worker that runs these tests (not by every
+    worker at collection: ~3 s)."""
+    return imports(MODS)
 
 
 def test_every_module_has_a_layer():
@@ -122,7 +129,7 @@ def test_every_module_has_a_layer():
 
 def test_no_import_goes_from_a_lower_layer_to_a_higher_one():
     bad = []
-    for mod, edges in GRAPH.items():
+    for mod, edges in graph().items():
         for target, line in edges.items():
             if layer_of(target) > layer_of(mod):
                 bad.append(f"{where(MODS, mod, line)}: {mod} (layer "
@@ -187,11 +194,11 @@ def cycles(graph: dict[str, dict[str, int]]) -> list[list[str]]:
 
 
 def test_no_import_cycle():
-    found = cycles(GRAPH)
+    found = cycles(graph())
     lines = []
     for cyc in found:
         lines.append(" -> ".join(cyc) + "\n    " + "\n    ".join(
-            f"{where(MODS, a, GRAPH[a][b])}: {a} imports {b}"
+            f"{where(MODS, a, graph()[a][b])}: {a} imports {b}"
             for a, b in zip(cyc, cyc[1:], strict=False)))
     assert not found, "import cycles:\n" + "\n".join(lines)
 
