@@ -42,7 +42,7 @@ import numpy as np
 
 __all__ = ["CHATTER_SHARE", "DAMPING_MIN", "SATURATION_BOUND", "SPEED_BOUND", "Constraints",
            "check_runs",
-           "linearised_gains", "loop_damping", "run_chatter_shares"]
+           "joint_chatter_shares", "linearised_gains", "loop_damping", "run_chatter_shares"]
 
 CHATTER_SHARE: float = 0.01
 """Default bound on each joint's torque chatter as a fraction of its torque limit."""
@@ -110,6 +110,15 @@ def run_chatter_shares(rows: Sequence[Mapping[str, Any]], torque_limit_nm: Any) 
     ``chatter_share`` bound checks), for the runs that finished; diverged runs are left out."""
     lim = np.asarray(torque_limit_nm, dtype=np.float64)
     return [float(np.max(_joint_chatter(r) / lim)) for r in rows
+            if r.get("status") == "ok" and math.isfinite(float(r["rms_error_rad"]))]
+
+
+def joint_chatter_shares(rows: Sequence[Mapping[str, Any]], torque_limit_nm: Any
+                         ) -> list[list[float]]:
+    """Each finished run's torque chatter per joint as a share of that joint's torque limit
+    (the ``chatter_share`` bound checks their maximum); diverged runs are left out."""
+    lim = np.asarray(torque_limit_nm, dtype=np.float64)
+    return [[float(v) for v in _joint_chatter(r) / lim] for r in rows
             if r.get("status") == "ok" and math.isfinite(float(r["rms_error_rad"]))]
 
 

@@ -20,6 +20,19 @@ An earlier rule ended a restart when its best so far had improved < 0.1 % over ~
 per parameter ("stall"): one lucky early sample then ended a restart whose distribution was
 still wide (pd ``groups``, seed 0: restart 0 after 19 generations).
 
+When a restart's distribution has concentrated, a **polish** follows from the restart's best
+point (:class:`_Polish`): SciPy's COBYQA (Ragonneau & Zhang, a derivative-free trust-region
+method with quadratic models, bounds kept exactly and nonlinear constraints as functions), in
+the same unit box, on the objective relative to the restart's best and the constraints'
+margins of the same trials (``measures`` of :meth:`IpopSearch.advance`), for at most
+:data:`POLISH_TRIALS_PER_PARAM` trials per search parameter, its first step
+:data:`POLISH_RADIUS0` and its last :data:`POLISH_RADIUS_END`. CMA-ES ranks an infeasible
+trial below every feasible one (a death penalty), so where the optimum is a corner of box
+bounds and a constraint (pd ``groups``: both ζ on their lower edge and the chatter bound),
+its samples creep along the corner and TolHistFun ends the restart while it creeps; the
+polish models the constraint itself and walks along it. The restart's best is its best
+after the polish; the polish's trials belong to the restart.
+
 The search **converges** when a restart after the first ends having found the best of all
 trials before it again (its own best within :data:`RESTART_GAIN`, relative, of that best)
 and improved it by less than :data:`RESTART_GAIN`; a restart that ends far above the best
@@ -38,14 +51,16 @@ exactly the trials an uninterrupted one does.
 
 from __future__ import annotations
 
+import contextlib
 import math
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
-__all__ = ["RESTART_GAIN", "SIGMA0", "TOL_HIST_FUN", "TOL_X", "IpopSearch", "history_length"]
+__all__ = ["POLISH_RADIUS0", "POLISH_RADIUS_END", "POLISH_TRIALS_PER_PARAM", "RESTART_GAIN",
+           "SIGMA0", "TOL_HIST_FUN", "TOL_X", "IpopSearch", "history_length"]
 
 RESTART_GAIN: float = 0.005
 """Converged when the last restart came within this (0.5 %) of the best before it and
@@ -59,6 +74,21 @@ TOL_X: float = 1e-4
 ``σ·max √diag C`` is below this."""
 SIGMA0: float = 1.0 / 6.0
 """Initial step in the unit box (Optuna's CMA-ES default: a sixth of the range)."""
+POLISH_TRIALS_PER_PARAM: int = 25
+"""A restart's polish: at most this many trials per search parameter (pd ``groups``: 100)."""
+POLISH_RADIUS0: float = 0.01
+"""The polish's first trust-region radius in the unit box (COBYQA's ``initial_tr_radius``): a
+hundredth of each range, ~50 × the spread σ·max √C_ii of a restart TolHistFun ends."""
+POLISH_RADIUS_END: float = 1e-6
+"""The polish's last trust-region radius (COBYQA's ``final_tr_radius``), in the unit box: with
+:data:`TOL_X` (1e-4) restart 0 of the pd ``groups`` tune (seed 0) stopped at ζ_wrist 0.327,
+0.4 % above where restart 1's polish went (docs/tuning.md)."""
+UNKNOWN_MARGIN: float = -1.0
+"""The polish's margin for a constraint a trial could not measure (not simulated, diverged):
+as far on the wrong side as a bound at twice its value."""
+UNKNOWN_OBJECTIVE: float = 2.0
+"""The polish's relative objective of a trial without one (not simulated, diverged): twice the
+polish's start."""
 
 
 @dataclass
@@ -71,15 +101,152 @@ class _Restart:
     generation_bests: list[float] = field(default_factory=list)  # each generation's own best
     best: float = math.inf
     best_trial: int = -1
+    best_x: np.ndarray | None = None
     last_trial: int = -1
-    end: str = ""
+    end: str = ""  # how its CMA-ES phase ended
+    polish: _Polish | None = None
 
     def summary(self) -> dict[str, Any]:
         return {"restart": self.number, "popsize": self.popsize,
                 "first_trial": self.first_trial, "last_trial": self.last_trial,
                 "generations": len(self.generation_bests), "best": self.best,
                 "best_trial": self.best_trial, "best_before": self.best_before,
-                "end": self.end}
+                "end": self.end, **({"polish": self.polish.summary()} if self.polish else {})}
+
+
+class _Budget(Exception):
+    """Raised inside the polish's objective when its trial budget is spent."""
+
+
+class _Stopped(Exception):
+    """Raised inside the polish's objective when the search no longer needs it."""
+
+
+@dataclass
+class _Polish:
+    """A restart's polish: COBYQA from ``x0`` (the restart's best, measured ``f0``, margins
+    ``g0``), its trials ``first_trial, first_trial + 1, ...`` in the order COBYQA first asks
+    for their points. COBYQA runs in a thread of its own that waits, inside its objective,
+    for each new point's measures (:meth:`step` hands them over), so it is run once, not
+    again for every trial; it is deterministic (the same values, the same points), so a
+    polish replayed from the record of a killed tune proposes what an uninterrupted one
+    does. Only the record is stored."""
+
+    first_trial: int
+    budget: int
+    start_trial: int  # the restart's best trial, the polish's start
+    x0: np.ndarray
+    start_best: float  # the restart's best before the polish (its CMA-ES phase's)
+    f0: float = math.nan  # set when the polish first steps (from the caller's measures)
+    g0: tuple[float, ...] = ()
+    points: list[np.ndarray] = field(default_factory=list)
+    best: float = math.inf
+    best_trial: int = -1
+    end: str = ""  # "converged" (COBYQA's last radius), "budget", "cap", or COBYQA's message
+    _asks: Any = None  # queue: ("x", point) | ("done", result) | ("budget", None) | error
+    _answers: Any = None  # queue: (f, g) for the point asked, or None to stop the thread
+    _asked: tuple[str, Any] | None = None
+
+    @property
+    def last_trial(self) -> int:
+        return self.first_trial + len(self.points) - 1
+
+    def _start(self, room: int) -> None:
+        import queue
+        import threading
+
+        self._asks, self._answers = queue.Queue(maxsize=1), queue.Queue(maxsize=1)
+        limit = min(self.budget, room)
+        threading.Thread(target=self._run, args=(limit,), daemon=True,
+                         name=f"pumactl-polish-{self.first_trial}").start()
+
+    def _run(self, limit: int) -> None:
+        """COBYQA, in the polish's thread: asks for each new point, waits for its answer."""
+        from scipy.optimize import minimize  # COBYQA: scipy >= 1.14; only for tune
+
+        cache: dict[bytes, tuple[float, tuple[float, ...]]] = {self.x0.tobytes():
+                                                                 (self.f0, self.g0)}
+        count = [0]
+
+        def measure(x: np.ndarray) -> tuple[float, tuple[float, ...]]:
+            x = np.clip(np.asarray(x, dtype=np.float64), 0.0, 1.0)
+            key = x.tobytes()
+            if key not in cache:
+                if count[0] >= limit:
+                    raise _Budget
+                self._asks.put(("x", x.copy()))
+                answer = self._answers.get()
+                if answer is None:
+                    raise _Stopped
+                count[0] += 1
+                cache[key] = answer
+            return cache[key]
+
+        try:
+            res = minimize(lambda x: measure(x)[0], self.x0.copy(), method="COBYQA",
+                           bounds=[(0.0, 1.0)] * self.x0.size,
+                           constraints=[{"type": "ineq",
+                                         "fun": lambda x: np.asarray(measure(x)[1])}]
+                           if self.g0 else (),
+                           options={"initial_tr_radius": POLISH_RADIUS0,
+                                    "final_tr_radius": POLISH_RADIUS_END,
+                                    "maxfev": 100 * (self.budget + 1), "disp": False})
+        except _Stopped:
+            return
+        except _Budget:
+            self._asks.put(("budget", None))
+            return
+        except BaseException as exc:  # handed to the caller's thread, raised there
+            self._asks.put(("error", exc))
+            return
+        self._asks.put(("done", res))
+
+    def step(self, measured: Callable[[int, np.ndarray], tuple[float, tuple[float, ...]]],
+             known: Callable[[int], bool], room: int) -> np.ndarray | None:
+        """The next point without a known trial, or ``None`` when the polish has ended
+        (:attr:`end`). ``measured(index, x)``: a known trial's relative objective and
+        margins (the caller checks its record there); ``room``: trials the cap leaves."""
+        if self.end:
+            return None
+        if self._asks is None:
+            self._start(room)
+        try:
+            while True:
+                if self._asked is None:
+                    self._asked = self._asks.get()
+                kind, item = self._asked
+                if kind == "x":
+                    index = self.first_trial + len(self.points)
+                    if not known(index):
+                        return np.asarray(item).copy()
+                    answer = measured(index, item)
+                    self.points.append(np.asarray(item).copy())
+                    self._asked = None
+                    self._answers.put(answer)
+                    continue
+                if kind == "error":
+                    raise item
+                self.end = ("budget" if len(self.points) >= self.budget else "cap") \
+                    if kind == "budget" else ("converged" if item.status == 0 else
+                                             str(item.message))
+                return None
+        except BaseException:
+            self.close()
+            raise
+
+    def close(self) -> None:
+        """Stop the polish's thread if it waits for an answer."""
+        if self._asks is not None and not self.end:
+            self.end = self.end or "stopped"
+            with contextlib.suppress(Exception):
+                self._answers.put_nowait(None)
+
+    def summary(self) -> dict[str, Any]:
+        return {"method": "COBYQA", "first_trial": self.first_trial,
+                "last_trial": self.last_trial, "trials": len(self.points),
+                "budget": self.budget, "start_trial": self.start_trial,
+                "best_before": self.start_best, "best": self.best,
+                "best_trial": self.best_trial, "end": self.end}
 
 
 class IpopSearch:
@@ -90,12 +257,17 @@ class IpopSearch:
         seed: the tune's seed.
         popsize: ``λ_0``, the first restart's population.
         cap: the most trials, trial 0 included.
+        polish_trials: each restart's polish budget; ``None``: :data:`POLISH_TRIALS_PER_PARAM`
+            per search parameter; 0: no polish.
     """
 
-    def __init__(self, x0: np.ndarray, seed: int, popsize: int, cap: int) -> None:
+    def __init__(self, x0: np.ndarray, seed: int, popsize: int, cap: int,
+                 polish_trials: int | None = None) -> None:
         self.x0 = np.clip(np.asarray(x0, dtype=np.float64), 0.0, 1.0)
         self.n = int(self.x0.size)
         self.seed, self.popsize0, self.cap = int(seed), int(popsize), int(cap)
+        self.polish_trials = POLISH_TRIALS_PER_PARAM * self.n if polish_trials is None else \
+            int(polish_trials)
         self.restarts: list[_Restart] = []
         self.next_index = 1
         self.pending: list[tuple[int, np.ndarray]] | None = None
@@ -118,22 +290,35 @@ class IpopSearch:
         return history_length(self.n, popsize)
 
     def advance(self, values: Mapping[int, float],
-                check: Callable[[int, np.ndarray], None] | None = None
+                check: Callable[[int, np.ndarray], None] | None = None,
+                measures: Mapping[int, tuple[float, Sequence[float]]] | None = None
                 ) -> list[tuple[int, np.ndarray]] | None:
         """The next generation with a trial whose value is not in ``values`` (index →
         objective; trial 0's must be there), as ``(index, unit point)`` pairs (its trials
-        already known included: the caller evaluates the missing ones); ``None`` once the
-        search has stopped (:attr:`stopped`). ``check(index, unit point)`` is called for
-        every trial whose value is taken from ``values``, before it is told (the caller
-        raises there if its record holds another point at that index)."""
+        already known included: the caller evaluates the missing ones); in a polish
+        (:attr:`phase`) one trial at a time; ``None`` once the search has stopped
+        (:attr:`stopped`). ``check(index, unit point)`` is called for every trial whose
+        value is taken from ``values``, before it is told (the caller raises there if its
+        record holds another point at that index). ``measures`` (index → (objective without
+        penalty, constraint margins ≥ 0 when met; NaN where unknown), for every index in
+        ``values``) is what the polish models; ``None``: the polish minimises ``values``
+        unconstrained."""
         if 0 not in values:
             raise ValueError("trial 0's objective is needed before the search starts")
         if not self.restarts:
             self.best = float(values[0])
             self._new_restart(self.best)
         while not self.stopped:
+            rs = self.restarts[-1]
+            pol = rs.polish
+            if pol is not None and not pol.end:
+                x = self._polish_step(pol, values, check, measures)
+                self.next_index = pol.first_trial + len(pol.points)
+                if x is not None:
+                    return [(self.next_index, x)]
+                self._polished(rs, values)
+                continue
             if self.pending is None:
-                rs = self.restarts[-1]
                 if self.next_index >= self.cap:  # a cap of 1: trial 0 is all there is
                     rs.end = self.stopped = "cap"
                     break
@@ -149,13 +334,66 @@ class IpopSearch:
             self.pending = None
         return None
 
+    @property
+    def phase(self) -> str:
+        """``"polish"`` while the latest restart polishes, else ``"cma"``."""
+        pol = self.restarts[-1].polish if self.restarts else None
+        return "polish" if pol is not None and not pol.end else "cma"
+
+    def _polish_step(self, pol: _Polish, values: Mapping[int, float],
+                     check: Callable[[int, np.ndarray], None] | None,
+                     measures: Mapping[int, tuple[float, Sequence[float]]] | None
+                     ) -> np.ndarray | None:
+        def raw(i: int) -> tuple[float, tuple[float, ...]]:
+            if measures is None:
+                return float(values[i]), ()
+            f, g = measures[i]
+            return float(f), tuple(float(m) for m in g)
+
+        f_start, g_start = raw(pol.start_trial)
+        scale = abs(f_start) if math.isfinite(f_start) and f_start != 0 else 1.0
+
+        def relative(fg: tuple[float, tuple[float, ...]]) -> tuple[float, tuple[float, ...]]:
+            f, g = fg
+            if len(g) != len(g_start):  # a trial that measured fewer (a diverged run)
+                g = (math.nan,) * len(g_start)
+            return (f / scale if math.isfinite(f) else UNKNOWN_OBJECTIVE,
+                    tuple(m if math.isfinite(m) else UNKNOWN_MARGIN for m in g))
+
+        pol.f0, pol.g0 = relative((f_start, g_start))
+
+        def measured(i: int, x: np.ndarray) -> tuple[float, tuple[float, ...]]:
+            if check is not None:
+                check(i, x)
+            return relative(raw(i))
+
+        return pol.step(measured, lambda i: i in values, self.cap - pol.first_trial)
+
+    def _polished(self, rs: _Restart, values: Mapping[int, float]) -> None:
+        pol = rs.polish
+        assert pol is not None
+        for k in range(len(pol.points)):
+            i = pol.first_trial + k
+            v = float(values[i])
+            if v < pol.best:
+                pol.best, pol.best_trial = v, i
+            if v < rs.best:
+                rs.best, rs.best_trial, rs.best_x = v, i, pol.points[k].copy()
+            if v < self.best:
+                self.best, self.best_trial = v, i
+        rs.last_trial = self.next_index - 1
+        if pol.end == "cap" or self.next_index >= self.cap:
+            self.stopped = "cap"
+            return
+        self._restart_ended(rs)
+
     def _told(self, gen: list[tuple[int, np.ndarray, float]]) -> None:
         rs = self.restarts[-1]
         self.next_index += len(gen)
         rs.last_trial = self.next_index - 1
-        for i, _, v in gen:
+        for i, x, v in gen:
             if v < rs.best:
-                rs.best, rs.best_trial = v, i
+                rs.best, rs.best_trial, rs.best_x = v, i, x.copy()
             if v < self.best:
                 self.best, self.best_trial = v, i
         rs.generation_bests.append(min(v for _, _, v in gen))
@@ -166,20 +404,30 @@ class IpopSearch:
         end = _concentrated(rs, self.window(rs.popsize))
         if end:
             rs.end = end
-            # converged: a restart after the first found the best again (its own best within
-            # RESTART_GAIN of the best before it) without improving it by RESTART_GAIN; a
-            # restart that ended far above the best confirms nothing
-            if rs.number >= 1 and rs.best_before > 0 and \
-                    (rs.best_before - self.best) / rs.best_before < RESTART_GAIN and \
-                    rs.best <= rs.best_before * (1.0 + RESTART_GAIN):
-                self.stopped = "converged"
+            if self.polish_trials > 0 and rs.best_x is not None and self.next_index < self.cap:
+                # the restart's best polished before the restart counts (see _Polish)
+                rs.polish = _Polish(self.next_index, self.polish_trials, rs.best_trial,
+                                    rs.best_x.copy(), rs.best)
                 return
-            if self.next_index < self.cap:
-                self._new_restart(self.best)
-                return
+            self._restart_ended(rs)
+            return
         if self.next_index >= self.cap:
             rs.end = rs.end or "cap"
             self.stopped = "cap"
+
+    def _restart_ended(self, rs: _Restart) -> None:
+        # converged: a restart after the first found the best again (its own best within
+        # RESTART_GAIN of the best before it) without improving it by RESTART_GAIN; a restart
+        # that ended far above the best confirms nothing
+        if rs.number >= 1 and rs.best_before > 0 and \
+                (rs.best_before - self.best) / rs.best_before < RESTART_GAIN and \
+                rs.best <= rs.best_before * (1.0 + RESTART_GAIN):
+            self.stopped = "converged"
+            return
+        if self.next_index < self.cap:
+            self._new_restart(self.best)
+            return
+        self.stopped = "cap"
 
     @property
     def trials(self) -> int:
@@ -193,7 +441,13 @@ class IpopSearch:
                 "restarts": [r.summary() for r in self.restarts],
                 "rule": {"restart_gain": RESTART_GAIN, "tol_hist_fun": TOL_HIST_FUN,
                          "tol_x": TOL_X, "history": "10 + ceil(30 n / popsize) generations",
-                         "sigma0": SIGMA0, "popsize0": self.popsize0, "cap": self.cap}}
+                         "sigma0": SIGMA0, "popsize0": self.popsize0, "cap": self.cap,
+                         "polish": {"method": "COBYQA (scipy.optimize.minimize)",
+                                    "trials": self.polish_trials,
+                                    "initial_tr_radius": POLISH_RADIUS0,
+                                    "final_tr_radius": POLISH_RADIUS_END,
+                                    "objective": "relative to the restart's best",
+                                    "constraints": "margins of the tune's bounds"}}}
 
 
 def history_length(n: int, popsize: int) -> int:

@@ -98,7 +98,7 @@ import numpy as np
 
 from pumactl import draws
 from pumactl.config import DEFAULT_DT_S, DEFAULT_DURATION_S, DEFAULT_HOLD_S
-from pumactl.constraints import Constraints, check_runs, loop_damping
+from pumactl.constraints import Constraints, check_runs, joint_chatter_shares, loop_damping
 from pumactl.controllers import coordinates
 from pumactl.controllers.registry import ControllerEntry, PerJointParamsError, get_controller
 from pumactl.gain_structure import GAIN_STRUCTURES, assemble, expand, flatten
@@ -397,7 +397,10 @@ def evaluate(rows: Sequence[Mapping[str, Any]], constraints: Constraints, torque
            "chatter_share": check["chatter_share"],
            "saturation_fraction": check["saturation_fraction"],
            "speed_limit_fraction": check["speed_limit_fraction"], "damping": damping,
-           "diverged": check["diverged"], "violation": ",".join(check["violations"])}
+           "diverged": check["diverged"], "violation": ",".join(check["violations"]),
+           # per run and joint: what an IPOP polish models (the bound's max has kinks)
+           "chatter_shares": joint_chatter_shares(rows, torque_limit_nm)
+           if torque_limit_nm is not None and rows else None}
     if check["diverged"]:
         out.update(objective=penalty(check["violation"], diverged=True), feasible=False)
         return out
@@ -801,12 +804,15 @@ def _search(entry: ControllerEntry, out: Path, settings: dict[str, Any], trials:
                         f"proposes there (the record was made under another IPOP rule, "
                         f"pumactl.ipop); choose another --out or remove this folder")
 
-            pending = search.advance({i: t.value for i, t in record.items()}, check)
+            pending = search.advance({i: t.value for i, t in record.items()}, check,
+                                     {i: polish_measure(t.user_attrs.get("eval", {}),
+                                                        constraints)
+                                      for i, t in record.items()})
             if pending is None:
                 break
-            r = len(search.restarts) - 1
+            r, phase = len(search.restarts) - 1, search.phase
             todo = [(i, point(x), {}) for i, x in pending if i not in record]
-            record_trials(todo, {i: {"restart": r} for i, _, _ in todo})
+            record_trials(todo, {i: {"restart": r, "phase": phase} for i, _, _ in todo})
             if progress is not None:
                 comp = list(_record(study).values())
                 progress(len(comp), trials, min(t.value for t in comp))
@@ -894,6 +900,41 @@ def _out_of_range(excess: float) -> dict[str, Any]:
             "feasible": False}
 
 
+def polish_measure(ev: Mapping[str, Any], constraints: Constraints
+                   ) -> tuple[float, tuple[float, ...]]:
+    """What an IPOP restart's polish (:mod:`pumactl.ipop`) models of a recorded trial
+    (its ``eval``, :data:`_EVAL_KEYS`): the mean training RMS error [rad] without any
+    penalty, and the margins of the bounds the constraints set, ≥ 0 when met — the chatter
+    share of each run and joint (``chatter_shares``; a record without them: the worst),
+    chatter [N·m], saturation and speed-limit fractions ``1 − value/bound``, damping
+    ``ζ/ζ_min − 1``; NaN where the trial could not measure it (not simulated, diverged)."""
+    nan = math.nan
+    rms = ev.get("per_scenario_rms_error_rad") or []
+    simulated = bool(rms) and not ev.get("diverged") and all(
+        isinstance(v, (int, float)) and math.isfinite(v) for v in rms)
+
+    def rel(key: str, bound: float) -> float:
+        v = ev.get(key)
+        return 1.0 - float(v) / bound if simulated and v is not None else nan
+
+    margins = []
+    shares = ev.get("chatter_shares")
+    if constraints.chatter_share is not None and simulated and shares:
+        # each run's and joint's share, not their maximum (the bound): smooth functions of
+        # the parameters where the maximum has a kink wherever the worst run or joint changes
+        margins += [1.0 - float(v) / constraints.chatter_share for run in shares for v in run]
+    elif constraints.chatter_share is not None:
+        margins.append(rel("chatter_share", constraints.chatter_share))
+    if constraints.chatter_nm is not None:
+        margins.append(rel("torque_chatter_nm", constraints.chatter_nm))
+    margins += [rel("saturation_fraction", constraints.saturation),
+                rel("speed_limit_fraction", constraints.speed)]
+    if constraints.damping_min:
+        d = ev.get("damping")
+        margins.append(nan if d is None else float(d) / constraints.damping_min - 1.0)
+    return (float(np.mean(rms)) if simulated else nan), tuple(margins)
+
+
 def _damping(controller: str, params: Mapping[str, Any]) -> float | None:
     d = loop_damping(controller, params)
     return None if d is None else d["zeta"]
@@ -907,7 +948,7 @@ def _damping_rules_out(damping: float | None, constraints: Constraints) -> bool:
 _EVAL_KEYS: tuple[str, ...] = ("feasible", "torque_chatter_nm", "chatter_share",
                                "saturation_fraction", "speed_limit_fraction", "damping",
                                "violation",
-                               "per_scenario_rms_error_rad", "diverged")
+                               "per_scenario_rms_error_rad", "diverged", "chatter_shares")
 """What a recorded trial keeps of :func:`evaluate` (its ``eval`` user attribute)."""
 
 
@@ -1074,7 +1115,8 @@ def _finish(study: Any, entry: ControllerEntry, out: Path, settings: dict[str, A
                "violation": ev.get("violation") or "",
                "per_scenario_rms_error_rad": ev.get("per_scenario_rms_error_rad"),
                "start_point": bool(t.user_attrs.get("start_point")),
-               "restart": t.user_attrs.get("restart"), "law_params": sspace.law(t.params)}
+               "restart": t.user_attrs.get("restart"), "phase": t.user_attrs.get("phase"),
+               "law_params": sspace.law(t.params)}
         table.append(row)
         if row["feasible"] and (best is None or t.value < best[1].value):
             best = (row, t)
@@ -1144,13 +1186,13 @@ def _finish(study: Any, entry: ControllerEntry, out: Path, settings: dict[str, A
 def _trials_csv(table: list[dict[str, Any]], names: list[str]) -> str:
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
-    # an IPOP search's trials say their restart (trial 0 and start points: empty); other
-    # tunes' tables are as before
+    # an IPOP search's trials say their restart and phase (cma or polish; trial 0 and start
+    # points: empty); other tunes' tables are as before
     restarts = any(r.get("restart") is not None for r in table)
     header = ["trial", *names, "objective_rad", "feasible", "torque_chatter_nm",
               "chatter_share", "saturation_fraction", "speed_limit_fraction", "damping",
               "violation", "per_scenario_rms_error_rad", "start_point",
-              *(["restart"] if restarts else [])]
+              *(["restart", "phase"] if restarts else [])]
     w.writerow(header)
     for r in table:
         w.writerow([r["trial"], *[repr(float(r[n])) for n in names], repr(float(r["objective"])),
@@ -1158,6 +1200,7 @@ def _trials_csv(table: list[dict[str, Any]], names: list[str]) -> str:
                     repr(r["saturation_fraction"]), repr(r["speed_limit_fraction"]),
                     repr(r["damping"]), r["violation"],
                     json.dumps(r["per_scenario_rms_error_rad"]), int(r["start_point"]),
-                    *([("" if r.get("restart") is None else r["restart"])] if restarts
-                      else [])])
+                    *([("" if r.get("restart") is None else r["restart"]),
+                       r.get("phase") or ("" if r.get("restart") is None else "cma")]
+                      if restarts else [])])
     return buf.getvalue()

@@ -281,9 +281,9 @@ def _one_restart(f, n=3, popsize=6, seed=4, cap=20000, first=None):
     s = IpopSearch(x0, seed=seed, popsize=popsize, cap=cap)
     values = {0: f(x0) if first is None else first}
     gens = []
-    while len(s.restarts) <= 1 and not s.stopped:
+    while not s.stopped:
         pending = s.advance(values)
-        if pending is None or len(s.restarts) > 1:
+        if pending is None or s.restarts[0].end:  # its CMA-ES phase ended (a polish follows)
             break
         gens.append([(x.copy(), f(x)) for _, x in pending])
         values.update({i: v for (i, _), (_, v) in zip(pending, gens[-1], strict=True)})
@@ -369,3 +369,134 @@ def test_a_record_made_under_another_ipop_rule_is_refused_not_replayed(tmp_path,
         tune("pd", trials=20, overwrite=True, **kw)
     monkeypatch.undo()  # the rule that made the record resumes it
     assert tune("pd", trials=20, overwrite=True, **kw).summary["trials"] == 20
+
+
+# a corner optimum: f = K − x0 − x1 + x2 + x3 on the unit box inside the narrow ellipse
+# (x0/A)² + (x1/B)² ≤ 1; the minimum lies where the ellipse's normal is (1, 1) with x2 = x3 = 0
+# (both on their box edge): x* = (A², B², 0, 0)/√(A² + B²), f* = K − √(A² + B²) = 0.01
+_A, _B = 0.9, 0.1
+_K = math.hypot(_A, _B) + 0.01
+_X_STAR = np.array([_A * _A, _B * _B, 0.0, 0.0]) / math.hypot(_A, _B)
+
+
+def _corner(x):
+    """(objective, (margin,)): the ellipse's margin ≥ 0 inside."""
+    x = np.asarray(x)
+    return _K - x[0] - x[1] + x[2] + x[3], (1.0 - (x[0] / _A) ** 2 - (x[1] / _B) ** 2,)
+
+
+def _corner_value(x):  # the tune's death penalty: infeasible above every feasible point
+    f, (g,) = _corner(x)
+    return f if g >= 0 else 10.0 - g
+
+
+def _drive_measured(search, values, measures, stop_after=None):
+    proposed = []
+    while True:
+        pending = search.advance(values, measures=measures)
+        if pending is None:
+            return proposed
+        for i, x in pending:
+            if i not in values:
+                proposed.append((i, x.copy(), search.phase))
+                values[i], measures[i] = _corner_value(x), _corner(x)
+        if stop_after is not None and len(values) >= stop_after:
+            return proposed
+
+
+def _corner_search(polish_trials=None, cap=1100, seed=2):
+    x0 = np.array([0.3, 0.05, 0.5, 0.5])
+    return IpopSearch(x0, seed=seed, popsize=8, cap=cap, polish_trials=polish_trials), \
+        {0: _corner_value(x0)}, {0: _corner(x0)}
+
+
+def test_the_polish_reaches_a_constrained_corner_where_cma_es_creeps():
+    from pumactl.ipop import POLISH_TRIALS_PER_PARAM
+
+    # plain CMA-ES (no polish) under the death penalty: restart 0 concentrates (TolX) while
+    # still 0.2 % above f*, creeping along the ellipse
+    plain, v, m = _corner_search(polish_trials=0)
+    _drive_measured(plain, v, m)
+    r0 = plain.summary()["restarts"][0]
+    assert r0["end"] == "tolx" and "polish" not in r0
+    assert r0["best"] / 0.01 - 1 > 2e-3
+    # the same restart polished by COBYQA from its best, on the objective and the margin
+    s, v, m = _corner_search()
+    proposed = _drive_measured(s, v, m)
+    rs = s.summary()["restarts"][0]
+    pol = rs["polish"]
+    # the CMA-ES phase is the plain one, trial for trial; the polish follows it
+    assert {k: rs[k] for k in ("end", "generations", "popsize")} == \
+        {k: r0[k] for k in ("end", "generations", "popsize")}
+    assert pol["best_before"] == r0["best"] and pol["first_trial"] == r0["last_trial"] + 1
+    assert pol["method"] == "COBYQA" and pol["end"] == "converged"
+    assert 0 < pol["trials"] <= POLISH_TRIALS_PER_PARAM * 4
+    assert rs["last_trial"] == pol["last_trial"] and rs["best"] == pol["best"]
+    assert [p for i, _, p in proposed if pol["first_trial"] <= i <= pol["last_trial"]] == \
+        ["polish"] * pol["trials"]
+    # at the corner: f* within 1e-5, relative, every polish trial feasible or not counted
+    assert rs["best"] == pytest.approx(0.01, rel=1e-5) and rs["best"] >= 0.01 - 1e-12
+    best_x = s.restarts[0].best_x
+    np.testing.assert_allclose(best_x, _X_STAR, atol=2e-4)
+    assert _corner(best_x)[1][0] >= 0  # feasible
+    assert s.summary()["rule"]["polish"]["trials"] == POLISH_TRIALS_PER_PARAM * 4
+
+
+def test_a_polish_replayed_from_a_partial_record_proposes_the_same_trials():
+    a, va, ma = _corner_search(cap=1100)
+    pa = _drive_measured(a, va, ma)
+    pol = a.summary()["restarts"][0]["polish"]
+    cut = pol["first_trial"] + pol["trials"] // 2  # "killed" in the middle of the polish
+    b, vb, mb = _corner_search(cap=1100)
+    part = {i: va[i] for i in range(cut)}
+    pb = _drive_measured(b, part, {i: ma[i] for i in range(cut)})
+    assert [i for i, _, _ in pb] == list(range(cut, len(va)))
+    assert all(np.array_equal(x, pa[i - 1][1]) and p == pa[i - 1][2] for i, x, p in pb)
+    assert b.summary() == a.summary()
+    # a record whose polish trial holds another point is refused at that trial
+    c, _, _ = _corner_search(cap=1100)
+    seen = []
+
+    def check(i, x):
+        seen.append(i)
+        if i == cut:
+            raise ValueError("another point")
+
+    with pytest.raises(ValueError, match="another point"):
+        c.advance(va, check, ma)
+    assert seen[-1] == cut
+
+
+def test_an_ipop_tune_records_its_polish_and_resumes_to_the_same_trials(tmp_path,
+                                                                       monkeypatch):
+    import csv
+
+    import pumactl.ipop as ipop_mod
+
+    # restarts end after two generations and polish for at most 12 trials, so that a short
+    # tune holds a whole polish: restart 0 = trials 1–16, its polish 17–, then restart 1
+    monkeypatch.setattr(ipop_mod, "_concentrated",
+                        lambda rs, h: "tolhistfun" if len(rs.generation_bests) >= 2 else "")
+    monkeypatch.setattr(ipop_mod, "POLISH_TRIALS_PER_PARAM", 3)
+    kw = dict(seed=3, gains="groups", **FAST)
+    a = tune("pd", trials=50, out_dir=tmp_path / "a", **kw)
+    rs = a.summary["search"]["restarts"]
+    pol = rs[0]["polish"]
+    assert pol["first_trial"] == 17 and 1 <= pol["trials"] <= 12
+    assert rs[1]["first_trial"] == pol["last_trial"] + 1 and rs[1]["popsize"] == 16
+    assert rs[0]["best"] == min(t["objective"] for t in a.trials
+                                if 1 <= t["trial"] <= pol["last_trial"])
+    assert a.summary["search"]["rule"]["polish"]["method"].startswith("COBYQA")
+    rows = list(csv.DictReader((tmp_path / "a" / "trials.csv").open()))
+    phases = {int(r["trial"]): (r["restart"], r["phase"]) for r in rows}
+    assert phases[0] == ("", "")
+    assert all(phases[i] == ("0", "cma") for i in range(1, 17))
+    assert all(phases[i] == ("0", "polish") for i in range(17, pol["last_trial"] + 1))
+    assert phases[pol["last_trial"] + 1] == ("1", "cma")
+    # killed in the polish (a cap inside it), resumed with the full cap: the same trials
+    kb = dict(kw, out_dir=tmp_path / "b")
+    tune("pd", trials=pol["first_trial"] + 1, **kb)
+    b = tune("pd", trials=50, overwrite=True, **kb)
+    assert (tmp_path / "a" / "trials.csv").read_text() == \
+        (tmp_path / "b" / "trials.csv").read_text()
+    assert b.summary["search"] == a.summary["search"]
