@@ -51,7 +51,6 @@ exactly the trials an uninterrupted one does.
 
 from __future__ import annotations
 
-import contextlib
 import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -60,7 +59,7 @@ from typing import Any
 import numpy as np
 
 __all__ = ["POLISH_RADIUS0", "POLISH_RADIUS_END", "POLISH_TRIALS_PER_PARAM", "RESTART_GAIN",
-           "SIGMA0", "TOL_HIST_FUN", "TOL_X", "IpopSearch", "history_length"]
+           "SIGMA0", "TOL_HIST_FUN", "TOL_X", "IpopSearch", "history_length", "polish"]
 
 RESTART_GAIN: float = 0.005
 """Converged when the last restart came within this (0.5 %) of the best before it and
@@ -114,23 +113,28 @@ class _Restart:
                 "end": self.end, **({"polish": self.polish.summary()} if self.polish else {})}
 
 
+class _Pending(Exception):
+    """Raised inside the polish's objective at a point whose trial is not known yet."""
+
+    def __init__(self, x: np.ndarray) -> None:
+        super().__init__("pending")
+        self.x = x
+
+
 class _Budget(Exception):
     """Raised inside the polish's objective when its trial budget is spent."""
-
-
-class _Stopped(Exception):
-    """Raised inside the polish's objective when the search no longer needs it."""
 
 
 @dataclass
 class _Polish:
     """A restart's polish: COBYQA from ``x0`` (the restart's best, measured ``f0``, margins
     ``g0``), its trials ``first_trial, first_trial + 1, ...`` in the order COBYQA first asks
-    for their points. COBYQA runs in a thread of its own that waits, inside its objective,
-    for each new point's measures (:meth:`step` hands them over), so it is run once, not
-    again for every trial; it is deterministic (the same values, the same points), so a
-    polish replayed from the record of a killed tune proposes what an uninterrupted one
-    does. Only the record is stored."""
+    for their points. Nothing is kept between calls: :meth:`step` runs COBYQA again from
+    ``x0`` with the trials known so far and stops it at the first point without one
+    (COBYQA is deterministic: the same values, the same points), so a resumed polish
+    proposes what an uninterrupted one does. (Kept running in a thread that waits for each
+    trial instead, an abandoned polish holds SciPy's COBYQA lock, ``_cobyqa_py.COBYQA_LOCK``,
+    and every later COBYQA in the process waits for ever.)"""
 
     first_trial: int
     budget: int
@@ -143,43 +147,36 @@ class _Polish:
     best: float = math.inf
     best_trial: int = -1
     end: str = ""  # "converged" (COBYQA's last radius), "budget", "cap", or COBYQA's message
-    _asks: Any = None  # queue: ("x", point) | ("done", result) | ("budget", None) | error
-    _answers: Any = None  # queue: (f, g) for the point asked, or None to stop the thread
-    _asked: tuple[str, Any] | None = None
 
     @property
     def last_trial(self) -> int:
         return self.first_trial + len(self.points) - 1
 
-    def _start(self, room: int) -> None:
-        import queue
-        import threading
-
-        self._asks, self._answers = queue.Queue(maxsize=1), queue.Queue(maxsize=1)
-        limit = min(self.budget, room)
-        threading.Thread(target=self._run, args=(limit,), daemon=True,
-                         name=f"pumactl-polish-{self.first_trial}").start()
-
-    def _run(self, limit: int) -> None:
-        """COBYQA, in the polish's thread: asks for each new point, waits for its answer."""
+    def step(self, measured: Callable[[int, np.ndarray], tuple[float, tuple[float, ...]]],
+             known: Callable[[int], bool], room: int) -> np.ndarray | None:
+        """The next point without a known trial, or ``None`` when the polish has ended
+        (:attr:`end`). ``measured(index, x)``: a known trial's relative objective and
+        margins (the caller checks its record there); ``room``: trials the cap leaves."""
         from scipy.optimize import minimize  # COBYQA: scipy >= 1.14; only for tune
 
+        if self.end:
+            return None
         cache: dict[bytes, tuple[float, tuple[float, ...]]] = {self.x0.tobytes():
                                                                  (self.f0, self.g0)}
-        count = [0]
+        points: list[np.ndarray] = []
+        limit = min(self.budget, room)
 
         def measure(x: np.ndarray) -> tuple[float, tuple[float, ...]]:
             x = np.clip(np.asarray(x, dtype=np.float64), 0.0, 1.0)
             key = x.tobytes()
             if key not in cache:
-                if count[0] >= limit:
+                if len(points) >= limit:
                     raise _Budget
-                self._asks.put(("x", x.copy()))
-                answer = self._answers.get()
-                if answer is None:
-                    raise _Stopped
-                count[0] += 1
-                cache[key] = answer
+                index = self.first_trial + len(points)
+                if not known(index):
+                    raise _Pending(x)
+                cache[key] = measured(index, x)
+                points.append(x.copy())
             return cache[key]
 
         try:
@@ -191,55 +188,16 @@ class _Polish:
                            options={"initial_tr_radius": POLISH_RADIUS0,
                                     "final_tr_radius": POLISH_RADIUS_END,
                                     "maxfev": 100 * (self.budget + 1), "disp": False})
-        except _Stopped:
-            return
+        except _Pending as p:
+            self.points = points
+            return p.x
         except _Budget:
-            self._asks.put(("budget", None))
-            return
-        except BaseException as exc:  # handed to the caller's thread, raised there
-            self._asks.put(("error", exc))
-            return
-        self._asks.put(("done", res))
-
-    def step(self, measured: Callable[[int, np.ndarray], tuple[float, tuple[float, ...]]],
-             known: Callable[[int], bool], room: int) -> np.ndarray | None:
-        """The next point without a known trial, or ``None`` when the polish has ended
-        (:attr:`end`). ``measured(index, x)``: a known trial's relative objective and
-        margins (the caller checks its record there); ``room``: trials the cap leaves."""
-        if self.end:
+            self.points = points
+            self.end = "budget" if len(points) >= self.budget else "cap"
             return None
-        if self._asks is None:
-            self._start(room)
-        try:
-            while True:
-                if self._asked is None:
-                    self._asked = self._asks.get()
-                kind, item = self._asked
-                if kind == "x":
-                    index = self.first_trial + len(self.points)
-                    if not known(index):
-                        return np.asarray(item).copy()
-                    answer = measured(index, item)
-                    self.points.append(np.asarray(item).copy())
-                    self._asked = None
-                    self._answers.put(answer)
-                    continue
-                if kind == "error":
-                    raise item
-                self.end = ("budget" if len(self.points) >= self.budget else "cap") \
-                    if kind == "budget" else ("converged" if item.status == 0 else
-                                             str(item.message))
-                return None
-        except BaseException:
-            self.close()
-            raise
-
-    def close(self) -> None:
-        """Stop the polish's thread if it waits for an answer."""
-        if self._asks is not None and not self.end:
-            self.end = self.end or "stopped"
-            with contextlib.suppress(Exception):
-                self._answers.put_nowait(None)
+        self.points = points
+        self.end = "converged" if res.status == 0 else str(res.message)
+        return None
 
     def summary(self) -> dict[str, Any]:
         return {"method": "COBYQA", "first_trial": self.first_trial,
@@ -350,22 +308,13 @@ class IpopSearch:
             f, g = measures[i]
             return float(f), tuple(float(m) for m in g)
 
-        f_start, g_start = raw(pol.start_trial)
-        scale = abs(f_start) if math.isfinite(f_start) and f_start != 0 else 1.0
-
-        def relative(fg: tuple[float, tuple[float, ...]]) -> tuple[float, tuple[float, ...]]:
-            f, g = fg
-            if len(g) != len(g_start):  # a trial that measured fewer (a diverged run)
-                g = (math.nan,) * len(g_start)
-            return (f / scale if math.isfinite(f) else UNKNOWN_OBJECTIVE,
-                    tuple(m if math.isfinite(m) else UNKNOWN_MARGIN for m in g))
-
-        pol.f0, pol.g0 = relative((f_start, g_start))
+        start = raw(pol.start_trial)
+        pol.f0, pol.g0 = _relative(start, start)
 
         def measured(i: int, x: np.ndarray) -> tuple[float, tuple[float, ...]]:
             if check is not None:
                 check(i, x)
-            return relative(raw(i))
+            return _relative(raw(i), start)
 
         return pol.step(measured, lambda i: i in values, self.cap - pol.first_trial)
 
@@ -448,6 +397,41 @@ class IpopSearch:
                                     "final_tr_radius": POLISH_RADIUS_END,
                                     "objective": "relative to the restart's best",
                                     "constraints": "margins of the tune's bounds"}}}
+
+
+def _relative(fg: tuple[float, tuple[float, ...]], start: tuple[float, tuple[float, ...]]
+              ) -> tuple[float, tuple[float, ...]]:
+    """What the polish sees of a trial's ``(objective, margins)``: the objective relative to
+    its start's (:data:`UNKNOWN_OBJECTIVE` where unknown), the margins as they are
+    (:data:`UNKNOWN_MARGIN` where unknown; all of them where it measured fewer than the
+    start, as a trial with a diverged run does)."""
+    f, g = fg
+    f0, g0 = start
+    scale = abs(f0) if math.isfinite(f0) and f0 != 0 else 1.0
+    if len(g) != len(g0):
+        g = (math.nan,) * len(g0)
+    return (f / scale if math.isfinite(f) else UNKNOWN_OBJECTIVE,
+            tuple(m if math.isfinite(m) else UNKNOWN_MARGIN for m in g))
+
+
+def polish(x0: np.ndarray, start: tuple[float, Sequence[float]],
+           measure: Callable[[np.ndarray], tuple[float, Sequence[float]]],
+           budget: int | None = None) -> tuple[list[np.ndarray], str]:
+    """A restart's polish run on its own (``scripts/polish_check.py``): COBYQA from unit point
+    ``x0``, whose ``(objective, margins)`` are ``start``, calling ``measure(x)`` for each
+    new point; at most ``budget`` points (``None``: :data:`POLISH_TRIALS_PER_PARAM` per
+    coordinate). Returns the points in the order asked and how it ended."""
+    x0 = np.clip(np.asarray(x0, dtype=np.float64), 0.0, 1.0)
+    budget = POLISH_TRIALS_PER_PARAM * x0.size if budget is None else int(budget)
+    first = (float(start[0]), tuple(float(m) for m in start[1]))
+    pol = _Polish(1, budget, 0, x0, first[0])
+    pol.f0, pol.g0 = _relative(first, first)
+    known: dict[int, tuple[float, tuple[float, ...]]] = {}
+    while (x := pol.step(lambda i, _x: known[i], known.__contains__, budget)) is not None:
+        f, g = measure(x)
+        known[pol.first_trial + len(pol.points)] = _relative(
+            (float(f), tuple(float(m) for m in g)), first)
+    return pol.points, pol.end
 
 
 def history_length(n: int, popsize: int) -> int:

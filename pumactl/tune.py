@@ -45,7 +45,10 @@ without natural coordinates always is).
 **Search** (:func:`choose_sampler`): Optuna's multivariate TPE for up to
 :data:`TPE_MAX_PARAMS` search parameters; above, **IPOP-CMA-ES** (:mod:`pumactl.ipop`: the
 ``cmaes`` package's CMA, started at the defaults, restarted with a doubled population when a
-restart's distribution has concentrated (Hansen's TolHistFun and TolX), until a restart after
+restart's distribution has concentrated (Hansen's TolHistFun and TolX) and its best has been
+**polished** (SciPy's COBYQA on the mean RMS error with each run's and joint's chatter share,
+the saturation, speed and damping bounds as constraints: :func:`polish_measure`; its trials
+recorded with ``phase`` ``polish``), until a restart after
 the first finds the best before it again within 0.5 % and improves it by < 0.5 %:
 ``converged``) under a trial cap; ``sampler="cmaes"`` is one Optuna CMA-ES run of a fixed
 budget. **Budget** (:func:`default_budget`): ``trials`` or, by default, 40 + 70 per search
@@ -109,7 +112,8 @@ from pumactl.scenarios import PAPER_SCENARIOS
 __all__ = [
     "COORDS", "DIVERGED", "INFEASIBLE", "RULED_OUT", "TPE_MAX_PARAMS", "TRAINING_SCENARIOS",
     "TRIAL_CAP_FACTOR", "SearchSpace", "Training", "TuneResult", "choose_sampler", "converged",
-    "default_budget", "default_trials", "near_bound", "parse_train", "penalty", "probe_law",
+    "default_budget", "default_trials", "evaluate_points", "from_unit", "near_bound",
+    "parse_train", "penalty", "polish_measure", "probe_law", "to_unit",
     "scenario_spec", "search_space", "training_specs", "tune",
 ]
 
@@ -412,6 +416,43 @@ def evaluate(rows: Sequence[Mapping[str, Any]], constraints: Constraints, torque
     out.update(objective=mean if feasible else penalty(check["violation"]),
                feasible=feasible, mean_rms_error_rad=mean)
     return out
+
+
+def evaluate_points(entry: ControllerEntry, sspace: SearchSpace,
+                    values: Sequence[Mapping[str, float]], *,
+                    train_set: Sequence[Mapping[str, Any]], hardware: str,
+                    constraints: Constraints, torque_limit_nm: Any, table: Any,
+                    duration_s: float, hold_s: float, dt_s: float = DEFAULT_DT_S
+                    ) -> list[dict[str, Any]]:
+    """:func:`evaluate` of each set of search values, as a tune's trials are: the law built
+    as the structure passes it, its declared ranges (natural coordinates map into them or not)
+    and its damping checked first, the training runs (on ``table``, a
+    :class:`~pumactl.sweep.SweepTable`) only of those they leave."""
+    law_params = [sspace.law(v) for v in values]
+    excess = [range_excess(entry, p) for p in law_params]
+    damping = [None if x else _damping(entry.name, p)
+               for p, x in zip(law_params, excess, strict=True)]
+    run_now = [i for i, d in enumerate(damping)
+               if not excess[i] and not _damping_rules_out(d, constraints)]
+    specs = [training_specs(entry.name, law_params[i], train_set, hardware=hardware,
+                            duration_s=duration_s, hold_s=hold_s, dt_s=dt_s) for i in run_now]
+    flat = [sp for group in specs for sp in group]
+    by_key = {r["key"]: r for r in (table.run(flat) if flat else [])}
+    results: list[list[dict[str, Any]]] = [[] for _ in values]
+    for i, group in zip(run_now, specs, strict=True):
+        results[i] = [by_key[sp.key()] for sp in group]
+    return [_out_of_range(x) if x else evaluate(rows, constraints, torque_limit_nm, d)
+            for rows, d, x in zip(results, damping, excess, strict=True)]
+
+
+def to_unit(space: Sequence[Any], values: Mapping[str, float]) -> np.ndarray:
+    """Search values as a point of the unit box (log space for a log-scale tunable)."""
+    return np.array([_unit(float(values[sp.name]), sp.tunable) for sp in space])
+
+
+def from_unit(space: Sequence[Any], x: np.ndarray) -> dict[str, float]:
+    """The search values at unit point ``x`` (the inverse of :func:`to_unit`)."""
+    return {sp.name: _from_unit(float(x[k]), sp.tunable) for k, sp in enumerate(space)}
 
 
 def _distributions(space: Sequence[Any]) -> dict[str, Any]:
@@ -744,30 +785,11 @@ def _search(entry: ControllerEntry, out: Path, settings: dict[str, Any], trials:
     first = first_params(entry, sspace)
     study = _open_study(out, f"tune-{entry.name}")
 
-    def rows_for(param_sets: list[dict[str, Any]]) -> list[list[dict[str, Any]]]:
-        specs = [training_specs(entry.name, p, train_set, hardware=hw, duration_s=duration_s,
-                                hold_s=hold_s, dt_s=settings.get("dt_s", DEFAULT_DT_S))
-                 for p in param_sets]
-        flat = [s for group in specs for s in group]
-        rows = table.run(flat) if flat else []
-        by_key = {r["key"]: r for r in rows}
-        return [[by_key[s.key()] for s in group] for group in specs]
-
     def evaluated(values: list[dict[str, float]]) -> list[dict[str, Any]]:
-        """:func:`evaluate` of each set of search values: the law built as the structure
-        passes it, its declared ranges (natural coordinates map into them or not) and its
-        damping checked first, the training runs only of those they leave."""
-        law_params = [sspace.law(v) for v in values]
-        excess = [range_excess(entry, p) for p in law_params]
-        damping = [None if x else _damping(entry.name, p)
-                   for p, x in zip(law_params, excess, strict=True)]
-        run_now = [i for i, d in enumerate(damping)
-                   if not excess[i] and not _damping_rules_out(d, constraints)]
-        results: list[list[dict[str, Any]]] = [[] for _ in values]
-        for i, rows in zip(run_now, rows_for([law_params[i] for i in run_now]), strict=True):
-            results[i] = rows
-        return [_out_of_range(x) if x else evaluate(rows, constraints, limit, d)
-                for rows, d, x in zip(results, damping, excess, strict=True)]
+        return evaluate_points(entry, sspace, values, train_set=train_set, hardware=hw,
+                               constraints=constraints, torque_limit_nm=limit, table=table,
+                               duration_s=duration_s, hold_s=hold_s,
+                               dt_s=settings.get("dt_s", DEFAULT_DT_S))
 
     import optuna
 
@@ -785,16 +807,14 @@ def _search(entry: ControllerEntry, out: Path, settings: dict[str, Any], trials:
 
     search = None
     if kind == "ipop":
-        search = IpopSearch(np.array([_unit(first[sp.name], sp.tunable) for sp in space]),
-                            seed, popsize, trials)
+        search = IpopSearch(to_unit(space, first), seed, popsize, trials)
         while True:
             record = _record(study)
             if 0 not in record:
                 record_trials([(0, dict(first), {})], {0: {"restart": None}})
                 continue
             def point(x: np.ndarray) -> dict[str, float]:
-                return {sp.name: _from_unit(float(x[k]), sp.tunable)
-                        for k, sp in enumerate(space)}
+                return from_unit(space, x)
 
             def check(i: int, x: np.ndarray, record: dict[int, Any] = record) -> None:
                 # a record made by another search (rule) must not be replayed into this one

@@ -1,12 +1,14 @@
 """Polish recorded trials of an IPOP tune on the tune's own training draw, as the search's
-polish (:class:`pumactl.ipop._Polish`) would: does each reach the same point?
+polish (:func:`pumactl.ipop.polish`) does after a restart: do they reach the same point?
 
-    python scripts/polish_check.py /tmp/conv_pd_0 1253 2945 [--work /tmp/cv2]
+    python scripts/polish_check.py /tmp/conv_pd_0 1253 2945 [--work /tmp/cv2/pc]
 
 For each trial: COBYQA from its point with the tune's settings (training draw, constraints,
-hardware), every trial run on the batch backend with one worker as ``pumactl tune --workers
-1`` does; prints the start, the polished best, its natural coordinates and the chatter share,
-and the relative gap between the polished bests. The runs are cached in ``WORK/runs.csv``.
+hardware, and what the polish models of a trial: :func:`pumactl.tune.polish_measure`), every
+trial run on the batch backend with one worker as ``pumactl tune --workers 1`` does; prints the
+start (recorded and recomputed), the polished best, its search values and chatter share, and
+the relative gap between the polished bests. ``--radius0``, ``--radius-end`` and ``--budget``
+try other settings than :mod:`pumactl.ipop`'s. The runs are cached in ``WORK/runs.csv``.
 """
 
 from __future__ import annotations
@@ -14,37 +16,31 @@ from __future__ import annotations
 import argparse
 import csv
 import json
-import math
 from pathlib import Path
-
-import numpy as np
 
 from pumactl import ipop
 from pumactl.constraints import Constraints
 from pumactl.controllers.registry import get_controller
-from pumactl.ipop import IpopSearch, _Polish
+from pumactl.hardware import get_hardware
 from pumactl.sweep import SweepTable
 from pumactl.tune import (
-    _damping,
-    _damping_rules_out,
-    _from_unit,
-    _out_of_range,
-    _torque_limit,
-    _unit,
-    evaluate,
+    evaluate_points,
+    from_unit,
     parse_train,
     polish_measure,
-    range_excess,
     search_space,
+    to_unit,
     training_set,
-    training_specs,
 )
+
+csv.field_size_limit(10**9)
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("folder", type=Path)
-    ap.add_argument("trials", type=int, nargs="+")
+    ap.add_argument("folder", type=Path, help="an IPOP tune's folder (tune_settings.json, "
+                    "trials.csv)")
+    ap.add_argument("trials", type=int, nargs="+", help="the recorded trials to polish from")
     ap.add_argument("--work", type=Path, default=Path("/tmp/polish_check"))
     ap.add_argument("--radius0", type=float, default=ipop.POLISH_RADIUS0)
     ap.add_argument("--radius-end", type=float, default=ipop.POLISH_RADIUS_END)
@@ -54,66 +50,45 @@ def main() -> None:
     st = json.loads((a.folder / "tune_settings.json").read_text())
     entry = get_controller(st["controller"])
     cons = Constraints(**st["constraints"])
-    sspace = search_space(entry, st["gains"], st["coords"], cons.damping_min)
-    space = sspace.params
+    space = (sspace := search_space(entry, st["gains"], st["coords"], cons.damping_min)).params
     train = training_set(parse_train(st["train"]), st["scenarios"], st["seed"],
                          st["duration_s"])
-    limit = _torque_limit(st["hardware"])
+    hw = st["hardware"]
+    limit = get_hardware(json.loads(hw) if hw.startswith("{") else hw).torque_limit_nm
     rows = {int(r["trial"]): r for r in csv.DictReader((a.folder / "trials.csv").open())}
-    a.work.mkdir(parents=True, exist_ok=True)
-    n = len(space)
-    budget = IpopSearch(np.zeros(n), 0, 1, 1).polish_trials if a.budget is None else a.budget
+    budget = ipop.POLISH_TRIALS_PER_PARAM * len(space) if a.budget is None else a.budget
     print(f"COBYQA: initial_tr_radius {a.radius0:g}, final_tr_radius {a.radius_end:g}, "
           f"budget {budget}")
+    a.work.mkdir(parents=True, exist_ok=True)
     with SweepTable(a.work / "runs.csv", backend="batch", workers=1, progress=False) as table:
 
-        def ev_of(x: np.ndarray) -> dict:
-            values = {sp.name: _from_unit(float(x[k]), sp.tunable) for k, sp in enumerate(space)}
-            p = sspace.law(values)
-            xs = range_excess(entry, p)
-            if xs:
-                return _out_of_range(xs)
-            d = _damping(entry.name, p)
-            if _damping_rules_out(d, cons):
-                return evaluate([], cons, limit, d)
-            specs = training_specs(entry.name, p, train, hardware=st["hardware"],
-                                   duration_s=st["duration_s"], hold_s=st["hold_s"])
-            got = {r["key"]: r for r in table.run(specs)}
-            return evaluate([got[s.key()] for s in specs], cons, limit, d)
+        def ev_of(x):
+            return evaluate_points(entry, sspace, [from_unit(space, x)], train_set=train,
+                                   hardware=hw, constraints=cons, torque_limit_nm=limit,
+                                   table=table, duration_s=st["duration_s"],
+                                   hold_s=st["hold_s"], dt_s=st.get("dt_s", 0.001))[0]
 
         results = []
         for t in a.trials:
             r = rows[t]
-            x0 = np.array([_unit(float(r[sp.name]), sp.tunable) for sp in space])
+            x0 = to_unit(space, {sp.name: float(r[sp.name]) for sp in space})
             ev0 = ev_of(x0)
             print(f"trial {t}: recorded {float(r['objective_rad'])!r}, recomputed "
                   f"{ev0['objective']!r}")
-            f0, g0 = polish_measure(ev0, cons)
-            print(f"  {len(g0)} constraint margins, least {min(g0):.6g}")
-            scale = abs(f0)
-            evs = {}
-            pol = _Polish(1, budget, 0, x0, ev0["objective"])
-            pol.f0, pol.g0 = f0 / scale, tuple(g0)
+            start = polish_measure(ev0, cons)
+            print(f"  {len(start[1])} constraint margins, least {min(start[1]):.6g}")
+            evs = []
 
-            def measured(i: int, x: np.ndarray, evs=evs, scale=scale):
-                f, g = polish_measure(evs[i][1], cons)
-                return (f / scale if math.isfinite(f) else 2.0,
-                        tuple(m if math.isfinite(m) else -1.0 for m in g))
+            def measure(x, evs=evs):
+                evs.append((x.copy(), ev_of(x)))
+                return polish_measure(evs[-1][1], cons)
 
-            while True:
-                x = pol.step(measured, lambda i, evs=evs: i in evs, 10 ** 9)
-                if x is None:
-                    break
-                i = 1 + len(pol.points)
-                evs[i] = (x.copy(), ev_of(x))
-            best_i = min(evs, key=lambda i: evs[i][1]["objective"]) if evs else None
-            bx, bev = (x0, ev0) if best_i is None or \
-                evs[best_i][1]["objective"] >= ev0["objective"] else evs[best_i]
-            nat = {sp.name: _from_unit(float(bx[k]), sp.tunable) for k, sp in enumerate(space)}
-            print(f"  polish: {len(pol.points)} trials, end {pol.end!r}; best "
-                  f"{bev['objective']!r} ({(bev['objective'] / ev0['objective'] - 1) * 100:+.3f} %"
-                  f"), chatter share {bev['chatter_share']!r}")
-            print("  at " + ", ".join(f"{k} {v:.6g}" for k, v in nat.items()))
+            points, end = ipop.polish(x0, start, measure, budget)
+            bx, bev = min([(x0, ev0), *evs], key=lambda e: e[1]["objective"])
+            print(f"  polish: {len(points)} trials, end {end!r}; best {bev['objective']!r} "
+                  f"({(bev['objective'] / ev0['objective'] - 1) * 100:+.3f} %), chatter share "
+                  f"{bev['chatter_share']!r}")
+            print("  at " + ", ".join(f"{k} {v:.6g}" for k, v in from_unit(space, bx).items()))
             results.append(bev["objective"])
         if len(results) > 1:
             lo = min(results)

@@ -192,6 +192,8 @@ def run(args: argparse.Namespace) -> int:
         restarts = "" if search is None else (
             f" ({len(search['restarts'])} restarts, best per restart and how it ended: "
             + ", ".join(f"{math.degrees(r['best']):.4g} deg {r['end'] or 'running'}"
+                        + (f" + polish ({r['polish']['trials']} trials)" if "polish" in r
+                           else "")
                         for r in search["restarts"])
             + "; " + (f"stopped at the cap of {n} trials" if search["stop"] == "cap"
                       else "the last found the best again within 0.5 % and gained < 0.5 %")
