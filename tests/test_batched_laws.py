@@ -295,6 +295,32 @@ def test_the_compiled_damped_solve_equals_the_per_run_damped_inverse() -> None:
 
 
 @needs_kernel
+def test_the_compiled_coriolis_t_qd_equals_the_numpy_chain_form() -> None:
+    """``C(q, q̇)ᵀ·q̇`` in C (the bodies' momenta summed from the last joint back) against
+    :meth:`SerialChain.coriolis_t_qd`'s four einsums, on models of three mass errors (the
+    world and the base, which do not move, in the fields too)."""
+    models = [_nominal(0.0), _nominal(0.2), _nominal(-0.1)] * 3
+    rng = np.random.default_rng(13)
+    n = len(models)
+    q, qd = rng.uniform(-3.0, 3.0, (n, 6)), rng.uniform(-4.0, 4.0, (n, 6))
+    fields = _forwarded(models, q, qd)
+    nb = NominalBatch(models, 0.001, np.zeros((n, 6, 6)), np.zeros((n, 6)), fields,
+                      np.zeros((n, 6)))
+    nb.begin(q, qd)
+    got = nb.coriolis_t_qd()
+    b = nb.chain.bodies
+    assert b.size < models[0].nbody                          # static bodies skipped
+    want = nb.chain.coriolis_t_qd(fields("cinert")[:, b], fields("cvel")[:, b],
+                                  fields("cdof_dot"))
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-13 * np.abs(want).max())
+    assert np.abs(want).max() > 1.0
+    with pytest.raises(ValueError, match="cvel"):
+        nominal_batch.TASK_KERNEL.coriolis_t_qd(fields("cinert"), fields("cvel")[:, :3],
+                                                fields("cdof_dot"), nb.chain.body_link,
+                                                np.empty((n, 6)))
+
+
+@needs_kernel
 def test_the_compiled_task_terms_equal_the_per_run_errors() -> None:
     """``NominalBatch.task_errors`` (C) gives ``pose_and_twist_errors``' ``e``, ``ė`` and
     ``J`` of every run, with the reference one per run or one for all (broadcast), and
@@ -334,11 +360,12 @@ def test_the_compiled_task_terms_equal_the_per_run_errors() -> None:
         np.testing.assert_allclose(de1[i], xd_d[0] - jac1[i] @ qd[i], rtol=0, atol=1e-13)
 
 
-@pytest.mark.parametrize("name", ["osc", "cpd", "adaptive"])
+@pytest.mark.parametrize("name", ["osc", "cpd", "adaptive", "dob"])
 def test_the_numpy_path_without_the_kernel_gives_the_per_run_numbers(name: str,
                                                                      monkeypatch) -> None:
     """Where the compiled kernel is not built (no C compiler at install) the task-space
-    forms run on NumPy and the regressor on Pinocchio: the same numbers, ≤ 1e-10 rad."""
+    forms run on NumPy (``dob``'s ``Cᵀq̇`` too) and the regressor on Pinocchio: the same
+    numbers, ≤ 1e-10 rad."""
     monkeypatch.setattr(nominal_batch, "TASK_KERNEL", None)
     monkeypatch.setattr(batched_laws, "_kernel", None)
     cfg = _cfg("ideal")

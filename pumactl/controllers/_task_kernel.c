@@ -1,8 +1,8 @@
 /*
  * pumactl.controllers._task_kernel: the batched torque laws' per-run work in C
  * (batched_laws.py, nominal_batch.py): osc's damped inverse, osc's and cpd's flange
- * Jacobian, pose and twist errors and J-dot q-dot, and the Slotine-Li regressor of the
- * adaptive laws.
+ * Jacobian, pose and twist errors and J-dot q-dot, dob's C(q, qd)^T qd, and the Slotine-Li
+ * regressor of the adaptive laws.
  *
  * NumPy's batched linear algebra on (n, 6, 6) costs ~4-10 us a matrix (gufunc loops that
  * copy each matrix to Fortran order and query LAPACK workspaces), and the pose error is
@@ -50,6 +50,15 @@
  *   flange, as SerialChain.jacobian_dot_qd: A = sum_k cdof_dot_k qd_k upto_k, r = p_s -
  *   origin, (w, v) = cvel: [A_v + A_w x r + w x (v + w x r); A_w].  site_pos (n, 3), qd
  *   (n, 6), cvel (n, 6) of the flange's body, cdof_dot (n, 6, 6), origin (n, 3).
+ *
+ * coriolis_t_qd(cinert, cvel, cdof_dot, link, out):  C(q, qd)^T qd (n, 6) of a serial
+ *   chain, as SerialChain.coriolis_t_qd: (C^T qd)_i = cdof_dot_i . H_i, H_i = sum of
+ *   I_b v_b over the bodies b with link_b >= i (the spatial momentum distal to joint i;
+ *   I_b v_b as MuJoCo's mju_mulInertVec of the com-based inertia and velocity).
+ *   cinert (n, nb, 10), cvel (n, nb, 6): every body of the model; cdof_dot (n, 6, 6);
+ *   link (nb,): the joint each body moves with, -1 for a body that does not move.
+ *   H_i is summed from the last joint back (H_i = H_{i+1} + the bodies of link i): the
+ *   NumPy form's sum in another order, so the same numbers up to round-off.
  *
  * slotine_li(axis, anchor, origin, rot, qd, qr_d, qr_dd, gravity, out):  the Slotine-Li
  *   regressor Y(q, qd, qr_d, qr_dd) (n, 6, 60) of regressor.py (Pinocchio's parameters,
@@ -589,6 +598,68 @@ static PyObject *jdot_qd(PyObject *self, PyObject *args) {
     Py_RETURN_NONE;
 }
 
+/* ------------------------------------------------------------ C^T qd of a serial chain */
+
+static void coriolis_t_qd_one(const double *ci, const double *cv, const double *cdd,
+                              const double *link, Py_ssize_t nb, double *out) {
+    double h[6][6];            /* h[j]: the momentum of the bodies moving with joint j */
+    memset(h, 0, sizeof(h));
+    for (Py_ssize_t b = 0; b < nb; ++b) {
+        int j = (int)link[b];
+        if (j < 0 || j > 5) continue;
+        const double *i = ci + 10 * b, *v = cv + 6 * b;
+        double *r = h[j];      /* mju_mulInertVec(i, v), term for term */
+        r[0] += i[0] * v[0] + i[3] * v[1] + i[4] * v[2] - i[8] * v[4] + i[7] * v[5];
+        r[1] += i[3] * v[0] + i[1] * v[1] + i[5] * v[2] + i[8] * v[3] - i[6] * v[5];
+        r[2] += i[4] * v[0] + i[5] * v[1] + i[2] * v[2] - i[7] * v[3] + i[6] * v[4];
+        r[3] += i[8] * v[1] - i[7] * v[2] + i[9] * v[3];
+        r[4] += i[6] * v[2] - i[8] * v[0] + i[9] * v[4];
+        r[5] += i[7] * v[0] - i[6] * v[1] + i[9] * v[5];
+    }
+    double acc[6] = {0.0, 0.0, 0.0, 0.0, 0.0, 0.0};
+    for (int j = 5; j >= 0; --j) {
+        double d = 0.0;
+        for (int c = 0; c < 6; ++c) {
+            acc[c] += h[j][c];
+            d += cdd[6 * j + c] * acc[c];
+        }
+        out[j] = d;
+    }
+}
+
+static PyObject *coriolis_t_qd(PyObject *self, PyObject *args) {
+    PyObject *o[5];
+    if (!PyArg_ParseTuple(args, "OOOOO", &o[0], &o[1], &o[2], &o[3], &o[4])) return NULL;
+    Py_buffer lb;
+    if (get_buffer(o[3], &lb, 0, -1, "link") < 0) return NULL;
+    Py_ssize_t nb = lb.len / 8;
+    PyBuffer_Release(&lb);
+    Py_buffer ob;
+    if (get_buffer(o[4], &ob, 1, -1, "out") < 0) return NULL;
+    Py_ssize_t n = ob.len / (6 * 8);
+    PyBuffer_Release(&ob);
+    static const char *names[5] = {"cinert", "cvel", "cdof_dot", "link", "out"};
+    const Py_ssize_t ks[5] = {10 * nb, 6 * nb, 36, nb, 6};
+    Arg a[5];
+    memset(a, 0, sizeof(a));
+    for (int i = 0; i < 5; ++i) {
+        if (get_arg(o[i], &a[i], i == 4, i == 3 ? 1 : n, ks[i], 0, names[i]) < 0) {
+            release_args(a, 5);
+            return NULL;
+        }
+    }
+    const double *ci = (const double *)a[0].view.buf, *cv = (const double *)a[1].view.buf,
+                 *cdd = (const double *)a[2].view.buf, *link = (const double *)a[3].view.buf;
+    double *out = (double *)a[4].view.buf;
+    Py_BEGIN_ALLOW_THREADS
+    for (Py_ssize_t r = 0; r < n; ++r)
+        coriolis_t_qd_one(ci + 10 * nb * r, cv + 6 * nb * r, cdd + 36 * r, link, nb,
+                          out + 6 * r);
+    Py_END_ALLOW_THREADS
+    release_args(a, 5);
+    Py_RETURN_NONE;
+}
+
 static PyObject *slotine_li(PyObject *self, PyObject *args) {
     PyObject *o[9];
     if (!PyArg_ParseTuple(args, "OOOOOOOOO", &o[0], &o[1], &o[2], &o[3], &o[4], &o[5], &o[6],
@@ -637,6 +708,8 @@ static PyMethodDef methods[] = {
      "wide): the flange Jacobian, pose and twist errors per run."},
     {"jdot_qd", jdot_qd, METH_VARARGS,
      "jdot_qd(site_pos, qd, cvel, cdof_dot, origin, upto, out): J-dot qd per run."},
+    {"coriolis_t_qd", coriolis_t_qd, METH_VARARGS,
+     "coriolis_t_qd(cinert, cvel, cdof_dot, link, out): C(q, qd)^T qd per run."},
     {"slotine_li", slotine_li, METH_VARARGS,
      "slotine_li(axis, anchor, origin, rot, qd, qr_d, qr_dd, gravity, out): the Slotine-Li "
      "regressor Y (n, 6, 60) of a serial chain of hinges."},

@@ -25,7 +25,7 @@ leading run axis:
 * where the optional compiled kernel is built (:data:`TASK_KERNEL`, ``_task_kernel.c``):
   the task-space laws' pose and twist errors with ``J`` (:meth:`NominalBatch.task_errors`)
   and the Slotine–Li regressor of every run (:meth:`NominalBatch.slotine_li`), from the
-  same fields, one call each; ``J̇·q̇`` there too;
+  same fields, one call each; ``J̇·q̇`` and ``C(q, q̇)ᵀ·q̇`` there too;
 * :meth:`NominalBatch.view`: run ``i``'s own :class:`~pumactl.controllers.torque.NominalModel`
   (what the per-run law would get), for what has no batched form (e.g. terms of the
   reference, the same for every run of one nominal model).
@@ -147,6 +147,9 @@ class SerialChain:
         """The root of that body's tree: the origin of its com-based quantities is this
         body's ``subtree_com``."""
         moving = np.flatnonzero(link >= 0)
+        self.body_link = link.astype(np.float64)
+        """The joint each body of the model moves with, ``-1`` for one that does not move
+        (float64, for the compiled kernel's ``coriolis_t_qd``)."""
         self.bodies = moving
         """The ids of the bodies that move (with joint ``link[b]``)."""
         self.link = link[moving]
@@ -456,10 +459,19 @@ class NominalBatch:
         """``C(q, q̇)ᵀ·q̇`` [N·m] (n, 6) with the Christoffel ``C`` (``= ∂T/∂q``)."""
         hit = self._cache.get("ctqd")
         if hit is None:
-            b = self.chain.bodies
-            hit = self._cache["ctqd"] = self.chain.coriolis_t_qd(
-                self._field("cinert").take(b, axis=1), self._field("cvel").take(b, axis=1),
-                self._field("cdof_dot"))
+            if TASK_KERNEL is None:
+                b = self.chain.bodies
+                hit = self.chain.coriolis_t_qd(
+                    self._field("cinert").take(b, axis=1),
+                    self._field("cvel").take(b, axis=1), self._field("cdof_dot"))
+            else:  # the same sums per run in one compiled call (~3 µs for 32 runs
+                # against ~65 for the four einsums on (n, nb, 6, 6) arrays)
+                hit = np.empty((self.n, 6))
+                c = np.ascontiguousarray
+                TASK_KERNEL.coriolis_t_qd(c(self._field("cinert")), c(self._field("cvel")),
+                                          c(self._field("cdof_dot")), self.chain.body_link,
+                                          hit)
+            self._cache["ctqd"] = hit
         return hit
 
     def slotine_li(self, qr_d: NDArray[np.float64], qr_dd: NDArray[np.float64],
