@@ -12,11 +12,13 @@ import os
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 import mujoco
 import numpy as np
 import pytest
 from mujoco import batch as mjbatch
+from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
 from pumactl.batch import BatchRun, simulate_batch
@@ -318,6 +320,57 @@ def test_the_compiled_coriolis_t_qd_equals_the_numpy_chain_form() -> None:
         nominal_batch.TASK_KERNEL.coriolis_t_qd(fields("cinert"), fields("cvel")[:, :3],
                                                 fields("cdof_dot"), nb.chain.body_link,
                                                 np.empty((n, 6)))
+
+
+@needs_kernel
+@pytest.mark.parametrize("far", [False, True])
+def test_the_compiled_osc_step_equals_its_numpy_form(far: bool, monkeypatch) -> None:
+    """``osc``'s step in one compiled call (``NominalBatch.operational_space_torque``)
+    against its NumPy form (the kernel off), on three nominal models (the reference's terms
+    per model), near the wrist singularity (``q₅ ≈ 0``: damped rows) and away from it; with
+    ``far`` some runs' orientation errors are past 90°, which the compiled call leaves to
+    the other path."""
+    models = [_nominal(0.0), _nominal(0.2), _nominal(-0.1)] * 4
+    rng = np.random.default_rng(17)
+    n = len(models)
+    q_d = rng.uniform(-2.0, 2.0, 6)
+    q_d[4] = 0.01
+    q = q_d + rng.normal(scale=0.05, size=(n, 6))
+    q[::2, 4] = rng.uniform(-0.02, 0.02, n // 2)             # near the wrist singularity
+    if far:
+        q[::3, 3] += 2.5
+    qd = rng.uniform(-2.0, 2.0, (n, 6))
+    ref = Reference(q_d, rng.uniform(-1.0, 1.0, 6), rng.uniform(-3.0, 3.0, 6), 0.1)
+    m3 = np.stack([np.eye(6) * (1.0 + i) + 0.1 for i in range(n)])
+    bias = rng.normal(size=(n, 6))
+    laws = [OperationalSpaceLaw(kp=80.0 + 10 * i, kv=18.0 + i) for i in range(n)]
+    fields = _forwarded(models, q, qd)
+
+    def step() -> tuple[NDArray, NDArray]:
+        nb = NominalBatch(models, 0.001, m3, bias, fields, np.zeros((n, 6)))
+        form = builtin_form(laws[0])[1](laws, nb)
+        out = np.empty((n, 6))
+        for _ in range(2):                                   # the second warm-started
+            nb.begin(q, qd)
+            form.torque(0.1, q, qd, ref, nb, out)
+        return out, form._warm
+
+    calls: list[bool] = []
+    fused = NominalBatch.operational_space_torque
+
+    def spy(self: NominalBatch, *args: Any) -> bool:
+        calls.append(fused(self, *args))
+        return calls[-1]
+
+    monkeypatch.setattr(NominalBatch, "operational_space_torque", spy)
+    got, warm = step()
+    assert calls == [not far] * 2                            # far: the other path
+    monkeypatch.setattr(nominal_batch, "TASK_KERNEL", None)
+    monkeypatch.setattr(batched_laws, "_kernel", None)
+    want, _ = step()
+    scale = 1.0 + np.abs(want).max()
+    np.testing.assert_allclose(got / scale, want / scale, rtol=0, atol=1e-12)
+    assert not np.array_equal(warm[0], np.eye(6))           # an SVD ran (damped rows)
 
 
 @needs_kernel

@@ -51,6 +51,19 @@
  *   origin, (w, v) = cvel: [A_v + A_w x r + w x (v + w x r); A_w].  site_pos (n, 3), qd
  *   (n, 6), cvel (n, 6) of the flange's body, cdof_dot (n, 6, 6), origin (n, 3).
  *
+ * osc_torque(axis, anchor, site_xpos, site_xmat, qd, cvel, cdof_dot, subtree_com, p_d, r_d,
+ *            xd_d, xdd_d, upto, kp, kv, m, bias, out, wide, sigma, damping, v, site, body,
+ *            root):  osc's whole per-run step in one call: task_terms' J, e, de and
+ *   jdot_qd's J-dot qd (of site `site`, its body `body` and the root `root` whose
+ *   subtree_com is the com-based origin; the fields whole: site_xpos (n, nsite, 3),
+ *   site_xmat (n, nsite, 9), cvel (n, nb, 6), subtree_com (n, nb, 3)), then
+ *   a = ((xdd_d + kv de) + kp e) - J-dot qd (the NumPy form's operations in its order),
+ *   x = D(J) a as damped_solve (v: the warm start, required) and out = M x + bias (m (n,
+ *   36), bias (n, 6)).  p_d, r_d, xd_d, xdd_d: one for all runs or one per run; kp, kv
+ *   (n, 6).  wide as task_terms': a row with an angle past 90 degrees has the wrong e
+ *   (the caller redoes the step on its other path; V does not depend on a, so its warm
+ *   start stays valid).
+ *
  * coriolis_t_qd(cinert, cvel, cdof_dot, link, out):  C(q, qd)^T qd (n, 6) of a serial
  *   chain, as SerialChain.coriolis_t_qd: (C^T qd)_i = cdof_dot_i . H_i, H_i = sum of
  *   I_b v_b over the bodies b with link_b >= i (the spatial momentum distal to joint i;
@@ -78,6 +91,7 @@
 
 #define GIL_FREE_RUNS 8
 #define MAX_SWEEPS 60
+#define CONVERGED 1e-10
 
 /* J^-1 of a 6x6 by Gauss-Jordan with partial pivoting; 0 if a pivot is exactly zero. */
 static int invert6(const double *j, double *inv) {
@@ -156,6 +170,7 @@ static void damped_svd_solve(const double *j, const double *a, double *out, doub
     double nrm[6];             /* |B_c|^2, recomputed each sweep, updated by each rotation */
     for (int sweep = 0; sweep < MAX_SWEEPS; ++sweep) {
         int rotated = 0;
+        double worst = 0.0;    /* the sweep's largest |cos| between two columns rotated */
         for (int c = 0; c < 6; ++c) {
             double s2 = 0.0;
             for (int k = 0; k < 6; ++k) s2 += b[k][c] * b[k][c];
@@ -165,8 +180,10 @@ static void damped_svd_solve(const double *j, const double *a, double *out, doub
             for (int q = p + 1; q < 6; ++q) {
                 double alpha = nrm[p], beta = nrm[q], gamma = 0.0;
                 for (int k = 0; k < 6; ++k) gamma += b[k][p] * b[k][q];
-                if (gamma == 0.0 || fabs(gamma) <= eps * sqrt(alpha * beta)) continue;
+                double ab = sqrt(alpha * beta);
+                if (gamma == 0.0 || fabs(gamma) <= eps * ab) continue;
                 rotated = 1;
+                if (fabs(gamma) > worst * ab) worst = fabs(gamma) / ab;
                 double zeta = (beta - alpha) / (2.0 * gamma);
                 double t = (zeta >= 0.0 ? 1.0 : -1.0) / (fabs(zeta) + sqrt(1.0 + zeta * zeta));
                 double cs = 1.0 / sqrt(1.0 + t * t), sn = cs * t;
@@ -182,7 +199,11 @@ static void damped_svd_solve(const double *j, const double *a, double *out, doub
                 }
             }
         }
-        if (!rotated) break;
+        /* Jacobi converges quadratically: after a sweep whose columns were all within
+         * CONVERGED of orthogonal, the next one's would be within ~CONVERGED^2 (1e-20,
+         * under eps): its rotations would change B and V by round-off only, so it is not
+         * run (the last of the ~3 sweeps a warm start takes). */
+        if (!rotated || worst < CONVERGED) break;
     }
     double w[6];               /* w_c = (B_c . a) / (s_c^2 + lam_c^2) */
     for (int c = 0; c < 6; ++c) {
@@ -598,6 +619,84 @@ static PyObject *jdot_qd(PyObject *self, PyObject *args) {
     Py_RETURN_NONE;
 }
 
+/* -------------------------------------------------------------- osc's step in one call */
+
+static PyObject *osc_torque(PyObject *self, PyObject *args) {
+    PyObject *o[19];
+    double sigma, damping;
+    PyObject *vo;
+    int site, body, root;
+    if (!PyArg_ParseTuple(args, "OOOOOOOOOOOOOOOOOOOddOiii", &o[0], &o[1], &o[2], &o[3],
+                          &o[4], &o[5], &o[6], &o[7], &o[8], &o[9], &o[10], &o[11], &o[12],
+                          &o[13], &o[14], &o[15], &o[16], &o[17], &o[18], &sigma, &damping,
+                          &vo, &site, &body, &root))
+        return NULL;
+    static const char *names[20] = {"axis", "anchor", "site_xpos", "site_xmat", "qd", "cvel",
+                                    "cdof_dot", "subtree_com", "p_d", "r_d", "xd_d", "xdd_d",
+                                    "upto", "kp", "kv", "m", "bias", "out", "wide", "v"};
+    Py_buffer probe;
+    if (get_buffer(o[4], &probe, 0, -1, "qd") < 0) return NULL;
+    Py_ssize_t n = probe.len / (6 * 8);
+    PyBuffer_Release(&probe);
+    if (n < 1) {
+        PyErr_SetString(PyExc_ValueError, "qd must hold at least one run");
+        return NULL;
+    }
+    Py_ssize_t per[3];         /* elements per run of site_xpos, cvel, subtree_com */
+    const int probe_ix[3] = {2, 5, 7};
+    for (int i = 0; i < 3; ++i) {
+        if (get_buffer(o[probe_ix[i]], &probe, 0, -1, names[probe_ix[i]]) < 0) return NULL;
+        per[i] = probe.len / 8 / n;
+        PyBuffer_Release(&probe);
+    }
+    Py_ssize_t nsite = per[0] / 3, nb = per[1] / 6;
+    if (site < 0 || site >= nsite || body < 0 || body >= nb || root < 0 || root >= nb) {
+        PyErr_SetString(PyExc_ValueError, "site, body or root out of range");
+        return NULL;
+    }
+    const Py_ssize_t ks[20] = {18, 18, 3 * nsite, 9 * nsite, 6, 6 * nb, 36, 3 * nb, 3, 9, 6,
+                               6, 6, 6, 6, 36, 6, 6, 1, 36};
+    Arg a[20];
+    memset(a, 0, sizeof(a));
+    for (int i = 0; i < 20; ++i) {
+        int shared = (i >= 8 && i <= 12);
+        int writable = (i == 17 || i == 18 || i == 19);
+        if (get_arg(i == 19 ? vo : o[i], &a[i], writable, i == 12 ? 1 : n, ks[i], shared,
+                    names[i]) < 0) {
+            release_args(a, 20);
+            return NULL;
+        }
+    }
+    const double *in[17];
+    for (int i = 0; i < 17; ++i) in[i] = (const double *)a[i].view.buf;
+    double *out = (double *)a[17].view.buf, *wide = (double *)a[18].view.buf,
+           *v = (double *)a[19].view.buf;
+    Py_ssize_t st8 = a[8].step, st9 = a[9].step, st10 = a[10].step, st11 = a[11].step;
+    Py_BEGIN_ALLOW_THREADS
+    for (Py_ssize_t r = 0; r < n; ++r) {
+        double j[36], e[6], de[6], jd[6], acc[6], x[6];
+        const double *ps = in[2] + 3 * nsite * r + 3 * site;
+        const double *qd = in[4] + 6 * r;
+        task_terms_one(in[0] + 18 * r, in[1] + 18 * r, ps, in[3] + 9 * nsite * r + 9 * site,
+                       qd, in[8] + st8 * r, in[9] + st9 * r, in[10] + st10 * r, in[12], j, e,
+                       de, wide + r);
+        jdot_qd_one(ps, qd, in[5] + 6 * nb * r + 6 * body, in[6] + 36 * r,
+                    in[7] + 3 * nb * r + 3 * root, in[12], jd);
+        const double *xdd = in[11] + st11 * r, *kp = in[13] + 6 * r, *kv = in[14] + 6 * r;
+        for (int c = 0; c < 6; ++c) acc[c] = ((xdd[c] + kv[c] * de[c]) + kp[c] * e[c]) - jd[c];
+        damped_solve_one(j, acc, x, sigma, damping, v + 36 * r);
+        const double *m = in[15] + 36 * r, *bias = in[16] + 6 * r;
+        for (int row = 0; row < 6; ++row) {
+            double t = 0.0;
+            for (int c = 0; c < 6; ++c) t += m[6 * row + c] * x[c];
+            out[6 * r + row] = t + bias[row];
+        }
+    }
+    Py_END_ALLOW_THREADS
+    release_args(a, 20);
+    Py_RETURN_NONE;
+}
+
 /* ------------------------------------------------------------ C^T qd of a serial chain */
 
 static void coriolis_t_qd_one(const double *ci, const double *cv, const double *cdd,
@@ -708,6 +807,10 @@ static PyMethodDef methods[] = {
      "wide): the flange Jacobian, pose and twist errors per run."},
     {"jdot_qd", jdot_qd, METH_VARARGS,
      "jdot_qd(site_pos, qd, cvel, cdof_dot, origin, upto, out): J-dot qd per run."},
+    {"osc_torque", osc_torque, METH_VARARGS,
+     "osc_torque(axis, anchor, site_xpos, site_xmat, qd, cvel, cdof_dot, subtree_com, p_d, "
+     "r_d, xd_d, xdd_d, upto, kp, kv, m, bias, out, wide, sigma, damping, v, site, body, "
+     "root): osc's torque per run in one call."},
     {"coriolis_t_qd", coriolis_t_qd, METH_VARARGS,
      "coriolis_t_qd(cinert, cvel, cdof_dot, link, out): C(q, qd)^T qd per run."},
     {"slotine_li", slotine_li, METH_VARARGS,

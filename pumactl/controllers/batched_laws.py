@@ -234,29 +234,51 @@ def rotation_vectors(r: NDArray[np.float64]) -> NDArray[np.float64]:
     return out
 
 
-def _flange_terms(view: NominalModel, ref: Reference, with_accel: bool
-                  ) -> tuple[NDArray, NDArray, NDArray, NDArray | None]:
+class _FlangeTerms:
     """The flange's pose, ``J`` and (``with_accel``) ``J̇`` at the reference, as the per-run
     law's ``view.flange_pose``, ``view.jacobian`` and ``view.jacobian_dot`` give them —
     the same MuJoCo calls on the same state, bit for bit — in one pass of the kinematics
-    instead of three (the view's own data)."""
-    m, d = view.mjmodel, view.data
-    site = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, FLANGE_SITE)
-    if site < 0:
-        raise ValueError(f"the nominal model has no site {FLANGE_SITE!r}")
-    d.qpos[:] = ref.q
-    d.qvel[:] = ref.qd
-    mujoco.mj_kinematics(m, d)
-    mujoco.mj_comPos(m, d)
-    pose = d.site_xpos[site].copy(), d.site_xmat[site].reshape(3, 3).copy()
-    jac = np.empty((6, 6))
-    mujoco.mj_jacSite(m, d, jac[:3], jac[3:], site)
-    if not with_accel:
-        return (*pose, jac, None)
-    mujoco.mj_comVel(m, d)
-    jdot = np.empty((6, 6))
-    mujoco.mj_jacDot(m, d, jdot[:3], jdot[3:], d.site_xpos[site], int(m.site_bodyid[site]))
-    return (*pose, jac, jdot)
+    instead of three (the view's own data), and the reference's twist ``J_d·q̇_d`` and
+    acceleration ``J_d·q̈_d + J̇_d·q̇_d`` (the per-run law's products). The site's ids are
+    looked up once and the results land in buffers of this object (valid until its next
+    call: a form reads them within its step)."""
+
+    def __init__(self, view: NominalModel, with_accel: bool) -> None:
+        m = view.mjmodel
+        self.model, self.data = m, view.data
+        self.site = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, FLANGE_SITE)
+        if self.site < 0:
+            raise ValueError(f"the nominal model has no site {FLANGE_SITE!r}")
+        self.body = int(m.site_bodyid[self.site])
+        self.with_accel = with_accel
+        self.p, self.r = np.empty(3), np.empty((3, 3))
+        self.jac, self.jdot = np.empty((6, 6)), np.empty((6, 6))
+        self.xd, self.xdd, self._tmp = np.empty(6), np.empty(6), np.empty(6)
+        d = self.data
+        self._site_pos = d.site_xpos[self.site]
+        self._site_mat = d.site_xmat[self.site].reshape(3, 3)
+        self._jac_rows = (self.jac[:3], self.jac[3:])
+        self._jdot_rows = (self.jdot[:3], self.jdot[3:])
+
+    def __call__(self, ref: Reference) -> tuple[NDArray, NDArray, NDArray, NDArray | None]:
+        """``(p_d, R_d, J_d·q̇_d, ẍ_d)`` (``ẍ_d`` ``None`` without ``with_accel``)."""
+        m, d = self.model, self.data
+        d.qpos[:] = ref.q
+        d.qvel[:] = ref.qd
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_comPos(m, d)
+        self.p[...] = self._site_pos
+        self.r[...] = self._site_mat
+        mujoco.mj_jacSite(m, d, *self._jac_rows, self.site)
+        np.matmul(self.jac, ref.qd, out=self.xd)
+        if not self.with_accel:
+            return self.p, self.r, self.xd, None
+        mujoco.mj_comVel(m, d)
+        mujoco.mj_jacDot(m, d, *self._jdot_rows, self._site_pos, self.body)
+        np.matmul(self.jac, ref.qdd, out=self.xdd)
+        np.matmul(self.jdot, ref.qd, out=self._tmp)
+        self.xdd += self._tmp
+        return self.p, self.r, self.xd, self.xdd
 
 
 class _TaskSpace:
@@ -268,20 +290,16 @@ class _TaskSpace:
         self.gains2 = _stack(laws, "kv" if hasattr(laws[0], "kv") else "kd")
         self.with_accel = with_accel
         self.n = len(laws)
+        self._terms: list[_FlangeTerms] | None = None   # per distinct model, on first use
 
     def _reference(self, ref: Reference, nominal: NominalBatch) -> tuple[Any, ...]:
         """``(p_d, R_d, J_d·q̇_d, ẍ_d)`` broadcastable to (n, ...)."""
         groups = nominal.distinct()
-        rows = []
-        for view, _ in groups:
-            p_d, r_d, j_d, jdot_d = _flange_terms(view, ref, self.with_accel)
-            xd_d = j_d @ ref.qd
-            xdd_d = None
-            if jdot_d is not None:
-                xdd_d = j_d @ ref.qdd + jdot_d @ ref.qd
-            rows.append((p_d, r_d, xd_d, xdd_d))
+        if self._terms is None:
+            self._terms = [_FlangeTerms(view, self.with_accel) for view, _ in groups]
         if len(groups) == 1:
-            return rows[0]
+            return self._terms[0](ref)
+        rows = [terms(ref) for terms in self._terms]
         out = []
         for f in range(4):
             if rows[0][f] is None:
@@ -314,9 +332,19 @@ class _OperationalSpace(_TaskSpace):
     def __init__(self, laws: Sequence[OperationalSpaceLaw], nominal: NominalBatch) -> None:
         super().__init__(laws, nominal, with_accel=True)
         self._warm = np.tile(np.eye(6), (self.n, 1, 1))   # each run's last SVD's V
+        # the batch's M and bias as the kernel reads them (the lockstep loop's are rows of
+        # C-contiguous buffers)
+        self._contiguous = (nominal.M().flags.c_contiguous
+                            and nominal.bias().flags.c_contiguous)
 
     def torque(self, t: float, q: NDArray, qd: NDArray, ref: Reference, nominal: NominalBatch,
                out: NDArray) -> None:
+        if _kernel is not None and self._contiguous:  # the whole step in one compiled call
+            p_d, r_d, xd_d, xdd_d = self._reference(ref, nominal)
+            if nominal.operational_space_torque(p_d, r_d, xd_d, xdd_d, self.kp, self.gains2,
+                                                SINGULAR_SIGMA, SINGULAR_DAMPING,
+                                                self._warm, out):
+                return
         e, de, j, xdd_d = self.errors(qd, ref, nominal)
         a = xdd_d + self.gains2 * de + self.kp * e - nominal.jacobian_dot_qd()
         nominal.inverse(damped_solve_batch(j, a, warm=self._warm), out=out)
