@@ -6,15 +6,17 @@
   finds ``assets/`` itself). Every ``pumactl`` sub-package is discovered; the replay page's
   scripts (``pumactl/web/``: vendored three.js and its licence, ``replay.js``) are package
   data of ``pumactl``. ``tests/test_packaging.py`` builds the wheel and checks all three.
-* Two optional C extensions. ``pumactl.controllers.fuzzy._features``: the fuzzy engine's
+* Three optional C extensions. ``pumactl.controllers.fuzzy._features``: the fuzzy engine's
   feature matrix in one call instead of ~35 NumPy calls (bit-identical; see the C file).
   ``pumactl.controllers._task_kernel``: the batched task-space laws' per-run 6×6 work (osc's
   damped ``J⁻¹·a``, the flange Jacobian, pose and twist errors, ``J̇q̇``) in one call each
   instead of NumPy's batched LAPACK and ~30 small calls (the same numbers up to round-off;
-  see the C file). Both are compiled without fused multiply-add and without fast-math,
-  which exactness needs. If no C compiler is there the build goes on without them and the
-  engine and the laws use their NumPy paths (same numbers, slower); ``pumactl perf``,
-  ``FuzzyEngine.backend`` and ``batched_laws.task_kernel_error()`` say which one runs.
+  see the C file). ``pumactl.controllers._ctc_step``: the serial loop's PD-CTC step less
+  its ``mj_inverse`` in one call instead of five NumPy calls (bit-identical). All are
+  compiled without fused multiply-add and without fast-math, which exactness needs. If no C
+  compiler is there the build goes on without them and the engine and the laws use their
+  NumPy paths (same numbers, slower); ``pumactl perf``, ``FuzzyEngine.backend`` and
+  ``batched_laws.task_kernel_error()`` say which one runs.
 """
 
 from setuptools import Extension, find_packages, setup
@@ -39,12 +41,15 @@ setup(
     package_data={"pumactl.assets": ["*.xml"],
                   # the replay page's scripts: vendored three.js, its licence, the viewer
                   "pumactl": ["web/*.js", "web/*.txt"]},
-    # both kernels include pumactl/controllers/_buffer.h (their shared buffer check)
+    # the kernels include pumactl/controllers/_buffer.h (their shared buffer check)
     ext_modules=[Extension("pumactl.controllers.fuzzy._features",
                            ["pumactl/controllers/fuzzy/_features.c"], optional=True,
                            depends=["pumactl/controllers/_buffer.h"]),
                  Extension("pumactl.controllers._task_kernel",
                            ["pumactl/controllers/_task_kernel.c"], optional=True,
+                           depends=["pumactl/controllers/_buffer.h"]),
+                 Extension("pumactl.controllers._ctc_step",
+                           ["pumactl/controllers/_ctc_step.c"], optional=True,
                            depends=["pumactl/controllers/_buffer.h"])],
     cmdclass={"build_ext": BuildExt},
 )

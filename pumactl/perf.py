@@ -72,6 +72,7 @@ from pumactl import params
 from pumactl._validate import short_repr
 from pumactl.config import DEFAULT_DT_S, DEFAULT_DURATION_S, DEFAULT_HOLD_S
 from pumactl.controllers.batched_laws import task_kernel_error
+from pumactl.controllers.ctc import pd_step_error
 from pumactl.controllers.fuzzy import PAPER_RULE_TABLE, FuzzyEngine, SkfuzzyEngine
 from pumactl.controllers.fuzzy.engine import resolve_backend
 from pumactl.io import atomic_write_bytes
@@ -187,6 +188,7 @@ def machine_info() -> dict[str, Any]:
         affinity), ``python``, ``mujoco``, ``numpy``, ``fuzzy_backend`` (``"c"``: the
         compiled feature kernel, or ``"numpy"``; what every fuzzy law here uses),
         ``task_kernel`` (``"c"``: the batched task-space laws' compiled kernel, or
+        ``"numpy"``), ``ctc_step`` (``"c"``: the serial loop's compiled PD-CTC step, or
         ``"numpy"``), ``os`` and ``loadavg`` (1, 5, 15 min; ``None`` where the OS has none).
     """
     return {
@@ -198,6 +200,7 @@ def machine_info() -> dict[str, Any]:
         "numpy": np.__version__,
         "fuzzy_backend": _fuzzy_backend(),
         "task_kernel": "numpy" if task_kernel_error() else "c",
+        "ctc_step": "numpy" if pd_step_error() else "c",
         "os": platform.platform(),
         "loadavg": _loadavg(),
     }
@@ -704,7 +707,8 @@ def format_table(report: dict[str, Any]) -> str:
         f"({m.get('usable_cores')} usable) | {m.get('os')} | {m.get('python')} | "
         f"MuJoCo {m.get('mujoco')} | NumPy {m.get('numpy')} | fuzzy engine "
         f"{m.get('fuzzy_backend', 'n/a')} | task-space kernel "
-        f"{m.get('task_kernel', 'n/a')} | load average "
+        f"{m.get('task_kernel', 'n/a')} | PD-CTC step {m.get('ctc_step', 'n/a')} | "
+        f"load average "
         f"{'/'.join(map(str, load0)) if load0 else 'n/a'} at start, "
         f"{'/'.join(map(str, load1)) if load1 else 'n/a'} at end",
     ]

@@ -56,9 +56,10 @@ def test_wheel_contains_the_model_files_and_every_module(wheel: Path) -> None:
     for name in ("three.min.js", "three-LICENSE.txt", "replay.js"):
         path = ROOT / "pumactl" / "web" / name
         assert zipfile.ZipFile(wheel).read(f"pumactl/web/{name}") == path.read_bytes(), name
-    # the compiled fuzzy feature and task-space kernels (setup.py builds them; their C
-    # sources stay out)
-    for stem in ("pumactl/controllers/fuzzy/_features.", "pumactl/controllers/_task_kernel."):
+    # the compiled fuzzy feature and task-space kernels and the PD-CTC step (setup.py
+    # builds them; their C sources stay out)
+    for stem in ("pumactl/controllers/fuzzy/_features.", "pumactl/controllers/_task_kernel.",
+                 "pumactl/controllers/_ctc_step."):
         assert any(n.startswith(stem) and n.endswith((".so", ".pyd")) for n in names), stem
 
 
@@ -89,6 +90,9 @@ def test_fresh_venv_with_only_the_wheel_loads_the_model(wheel: Path, tmp_path: P
         "from pumactl.controllers import _task_kernel, batched_laws\n"
         "assert _task_kernel.__file__.startswith(" + repr(site) + "), _task_kernel.__file__\n"
         "assert batched_laws.task_kernel_error() is None\n"
+        "from pumactl.controllers import _ctc_step, ctc\n"
+        "assert _ctc_step.__file__.startswith(" + repr(site) + "), _ctc_step.__file__\n"
+        "assert ctc.pd_step_error() is None\n"
         "import pathlib, tempfile\n"
         "from pumactl import replay\n"  # the installed replay writes its scripts from the wheel
         "d = pathlib.Path(tempfile.mkdtemp())\n"

@@ -77,6 +77,10 @@ def test_machine_records_cpu_cores_versions_and_load(quick_run):
     assert f"fuzzy engine {machine['fuzzy_backend']}" in perf.format_table(quick_run[0])
     assert machine["task_kernel"] == ("numpy" if task_kernel_error() else "c")
     assert f"task-space kernel {machine['task_kernel']}" in perf.format_table(quick_run[0])
+    from pumactl.controllers.ctc import pd_step_error
+
+    assert machine["ctc_step"] == ("numpy" if pd_step_error() else "c")
+    assert f"PD-CTC step {machine['ctc_step']}" in perf.format_table(quick_run[0])
     for key in ("loadavg", "loadavg_end"):
         assert machine[key] is None or len(machine[key]) == 3
 

@@ -1,4 +1,5 @@
-/* The buffer check the two optional C kernels share (fuzzy/_features.c, _task_kernel.c):
+/* The buffer check the optional C kernels share (fuzzy/_features.c, _task_kernel.c,
+ * _ctc_step.c):
  * obj as a C-contiguous float64 buffer of `items` elements (`items` < 0: any number),
  * writable if asked; otherwise a ValueError naming the argument and -1. */
 #ifndef PUMACTL_BUFFER_H

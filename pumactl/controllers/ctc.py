@@ -23,10 +23,16 @@ import numpy as np
 from numpy.typing import NDArray
 
 from pumactl.controllers.base import OuterLoopLaw
+from pumactl.controllers.linear import PDLaw
 from pumactl.controllers.torque import NominalModel, Reference, TorqueLaw, take_output
 from pumactl.model import state_of
 
-__all__ = ["ComputedTorque", "StepKernel", "as_torque_law", "checked_kernel"]
+try:  # the optional compiled PD-CTC step (setup.py; _ctc_step.c): the same bits, one call
+    from pumactl.controllers._ctc_step import PDStep as _PDStep
+except ImportError:  # no C compiler at install: the NumPy step (the same numbers)
+    _PDStep = None
+
+__all__ = ["ComputedTorque", "StepKernel", "as_torque_law", "checked_kernel", "pd_step_error"]
 
 StepKernel = Callable[[int, NDArray[np.float64], NDArray[np.float64]], None]
 """``kernel(k, meas, tau)``: the torque law's command for sample ``k`` from the measured
@@ -107,6 +113,15 @@ class ComputedTorque(TorqueLaw):
         nominal, nd = model.mjmodel, model.data
         n_state, n_qacc, n_qfrc = state_of(nd), nd.qacc, nd.qfrc_inverse
         inverse, add, sub = mujoco.mj_inverse, np.add, np.subtract
+        fused = _pd_step(self.law, ref, qdd_d, err, u, nd)
+        if fused is not None:  # PD's operations and the state copy in one compiled call
+
+            def pd_ctc(k: int, meas: NDArray[np.float64], tau: NDArray[np.float64]) -> None:
+                fused(k, meas)
+                inverse(nominal, nd)
+                tau[...] = n_qfrc
+
+            return pd_ctc
 
         def ctc(k: int, meas: NDArray[np.float64], tau: NDArray[np.float64]) -> None:
             sub(ref[k], meas, err)
@@ -117,6 +132,36 @@ class ComputedTorque(TorqueLaw):
             tau[...] = n_qfrc
 
         return ctc
+
+
+def pd_step_error() -> str | None:
+    """Why the serial loop's compiled PD-CTC step (``_ctc_step.c``) is not used (``None``:
+    it is): then PD-CTC's step runs on NumPy, the same numbers bit for bit, slower."""
+    if _PDStep is None:
+        return ("the compiled PD-CTC step is not built; reinstall pumactl with a C compiler "
+                "present (pip install -e .)")
+    return None
+
+
+def _pd_step(law: OuterLoopLaw, ref: Any, qdd_d: Any, err: NDArray[np.float64],
+             u: NDArray[np.float64], nd: mujoco.MjData) -> Callable[[int, NDArray], None] | None:
+    """``step(k, meas)``: PD-CTC's step less ``mj_inverse`` — ``err = ref_k − meas``,
+    :meth:`PDLaw.kernel`'s ``g = (Kp, Kv)·err`` and ``u = g_e + g_de``, ``qacc = qdd_k + u``
+    and ``meas`` into the nominal state — in one compiled call (``_ctc_step.c``: the same
+    IEEE operations as those NumPy calls, so the same bits), for a law whose kernel is
+    :class:`~pumactl.controllers.linear.PDLaw`'s own and a reference given as lists of
+    C-contiguous rows (what the loops pass); ``None`` otherwise or where the extension is
+    not built (then the NumPy step runs)."""
+    if (_PDStep is None or not isinstance(law, PDLaw) or type(law).kernel is not PDLaw.kernel
+            or not law._own_kernel(PDLaw) or not isinstance(ref, list)
+            or not isinstance(qdd_d, list)):
+        return None
+    if not ref or not all(isinstance(r, np.ndarray) and r.dtype == np.float64
+                          and r.flags.c_contiguous for r in (ref[0], qdd_d[0])):
+        return None  # (the compiled step checks every row it reads, as these two)
+    gains = np.ascontiguousarray(np.stack([law.kp, law.kv]), dtype=np.float64)  # PDLaw's
+    return _PDStep(ref, qdd_d, gains, err, np.empty((2, 6)), u, nd.qacc, nd.qpos,
+                   nd.qvel).step
 
 
 def checked_kernel(law: OuterLoopLaw, dt: float) -> Callable[[NDArray, NDArray], Any]:
