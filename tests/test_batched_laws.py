@@ -211,6 +211,7 @@ def test_the_chain_quantities_equal_mujocos_and_pinocchios() -> None:
     nb.begin(q, qd)
     p, r = nb.flange_pose()
     y_two = np.empty((6, 6, 60))
+    probe = nominal_batch._Probe(models, 1).coriolis(q, qd, w)   # the bias evaluations
     y_c = None
     if nominal_batch.TASK_KERNEL is not None:
         y_c = np.empty((6, 6, 60))
@@ -231,7 +232,10 @@ def test_the_chain_quantities_equal_mujocos_and_pinocchios() -> None:
             d.qpos[:], d.qvel[:] = q[i], v
             mujoco.mj_forward(m, d)
             bias.append(d.qfrc_bias.copy())
-        np.testing.assert_array_equal(nb.coriolis(w)[i], (bias[0] - bias[1]) * 0.25)
+        polarised = (bias[0] - bias[1]) * 0.25
+        np.testing.assert_array_equal(probe[i], polarised)      # the probe: bit for bit
+        np.testing.assert_allclose(nb.coriolis(w)[i], polarised, rtol=0,  # the RNEA in C
+                                   atol=1e-13 * (1.0 + np.abs(polarised).max()))
         y = reg.slotine_li(q[i], qd[i], w[i], qdd[i])            # three regressor calls
         reg.slotine_li_many(q[i:i + 1], qd[i:i + 1], w[i:i + 1], qdd[i:i + 1], y_two[i:i + 1])
         np.testing.assert_allclose(y_two[i], y, rtol=0, atol=1e-14 * np.abs(y).max())
@@ -413,12 +417,12 @@ def test_the_compiled_task_terms_equal_the_per_run_errors() -> None:
         np.testing.assert_allclose(de1[i], xd_d[0] - jac1[i] @ qd[i], rtol=0, atol=1e-13)
 
 
-@pytest.mark.parametrize("name", ["osc", "cpd", "adaptive", "dob"])
+@pytest.mark.parametrize("name", ["osc", "cpd", "adaptive", "dob", "pbc"])
 def test_the_numpy_path_without_the_kernel_gives_the_per_run_numbers(name: str,
                                                                      monkeypatch) -> None:
     """Where the compiled kernel is not built (no C compiler at install) the task-space
-    forms run on NumPy (``dob``'s ``Cᵀq̇`` too) and the regressor on Pinocchio: the same
-    numbers, ≤ 1e-10 rad."""
+    forms run on NumPy (``dob``'s ``Cᵀq̇`` too), ``pbc``'s ``C·s`` on bias evaluations and the
+    regressor on Pinocchio: the same numbers, ≤ 1e-10 rad."""
     monkeypatch.setattr(nominal_batch, "TASK_KERNEL", None)
     monkeypatch.setattr(batched_laws, "_kernel", None)
     cfg = _cfg("ideal")

@@ -1,8 +1,8 @@
 /*
  * pumactl.controllers._task_kernel: the batched torque laws' per-run work in C
  * (batched_laws.py, nominal_batch.py): osc's damped inverse, osc's and cpd's flange
- * Jacobian, pose and twist errors and J-dot q-dot, dob's C(q, qd)^T qd, and the Slotine-Li
- * regressor of the adaptive laws.
+ * Jacobian, pose and twist errors and J-dot q-dot, dob's C(q, qd)^T qd, pbc's C(q, qd) w,
+ * and the Slotine-Li regressor of the adaptive laws.
  *
  * NumPy's batched linear algebra on (n, 6, 6) costs ~4-10 us a matrix (gufunc loops that
  * copy each matrix to Fortran order and query LAPACK workspaces), and the pose error is
@@ -63,6 +63,16 @@
  *   (n, 6).  wide as task_terms': a row with an angle past 90 degrees has the wrong e
  *   (the caller redoes the step on its other path; V does not depend on a, so its warm
  *   start stays valid).
+ *
+ * coriolis(cinert, cdof, qd, w, link, out):  C(q, qd) w (n, 6), Christoffel C, by the
+ *   polarisation NominalBatch.coriolis uses, 1/4 [Q(qd + w) - Q(qd - w)], Q(u) = C(q, u) u
+ *   the velocity terms of the recursive Newton-Euler pass MuJoCo's mj_rne makes (its com-based
+ *   frame, no gravity, qacc = 0): per joint j, V_j = V_{j-1} + cdof_j u_j, cdof_dot_j =
+ *   V_{j-1} xm cdof_j, A_j = A_{j-1} + cdof_dot_j u_j, the force of the bodies moving with
+ *   it F_j = I_j A_j + V_j x* (I_j V_j) (I_j: the sum of their cinert), and Q_i = cdof_i .
+ *   sum_{j >= i} F_j.  cinert (n, nb, 10) of every body, cdof (n, 6, 6), qd and w (n, 6),
+ *   link (nb,) as coriolis_t_qd's.  The same numbers as the bias evaluations up to
+ *   round-off (another order of the same sums).
  *
  * coriolis_t_qd(cinert, cvel, cdof_dot, link, out):  C(q, qd)^T qd (n, 6) of a serial
  *   chain, as SerialChain.coriolis_t_qd: (C^T qd)_i = cdof_dot_i . H_i, H_i = sum of
@@ -697,6 +707,122 @@ static PyObject *osc_torque(PyObject *self, PyObject *args) {
     Py_RETURN_NONE;
 }
 
+/* ----------------------------------------------- C(q, qd) w by polarisation of the RNEA */
+
+static void mul_inert(const double *i, const double *v, double *r) {   /* mju_mulInertVec */
+    r[0] = i[0] * v[0] + i[3] * v[1] + i[4] * v[2] - i[8] * v[4] + i[7] * v[5];
+    r[1] = i[3] * v[0] + i[1] * v[1] + i[5] * v[2] + i[8] * v[3] - i[6] * v[5];
+    r[2] = i[4] * v[0] + i[5] * v[1] + i[2] * v[2] - i[7] * v[3] + i[6] * v[4];
+    r[3] = i[8] * v[1] - i[7] * v[2] + i[9] * v[3];
+    r[4] = i[6] * v[2] - i[8] * v[0] + i[9] * v[4];
+    r[5] = i[7] * v[0] - i[6] * v[1] + i[9] * v[5];
+}
+
+static void cross_motion(const double *v, const double *m, double *r) {   /* mju_crossMotion */
+    r[0] = -v[2] * m[1] + v[1] * m[2];
+    r[1] = v[2] * m[0] - v[0] * m[2];
+    r[2] = -v[1] * m[0] + v[0] * m[1];
+    r[3] = -v[2] * m[4] + v[1] * m[5];
+    r[4] = v[2] * m[3] - v[0] * m[5];
+    r[5] = -v[1] * m[3] + v[0] * m[4];
+    r[3] += -v[5] * m[1] + v[4] * m[2];
+    r[4] += v[5] * m[0] - v[3] * m[2];
+    r[5] += -v[4] * m[0] + v[3] * m[1];
+}
+
+static void cross_force(const double *v, const double *f, double *r) {   /* mju_crossForce */
+    r[0] = -v[2] * f[1] + v[1] * f[2];
+    r[1] = v[2] * f[0] - v[0] * f[2];
+    r[2] = -v[1] * f[0] + v[0] * f[1];
+    r[0] += -v[5] * f[4] + v[4] * f[5];
+    r[1] += v[5] * f[3] - v[3] * f[5];
+    r[2] += -v[4] * f[3] + v[3] * f[4];
+    r[3] = -v[2] * f[4] + v[1] * f[5];
+    r[4] = v[2] * f[3] - v[0] * f[5];
+    r[5] = -v[1] * f[3] + v[0] * f[4];
+}
+
+/* Q(u) = C(q, u) u of a chain of 6 joints (motion axes cdof, link inertias in) */
+static void rne_velocity(const double in[6][10], const double *cdof, const double *u,
+                         double *q) {
+    double vel[6] = {0.0, 0.0, 0.0, 0.0, 0.0, 0.0}, acc[6] = {0.0, 0.0, 0.0, 0.0, 0.0, 0.0};
+    double f[6][6];
+    for (int j = 0; j < 6; ++j) {
+        double cdd[6], iv[6], ia[6], vf[6];
+        const double *s = cdof + 6 * j;
+        cross_motion(vel, s, cdd);
+        for (int c = 0; c < 6; ++c) {
+            vel[c] += s[c] * u[j];
+            acc[c] += cdd[c] * u[j];
+        }
+        mul_inert(in[j], vel, iv);
+        mul_inert(in[j], acc, ia);
+        cross_force(vel, iv, vf);
+        for (int c = 0; c < 6; ++c) f[j][c] = ia[c] + vf[c];
+    }
+    double sum[6] = {0.0, 0.0, 0.0, 0.0, 0.0, 0.0};
+    for (int i = 5; i >= 0; --i) {
+        double d = 0.0;
+        for (int c = 0; c < 6; ++c) {
+            sum[c] += f[i][c];
+            d += cdof[6 * i + c] * sum[c];
+        }
+        q[i] = d;
+    }
+}
+
+static void coriolis_one(const double *ci, const double *cdof, const double *qd,
+                         const double *w, const double *link, Py_ssize_t nb, double *out) {
+    double in[6][10];
+    memset(in, 0, sizeof(in));
+    for (Py_ssize_t b = 0; b < nb; ++b) {
+        int j = (int)link[b];
+        if (j < 0 || j > 5) continue;
+        for (int k = 0; k < 10; ++k) in[j][k] += ci[10 * b + k];
+    }
+    double up[6], um[6], qp[6], qm[6];
+    for (int j = 0; j < 6; ++j) {
+        up[j] = qd[j] + w[j];
+        um[j] = qd[j] - w[j];
+    }
+    rne_velocity((const double(*)[10])in, cdof, up, qp);
+    rne_velocity((const double(*)[10])in, cdof, um, qm);
+    for (int j = 0; j < 6; ++j) out[j] = (qp[j] - qm[j]) * 0.25;
+}
+
+static PyObject *coriolis(PyObject *self, PyObject *args) {
+    PyObject *o[6];
+    if (!PyArg_ParseTuple(args, "OOOOOO", &o[0], &o[1], &o[2], &o[3], &o[4], &o[5]))
+        return NULL;
+    Py_buffer pb;
+    if (get_buffer(o[4], &pb, 0, -1, "link") < 0) return NULL;
+    Py_ssize_t nb = pb.len / 8;
+    PyBuffer_Release(&pb);
+    if (get_buffer(o[2], &pb, 0, -1, "qd") < 0) return NULL;
+    Py_ssize_t n = pb.len / (6 * 8);
+    PyBuffer_Release(&pb);
+    static const char *names[6] = {"cinert", "cdof", "qd", "w", "link", "out"};
+    const Py_ssize_t ks[6] = {10 * nb, 36, 6, 6, nb, 6};
+    Arg a[6];
+    memset(a, 0, sizeof(a));
+    for (int i = 0; i < 6; ++i) {
+        if (get_arg(o[i], &a[i], i == 5, i == 4 ? 1 : n, ks[i], 0, names[i]) < 0) {
+            release_args(a, 6);
+            return NULL;
+        }
+    }
+    const double *in[5];
+    for (int i = 0; i < 5; ++i) in[i] = (const double *)a[i].view.buf;
+    double *out = (double *)a[5].view.buf;
+    Py_BEGIN_ALLOW_THREADS
+    for (Py_ssize_t r = 0; r < n; ++r)
+        coriolis_one(in[0] + 10 * nb * r, in[1] + 36 * r, in[2] + 6 * r, in[3] + 6 * r, in[4],
+                     nb, out + 6 * r);
+    Py_END_ALLOW_THREADS
+    release_args(a, 6);
+    Py_RETURN_NONE;
+}
+
 /* ------------------------------------------------------------ C^T qd of a serial chain */
 
 static void coriolis_t_qd_one(const double *ci, const double *cv, const double *cdd,
@@ -811,6 +937,8 @@ static PyMethodDef methods[] = {
      "osc_torque(axis, anchor, site_xpos, site_xmat, qd, cvel, cdof_dot, subtree_com, p_d, "
      "r_d, xd_d, xdd_d, upto, kp, kv, m, bias, out, wide, sigma, damping, v, site, body, "
      "root): osc's torque per run in one call."},
+    {"coriolis", coriolis, METH_VARARGS,
+     "coriolis(cinert, cdof, qd, w, link, out): C(q, qd) w per run (polarised RNEA)."},
     {"coriolis_t_qd", coriolis_t_qd, METH_VARARGS,
      "coriolis_t_qd(cinert, cvel, cdof_dot, link, out): C(q, qd)^T qd per run."},
     {"slotine_li", slotine_li, METH_VARARGS,

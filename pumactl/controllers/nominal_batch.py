@@ -60,11 +60,11 @@ _STAGE_VEL = int(mujoco.mjtStage.mjSTAGE_VEL)
 
 
 BATCH_FIELDS = ("xaxis", "xanchor", "xmat", "subtree_com", "site_xpos", "site_xmat", "cinert",
-                "cvel", "cdof_dot")
+                "cvel", "cdof", "cdof_dot")
 """The fields of MuJoCo data a :class:`NominalBatch` reads, all of the position and velocity
 stages (joint axes and anchors, body rotation matrices, subtree centres of mass, the flange
-site; com-based body inertias and velocities and the joints' ``cdof_dot``): the lockstep
-loop binds them on the batches that hold its runs' nominal state."""
+site; com-based body inertias and velocities and the joints' ``cdof`` and ``cdof_dot``): the
+lockstep loop binds them on the batches that hold its runs' nominal state."""
 
 
 def batchable_nominal(model: mujoco.MjModel) -> bool:
@@ -521,7 +521,18 @@ class NominalBatch:
 
     def coriolis(self, w: NDArray[np.float64]) -> NDArray[np.float64]:
         """``C(q, q̇)·w`` [N·m] (n, 6) for ``w`` [rad/s] (n, 6), Christoffel ``C``, by
-        polarisation of the bias at ``q̇ ± w`` (see the module)."""
+        polarisation of the bias at ``q̇ ± w`` (see the module): in the compiled kernel
+        where it is built (the velocity terms of MuJoCo's recursive Newton–Euler pass from
+        this step's ``cinert`` and ``cdof``, per run), else a ``forward`` of ``2·n`` bias
+        evaluations; the same numbers up to round-off (tested ≤ 1e-12)."""
+        if TASK_KERNEL is not None:  # the same polarisation of the bias's velocity terms,
+            # the RNEA in one compiled call (~1 µs a run) instead of a forward of 2·n
+            # simulations (~5 µs a run)
+            out = np.empty((self.n, 6))
+            c = np.ascontiguousarray
+            TASK_KERNEL.coriolis(c(self._field("cinert")), c(self._field("cdof")), c(self.qd),
+                                 c(w, dtype=np.float64), self.chain.body_link, out)
+            return out
         if self._probe is None:
             self._probe = _Probe(self.models, self._nthread)
         return self._probe.coriolis(self.q, self.qd, w)

@@ -1244,7 +1244,7 @@ class _Lockstep:
         nominal = self.runs[sl.start].nominal
         count = {"xaxis": nominal.njnt, "xanchor": nominal.njnt, "xmat": nominal.nbody,
                  "subtree_com": nominal.nbody, "cinert": nominal.nbody,
-                 "cvel": nominal.nbody, "cdof_dot": nominal.nv,
+                 "cvel": nominal.nbody, "cdof": nominal.nv, "cdof_dot": nominal.nv,
                  "site_xpos": nominal.nsite,
                  "site_xmat": nominal.nsite}
         # the nominal's rows of each field (a plant may have more bodies after them)
