@@ -378,6 +378,44 @@ def test_the_compiled_osc_step_equals_its_numpy_form(far: bool, monkeypatch) -> 
 
 
 @needs_kernel
+@pytest.mark.parametrize("per_run_ref", [False, True])
+def test_the_compiled_smc_step_equals_its_numpy_form(per_run_ref: bool, monkeypatch) -> None:
+    """``smc``'s step in one compiled call against its NumPy form: ``s`` bit for bit (the
+    same elementwise operations), the torque to round-off (``M·x + bias`` summed in another
+    order); saturated and unsaturated rows, a NaN state kept NaN."""
+    rng = np.random.default_rng(19)
+    n = 12
+    q, qd = rng.normal(size=(n, 6)), rng.normal(size=(n, 6))
+    q[3, 2] = np.nan
+    shape = (n, 6) if per_run_ref else (6,)
+    ref = Reference(*(rng.normal(size=shape) for _ in range(3)), 0.1)
+    m3 = rng.normal(size=(n, 6, 6))
+    bias = rng.normal(size=(n, 6))
+    laws = [SlidingModeLaw(lam=8.0 + i, k=20.0 + 5 * i, phi=0.5 + 0.5 * (i % 3))
+            for i in range(n)]
+    models = [_nominal(0.0)] * n
+
+    def step() -> tuple[NDArray, NDArray]:
+        nb = NominalBatch(models, 0.001, m3, bias, lambda name: None, np.zeros((n, 6)))
+        form = builtin_form(laws[0])[1](laws, nb)
+        out = np.empty((n, 6))
+        nb.begin(q, qd)
+        form.torque(0.1, q, qd, ref, nb, out)
+        return out, form.s
+
+    got, s_got = step()
+    monkeypatch.setattr(batched_laws, "_kernel", None)
+    want, s_want = step()
+    np.testing.assert_array_equal(s_got, s_want)
+    assert np.isnan(got[3]).all() and np.isnan(want[3]).all()
+    keep = np.arange(n) != 3
+    scale = 1.0 + np.abs(want[keep]).max()
+    np.testing.assert_allclose(got[keep] / scale, want[keep] / scale, rtol=0, atol=1e-14)
+    sat = np.abs(s_want / np.stack([law.phi for law in laws]))
+    assert (sat[keep] > 1.0).any() and (sat[keep] < 1.0).any()
+
+
+@needs_kernel
 def test_the_compiled_task_terms_equal_the_per_run_errors() -> None:
     """``NominalBatch.task_errors`` (C) gives ``pose_and_twist_errors``' ``e``, ``ė`` and
     ``J`` of every run, with the reference one per run or one for all (broadcast), and
@@ -417,12 +455,12 @@ def test_the_compiled_task_terms_equal_the_per_run_errors() -> None:
         np.testing.assert_allclose(de1[i], xd_d[0] - jac1[i] @ qd[i], rtol=0, atol=1e-13)
 
 
-@pytest.mark.parametrize("name", ["osc", "cpd", "adaptive", "dob", "pbc"])
+@pytest.mark.parametrize("name", ["osc", "cpd", "adaptive", "dob", "pbc", "smc"])
 def test_the_numpy_path_without_the_kernel_gives_the_per_run_numbers(name: str,
                                                                      monkeypatch) -> None:
     """Where the compiled kernel is not built (no C compiler at install) the task-space
-    forms run on NumPy (``dob``'s ``Cᵀq̇`` too), ``pbc``'s ``C·s`` on bias evaluations and the
-    regressor on Pinocchio: the same numbers, ≤ 1e-10 rad."""
+    forms run on NumPy (``dob``'s ``Cᵀq̇`` and ``smc``'s step too), ``pbc``'s ``C·s`` on bias
+    evaluations and the regressor on Pinocchio: the same numbers, ≤ 1e-10 rad."""
     monkeypatch.setattr(nominal_batch, "TASK_KERNEL", None)
     monkeypatch.setattr(batched_laws, "_kernel", None)
     cfg = _cfg("ideal")

@@ -2,7 +2,7 @@
  * pumactl.controllers._task_kernel: the batched torque laws' per-run work in C
  * (batched_laws.py, nominal_batch.py): osc's damped inverse, osc's and cpd's flange
  * Jacobian, pose and twist errors and J-dot q-dot, dob's C(q, qd)^T qd, pbc's C(q, qd) w,
- * and the Slotine-Li regressor of the adaptive laws.
+ * smc's step, and the Slotine-Li regressor of the adaptive laws.
  *
  * NumPy's batched linear algebra on (n, 6, 6) costs ~4-10 us a matrix (gufunc loops that
  * copy each matrix to Fortran order and query LAPACK workspaces), and the pose error is
@@ -63,6 +63,13 @@
  *   (n, 6).  wide as task_terms': a row with an angle past 90 degrees has the wrong e
  *   (the caller redoes the step on its other path; V does not depend on a, so its warm
  *   start stays valid).
+ *
+ * smc_torque(q, qd, q_d, qd_d, qdd_d, lam, k, phi, m, bias, s, out):  smc's step per run:
+ *   s = lam (q_d - q) + (qd_d - qd), out = M (sat(s / phi) k + lam (qd_d - qd) + qdd_d) +
+ *   bias, sat clipping to [-1, 1] as np.maximum/np.minimum (NaN kept): the batched form's
+ *   elementwise operations in its order (the same bits), M x + bias as inverse's up to
+ *   round-off.  q_d, qd_d, qdd_d: one for all runs or one per run; the rest (n, 6), m
+ *   (n, 36).
  *
  * coriolis(cinert, cdof, qd, w, link, out):  C(q, qd) w (n, 6), Christoffel C, by the
  *   polarisation NominalBatch.coriolis uses, 1/4 [Q(qd + w) - Q(qd - w)], Q(u) = C(q, u) u
@@ -823,6 +830,56 @@ static PyObject *coriolis(PyObject *self, PyObject *args) {
     Py_RETURN_NONE;
 }
 
+/* ------------------------------------------------------------------ smc's step in one call */
+
+static PyObject *smc_torque(PyObject *self, PyObject *args) {
+    PyObject *o[12];
+    if (!PyArg_ParseTuple(args, "OOOOOOOOOOOO", &o[0], &o[1], &o[2], &o[3], &o[4], &o[5],
+                          &o[6], &o[7], &o[8], &o[9], &o[10], &o[11]))
+        return NULL;
+    static const char *names[12] = {"q", "qd", "q_d", "qd_d", "qdd_d", "lam", "k", "phi", "m",
+                                    "bias", "s", "out"};
+    static const Py_ssize_t ks[12] = {6, 6, 6, 6, 6, 6, 6, 6, 36, 6, 6, 6};
+    Py_buffer probe;
+    if (get_buffer(o[0], &probe, 0, -1, "q") < 0) return NULL;
+    Py_ssize_t n = probe.len / (6 * 8);
+    PyBuffer_Release(&probe);
+    Arg a[12];
+    memset(a, 0, sizeof(a));
+    for (int i = 0; i < 12; ++i) {
+        if (get_arg(o[i], &a[i], i >= 10, n, ks[i], i >= 2 && i <= 4, names[i]) < 0) {
+            release_args(a, 12);
+            return NULL;
+        }
+    }
+    const double *in[10];
+    for (int i = 0; i < 10; ++i) in[i] = (const double *)a[i].view.buf;
+    double *sv = (double *)a[10].view.buf, *out = (double *)a[11].view.buf;
+    Py_ssize_t st2 = a[2].step, st3 = a[3].step, st4 = a[4].step;
+    for (Py_ssize_t r = 0; r < n; ++r) {
+        const double *q = in[0] + 6 * r, *qd = in[1] + 6 * r, *qr = in[2] + st2 * r,
+                     *qdr = in[3] + st3 * r, *qddr = in[4] + st4 * r, *lam = in[5] + 6 * r,
+                     *k = in[6] + 6 * r, *phi = in[7] + 6 * r, *m = in[8] + 36 * r,
+                     *bias = in[9] + 6 * r;
+        double *s = sv + 6 * r, acc[6];
+        for (int c = 0; c < 6; ++c) {
+            double e = qr[c] - q[c], de = qdr[c] - qd[c];
+            s[c] = lam[c] * e + de;
+            double x = s[c] / phi[c];
+            x = (x < -1.0) ? -1.0 : x;          /* np.maximum(x, -1): NaN stays NaN */
+            x = (x > 1.0) ? 1.0 : x;            /* np.minimum(x, 1) */
+            acc[c] = (x * k[c] + lam[c] * de) + qddr[c];
+        }
+        for (int row = 0; row < 6; ++row) {
+            double t = 0.0;
+            for (int c = 0; c < 6; ++c) t += m[6 * row + c] * acc[c];
+            out[6 * r + row] = t + bias[row];
+        }
+    }
+    release_args(a, 12);
+    Py_RETURN_NONE;
+}
+
 /* ------------------------------------------------------------ C^T qd of a serial chain */
 
 static void coriolis_t_qd_one(const double *ci, const double *cv, const double *cdd,
@@ -939,6 +996,9 @@ static PyMethodDef methods[] = {
      "root): osc's torque per run in one call."},
     {"coriolis", coriolis, METH_VARARGS,
      "coriolis(cinert, cdof, qd, w, link, out): C(q, qd) w per run (polarised RNEA)."},
+    {"smc_torque", smc_torque, METH_VARARGS,
+     "smc_torque(q, qd, q_d, qd_d, qdd_d, lam, k, phi, m, bias, s, out): smc's torque per "
+     "run."},
     {"coriolis_t_qd", coriolis_t_qd, METH_VARARGS,
      "coriolis_t_qd(cinert, cvel, cdof_dot, link, out): C(q, qd)^T qd per run."},
     {"slotine_li", slotine_li, METH_VARARGS,

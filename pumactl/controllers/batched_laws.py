@@ -122,9 +122,17 @@ class _SlidingMode:
         n = len(laws)
         self.s = np.zeros((n, 6))
         self._e, self._de, self._acc = np.zeros((n, 6)), np.zeros((n, 6)), np.zeros((n, 6))
+        # the batch's M and bias as the kernel reads them (C-contiguous rows)
+        self._compiled = (_kernel is not None and nominal.M().flags.c_contiguous
+                          and nominal.bias().flags.c_contiguous)
 
     def torque(self, t: float, q: NDArray, qd: NDArray, ref: Reference, nominal: NominalBatch,
                out: NDArray) -> None:
+        if self._compiled and out.flags.c_contiguous:  # the step below in one call
+            c = np.ascontiguousarray
+            _kernel.smc_torque(c(q), c(qd), c(ref.q), c(ref.qd), c(ref.qdd), self.lam, self.k,
+                               self.phi, nominal.M(), nominal.bias(), self.s, out)
+            return
         e, de, s, acc = self._e, self._de, self.s, self._acc
         np.subtract(ref.q, q, out=e)
         np.subtract(ref.qd, qd, out=de)
