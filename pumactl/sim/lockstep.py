@@ -1253,6 +1253,10 @@ class _Lockstep:
                  for name in BATCH_FIELDS}
         whole = (len(parts) == 1 and parts[0][2].size == m
                  and np.array_equal(parts[0][2], np.arange(m)))
+        if whole and isinstance(parts[0][1], slice):
+            # views of the bound outputs, made once: MuJoCo refills those in place each call
+            views = {name: src[0][0][src[0][1]] for name, src in bound.items()}
+            return views.__getitem__
 
         def fields(name: str) -> NDArray[np.float64]:
             src = bound[name]
