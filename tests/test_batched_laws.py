@@ -416,6 +416,51 @@ def test_the_compiled_smc_step_equals_its_numpy_form(per_run_ref: bool, monkeypa
 
 
 @needs_kernel
+@pytest.mark.parametrize("observer_input", ["applied", "commanded"])
+def test_the_compiled_dob_step_equals_its_numpy_form(observer_input: str,
+                                                     monkeypatch) -> None:
+    """``dob``'s step in one compiled call against its NumPy form over four steps (the first
+    sets ``p(0)``, the later ones integrate the observer on the applied or the commanded
+    torque): the torque and ``d̂`` to round-off (``M·q̇`` and ``M·x`` summed in another
+    order)."""
+    models = [_nominal(0.0), _nominal(0.2), _nominal(-0.1)] * 3
+    rng = np.random.default_rng(23)
+    n = len(models)
+    laws = [DisturbanceObserverLaw(k_o=10.0 + 5 * i, kp=100.0 + 5 * i,
+                                   observer_input=observer_input) for i in range(n)]
+    states = [(rng.uniform(-2.0, 2.0, (n, 6)), rng.uniform(-2.0, 2.0, (n, 6)))
+              for _ in range(4)]
+    refs = [Reference(*(rng.normal(size=(n, 6)) for _ in range(3)), 0.001 * k)
+            for k in range(4)]
+    m3 = np.stack([np.eye(6) * (1.0 + i) + 0.1 for i in range(n)])
+    biases = [rng.normal(size=(n, 6)) for _ in range(4)]
+    applied = [rng.normal(size=(n, 6)) for _ in range(4)]
+
+    def run() -> tuple[list[NDArray], NDArray]:
+        outs = []
+        bias, app = np.zeros((n, 6)), np.zeros((n, 6))
+        for k, (q, qd) in enumerate(states):
+            bias[...], app[...] = biases[k], applied[k]
+            nb = NominalBatch(models, 0.001, m3, bias, _forwarded(models, q, qd), app)
+            if k == 0:
+                form = builtin_form(laws[0])[1](laws, nb)
+            nb.begin(q, qd)
+            out = np.empty((n, 6))
+            form.torque(refs[k].t, q, qd, refs[k], nb, out)
+            outs.append(out)
+        return outs, form.d_hat.copy()
+
+    got, d_got = run()
+    monkeypatch.setattr(nominal_batch, "TASK_KERNEL", None)
+    monkeypatch.setattr(batched_laws, "_kernel", None)
+    want, d_want = run()
+    for a, b in zip(got, want, strict=True):
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-12 * (1.0 + np.abs(b).max()))
+    np.testing.assert_allclose(d_got, d_want, rtol=0, atol=1e-12 * (1.0 + np.abs(d_want).max()))
+    assert np.abs(d_want).max() > 1.0
+
+
+@needs_kernel
 def test_the_compiled_task_terms_equal_the_per_run_errors() -> None:
     """``NominalBatch.task_errors`` (C) gives ``pose_and_twist_errors``' ``e``, ``ė`` and
     ``J`` of every run, with the reference one per run or one for all (broadcast), and

@@ -2,7 +2,7 @@
  * pumactl.controllers._task_kernel: the batched torque laws' per-run work in C
  * (batched_laws.py, nominal_batch.py): osc's damped inverse, osc's and cpd's flange
  * Jacobian, pose and twist errors and J-dot q-dot, dob's C(q, qd)^T qd, pbc's C(q, qd) w,
- * smc's step, and the Slotine-Li regressor of the adaptive laws.
+ * smc's and dob's steps, and the Slotine-Li regressor of the adaptive laws.
  *
  * NumPy's batched linear algebra on (n, 6, 6) costs ~4-10 us a matrix (gufunc loops that
  * copy each matrix to Fortran order and query LAPACK workspaces), and the pose error is
@@ -70,6 +70,16 @@
  *   elementwise operations in its order (the same bits), M x + bias as inverse's up to
  *   round-off.  q_d, qd_d, qdd_d: one for all runs or one per run; the rest (n, 6), m
  *   (n, 36).
+ *
+ * dob_torque(q, qd, q_d, qd_d, qdd_d, kp, kv, k_o, m, bias, ctqd, g, applied, p0, integral,
+ *            d_hat, beta, out, first, use_applied, dt):  dob's step per run, the batched
+ *   form's operations in its order (the elementwise ones the same bits; M qd and M x summed
+ *   in another order than einsum's): p = M qd, beta_now = ctqd - g; at the first step
+ *   p0 = p, else with use_applied integral += (((applied + beta) + d_hat) dt) (beta the last
+ *   step's); d_hat = k_o ((p - p0) - integral); out = M (((q_d - q) kp + (qd_d - qd) kv) +
+ *   qdd_d) + bias - d_hat; then beta = beta_now with use_applied, else integral += (((out +
+ *   beta_now) + d_hat) dt).  p0, integral, d_hat, beta (n, 6) read and written; q_d, qd_d,
+ *   qdd_d one for all runs or one per run.
  *
  * coriolis(cinert, cdof, qd, w, link, out):  C(q, qd) w (n, 6), Christoffel C, by the
  *   polarisation NominalBatch.coriolis uses, 1/4 [Q(qd + w) - Q(qd - w)], Q(u) = C(q, u) u
@@ -880,6 +890,76 @@ static PyObject *smc_torque(PyObject *self, PyObject *args) {
     Py_RETURN_NONE;
 }
 
+/* ------------------------------------------------------------------ dob's step in one call */
+
+static PyObject *dob_torque(PyObject *self, PyObject *args) {
+    PyObject *o[18];
+    int first, use_applied;
+    double dt;
+    if (!PyArg_ParseTuple(args, "OOOOOOOOOOOOOOOOOOiid", &o[0], &o[1], &o[2], &o[3], &o[4],
+                          &o[5], &o[6], &o[7], &o[8], &o[9], &o[10], &o[11], &o[12], &o[13],
+                          &o[14], &o[15], &o[16], &o[17], &first, &use_applied, &dt))
+        return NULL;
+    static const char *names[18] = {"q", "qd", "q_d", "qd_d", "qdd_d", "kp", "kv", "k_o", "m",
+                                    "bias", "ctqd", "g", "applied", "p0", "integral", "d_hat",
+                                    "beta", "out"};
+    static const Py_ssize_t ks[18] = {6, 6, 6, 6, 6, 6, 6, 6, 36, 6, 6, 6, 6, 6, 6, 6, 6, 6};
+    Py_buffer probe;
+    if (get_buffer(o[0], &probe, 0, -1, "q") < 0) return NULL;
+    Py_ssize_t n = probe.len / (6 * 8);
+    PyBuffer_Release(&probe);
+    Arg a[18];
+    memset(a, 0, sizeof(a));
+    for (int i = 0; i < 18; ++i) {
+        if (get_arg(o[i], &a[i], i >= 13, n, ks[i], i >= 2 && i <= 4, names[i]) < 0) {
+            release_args(a, 18);
+            return NULL;
+        }
+    }
+    const double *in[13];
+    for (int i = 0; i < 13; ++i) in[i] = (const double *)a[i].view.buf;
+    double *st[5];
+    for (int i = 0; i < 5; ++i) st[i] = (double *)a[13 + i].view.buf;
+    Py_ssize_t s2 = a[2].step, s3 = a[3].step, s4 = a[4].step;
+    for (Py_ssize_t r = 0; r < n; ++r) {
+        const double *q = in[0] + 6 * r, *qd = in[1] + 6 * r, *qr = in[2] + s2 * r,
+                     *qdr = in[3] + s3 * r, *qddr = in[4] + s4 * r, *kp = in[5] + 6 * r,
+                     *kv = in[6] + 6 * r, *ko = in[7] + 6 * r, *m = in[8] + 36 * r,
+                     *bias = in[9] + 6 * r, *ctqd = in[10] + 6 * r, *g = in[11] + 6 * r,
+                     *applied = in[12] + 6 * r;
+        double *p0 = st[0] + 6 * r, *integral = st[1] + 6 * r, *d_hat = st[2] + 6 * r,
+               *beta = st[3] + 6 * r, *out = st[4] + 6 * r;
+        double p[6], bnow[6], acc[6];
+        for (int row = 0; row < 6; ++row) {
+            double t = 0.0;
+            for (int c = 0; c < 6; ++c) t += m[6 * row + c] * qd[c];
+            p[row] = t;
+            bnow[row] = ctqd[row] - g[row];
+        }
+        if (first) {
+            for (int c = 0; c < 6; ++c) p0[c] = p[c];
+        } else if (use_applied) {
+            for (int c = 0; c < 6; ++c) integral[c] += ((applied[c] + beta[c]) + d_hat[c]) * dt;
+        }
+        for (int c = 0; c < 6; ++c) {
+            d_hat[c] = ko[c] * ((p[c] - p0[c]) - integral[c]);
+            acc[c] = ((qr[c] - q[c]) * kp[c] + (qdr[c] - qd[c]) * kv[c]) + qddr[c];
+        }
+        for (int row = 0; row < 6; ++row) {
+            double t = 0.0;
+            for (int c = 0; c < 6; ++c) t += m[6 * row + c] * acc[c];
+            out[row] = (t + bias[row]) - d_hat[row];
+        }
+        if (use_applied) {
+            for (int c = 0; c < 6; ++c) beta[c] = bnow[c];
+        } else {
+            for (int c = 0; c < 6; ++c) integral[c] += ((out[c] + bnow[c]) + d_hat[c]) * dt;
+        }
+    }
+    release_args(a, 18);
+    Py_RETURN_NONE;
+}
+
 /* ------------------------------------------------------------ C^T qd of a serial chain */
 
 static void coriolis_t_qd_one(const double *ci, const double *cv, const double *cdd,
@@ -999,6 +1079,9 @@ static PyMethodDef methods[] = {
     {"smc_torque", smc_torque, METH_VARARGS,
      "smc_torque(q, qd, q_d, qd_d, qdd_d, lam, k, phi, m, bias, s, out): smc's torque per "
      "run."},
+    {"dob_torque", dob_torque, METH_VARARGS,
+     "dob_torque(q, qd, q_d, qd_d, qdd_d, kp, kv, k_o, m, bias, ctqd, g, applied, p0, "
+     "integral, d_hat, beta, out, first, use_applied, dt): dob's torque per run."},
     {"coriolis_t_qd", coriolis_t_qd, METH_VARARGS,
      "coriolis_t_qd(cinert, cvel, cdof_dot, link, out): C(q, qd)^T qd per run."},
     {"slotine_li", slotine_li, METH_VARARGS,

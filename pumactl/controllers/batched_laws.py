@@ -387,9 +387,24 @@ class _DisturbanceObserver:
         self._beta = np.zeros((n, 6))
         self._dt = nominal.control_period_s
         self._applied = laws[0].observer_input == "applied"
+        # the batch's M, bias and applied torque as the kernel reads them (C-contiguous rows)
+        self._compiled = (_kernel is not None and nominal.M().flags.c_contiguous
+                          and nominal.bias().flags.c_contiguous
+                          and nominal.applied.flags.c_contiguous)
 
     def torque(self, t: float, q: NDArray, qd: NDArray, ref: Reference, nominal: NominalBatch,
                out: NDArray) -> None:
+        if self._compiled and out.flags.c_contiguous:  # the step below in one call
+            first = self._p0 is None
+            if first:
+                self._p0 = np.empty((len(q), 6))
+            c = np.ascontiguousarray
+            _kernel.dob_torque(c(q), c(qd), c(ref.q), c(ref.qd), c(ref.qdd), self.kp, self.kv,
+                               self.k_o, nominal.M(), nominal.bias(), nominal.coriolis_t_qd(),
+                               c(nominal.gravity()), nominal.applied, self._p0, self._integral,
+                               self.d_hat, self._beta, out, int(first), int(self._applied),
+                               self._dt)
+            return
         acc, tmp = self._acc, self._tmp
         p = np.einsum("nij,nj->ni", nominal.M(), qd)            # p = M(q)·q̇
         beta = nominal.coriolis_t_qd() - nominal.gravity()       # Cᵀq̇ − g
