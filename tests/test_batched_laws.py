@@ -295,6 +295,12 @@ def test_the_compiled_damped_solve_equals_the_per_run_damped_inverse() -> None:
     np.testing.assert_allclose(got / scale, want2 / scale, rtol=0, atol=1e-12)
     orth = np.einsum("nki,nkj->nij", warm, warm)
     np.testing.assert_allclose(orth, np.broadcast_to(np.eye(6), orth.shape), atol=1e-13)
+    hint = np.zeros(60)                                     # the SVD at once where it was
+    for _ in range(2):                                      # damped last time: same D
+        out = np.empty((60, 6))
+        nominal_batch.TASK_KERNEL.damped_solve(j2, a, out, 0.05, 0.05, warm, hint)
+        np.testing.assert_allclose(out / scale, want2 / scale, rtol=0, atol=1e-12)
+    assert hint[3] == 1.0 and hint[0] == 0.0 and 0 < hint.sum() < 60
     j2[9, 2, 2] = np.nan
     got9 = damped_solve_batch(j2, a)
     assert np.isnan(got9[9]).all() and np.isfinite(np.delete(got9, 9, axis=0)).all()

@@ -30,6 +30,8 @@
  *   rotation) and writes its final V back: at one control step from the last, J has barely
  *   moved and the sweeps drop from ~6 to ~2; the result is the same SVD (converged to the
  *   same tolerance), so the same D up to round-off.
+ *   hint (n,), optional, read and written: see damped_solve_one (a run whose last SVD had a
+ *   singular value under sigma/2 goes to the SVD without the Gauss-Jordan try).
  *
  * rotvec(r, out, wide):  the rotation vectors of n rotation matrices r (n, 3, 3) into out
  *   (n, 3), as batched_laws.rotation_vectors: theta/(2 sin theta) (r32 - r23, r13 - r31,
@@ -52,13 +54,14 @@
  *   (n, 6), cvel (n, 6) of the flange's body, cdof_dot (n, 6, 6), origin (n, 3).
  *
  * osc_torque(axis, anchor, site_xpos, site_xmat, qd, cvel, cdof_dot, subtree_com, p_d, r_d,
- *            xd_d, xdd_d, upto, kp, kv, m, bias, out, wide, sigma, damping, v, site, body,
- *            root):  osc's whole per-run step in one call: task_terms' J, e, de and
+ *            xd_d, xdd_d, upto, kp, kv, m, bias, out, wide, sigma, damping, v, hint, site,
+ *            body, root):  osc's whole per-run step in one call: task_terms' J, e, de and
  *   jdot_qd's J-dot qd (of site `site`, its body `body` and the root `root` whose
  *   subtree_com is the com-based origin; the fields whole: site_xpos (n, nsite, 3),
  *   site_xmat (n, nsite, 9), cvel (n, nb, 6), subtree_com (n, nb, 3)), then
  *   a = ((xdd_d + kv de) + kp e) - J-dot qd (the NumPy form's operations in its order),
- *   x = D(J) a as damped_solve (v: the warm start, required) and out = M x + bias (m (n,
+ *   x = D(J) a as damped_solve (v: the warm start, and hint, both required) and
+ *   out = M x + bias (m (n,
  *   36), bias (n, 6)).  p_d, r_d, xd_d, xdd_d: one for all runs or one per run; kp, kv
  *   (n, 6).  wide as task_terms': a row with an angle past 90 degrees has the wrong e
  *   (the caller redoes the step on its other path; V does not depend on a, so its warm
@@ -161,8 +164,8 @@ static int invert6(const double *j, double *inv) {
 }
 
 /* out = D(J) a by the one-sided Jacobi SVD (see the module notes). */
-static void damped_svd_solve(const double *j, const double *a, double *out, double sigma,
-                             double damping, double *v0) {
+static double damped_svd_solve(const double *j, const double *a, double *out, double sigma,
+                               double damping, double *v0) {
     double b[6][6], v[6][6];   /* b[k][c]: column c of B = J V, row k; v[k][c] likewise */
     if (v0 != NULL) {          /* warm start: V of the run's last SVD, re-orthonormalised */
         for (int r = 0; r < 6; ++r)
@@ -233,12 +236,14 @@ static void damped_svd_solve(const double *j, const double *a, double *out, doub
         if (!rotated || worst < CONVERGED) break;
     }
     double w[6];               /* w_c = (B_c . a) / (s_c^2 + lam_c^2) */
+    double smin2 = INFINITY;
     for (int c = 0; c < 6; ++c) {
         double s2 = 0.0, ba = 0.0;
         for (int k = 0; k < 6; ++k) {
             s2 += b[k][c] * b[k][c];
             ba += b[k][c] * a[k];
         }
+        if (s2 < smin2) smin2 = s2;
         double lam2 = (s2 < sigma * sigma) ? damping * damping * (1.0 - s2 / (sigma * sigma))
                                            : 0.0;
         double den = s2 + lam2;
@@ -252,10 +257,15 @@ static void damped_svd_solve(const double *j, const double *a, double *out, doub
     if (v0 != NULL)
         for (int r = 0; r < 6; ++r)
             for (int c = 0; c < 6; ++c) v0[6 * r + c] = v[r][c];
+    return smin2;
 }
 
+/* hint (may be NULL), per run, read and written: 1 where the run's last SVD had a singular
+ * value under sigma/2, so that its J is likely still damped: the Gauss-Jordan try is
+ * skipped and the SVD runs at once (it gives D for any J, J^-1 where no singular value is
+ * under sigma: the same result up to round-off either way), else 0. */
 static void damped_solve_one(const double *j, const double *a, double *out, double sigma,
-                             double damping, double *v0) {
+                             double damping, double *v0, double *hint) {
     for (int k = 0; k < 36; ++k) {
         if (!isfinite(j[k])) goto nan;
     }
@@ -263,6 +273,7 @@ static void damped_solve_one(const double *j, const double *a, double *out, doub
         if (!isfinite(a[k])) goto nan;
     }
     double inv[36];
+    if (hint != NULL && *hint != 0.0) goto svd;
     if (invert6(j, inv)) {
         double norm2 = 0.0;
         for (int k = 0; k < 36; ++k) norm2 += inv[k] * inv[k];
@@ -272,10 +283,13 @@ static void damped_solve_one(const double *j, const double *a, double *out, doub
                 for (int c = 0; c < 6; ++c) acc += inv[6 * r + c] * a[c];
                 out[r] = acc;
             }
+            if (hint != NULL) *hint = 0.0;
             return;
         }
     }
-    damped_svd_solve(j, a, out, sigma, damping, v0);
+svd:;
+    double smin2 = damped_svd_solve(j, a, out, sigma, damping, v0);
+    if (hint != NULL) *hint = (smin2 < 0.25 * sigma * sigma) ? 1.0 : 0.0;
     return;
 nan:
     for (int k = 0; k < 6; ++k) out[k] = NAN;
@@ -470,11 +484,12 @@ static void slotine_li_one(const double *ax, const double *an, const double *o,
 }
 
 static PyObject *damped_solve(PyObject *self, PyObject *args) {
-    PyObject *jo, *ao, *oo, *vo = Py_None;
+    PyObject *jo, *ao, *oo, *vo = Py_None, *ho = Py_None;
     double sigma, damping;
-    if (!PyArg_ParseTuple(args, "OOOdd|O", &jo, &ao, &oo, &sigma, &damping, &vo)) return NULL;
-    Py_buffer jb, ab, ob, vb;
-    int have_v = 0;
+    if (!PyArg_ParseTuple(args, "OOOdd|OO", &jo, &ao, &oo, &sigma, &damping, &vo, &ho))
+        return NULL;
+    Py_buffer jb, ab, ob, vb, hb;
+    int have_v = 0, have_h = 0;
     if (get_buffer(jo, &jb, 0, -1, "j") < 0) return NULL;
     Py_ssize_t n = jb.len / (36 * 8);
     if (jb.len != n * 36 * 8) {
@@ -500,23 +515,35 @@ static PyObject *damped_solve(PyObject *self, PyObject *args) {
         }
         have_v = 1;
     }
+    if (ho != Py_None) {
+        if (get_buffer(ho, &hb, 1, n, "hint") < 0) {
+            PyBuffer_Release(&jb);
+            PyBuffer_Release(&ab);
+            PyBuffer_Release(&ob);
+            if (have_v) PyBuffer_Release(&vb);
+            return NULL;
+        }
+        have_h = 1;
+    }
     const double *j = (const double *)jb.buf, *a = (const double *)ab.buf;
     double *out = (double *)ob.buf, *v = have_v ? (double *)vb.buf : NULL;
+    double *h = have_h ? (double *)hb.buf : NULL;
     if (n >= GIL_FREE_RUNS) {
         Py_BEGIN_ALLOW_THREADS
         for (Py_ssize_t i = 0; i < n; ++i)
             damped_solve_one(j + 36 * i, a + 6 * i, out + 6 * i, sigma, damping,
-                             v ? v + 36 * i : NULL);
+                             v ? v + 36 * i : NULL, h ? h + i : NULL);
         Py_END_ALLOW_THREADS
     } else {
         for (Py_ssize_t i = 0; i < n; ++i)
             damped_solve_one(j + 36 * i, a + 6 * i, out + 6 * i, sigma, damping,
-                             v ? v + 36 * i : NULL);
+                             v ? v + 36 * i : NULL, h ? h + i : NULL);
     }
     PyBuffer_Release(&jb);
     PyBuffer_Release(&ab);
     PyBuffer_Release(&ob);
     if (have_v) PyBuffer_Release(&vb);
+    if (have_h) PyBuffer_Release(&hb);
     Py_RETURN_NONE;
 }
 
@@ -651,16 +678,17 @@ static PyObject *jdot_qd(PyObject *self, PyObject *args) {
 static PyObject *osc_torque(PyObject *self, PyObject *args) {
     PyObject *o[19];
     double sigma, damping;
-    PyObject *vo;
+    PyObject *vo, *ho;
     int site, body, root;
-    if (!PyArg_ParseTuple(args, "OOOOOOOOOOOOOOOOOOOddOiii", &o[0], &o[1], &o[2], &o[3],
+    if (!PyArg_ParseTuple(args, "OOOOOOOOOOOOOOOOOOOddOOiii", &o[0], &o[1], &o[2], &o[3],
                           &o[4], &o[5], &o[6], &o[7], &o[8], &o[9], &o[10], &o[11], &o[12],
                           &o[13], &o[14], &o[15], &o[16], &o[17], &o[18], &sigma, &damping,
-                          &vo, &site, &body, &root))
+                          &vo, &ho, &site, &body, &root))
         return NULL;
-    static const char *names[20] = {"axis", "anchor", "site_xpos", "site_xmat", "qd", "cvel",
+    static const char *names[21] = {"axis", "anchor", "site_xpos", "site_xmat", "qd", "cvel",
                                     "cdof_dot", "subtree_com", "p_d", "r_d", "xd_d", "xdd_d",
-                                    "upto", "kp", "kv", "m", "bias", "out", "wide", "v"};
+                                    "upto", "kp", "kv", "m", "bias", "out", "wide", "v",
+                                    "hint"};
     Py_buffer probe;
     if (get_buffer(o[4], &probe, 0, -1, "qd") < 0) return NULL;
     Py_ssize_t n = probe.len / (6 * 8);
@@ -681,23 +709,23 @@ static PyObject *osc_torque(PyObject *self, PyObject *args) {
         PyErr_SetString(PyExc_ValueError, "site, body or root out of range");
         return NULL;
     }
-    const Py_ssize_t ks[20] = {18, 18, 3 * nsite, 9 * nsite, 6, 6 * nb, 36, 3 * nb, 3, 9, 6,
-                               6, 6, 6, 6, 36, 6, 6, 1, 36};
-    Arg a[20];
+    const Py_ssize_t ks[21] = {18, 18, 3 * nsite, 9 * nsite, 6, 6 * nb, 36, 3 * nb, 3, 9, 6,
+                               6, 6, 6, 6, 36, 6, 6, 1, 36, 1};
+    Arg a[21];
     memset(a, 0, sizeof(a));
-    for (int i = 0; i < 20; ++i) {
+    for (int i = 0; i < 21; ++i) {
         int shared = (i >= 8 && i <= 12);
-        int writable = (i == 17 || i == 18 || i == 19);
-        if (get_arg(i == 19 ? vo : o[i], &a[i], writable, i == 12 ? 1 : n, ks[i], shared,
-                    names[i]) < 0) {
-            release_args(a, 20);
+        int writable = (i >= 17);
+        PyObject *obj = (i == 19) ? vo : (i == 20) ? ho : o[i];
+        if (get_arg(obj, &a[i], writable, i == 12 ? 1 : n, ks[i], shared, names[i]) < 0) {
+            release_args(a, 21);
             return NULL;
         }
     }
     const double *in[17];
     for (int i = 0; i < 17; ++i) in[i] = (const double *)a[i].view.buf;
     double *out = (double *)a[17].view.buf, *wide = (double *)a[18].view.buf,
-           *v = (double *)a[19].view.buf;
+           *v = (double *)a[19].view.buf, *hint = (double *)a[20].view.buf;
     Py_ssize_t st8 = a[8].step, st9 = a[9].step, st10 = a[10].step, st11 = a[11].step;
     Py_BEGIN_ALLOW_THREADS
     for (Py_ssize_t r = 0; r < n; ++r) {
@@ -711,7 +739,7 @@ static PyObject *osc_torque(PyObject *self, PyObject *args) {
                     in[7] + 3 * nb * r + 3 * root, in[12], jd);
         const double *xdd = in[11] + st11 * r, *kp = in[13] + 6 * r, *kv = in[14] + 6 * r;
         for (int c = 0; c < 6; ++c) acc[c] = ((xdd[c] + kv[c] * de[c]) + kp[c] * e[c]) - jd[c];
-        damped_solve_one(j, acc, x, sigma, damping, v + 36 * r);
+        damped_solve_one(j, acc, x, sigma, damping, v + 36 * r, hint + r);
         const double *m = in[15] + 36 * r, *bias = in[16] + 6 * r;
         for (int row = 0; row < 6; ++row) {
             double t = 0.0;
@@ -720,7 +748,7 @@ static PyObject *osc_torque(PyObject *self, PyObject *args) {
         }
     }
     Py_END_ALLOW_THREADS
-    release_args(a, 20);
+    release_args(a, 21);
     Py_RETURN_NONE;
 }
 
@@ -1072,8 +1100,8 @@ static PyMethodDef methods[] = {
      "jdot_qd(site_pos, qd, cvel, cdof_dot, origin, upto, out): J-dot qd per run."},
     {"osc_torque", osc_torque, METH_VARARGS,
      "osc_torque(axis, anchor, site_xpos, site_xmat, qd, cvel, cdof_dot, subtree_com, p_d, "
-     "r_d, xd_d, xdd_d, upto, kp, kv, m, bias, out, wide, sigma, damping, v, site, body, "
-     "root): osc's torque per run in one call."},
+     "r_d, xd_d, xdd_d, upto, kp, kv, m, bias, out, wide, sigma, damping, v, hint, site, "
+     "body, root): osc's torque per run in one call."},
     {"coriolis", coriolis, METH_VARARGS,
      "coriolis(cinert, cdof, qd, w, link, out): C(q, qd) w per run (polarised RNEA)."},
     {"smc_torque", smc_torque, METH_VARARGS,

@@ -340,6 +340,7 @@ class _OperationalSpace(_TaskSpace):
     def __init__(self, laws: Sequence[OperationalSpaceLaw], nominal: NominalBatch) -> None:
         super().__init__(laws, nominal, with_accel=True)
         self._warm = np.tile(np.eye(6), (self.n, 1, 1))   # each run's last SVD's V
+        self._hint = np.zeros(self.n)                      # 1: its last J was damped
         # the batch's M and bias as the kernel reads them (the lockstep loop's are rows of
         # C-contiguous buffers)
         self._contiguous = (nominal.M().flags.c_contiguous
@@ -351,7 +352,7 @@ class _OperationalSpace(_TaskSpace):
             p_d, r_d, xd_d, xdd_d = self._reference(ref, nominal)
             if nominal.operational_space_torque(p_d, r_d, xd_d, xdd_d, self.kp, self.gains2,
                                                 SINGULAR_SIGMA, SINGULAR_DAMPING,
-                                                self._warm, out):
+                                                self._warm, self._hint, out):
                 return
         e, de, j, xdd_d = self.errors(qd, ref, nominal)
         a = xdd_d + self.gains2 * de + self.kp * e - nominal.jacobian_dot_qd()

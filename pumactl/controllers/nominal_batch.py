@@ -459,14 +459,16 @@ class NominalBatch:
                                  xd_d: NDArray[np.float64], xdd_d: NDArray[np.float64],
                                  kp: NDArray[np.float64], kv: NDArray[np.float64],
                                  sigma: float, damping: float, warm: NDArray[np.float64],
-                                 out: NDArray[np.float64]) -> bool:
+                                 hint: NDArray[np.float64], out: NDArray[np.float64]) -> bool:
         """``osc``'s torque ``M·D(J)·(ẍ_d + Kv·ė + Kp·e − J̇·q̇) + bias`` [N·m] of every run
         into ``out`` (n, 6) in one compiled call (needs :data:`TASK_KERNEL`): the pose and
         twist errors and ``J`` of :meth:`task_errors`, ``J̇·q̇`` of
         :meth:`jacobian_dot_qd`, the damped solve of
         :func:`~pumactl.controllers.batched_laws.damped_solve_batch` (``warm`` its warm
-        start, (n, 6, 6), required) and :meth:`inverse`, the same expressions per run (one
-        crossing instead of ~15 NumPy calls and three kernel calls). The reference's
+        start, (n, 6, 6), and ``hint`` (n,), zeros at the start: 1 where a run's last SVD had
+        a singular value under ``sigma/2``, so that it skips the Gauss–Jordan try, which
+        changes its numbers by round-off only) and :meth:`inverse`, the same expressions per
+        run (one crossing instead of ~15 NumPy calls and three kernel calls). The reference's
         ``p_d`` (3,) or (n, 3), ``R_d``, ``ẋ_d``, ``ẍ_d`` one for all runs or one per run;
         ``kp``, ``kv`` (n, 6). Returns ``False`` where some run's orientation error is past
         90° (its rotation vector needs SciPy): then ``out`` is not valid and the caller takes
@@ -479,7 +481,8 @@ class NominalBatch:
             c(self._field("site_xmat")), c(self.qd), c(self._field("cvel")),
             c(self._field("cdof_dot")), c(self._field("subtree_com")), c(p_d), c(r_d),
             c(xd_d), c(xdd_d), self.chain.site_upto, kp, kv, self._m3, self._bias, out, wide,
-            float(sigma), float(damping), warm, s, self.chain.site_body, self.chain.site_root)
+            float(sigma), float(damping), warm, hint, s, self.chain.site_body,
+            self.chain.site_root)
         return not wide.any()
 
     def coriolis_t_qd(self) -> NDArray[np.float64]:
