@@ -50,9 +50,9 @@ def measure(law: str, n_test: int = 64) -> dict:
     marks: list[tuple[int, float, float]] = []
     real = pumactl.ipop.IpopSearch.advance
 
-    def advance(self, values, check=None):  # before each generation: after trial 0, after
-        marks.append((len(values), time.process_time(), time.perf_counter()))  # generation 1
-        return real(self, values, check)
+    def advance(self, values, *args, **kwargs):  # before each generation: after trial 0,
+        marks.append((len(values), time.process_time(), time.perf_counter()))  # after gen. 1
+        return real(self, values, *args, **kwargs)
 
     pumactl.ipop.IpopSearch.advance = advance
     try:
