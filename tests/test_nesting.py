@@ -175,7 +175,7 @@ def test_a_study_hands_each_contained_laws_tuned_params_to_the_laws_that_contain
 
     data = study(tmp_path, trials=3, test_size=2, duration_s=0.3, hold_s=0.1,
                  train="random:4", controllers=("smc_ctc", "pd", "dob"), gains=("groups",),
-                 backend="serial")
+                 backend="batch", workers=1)
     nest = data["nesting"]
     assert {(p["law"], p["nested"]) for p in nest["pairs"]} == {("smc_ctc", "pd"),
                                                                 ("dob", "pd")}

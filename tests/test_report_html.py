@@ -247,7 +247,7 @@ def study_page(tmp_path_factory: pytest.TempPathFactory) -> Path:
     from pumactl.study import study
 
     out = tmp_path_factory.mktemp("study")
-    study(out, trials=2, test_size=3, duration_s=0.2, hold_s=0.1, backend="serial",
+    study(out, trials=2, test_size=3, duration_s=0.2, hold_s=0.1, backend="batch", workers=1,
           tune_seeds=1)
     return out / "index.html"
 

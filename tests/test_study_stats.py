@@ -261,7 +261,7 @@ def test_a_study_tunes_every_law_from_several_seeds_and_settles_a_pair_only_if_a
     from pumactl.study import UNSETTLED, study
 
     data = study(tmp_path, trials=2, test_size=4, duration_s=0.3, hold_s=0.1,
-                 train="random:4", gains=("scalar",), backend="serial",
+                 train="random:4", gains=("scalar",), backend="batch", workers=1,
                  controllers=("pd", "flc"), tune_seeds=2, seed=5)
     assert data["settings"]["tune_seeds"] == 2
     st = data["structures"]["scalar"]

@@ -20,7 +20,7 @@ def with_tasks(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
 
     out = tmp_path_factory.mktemp("study_tasks")
     data = study(out, quick=True, trials=2, test_size=3, duration_s=0.2, hold_s=0.1,
-                 backend="serial", controllers=("pd", "flc"), tasks=TASKS)
+                 backend="batch", workers=1, controllers=("pd", "flc"), tasks=TASKS)
     return out, data
 
 
@@ -77,7 +77,7 @@ def test_a_study_without_tasks_has_none(tmp_path) -> None:
     from pumactl.study import study
 
     data = study(tmp_path, quick=True, trials=2, test_size=3, duration_s=0.2, hold_s=0.1,
-                 backend="serial", controllers=("pd", "flc"))
+                 backend="batch", workers=1, controllers=("pd", "flc"))
     assert "tasks" not in data and "tasks" not in json.loads((tmp_path / "study.json")
                                                                .read_text())
     assert "Tool-space" not in (tmp_path / "index.md").read_text()

@@ -361,7 +361,7 @@ def test_a_study_of_several_structures_never_reports_a_richer_one_worse_on_train
     # trial, reported when none is feasible, has no such guarantee)
     data = study(tmp_path, trials=3, test_size=2, duration_s=0.3, hold_s=0.1,
                  train="random:4", controllers=("pd", "flc"), gains=("groups", "scalar"),
-                 backend="serial", tune_seeds=1,
+                 backend="batch", workers=1, tune_seeds=1,
                  constraints=Constraints(chatter_share=1.0, saturation=1.0, speed=1.0))
     for c in ("pd", "flc"):
         rich = data["structures"]["groups"]["controllers"][c]

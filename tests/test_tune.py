@@ -218,7 +218,7 @@ def test_a_small_study_writes_its_files_with_disjoint_seeds(tmp_path):
 
 def test_the_quick_study_says_it_is_a_smoke_run(tmp_path):
     data = study(tmp_path, quick=True, trials=2, test_size=3, duration_s=0.2, hold_s=0.1,
-                 backend="serial", controllers=("pd", "flc"))
+                 backend="batch", workers=1, controllers=("pd", "flc"))
     assert data["verdict"].startswith("This is a smoke run")
     md = (tmp_path / "index.md").read_text()
     assert md.startswith("# pumactl study (smoke run, --quick): not a result")
