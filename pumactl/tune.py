@@ -1153,6 +1153,16 @@ def _finish(study: Any, entry: ControllerEntry, out: Path, settings: dict[str, A
                               duration_s=duration_s, hold_s=hold_s,
                               dt_s=settings.get("dt_s", DEFAULT_DT_S))
     objective = float(np.mean(rms))
+    # the defaults' objective on the engine the best's is recomputed on (the serial one, which
+    # `simulate --params` reproduces): the trials' engine (the batch backend's lockstep loop)
+    # rounds differently in the last bits, and a best that is trial 0 itself scored 1 ulp
+    # above "its" defaults; an infeasible trial 0 keeps its penalty
+    default_objective = default_row["objective"]
+    if default_row["feasible"]:
+        default_objective = objective if best_row is default_row else float(np.mean(
+            recompute_objective(entry.name, sspace.law(comp[0].params), train_set,
+                                hardware=hw, duration_s=duration_s, hold_s=hold_s,
+                                dt_s=settings.get("dt_s", DEFAULT_DT_S))))
     damping = loop_damping(entry.name, params)
     summary = {
         "controller": entry.name, "params": params, "search_params": search,
@@ -1181,7 +1191,7 @@ def _finish(study: Any, entry: ControllerEntry, out: Path, settings: dict[str, A
         "near_bound": near_bound(search, space),
         "hardware": hw, "scenarios": [s["name"] for s in train_set if "noise_seed" not in s],
         "training_scenarios": train_set, "duration_s": duration_s, "hold_s": hold_s,
-        "default_params": first, "default_objective": default_row["objective"],
+        "default_params": first, "default_objective": default_objective,
         "default_feasible": default_row["feasible"], "tunable": settings["tunable"],
     }
     files = {
@@ -1198,7 +1208,7 @@ def _finish(study: Any, entry: ControllerEntry, out: Path, settings: dict[str, A
               f"feasible objective ({hw} hardware, {settings['train']} training)",
         overwrite=True)
     return TuneResult(controller=entry.name, params=params, objective=objective,
-                      default_objective=default_row["objective"],
+                      default_objective=default_objective,
                       feasible=best_row["feasible"], trials=table, files=files,
                       summary=summary)
 

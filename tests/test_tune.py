@@ -166,7 +166,7 @@ def test_test_set_seeds_are_disjoint_from_training_and_from_each_other():
 def test_a_small_study_writes_its_files_with_disjoint_seeds(tmp_path):
     data = study(tmp_path, trials=3, test_size=6, duration_s=0.3, hold_s=0.1, train="random:4",
                  tune_seeds=1,
-                 gains=("scalar", "groups"), backend="serial",
+                 gains=("scalar", "groups"), backend="batch", workers=1,
                  controllers=("pd", "pid", "flc", "fpid"))
     on_disk = json.loads((tmp_path / "study.json").read_text())
     assert on_disk["verdict"] == data["verdict"] and "claim" in data["verdict"]
