@@ -108,9 +108,7 @@ def _joint_chatter(row: Mapping[str, Any]) -> np.ndarray:
 def run_chatter_shares(rows: Sequence[Mapping[str, Any]], torque_limit_nm: Any) -> list[float]:
     """Each run's torque chatter as a share of the torque limit, worst joint (what the
     ``chatter_share`` bound checks), for the runs that finished; diverged runs are left out."""
-    lim = np.asarray(torque_limit_nm, dtype=np.float64)
-    return [float(np.max(_joint_chatter(r) / lim)) for r in rows
-            if r.get("status") == "ok" and math.isfinite(float(r["rms_error_rad"]))]
+    return [float(np.max(shares)) for shares in joint_chatter_shares(rows, torque_limit_nm)]
 
 
 def joint_chatter_shares(rows: Sequence[Mapping[str, Any]], torque_limit_nm: Any

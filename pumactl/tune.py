@@ -813,12 +813,9 @@ def _search(entry: ControllerEntry, out: Path, settings: dict[str, Any], trials:
             if 0 not in record:
                 record_trials([(0, dict(first), {})], {0: {"restart": None}})
                 continue
-            def point(x: np.ndarray) -> dict[str, float]:
-                return from_unit(space, x)
-
             def check(i: int, x: np.ndarray, record: dict[int, Any] = record) -> None:
                 # a record made by another search (rule) must not be replayed into this one
-                if record[i].params != point(x):
+                if record[i].params != from_unit(space, x):
                     raise ValueError(
                         f"{str(out)!r}: recorded trial {i} is not the point this search "
                         f"proposes there (the record was made under another IPOP rule, "
@@ -831,7 +828,7 @@ def _search(entry: ControllerEntry, out: Path, settings: dict[str, Any], trials:
             if pending is None:
                 break
             r, phase = len(search.restarts) - 1, search.phase
-            todo = [(i, point(x), {}) for i, x in pending if i not in record]
+            todo = [(i, from_unit(space, x), {}) for i, x in pending if i not in record]
             record_trials(todo, {i: {"restart": r, "phase": phase} for i, _, _ in todo})
             if progress is not None:
                 comp = list(_record(study).values())
@@ -1149,9 +1146,13 @@ def _finish(study: Any, entry: ControllerEntry, out: Path, settings: dict[str, A
     search = dict(best_trial.params)
     params = sspace.law(search)
     names = [s["name"] for s in train_set]
-    rms = recompute_objective(entry.name, params, train_set, hardware=hw,
-                              duration_s=duration_s, hold_s=hold_s,
-                              dt_s=settings.get("dt_s", DEFAULT_DT_S))
+
+    def recomputed(law_params: Mapping[str, Any]) -> list[float]:
+        return recompute_objective(entry.name, law_params, train_set, hardware=hw,
+                                   duration_s=duration_s, hold_s=hold_s,
+                                   dt_s=settings.get("dt_s", DEFAULT_DT_S))
+
+    rms = recomputed(params)
     objective = float(np.mean(rms))
     # the defaults' objective on the engine the best's is recomputed on (the serial one, which
     # `simulate --params` reproduces): the trials' engine (the batch backend's lockstep loop)
@@ -1159,10 +1160,8 @@ def _finish(study: Any, entry: ControllerEntry, out: Path, settings: dict[str, A
     # above "its" defaults; an infeasible trial 0 keeps its penalty
     default_objective = default_row["objective"]
     if default_row["feasible"]:
-        default_objective = objective if best_row is default_row else float(np.mean(
-            recompute_objective(entry.name, sspace.law(comp[0].params), train_set,
-                                hardware=hw, duration_s=duration_s, hold_s=hold_s,
-                                dt_s=settings.get("dt_s", DEFAULT_DT_S))))
+        default_objective = objective if best_row is default_row else \
+            float(np.mean(recomputed(sspace.law(comp[0].params))))
     damping = loop_damping(entry.name, params)
     summary = {
         "controller": entry.name, "params": params, "search_params": search,
