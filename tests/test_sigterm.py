@@ -15,7 +15,7 @@ import pytest
 from conftest import kill_session, wait_gone
 
 from pumactl import cli
-from pumactl.cli import EXIT_TERMINATED, Terminated
+from pumactl.cli import EXIT_INTERRUPTED, EXIT_TERMINATED, Terminated
 
 
 def run_driver(tmp_path: Path, files: dict[str, str], module: str, *args: str,
@@ -56,6 +56,15 @@ SLOW_EXT = """
         raise ImportError("initialization failed") from exc
 """
 
+SWEEP_WITH_PATCHED_PARSER = """
+    parser.build_parser = build_parser  # where cli.main looks it up
+    sys.exit(cli.main(["sweep", "--controllers", "pd", "--payload-kg", "0",
+                       "--disturbance-scale", "0", "--duration", "0.05", "--hold", "0",
+                       "--backend", "serial", "--out", "out"]))
+"""
+"""The end of a driver that defines ``build_parser`` (what happens before the command's parser
+is built): a tiny serial sweep through ``cli.main`` with it."""
+
 IMPORT_DRIVER = """
     import sys
     import time
@@ -76,12 +85,7 @@ IMPORT_DRIVER = """
         time.sleep(10)  # the SIGTERM must still end the command, here
         return real()
 
-
-    parser.build_parser = build_parser  # where cli.main looks it up
-    sys.exit(cli.main(["sweep", "--controllers", "pd", "--payload-kg", "0",
-                       "--disturbance-scale", "0", "--duration", "0.05", "--hold", "0",
-                       "--backend", "serial", "--out", "out"]))
-"""
+""" + SWEEP_WITH_PATCHED_PARSER
 
 
 def test_sigterm_during_an_import_waits_for_it_then_terminates(tmp_path):
@@ -207,16 +211,11 @@ UNRAISABLE_DRIVER = """
         time.sleep(10)  # the redelivered signal must end the command, here
         return real()
 
-
-    parser.build_parser = build_parser  # where cli.main looks it up
-    sys.exit(cli.main(["sweep", "--controllers", "pd", "--payload-kg", "0",
-                       "--disturbance-scale", "0", "--duration", "0.05", "--hold", "0",
-                       "--backend", "serial", "--out", "out"]))
-"""
+""" + SWEEP_WITH_PATCHED_PARSER
 
 
 @pytest.mark.parametrize("sig, code, line", [("SIGTERM", EXIT_TERMINATED, "terminated"),
-                                             ("SIGINT", 130, "interrupted")])
+                                             ("SIGINT", EXIT_INTERRUPTED, "interrupted")])
 def test_a_signal_inside_a_finaliser_ends_the_command_without_a_traceback(
         tmp_path, sig, code, line):
     # the hook that sends it again must not itself run the handler: an exception raised in
