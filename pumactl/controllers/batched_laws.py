@@ -114,6 +114,12 @@ class _PDGravity:
         out += nominal.gravity()
 
 
+def _kernel_reads(*arrays: NDArray[np.float64]) -> bool:
+    """Whether the compiled kernel is built and reads ``arrays`` (a batch's ``M``, bias, applied
+    torque) as they are: C-contiguous, as the lockstep loop's rows of its buffers are."""
+    return _kernel is not None and all(a.flags.c_contiguous for a in arrays)
+
+
 class _SlidingMode:
     """``smc``: ``τ = M̂(q̈_d + Λė + K·sat(s/φ)) + N̂``, ``s = ė + Λe``."""
 
@@ -122,9 +128,7 @@ class _SlidingMode:
         n = len(laws)
         self.s = np.zeros((n, 6))
         self._e, self._de, self._acc = np.zeros((n, 6)), np.zeros((n, 6)), np.zeros((n, 6))
-        # the batch's M and bias as the kernel reads them (C-contiguous rows)
-        self._compiled = (_kernel is not None and nominal.M().flags.c_contiguous
-                          and nominal.bias().flags.c_contiguous)
+        self._compiled = _kernel_reads(nominal.M(), nominal.bias())
 
     def torque(self, t: float, q: NDArray, qd: NDArray, ref: Reference, nominal: NominalBatch,
                out: NDArray) -> None:
@@ -341,14 +345,11 @@ class _OperationalSpace(_TaskSpace):
         super().__init__(laws, nominal, with_accel=True)
         self._warm = np.tile(np.eye(6), (self.n, 1, 1))   # each run's last SVD's V
         self._hint = np.zeros(self.n)                      # 1: its last J was damped
-        # the batch's M and bias as the kernel reads them (the lockstep loop's are rows of
-        # C-contiguous buffers)
-        self._contiguous = (nominal.M().flags.c_contiguous
-                            and nominal.bias().flags.c_contiguous)
+        self._compiled = _kernel_reads(nominal.M(), nominal.bias())
 
     def torque(self, t: float, q: NDArray, qd: NDArray, ref: Reference, nominal: NominalBatch,
                out: NDArray) -> None:
-        if _kernel is not None and self._contiguous:  # the whole step in one compiled call
+        if self._compiled:  # the whole step in one compiled call
             p_d, r_d, xd_d, xdd_d = self._reference(ref, nominal)
             if nominal.operational_space_torque(p_d, r_d, xd_d, xdd_d, self.kp, self.gains2,
                                                 SINGULAR_SIGMA, SINGULAR_DAMPING,
@@ -388,10 +389,7 @@ class _DisturbanceObserver:
         self._beta = np.zeros((n, 6))
         self._dt = nominal.control_period_s
         self._applied = laws[0].observer_input == "applied"
-        # the batch's M, bias and applied torque as the kernel reads them (C-contiguous rows)
-        self._compiled = (_kernel is not None and nominal.M().flags.c_contiguous
-                          and nominal.bias().flags.c_contiguous
-                          and nominal.applied.flags.c_contiguous)
+        self._compiled = _kernel_reads(nominal.M(), nominal.bias(), nominal.applied)
 
     def torque(self, t: float, q: NDArray, qd: NDArray, ref: Reference, nominal: NominalBatch,
                out: NDArray) -> None:
