@@ -223,14 +223,13 @@ def rotation_vectors(r: NDArray[np.float64]) -> NDArray[np.float64]:
     r₂₃, r₁₃ − r₃₁, r₂₁ − r₁₂)`` with ``θ = atan2(sin θ, cos θ)``, for angles under 90°
     (a tracking error); SciPy's for the others (where that form loses accuracy). In the
     compiled kernel where it is built (the same expressions per run, one call)."""
-    from scipy.spatial.transform import Rotation  # a slow import: here, not at the top
     if _kernel is not None:
         out = np.empty((len(r), 3))
         wide_f = np.empty(len(r))
         _kernel.rotvec(np.ascontiguousarray(r, dtype=np.float64), out, wide_f)
         if wide_f.any():
             wide = wide_f != 0.0
-            out[wide] = Rotation.from_matrix(r[wide]).as_rotvec()
+            out[wide] = _scipy_rotvec(r[wide])
         return out
     v = np.stack((r[:, 2, 1] - r[:, 1, 2], r[:, 0, 2] - r[:, 2, 0], r[:, 1, 0] - r[:, 0, 1]),
                  axis=1)
@@ -242,8 +241,16 @@ def rotation_vectors(r: NDArray[np.float64]) -> NDArray[np.float64]:
     out = v * (0.5 * factor)[:, None]
     wide = cos < 0.0
     if wide.any():
-        out[wide] = Rotation.from_matrix(r[wide]).as_rotvec()
+        out[wide] = _scipy_rotvec(r[wide])
     return out
+
+
+def _scipy_rotvec(r: NDArray[np.float64]) -> NDArray[np.float64]:
+    """SciPy's rotation vectors of ``r`` (n, 3, 3), for angles past 90°: imported only when
+    one occurs (a slow import, ~0.3 s, that every command's start would otherwise pay)."""
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.from_matrix(r).as_rotvec()
 
 
 class _FlangeTerms:

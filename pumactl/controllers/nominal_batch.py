@@ -437,7 +437,6 @@ class NominalBatch:
         pose ``p_d`` (3,) or (n, 3), ``R_d`` (3, 3) or (n, 3, 3) and twist ``ẋ_d`` (6,) or
         (n, 6). The expressions of ``batched_laws.rotation_vectors`` and
         :meth:`SerialChain.jacobian` per run; an angle past 90° by SciPy, as there."""
-        from scipy.spatial.transform import Rotation  # a slow import: here, not at the top
         s = self._site()
         pos = self._field("site_xpos").take(s, axis=1)
         mat = self._field("site_xmat").take(s, axis=1)
@@ -447,7 +446,9 @@ class NominalBatch:
         TASK_KERNEL.task_terms(c(self._field("xaxis")), c(self._field("xanchor")), pos, mat,
                                c(self.qd), c(p_d), c(r_d), c(xd_d), self.chain.site_upto,
                                j, e, de, wide)
-        if wide.any():
+        if wide.any():  # an error past 90°: SciPy's rotation vector (a slow import, so here)
+            from scipy.spatial.transform import Rotation
+
             rows = wide != 0.0
             r_rows = np.broadcast_to(r_d, (self.n, 3, 3))[rows]
             e[rows, 3:] = Rotation.from_matrix(
